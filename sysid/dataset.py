@@ -1,0 +1,340 @@
+"""The canonical flight dataset: schema, validation and Parquet storage.
+
+A `FlightDataset` is one contiguous flight segment on a uniform time grid: a pandas DataFrame
+(time on axis 0) plus a JSON-serialisable metadata record. On disk it is one Parquet file with
+the metadata in the Parquet key-value metadata under the key ``sysid``. A folder of datasets is
+laid out as ``OUT/vehicle=V/flight=F/segment=K/part-0.parquet``; every file carries its own
+complete metadata, so each segment reads back on its own.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import re
+import shutil
+import tempfile
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from sysid.errors import SchemaError
+
+SCHEMA_VERSION = 1
+METADATA_KEY = b"sysid"
+
+POSITION_COLUMNS = ("x", "y", "z")
+VELOCITY_COLUMNS = ("vx", "vy", "vz")
+EULER_COLUMNS = ("roll", "pitch", "yaw")
+RATE_COLUMNS = ("wx", "wy", "wz")
+STATE_COLUMNS = POSITION_COLUMNS + VELOCITY_COLUMNS + EULER_COLUMNS + RATE_COLUMNS
+QUATERNION_COLUMNS = ("qw", "qx", "qy", "qz")
+DERIVATIVE_COLUMNS = tuple(f"d_{name}" for name in STATE_COLUMNS)
+SPECIFIC_FORCE_COLUMNS = ("acc_x", "acc_y", "acc_z")
+
+CONTROL_KINDS = ("motors", "wrench_si", "wrench_normalised", "attitude_thrust", "none")
+WRENCH_COLUMNS = ("u1", "u2", "u3", "u4")
+ATTITUDE_THRUST_COLUMNS = ("u1", "qsp_w", "qsp_x", "qsp_y", "qsp_z")
+BODY_RATE_SETPOINT_COLUMNS = ("wsp_x", "wsp_y", "wsp_z")
+# Preference when a log holds several kinds and the user did not pick one.
+CONTROL_PREFERENCE = ("motors", "wrench_si", "wrench_normalised", "attitude_thrust", "none")
+
+QUATERNION_NORM_TOLERANCE = 1e-4
+UNIFORM_STEP_TOLERANCE = 1e-6  # relative to dt
+
+
+def motor_columns(n_motors: int) -> tuple[str, ...]:
+    return tuple(f"m{i}" for i in range(1, n_motors + 1))
+
+
+def control_columns_for(kind: str, columns: Sequence[str] = ()) -> tuple[str, ...]:
+    """The control columns a dataset of `kind` must hold.
+
+    For ``motors`` the count is not fixed: the columns are those named in the metadata,
+    which must be ``m1 .. mN``. ``attitude_thrust`` may add the body-rate setpoint.
+    """
+    if kind not in CONTROL_KINDS:
+        raise SchemaError(f"unknown control kind {kind!r}; use one of {', '.join(CONTROL_KINDS)}")
+    if kind == "motors":
+        expected = motor_columns(len(columns))
+        if tuple(columns) != expected or not columns:
+            raise SchemaError(
+                f"motor control columns must be named m1 .. mN in order, got {list(columns)}"
+            )
+        return expected
+    if kind in ("wrench_si", "wrench_normalised"):
+        return WRENCH_COLUMNS
+    if kind == "attitude_thrust":
+        extra = tuple(c for c in columns if c in BODY_RATE_SETPOINT_COLUMNS)
+        return ATTITUDE_THRUST_COLUMNS + extra
+    return ()
+
+
+@dataclass
+class FlightDataset:
+    """One flight segment on a uniform time grid, validated on construction.
+
+    Parameters
+    ----------
+    frame
+        Columns ``t`` (s), the 12 states, ``qw qx qy qz``, the control columns of the kind named
+        in ``meta["controls"]["kind"]``, and optionally exogenous signals, ``acc_*``,
+        ``saturated`` and the ``d_<state>`` derivative targets. World NED, body FRD.
+    meta
+        JSON-serialisable record: source, profile, vehicle, controls (kind, columns, unit,
+        range), streams, gaps, findings, rate, derivative method and settings.
+    """
+
+    frame: pd.DataFrame
+    meta: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        self.meta.setdefault("schema_version", SCHEMA_VERSION)
+        self.meta.setdefault("controls", {"kind": "none", "columns": []})
+        validate_frame(self.frame, self.meta, where=self.meta.get("flight", "dataset"))
+
+    # -- views -------------------------------------------------------------------------------
+    @property
+    def n_samples(self) -> int:
+        return len(self.frame)
+
+    @property
+    def t_s(self) -> np.ndarray:
+        return self.frame["t"].to_numpy()
+
+    @property
+    def dt_s(self) -> float:
+        t = self.t_s
+        return float((t[-1] - t[0]) / (len(t) - 1)) if len(t) > 1 else float("nan")
+
+    @property
+    def duration_s(self) -> float:
+        t = self.t_s
+        return float(t[-1] - t[0]) if len(t) else 0.0
+
+    @property
+    def control_kind(self) -> str:
+        return self.meta["controls"]["kind"]
+
+    @property
+    def control_columns(self) -> tuple[str, ...]:
+        return tuple(self.meta["controls"]["columns"])
+
+    @property
+    def has_derivatives(self) -> bool:
+        return all(c in self.frame.columns for c in DERIVATIVE_COLUMNS)
+
+    @property
+    def name(self) -> str:
+        return f"{self.meta.get('flight', 'flight')}#{self.meta.get('segment', 0)}"
+
+    def states(self) -> np.ndarray:
+        """States as ``(n, 12)`` in the order of `STATE_COLUMNS`."""
+        return self.frame.loc[:, list(STATE_COLUMNS)].to_numpy(dtype=float)
+
+    def controls(self) -> np.ndarray:
+        """Controls as ``(n, m)`` in the order of `control_columns`."""
+        return self.frame.loc[:, list(self.control_columns)].to_numpy(dtype=float)
+
+    def columns(self, names: Sequence[str]) -> np.ndarray:
+        missing = [n for n in names if n not in self.frame.columns]
+        if missing:
+            raise SchemaError(
+                f"{self.name}: no column {', '.join(missing)}; it has {list(self.frame.columns)}"
+            )
+        return self.frame.loc[:, list(names)].to_numpy(dtype=float)
+
+    def derivatives(self) -> np.ndarray:
+        """Derivative targets as ``(n, 12)``; raises where the dataset has none."""
+        if not self.has_derivatives:
+            raise SchemaError(
+                f"{self.name} has no derivative targets; ingest it with --deriv METHOD"
+            )
+        return self.frame.loc[:, list(DERIVATIVE_COLUMNS)].to_numpy(dtype=float)
+
+    # -- storage -----------------------------------------------------------------------------
+    def to_table(self) -> pa.Table:
+        table = pa.Table.from_pandas(self.frame, preserve_index=False)
+        schema_meta = dict(table.schema.metadata or {})
+        schema_meta[METADATA_KEY] = json.dumps(self.meta, sort_keys=True).encode()
+        return table.replace_schema_metadata(schema_meta)
+
+    def write_parquet(self, path: str | os.PathLike[str]) -> Path:
+        """Write one Parquet file atomically (temporary name, then rename)."""
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+        os.close(fd)
+        try:
+            pq.write_table(self.to_table(), tmp)
+            os.replace(tmp, path)
+        except BaseException:
+            Path(tmp).unlink(missing_ok=True)
+            raise
+        return path
+
+    @classmethod
+    def from_table(cls, table: pa.Table, *, where: str = "table") -> FlightDataset:
+        raw = (table.schema.metadata or {}).get(METADATA_KEY)
+        if raw is None:
+            raise SchemaError(
+                f"{where} has no sysid metadata: it was not written by `sysid ingest`; "
+                "ingest the original log instead"
+            )
+        meta = json.loads(raw)
+        return cls(table.to_pandas(), meta)
+
+    @classmethod
+    def read_parquet(cls, path: str | os.PathLike[str]) -> FlightDataset:
+        path = Path(path)
+        try:
+            table = pq.read_table(path)
+        except (OSError, pa.ArrowInvalid) as err:
+            raise SchemaError(f"{path}: not a readable Parquet file ({err})") from err
+        return cls.from_table(table, where=str(path))
+
+
+def validate_frame(frame: pd.DataFrame, meta: dict[str, Any], *, where: str) -> None:
+    """Check the canonical schema; raise `SchemaError` naming the column and the fix."""
+    controls = meta.get("controls", {})
+    kind = controls.get("kind", "none")
+    required = ("t", *STATE_COLUMNS, *QUATERNION_COLUMNS)
+    required += control_columns_for(kind, controls.get("columns", ()))
+    missing = [c for c in required if c not in frame.columns]
+    if missing:
+        raise SchemaError(
+            f"{where}: missing column(s) {', '.join(missing)} for control kind {kind!r}; "
+            "map them in the profile or pick another --controls kind"
+        )
+    if len(frame) < 2:
+        raise SchemaError(f"{where}: {len(frame)} sample(s); a dataset needs at least 2")
+    t = frame["t"].to_numpy(dtype=float)
+    steps = np.diff(t)
+    if not np.all(steps > 0):
+        bad = int(np.argmax(steps <= 0))
+        raise SchemaError(
+            f"{where}: time goes backwards or repeats at row {bad + 1} (t={t[bad + 1]!r})"
+        )
+    dt = (t[-1] - t[0]) / (len(t) - 1)
+    if np.max(np.abs(steps - dt)) > UNIFORM_STEP_TOLERANCE * dt + 1e-9:
+        raise SchemaError(f"{where}: time step is not uniform (dt {dt:.6g} s); resample it")
+    numeric = [c for c in frame.columns if c != "saturated" and frame[c].dtype.kind in "fiu"]
+    values = frame[numeric].to_numpy(dtype=float)
+    if not np.isfinite(values).all():
+        row, col = np.argwhere(~np.isfinite(values))[0]
+        raise SchemaError(
+            f"{where}: column {numeric[col]!r} is not finite at row {row} (t={t[row]:.3f} s); "
+            "drop or fill the gap before building a dataset"
+        )
+    norms = np.linalg.norm(frame.loc[:, list(QUATERNION_COLUMNS)].to_numpy(dtype=float), axis=1)
+    if np.max(np.abs(norms - 1.0)) > QUATERNION_NORM_TOLERANCE:
+        row = int(np.argmax(np.abs(norms - 1.0)))
+        raise SchemaError(
+            f"{where}: quaternion qw qx qy qz is not unit at row {row} (norm {norms[row]:.6g})"
+        )
+    derivs = [c for c in DERIVATIVE_COLUMNS if c in frame.columns]
+    if derivs and len(derivs) != len(DERIVATIVE_COLUMNS):
+        raise SchemaError(f"{where}: derivative columns are incomplete ({derivs})")
+
+
+# -- files and folders --------------------------------------------------------------------
+
+
+def _partition_value(value: object) -> str:
+    return re.sub(r"[^A-Za-z0-9_.+-]", "_", str(value)) or "_"
+
+
+def partition_path(meta: dict[str, Any]) -> Path:
+    """Relative path of a segment in a dataset folder."""
+    return (
+        Path(f"vehicle={_partition_value(meta.get('vehicle', 'unknown'))}")
+        / f"flight={_partition_value(meta.get('flight', 'flight'))}"
+        / f"segment={int(meta.get('segment', 0))}"
+        / "part-0.parquet"
+    )
+
+
+def write_datasets(datasets: Sequence[FlightDataset], out: str | os.PathLike[str]) -> list[Path]:
+    """Write datasets to ``out``: one ``.parquet`` file, or a partitioned folder.
+
+    The folder is built under a temporary name beside ``out`` and moved into place when every
+    file is complete, so an error leaves nothing half-written.
+    """
+    out = Path(out)
+    if not datasets:
+        raise SchemaError(f"nothing to write to {out}: no segment was kept")
+    if out.suffix == ".parquet":
+        if len(datasets) > 1:
+            raise SchemaError(
+                f"{out}: the result has {len(datasets)} segments but a .parquet output holds "
+                "one; give a folder as -o to keep them all"
+            )
+        return [datasets[0].write_parquet(out)]
+    out.parent.mkdir(parents=True, exist_ok=True)
+    staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent))
+    try:
+        relative = [partition_path(ds.meta) for ds in datasets]
+        if len(set(relative)) != len(relative):
+            raise SchemaError(
+                f"{out}: two segments share a partition path; give each log a distinct name"
+            )
+        for ds, rel in zip(datasets, relative, strict=True):
+            (staging / rel).parent.mkdir(parents=True, exist_ok=True)
+            pq.write_table(ds.to_table(), staging / rel)
+        if not out.exists():
+            os.replace(staging, out)
+        else:
+            for rel in relative:
+                (out / rel).parent.mkdir(parents=True, exist_ok=True)
+                os.replace(staging / rel, out / rel)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+    return [out / rel for rel in relative]
+
+
+def dataset_files(path: str | os.PathLike[str]) -> list[Path]:
+    path = Path(path)
+    if path.is_file():
+        return [path]
+    if path.is_dir():
+        files = sorted(p for p in path.rglob("*.parquet") if not p.name.startswith("."))
+        if files:
+            return files
+        raise SchemaError(f"{path}: folder holds no .parquet file; write one with `sysid ingest`")
+    raise SchemaError(f"{path}: no such file or folder")
+
+
+def read_datasets(paths: str | os.PathLike[str] | Iterable[str | os.PathLike[str]]) -> list[
+    FlightDataset
+]:
+    """Read every dataset in the given files or folders, in path order."""
+    if isinstance(paths, (str, os.PathLike)):
+        paths = [paths]
+    return [FlightDataset.read_parquet(f) for p in paths for f in dataset_files(p)]
+
+
+def sha256_file(path: str | os.PathLike[str], chunk_bytes: int = 1 << 20) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as handle:
+        while chunk := handle.read(chunk_bytes):
+            digest.update(chunk)
+    return digest.hexdigest()
+
+
+def sha256_path(path: str | os.PathLike[str]) -> str:
+    """SHA-256 of a file, or of every file in a folder (names and contents, sorted)."""
+    path = Path(path)
+    if path.is_file():
+        return sha256_file(path)
+    digest = hashlib.sha256()
+    for f in sorted(p for p in path.rglob("*") if p.is_file()):
+        digest.update(str(f.relative_to(path)).encode())
+        digest.update(sha256_file(f).encode())
+    return digest.hexdigest()

@@ -311,9 +311,9 @@ def dataset_files(path: str | os.PathLike[str]) -> list[Path]:
     raise SchemaError(f"{path}: no such file or folder")
 
 
-def read_datasets(paths: str | os.PathLike[str] | Iterable[str | os.PathLike[str]]) -> list[
-    FlightDataset
-]:
+def read_datasets(
+    paths: str | os.PathLike[str] | Iterable[str | os.PathLike[str]],
+) -> list[FlightDataset]:
     """Read every dataset in the given files or folders, in path order."""
     if isinstance(paths, (str, os.PathLike)):
         paths = [paths]

@@ -51,15 +51,15 @@ class Vehicle:
         FRD). A rotor at (x, y) lifting along -z gives roll moment -y T and pitch moment x T.
         """
         x, y = self.motor_positions_m[:, 0], self.motor_positions_m[:, 1]
-        return np.vstack(
-            [np.ones_like(x), -y, x, -self.spin * self.yaw_torque_per_thrust_m]
-        )
+        return np.vstack([np.ones_like(x), -y, x, -self.spin * self.yaw_torque_per_thrust_m])
 
     def motor_thrust_n(self, command: np.ndarray) -> np.ndarray:
         """Per-motor thrust (N) from commands through the nominal polynomial map."""
         if not self.thrust_coefficients:
             raise VehicleError(f"vehicle {self.name!r} has no [thrust_map] coefficients")
-        return np.polynomial.polynomial.polyval(np.asarray(command, float), self.thrust_coefficients)
+        return np.polynomial.polynomial.polyval(
+            np.asarray(command, float), self.thrust_coefficients
+        )
 
     def to_dict(self) -> dict[str, Any]:
         return {

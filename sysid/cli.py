@@ -1,0 +1,209 @@
+"""The `sysid` command line: a thin typer layer over the typed functions of each stage.
+
+Exit codes: 0 success, 1 a data or user error (a `SysidError`, message on stderr), 2 bad usage.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+from rich.console import Console
+from rich.markup import escape
+from rich.table import Table
+
+from sysid.errors import SysidError
+
+app = typer.Typer(
+    name="sysid",
+    help="Offline flight-log analysis and system identification for quadrotors.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+out = Console(highlight=False)
+err = Console(stderr=True, highlight=False)
+
+RosDistro = Annotated[
+    str | None, typer.Option("--ros-distro", help="ROS distribution of the bag's message types")
+]
+MsgDir = Annotated[
+    Path | None, typer.Option("--msg-dir", help="folder of custom .msg files (pkg/msg/Name.msg)")
+]
+Namespace = Annotated[
+    str | None,
+    typer.Option("--namespace", help="re-root topic names: /uav1 reads /uav1/mavros/..."),
+]
+
+
+def _parse_options(pairs: list[str]) -> dict[str, Any]:
+    options: dict[str, Any] = {}
+    for pair in pairs:
+        if "=" not in pair:
+            raise typer.BadParameter(f"{pair!r} is not KEY=VALUE", param_hint="--deriv-opt")
+        key, value = pair.split("=", 1)
+        try:
+            options[key.strip()] = (
+                float(value) if "," not in value else [float(v) for v in value.split(",")]
+            )
+        except ValueError:
+            options[key.strip()] = value
+    return options
+
+
+@app.command()
+def inspect(
+    log: Annotated[Path, typer.Argument(help="a .csv, .ulg, .bag, .db3, .mcap or ROS2 bag folder")],
+    ros_distro: RosDistro = None,
+    msg_dir: MsgDir = None,
+    namespace: Namespace = None,
+) -> None:
+    """List a log's topics or columns with their rates, and which profiles match."""
+    from sysid.ingest.readers import detect_format, inspect_log
+    from sysid.ingest.run import IngestOptions, profile_matches
+
+    options = IngestOptions(ros_distro=ros_distro, msg_dir=msg_dir, namespace=namespace)
+    fmt = detect_format(log)
+    infos = inspect_log(log, ros_options=options.ros_options())
+    table = Table(title=f"{escape(str(log))} ({fmt})")
+    for column in ("stream", "type", "count", "rate (Hz)", "fields"):
+        table.add_column(column)
+    for info in infos:
+        fields = ", ".join(info.fields[:8]) + (" ..." if len(info.fields) > 8 else "")
+        rate = f"{info.rate_hz:.1f}" if info.rate_hz == info.rate_hz else "-"
+        table.add_row(escape(info.name), escape(info.type), str(info.count), rate, escape(fields))
+    out.print(table)
+    matches = profile_matches(log, options)
+    usable = [(name, score) for name, score in matches if score is not None]
+    for name, score in matches:
+        verdict = f"finds {score} signal groups" if score is not None else "does not apply"
+        out.print(f"profile {escape(name)}: {verdict}")
+    if usable:
+        out.print(f"--profile auto would use [bold]{escape(usable[0][0])}[/bold]")
+    else:
+        out.print("no built-in profile applies: write a --mapping file (see the README)")
+
+
+@app.command()
+def ingest(
+    logs: Annotated[list[Path], typer.Argument(help="log files or ROS2 bag folders")],
+    output: Annotated[Path, typer.Option("-o", "--output", help="OUT.parquet or a folder")],
+    profile: Annotated[str, typer.Option(help="profile name, or auto")] = "auto",
+    mapping: Annotated[Path | None, typer.Option(help="your own mapping profile (TOML)")] = None,
+    vehicle: Annotated[str | None, typer.Option(help="vehicle name or TOML file")] = None,
+    rate: Annotated[
+        float | None, typer.Option(help="grid rate in Hz (default: from the log)")
+    ] = None,
+    deriv: Annotated[str, typer.Option(help="fd, central, savgol or rts")] = "rts",
+    deriv_opt: Annotated[
+        list[str] | None, typer.Option("--deriv-opt", help="KEY=VALUE setting of the method")
+    ] = None,
+    controls: Annotated[
+        str | None, typer.Option(help="motors, wrench_si, wrench_normalised, attitude_thrust, none")
+    ] = None,
+    start: Annotated[
+        float | None, typer.Option(help="window start, s since the log's start")
+    ] = None,
+    end: Annotated[float | None, typer.Option(help="window end, s since the log's start")] = None,
+    keep_ground: Annotated[bool, typer.Option(help="keep time on the ground")] = False,
+    align_clocks: Annotated[bool, typer.Option(help="apply the estimated clock offsets")] = False,
+    ros_distro: RosDistro = None,
+    msg_dir: MsgDir = None,
+    namespace: Namespace = None,
+) -> None:
+    """Read logs, map them to the canonical dataset and write Parquet."""
+    from sysid.dataset import write_datasets
+    from sysid.ingest.run import IngestOptions, ingest_log
+
+    resolved = {p.resolve() for p in logs}
+    if output.resolve() in resolved:
+        raise typer.BadParameter("the output would overwrite an input log", param_hint="-o")
+    options = IngestOptions(
+        profile=profile,
+        mapping=mapping,
+        vehicle=vehicle,
+        rate_hz=rate,
+        deriv=deriv,
+        deriv_options=_parse_options(deriv_opt or []),
+        controls=controls,
+        start_s=start,
+        end_s=end,
+        keep_ground=keep_ground,
+        align_clocks=align_clocks,
+        ros_distro=ros_distro,
+        msg_dir=msg_dir,
+        namespace=namespace,
+    )
+    results = []
+    with err.status("ingesting") as status:
+        for log in logs:
+            results.append(ingest_log(log, options, progress=lambda m: status.update(escape(m))))
+    datasets = [ds for r in results for ds in r.datasets]
+    written = write_datasets(datasets, output)
+    for result in results:
+        print_summary(result.summary)
+    out.print(f"wrote {len(written)} segment(s) to {escape(str(output))}")
+
+
+def print_summary(summary: Any) -> None:
+    """The ingest summary: streams, segments, controls, findings, what was dropped."""
+    s = summary
+    out.print(
+        f"[bold]{escape(str(s.path))}[/bold]: {s.format}, profile {escape(s.profile)} "
+        f"({escape(s.profile_reason)}), vehicle {escape(s.vehicle)}"
+    )
+    streams = Table(title="streams", title_justify="left")
+    for column in ("signal", "stream", "samples", "rate (Hz)", "time", "gaps"):
+        streams.add_column(column)
+    for st in s.streams:
+        streams.add_row(
+            st["group"], escape(st["stream"]), str(st["count"]), f"{st['rate_hz']:.1f}",
+            st["time_source"], str(len(st["gaps_s"])),
+        )  # fmt: skip
+    out.print(streams)
+    kind = s.controls.get("kind", "none")
+    out.print(
+        f"controls: {kind} {escape(' '.join(s.controls.get('columns', [])))}; grid "
+        f"{s.rate_hz:g} Hz ({s.rate_source}); derivatives: {s.derivative.get('method', '?')}"
+    )
+    for seg in s.segments:
+        out.print(
+            f"segment {seg['segment']}: {seg['start_s']:.2f}-{seg['end_s']:.2f} s, "
+            f"{seg['samples']} samples, {seg['saturated_samples']} saturated"
+        )
+    for line in s.dropped:
+        out.print(f"dropped: {escape(line)}")
+    for line in s.derived:
+        out.print(f"derived: {escape(line)}")
+    for finding in s.findings:
+        if finding["problem"] and finding["problem"] != "weak":
+            out.print(f"[yellow]finding[/yellow]: {escape(finding['message'])}")
+    if s.clock_offsets_s:
+        verb = "applied" if s.clock_offsets_applied else "estimated (not applied)"
+        offsets = ", ".join(f"{k} {v * 1e3:+.1f} ms" for k, v in s.clock_offsets_s.items())
+        out.print(f"clock offsets {verb}: {offsets}")
+    for line in s.warnings:
+        out.print(f"[yellow]warning[/yellow]: {escape(line)}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the command line; returns the exit code (tests call this directly)."""
+    try:
+        app(args=argv, standalone_mode=False, prog_name="sysid")
+    except SysidError as error:
+        err.print(f"[red]error:[/red] {escape(str(error))}")
+        return 1
+    except typer.Exit as exit_:
+        return int(exit_.exit_code or 0)
+    except typer.Abort:
+        return 1
+    except typer.TyperException as usage:  # bad usage: unknown option, missing argument, ...
+        usage.show(file=sys.stderr)  # type: ignore[attr-defined]
+        return 2
+    return 0
+
+
+def run() -> None:
+    sys.exit(main())

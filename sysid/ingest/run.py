@@ -1,0 +1,384 @@
+"""`ingest`: log -> profile -> aligned, trimmed, checked, differentiated `FlightDataset`s."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from sysid.dataset import (
+    DERIVATIVE_COLUMNS,
+    QUATERNION_COLUMNS,
+    SPECIFIC_FORCE_COLUMNS,
+    STATE_COLUMNS,
+    FlightDataset,
+    sha256_path,
+)
+from sysid.errors import IngestError
+from sysid.ingest.mapping import map_log
+from sysid.ingest.profile import (
+    REQUIRED_GROUPS,
+    Profile,
+    apply_namespace,
+    builtin_profiles,
+    load_profile,
+)
+from sysid.ingest.readers import detect_format, inspect_log, read_log
+from sysid.prep import consistency
+from sysid.prep.align import Alignment, align
+from sysid.prep.derivatives import differentiate
+from sysid.prep.trim import airborne_span, saturated
+from sysid.vehicles import Vehicle, load_vehicle
+
+ANGLE_STATES = ("roll", "pitch", "yaw")
+
+
+@dataclass
+class IngestOptions:
+    """Every setting of `sysid ingest`; the defaults are the command's."""
+
+    profile: str = "auto"
+    mapping: str | os.PathLike[str] | None = None
+    vehicle: str | os.PathLike[str] | None = None
+    rate_hz: float | None = None
+    deriv: str = "rts"
+    deriv_options: dict[str, Any] = field(default_factory=dict)
+    controls: str | None = None
+    start_s: float | None = None
+    end_s: float | None = None
+    keep_ground: bool = False
+    align_clocks: bool = False
+    ros_distro: str | None = None
+    msg_dir: str | os.PathLike[str] | None = None
+    namespace: str | None = None
+
+    def ros_options(self) -> dict[str, Any]:
+        return {
+            "ros_distro": self.ros_distro,
+            "msg_dir": self.msg_dir,
+            "namespace": self.namespace,
+        }
+
+
+@dataclass
+class IngestSummary:
+    """What ingest read, kept, dropped and found, for one log."""
+
+    path: Path
+    format: str
+    profile: str
+    profile_reason: str
+    vehicle: str
+    controls: dict[str, Any]
+    rate_hz: float
+    rate_source: str
+    streams: list[dict[str, Any]]
+    segments: list[dict[str, Any]]
+    dropped: list[str]
+    derived: list[str]
+    findings: list[dict[str, Any]]
+    clock_offsets_s: dict[str, float]
+    clock_offsets_applied: bool
+    warnings: list[str]
+    derivative: dict[str, Any]
+
+    def to_dict(self) -> dict[str, Any]:
+        d = dict(self.__dict__)
+        d["path"] = str(self.path)
+        return d
+
+
+@dataclass
+class IngestResult:
+    datasets: list[FlightDataset]
+    summary: IngestSummary
+
+
+def available_fields(path: Path, fmt: str, options: IngestOptions) -> dict[str, set[str]]:
+    """Stream -> field names of a log, cheaply, for profile detection."""
+    if fmt == "csv":
+        from sysid.ingest.csv import csv_columns
+
+        return {"csv": set(csv_columns(path))}
+    infos = inspect_log(path, ros_options=options.ros_options())
+    return {info.name: set(info.fields) for info in infos if info.count > 0}
+
+
+def profile_score(
+    profile: Profile, available: Mapping[str, set[str]], namespace: str | None = None
+) -> int | None:
+    """How many signal groups `profile` finds in a log; None if a required group is missing."""
+
+    def found(group_alts: Sequence[Any]) -> bool:
+        for alt in group_alts:
+            ok = all(
+                set(part.fields) <= available.get(apply_namespace(part.stream, namespace), set())
+                for part in alt.parts
+            )
+            if ok:
+                return True
+        return False
+
+    if any(not found(profile.alternatives(g)) for g in REQUIRED_GROUPS):
+        return None
+    return sum(found(alts) for alts in (*profile.groups.values(), *profile.extras.values()))
+
+
+def choose_profile(path: Path, fmt: str, options: IngestOptions) -> tuple[Profile, str]:
+    """The profile to apply and why: the user's mapping, a named profile, or detection."""
+    if options.mapping is not None:
+        return load_profile(options.mapping), f"mapping file {options.mapping}"
+    if options.profile != "auto":
+        profile = load_profile(options.profile)
+        if fmt not in profile.formats:
+            raise IngestError(
+                f"{path}: profile {profile.name!r} is for {', '.join(profile.formats)} logs, "
+                f"not {fmt}; use --profile auto or a profile for {fmt}"
+            )
+        return profile, "given with --profile"
+    matches = rank_profiles(path, fmt, options)
+    if not matches or matches[0][1] is None:
+        names = ", ".join(p.name for p, _ in matches) or "none"
+        raise IngestError(
+            f"{path}: no built-in {fmt} profile finds position and attitude in this log "
+            f"(tried {names}); run `sysid inspect {path}` to see its contents and pass "
+            "--profile NAME or your own --mapping FILE"
+        )
+    best, score = matches[0]
+    return best, f"detected (--profile auto): it finds {score} signal groups"
+
+
+def rank_profiles(path: Path, fmt: str, options: IngestOptions) -> list[tuple[Profile, int | None]]:
+    """Built-in profiles for this format, best match first (None: not applicable)."""
+    available = available_fields(path, fmt, options)
+    ranked = []
+    for name in builtin_profiles():
+        profile = load_profile(name)
+        if fmt not in profile.formats:
+            continue
+        score = profile_score(profile, available, options.namespace)
+        if fmt == "csv" and profile.time_column not in available.get("csv", set()):
+            score = None
+        ranked.append((profile, score))
+    ranked.sort(key=lambda item: -1 if item[1] is None else item[1], reverse=True)
+    return ranked
+
+
+def _vehicle(options: IngestOptions, profile: Profile) -> Vehicle | None:
+    name = options.vehicle or profile.vehicle
+    return load_vehicle(name) if name else None
+
+
+def _flight_name(path: Path) -> str:
+    return path.name if path.is_dir() else path.stem
+
+
+def ingest_log(
+    path: str | os.PathLike[str],
+    options: IngestOptions | None = None,
+    *,
+    progress: Callable[[str], None] | None = None,
+) -> IngestResult:
+    """Ingest one log into datasets (one per kept segment) and a summary."""
+    options = options or IngestOptions()
+    path = Path(path)
+    say = progress or (lambda _msg: None)
+    fmt = detect_format(path)
+    profile, reason = choose_profile(path, fmt, options)
+    say(f"reading {path.name} ({fmt}, profile {profile.name})")
+    raw = read_log(
+        path,
+        wanted=profile.wanted_fields(options.namespace),
+        time_column=profile.time_column,
+        time_unit=profile.time_unit,
+        ros_options=options.ros_options(),
+    )
+    mapped = map_log(raw, profile, controls=options.controls, namespace=options.namespace)
+    vehicle = _vehicle(options, profile)
+    controls = dict(mapped.controls)
+    if controls["kind"] == "motors" and not controls.get("range") and vehicle is not None:
+        lo_hi = [vehicle.command_min, vehicle.command_max]
+        controls["range"] = [lo_hi] * len(controls["columns"])
+        controls["unit"] = controls.get("unit") or vehicle.command_unit
+    warnings = list(raw.warnings) + mapped.warnings
+    measured = {s.group for s in mapped.signals}
+
+    say("aligning streams")
+    alignment = align(mapped, rate_hz=options.rate_hz, start_s=options.start_s, end_s=options.end_s)
+    segments, dropped = _trim(alignment, controls, options, path)
+    source_frames = next(
+        (s.source_frames for s in mapped.signals if s.group == "euler_check"), ("ned", "frd")
+    )
+    findings = _check(segments, measured, source_frames)
+    offsets = consistency.clock_offsets(findings)
+    applied = False
+    if options.align_clocks and offsets:
+        say("re-aligning with estimated clock offsets")
+        alignment = align(
+            mapped,
+            rate_hz=alignment.rate_hz,
+            start_s=options.start_s,
+            end_s=options.end_s,
+            time_offsets_s=offsets,
+        )
+        segments, dropped = _trim(alignment, controls, options, path)
+        applied = True
+    if not segments:
+        raise IngestError(_nothing_kept_message(path, alignment, dropped, options))
+
+    say(f"differentiating ({options.deriv})")
+    source = {"path": str(path), "sha256": sha256_path(path), "format": fmt}
+    vehicle_name = vehicle.name if vehicle else "unknown"
+    datasets, seg_reports, deriv_settings = [], [], {}
+    for k, seg in enumerate(segments):
+        frame, deriv_settings = _finish_frame(seg, controls, options)
+        meta = {
+            "source": source,
+            "format": fmt,
+            "profile": profile.name,
+            "vehicle": vehicle_name,
+            "vehicle_params": vehicle.to_dict() if vehicle else None,
+            "flight": _flight_name(path),
+            "segment": k,
+            "controls": controls,
+            "rate_hz": alignment.rate_hz,
+            "streams": [s.to_dict() for s in alignment.streams],
+            "gaps": [g for s in alignment.streams for g in s.to_dict()["gaps_s"]],
+            "clock_offsets_s": offsets,
+            "clock_offsets_applied": applied,
+            "findings": [f.to_dict() for f in consistency.problems(findings)],
+            "derived": alignment.derived,
+            "derivative": deriv_settings,
+            "warnings": warnings,
+            "saturated_samples": int(frame["saturated"].sum()),
+        }
+        datasets.append(FlightDataset(frame, meta))
+        seg_reports.append(
+            {
+                "segment": k,
+                "start_s": round(float(frame["t"].iloc[0]), 4),
+                "end_s": round(float(frame["t"].iloc[-1]), 4),
+                "samples": len(frame),
+                "saturated_samples": int(frame["saturated"].sum()),
+            }
+        )
+    summary = IngestSummary(
+        path=path,
+        format=fmt,
+        profile=profile.name,
+        profile_reason=reason,
+        vehicle=vehicle_name,
+        controls=controls,
+        rate_hz=alignment.rate_hz,
+        rate_source=alignment.rate_source,
+        streams=[s.to_dict() for s in alignment.streams],
+        segments=seg_reports,
+        dropped=dropped,
+        derived=alignment.derived,
+        findings=[f.to_dict() for f in findings],
+        clock_offsets_s=offsets,
+        clock_offsets_applied=applied,
+        warnings=warnings,
+        derivative=deriv_settings,
+    )
+    return IngestResult(datasets, summary)
+
+
+def _trim(
+    alignment: Alignment, controls: dict[str, Any], options: IngestOptions, path: Path
+) -> tuple[list[pd.DataFrame], list[str]]:
+    dropped = list(alignment.dropped)
+    if options.keep_ground:
+        return list(alignment.segments), dropped
+    kept = []
+    for seg in alignment.segments:
+        span = airborne_span(seg, controls)
+        t0, t1 = float(seg["t"].iloc[0]), float(seg["t"].iloc[-1])
+        if span is None:
+            dropped.append(f"segment {t0:.2f}-{t1:.2f} s never leaves the ground")
+            continue
+        lo, hi = span
+        if lo > 0:
+            dropped.append(
+                f"{t0:.2f}-{float(seg['t'].iloc[lo]):.2f} s on the ground before lift-off"
+            )
+        if hi < len(seg):
+            dropped.append(f"{float(seg['t'].iloc[hi - 1]):.2f}-{t1:.2f} s after touch-down")
+        if hi - lo >= 3:
+            kept.append(seg.iloc[lo:hi].reset_index(drop=True))
+    return kept, dropped
+
+
+def _check(
+    segments: Sequence[pd.DataFrame], measured: set[str], source_frames: tuple[str, str]
+) -> list[consistency.Finding]:
+    if not segments:
+        return []
+    longest = max(segments, key=len)  # offsets and factors are properties of the log
+    return consistency.check_segment(longest, measured, source_frames)
+
+
+def _nothing_kept_message(
+    path: Path, alignment: Alignment, dropped: list[str], options: IngestOptions
+) -> str:
+    reasons = "; ".join(dropped) or "no overlapping samples"
+    hint = (
+        "use --keep-ground to keep time on the ground"
+        if not options.keep_ground
+        else "check the time window (--start/--end)"
+    )
+    return f"{path}: no segment kept ({reasons}); {hint}"
+
+
+def _finish_frame(
+    seg: pd.DataFrame, controls: dict[str, Any], options: IngestOptions
+) -> tuple[pd.DataFrame, dict[str, Any]]:
+    """Canonical column order, saturation flags and derivative targets of one segment."""
+    frame = seg.copy()
+    frame["t"] = frame["t"].to_numpy(dtype=float)
+    for name in ANGLE_STATES:  # unwrap again: trimming may start mid-turn
+        frame[name] = np.unwrap(frame[name].to_numpy())
+    frame["saturated"] = saturated(frame, controls)
+    dt = float((frame["t"].iloc[-1] - frame["t"].iloc[0]) / (len(frame) - 1))
+    result = differentiate(
+        frame[list(STATE_COLUMNS)].to_numpy(dtype=float),
+        dt,
+        method=options.deriv,
+        **options.deriv_options,
+    )
+    for i, name in enumerate(DERIVATIVE_COLUMNS):
+        frame[name] = result.derivative[:, i]
+    keep = np.isfinite(result.derivative).all(axis=1)
+    frame = frame.loc[keep].reset_index(drop=True)
+    first = ["t", *STATE_COLUMNS, *QUATERNION_COLUMNS, *controls.get("columns", [])]
+    exo = [c for c in frame.columns if c not in first and not c.startswith(("check_", "d_"))]
+    exo = [c for c in exo if c not in (*SPECIFIC_FORCE_COLUMNS, "saturated")]
+    acc = [c for c in SPECIFIC_FORCE_COLUMNS if c in frame.columns]
+    order = first + exo + acc + ["saturated", *DERIVATIVE_COLUMNS]
+    settings = dict(result.settings)
+    return frame[order], settings
+
+
+def ingest(
+    paths: Sequence[str | os.PathLike[str]],
+    options: IngestOptions | None = None,
+    *,
+    progress: Callable[[str], None] | None = None,
+) -> list[IngestResult]:
+    """Ingest several logs with the same options."""
+    return [ingest_log(p, options, progress=progress) for p in paths]
+
+
+def profile_matches(
+    path: str | os.PathLike[str], options: IngestOptions | None = None
+) -> list[tuple[str, int | None]]:
+    """For `sysid inspect`: each applicable built-in profile and how many groups it finds."""
+    options = options or IngestOptions()
+    path = Path(path)
+    fmt = detect_format(path)
+    return [(p.name, score) for p, score in rank_profiles(path, fmt, options)]

@@ -1,0 +1,248 @@
+"""Alignment of streams at different rates onto one uniform grid, gaps and segments.
+
+A gap is judged against each stream's own median interval: a stream at 10 Hz has no gap every
+0.1 s; an interval more than `gap_factor` times its median is a gap, and grid samples inside any
+gap of any stream are dropped, splitting the log into segments.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import pandas as pd
+from scipy.spatial.transform import Rotation, Slerp
+
+from sysid.errors import IngestError
+from sysid.frames import (
+    body_rates_from_quaternions,
+    canonical_sign,
+    quat_to_euler,
+    quat_to_matrix,
+)
+from sysid.ingest.mapping import MappedLog, Signal
+
+DEFAULT_GAP_FACTOR = 5.0
+DEFAULT_MIN_SEGMENT_S = 1.0
+MAX_DEFAULT_RATE_HZ = 250.0
+
+
+@dataclass
+class StreamReport:
+    """What alignment saw of one stream; goes into the summary and the metadata."""
+
+    stream: str
+    group: str
+    count: int
+    rate_hz: float
+    time_source: str
+    gaps_s: list[tuple[float, float]] = field(default_factory=list)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "stream": self.stream,
+            "group": self.group,
+            "count": self.count,
+            "rate_hz": round(self.rate_hz, 3),
+            "time_source": self.time_source,
+            "gaps_s": [[round(a, 4), round(b, 4)] for a, b in self.gaps_s],
+        }
+
+
+@dataclass
+class Alignment:
+    """Aligned segments (DataFrames on a uniform grid, ``t`` in s since the log's start)."""
+
+    segments: list[pd.DataFrame]
+    rate_hz: float
+    rate_source: str
+    origin_ns: int
+    streams: list[StreamReport]
+    dropped: list[str] = field(default_factory=list)
+    derived: list[str] = field(default_factory=list)
+
+
+def default_rate_hz(mapped: MappedLog) -> float:
+    """The rate of the fastest position or attitude stream, rounded, at most 250 Hz."""
+    rates = [_rate_hz(s.t_ns) for s in mapped.signals if s.group in ("position", "attitude")]
+    rate = max(r for r in rates if np.isfinite(r))
+    return float(min(MAX_DEFAULT_RATE_HZ, max(1.0, round(rate))))
+
+
+def _rate_hz(t_ns: np.ndarray) -> float:
+    if len(t_ns) < 2:
+        return float("nan")
+    return 1e9 / float(np.median(np.diff(t_ns)))
+
+
+def find_gaps(t_ns: np.ndarray, gap_factor: float = DEFAULT_GAP_FACTOR) -> list[tuple[int, int]]:
+    """Intervals ``(t_before_ns, t_after_ns)`` longer than `gap_factor` median intervals."""
+    if len(t_ns) < 3:
+        return []
+    steps = np.diff(t_ns)
+    limit = gap_factor * float(np.median(steps))
+    idx = np.flatnonzero(steps > limit)
+    return [(int(t_ns[i]), int(t_ns[i + 1])) for i in idx]
+
+
+def interpolate_linear(t_ns: np.ndarray, values: np.ndarray, grid_ns: np.ndarray) -> np.ndarray:
+    """Linear interpolation of ``(n, k)`` samples onto a grid inside their span."""
+    # Work in float seconds relative to the first sample: int64 ns would overflow float precision.
+    t = (t_ns - t_ns[0]) * 1e-9
+    g = (grid_ns - t_ns[0]) * 1e-9
+    hi = np.clip(np.searchsorted(t, g, side="right"), 1, len(t) - 1)
+    lo = hi - 1
+    w = ((g - t[lo]) / (t[hi] - t[lo]))[:, None]
+    return values[lo] * (1.0 - w) + values[hi] * w
+
+
+def interpolate_quaternions(
+    t_ns: np.ndarray, q_wxyz: np.ndarray, grid_ns: np.ndarray
+) -> np.ndarray:
+    """Spherical linear interpolation of attitudes onto a grid inside their span."""
+    t = (t_ns - t_ns[0]) * 1e-9
+    g = np.clip((grid_ns - t_ns[0]) * 1e-9, t[0], t[-1])
+    slerp = Slerp(t, Rotation.from_quat(q_wxyz, scalar_first=True))
+    return canonical_sign(slerp(g).as_quat(scalar_first=True))
+
+
+def align(
+    mapped: MappedLog,
+    *,
+    rate_hz: float | None = None,
+    start_s: float | None = None,
+    end_s: float | None = None,
+    gap_factor: float = DEFAULT_GAP_FACTOR,
+    min_segment_s: float = DEFAULT_MIN_SEGMENT_S,
+    time_offsets_s: dict[str, float] | None = None,
+) -> Alignment:
+    """Resample every signal of `mapped` onto one grid and split it at gaps.
+
+    `time_offsets_s` shifts the clocks of signal groups (``{"body_rates": 0.02}``: added to
+    their times) before alignment, as ``--align-clocks`` does with the estimated offsets.
+    """
+    path = mapped.raw.path
+    signals = [s for s in mapped.signals if len(s.t_ns)]
+    if time_offsets_s:
+        signals = [_shifted(s, time_offsets_s.get(s.group, 0.0)) for s in signals]
+    for s in signals:
+        if len(s.t_ns) < 2:
+            raise IngestError(f"{path}: stream {s.stream!r} ({s.group}) has {len(s.t_ns)} sample")
+    rate_source = "given"
+    if rate_hz is None:
+        rate_hz, rate_source = default_rate_hz(mapped), "fastest position/attitude stream"
+    if not rate_hz > 0:
+        raise IngestError(f"--rate must be positive, got {rate_hz}")
+    step_ns = int(round(1e9 / rate_hz))
+    origin_ns = int(min(int(s.t_ns[0]) for s in mapped.raw.streams.values() if len(s.t_ns)))
+    origin_ns = min(origin_ns, min(int(s.t_ns[0]) for s in signals))
+    first = max(int(s.t_ns[0]) for s in signals)
+    last = min(int(s.t_ns[-1]) for s in signals)
+    if start_s is not None:
+        first = max(first, origin_ns + int(round(start_s * 1e9)))
+    if end_s is not None:
+        last = min(last, origin_ns + int(round(end_s * 1e9)))
+    if last <= first:
+        spans = ", ".join(
+            f"{s.stream} {(s.t_ns[0] - origin_ns) * 1e-9:.2f}-"
+            f"{(s.t_ns[-1] - origin_ns) * 1e-9:.2f} s"
+            for s in signals
+        )
+        raise IngestError(
+            f"{path}: the streams (and --start/--end) do not overlap in time ({spans}); "
+            "check the clocks or the time window"
+        )
+    # Start the grid on a multiple of the step from the log's origin so that logs at the same
+    # rate share grid points.
+    k0 = -(-(first - origin_ns) // step_ns)
+    grid_ns = origin_ns + step_ns * np.arange(k0, (last - origin_ns) // step_ns + 1, dtype=np.int64)
+
+    valid = np.ones(len(grid_ns), dtype=bool)
+    reports: dict[str, StreamReport] = {}
+    for s in signals:
+        gaps = find_gaps(s.t_ns, gap_factor)
+        for a, b in gaps:
+            valid &= ~((grid_ns > a) & (grid_ns < b))
+        report = reports.setdefault(
+            s.stream + "|" + s.group,
+            StreamReport(s.stream, s.group, len(s.t_ns), _rate_hz(s.t_ns), s.time_source),
+        )
+        report.gaps_s = [((a - origin_ns) * 1e-9, (b - origin_ns) * 1e-9) for a, b in gaps]
+
+    columns: dict[str, np.ndarray] = {"t": (grid_ns - origin_ns) * 1e-9}
+    for s in signals:
+        if s.kind == "quaternion":
+            values = interpolate_quaternions(s.t_ns, s.values, grid_ns)
+        else:
+            values = interpolate_linear(s.t_ns, s.values, grid_ns)
+        prefix = "check_" if s.group == "euler_check" else ""
+        for i, name in enumerate(s.columns):
+            columns[prefix + name] = values[:, i]
+    frame = pd.DataFrame(columns)
+
+    segments, dropped, derived = [], [], []
+    for lo, hi in _runs(valid):
+        seg = frame.iloc[lo:hi].reset_index(drop=True)
+        duration = (hi - lo - 1) / rate_hz
+        if duration < min_segment_s:
+            if hi - lo > 0:
+                dropped.append(
+                    f"segment {seg['t'].iloc[0]:.2f}-{seg['t'].iloc[-1]:.2f} s shorter than "
+                    f"{min_segment_s} s"
+                )
+            continue
+        derived = _complete_states(seg, mapped)
+        segments.append(seg)
+    return Alignment(segments, float(rate_hz), rate_source, origin_ns, list(reports.values()),
+                     dropped, derived)  # fmt: skip
+
+
+def _shifted(signal: Signal, offset_s: float) -> Signal:
+    if not offset_s:
+        return signal
+    return Signal(
+        signal.group,
+        signal.t_ns + int(round(offset_s * 1e9)),
+        signal.values,
+        signal.columns,
+        signal.stream,
+        signal.kind,
+        signal.frame,
+        signal.time_source,
+        signal.source_frames,
+    )
+
+
+def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
+    """Half-open index ranges of the runs of True in `mask`."""
+    padded = np.r_[False, mask, False].astype(np.int8)
+    edges = np.flatnonzero(np.diff(padded))
+    return list(zip(edges[::2].tolist(), edges[1::2].tolist(), strict=True))
+
+
+def _complete_states(frame: pd.DataFrame, mapped: MappedLog) -> list[str]:
+    """Fill Euler angles, world velocity and body rates on the grid; say what was derived."""
+    derived = []
+    t = frame["t"].to_numpy()
+    q = frame[["qw", "qx", "qy", "qz"]].to_numpy()
+    euler = quat_to_euler(q)
+    euler[:, 0] = np.unwrap(euler[:, 0])
+    euler[:, 2] = np.unwrap(euler[:, 2])
+    frame["roll"], frame["pitch"], frame["yaw"] = euler.T
+    velocity = mapped.group("velocity")
+    if not velocity:
+        p = frame[["x", "y", "z"]].to_numpy()
+        v = np.gradient(p, t, axis=0) if len(t) > 2 else np.zeros_like(p)
+        frame["vx"], frame["vy"], frame["vz"] = v.T
+        derived.append("velocity from central differences of position")
+    elif velocity[0].frame == "body":
+        v_body = frame[["vx", "vy", "vz"]].to_numpy()
+        v = np.einsum("nij,nj->ni", quat_to_matrix(q), v_body)
+        frame["vx"], frame["vy"], frame["vz"] = v.T
+        derived.append("world velocity from body-frame velocity and attitude")
+    if not mapped.has("body_rates"):
+        w = body_rates_from_quaternions(t, q)
+        frame["wx"], frame["wy"], frame["wz"] = w.T
+        derived.append("body rates from differences of the attitude")
+    return derived

@@ -1,0 +1,263 @@
+"""Consistency checks between redundant signals of one log.
+
+Where a log carries the same quantity twice (Euler angles and a quaternion; body rates and the
+derivative of the attitude; velocity and the derivative of position; specific force and the
+derivative of velocity), each pair is compared per axis after a low-pass filter: the time offset
+by cross-correlation (refined to a fraction of a step), then the scale factor by least squares.
+A factor near a known unit ratio (57.3 for degrees read as radians, 9.81 for g read as m/s^2),
+a negative factor, matching axes that are swapped, or an offset of more than half a step is
+reported as a likely unit, sign, frame or clock error.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+import pandas as pd
+from scipy.signal import butter, correlate, sosfiltfilt
+from scipy.spatial.transform import Rotation
+
+from sysid.frames import (
+    GRAVITY_M_S2,
+    body_rates_from_quaternions,
+    body_rotation,
+    quat_to_euler,
+    quat_to_matrix,
+    world_rotation,
+)
+
+LOWPASS_HZ = 5.0
+MAX_LAG_S = 0.25
+MIN_CORRELATION = 0.5
+UNIT_RATIOS = {
+    "degrees read as radians": np.degrees(1.0),
+    "radians read as degrees": np.radians(1.0),
+    "g read as m/s^2": 1.0 / GRAVITY_M_S2,
+    "m/s^2 read as g": GRAVITY_M_S2,
+    "cm read as m": 100.0,
+    "mm read as m": 1000.0,
+}
+UNIT_TOLERANCE = 0.15  # relative
+AXES = ("x", "y", "z")
+
+
+@dataclass
+class Finding:
+    """One comparison of a signal against its redundant reference, per axis."""
+
+    check: str
+    signal: str  # signal group whose clock or unit is in question
+    axis: str
+    factor: float
+    offset_s: float
+    correlation: float
+    problem: str  # "" when consistent
+    message: str
+
+    def to_dict(self) -> dict[str, Any]:
+        d = asdict(self)
+        for key in ("factor", "offset_s", "correlation"):
+            d[key] = None if not np.isfinite(d[key]) else round(float(d[key]), 5)
+        return d
+
+
+def lowpass(values: np.ndarray, rate_hz: float, cutoff_hz: float = LOWPASS_HZ) -> np.ndarray:
+    if len(values) < 30 or cutoff_hz >= 0.45 * rate_hz:
+        return values
+    sos = butter(2, cutoff_hz / (0.5 * rate_hz), output="sos")
+    return sosfiltfilt(sos, values, axis=0)
+
+
+def estimate_offset_s(reference: np.ndarray, signal: np.ndarray, dt_s: float) -> float:
+    """Time to add to `signal`'s clock so that it lines up with `reference` (both 1-D, same grid).
+
+    A signal whose clock runs 20 ms behind (stamps early) gives +0.02.
+    """
+    a = reference - reference.mean()
+    b = signal - signal.mean()
+    max_lag = max(1, min(len(a) // 4, int(round(MAX_LAG_S / dt_s))))
+    full = correlate(b, a, mode="full", method="fft")
+    centre = len(a) - 1
+    window = full[centre - max_lag : centre + max_lag + 1]
+    k = int(np.argmax(window))
+    shift = float(k - max_lag)
+    if 0 < k < len(window) - 1:  # parabolic refinement of the peak
+        y0, y1, y2 = window[k - 1 : k + 2]
+        denom = y0 - 2 * y1 + y2
+        if denom < 0:
+            shift += 0.5 * (y0 - y2) / denom
+    # signal[n + shift] matches reference[n]: the signal's stamps are `shift` steps late.
+    return -shift * dt_s
+
+
+def _shift(values: np.ndarray, offset_s: float, dt_s: float) -> np.ndarray:
+    """Values re-sampled as if their clock were corrected by `offset_s` (linear, edge-held)."""
+    n = np.arange(len(values), dtype=float)
+    return np.interp(n - offset_s / dt_s, n, values)
+
+
+def compare_axis(
+    check: str,
+    group: str,
+    axis: str,
+    reference: np.ndarray,
+    signal: np.ndarray,
+    dt_s: float,
+    *,
+    keep_mean: bool = False,
+) -> Finding:
+    """Offset, scale and agreement of one axis of a redundant pair."""
+    rate = 1.0 / dt_s
+    ref_f, sig_f = lowpass(reference, rate), lowpass(signal, rate)
+    if np.std(ref_f) < 1e-9 or np.std(sig_f) < 1e-9:
+        return Finding(check, group, axis, np.nan, np.nan, np.nan, "", "too little motion to check")
+    offset = estimate_offset_s(ref_f, sig_f, dt_s)
+    sig_c = _shift(sig_f, offset, dt_s)
+    if keep_mean:
+        factor = float(np.dot(ref_f, sig_c) / np.dot(ref_f, ref_f))
+    else:
+        r0, s0 = ref_f - ref_f.mean(), sig_c - sig_c.mean()
+        factor = float(np.dot(r0, s0) / np.dot(r0, r0))
+    corr = float(np.corrcoef(ref_f, sig_c)[0, 1])
+    problem, message = _judge(check, group, axis, factor, offset, corr, dt_s)
+    return Finding(check, group, axis, factor, offset, corr, problem, message)
+
+
+def _judge(
+    check: str, group: str, axis: str, factor: float, offset: float, corr: float, dt_s: float
+) -> tuple[str, str]:
+    name = f"{group} {axis}"
+    if abs(corr) < MIN_CORRELATION:
+        return "weak", f"{name} agrees only weakly with {check} (correlation {corr:.2f})"
+    for label, ratio in UNIT_RATIOS.items():
+        if abs(abs(factor) / ratio - 1.0) < UNIT_TOLERANCE:
+            return "unit", (
+                f"{name} is {abs(factor):.3g} times {check}: likely {label}; fix the unit "
+                "in the profile"
+            )
+    if factor < 0 and abs(abs(factor) - 1.0) < 0.3:
+        return "sign", f"{name} has the opposite sign of {check}: likely a sign or frame error"
+    if abs(offset) > max(0.5 * dt_s, 0.004):
+        # offset > 0: the signal's stamps are early, so its features show up before the
+        # reference's (its clock runs behind).
+        relation = "leads" if offset > 0 else "lags"
+        return "clock_offset", (
+            f"{name} {relation} {check} by {abs(offset) * 1e3:.1f} ms; --align-clocks shifts "
+            f"its timestamps by {offset * 1e3:+.1f} ms"
+        )
+    return "", f"{name} agrees with {check} (factor {factor:.3f}, correlation {corr:.2f})"
+
+
+def check_segment(
+    frame: pd.DataFrame, measured: set[str], source_frames: tuple[str, str] = ("ned", "frd")
+) -> list[Finding]:
+    """Compare every redundant pair that `frame` carries; `measured` names the logged groups."""
+    t = frame["t"].to_numpy()
+    if len(t) < 50:
+        return []
+    dt = float((t[-1] - t[0]) / (len(t) - 1))
+    q = frame[["qw", "qx", "qy", "qz"]].to_numpy()
+    findings: list[Finding] = []
+    if "body_rates" in measured:
+        ref = body_rates_from_quaternions(t, q)
+        w = frame[["wx", "wy", "wz"]].to_numpy()
+        for i, axis in enumerate(AXES):
+            findings.append(
+                compare_axis("attitude derivative", "body_rates", axis, ref[:, i], w[:, i], dt)
+            )
+    p = frame[["x", "y", "z"]].to_numpy()
+    v = frame[["vx", "vy", "vz"]].to_numpy()
+    if "velocity" in measured:
+        ref = np.gradient(p, dt, axis=0)
+        findings += _axis_swap("position derivative", "velocity", ref, v, dt)
+        for i, axis in enumerate(AXES):
+            findings.append(
+                compare_axis("position derivative", "velocity", axis, ref[:, i], v[:, i], dt)
+            )
+    if "specific_force" in measured:
+        # From position, not the logged velocity: a mocap velocity is often a lagging filter.
+        dv = np.gradient(np.gradient(lowpass(p, 1.0 / dt), dt, axis=0), dt, axis=0)
+        dv[:, 2] -= GRAVITY_M_S2
+        ref = np.einsum("nji,nj->ni", quat_to_matrix(q), dv)
+        acc = frame[["acc_x", "acc_y", "acc_z"]].to_numpy()
+        for i, axis in enumerate(AXES):
+            findings.append(
+                compare_axis(
+                    "velocity derivative less gravity",
+                    "specific_force",
+                    axis,
+                    ref[:, i],
+                    acc[:, i],
+                    dt,
+                    keep_mean=True,
+                )  # fmt: skip
+            )
+    if {"check_roll", "check_pitch", "check_yaw"} <= set(frame.columns):
+        c = Rotation.from_matrix(world_rotation(source_frames[0]))
+        d = Rotation.from_matrix(body_rotation(source_frames[1]))
+        r = c.inv() * Rotation.from_quat(q, scalar_first=True) * d
+        ref = np.unwrap(quat_to_euler(r.as_quat(scalar_first=True)), axis=0)
+        logged = frame[["check_roll", "check_pitch", "check_yaw"]].to_numpy()
+        for i, axis in enumerate(("roll", "pitch", "yaw")):
+            findings.append(
+                compare_axis(
+                    "quaternion Euler angles",
+                    "euler",
+                    axis,
+                    ref[:, i],
+                    logged[:, i],
+                    dt,
+                    keep_mean=True,
+                )  # fmt: skip
+            )
+    return findings
+
+
+def _axis_swap(
+    check: str, group: str, reference: np.ndarray, signal: np.ndarray, dt_s: float
+) -> list[Finding]:
+    """A finding where an axis of `signal` matches another axis of `reference` best."""
+    rate = 1.0 / dt_s
+    ref, sig = lowpass(reference, rate), lowpass(signal, rate)
+    if (np.std(ref, axis=0) < 1e-9).any() or (np.std(sig, axis=0) < 1e-9).any():
+        return []
+    corr = np.corrcoef(sig.T, ref.T)[:3, 3:]
+    best = np.argmax(np.abs(corr), axis=1)
+    if (best == np.arange(3)).all() or len(set(best.tolist())) < 3:
+        return []
+    pairs = ", ".join(
+        f"{group} {AXES[i]} ~ {'-' if corr[i, j] < 0 else ''}{AXES[j]}" for i, j in enumerate(best)
+    )
+    return [
+        Finding(
+            check,
+            group,
+            "xyz",
+            np.nan,
+            np.nan,
+            float(np.min(np.abs(corr[np.arange(3), best]))),
+            "frame",
+            f"{group} axes match {check} axes swapped ({pairs}): likely ENU read as NED or the "
+            "reverse; fix the world frame of one of them in the profile",
+        )  # fmt: skip
+    ]
+
+
+def problems(findings: list[Finding]) -> list[Finding]:
+    return [f for f in findings if f.problem and f.problem != "weak"]
+
+
+def clock_offsets(findings: list[Finding]) -> dict[str, float]:
+    """Clock offset per signal group that showed one: the median over its well-correlated axes."""
+    flagged = {f.signal for f in findings if f.problem == "clock_offset" and f.signal != "euler"}
+    offsets = {}
+    for group in flagged:
+        values = [
+            f.offset_s
+            for f in findings
+            if f.signal == group and f.problem in ("", "clock_offset") and np.isfinite(f.offset_s)
+        ]
+        offsets[group] = float(np.median(values))
+    return offsets

@@ -179,8 +179,19 @@ def _signals(raw: RawLog, alt: Alternative, namespace: str | None) -> list[Signa
     for part in alt.parts:
         stream, values = _part_values(raw, part, namespace)
         t_ns = stream.t_ns
-        keep = np.isfinite(values).all(axis=1)
-        if not keep.all():  # a merged CSV leaves cells empty where a sensor did not report
+        finite = np.isfinite(values)
+        keep = finite.all(axis=1)
+        partial = finite.any(axis=1) & ~keep
+        if partial.any():
+            row = int(np.argmax(partial))
+            bad = [f for f, ok in zip(part.fields, finite[row], strict=True) if not ok]
+            raise IngestError(
+                f"{raw.path}: {_describe(raw, stream, part)}: {', '.join(bad)} empty or NaN at "
+                f"sample {row} (t={(stream.t_ns[row] - stream.t_ns[0]) * 1e-9:.3f} s) while "
+                f"the other fields are set, in {int(partial.sum())} samples; fill or drop those "
+                "rows"
+            )
+        if not keep.all():  # a merged CSV leaves a sensor's cells empty where it did not report
             t_ns, values = t_ns[keep], values[keep]
         columns = alt.columns[offset : offset + len(part.fields)] if alt.columns else ()
         offset += len(part.fields)

@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
-from scipy.signal import butter, correlate, sosfiltfilt
+from scipy.signal import butter, detrend, sosfiltfilt
 from scipy.spatial.transform import Rotation
 
 from sysid.frames import (
@@ -75,12 +75,16 @@ def estimate_offset_s(reference: np.ndarray, signal: np.ndarray, dt_s: float) ->
 
     A signal whose clock runs 20 ms behind (stamps early) gives +0.02.
     """
-    a = reference - reference.mean()
-    b = signal - signal.mean()
-    max_lag = max(1, min(len(a) // 4, int(round(MAX_LAG_S / dt_s))))
-    full = correlate(b, a, mode="full", method="fft")
-    centre = len(a) - 1
-    window = full[centre - max_lag : centre + max_lag + 1]
+    max_lag = max(1, min(len(reference) // 4, int(round(MAX_LAG_S / dt_s))))
+    # Correlate over the same overlap at every lag: a full cross-correlation weights lags by
+    # their overlap and pulls the peak towards zero on slow signals.
+    core = reference[max_lag : len(reference) - max_lag]
+    core = core - core.mean()
+    window = np.empty(2 * max_lag + 1)
+    for i, lag in enumerate(range(-max_lag, max_lag + 1)):
+        part = signal[max_lag + lag : len(signal) - max_lag + lag]
+        part = part - part.mean()
+        window[i] = np.dot(core, part) / (np.linalg.norm(part) + 1e-300)
     k = int(np.argmax(window))
     shift = float(k - max_lag)
     if 0 < k < len(window) - 1:  # parabolic refinement of the peak
@@ -113,8 +117,13 @@ def compare_axis(
     ref_f, sig_f = lowpass(reference, rate), lowpass(signal, rate)
     if np.std(ref_f) < 1e-9 or np.std(sig_f) < 1e-9:
         return Finding(check, group, axis, np.nan, np.nan, np.nan, "", "too little motion to check")
-    offset = estimate_offset_s(ref_f, sig_f, dt_s)
-    sig_c = _shift(sig_f, offset, dt_s)
+    ref_d, sig_d = detrend(ref_f), detrend(sig_f)
+    if np.std(ref_d) < 1e-3 * np.std(ref_f) or np.std(sig_d) < 1e-3 * np.std(sig_f):
+        offset = np.nan  # a ramp (a steady turn) fits every lag: no clock to judge
+        sig_c = sig_f
+    else:
+        offset = estimate_offset_s(ref_d, sig_d, dt_s)
+        sig_c = _shift(sig_f, offset, dt_s)
     if keep_mean:
         factor = float(np.dot(ref_f, sig_c) / np.dot(ref_f, ref_f))
     else:
@@ -139,7 +148,7 @@ def _judge(
             )
     if factor < 0 and abs(abs(factor) - 1.0) < 0.3:
         return "sign", f"{name} has the opposite sign of {check}: likely a sign or frame error"
-    if abs(offset) > max(0.5 * dt_s, 0.004):
+    if np.isfinite(offset) and abs(offset) > max(0.5 * dt_s, 0.004):
         # offset > 0: the signal's stamps are early, so its features show up before the
         # reference's (its clock runs behind).
         relation = "leads" if offset > 0 else "lags"

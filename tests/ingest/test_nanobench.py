@@ -1,0 +1,78 @@
+"""The shared NanoBench flights (../shared/data/nanobench): real Crazyflie logs under Vicon."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from sysid.frames import quat_to_euler
+from sysid.ingest.run import IngestOptions, ingest_log
+
+FLIGHT = "nanobench/B2_circle_medium_rep2.csv"
+
+
+@pytest.fixture(scope="module")
+def circle(request):
+    from conftest import SHARED_DATA
+
+    path = SHARED_DATA / FLIGHT
+    if not path.exists():
+        pytest.skip(f"real NanoBench flight not found at {path}: these tests need ../shared/data")
+    rts = ingest_log(path, IngestOptions(deriv="rts"))
+    fd = ingest_log(path, IngestOptions(deriv="fd"))
+    return path, rts, fd
+
+
+def test_nanobench_profile_is_detected_and_keeps_motors_and_battery(circle):
+    _, rts, _ = circle
+    ds = rts.datasets[0]
+    assert rts.summary.profile == "nanobench"
+    assert ds.control_kind == "motors"
+    assert ds.control_columns == ("m1", "m2", "m3", "m4")
+    assert {"vbat", "acc_x", "acc_y", "acc_z"} <= set(ds.frame.columns)
+    assert ds.meta["controls"]["range"] == [[0.0, 65535.0]] * 4
+
+
+def test_nanobench_flight_starts_at_lift_off_and_ends_at_touch_down(circle):
+    import pandas as pd
+
+    path, rts, _ = circle
+    raw = pd.read_csv(path)
+    t = raw["t"].to_numpy() - raw["t"].iloc[0]
+    height = raw["pz"].to_numpy() - np.median(raw["pz"][t < 0.5])
+    running = (raw[[f"motor_motor_m{i}" for i in range(1, 5)]] > 0.05 * 65535).any(axis=1)
+    airborne = np.flatnonzero((height > 0.05) & running.to_numpy())
+    motors_on = t[np.argmax(running.to_numpy())]
+    ds = rts.datasets[0]
+    assert len(rts.datasets) == 1
+    # The motors run on the ground first: lift-off comes later than spin-up.
+    assert ds.frame["t"].iloc[0] > motors_on + 0.5
+    assert ds.frame["t"].iloc[0] == pytest.approx(t[airborne[0]], abs=0.011)
+    assert ds.frame["t"].iloc[-1] == pytest.approx(t[airborne[-1]], abs=0.011)
+    assert ds.frame["m1"].iloc[0] > 0
+
+
+def test_nanobench_flight_is_at_one_metre_in_ned_with_attitude_in_radians(circle):
+    ds = circle[1].datasets[0]
+    assert np.median(ds.frame["z"]) == pytest.approx(-1.0, abs=0.1)
+    euler = ds.frame[["roll", "pitch"]].to_numpy()
+    assert np.max(np.abs(euler)) < 0.6  # radians: a few tens of degrees at most
+    q = ds.frame[["qw", "qx", "qy", "qz"]].to_numpy()
+    np.testing.assert_allclose(quat_to_euler(q)[:, :2], euler, atol=1e-9)
+    # The Vicon Euler columns are radians, as the quaternion says: no unit finding.
+    assert not [f for f in ds.meta["findings"] if f["signal"] == "euler"]
+
+
+def test_nanobench_gyro_lag_is_reported_as_a_clock_offset(circle):
+    summary = circle[1].summary
+    assert 0.005 < summary.clock_offsets_s["body_rates"] < 0.03
+
+
+def test_rts_derivative_of_vx_is_five_times_smoother_than_fd(circle):
+    _, rts, fd = circle
+
+    def roughness(ds):
+        return np.sqrt(np.mean(np.diff(ds.frame["d_vx"].to_numpy()) ** 2))
+
+    assert roughness(fd.datasets[0]) > 5 * roughness(rts.datasets[0])
+    assert rts.datasets[0].meta["derivative"]["method"] == "rts"

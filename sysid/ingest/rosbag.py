@@ -1134,37 +1134,52 @@ def check_field_paths(typestore: Typestore, msgtype: str, paths: Iterable[str]) 
     return bad
 
 
-def message_fields(typestore: Typestore, msgtype: str) -> tuple[str, ...]:
+def message_fields(
+    typestore: Typestore, msgtype: str, sample: object | None = None
+) -> tuple[str, ...]:
     """Numeric leaf fields of a type, flattened (``pose.position.x``, ``controls[0]``).
 
-    Header fields are left out (their stamps give the times); sequences show as ``name[]``.
+    Header fields are left out (their stamps give the times). Sequences are expanded to the
+    lengths they have in `sample` (one deserialized message); without a sample, or for a
+    sequence empty in it, they show as ``name[]``.
     """
     out: list[str] = []
 
-    def walk(typename: str, prefix: str) -> None:
+    def walk(typename: str, prefix: str, value: object | None) -> None:
         for name, desc in typestore.fielddefs[typename][1]:
             if desc[0] == Nodetype.NAME and desc[1] == HEADER_TYPE and not prefix:
                 continue
             path = f"{prefix}{name}"
+            sub_value = (
+                getattr(value, normalize_fieldname(name), None) if value is not None else None
+            )
             if desc[0] == Nodetype.BASE:
                 if desc[1][0] != "string":
                     out.append(path)
             elif desc[0] == Nodetype.NAME:
-                walk(desc[1], f"{path}.")
+                walk(desc[1], f"{path}.", sub_value)
             else:
                 (subkind, sub), count = desc[1]
                 if subkind == Nodetype.BASE and sub[0] == "string":
                     continue
                 if desc[0] == Nodetype.SEQUENCE:
-                    out.append(f"{path}[]")
-                elif subkind == Nodetype.BASE:
+                    count = len(sub_value) if sub_value is not None else 0
+                    if not count:
+                        out.append(f"{path}[]")
+                        continue
+                if subkind == Nodetype.BASE:
                     out.extend(f"{path}[{i}]" for i in range(count))
                 else:
                     for i in range(count):
-                        walk(sub, f"{path}[{i}].")
+                        element = sub_value[i] if sub_value is not None else None
+                        walk(sub, f"{path}[{i}].", element)
 
-    walk(msgtype, "")
+    walk(msgtype, "", sample)
     return tuple(out)
+
+
+def _has_sequences(typestore: Typestore, msgtype: str) -> bool:
+    return any(op[0] in ("seq", "mseq") for op in _ops(typestore, msgtype))
 
 
 def _getpath(message: object, tokens: Sequence[tuple[str, int | None]]) -> float:
@@ -1251,10 +1266,28 @@ def _topic_infos(bag: _Ros1Bag | _Rosbag2, choice: _TypeChoice) -> list[StreamIn
             interval = float(np.median(np.diff(times)))
             rate = 1e9 / interval if interval > 0 else float("nan")
         fields: tuple[str, ...] = ()
-        if len(types) == 1 and types[0] in choice.typestore.fielddefs:
-            fields = message_fields(choice.typestore, types[0])
+        msgtype = types[0]
+        if len(types) == 1 and msgtype in choice.typestore.fielddefs:
+            sample = None
+            if len(times) and _has_sequences(choice.typestore, msgtype):
+                # sequence lengths (RC channels, ...) come from the first message
+                sample = _first_message(bag, conns[0], msgtype, choice.typestore)
+            fields = message_fields(choice.typestore, msgtype, sample)
         infos.append(StreamInfo(topic, " | ".join(types), len(times), rate, fields))
     return infos
+
+
+def _first_message(
+    bag: _Ros1Bag | _Rosbag2, conn: _Conn, msgtype: str, typestore: Typestore
+) -> object | None:
+    payloads = bag.payloads([conn])[conn.key]
+    if not len(payloads):
+        return None
+    deserialize = typestore.deserialize_ros1 if bag.fmt == "bag1" else typestore.deserialize_cdr
+    try:
+        return deserialize(payloads.message(0), msgtype)
+    except SerdeError:
+        return None
 
 
 def bag_info(
@@ -1355,6 +1388,7 @@ def read_bag(
     msg_dir: str | os.PathLike[str] | None = None,
     namespace: str | None = None,
     expected_types: Mapping[str, str] | None = None,
+    missing: str = "raise",
 ) -> RawLog:
     """Read the wanted topics of a ROS1 or ROS2 bag into raw streams.
 
@@ -1377,6 +1411,11 @@ def read_bag(
     expected_types
         Topic (as in `wanted`) -> message type the caller's profile expects; a different type
         raises `IngestError`.
+    missing
+        ``raise`` (default): a wanted topic the bag lacks, a field its type lacks, or a type
+        other than expected raises `IngestError`. ``skip``: such topics are left out and listed
+        with the reason in ``info["skipped"]``, for callers (the ingest engine) that ask for
+        every alternative of a profile and take the first one present.
 
     Returns
     -------
@@ -1389,15 +1428,19 @@ def read_bag(
     path = Path(path)
     bag = _open_bag(path)
     try:
-        return _read(bag, path, wanted, ros_distro, msg_dir, namespace, expected_types or {})
+        return _read(
+            bag, path, wanted, ros_distro, msg_dir, namespace, expected_types or {}, missing
+        )
     finally:
         bag.close()
 
 
 def _prefixed(namespace: str | None, topic: str) -> str:
-    if not namespace:
+    """``/mavros/x`` under ``/uav1`` is ``/uav1/mavros/x``; a name already under it is kept."""
+    root = "/" + namespace.strip("/") if namespace and namespace.strip("/") else ""
+    if not root or topic == root or topic.startswith(root + "/"):
         return topic
-    return "/" + "/".join(p for p in f"{namespace}/{topic}".split("/") if p)
+    return root + "/" + topic.lstrip("/")
 
 
 def _read(
@@ -1408,7 +1451,10 @@ def _read(
     msg_dir: str | os.PathLike[str] | None,
     namespace: str | None,
     expected_types: Mapping[str, str],
+    missing: str,
 ) -> RawLog:
+    if missing not in ("raise", "skip"):
+        raise ValueError(f"missing must be 'raise' or 'skip', not {missing!r}")
     warnings: list[str] = []
     by_topic: dict[str, list[_Conn]] = {}
     for conn in bag.connections:
@@ -1417,45 +1463,54 @@ def _read(
         wanted = {topic: None for topic in by_topic}  # type: ignore[misc]
         namespace = None
     actual = {name: _prefixed(namespace, name) for name in wanted}
+    skipped: dict[str, str] = {}
     absent = [name for name, topic in actual.items() if topic not in by_topic]
-    if absent:
+    if absent and missing == "raise":
         shown = ", ".join(actual[a] for a in absent)
         raise IngestError(
             f"{path}: no topic {shown}; it has {', '.join(sorted(by_topic)) or 'no topics'}. "
             "Map the right topics with --mapping, or set --namespace if they are prefixed"
         )
+    for name in absent:
+        skipped[name] = f"no topic {actual[name]} in the bag"
     for name, expected in expected_types.items():
         types = {c.msgtype for c in by_topic.get(actual.get(name, name), [])}
         if types and not any(_same_type(expected, t) for t in types):
-            raise IngestError(
-                f"{path}: topic {actual.get(name, name)} is {', '.join(sorted(types))}, but the "
-                f"profile expects {normalize_msgtype(expected)}; pick another profile or map "
-                "the topic with --mapping"
+            message = (
+                f"topic {actual.get(name, name)} is {', '.join(sorted(types))}, but the "
+                f"profile expects {normalize_msgtype(expected)}"
             )
+            if missing == "raise":
+                raise IngestError(
+                    f"{path}: {message}; pick another profile or map the topic with --mapping"
+                )
+            skipped[name] = message
+    todo = {name: fields for name, fields in wanted.items() if name not in skipped}
     choice = _choose_types(
         bag,
-        {c.msgtype for name in wanted for c in by_topic[actual[name]]},
+        {c.msgtype for name in todo for c in by_topic[actual[name]]},
         ros_distro=ros_distro,
         msg_dir=msg_dir,
         warnings=warnings,
     )
     streams: dict[str, Stream] = {}
     topics_info: dict[str, dict[str, Any]] = {}
-    for name, fields in wanted.items():
+    for name, fields in todo.items():
         topic = actual[name]
         conns = by_topic[topic]
         msgtype = conns[0].msgtype
-        if msgtype in choice.missing or msgtype not in choice.typestore.fielddefs:
+        undefined = _undefined_types(choice.typestore, msgtype)
+        if undefined:
             if fields is None:  # reading everything: skip what cannot be decoded
-                warnings.append(f"topic {topic}: no definition for {msgtype}; skipped")
+                warnings.append(f"topic {topic}: no definition for {undefined[0]}; skipped")
                 continue
-            raise _missing_type_error(path, topic, msgtype, choice)
-        undefined = [t for t in choice.missing if t != msgtype]
-        if undefined and fields is not None:
             raise _missing_type_error(path, topic, undefined[0], choice)
         paths = list(message_fields(choice.typestore, msgtype)) if fields is None else list(fields)
         paths = [p for p in paths if not p.endswith("[]")]
         bad = check_field_paths(choice.typestore, msgtype, paths)
+        if bad and missing == "skip":
+            skipped[name] = f"topic {topic} ({msgtype}) has no field {', '.join(bad)}"
+            continue
         if bad:
             have = ", ".join(message_fields(choice.typestore, msgtype)) or "none"
             raise IngestError(
@@ -1480,9 +1535,25 @@ def _read(
             "typestore_reason": choice.reason,
             "type_sources": choice.sources,
             "topics": topics_info,
+            "skipped": skipped,
         },
         warnings=warnings,
     )
+
+
+def _undefined_types(typestore: Typestore, msgtype: str) -> list[str]:
+    """`msgtype` or the types it refers to that the typestore lacks."""
+    out, seen, pending = [], set(), [msgtype]
+    while pending:
+        name = pending.pop()
+        if name in seen:
+            continue
+        seen.add(name)
+        if name not in typestore.fielddefs:
+            out.append(name)
+            continue
+        pending.extend(_deps(typestore.fielddefs[name]))
+    return out
 
 
 def _has_header(typestore: Typestore, msgtype: str) -> bool:

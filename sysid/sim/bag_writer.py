@@ -249,12 +249,31 @@ def _control_range(ds: FlightDataset) -> tuple[float, float]:
     return lo, hi
 
 
+def _motor_commands(ds: FlightDataset) -> tuple[np.ndarray, float, float] | None:
+    """Motor commands and their range: the controls of a ``motors`` dataset, or extra columns.
+
+    A dataset of another control kind may also hold ``m1 .. mN`` (range from
+    ``meta["motor_range"]``, default [0, 1]); both its controls and its motors are written.
+    """
+    if ds.control_kind == "motors":
+        return (ds.controls(), *_control_range(ds))
+    names = []
+    while f"m{len(names) + 1}" in ds.frame.columns:
+        names.append(f"m{len(names) + 1}")
+    if not names:
+        return None
+    lo, hi = (float(v) for v in ds.meta.get("motor_range", [0.0, 1.0]))
+    return ds.columns(names), lo, hi
+
+
 def _mavros_messages(
     ds: FlightDataset, store: Typestore, ros1: bool, rates: Mapping[str, float]
 ) -> list[tuple[str, str, np.ndarray, list[bytes]]]:
     t_s = ds.t_s
     kind = ds.control_kind
     out = []
+    motors = _motor_commands(ds)
+    n_channels = 0 if motors is None else motors[0].shape[1]
 
     def emit(key: str, columns: Callable[[np.ndarray], dict[str, np.ndarray]], frame: str) -> None:
         topic, typename = MAVROS_TOPICS[key]
@@ -265,7 +284,7 @@ def _mavros_messages(
         def template(message: Any) -> None:
             message.header.frame_id = frame
             if key == "rc_out":
-                message.channels = np.zeros(len(ds.control_columns), dtype=np.uint16)
+                message.channels = np.zeros(n_channels, dtype=np.uint16)
 
         out.append(
             (
@@ -319,11 +338,6 @@ def _mavros_messages(
             lambda i: {f"controls[{j}]": u[i, c] for j, c in enumerate(order)},
             "",
         )
-    elif kind == "motors":
-        lo, hi = _control_range(ds)
-        pwm = PWM_MIN_US + (PWM_MAX_US - PWM_MIN_US) * (u - lo) / (hi - lo)
-        pwm = np.clip(np.round(pwm), 0, 65535).astype(np.uint16)
-        emit("rc_out", lambda i: {f"channels[{j}]": pwm[i, j] for j in range(pwm.shape[1])}, "")
     elif kind == "attitude_thrust":
         qsp = _quat_enu_flu(ds.columns(["qsp_w", "qsp_x", "qsp_y", "qsp_z"]))
         cols = list(ds.control_columns)
@@ -341,6 +355,13 @@ def _mavros_messages(
             },
             "",
         )
+    motors = _motor_commands(ds)
+    if motors is not None:
+        m, lo, hi = motors
+        pwm = PWM_MIN_US + (PWM_MAX_US - PWM_MIN_US) * (m - lo) / (hi - lo)
+        pwm = np.clip(np.round(pwm), 0, 65535).astype(np.uint16)
+        n_motors = pwm.shape[1]
+        emit("rc_out", lambda i: {f"channels[{j}]": pwm[i, j] for j in range(n_motors)}, "")
     return out
 
 
@@ -384,12 +405,13 @@ def _px4_messages(
         vbat = ds.columns(["vbat"])[:, 0]
         emit("battery", lambda i: {"connected": np.ones(len(i)), "voltage_v": vbat[i]})
     u = ds.controls()
-    if ds.control_kind == "motors":
-        lo, hi = _control_range(ds)
-        norm = np.full((len(t_s), 12), np.nan)
-        norm[:, : u.shape[1]] = (u - lo) / (hi - lo)
+    motors = _motor_commands(ds)
+    if motors is not None:
+        m, lo, hi = motors
+        norm = np.full((len(t_s), 12), np.nan)  # PX4: NaN = unused / disarmed
+        norm[:, : m.shape[1]] = (m - lo) / (hi - lo)
         emit("actuator_motors", lambda i: arr("control", norm, i))
-    elif ds.control_kind == "wrench_normalised":
+    if ds.control_kind == "wrench_normalised":
         thrust = np.zeros((len(t_s), 3))
         thrust[:, 2] = -u[:, 0]
         emit("thrust_setpoint", lambda i: arr("xyz", thrust, i))

@@ -1,0 +1,49 @@
+"""Reference quadrotor simulator and log writers, for fixtures, tests and the demo."""
+
+from __future__ import annotations
+
+from sysid.sim.controller import CascadedController, ControllerGains, ThrustMap
+from sysid.sim.csv_writer import write_csv
+from sysid.sim.simulator import (
+    SIDECAR_SUFFIX,
+    BatteryConfig,
+    NoiseConfig,
+    SimConfig,
+    SimResult,
+    SimulationError,
+    WindConfig,
+    sidecar_path,
+    simulate,
+    write_sidecar,
+)
+from sysid.sim.trajectories import (
+    TRAJECTORIES,
+    Reference,
+    TakeoffLand,
+    Trajectory,
+    TrajectoryError,
+    make_trajectory,
+)
+
+__all__ = [
+    "SIDECAR_SUFFIX",
+    "TRAJECTORIES",
+    "BatteryConfig",
+    "CascadedController",
+    "ControllerGains",
+    "NoiseConfig",
+    "Reference",
+    "SimConfig",
+    "SimResult",
+    "SimulationError",
+    "TakeoffLand",
+    "ThrustMap",
+    "Trajectory",
+    "TrajectoryError",
+    "WindConfig",
+    "make_trajectory",
+    "sidecar_path",
+    "simulate",
+    "write_csv",
+    "write_sidecar",
+]

@@ -519,12 +519,7 @@ def simulate(config: SimConfig | None = None, **overrides: Any) -> SimResult:
         "vehicle": vehicle.name,
         "flight": flight,
         "segment": 0,
-        "controls": {
-            "kind": "motors",
-            "columns": list(motor_columns(n_motors)),
-            "unit": vehicle.command_unit,
-            "range": [c_min, c_max],
-        },
+        "controls": _controls_meta(vehicle),
         "rate_hz": cfg.rate_hz,
         "sim": {"seed": cfg.seed, "trajectory": trajectory.name, "noise": asdict(cfg.noise)},
     }
@@ -538,6 +533,15 @@ def simulate(config: SimConfig | None = None, **overrides: Any) -> SimResult:
         truth=FlightDataset(truth_frame, truth_meta),
         params=params,
     )
+
+
+def _controls_meta(vehicle: Vehicle) -> dict[str, Any]:
+    return {
+        "kind": "motors",
+        "columns": list(motor_columns(vehicle.n_motors)),
+        "unit": vehicle.command_unit,
+        "range": [vehicle.command_min, vehicle.command_max],
+    }
 
 
 def _wrap_angle(angle_rad: np.ndarray) -> np.ndarray:
@@ -671,6 +675,7 @@ def _params(
             "yaw_torque_per_thrust_m": vehicle.yaw_torque_per_thrust_m,
             "v_nominal_v": battery.v_nominal_v if battery.enabled else None,
         },
+        "controls": _controls_meta(vehicle),
         "mixer": vehicle.mixer().tolist(),
         "motor_lag": cfg.motor_lag,
         "motor_time_constant_s": lag_s,

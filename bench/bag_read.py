@@ -8,9 +8,9 @@ topics (pose 100 Hz, velocity 100 Hz, imu 250 Hz, actuator control 250 Hz, rc/ou
 - baseline: rosbags' ``AnyReader`` over the same connections, every message deserialized and its
   fields appended to Python lists, then one DataFrame per topic.
 
-Peak memory is measured in a separate run of each reader: tracemalloc's peak of Python
-allocations, and the growth of the process's peak RSS (which also counts memory-mapped file
-pages) above the RSS after imports. Run: ``python bench/bag_read.py [--minutes M]``.
+Peak memory is measured in a separate run of each reader: tracemalloc's peak of allocations
+above the state after imports (numpy buffers included; the memory-mapped bag file is page cache
+and not counted). Run: ``python bench/bag_read.py [--minutes M]``.
 """
 
 from __future__ import annotations
@@ -137,10 +137,6 @@ def _rss_bytes() -> int:
         return int(handle.read().split()[1]) * resource.getpagesize()
 
 
-def _peak_rss_bytes() -> int:
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
-
-
 def timed(fn: Callable[[Path], dict[str, pd.DataFrame]], path: Path, repeat: int = 3) -> float:
     times = []
     for _ in range(repeat):
@@ -183,10 +179,7 @@ def main() -> None:
                 np.testing.assert_array_equal(frame.to_numpy(), check[topic].to_numpy())
             dataset_bytes = sum(int(f.memory_usage(deep=True).sum()) for f in frames.values())
             del frames, check
-            rss_before = _rss_bytes()
-            peak_before = _peak_rss_bytes()
             t_sysid = timed(sysid_read, path)
-            rss_peak_sysid = max(_peak_rss_bytes() - max(peak_before, rss_before), 0)
             t_base = timed(baseline_read, path)
             mem_sysid = traced_peak(sysid_read, path)
             mem_base = traced_peak(baseline_read, path)
@@ -197,9 +190,9 @@ def main() -> None:
                 f"{n_messages / t_sysid:12,.0f} msg/s  peak {mem_sysid / 1e6:6.1f} MB\n"
                 f"  baseline AnyReader          : {t_base:7.3f} s  "
                 f"{n_messages / t_base:12,.0f} msg/s  peak {mem_base / 1e6:6.1f} MB\n"
-                f"  (peaks: tracemalloc)  speed-up {t_base / t_sysid:.1f}x; sysid peak RSS growth "
-                f"{rss_peak_sysid / 1e6:.1f} MB (incl. mapped file pages; limit 2 x bag + "
-                f"dataset = {(2 * size + dataset_bytes) / 1e6:.1f} MB)"
+                f"  speed-up {t_base / t_sysid:.1f}x; memory limit 2 x bag + dataset = "
+                f"{(2 * size + dataset_bytes) / 1e6:.1f} MB (peaks are tracemalloc's; the "
+                "memory-mapped bag file is page cache, not counted)"
             )
     print(f"post-import RSS {base_rss / 1e6:.1f} MB")
 

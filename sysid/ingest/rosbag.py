@@ -292,6 +292,8 @@ class _Ros1Bag:
             raise
 
     def close(self) -> None:
+        # drop every view of the map first, so that it can be unmapped now
+        self.index = []
         self.buf = np.empty(0, np.uint8)
         try:
             self.mm.close()

@@ -330,6 +330,8 @@ def simulate(config: SimConfig | None = None, **overrides: Any) -> SimResult:
     vehicle = cfg.vehicle if isinstance(cfg.vehicle, Vehicle) else load_vehicle(cfg.vehicle)
     if cfg.duration_s <= 0:
         raise SimulationError(f"duration_s must be positive, got {cfg.duration_s}")
+    if cfg.takeoff_land and not cfg.ground:
+        raise SimulationError("takeoff_land needs the ground: set ground=True")
     steps_per_out = _steps_per(cfg.internal_rate_hz, cfg.rate_hz, "rate_hz")
     steps_per_ctrl = _steps_per(cfg.internal_rate_hz, cfg.controller_rate_hz, "controller_rate_hz")
     h = 1.0 / cfg.internal_rate_hz
@@ -353,6 +355,9 @@ def simulate(config: SimConfig | None = None, **overrides: Any) -> SimResult:
     wind = _gusts(cfg.wind, n_steps + 1, h, np.random.default_rng(wind_seq))
 
     battery = cfg.battery.resolve(vehicle)
+    hover_current_a = float(battery.hover_current_a or 0.0)
+    resistance_ohm = float(battery.internal_resistance_ohm or 0.0)
+    capacity_as = 3600.0 * float(battery.capacity_ah or 0.0)
     thrust_map = ThrustMap(vehicle)
     controller = CascadedController(vehicle, steps_per_ctrl * h, cfg.gains)
     lag_s = vehicle.motor_time_constant_s if cfg.motor_lag else 0.0
@@ -409,10 +414,10 @@ def simulate(config: SimConfig | None = None, **overrides: Any) -> SimResult:
     if grounded:
         s[2] = 0.0
     thrust = [0.0 if grounded else hover_motor_n] * n_motors
-    current_a = 0.0 if grounded else battery.hover_current_a or 0.0
     soc = battery.initial_soc
-    volt = battery.open_circuit_v(soc) - (battery.internal_resistance_ohm or 0.0) * current_a
-    if not battery.enabled:
+    if battery.enabled:
+        volt = battery.open_circuit_v(soc) - resistance_ohm * (0.0 if grounded else hover_current_a)
+    else:
         volt = battery.v_nominal_v
 
     landed = False
@@ -474,7 +479,7 @@ def simulate(config: SimConfig | None = None, **overrides: Any) -> SimResult:
             end = thrust
 
         k1 = derivative(s, u0, w)
-        if grounded and cfg.ground and k1[5] < 0:
+        if grounded and k1[5] < 0:
             grounded = False  # the thrust lifts the vehicle off
         if not grounded:
             k2 = derivative([a + 0.5 * h * b for a, b in zip(s, k1, strict=True)], u_mid, w)
@@ -490,12 +495,10 @@ def simulate(config: SimConfig | None = None, **overrides: Any) -> SimResult:
                 grounded = True
         thrust = end
 
-        current_a = (battery.hover_current_a or 0.0) * sum(t**1.5 for t in thrust) / hover_power
         if battery.enabled:
-            soc -= current_a * h / (3600.0 * (battery.capacity_ah or 1.0))
-            volt = (
-                battery.open_circuit_v(soc) - (battery.internal_resistance_ohm or 0.0) * current_a
-            )
+            current_a = hover_current_a * sum(t**1.5 for t in thrust) / hover_power
+            soc -= current_a * h / capacity_as
+            volt = battery.open_circuit_v(soc) - resistance_ohm * current_a
 
     truth_frame = _truth_frame(
         vehicle,

@@ -23,7 +23,7 @@ app = typer.Typer(
     add_completion=False,
     pretty_exceptions_enable=False,
 )
-out = Console(highlight=False, soft_wrap=True)
+out = Console(highlight=False, soft_wrap=True, width=None if sys.stdout.isatty() else 120)
 err = Console(stderr=True, highlight=False, soft_wrap=True)
 
 RosDistro = Annotated[
@@ -67,21 +67,32 @@ def inspect(
     options = IngestOptions(ros_distro=ros_distro, msg_dir=msg_dir, namespace=namespace)
     fmt = detect_format(log)
     infos = inspect_log(log, ros_options=options.ros_options())
-    table = Table(title=f"{escape(str(log))} ({fmt})")
+    table = Table(title=f"{escape(str(log))} ({fmt})", title_justify="left")
     for column in ("stream", "type", "count", "rate (Hz)", "fields"):
-        table.add_column(column)
+        table.add_column(column, overflow="fold")
     for info in infos:
-        fields = ", ".join(info.fields[:8]) + (" ..." if len(info.fields) > 8 else "")
+        fields = ", ".join(info.fields[:4]) + (
+            f" (+{len(info.fields) - 4})" if len(info.fields) > 4 else ""
+        )
         rate = f"{info.rate_hz:.1f}" if info.rate_hz == info.rate_hz else "-"
         table.add_row(escape(info.name), escape(info.type), str(info.count), rate, escape(fields))
     out.print(table)
     matches = profile_matches(log, options)
-    usable = [(name, score) for name, score in matches if score is not None]
-    for name, score in matches:
-        verdict = f"finds {score} signal groups" if score is not None else "does not apply"
-        out.print(f"profile {escape(name)}: {verdict}")
+    for name, score, kinds in matches:
+        if score is None:
+            out.print(f"profile {escape(name)}: does not apply")
+        else:
+            controls = ", ".join(kinds) if kinds else "no control inputs"
+            out.print(f"profile {escape(name)}: finds {score} signal groups; controls: {controls}")
+    usable = [m for m in matches if m[1] is not None]
     if usable:
-        out.print(f"--profile auto would use [bold]{escape(usable[0][0])}[/bold]")
+        name, _, kinds = usable[0]
+        out.print(f"--profile auto would use [bold]{escape(name)}[/bold]")
+        if not kinds:
+            out.print(
+                "this log has no control inputs: it can be ingested, inspected and reported, "
+                "not fitted"
+            )
     else:
         out.print("no built-in profile applies: write a --mapping file (see the README)")
 

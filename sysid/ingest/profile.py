@@ -140,6 +140,16 @@ class Profile:
     def alternatives(self, group: str) -> tuple[Alternative, ...]:
         return self.groups.get(group, ())
 
+    def expected_types(self, namespace: str | None = None) -> dict[str, str]:
+        """Message type each stream must have, where the profile says."""
+        types = {}
+        for alts in (*self.groups.values(), *self.extras.values()):
+            for alt in alts:
+                for part in alt.parts:
+                    if part.type:
+                        types[apply_namespace(part.stream, namespace)] = part.type
+        return types
+
     def wanted_fields(self, namespace: str | None = None) -> dict[str, set[str]]:
         """Every stream and field any alternative may need, for readers that read selectively."""
         wanted: dict[str, set[str]] = {}

@@ -53,8 +53,13 @@ def read_log(
     time_column: str = "t",
     time_unit: str = "s",
     ros_options: Mapping[str, Any] | None = None,
+    expected_types: Mapping[str, str] | None = None,
 ) -> RawLog:
-    """Read the wanted streams and fields of any supported log."""
+    """Read the wanted streams and fields of any supported log.
+
+    Streams of `wanted` that a log lacks are left out, not an error: a profile asks for every
+    alternative, and the mapping stage says which signal is missing.
+    """
     fmt = detect_format(path)
     if fmt == "csv":
         from sysid.ingest.csv import read_csv_log
@@ -64,10 +69,12 @@ def read_log(
     if fmt == "ulog":
         from sysid.ingest.ulog import read_ulog
 
-        return read_ulog(path, wanted)
+        return read_ulog(path, wanted, missing="skip")
     from sysid.ingest.rosbag import read_bag
 
-    return read_bag(path, wanted, **dict(ros_options or {}))
+    return read_bag(
+        path, wanted, missing="skip", expected_types=expected_types, **dict(ros_options or {})
+    )
 
 
 def inspect_log(

@@ -12,6 +12,7 @@ import numpy as np
 import pandas as pd
 
 from sysid.dataset import (
+    CONTROL_PREFERENCE,
     DERIVATIVE_COLUMNS,
     QUATERNION_COLUMNS,
     SPECIFIC_FORCE_COLUMNS,
@@ -109,20 +110,32 @@ def available_fields(path: Path, fmt: str, options: IngestOptions) -> dict[str, 
     return {info.name: set(info.fields) for info in infos if info.count > 0}
 
 
+def _alternative_found(alt: Any, available: Mapping[str, set[str]], namespace: str | None) -> bool:
+    return all(
+        set(part.fields) <= available.get(apply_namespace(part.stream, namespace), set())
+        for part in alt.parts
+    )
+
+
+def control_kinds_found(
+    profile: Profile, available: Mapping[str, set[str]], namespace: str | None = None
+) -> list[str]:
+    """Control kinds whose fields a log holds under `profile`, in preference order."""
+    kinds = {
+        a.kind
+        for a in profile.alternatives("controls")
+        if _alternative_found(a, available, namespace)
+    }
+    return [k for k in CONTROL_PREFERENCE if k in kinds]
+
+
 def profile_score(
     profile: Profile, available: Mapping[str, set[str]], namespace: str | None = None
 ) -> int | None:
     """How many signal groups `profile` finds in a log; None if a required group is missing."""
 
     def found(group_alts: Sequence[Any]) -> bool:
-        for alt in group_alts:
-            ok = all(
-                set(part.fields) <= available.get(apply_namespace(part.stream, namespace), set())
-                for part in alt.parts
-            )
-            if ok:
-                return True
-        return False
+        return any(_alternative_found(alt, available, namespace) for alt in group_alts)
 
     if any(not found(profile.alternatives(g)) for g in REQUIRED_GROUPS):
         return None
@@ -197,6 +210,7 @@ def ingest_log(
         time_column=profile.time_column,
         time_unit=profile.time_unit,
         ros_options=options.ros_options(),
+        expected_types=profile.expected_types(options.namespace),
     )
     mapped = map_log(raw, profile, controls=options.controls, namespace=options.namespace)
     vehicle = _vehicle(options, profile)
@@ -376,9 +390,14 @@ def ingest(
 
 def profile_matches(
     path: str | os.PathLike[str], options: IngestOptions | None = None
-) -> list[tuple[str, int | None]]:
-    """For `sysid inspect`: each applicable built-in profile and how many groups it finds."""
+) -> list[tuple[str, int | None, list[str]]]:
+    """For `sysid inspect`: each built-in profile for the format, how many signal groups it
+    finds (None: it does not apply) and the control kinds it finds."""
     options = options or IngestOptions()
     path = Path(path)
     fmt = detect_format(path)
-    return [(p.name, score) for p, score in rank_profiles(path, fmt, options)]
+    available = available_fields(path, fmt, options)
+    return [
+        (p.name, score, control_kinds_found(p, available, options.namespace))
+        for p, score in rank_profiles(path, fmt, options)
+    ]

@@ -1,0 +1,65 @@
+"""Model families and the model contract.
+
+Every family implements `DynamicsModel` and is listed in `ALL_MODELS` (family name -> class),
+so one contract test suite runs over every family. `load_model` reads any saved model folder.
+"""
+
+from __future__ import annotations
+
+import os
+
+from sysid.models.base import (
+    DynamicsModel,
+    ModelFileError,
+    ModelInputError,
+    NotFittedError,
+    apply_input_lag,
+    lag_discretisation,
+    model_inputs,
+    read_model_folder,
+)
+from sysid.models.greybox import GreyBox
+from sysid.models.hybrid import HybridModel
+from sysid.models.linear import Linear
+from sysid.models.nn import BansalNN, DeepNN
+
+ALL_MODELS: dict[str, type[DynamicsModel]] = {
+    cls.name: cls for cls in (Linear, GreyBox, BansalNN, DeepNN, HybridModel)
+}
+
+
+def load_model(path: str | os.PathLike[str]) -> DynamicsModel:
+    """Read a model folder written by `DynamicsModel.save`, whatever its family.
+
+    Raises
+    ------
+    ModelFileError
+        No model.json, an unknown family (the message lists the known ones), or weights whose
+        SHA-256 does not match the one recorded.
+    """
+    record, _ = read_model_folder(path)
+    family = record["family"]
+    if family not in ALL_MODELS:
+        raise ModelFileError(
+            f"{os.fspath(path)}/model.json: unknown model family {family!r}; known families "
+            f"are {', '.join(ALL_MODELS)}"
+        )
+    return ALL_MODELS[family].load(path)
+
+
+__all__ = [
+    "ALL_MODELS",
+    "BansalNN",
+    "DeepNN",
+    "DynamicsModel",
+    "GreyBox",
+    "HybridModel",
+    "Linear",
+    "ModelFileError",
+    "ModelInputError",
+    "NotFittedError",
+    "apply_input_lag",
+    "lag_discretisation",
+    "load_model",
+    "model_inputs",
+]

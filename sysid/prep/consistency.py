@@ -30,7 +30,8 @@ from sysid.frames import (
 
 LOWPASS_HZ = 5.0
 MAX_LAG_S = 0.25
-MIN_CORRELATION = 0.5
+MIN_CORRELATION = 0.5  # below it an estimated factor or offset is not trusted
+OFFSET_BLOCKS = 4  # the spread of per-block offsets says how far the estimate can be trusted
 UNIT_RATIOS = {
     "degrees read as radians": np.degrees(1.0),
     "radians read as degrees": np.radians(1.0),
@@ -53,12 +54,13 @@ class Finding:
     factor: float
     offset_s: float
     correlation: float
+    offset_std_s: float
     problem: str  # "" when consistent
     message: str
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
-        for key in ("factor", "offset_s", "correlation"):
+        for key in ("factor", "offset_s", "correlation", "offset_std_s"):
             d[key] = None if not np.isfinite(d[key]) else round(float(d[key]), 5)
         return d
 
@@ -116,13 +118,17 @@ def compare_axis(
     rate = 1.0 / dt_s
     ref_f, sig_f = lowpass(reference, rate), lowpass(signal, rate)
     if np.std(ref_f) < 1e-9 or np.std(sig_f) < 1e-9:
-        return Finding(check, group, axis, np.nan, np.nan, np.nan, "", "too little motion to check")
+        return Finding(
+            check, group, axis, np.nan, np.nan, np.nan, np.nan, "", "too little motion to check"
+        )
     ref_d, sig_d = detrend(ref_f), detrend(sig_f)
+    offset_std = np.nan
     if np.std(ref_d) < 1e-3 * np.std(ref_f) or np.std(sig_d) < 1e-3 * np.std(sig_f):
         offset = np.nan  # a ramp (a steady turn) fits every lag: no clock to judge
         sig_c = sig_f
     else:
         offset = estimate_offset_s(ref_d, sig_d, dt_s)
+        offset_std = _offset_spread_s(ref_d, sig_d, dt_s)
         sig_c = _shift(sig_f, offset, dt_s)
     if keep_mean:
         factor = float(np.dot(ref_f, sig_c) / np.dot(ref_f, ref_f))
@@ -130,12 +136,31 @@ def compare_axis(
         r0, s0 = ref_f - ref_f.mean(), sig_c - sig_c.mean()
         factor = float(np.dot(r0, s0) / np.dot(r0, r0))
     corr = float(np.corrcoef(ref_f, sig_c)[0, 1])
-    problem, message = _judge(check, group, axis, factor, offset, corr, dt_s)
-    return Finding(check, group, axis, factor, offset, corr, problem, message)
+    problem, message = _judge(check, group, axis, factor, offset, offset_std, corr, dt_s)
+    return Finding(check, group, axis, factor, offset, corr, offset_std, problem, message)
+
+
+def _offset_spread_s(reference: np.ndarray, signal: np.ndarray, dt_s: float) -> float:
+    """Standard error of the offset from its spread over disjoint blocks of the record."""
+    n = len(reference) // OFFSET_BLOCKS
+    if n < 4 * int(round(MAX_LAG_S / dt_s)):
+        return np.nan
+    blocks = [
+        estimate_offset_s(reference[k * n : (k + 1) * n], signal[k * n : (k + 1) * n], dt_s)
+        for k in range(OFFSET_BLOCKS)
+    ]
+    return float(np.std(blocks, ddof=1) / np.sqrt(OFFSET_BLOCKS))
 
 
 def _judge(
-    check: str, group: str, axis: str, factor: float, offset: float, corr: float, dt_s: float
+    check: str,
+    group: str,
+    axis: str,
+    factor: float,
+    offset: float,
+    offset_std: float,
+    corr: float,
+    dt_s: float,
 ) -> tuple[str, str]:
     name = f"{group} {axis}"
     if abs(corr) < MIN_CORRELATION:
@@ -148,7 +173,8 @@ def _judge(
             )
     if factor < 0 and abs(abs(factor) - 1.0) < 0.3:
         return "sign", f"{name} has the opposite sign of {check}: likely a sign or frame error"
-    if np.isfinite(offset) and abs(offset) > max(0.5 * dt_s, 0.004):
+    trusted = np.isfinite(offset_std) and abs(offset) > 3.0 * offset_std
+    if np.isfinite(offset) and trusted and abs(offset) > max(0.5 * dt_s, 0.004):
         # offset > 0: the signal's stamps are early, so its features show up before the
         # reference's (its clock runs behind).
         relation = "leads" if offset > 0 else "lags"
@@ -156,7 +182,11 @@ def _judge(
             f"{name} {relation} {check} by {abs(offset) * 1e3:.1f} ms; --align-clocks shifts "
             f"its timestamps by {offset * 1e3:+.1f} ms"
         )
-    return "", f"{name} agrees with {check} (factor {factor:.3f}, correlation {corr:.2f})"
+    clock = ""
+    if np.isfinite(offset):
+        spread = f" +- {offset_std * 1e3:.0f}" if np.isfinite(offset_std) else ""
+        clock = f", offset {offset * 1e3:+.0f}{spread} ms"
+    return "", f"{name} agrees with {check} (factor {factor:.3f}, correlation {corr:.2f}{clock})"
 
 
 def check_segment(
@@ -186,8 +216,12 @@ def check_segment(
                 compare_axis("position derivative", "velocity", axis, ref[:, i], v[:, i], dt)
             )
     if "specific_force" in measured:
-        # From position, not the logged velocity: a mocap velocity is often a lagging filter.
-        dv = np.gradient(np.gradient(lowpass(p, 1.0 / dt), dt, axis=0), dt, axis=0)
+        # One difference of the velocity: two of the position amplify its noise too much.
+        # The velocity's own clock was checked against the position above.
+        source = v if "velocity" in measured else np.gradient(p, dt, axis=0)
+        # Unfiltered: compare_axis filters both sides alike, and a reference filtered twice
+        # would shift the small residual of thrust, gravity and tilt.
+        dv = np.gradient(source, dt, axis=0)
         dv[:, 2] -= GRAVITY_M_S2
         ref = np.einsum("nji,nj->ni", quat_to_matrix(q), dv)
         acc = frame[["acc_x", "acc_y", "acc_z"]].to_numpy()
@@ -247,6 +281,7 @@ def _axis_swap(
             np.nan,
             np.nan,
             float(np.min(np.abs(corr[np.arange(3), best]))),
+            np.nan,
             "frame",
             f"{group} axes match {check} axes swapped ({pairs}): likely ENU read as NED or the "
             "reverse; fix the world frame of one of them in the profile",

@@ -267,6 +267,11 @@ class SavitzkyGolay:
 # Noise estimators for the RTS smoother
 
 
+# Exact (simulated, noise-free) data has no noise to estimate; a floor far below any sensor's
+# resolution keeps the smoother well conditioned without smoothing such data visibly.
+RELATIVE_NOISE_FLOOR = 1e-10
+
+
 def estimate_measurement_std(values: np.ndarray) -> np.ndarray:
     """Robust estimate of white measurement noise, per channel.
 
@@ -285,8 +290,9 @@ def estimate_measurement_std(values: np.ndarray) -> np.ndarray:
     noise of standard deviation sigma is Gaussian with variance C(12, 6) sigma^2 =
     924 sigma^2. So sigma = 1.4826 MAD(diff6) / sqrt(924), the MAD making it robust to
     outliers and to brief fast manoeuvres. Where the MAD is zero (quantised or exact data)
-    the root mean square of diff6 is used instead, and the result is floored at the float64
-    rounding level of the data, ``eps * max|s|``, so that it is always positive.
+    the root mean square of diff6 is used instead, and the result is floored at
+    ``RELATIVE_NOISE_FLOOR * max|s|``, so that it is always positive and the smoother stays
+    well conditioned on exact data.
     """
     # Channels on rows: the reductions then run over contiguous memory.
     return _measurement_std_rows(np.ascontiguousarray(np.asarray(values, dtype=np.float64).T))
@@ -303,7 +309,7 @@ def _measurement_std_rows(rows: np.ndarray) -> np.ndarray:
     sigma = MAD_TO_STD * np.median(diffs, axis=1) / noise_gain
     sigma = np.where(sigma > 0.0, sigma, rms)
     scale = np.max(np.abs(rows), axis=1)
-    floor = np.where(scale > 0.0, np.finfo(np.float64).eps * scale, 1.0)
+    floor = np.where(scale > 0.0, RELATIVE_NOISE_FLOOR * scale, 1.0)
     return np.maximum(sigma, floor)
 
 

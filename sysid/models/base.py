@@ -1,0 +1,628 @@
+"""The model contract shared by every family, and the model folder on disk.
+
+Every family implements `DynamicsModel`: constructor arguments are hyperparameters stored as
+given, `fit` takes flights and returns the model, fitted values end in ``_``, and using an
+unfitted model raises `NotFittedError`. States are ``(n, 12)`` in the order of
+`sysid.dataset.STATE_COLUMNS` (world NED, body FRD); inputs are ``(n, m)`` in the order of
+`DynamicsModel.input_columns`: the control columns, then exogenous signals such as ``vbat``.
+
+A model may declare a first-order lag per input (``input_lag_s_``, seconds, 0 for none). The
+inputs given to `DynamicsModel.derivative` are the logged inputs already passed through that
+filter: `model_inputs` does it for a dataset, `apply_input_lag` for an array, and
+`lag_discretisation` gives the linear recursion for rollouts and SCP.
+
+A saved model is a folder holding ``model.json`` and, for networks, ``weights.safetensors``::
+
+    {
+      "format_version": 1,
+      "family": "greybox",                    # key of sysid.models.ALL_MODELS
+      "sysid_version": "0.1.0",
+      "hyperparameters": {...},               # constructor arguments as given
+      "input_columns": ["m1", ..., "vbat"],
+      "control_kind": "motors",
+      "input_lag_s": [0.03, ..., 0.0] | null,
+      "coefficients": {NAME: {"value": float | list, "stderr": float | list | null,
+                              "unit": str}},
+      "stderr_method": str | null,
+      "normalisation": {NAME: list, ...} | null,
+      "training_curve": {"epoch": [...], "train_loss": [...], "val_loss": [...]} | null,
+      "fit_time_s": float | null,
+      "training_data": [{"name": str, "sha256": str, "hash_of": "source" | "data",
+                         "n_rows": int}, ...],
+      "weights": {"file": "weights.safetensors", "sha256": str} | null,
+      "state": {...}                          # family-specific values needed to rebuild it
+    }
+
+`load_model` dispatches on ``family`` and checks the SHA-256 of the weights before reading them;
+weights are never pickled.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import inspect
+import json
+import os
+from abc import ABC, abstractmethod
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, ClassVar, Self
+
+import numpy as np
+import pandas as pd
+from scipy.signal import lfilter
+
+from sysid.dataset import DERIVATIVE_COLUMNS, STATE_COLUMNS, FlightDataset, sha256_file
+from sysid.errors import FitError, SysidError
+
+FORMAT_VERSION = 1
+MODEL_FILE = "model.json"
+WEIGHTS_FILE = "weights.safetensors"
+N_STATES = len(STATE_COLUMNS)
+# Rows of the state derivative that carry dynamics (the rest are kinematics p_dot = v and
+# euler_dot = E w, which no family learns).
+ACCEL_INDEX = (3, 4, 5)
+ANGULAR_ACCEL_INDEX = (9, 10, 11)
+DYNAMIC_INDEX = ACCEL_INDEX + ANGULAR_ACCEL_INDEX
+DYNAMIC_TARGETS = tuple(DERIVATIVE_COLUMNS[i] for i in DYNAMIC_INDEX)
+EXOGENOUS_COLUMNS = ("vbat",)
+
+
+class NotFittedError(SysidError, AttributeError):
+    """A model was used before `fit` (or `load`, or `from_params`)."""
+
+
+class ModelInputError(SysidError, ValueError):
+    """Arrays given to a model have the wrong shape or the model does not accept them."""
+
+
+class ModelFileError(SysidError, ValueError):
+    """A model folder is missing, malformed, of an unknown family, or its weights do not match."""
+
+
+# -- inputs and lags ----------------------------------------------------------------------
+
+
+def lag_discretisation(dt_s: float, lag_s: Sequence[float] | np.ndarray) -> np.ndarray:
+    """Pole ``a`` per input of the exact (zero-order hold) discretised first-order lag.
+
+    The filtered input obeys ``y[k+1] = a y[k] + (1 - a) u[k]`` with ``a = exp(-dt / tau)``;
+    an input without lag (``tau = 0``) passes through unchanged (``y[k] = u[k]``), which
+    callers must special-case since it is not the limit ``a -> 0`` (a one-sample delay).
+
+    Parameters
+    ----------
+    dt_s
+        Sample step (s).
+    lag_s
+        Time constant per input ``(m,)`` (s), 0 for none.
+
+    Returns
+    -------
+    ``(m,)`` poles in [0, 1), 0 where the input has no lag.
+    """
+    tau = np.asarray(lag_s, dtype=float)
+    return np.where(tau > 0, np.exp(-dt_s / np.where(tau > 0, tau, 1.0)), 0.0)
+
+
+def apply_input_lag(
+    u: np.ndarray, dt_s: float, lag_s: Sequence[float] | np.ndarray | None
+) -> np.ndarray:
+    """Pass logged inputs through a first-order lag per input (exact discretisation).
+
+    Parameters
+    ----------
+    u
+        Logged inputs ``(n, m)`` of one contiguous flight, sampled every `dt_s`.
+    dt_s
+        Sample step (s).
+    lag_s
+        Time constant per input ``(m,)`` (s); 0 (or None for all) leaves an input unchanged.
+
+    Returns
+    -------
+    ``(n, m)`` filtered inputs, starting at rest at the first sample (``y[0] = u[0]``). The map
+    from `u` to the result is linear.
+    """
+    u = np.asarray(u, dtype=float)
+    if lag_s is None:
+        return u.copy()
+    tau = np.asarray(lag_s, dtype=float).reshape(-1)
+    if tau.shape[0] != u.shape[1]:
+        raise ModelInputError(f"{tau.shape[0]} input lags for {u.shape[1]} input columns")
+    out = u.copy()
+    poles = lag_discretisation(dt_s, tau)
+    for j in np.flatnonzero(tau > 0):
+        a = poles[j]
+        out[:, j], _ = lfilter([0.0, 1.0 - a], [1.0, -a], u[:, j], zi=[u[0, j]])
+    return out
+
+
+def model_inputs(model: DynamicsModel, dataset: FlightDataset) -> np.ndarray:
+    """Inputs ``(n, m)`` of `dataset` in `model`'s column order, through its input lag."""
+    u = dataset.columns(model.input_columns)
+    return apply_input_lag(u, dataset.dt_s, getattr(model, "input_lag_s_", None))
+
+
+# -- training rows ------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class InputSpec:
+    """Which inputs a model takes: the control kind and columns, then exogenous signals."""
+
+    control_kind: str
+    control_columns: tuple[str, ...]
+    exogenous_columns: tuple[str, ...]
+
+    @property
+    def columns(self) -> tuple[str, ...]:
+        return self.control_columns + self.exogenous_columns
+
+
+def resolve_inputs(
+    train: Sequence[FlightDataset],
+    val: Sequence[FlightDataset] = (),
+    *,
+    family: str,
+    kinds: Sequence[str],
+    use_vbat: bool | None = None,
+) -> InputSpec:
+    """Check that the flights can be fitted together and pick the input columns.
+
+    Parameters
+    ----------
+    train, val
+        Training and validation flights; they must share one control kind and its columns.
+    family
+        Name of the family, for messages.
+    kinds
+        Control kinds the family accepts.
+    use_vbat
+        True to require ``vbat``, False to ignore it, None to use it where every flight has it.
+
+    Raises
+    ------
+    FitError
+        No flight, control kind ``none`` or one the family does not accept, flights whose
+        control kinds or columns differ, or ``vbat`` asked for but missing.
+    """
+    if not train:
+        raise FitError(f"{family}: no training flight given; pass at least one dataset")
+    flights = list(train) + list(val)
+    by_kind: dict[str, list[str]] = {}
+    for ds in flights:
+        by_kind.setdefault(ds.control_kind, []).append(ds.name)
+    if len(by_kind) > 1:
+        listing = "; ".join(f"{k}: {', '.join(v)}" for k, v in by_kind.items())
+        raise FitError(
+            f"{family}: flights have different control kinds ({listing}); fit one kind at a "
+            "time, or re-ingest with the same --controls"
+        )
+    kind = flights[0].control_kind
+    if kind == "none":
+        raise FitError(
+            f"{family}: flight {flights[0].name} has control kind 'none' (no controls logged); "
+            "a model needs inputs: re-ingest with --controls motors|wrench_si|..."
+        )
+    if kind not in kinds:
+        raise FitError(
+            f"{family}: control kind {kind!r} is not supported; this family takes "
+            f"{', '.join(kinds)}"
+        )
+    columns = flights[0].control_columns
+    for ds in flights:
+        if ds.control_columns != columns:
+            raise FitError(
+                f"{family}: flight {ds.name} has control columns {list(ds.control_columns)}, "
+                f"flight {flights[0].name} has {list(columns)}; fit flights of one vehicle "
+                "set-up together"
+            )
+    exogenous: tuple[str, ...] = ()
+    has_vbat = all("vbat" in ds.frame.columns for ds in flights)
+    if use_vbat is True and not has_vbat:
+        missing = [ds.name for ds in flights if "vbat" not in ds.frame.columns]
+        raise FitError(
+            f"{family}: use_vbat=True but flight(s) {', '.join(missing)} have no 'vbat' column"
+        )
+    if use_vbat is not False and has_vbat:
+        exogenous = ("vbat",)
+    return InputSpec(kind, tuple(columns), exogenous)
+
+
+@dataclass(frozen=True)
+class FlightArrays:
+    """One flight's arrays for fitting: raw inputs (before any lag) and the rows to keep."""
+
+    name: str
+    dt_s: float
+    states: np.ndarray  # (n, 12)
+    inputs: np.ndarray  # (n, m), as logged
+    targets: np.ndarray  # (n, 12)
+    keep: np.ndarray  # (n,) bool
+
+
+def flight_arrays(
+    datasets: Sequence[FlightDataset],
+    columns: Sequence[str],
+    *,
+    family: str,
+    skip_saturated: bool = True,
+) -> list[FlightArrays]:
+    """Arrays of each flight, checked finite; ``keep`` drops ``saturated`` samples if asked.
+
+    Raises
+    ------
+    FitError
+        A flight without derivative targets, or with a non-finite value in a state, input or
+        target column.
+    """
+    out = []
+    for ds in datasets:
+        if not ds.has_derivatives:
+            raise FitError(
+                f"{family}: flight {ds.name} has no derivative targets d_*; ingest it with "
+                "--deriv METHOD"
+            )
+        s, u, d = ds.states(), ds.columns(columns), ds.derivatives()
+        for label, arr, names in (
+            ("state", s, STATE_COLUMNS),
+            ("input", u, tuple(columns)),
+            ("target", d, DERIVATIVE_COLUMNS),
+        ):
+            bad = ~np.isfinite(arr)
+            if bad.any():
+                row, col = np.argwhere(bad)[0]
+                raise FitError(
+                    f"{family}: flight {ds.name} has a non-finite {label} in column "
+                    f"{names[col]!r} at row {row}; drop or fill it before fitting"
+                )
+        keep = np.ones(len(s), dtype=bool)
+        if skip_saturated and "saturated" in ds.frame.columns:
+            keep &= ~ds.frame["saturated"].to_numpy(dtype=bool)
+        out.append(FlightArrays(ds.name, ds.dt_s, s, u, d, keep))
+    return out
+
+
+@dataclass(frozen=True)
+class Rows:
+    """Stacked training rows: states, lagged inputs, targets ``(n, 12)`` and flight index."""
+
+    states: np.ndarray
+    inputs: np.ndarray
+    targets: np.ndarray
+    flight: np.ndarray
+
+    @property
+    def n(self) -> int:
+        return len(self.states)
+
+
+def stack_rows(
+    flights: Sequence[FlightArrays], lag_s: Sequence[float] | np.ndarray | None = None
+) -> Rows:
+    """Filter each flight's inputs through the lag, then keep the rows marked ``keep``."""
+    parts = []
+    for i, f in enumerate(flights):
+        u = apply_input_lag(f.inputs, f.dt_s, lag_s)
+        k = f.keep
+        parts.append((f.states[k], u[k], f.targets[k], np.full(int(k.sum()), i)))
+    if not parts:
+        return Rows(np.zeros((0, 12)), np.zeros((0, 0)), np.zeros((0, 12)), np.zeros(0, int))
+    return Rows(*(np.concatenate(p) for p in zip(*parts, strict=True)))
+
+
+def check_sample_count(family: str, n_rows: int, n_parameters: int, n_outputs: int) -> None:
+    """Require at least as many scalar targets as parameters, and at least 20 rows.
+
+    Raises
+    ------
+    FitError
+        Fewer than ``max(20, ceil(n_parameters / n_outputs))`` usable rows.
+    """
+    needed = max(20, -(-n_parameters // n_outputs))
+    if n_rows < needed:
+        raise FitError(
+            f"{family}: too few samples: {n_rows} usable row(s) (saturated samples skipped) "
+            f"for {n_parameters} parameters; give at least {needed} rows, longer or more flights"
+        )
+
+
+def split_tail(
+    flights: Sequence[FlightArrays], fraction: float
+) -> tuple[list[FlightArrays], list[FlightArrays]]:
+    """Hold out the last `fraction` of each flight's samples (time-contiguous) for validation."""
+    head, tail = [], []
+    for f in flights:
+        n = len(f.states)
+        cut = int(round(n * (1.0 - fraction)))
+        cut = min(max(cut, 2), n - 2) if n >= 4 else n
+        head.append(_slice_flight(f, slice(0, cut)))
+        if cut < n:
+            tail.append(_slice_flight(f, slice(cut, n), suffix="tail"))
+    return head, tail
+
+
+def _slice_flight(f: FlightArrays, sl: slice, suffix: str = "") -> FlightArrays:
+    name = f"{f.name}[{suffix}]" if suffix else f.name
+    return FlightArrays(name, f.dt_s, f.states[sl], f.inputs[sl], f.targets[sl], f.keep[sl])
+
+
+def autocorrelation_factor(r: np.ndarray, flight: np.ndarray) -> float:
+    """Variance inflation ``n / n_eff = 1 + 2 sum_k rho_k`` of residuals `r` ``(n,)``.
+
+    The autocorrelation ``rho_k`` is computed within each flight (`flight` ``(n,)`` labels
+    the rows), summed up to its first negative lag, and pooled weighted by flight length;
+    the result is at least 1.
+    """
+    total, weight = 0.0, 0
+    for i in np.unique(flight):
+        x = r[flight == i]
+        x = x - x.mean()
+        n = len(x)
+        if n < 4 or not np.any(x):
+            continue
+        size = 1 << int(np.ceil(np.log2(2 * n)))
+        spec = np.fft.rfft(x, size)
+        acf = np.fft.irfft(spec * np.conj(spec), size)[:n]
+        rho = acf[1 : n // 2] / acf[0]
+        negative = np.flatnonzero(rho < 0)
+        cut = negative[0] if len(negative) else len(rho)
+        total += n * (1.0 + 2.0 * rho[:cut].sum())
+        weight += n
+    return max(total / weight, 1.0) if weight else 1.0
+
+
+def dataset_hash(ds: FlightDataset) -> dict[str, Any]:
+    """Identity of a training flight: its source file's SHA-256 where known, else the data's."""
+    source = ds.meta.get("source")
+    sha = source.get("sha256") if isinstance(source, dict) else None
+    if sha:
+        return {"name": ds.name, "sha256": str(sha), "hash_of": "source", "n_rows": ds.n_samples}
+    values = pd.util.hash_pandas_object(ds.frame, index=False).to_numpy()
+    digest = hashlib.sha256(values.tobytes())
+    digest.update(json.dumps(list(map(str, ds.frame.columns))).encode())
+    return {
+        "name": ds.name,
+        "sha256": digest.hexdigest(),
+        "hash_of": "data",
+        "n_rows": ds.n_samples,
+    }
+
+
+# -- the contract -------------------------------------------------------------------------
+
+
+class DynamicsModel(ABC):
+    """A model of the state derivative, ``s_dot = f(s, u)``.
+
+    Subclasses set the class attribute `name` (the family key of `ALL_MODELS`), take only
+    hyperparameters in ``__init__`` and store them unchanged, and implement `fit`,
+    `derivative`, `jacobians` and the two halves of storage, `_to_record` and `_from_record`.
+    """
+
+    name: ClassVar[str]
+    kinds: ClassVar[tuple[str, ...]]  # control kinds the family can fit
+    input_columns_: tuple[str, ...]
+    control_kind_: str
+    input_lag_s_: np.ndarray | None = None
+
+    # -- hyperparameters --------------------------------------------------------------
+    def get_params(self) -> dict[str, Any]:
+        """The constructor arguments, as given."""
+        sig = inspect.signature(type(self).__init__)
+        return {
+            p: getattr(self, p)
+            for p in sig.parameters
+            if p != "self" and sig.parameters[p].kind is not inspect.Parameter.VAR_KEYWORD
+        }
+
+    def __repr__(self) -> str:
+        args = ", ".join(f"{k}={v!r}" for k, v in self.get_params().items())
+        return f"{type(self).__name__}({args})"
+
+    # -- fitted state -----------------------------------------------------------------
+    @property
+    def is_fitted(self) -> bool:
+        return hasattr(self, "input_columns_")
+
+    def check_fitted(self) -> None:
+        if not self.is_fitted:
+            raise NotFittedError(
+                f"this {type(self).__name__} ({self.name}) is not fitted yet; call fit(train) "
+                "or load a saved model with sysid.models.load_model(path)"
+            )
+
+    @property
+    def input_columns(self) -> tuple[str, ...]:
+        """Input columns: controls in order, then exogenous signals (``vbat``)."""
+        self.check_fitted()
+        return self.input_columns_
+
+    @property
+    def n_inputs(self) -> int:
+        return len(self.input_columns)
+
+    def _check_arrays(self, s: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        self.check_fitted()
+        s = np.asarray(s, dtype=float)
+        u = np.asarray(u, dtype=float)
+        if s.ndim == 1:
+            s = s[None, :]
+        if u.ndim == 1:
+            u = u[None, :]
+        m = len(self.input_columns_)
+        if s.ndim != 2 or s.shape[1] != N_STATES:
+            raise ModelInputError(f"{self.name}: states must be (n, 12), got {s.shape}")
+        if u.ndim != 2 or u.shape[1] != m or u.shape[0] != s.shape[0]:
+            raise ModelInputError(
+                f"{self.name}: inputs must be (n, {m}) for columns "
+                f"{list(self.input_columns_)} with n = {s.shape[0]}, got {u.shape}"
+            )
+        return s, u
+
+    # -- the interface ----------------------------------------------------------------
+    @abstractmethod
+    def fit(self, train: Sequence[FlightDataset], *, val: Sequence[FlightDataset] = ()) -> Self:
+        """Fit on training flights; validation flights steer early stopping where used."""
+
+    @abstractmethod
+    def derivative(self, s: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """State derivative ``(n, 12)`` from states ``(n, 12)`` and lagged inputs ``(n, m)``."""
+
+    @abstractmethod
+    def jacobians(self, s: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``A = df/ds`` ``(n, 12, 12)`` and ``B = df/du`` ``(n, 12, m)`` at each sample."""
+
+    @abstractmethod
+    def _to_record(self) -> tuple[dict[str, Any], dict[str, np.ndarray] | None]:
+        """The model.json fields of this family, and the weights to store (or None)."""
+
+    @abstractmethod
+    def _set_record(self, record: dict[str, Any], weights: dict[str, np.ndarray] | None) -> None:
+        """Set the fitted values from a model.json record and its weights."""
+
+    # -- storage ----------------------------------------------------------------------
+    def save(self, path: str | os.PathLike[str]) -> None:
+        """Write the model folder `path` (created if needed): model.json and any weights."""
+        self.check_fitted()
+        path = Path(path)
+        path.mkdir(parents=True, exist_ok=True)
+        fields, weights = self._to_record()
+        record: dict[str, Any] = {
+            "format_version": FORMAT_VERSION,
+            "family": self.name,
+            "sysid_version": _version(),
+            "hyperparameters": _jsonable(self.get_params()),
+            "input_columns": list(self.input_columns_),
+            "control_kind": self.control_kind_,
+            "input_lag_s": None
+            if self.input_lag_s_ is None
+            else list(map(float, self.input_lag_s_)),
+            "coefficients": {},
+            "stderr_method": None,
+            "normalisation": None,
+            "training_curve": None,
+            "fit_time_s": getattr(self, "fit_time_s_", None),
+            "training_data": getattr(self, "training_data_", []),
+            "weights": None,
+            "state": {},
+        }
+        record.update(_jsonable(fields))
+        weights_path = path / WEIGHTS_FILE
+        if weights is not None:
+            from safetensors.numpy import save_file
+
+            save_file({k: np.ascontiguousarray(v) for k, v in weights.items()}, weights_path)
+            record["weights"] = {"file": WEIGHTS_FILE, "sha256": sha256_file(weights_path)}
+        else:
+            weights_path.unlink(missing_ok=True)
+        text = json.dumps(record, indent=2, sort_keys=True, allow_nan=False)
+        tmp = path / f".{MODEL_FILE}.tmp"
+        tmp.write_text(text + "\n")
+        os.replace(tmp, path / MODEL_FILE)
+
+    @classmethod
+    def load(cls, path: str | os.PathLike[str]) -> Self:
+        """Read a model folder written by `save`; the family must be this class's."""
+        record, weights = read_model_folder(path)
+        if record["family"] != cls.name:
+            raise ModelFileError(
+                f"{Path(path) / MODEL_FILE}: family is {record['family']!r}, not {cls.name!r}; "
+                "load it with sysid.models.load_model(path)"
+            )
+        model = cls(**record.get("hyperparameters", {}))
+        model.input_columns_ = tuple(record["input_columns"])
+        model.control_kind_ = record["control_kind"]
+        lag = record.get("input_lag_s")
+        model.input_lag_s_ = None if lag is None else np.asarray(lag, dtype=float)
+        model.fit_time_s_ = record.get("fit_time_s")
+        model.training_data_ = record.get("training_data", [])
+        model._set_record(record, weights)
+        return model
+
+
+def read_model_folder(
+    path: str | os.PathLike[str],
+) -> tuple[dict[str, Any], dict[str, np.ndarray] | None]:
+    """model.json and the weights of a model folder, the weights checked against their hash.
+
+    Raises
+    ------
+    ModelFileError
+        No folder or model.json, malformed JSON, or weights missing or not matching the
+        SHA-256 recorded in model.json.
+    """
+    path = Path(path)
+    file = path / MODEL_FILE
+    if not file.is_file():
+        raise ModelFileError(
+            f"{file} does not exist: {path} is not a model folder written by `sysid fit`"
+        )
+    try:
+        record = json.loads(file.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as err:
+        raise ModelFileError(f"{file}: not valid JSON ({err}); refit the model") from err
+    if not isinstance(record, dict) or "family" not in record:
+        raise ModelFileError(f"{file}: no 'family' field; refit the model")
+    if record.get("format_version", 0) > FORMAT_VERSION:
+        raise ModelFileError(
+            f"{file}: format version {record['format_version']} is newer than this sysid "
+            f"reads ({FORMAT_VERSION}); upgrade sysid"
+        )
+    info = record.get("weights")
+    if not info:
+        return record, None
+    wfile = path / info["file"]
+    if not wfile.is_file():
+        raise ModelFileError(f"{wfile} is missing; model.json names it as the weights file")
+    actual = sha256_file(wfile)
+    if actual != info["sha256"]:
+        raise ModelFileError(
+            f"{wfile}: SHA-256 {actual} does not match {info['sha256']} recorded in {file}; "
+            "the weights were changed or damaged: refit or restore the model folder"
+        )
+    from safetensors import SafetensorError
+    from safetensors.numpy import load_file
+
+    try:
+        weights = load_file(wfile)
+    except (SafetensorError, OSError) as err:
+        raise ModelFileError(f"{wfile}: not a readable safetensors file ({err})") from err
+    return record, weights
+
+
+def _version() -> str:
+    try:
+        from importlib.metadata import version
+
+        return version("sysid")
+    except Exception:  # noqa: BLE001 - an uninstalled checkout still saves models
+        return "unknown"
+
+
+def _jsonable(value: Any) -> Any:
+    """Arrays and numpy scalars to lists and floats, recursively."""
+    if isinstance(value, dict):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return _jsonable(value.tolist())
+    if isinstance(value, np.bool_):
+        return bool(value)
+    if isinstance(value, np.integer):
+        return int(value)
+    if isinstance(value, np.floating):
+        return float(value)
+    if isinstance(value, Path):
+        return str(value)
+    return value
+
+
+def coefficient(
+    value: float | np.ndarray, stderr: float | np.ndarray | None, unit: str
+) -> dict[str, Any]:
+    """One model.json coefficient entry."""
+    return {"value": _jsonable(value), "stderr": _jsonable(stderr), "unit": unit}

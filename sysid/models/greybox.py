@@ -1,0 +1,731 @@
+"""Grey-box model: the rigid-body model of ARCHITECTURE.md with fitted coefficients.
+
+For ``motors`` controls each motor's thrust over the vehicle mass (its specific thrust, m/s^2) is
+a map of its command ``c`` normalised to [0, 1] by the vehicle's command range::
+
+    a_i = k0 + k1 c_i + k2 c_i^2            (thrust_map: "quadratic" k2 only, "affine" k0 + k1,
+                                              "polynomial" all three)
+    a_i *= 1 + k_v (vbat - vbat_ref)        (vbat_scaling=True; vbat_ref the training mean)
+
+The collective specific thrust is ``A = sum_i a_i`` and the angular acceleration from the
+moments ``alpha = G * (M a)`` with the vehicle geometry ``M`` (rows ``-y_i``, ``x_i``,
+``-spin_i``) and per-axis moment gains ``G``: ``m / J_x``, ``m / J_y`` (1/m^2) and
+``m k_yaw / J_z`` (1/m), k_yaw the yaw torque per unit thrust. Commands pass through a
+first-order motor lag of fitted time constant (the model's ``input_lag_s_``) before the map.
+
+For ``wrench_si`` / ``wrench_normalised`` controls ``A = k_T u1`` (``k_T = 1 / m`` for SI)
+and ``alpha = G * (u2, u3, u4)`` (``G = 1 / J``), with one lag shared by the four inputs.
+
+Drag is body-frame linear ``d`` (1/s) and optionally quadratic ``d2`` (1/m); an optional
+constant external acceleration per training flight absorbs wind or a thrust-map offset (a new
+flight gets the mean of the fitted ones). The gyroscopic term uses the vehicle file's inertia.
+
+Coefficients are fitted by `scipy.optimize.least_squares` (trust region reflective, bounds)
+on the six dynamic targets ``d_vx .. d_vz, d_wx .. d_wz``, each scaled by its standard
+deviation, after a linear least-squares start. Standard errors are corrected for
+autocorrelated residuals by an effective sample size per residual channel (see
+`STDERR_METHOD`).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any, Self
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from sysid.dataset import FlightDataset
+from sysid.errors import FitError
+from sysid.frames import GRAVITY_M_S2
+from sysid.models._rigid import rigid_body_terms
+from sysid.models.base import (
+    DYNAMIC_INDEX,
+    DynamicsModel,
+    FlightArrays,
+    ModelInputError,
+    apply_input_lag,
+    autocorrelation_factor,
+    check_sample_count,
+    coefficient,
+    dataset_hash,
+    flight_arrays,
+    resolve_inputs,
+)
+from sysid.vehicles import Vehicle, load_vehicle, parse_vehicle
+
+THRUST_MAPS = {"quadratic": (2,), "affine": (0, 1), "polynomial": (0, 1, 2)}
+DRAG_MODELS = ("none", "linear", "quadratic")
+INPUT_LAGS = ("fit", "nominal", "none")
+KINDS = ("motors", "wrench_si", "wrench_normalised")
+STDERR_METHOD = (
+    "effective sample size: sandwich covariance (J'J)^-1 J' diag(s_c^2 n/n_eff_c) J (J'J)^-1, "
+    "n_eff_c = n / (1 + 2 sum_k rho_c,k) per residual channel c, rho the residual "
+    "autocorrelation within each flight summed up to its first negative lag"
+)
+LAG_BOUNDS_S = (1e-3, 0.5)
+
+
+@dataclass(frozen=True)
+class _Param:
+    name: str
+    size: int
+    init: np.ndarray
+    lower: float
+    upper: float
+
+
+class GreyBox(DynamicsModel):
+    """Rigid-body model with fitted thrust, moment, lag and drag coefficients.
+
+    Parameters
+    ----------
+    vehicle
+        Vehicle name or TOML path for the geometry; None takes ``meta["vehicle"]`` of the
+        training flights.
+    thrust_map
+        ``"quadratic"`` (k c^2), ``"affine"`` (k0 + k1 c) or ``"polynomial"`` (both);
+        motor controls only.
+    vbat_scaling
+        Scale each motor's thrust by ``1 + k_v (vbat - vbat_ref)``; needs a ``vbat`` column.
+    input_lag
+        ``"fit"`` the first-order lag time constant, take the vehicle's ``"nominal"`` one, or
+        ``"none"``.
+    drag
+        ``"none"``, ``"linear"`` or ``"quadratic"`` (linear plus quadratic) body-frame drag.
+    external_force
+        Fit a constant external acceleration per training flight.
+    skip_saturated
+        Leave out samples flagged ``saturated`` from the fit.
+    max_nfev
+        Limit on residual evaluations of the nonlinear fit (None: scipy's default).
+    """
+
+    name = "greybox"
+    kinds = KINDS
+
+    def __init__(
+        self,
+        vehicle: str | None = None,
+        thrust_map: str = "quadratic",
+        vbat_scaling: bool = False,
+        input_lag: str = "fit",
+        drag: str = "linear",
+        external_force: bool = False,
+        skip_saturated: bool = True,
+        max_nfev: int | None = None,
+    ) -> None:
+        self.vehicle = vehicle
+        self.thrust_map = thrust_map
+        self.vbat_scaling = vbat_scaling
+        self.input_lag = input_lag
+        self.drag = drag
+        self.external_force = external_force
+        self.skip_saturated = skip_saturated
+        self.max_nfev = max_nfev
+
+    # -- construction from known parameters ---------------------------------------------
+    @classmethod
+    def from_params(cls, params: Mapping[str, Any]) -> GreyBox:
+        """A fitted grey-box model from known parameters (the simulator's params sidecar).
+
+        Parameters
+        ----------
+        params
+            ``vehicle``: a built-in name, a TOML path, or a dict as `Vehicle.to_dict` writes;
+            optional overrides ``mass_kg``, ``inertia_kg_m2`` (3,), ``thrust_coefficients``
+            (per-motor thrust in N as a polynomial c0 + c1 c + c2 c^2 of the raw command),
+            ``yaw_torque_per_thrust_m``, ``motor_time_constant_s``, ``drag_per_s`` (3,),
+            ``drag_quadratic_per_m`` (3,), ``accel_ext_m_s2`` (3,), ``controls`` (a kind, or
+            ``{"kind": ..., "columns": [...]}``; default ``motors`` with m1 .. mN) and
+            ``input_columns`` (adds ``vbat`` to ignore). Keys may also sit under ``vehicle``.
+        """
+        params = dict(params)
+        vdef = params.get("vehicle")
+        if isinstance(vdef, Mapping):
+            vdict = dict(vdef)
+            merged = {**vdict, **{k: v for k, v in params.items() if k != "vehicle"}}
+            vehicle = _vehicle_from_dict(vdict)
+        elif vdef is not None:
+            vehicle = load_vehicle(str(vdef))
+            merged = params
+        else:
+            raise FitError("GreyBox.from_params: params need a 'vehicle' (name, path or dict)")
+        controls = merged.get("controls", "motors")
+        kind = controls.get("kind", "motors") if isinstance(controls, Mapping) else str(controls)
+        if kind not in KINDS:
+            raise FitError(f"GreyBox.from_params: control kind {kind!r}; use one of {KINDS}")
+        mass = float(merged.get("mass_kg", vehicle.mass_kg))
+        inertia = np.asarray(merged.get("inertia_kg_m2", vehicle.inertia_kg_m2), dtype=float)
+        model = cls(vehicle=vehicle.name, thrust_map="polynomial", drag="quadratic")
+        model.vehicle_ = vehicle
+        model.control_kind_ = kind
+        model.inertia_kg_m2_ = inertia
+        tau = float(merged.get("motor_time_constant_s", vehicle.motor_time_constant_s))
+        if kind == "motors":
+            columns = tuple(f"m{i}" for i in range(1, vehicle.n_motors + 1))
+            coeffs = merged.get("thrust_coefficients", vehicle.thrust_coefficients)
+            raw = np.zeros(3)
+            raw[: len(coeffs)] = np.asarray(coeffs, dtype=float)[:3]
+            model.thrust_coef_ = _raw_to_normalised(raw, vehicle) / mass
+            kyaw = float(merged.get("yaw_torque_per_thrust_m", vehicle.yaw_torque_per_thrust_m))
+            model.moment_gain_ = np.array(
+                [mass / inertia[0], mass / inertia[1], mass * kyaw / inertia[2]]
+            )
+            model.collective_gain_ = 0.0
+        else:
+            columns = ("u1", "u2", "u3", "u4")
+            model.thrust_coef_ = np.zeros(3)
+            model.collective_gain_ = 1.0 / mass
+            model.moment_gain_ = 1.0 / inertia
+        if isinstance(controls, Mapping) and controls.get("columns"):
+            columns = tuple(controls["columns"])
+        model.input_columns_ = columns
+        model.vbat_gain_per_v_ = 0.0
+        model.vbat_ref_v_ = 0.0
+        model.input_lag_s_ = np.full(len(columns), tau)
+        model.drag_per_s_ = np.asarray(merged.get("drag_per_s", np.zeros(3)), dtype=float)
+        model.drag_quadratic_per_m_ = np.asarray(
+            merged.get("drag_quadratic_per_m", np.zeros(3)), dtype=float
+        )
+        ext = np.asarray(merged.get("accel_ext_m_s2", np.zeros(3)), dtype=float)
+        model.accel_ext_m_s2_ = ext
+        model.accel_ext_per_flight_ = ext[None, :]
+        model.stderr_ = {}
+        model.stderr_method_ = None
+        model.fit_time_s_ = None
+        model.training_data_ = []
+        return model
+
+    # -- fitting ------------------------------------------------------------------------
+    def _validate_hyperparameters(self) -> None:
+        if self.thrust_map not in THRUST_MAPS:
+            raise FitError(
+                f"greybox: thrust_map {self.thrust_map!r}; use one of {', '.join(THRUST_MAPS)}"
+            )
+        if self.drag not in DRAG_MODELS:
+            raise FitError(f"greybox: drag {self.drag!r}; use one of {', '.join(DRAG_MODELS)}")
+        if self.input_lag not in INPUT_LAGS:
+            raise FitError(
+                f"greybox: input_lag {self.input_lag!r}; use one of {', '.join(INPUT_LAGS)}"
+            )
+
+    def _resolve_vehicle(self, train: Sequence[FlightDataset]) -> Vehicle:
+        if self.vehicle is not None:
+            return load_vehicle(self.vehicle)
+        names = {str(ds.meta.get("vehicle")) for ds in train}
+        if len(names) != 1 or "None" in names:
+            raise FitError(
+                f"greybox: training flights name vehicle(s) {sorted(names)} in their metadata; "
+                "give one with GreyBox(vehicle=NAME_OR_TOML)"
+            )
+        vdef = train[0].meta["vehicle"]
+        return _vehicle_from_dict(vdef) if isinstance(vdef, dict) else load_vehicle(vdef)
+
+    def fit(self, train: Sequence[FlightDataset], *, val: Sequence[FlightDataset] = ()) -> Self:
+        """Fit the coefficients on `train` (`val` is not needed by a least-squares fit).
+
+        Raises
+        ------
+        FitError
+            Unsupported or mixed control kinds, motors that do not match the vehicle, too few
+            samples, non-finite data, or a fit that does not converge.
+        """
+        started = time.perf_counter()
+        self._validate_hyperparameters()
+        spec = resolve_inputs(
+            train, family=self.name, kinds=KINDS, use_vbat=bool(self.vbat_scaling)
+        )
+        if self.vbat_scaling and spec.control_kind != "motors":
+            raise FitError("greybox: vbat_scaling applies to motor commands only")
+        vehicle = self._resolve_vehicle(train)
+        if spec.control_kind == "motors" and len(spec.control_columns) != vehicle.n_motors:
+            raise FitError(
+                f"greybox: flights have {len(spec.control_columns)} motors, vehicle "
+                f"{vehicle.name!r} has {vehicle.n_motors}; pass the right vehicle"
+            )
+        flights = flight_arrays(
+            train, spec.columns, family=self.name, skip_saturated=self.skip_saturated
+        )
+        self.vehicle_ = vehicle
+        self.control_kind_ = spec.control_kind
+        self.input_columns_ = spec.columns
+        self.inertia_kg_m2_ = np.asarray(vehicle.inertia_kg_m2, dtype=float)
+        problem = _Problem(self, flights)
+        check_sample_count(self.name, problem.n_rows, problem.n_params, 6)
+        theta, stderr = problem.solve(self.max_nfev)
+        problem.assign(theta, stderr)
+        self.stderr_method_ = STDERR_METHOD
+        self.training_data_ = [dataset_hash(ds) for ds in train]
+        self.fit_time_s_ = time.perf_counter() - started
+        return self
+
+    # -- evaluation ---------------------------------------------------------------------
+    def _input_map(
+        self, u: np.ndarray, partials: bool
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray | None]:
+        """Specific thrust A (n,), alpha (n, 3) and their partials (n, m), (n, 3, m)."""
+        n, m = u.shape
+        if self.control_kind_ == "motors":
+            vehicle = self.vehicle_
+            n_mot = vehicle.n_motors
+            span = vehicle.command_max - vehicle.command_min
+            c = (u[:, :n_mot] - vehicle.command_min) / span
+            k0, k1, k2 = self.thrust_coef_
+            base = k0 + k1 * c + k2 * c**2
+            scale = np.ones(n)
+            has_vbat = "vbat" in self.input_columns_
+            if has_vbat:
+                vbat = u[:, self.input_columns_.index("vbat")]
+                scale = 1.0 + self.vbat_gain_per_v_ * (vbat - self.vbat_ref_v_)
+            a = base * scale[:, None]
+            geometry = _geometry(vehicle)
+            thrust = a.sum(axis=1)
+            alpha = self.moment_gain_ * (a @ geometry.T)
+            if not partials:
+                return thrust, alpha, None, None
+            da_dc = (k1 + 2.0 * k2 * c) * scale[:, None] / span  # (n, N)
+            d_thrust = np.zeros((n, m))
+            d_thrust[:, :n_mot] = da_dc
+            d_alpha = np.zeros((n, 3, m))
+            d_alpha[:, :, :n_mot] = self.moment_gain_[None, :, None] * (
+                geometry[None, :, :] * da_dc[:, None, :]
+            )
+            if has_vbat:
+                j = self.input_columns_.index("vbat")
+                d_thrust[:, j] = base.sum(axis=1) * self.vbat_gain_per_v_
+                d_alpha[:, :, j] = self.moment_gain_ * (base @ geometry.T) * self.vbat_gain_per_v_
+            return thrust, alpha, d_thrust, d_alpha
+        thrust = self.collective_gain_ * u[:, 0]
+        alpha = self.moment_gain_ * u[:, 1:4]
+        if not partials:
+            return thrust, alpha, None, None
+        d_thrust = np.zeros((n, m))
+        d_thrust[:, 0] = self.collective_gain_
+        d_alpha = np.zeros((n, 3, m))
+        d_alpha[:, [0, 1, 2], [1, 2, 3]] = self.moment_gain_
+        return thrust, alpha, d_thrust, d_alpha
+
+    def _terms(self, s: np.ndarray, u: np.ndarray, partials: bool) -> Any:
+        thrust, alpha, d_thrust, d_alpha = self._input_map(u, partials)
+        terms = rigid_body_terms(
+            s,
+            thrust,
+            alpha,
+            inertia_kg_m2=self.inertia_kg_m2_,
+            drag_per_s=self.drag_per_s_,
+            drag_quadratic_per_m=self.drag_quadratic_per_m_,
+            accel_ext_m_s2=self.accel_ext_m_s2_,
+            partials=partials,
+        )
+        return terms, d_thrust, d_alpha
+
+    def derivative(self, s: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """State derivative ``(n, 12)`` (SI units) from states ``(n, 12)`` and lagged inputs."""
+        s, u = self._check_arrays(s, u)
+        terms, _, _ = self._terms(s, u, partials=False)
+        return terms.f
+
+    def jacobians(self, s: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Analytic ``A`` ``(n, 12, 12)`` and ``B`` ``(n, 12, m)``."""
+        s, u = self._check_arrays(s, u)
+        terms, d_thrust, d_alpha = self._terms(s, u, partials=True)
+        b = terms.df_dA[:, :, None] * d_thrust[:, None, :] + terms.df_dalpha @ d_alpha
+        return terms.df_ds, b
+
+    def hover_input(self) -> np.ndarray:
+        """Lagged input ``(m,)`` that holds the vehicle level and still (zero moments).
+
+        For motors: the least-norm deviation from equal commands that zeroes the moments while
+        the collective thrust balances gravity; ``vbat`` at its reference value.
+        """
+        self.check_fitted()
+        m = len(self.input_columns_)
+        u = np.zeros(m)
+        if self.control_kind_ != "motors":
+            u[0] = (GRAVITY_M_S2 - self.accel_ext_m_s2_[2]) / self.collective_gain_
+            return u
+        if "vbat" in self.input_columns_:
+            u[self.input_columns_.index("vbat")] = self.vbat_ref_v_
+        vehicle = self.vehicle_
+        n_mot = vehicle.n_motors
+        k0, k1, k2 = self.thrust_coef_
+        target = (GRAVITY_M_S2 - self.accel_ext_m_s2_[2]) / n_mot
+        roots = np.roots([k2, k1, k0 - target]) if k2 else np.array([(target - k0) / k1])
+        real = roots[np.isreal(roots)].real
+        c = real[real >= 0].min() if (real >= 0).any() else real.max()
+        span = vehicle.command_max - vehicle.command_min
+        u[:n_mot] = vehicle.command_min + c * span
+        return u
+
+    # -- storage ------------------------------------------------------------------------
+    def _to_record(self) -> tuple[dict[str, Any], None]:
+        se = self.stderr_
+        coeffs: dict[str, Any] = {}
+        if self.control_kind_ == "motors":
+            for j in range(3):
+                coeffs[f"thrust_k{j}_m_s2"] = coefficient(
+                    self.thrust_coef_[j],
+                    se.get(f"thrust_k{j}"),
+                    f"m/s^2 per motor at command c normalised to [0, 1] (c^{j})",
+                )
+            coeffs["vbat_gain_per_v"] = coefficient(
+                self.vbat_gain_per_v_, se.get("vbat_gain"), "1/V"
+            )
+            coeffs["vbat_ref_v"] = coefficient(self.vbat_ref_v_, None, "V")
+            kyaw_scale = self.inertia_kg_m2_[2] / self.vehicle_.mass_kg
+            se_yaw = se.get("moment_gain")
+            coeffs["yaw_torque_per_thrust_m"] = coefficient(
+                self.moment_gain_[2] * kyaw_scale,
+                None if se_yaw is None else se_yaw[2] * kyaw_scale,
+                "m (derived from moment_gain[2] with the vehicle file's J_z / mass)",
+            )
+            unit = "roll, pitch: m/J (1/m^2); yaw: m k_yaw / J_z (1/m)"
+        else:
+            coeffs["collective_gain"] = coefficient(
+                self.collective_gain_, se.get("collective_gain"), "m/s^2 per unit of u1"
+            )
+            unit = "rad/s^2 per unit of u2, u3, u4"
+        coeffs["moment_gain"] = coefficient(self.moment_gain_, se.get("moment_gain"), unit)
+        coeffs["input_lag_s"] = coefficient(
+            float(self.input_lag_s_[0]) if len(self.input_lag_s_) else 0.0,
+            se.get("input_lag"),
+            "s (first-order lag of the commands)",
+        )
+        coeffs["drag_per_s"] = coefficient(self.drag_per_s_, se.get("drag"), "1/s, body FRD")
+        coeffs["drag_quadratic_per_m"] = coefficient(
+            self.drag_quadratic_per_m_, se.get("drag_quadratic"), "1/m, body FRD"
+        )
+        coeffs["accel_ext_m_s2"] = coefficient(
+            self.accel_ext_per_flight_,
+            se.get("accel_ext"),
+            "m/s^2 NED, per training flight (predictions use their mean)",
+        )
+        state = {
+            "vehicle": self.vehicle_.to_dict(),
+            "inertia_kg_m2": self.inertia_kg_m2_,
+            "thrust_coef": self.thrust_coef_,
+            "collective_gain": self.collective_gain_,
+            "moment_gain": self.moment_gain_,
+            "vbat_gain_per_v": self.vbat_gain_per_v_,
+            "vbat_ref_v": self.vbat_ref_v_,
+            "drag_per_s": self.drag_per_s_,
+            "drag_quadratic_per_m": self.drag_quadratic_per_m_,
+            "accel_ext_m_s2": self.accel_ext_m_s2_,
+            "accel_ext_per_flight": self.accel_ext_per_flight_,
+            "stderr": self.stderr_,
+        }
+        return {"coefficients": coeffs, "stderr_method": self.stderr_method_, "state": state}, None
+
+    def _set_record(self, record: dict[str, Any], weights: Any) -> None:
+        st = record["state"]
+        self.vehicle_ = _vehicle_from_dict(st["vehicle"])
+        for key in (
+            "inertia_kg_m2",
+            "thrust_coef",
+            "moment_gain",
+            "drag_per_s",
+            "drag_quadratic_per_m",
+            "accel_ext_m_s2",
+            "accel_ext_per_flight",
+        ):
+            setattr(self, f"{key}_", np.asarray(st[key], dtype=float))
+        self.collective_gain_ = float(st["collective_gain"])
+        self.vbat_gain_per_v_ = float(st["vbat_gain_per_v"])
+        self.vbat_ref_v_ = float(st["vbat_ref_v"])
+        self.stderr_ = {
+            k: (np.asarray(v) if isinstance(v, list) else v) for k, v in st["stderr"].items()
+        }
+        self.stderr_method_ = record.get("stderr_method")
+
+
+# -- the least-squares problem --------------------------------------------------------------
+
+
+class _Problem:
+    """Parameter layout, residuals and standard errors of one grey-box fit."""
+
+    def __init__(self, model: GreyBox, flights: list[FlightArrays]) -> None:
+        self.model = model
+        self.flights = flights
+        self.vehicle = model.vehicle_
+        self.motors = model.control_kind_ == "motors"
+        columns = model.input_columns_
+        self.n_controls = len(columns) - (1 if "vbat" in columns else 0)
+        kept = [f.keep for f in flights]
+        self.rows = [np.flatnonzero(k) for k in kept]
+        cat = np.concatenate
+        s = cat([f.states[k] for f, k in zip(flights, kept, strict=True)])
+        self.s = s
+        self.targets = cat([f.targets[k] for f, k in zip(flights, kept, strict=True)])[
+            :, list(DYNAMIC_INDEX)
+        ]
+        self.flight_index = cat([np.full(len(r), i) for i, r in enumerate(self.rows)])
+        self.n_rows = len(s)
+        self.vbat = (
+            cat([f.inputs[k, columns.index("vbat")] for f, k in zip(flights, kept, strict=True)])
+            if "vbat" in columns
+            else None
+        )
+        self.vbat_ref = float(self.vbat.mean()) if self.vbat is not None and len(s) else 0.0
+        if self.n_rows:
+            terms = rigid_body_terms(
+                s,
+                np.zeros(self.n_rows),
+                np.zeros((self.n_rows, 3)),
+                inertia_kg_m2=model.inertia_kg_m2_,
+                drag_per_s=np.zeros(3),
+                drag_quadratic_per_m=np.zeros(3),
+                accel_ext_m_s2=np.zeros(3),
+                partials=False,
+            )
+            # Thrust-free, drag-free part: gravity and the gyroscopic term.
+            self.base = terms.f[:, list(DYNAMIC_INDEX)]
+            from sysid.models._rigid import rotation_partials
+
+            self.rot = rotation_partials(s[:, 6:9])[0]
+            self.v_body = np.einsum("nji,nj->ni", self.rot, s[:, 3:6])
+            scale = self.targets.std(axis=0)
+            self.weight = 1.0 / np.where(scale > 1e-9, scale, 1.0)
+        self.params = self._layout()
+        self.n_params = sum(p.size for p in self.params)
+
+    # -- layout -------------------------------------------------------------------------
+    def _layout(self) -> list[_Param]:
+        m, v = self.model, self.vehicle
+        out: list[_Param] = []
+        if self.motors:
+            for j in THRUST_MAPS[m.thrust_map]:
+                out.append(
+                    _Param(f"thrust_k{j}", 1, np.zeros(1), 0.0 if j == 2 else -np.inf, np.inf)
+                )
+            if m.vbat_scaling:
+                out.append(_Param("vbat_gain", 1, np.zeros(1), -np.inf, np.inf))
+            nominal = np.array(
+                [
+                    v.mass_kg / v.inertia_kg_m2[0],
+                    v.mass_kg / v.inertia_kg_m2[1],
+                    v.mass_kg * v.yaw_torque_per_thrust_m / v.inertia_kg_m2[2],
+                ]
+            )
+        else:
+            out.append(_Param("collective_gain", 1, np.array([1.0 / v.mass_kg]), 0.0, np.inf))
+            nominal = 1.0 / np.asarray(v.inertia_kg_m2)
+        out.append(_Param("moment_gain", 3, nominal, -np.inf, np.inf))
+        if m.input_lag == "fit":
+            tau0 = v.motor_time_constant_s or 0.03
+            out.append(
+                _Param("input_lag", 1, np.array([np.clip(tau0, *LAG_BOUNDS_S)]), *LAG_BOUNDS_S)
+            )
+        if m.drag in ("linear", "quadratic"):
+            out.append(_Param("drag", 3, np.full(3, 1e-3), 0.0, np.inf))
+        if m.drag == "quadratic":
+            out.append(_Param("drag_quadratic", 3, np.full(3, 1e-4), 0.0, np.inf))
+        if m.external_force:
+            k = len(self.flights)
+            out.append(_Param("accel_ext", 3 * k, np.zeros(3 * k), -np.inf, np.inf))
+        return out
+
+    def unpack(self, theta: np.ndarray) -> dict[str, np.ndarray]:
+        out, i = {}, 0
+        for p in self.params:
+            out[p.name] = theta[i : i + p.size]
+            i += p.size
+        return out
+
+    def fixed_lag(self) -> float:
+        if self.model.input_lag == "nominal":
+            return self.vehicle.motor_time_constant_s
+        return 0.0
+
+    # -- model ----------------------------------------------------------------------------
+    def lagged_controls(self, tau: float) -> np.ndarray:
+        lag = np.full(self.n_controls, tau)
+        parts = [
+            apply_input_lag(f.inputs[:, : self.n_controls], f.dt_s, lag)[r]
+            for f, r in zip(self.flights, self.rows, strict=True)
+        ]
+        return np.concatenate(parts)
+
+    def predict(self, p: dict[str, np.ndarray], controls: np.ndarray) -> np.ndarray:
+        """Dynamic derivatives (n, 6) for parameters `p` and lagged `controls` (n, n_controls)."""
+        if self.motors:
+            span = self.vehicle.command_max - self.vehicle.command_min
+            c = (controls - self.vehicle.command_min) / span
+            a = np.zeros_like(c)
+            for j in (0, 1, 2):
+                if f"thrust_k{j}" in p:
+                    a = a + p[f"thrust_k{j}"][0] * c**j
+            if "vbat_gain" in p:
+                a = a * (1.0 + p["vbat_gain"][0] * (self.vbat - self.vbat_ref))[:, None]
+            thrust = a.sum(axis=1)
+            alpha = p["moment_gain"] * (a @ _geometry(self.vehicle).T)
+        else:
+            thrust = p["collective_gain"][0] * controls[:, 0]
+            alpha = p["moment_gain"] * controls[:, 1:4]
+        q = np.zeros_like(self.v_body)
+        if "drag" in p:
+            q = q + p["drag"] * self.v_body
+        if "drag_quadratic" in p:
+            q = q + p["drag_quadratic"] * np.abs(self.v_body) * self.v_body
+        out = self.base.copy()
+        out[:, 0:3] -= thrust[:, None] * self.rot[:, :, 2] + np.einsum("nij,nj->ni", self.rot, q)
+        if "accel_ext" in p:
+            out[:, 0:3] += p["accel_ext"].reshape(-1, 3)[self.flight_index]
+        out[:, 3:6] += alpha
+        return out
+
+    def residuals(self, theta: np.ndarray) -> np.ndarray:
+        p = self.unpack(theta)
+        tau = p["input_lag"][0] if "input_lag" in p else self.fixed_lag()
+        controls = self.lagged_controls(tau)
+        return ((self.predict(p, controls) - self.targets) * self.weight).ravel()
+
+    # -- solving --------------------------------------------------------------------------
+    def linear_start(self) -> np.ndarray:
+        """Initial thrust and moment gains by linear least squares at the initial lag."""
+        theta = np.concatenate([p.init for p in self.params])
+        p = self.unpack(theta.copy())
+        tau = p["input_lag"][0] if "input_lag" in p else self.fixed_lag()
+        controls = self.lagged_controls(tau)
+        z_body = self.rot[:, :, 2]
+        # specific thrust seen in the data (drag ignored): A = -(v_dot - g e3) . z_body
+        observed = -np.einsum("ni,ni->n", self.targets[:, 0:3] - self.base[:, 0:3], z_body)
+        if self.motors:
+            span = self.vehicle.command_max - self.vehicle.command_min
+            c = (controls - self.vehicle.command_min) / span
+            powers = THRUST_MAPS[self.model.thrust_map]
+            basis = np.stack([(c**j).sum(axis=1) for j in powers], axis=1)
+            k, *_ = np.linalg.lstsq(basis, observed, rcond=None)
+            for j, kj in zip(powers, k, strict=True):
+                p[f"thrust_k{j}"][0] = max(kj, 0.0) if j == 2 else kj
+            a = sum(p[f"thrust_k{j}"][0] * c**j for j in powers)
+            drive = a @ _geometry(self.vehicle).T
+        else:
+            gain = observed @ controls[:, 0] / max(controls[:, 0] @ controls[:, 0], 1e-12)
+            p["collective_gain"][0] = max(gain, 1e-9)
+            drive = controls[:, 1:4]
+        ang = self.targets[:, 3:6] - self.base[:, 3:6]
+        denom = (drive**2).sum(axis=0)
+        p["moment_gain"][:] = np.where(
+            denom > 1e-12,
+            (drive * ang).sum(axis=0) / np.where(denom > 1e-12, denom, 1.0),
+            p["moment_gain"],
+        )
+        return np.concatenate([p[q.name] for q in self.params])
+
+    def solve(self, max_nfev: int | None) -> tuple[np.ndarray, np.ndarray]:
+        lower = np.concatenate([np.full(p.size, p.lower) for p in self.params])
+        upper = np.concatenate([np.full(p.size, p.upper) for p in self.params])
+        x0 = np.clip(self.linear_start(), lower, upper)
+        try:
+            result = least_squares(
+                self.residuals,
+                x0,
+                bounds=(lower, upper),
+                method="trf",
+                x_scale="jac",
+                max_nfev=max_nfev,
+            )
+        except ValueError as err:
+            raise FitError(f"greybox: the least-squares fit failed ({err})") from err
+        if result.status <= 0 and max_nfev is None:
+            raise FitError(f"greybox: the least-squares fit did not converge: {result.message}")
+        if not np.all(np.isfinite(result.x)):
+            raise FitError("greybox: the fit produced non-finite coefficients; check the data")
+        return result.x, self.stderr(result.x, result.jac, result.fun)
+
+    def stderr(self, theta: np.ndarray, jac: np.ndarray, fun: np.ndarray) -> np.ndarray:
+        n, n_ch, n_p = self.n_rows, 6, len(theta)
+        j = np.asarray(jac).reshape(n, n_ch, n_p)
+        r = fun.reshape(n, n_ch)
+        dof = max(n * n_ch - n_p, 1)
+        hessian = np.einsum("nci,ncj->ij", j, j)
+        h_inv = np.linalg.pinv(hessian)
+        meat = np.zeros((n_p, n_p))
+        for c in range(n_ch):
+            var = float(r[:, c] @ r[:, c]) / dof * n_ch
+            kappa = autocorrelation_factor(r[:, c], self.flight_index)
+            meat += var * kappa * (j[:, c].T @ j[:, c])
+        cov = h_inv @ meat @ h_inv
+        return np.sqrt(np.clip(np.diag(cov), 0.0, None))
+
+    def assign(self, theta: np.ndarray, stderr: np.ndarray) -> None:
+        m, p, se = self.model, self.unpack(theta), self.unpack(stderr)
+        n_in = len(m.input_columns_)
+        m.thrust_coef_ = np.zeros(3)
+        m.collective_gain_ = 0.0
+        m.vbat_gain_per_v_ = 0.0
+        m.vbat_ref_v_ = self.vbat_ref
+        for j in (0, 1, 2):
+            if f"thrust_k{j}" in p:
+                m.thrust_coef_[j] = p[f"thrust_k{j}"][0]
+        if "vbat_gain" in p:
+            m.vbat_gain_per_v_ = float(p["vbat_gain"][0])
+        if "collective_gain" in p:
+            m.collective_gain_ = float(p["collective_gain"][0])
+        m.moment_gain_ = p["moment_gain"].copy()
+        tau = float(p["input_lag"][0]) if "input_lag" in p else self.fixed_lag()
+        lag = np.zeros(n_in)
+        lag[: self.n_controls] = tau
+        m.input_lag_s_ = lag
+        m.drag_per_s_ = p["drag"].copy() if "drag" in p else np.zeros(3)
+        m.drag_quadratic_per_m_ = (
+            p["drag_quadratic"].copy() if "drag_quadratic" in p else np.zeros(3)
+        )
+        ext = p["accel_ext"].reshape(-1, 3) if "accel_ext" in p else np.zeros((1, 3))
+        m.accel_ext_per_flight_ = ext.copy()
+        m.accel_ext_m_s2_ = ext.mean(axis=0)
+        m.stderr_ = {
+            k: (float(v[0]) if len(v) == 1 and k != "accel_ext" else v.copy())
+            for k, v in se.items()
+        }
+        if "accel_ext" in m.stderr_:
+            m.stderr_["accel_ext"] = m.stderr_["accel_ext"].reshape(-1, 3)
+
+
+def _geometry(vehicle: Vehicle) -> np.ndarray:
+    """(3, N) rows -y, x, -spin: per unit thrust, roll and pitch moment arms, yaw sign."""
+    x, y = vehicle.motor_positions_m[:, 0], vehicle.motor_positions_m[:, 1]
+    return np.vstack([-y, x, -vehicle.spin])
+
+
+def _raw_to_normalised(raw: np.ndarray, vehicle: Vehicle) -> np.ndarray:
+    """Coefficients of a polynomial in the raw command as one in the normalised command."""
+    poly = np.polynomial.Polynomial(raw)
+    span = vehicle.command_max - vehicle.command_min
+    composed = poly(np.polynomial.Polynomial([vehicle.command_min, span]))
+    out = np.zeros(3)
+    out[: len(composed.coef)] = composed.coef[:3]
+    return out
+
+
+def _vehicle_from_dict(raw: Mapping[str, Any]) -> Vehicle:
+    """A vehicle from `Vehicle.to_dict` output (or a bare name under ``name``)."""
+    if "motor_positions_m" not in raw:
+        if "name" in raw:
+            return load_vehicle(str(raw["name"]))
+        raise ModelInputError("a vehicle dict needs motor_positions_m and spin, or a name")
+    motors = [
+        {"position_m": list(p), "spin": "cw" if s > 0 else "ccw"}
+        for p, s in zip(raw["motor_positions_m"], raw["spin"], strict=True)
+    ]
+    toml_like = {
+        "name": raw.get("name", "vehicle"),
+        "mass_kg": raw["mass_kg"],
+        "inertia_kg_m2": raw["inertia_kg_m2"],
+        "motors": motors,
+        "command": {
+            "unit": raw.get("command_unit", "normalised"),
+            "min": raw.get("command_min", 0.0),
+            "max": raw.get("command_max", 1.0),
+        },
+        "thrust_map": {
+            "coefficients": raw.get("thrust_coefficients", []),
+            "yaw_torque_per_thrust_m": raw.get("yaw_torque_per_thrust_m", 0.0),
+            "motor_time_constant_s": raw.get("motor_time_constant_s", 0.0),
+        },
+    }
+    return parse_vehicle(toml_like, source=str(raw.get("source", "")))

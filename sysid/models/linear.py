@@ -1,0 +1,244 @@
+"""Linear model: the rigid-body model linearised about hover, gains fitted by least squares.
+
+About the hover state ``s0`` (level, still, yaw ``yaw_rad``) and the hover input ``u0`` (the
+collective thrust balances the weight, zero moments), with small angles::
+
+    p_dot     = v
+    v_dot     = -g (theta cos(yaw0) + phi sin(yaw0), theta sin(yaw0) - phi cos(yaw0), 0)
+                - Rz(yaw0) diag(d) Rz(yaw0)^T v + (0, 0, k_T . (u - u0))
+    euler_dot = w
+    w_dot     = K_M (u - u0)
+
+The thrust row ``k_T`` (m/s^2 per input) with vertical drag, the moment gains ``K_M``
+(rad/s^2 per input) and the horizontal drag ``d`` (``drag=True``) are fitted by ordinary least
+squares, each row with an intercept from which ``u0`` follows: the least-norm change of the
+mean training input that zeroes the vertical and angular accelerations. So
+``s_dot = A (s - s0) + B (u - u0)``; `Linear.to_statespace` gives the python-control
+`StateSpace` of the deviations, continuous or zero-order-hold discretised, ready for
+``control.lqr(sys.A, sys.B, Q, R)``.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from typing import Any, Self
+
+import numpy as np
+
+from sysid.dataset import FlightDataset
+from sysid.frames import GRAVITY_M_S2
+from sysid.models.base import (
+    DynamicsModel,
+    autocorrelation_factor,
+    check_sample_count,
+    coefficient,
+    dataset_hash,
+    flight_arrays,
+    resolve_inputs,
+    stack_rows,
+)
+
+LINEAR_KINDS = ("motors", "wrench_si", "wrench_normalised")
+STDERR_METHOD = (
+    "effective sample size: OLS standard errors with the residual variance inflated by "
+    "n/n_eff = 1 + 2 sum_k rho_k, rho the residual autocorrelation within each flight summed "
+    "up to its first negative lag"
+)
+
+
+class Linear(DynamicsModel):
+    """Hover linearisation with least-squares thrust and moment gains.
+
+    Parameters
+    ----------
+    drag
+        Fit linear drag (horizontal in the yaw frame, and vertical); False leaves it out.
+    yaw_rad
+        Yaw of the hover point (rad).
+    input_lag_s
+        Known first-order lag of the control inputs (s), applied before the fit; 0 for none.
+    skip_saturated
+        Leave out samples flagged ``saturated``.
+    use_vbat
+        Use ``vbat`` as an input: True requires it, None uses it where every flight has it.
+    """
+
+    name = "linear"
+    kinds = LINEAR_KINDS
+
+    def __init__(
+        self,
+        drag: bool = True,
+        yaw_rad: float = 0.0,
+        input_lag_s: float = 0.0,
+        skip_saturated: bool = True,
+        use_vbat: bool | None = False,
+    ) -> None:
+        self.drag = drag
+        self.yaw_rad = yaw_rad
+        self.input_lag_s = input_lag_s
+        self.skip_saturated = skip_saturated
+        self.use_vbat = use_vbat
+
+    def fit(self, train: Sequence[FlightDataset], *, val: Sequence[FlightDataset] = ()) -> Self:
+        """Fit the gains on `train` (`val` is not needed by least squares).
+
+        Raises
+        ------
+        FitError
+            Unsupported or mixed control kinds, too few samples, or non-finite data.
+        """
+        started = time.perf_counter()
+        spec = resolve_inputs(train, family=self.name, kinds=LINEAR_KINDS, use_vbat=self.use_vbat)
+        m = len(spec.columns)
+        n_ctrl = len(spec.control_columns)
+        lag = np.zeros(m)
+        lag[:n_ctrl] = self.input_lag_s
+        flights = flight_arrays(
+            train, spec.columns, family=self.name, skip_saturated=self.skip_saturated
+        )
+        rows = stack_rows(flights, lag if self.input_lag_s > 0 else None)
+        n_params = 4 * (m + 1) + (3 if self.drag else 0)
+        check_sample_count(self.name, rows.n, n_params, 4)
+        s, u, d = rows.states, rows.inputs, rows.targets
+        n = rows.n
+        ones = np.ones((n, 1))
+        se: dict[str, Any] = {}
+
+        # vertical: d_vz = c + k_T u - d_z v_z
+        design = np.hstack([ones, u] + ([-s[:, 5:6]] if self.drag else []))
+        coef_z, se_z = _ols(design, d[:, 5], rows.flight)
+        # angular: d_w = c + K_M u
+        design_w = np.hstack([ones, u])
+        fits_w = [_ols(design_w, d[:, 9 + i], rows.flight) for i in range(3)]
+        # horizontal drag in the hover yaw frame: Rz^T (v_dot - gravity tilt) = -d_xy Rz^T v
+        cy, sy = np.cos(self.yaw_rad), np.sin(self.yaw_rad)
+        rz = np.array([[cy, -sy], [sy, cy]])
+        tilt = -GRAVITY_M_S2 * np.stack(
+            [s[:, 7] * cy + s[:, 6] * sy, s[:, 7] * sy - s[:, 6] * cy], axis=1
+        )
+        r_yaw = (d[:, 3:5] - tilt) @ rz
+        v_yaw = s[:, 3:5] @ rz
+        drag = np.zeros(3)
+        drag_se = np.zeros(3)
+        if self.drag:
+            for i in range(2):
+                c, e = _ols(-v_yaw[:, i : i + 1], r_yaw[:, i], rows.flight)
+                drag[i], drag_se[i] = c[0], e[0]
+            drag[2], drag_se[2] = coef_z[-1], se_z[-1]
+
+        intercept = np.array([coef_z[0]] + [f[0][0] for f in fits_w])
+        gains = np.vstack([coef_z[1 : 1 + m]] + [f[0][1 : 1 + m] for f in fits_w])  # (4, m)
+        se["thrust_gain"] = se_z[1 : 1 + m]
+        se["moment_gain"] = np.vstack([f[1][1 : 1 + m] for f in fits_w])
+        se["drag"] = drag_se
+        # hover input: least-norm change of the mean control that zeroes the accelerations
+        u_mean = u.mean(axis=0)
+        g_ctrl = gains[:, :n_ctrl]
+        residual = intercept + gains @ u_mean
+        u0 = u_mean.copy()
+        u0[:n_ctrl] -= np.linalg.pinv(g_ctrl) @ residual
+
+        a = np.zeros((12, 12))
+        a[0:3, 3:6] = np.eye(3)
+        g = GRAVITY_M_S2
+        a[3, 6], a[3, 7] = -g * sy, -g * cy
+        a[4, 6], a[4, 7] = g * cy, -g * sy
+        rz3 = np.eye(3)
+        rz3[:2, :2] = rz
+        a[3:6, 3:6] = -rz3 @ np.diag(drag) @ rz3.T
+        a[6:9, 9:12] = np.eye(3)
+        b = np.zeros((12, m))
+        b[5] = gains[0]
+        b[9:12] = gains[1:]
+        s0 = np.zeros(12)
+        s0[8] = self.yaw_rad
+
+        self.control_kind_ = spec.control_kind
+        self.input_columns_ = spec.columns
+        self.input_lag_s_ = lag if self.input_lag_s > 0 else None
+        self.A_ = a
+        self.B_ = b
+        self.state_hover_ = s0
+        self.input_hover_ = u0
+        self.drag_per_s_ = drag
+        self.stderr_ = se
+        self.training_data_ = [dataset_hash(ds) for ds in train]
+        self.fit_time_s_ = time.perf_counter() - started
+        return self
+
+    def derivative(self, s: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """``A (s - s0) + B (u - u0)`` ``(n, 12)``."""
+        s, u = self._check_arrays(s, u)
+        return (s - self.state_hover_) @ self.A_.T + (u - self.input_hover_) @ self.B_.T
+
+    def jacobians(self, s: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The constant ``A`` ``(n, 12, 12)`` and ``B`` ``(n, 12, m)``."""
+        s, u = self._check_arrays(s, u)
+        n = len(s)
+        return np.broadcast_to(self.A_, (n, 12, 12)).copy(), np.broadcast_to(
+            self.B_, (n, *self.B_.shape)
+        ).copy()
+
+    def to_statespace(self, dt_s: float | None = None) -> Any:
+        """python-control `StateSpace` of the deviations ``x = s - s0``, ``du = u - u0``.
+
+        Parameters
+        ----------
+        dt_s
+            None for the continuous system; a step (s) for the zero-order-hold discretisation.
+
+        Returns
+        -------
+        ``control.StateSpace`` with all 12 states as outputs (C = I, D = 0).
+        """
+        self.check_fitted()
+        import control
+
+        sys = control.ss(self.A_, self.B_, np.eye(12), np.zeros(self.B_.shape))
+        return sys if dt_s is None else control.c2d(sys, dt_s, method="zoh")
+
+    # -- storage ------------------------------------------------------------------------
+    def _to_record(self) -> tuple[dict[str, Any], None]:
+        m = len(self.input_columns_)
+        coeffs = {
+            "thrust_gain": coefficient(
+                self.B_[5], self.stderr_["thrust_gain"], "m/s^2 per unit input (d_vz, NED down)"
+            ),
+            "moment_gain": coefficient(
+                self.B_[9:12],
+                self.stderr_["moment_gain"],
+                "rad/s^2 per unit input, rows roll, pitch, yaw",
+            ),
+            "drag_per_s": coefficient(self.drag_per_s_, self.stderr_["drag"], "1/s"),
+            "input_hover": coefficient(self.input_hover_, None, "input units"),
+        }
+        state = {
+            "A": self.A_,
+            "B": self.B_.reshape(12, m),
+            "state_hover": self.state_hover_,
+            "input_hover": self.input_hover_,
+            "drag_per_s": self.drag_per_s_,
+            "stderr": self.stderr_,
+        }
+        return {"coefficients": coeffs, "stderr_method": STDERR_METHOD, "state": state}, None
+
+    def _set_record(self, record: dict[str, Any], weights: Any) -> None:
+        st = record["state"]
+        self.A_ = np.asarray(st["A"], dtype=float)
+        self.B_ = np.asarray(st["B"], dtype=float).reshape(12, -1)
+        self.state_hover_ = np.asarray(st["state_hover"], dtype=float)
+        self.input_hover_ = np.asarray(st["input_hover"], dtype=float)
+        self.drag_per_s_ = np.asarray(st["drag_per_s"], dtype=float)
+        self.stderr_ = {k: np.asarray(v, dtype=float) for k, v in st["stderr"].items()}
+
+
+def _ols(x: np.ndarray, y: np.ndarray, flight: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Least-squares coefficients and standard errors corrected for autocorrelation."""
+    coef, *_ = np.linalg.lstsq(x, y, rcond=None)
+    r = y - x @ coef
+    dof = max(len(y) - x.shape[1], 1)
+    var = float(r @ r) / dof * autocorrelation_factor(r, flight)
+    cov = var * np.linalg.pinv(x.T @ x)
+    return coef, np.sqrt(np.clip(np.diag(cov), 0.0, None))

@@ -1,0 +1,343 @@
+"""Neural-network families: Bansal et al. (2016) and a deeper variant.
+
+Both learn only the dynamics: the linear accelerations ``v_dot`` and the angular accelerations
+``w_dot``. Position and Euler-angle rates come from kinematics, ``p_dot = v`` and
+``euler_dot = E(roll, pitch) w``, never learned.
+
+``nn-bansal`` (the seed paper's baseline): two nets, each one hidden layer of 100 ReLU,
+
+    f_v     ([v, w, sin(euler), cos(euler), u1])            13 inputs -> v_dot
+    f_omega ([v, w, sin(euler), cos(euler), u2, u3, u4])    15 inputs -> w_dot
+
+for wrench controls. For motor commands (and attitude setpoints) there is no thrust/moment
+split of the inputs, so both nets take every control column, e.g. 12 + 4 inputs for a quad.
+Exogenous inputs (``vbat``) go to both nets.
+
+``nn-deep``: two nets of four hidden layers of 128 ReLU, f_v and f_omega, each on
+``[p, v, euler, w, u...]``. The paper also learns f_p; here ``p_dot = v`` is kinematics, which a
+net can only approximate.
+
+Inputs and targets are standardised with the training statistics (kept in model.json); the
+weights are float32 in ``weights.safetensors`` and evaluated in float64. Jacobians come from
+torch autograd (`torch.func.jacrev` under `torch.func.vmap`) through the whole derivative.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from typing import Any, ClassVar, Self
+
+import numpy as np
+import torch
+
+from sysid.dataset import FlightDataset
+from sysid.models.base import (
+    DYNAMIC_INDEX,
+    DynamicsModel,
+    FlightArrays,
+    InputSpec,
+    check_sample_count,
+    dataset_hash,
+    flight_arrays,
+    resolve_inputs,
+    split_tail,
+    stack_rows,
+)
+from sysid.models.training import GroupMLP, TrainConfig, train_network
+
+NETWORK_KINDS = ("motors", "wrench_si", "wrench_normalised", "attitude_thrust")
+_STD_FLOOR = 1e-8
+
+
+def kinematics(s: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """``p_dot = v`` and ``euler_dot = E(roll, pitch) w`` for states ``(..., 12)``."""
+    roll, pitch = s[..., 6], s[..., 7]
+    w0, w1, w2 = s[..., 9], s[..., 10], s[..., 11]
+    sr, cr = torch.sin(roll), torch.cos(roll)
+    tp, cp = torch.tan(pitch), torch.cos(pitch)
+    euler_dot = torch.stack(
+        [w0 + sr * tp * w1 + cr * tp * w2, cr * w1 - sr * w2, (sr * w1 + cr * w2) / cp], dim=-1
+    )
+    return s[..., 3:6], euler_dot
+
+
+def assemble(s: torch.Tensor, dynamics: torch.Tensor) -> torch.Tensor:
+    """Full derivative ``(..., 12)`` from kinematics and the dynamic part ``(..., 6)``."""
+    p_dot, euler_dot = kinematics(s)
+    return torch.cat([p_dot, dynamics[..., 0:3], euler_dot, dynamics[..., 3:6]], dim=-1)
+
+
+class NetworkModel(DynamicsModel):
+    """Shared machinery of the network families: features, training, autograd, storage.
+
+    Subclasses define `features` (torch, differentiable) and `groups` (which features each
+    net reads); `HybridModel` adds a physics part through `_base_derivative`.
+    """
+
+    hidden_default: ClassVar[tuple[int, ...]] = (100,)
+    kinds: ClassVar[tuple[str, ...]] = NETWORK_KINDS
+
+    def __init__(
+        self,
+        hidden: Sequence[int] | None = None,
+        max_epochs: int = 300,
+        batch_size: int | None = 512,
+        learning_rate: float = 1e-3,
+        weight_decay: float = 0.0,
+        patience: int = 30,
+        val_fraction: float = 0.2,
+        seed: int = 0,
+        skip_saturated: bool = True,
+        use_vbat: bool | None = None,
+        n_threads: int | None = None,
+        input_lag_s: float = 0.0,
+    ) -> None:
+        self.hidden = hidden
+        self.max_epochs = max_epochs
+        self.batch_size = batch_size
+        self.learning_rate = learning_rate
+        self.weight_decay = weight_decay
+        self.patience = patience
+        self.val_fraction = val_fraction
+        self.seed = seed
+        self.skip_saturated = skip_saturated
+        self.use_vbat = use_vbat
+        self.n_threads = n_threads
+        self.input_lag_s = input_lag_s
+
+    # -- family hooks -------------------------------------------------------------------
+    def features(self, s: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
+        """Features ``(..., k)`` from states ``(..., 12)`` and inputs ``(..., m)``."""
+        euler = s[..., 6:9]
+        return torch.cat([s[..., 3:6], s[..., 9:12], torch.sin(euler), torch.cos(euler), u], dim=-1)
+
+    def groups(self, spec: InputSpec) -> list[tuple[list[int], int, list[int]]]:
+        raise NotImplementedError
+
+    def _hidden(self) -> list[int]:
+        return list(self.hidden_default if self.hidden is None else self.hidden)
+
+    def _prepare(
+        self, train: Sequence[FlightDataset], val: Sequence[FlightDataset], spec: InputSpec
+    ) -> None:
+        """Set what the dynamics need before the net is trained (the hybrid's physics)."""
+        if self.input_lag_s > 0:
+            lag = np.zeros(len(spec.columns))
+            lag[: len(spec.control_columns)] = self.input_lag_s
+            self.input_lag_s_ = lag
+        else:
+            self.input_lag_s_ = None
+
+    def _base_derivative(self, s: np.ndarray, u: np.ndarray) -> np.ndarray | None:
+        """The part of the derivative ``(n, 12)`` not from the net (None: kinematics only)."""
+        return None
+
+    def _torch_derivative(self, s: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
+        """The net's part of the derivative ``(..., 12)``: kinematics plus learned dynamics."""
+        return assemble(s, self._net_dynamics(s, u))
+
+    # -- fitting ------------------------------------------------------------------------
+    def _config(self) -> TrainConfig:
+        return TrainConfig(
+            max_epochs=self.max_epochs,
+            batch_size=self.batch_size,
+            learning_rate=self.learning_rate,
+            weight_decay=self.weight_decay,
+            patience=self.patience,
+            seed=self.seed,
+            n_threads=self.n_threads,
+        )
+
+    def _arrays(self, flights: list[FlightArrays]) -> tuple[np.ndarray, np.ndarray]:
+        rows = stack_rows(flights, self.input_lag_s_)
+        if rows.n == 0:
+            return np.zeros((0, self.n_features_)), np.zeros((0, 6))
+        x = self._features_np(rows.states, rows.inputs)
+        y = rows.targets[:, list(DYNAMIC_INDEX)]
+        base = self._base_derivative(rows.states, rows.inputs)
+        if base is not None:
+            y = y - base[:, list(DYNAMIC_INDEX)]
+        return x, y
+
+    def _features_np(self, s: np.ndarray, u: np.ndarray) -> np.ndarray:
+        with torch.no_grad():
+            return self.features(torch.as_tensor(s), torch.as_tensor(u)).numpy()
+
+    def fit(self, train: Sequence[FlightDataset], *, val: Sequence[FlightDataset] = ()) -> Self:
+        """Train on `train`, stopping early on `val` (or the last `val_fraction` of each
+        training flight when `val` is empty).
+
+        Raises
+        ------
+        FitError
+            Control kind ``none`` or mixed kinds, too few samples, or non-finite data.
+        """
+        started = time.perf_counter()
+        spec = resolve_inputs(
+            train, val, family=self.name, kinds=self.kinds, use_vbat=self.use_vbat
+        )
+        flights = flight_arrays(
+            train, spec.columns, family=self.name, skip_saturated=self.skip_saturated
+        )
+        if val:
+            val_flights = flight_arrays(
+                val, spec.columns, family=self.name, skip_saturated=self.skip_saturated
+            )
+        else:
+            flights, val_flights = split_tail(flights, self.val_fraction)
+        self.control_kind_ = spec.control_kind
+        self.input_columns_ = spec.columns
+        self._prepare(train, val, spec)
+        self.n_features_ = int(
+            self.features(
+                torch.zeros(1, 12, dtype=torch.float64),
+                torch.zeros(1, len(spec.columns), dtype=torch.float64),
+            ).shape[-1]
+        )
+        groups = self.groups(spec)
+        x, y = self._arrays(flights)
+        xv, yv = self._arrays(val_flights)
+        n_params = sum(p.numel() for p in GroupMLP(self.n_features_, groups).parameters())
+        # Networks are over-parameterised by design: ask for a tenth of a sample per weight.
+        check_sample_count(self.name, len(x), n_params // 10, 6)
+        x_mean, x_std = x.mean(axis=0), x.std(axis=0)
+        x_std = np.where(x_std > _STD_FLOOR, x_std, 1.0)
+        y_mean, y_std = y.mean(axis=0), y.std(axis=0)
+        y_std = np.where(y_std > _STD_FLOOR, y_std, 1.0)
+        self.normalisation_ = {
+            "feature_mean": x_mean,
+            "feature_std": x_std,
+            "target_mean": y_mean,
+            "target_std": y_std,
+        }
+        net, curve = train_network(
+            lambda: GroupMLP(self.n_features_, groups),
+            (x - x_mean) / x_std,
+            (y - y_mean) / y_std,
+            (xv - x_mean) / x_std if len(xv) else xv,
+            (yv - y_mean) / y_std if len(yv) else yv,
+            self._config(),
+        )
+        self._set_net(net)
+        self.training_curve_ = curve.to_dict()
+        self.training_data_ = [dataset_hash(ds) for ds in train]
+        self.fit_time_s_ = time.perf_counter() - started
+        return self
+
+    def _set_net(self, net: GroupMLP) -> None:
+        self.net32_ = net
+        self.net_ = GroupMLP.from_architecture(net.architecture()).double()
+        self.net_.load_state_dict({k: v.double() for k, v in net.state_dict().items()})
+        self.net_.eval()
+        for p in self.net_.parameters():
+            p.requires_grad_(False)
+        self._stats = {
+            k: torch.as_tensor(np.asarray(v, dtype=float)) for k, v in self.normalisation_.items()
+        }
+
+    # -- evaluation ---------------------------------------------------------------------
+    def _net_dynamics(self, s: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
+        st = self._stats
+        x = (self.features(s, u) - st["feature_mean"]) / st["feature_std"]
+        return self.net_(x) * st["target_std"] + st["target_mean"]
+
+    def derivative(self, s: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """State derivative ``(n, 12)`` from states ``(n, 12)`` and inputs ``(n, m)``."""
+        s, u = self._check_arrays(s, u)
+        with torch.no_grad():
+            out = self._torch_derivative(torch.as_tensor(s), torch.as_tensor(u)).numpy()
+        base = self._base_derivative(s, u)
+        return out if base is None else out + base
+
+    def _net_jacobians(self, s: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        jac = torch.func.vmap(torch.func.jacrev(self._torch_derivative, argnums=(0, 1)))
+        a, b = jac(torch.as_tensor(s), torch.as_tensor(u))
+        return a.numpy(), b.numpy()
+
+    def jacobians(self, s: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``A`` ``(n, 12, 12)`` and ``B`` ``(n, 12, m)`` by torch autograd."""
+        s, u = self._check_arrays(s, u)
+        return self._net_jacobians(s, u)
+
+    # -- storage ------------------------------------------------------------------------
+    def _to_record(self) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+        weights = {k: v.detach().float().numpy() for k, v in self.net32_.state_dict().items()}
+        fields = {
+            "normalisation": self.normalisation_,
+            "training_curve": self.training_curve_,
+            "coefficients": {},
+            "state": {"architecture": self.net32_.architecture(), "n_features": self.n_features_},
+        }
+        return fields, weights
+
+    def _set_record(self, record: dict[str, Any], weights: dict[str, np.ndarray] | None) -> None:
+        if weights is None:
+            from sysid.models.base import ModelFileError
+
+            raise ModelFileError(f"{self.name}: model.json names no weights file")
+        st = record["state"]
+        self.n_features_ = int(st["n_features"])
+        self.normalisation_ = {
+            k: np.asarray(v, dtype=float) for k, v in record["normalisation"].items()
+        }
+        self.training_curve_ = record.get("training_curve")
+        net = GroupMLP.from_architecture(st["architecture"]).float()
+        net.load_state_dict({k: torch.as_tensor(v) for k, v in weights.items()})
+        net.eval()
+        self._set_net(net)
+
+
+class BansalNN(NetworkModel):
+    """Bansal et al. (2016): one hidden layer of 100 ReLU each for f_v and f_omega.
+
+    Parameters
+    ----------
+    hidden
+        Hidden layer sizes of each net (default ``(100,)``, the paper's).
+    max_epochs, batch_size, learning_rate, weight_decay, patience
+        Adam and early stopping (`sysid.models.training.TrainConfig`); ``batch_size=None``
+        trains full batch.
+    val_fraction
+        Tail of each training flight held out for early stopping when no `val` is given.
+    seed
+        Seed of the initial weights and minibatch order.
+    skip_saturated
+        Leave out samples flagged ``saturated``.
+    use_vbat
+        Use ``vbat`` as an input: True requires it, None uses it where every flight has it.
+    n_threads
+        torch threads while training (None: leave `torch.get_num_threads` as set).
+    input_lag_s
+        Known first-order lag (s) of the control inputs, applied before the nets (a net has no
+        memory, so it cannot learn a motor lag); 0, the paper's choice, for none.
+    """
+
+    name = "nn-bansal"
+
+    def groups(self, spec: InputSpec) -> list[tuple[list[int], int, list[int]]]:
+        state = list(range(12))
+        n_ctrl = len(spec.control_columns)
+        exo = [12 + n_ctrl + i for i in range(len(spec.exogenous_columns))]
+        if spec.control_kind in ("wrench_si", "wrench_normalised"):
+            lin, ang = state + [12] + exo, state + [13, 14, 15] + exo
+        else:
+            lin = ang = state + list(range(12, 12 + n_ctrl)) + exo
+        return [(lin, 3, self._hidden()), (ang, 3, self._hidden())]
+
+
+class DeepNN(NetworkModel):
+    """Four hidden layers of 128 ReLU for f_v and f_omega on ``[p, v, euler, w, u...]``.
+
+    Parameters are those of `BansalNN`; ``hidden`` defaults to ``(128, 128, 128, 128)``.
+    """
+
+    name = "nn-deep"
+    hidden_default = (128, 128, 128, 128)
+
+    def features(self, s: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
+        return torch.cat([s, u], dim=-1)
+
+    def groups(self, spec: InputSpec) -> list[tuple[list[int], int, list[int]]]:
+        every = list(range(12 + len(spec.columns)))
+        return [(every, 3, self._hidden()), (every, 3, self._hidden())]

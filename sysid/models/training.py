@@ -1,0 +1,202 @@
+"""Training of the network families: eq. 7 of the seed paper with Adam and early stopping.
+
+The loss is the mean squared error of the normalised dynamic targets (each of ``d_vx .. d_vz,
+d_wx .. d_wz`` standardised by its training mean and standard deviation) on normalised inputs.
+Training is seeded and reproducible (`torch.manual_seed` inside `torch.random.fork_rng`, so the
+caller's generator is left alone; minibatches drawn from a seeded `torch.Generator`), runs on
+the CPU in float32 with minibatches of many samples (no per-sample Python loop), respects
+`torch.set_num_threads` unless ``n_threads`` is given, and stops early when the validation loss
+has not improved for ``patience`` epochs, keeping the best weights; the Adam step shrinks by
+``lr_decay`` whenever the validation loss stalls for a quarter of that.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+from torch import nn
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Optimiser settings: epochs, minibatch size (None: full batch), Adam step, stopping."""
+
+    max_epochs: int = 300
+    batch_size: int | None = 512
+    learning_rate: float = 1e-3
+    weight_decay: float = 0.0
+    patience: int = 30
+    lr_decay: float = 0.5
+    seed: int = 0
+    n_threads: int | None = None
+
+
+@dataclass
+class TrainingCurve:
+    """Loss per epoch (normalised MSE), the epoch whose weights were kept, and why it stopped."""
+
+    epoch: list[int] = field(default_factory=list)
+    train_loss: list[float] = field(default_factory=list)
+    val_loss: list[float] = field(default_factory=list)
+    best_epoch: int = 0
+    stopped: str = ""
+
+    def to_dict(self) -> dict[str, object]:
+        return {
+            "epoch": self.epoch,
+            "train_loss": self.train_loss,
+            "val_loss": self.val_loss,
+            "best_epoch": self.best_epoch,
+            "stopped": self.stopped,
+            "loss": "mean squared error of the standardised targets (seed paper eq. 7)",
+        }
+
+
+class GroupMLP(nn.Module):
+    """Several ReLU MLPs side by side, each reading its own subset of the input features.
+
+    Parameters
+    ----------
+    n_features
+        Width of the (normalised) feature vector.
+    groups
+        One ``(feature_indices, n_outputs, hidden_sizes)`` per net; outputs are concatenated in
+        group order.
+    """
+
+    def __init__(
+        self, n_features: int, groups: Sequence[tuple[Sequence[int], int, Sequence[int]]]
+    ) -> None:
+        super().__init__()
+        self.n_features = n_features
+        self.groups = [(list(map(int, i)), int(o), list(map(int, h))) for i, o, h in groups]
+        self._index = [torch.tensor(i, dtype=torch.long) for i, _, _ in self.groups]
+        nets = []
+        for inputs, n_out, hidden in self.groups:
+            layers: list[nn.Module] = []
+            width = len(inputs)
+            for h in hidden:
+                layers += [nn.Linear(width, h), nn.ReLU()]
+                width = h
+            layers.append(nn.Linear(width, n_out))
+            nets.append(nn.Sequential(*layers))
+        self.nets = nn.ModuleList(nets)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return torch.cat(
+            [net(x.index_select(-1, idx)) for net, idx in zip(self.nets, self._index, strict=True)],
+            dim=-1,
+        )
+
+    def architecture(self) -> dict[str, object]:
+        return {
+            "n_features": self.n_features,
+            "groups": [{"inputs": i, "outputs": o, "hidden": h} for i, o, h in self.groups],
+        }
+
+    @classmethod
+    def from_architecture(cls, arch: dict[str, object]) -> GroupMLP:
+        groups = [(g["inputs"], g["outputs"], g["hidden"]) for g in arch["groups"]]  # type: ignore[index, union-attr]
+        return cls(int(arch["n_features"]), groups)  # type: ignore[arg-type]
+
+
+@contextlib.contextmanager
+def seeded(seed: int, n_threads: int | None = None) -> Iterator[None]:
+    """Seed torch inside a forked generator state, and optionally set the thread count."""
+    previous = torch.get_num_threads()
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(seed)
+        if n_threads is not None:
+            torch.set_num_threads(n_threads)
+        try:
+            yield
+        finally:
+            if n_threads is not None:
+                torch.set_num_threads(previous)
+
+
+def train_network(
+    build: Callable[[], nn.Module],
+    x_train: np.ndarray,
+    y_train: np.ndarray,
+    x_val: np.ndarray,
+    y_val: np.ndarray,
+    config: TrainConfig,
+) -> tuple[nn.Module, TrainingCurve]:
+    """Build a net with the seeded generator and fit it to normalised arrays.
+
+    Parameters
+    ----------
+    build
+        Makes the untrained net (its initial weights come from the seeded generator).
+    x_train, y_train
+        Normalised features ``(n, k)`` and targets ``(n, q)``.
+    x_val, y_val
+        Normalised validation arrays; empty arrays fall back to the training loss.
+
+    Returns
+    -------
+    The net with the weights of the epoch of least validation loss, and the training curve.
+    """
+    curve = TrainingCurve()
+    with seeded(config.seed, config.n_threads):
+        net = build().float()
+        xt = torch.as_tensor(x_train, dtype=torch.float32)
+        yt = torch.as_tensor(y_train, dtype=torch.float32)
+        has_val = len(x_val) > 0
+        xv = torch.as_tensor(x_val, dtype=torch.float32)
+        yv = torch.as_tensor(y_val, dtype=torch.float32)
+        optimiser = torch.optim.Adam(
+            net.parameters(), lr=config.learning_rate, weight_decay=config.weight_decay
+        )
+        # Shrink the step when the validation loss stalls, well before early stopping.
+        scheduler = torch.optim.lr_scheduler.ReduceLROnPlateau(
+            optimiser, factor=config.lr_decay, patience=max(config.patience // 4, 1)
+        )
+        generator = torch.Generator().manual_seed(config.seed)
+        n = len(xt)
+        batch = n if config.batch_size is None else min(int(config.batch_size), n)
+        n_batches = math.ceil(n / batch)
+        best = math.inf
+        best_state = {k: v.detach().clone() for k, v in net.state_dict().items()}
+        since_best = 0
+        curve.stopped = f"max_epochs ({config.max_epochs})"
+        for epoch in range(1, config.max_epochs + 1):
+            net.train()
+            order = torch.randperm(n, generator=generator)
+            total = 0.0
+            for b in range(n_batches):
+                idx = order[b * batch : (b + 1) * batch]
+                optimiser.zero_grad(set_to_none=True)
+                loss = torch.mean((net(xt[idx]) - yt[idx]) ** 2)
+                loss.backward()
+                optimiser.step()
+                total += float(loss.detach()) * len(idx)
+            net.eval()
+            with torch.no_grad():
+                train_loss = total / n
+                val_loss = float(torch.mean((net(xv) - yv) ** 2)) if has_val else train_loss
+            curve.epoch.append(epoch)
+            curve.train_loss.append(train_loss)
+            curve.val_loss.append(val_loss)
+            if config.lr_decay < 1.0:
+                scheduler.step(val_loss)
+            if not math.isfinite(train_loss):
+                curve.stopped = f"non-finite loss at epoch {epoch}"
+                break
+            if val_loss < best:
+                best, since_best, curve.best_epoch = val_loss, 0, epoch
+                best_state = {k: v.detach().clone() for k, v in net.state_dict().items()}
+            else:
+                since_best += 1
+                if since_best >= config.patience:
+                    curve.stopped = f"early stopping: no improvement for {config.patience} epochs"
+                    break
+        net.load_state_dict(best_state)
+        net.eval()
+    return net, curve

@@ -158,6 +158,81 @@ def ingest(
     out.print(f"wrote {len(written)} segment(s) to {escape(str(output))}")
 
 
+@app.command()
+def simulate(
+    output: Annotated[Path, typer.Option("-o", "--output", help="the log to write")],
+    trajectory: Annotated[
+        str,
+        typer.Option(help="hover, circle, figure8, sine_xy, sine_yz, sine_xz, random_waypoints"),
+    ] = "circle",
+    duration: Annotated[
+        float, typer.Option(help="flight length in s, ground time included")
+    ] = 20.0,
+    wind: Annotated[float, typer.Option(help="steady wind speed in m/s, with gusts")] = 0.0,
+    fmt: Annotated[str, typer.Option("--format", help="csv, ulog, bag, db3 or mcap")] = "csv",
+    topics: Annotated[str, typer.Option(help="bag topics: mavros or px4_ros2")] = "mavros",
+    vehicle: Annotated[str, typer.Option(help="vehicle name or TOML file")] = "generic_x",
+    seed: Annotated[int, typer.Option(help="random seed")] = 0,
+    takeoff_land: Annotated[bool, typer.Option(help="start and end on the ground")] = True,
+    motor_lag: Annotated[bool, typer.Option(help="first-order motor lag")] = True,
+    noise: Annotated[bool, typer.Option(help="sensor noise")] = True,
+) -> None:
+    """Simulate a flight with the reference simulator and write it as a log plus its truth."""
+    from sysid.sim.export import SimulateRequest, simulate_log
+
+    path = simulate_log(
+        SimulateRequest(
+            output=output,
+            trajectory=trajectory,
+            duration_s=duration,
+            vehicle=vehicle,
+            wind_m_s=wind,
+            fmt=fmt,
+            topics=topics,
+            seed=seed,
+            takeoff_land=takeoff_land,
+            motor_lag=motor_lag,
+            noise=noise,
+        )  # fmt: skip
+    )
+    out.print(f"wrote {escape(str(path))} and its ground truth {escape(str(path))}.sim.json")
+
+
+@app.command()
+def demo(
+    output: Annotated[Path, typer.Option("-o", "--output", help="output folder")] = Path(
+        "reports/demo"
+    ),
+) -> None:
+    """Ingest every bundled fixture (CSV, ULog, ROS1 bag, ROS2 db3 and mcap), offline."""
+    from sysid.dataset import write_datasets
+    from sysid.ingest.run import IngestOptions, ingest_log
+    from sysid.sim.fixtures import fixture_paths
+
+    table = Table(title="bundled fixtures", title_justify="left")
+    for column in ("log", "format", "profile", "controls", "segments", "airborne (s)", "findings"):
+        table.add_column(column)
+    datasets = []
+    for path in fixture_paths():
+        if not path.exists():
+            raise SysidError(
+                f"fixture {path} is missing; regenerate the fixtures with "
+                "`python -m sysid.sim.fixtures`"
+            )
+        result = ingest_log(path, IngestOptions())
+        s = result.summary
+        datasets += result.datasets
+        problems = [f for f in s.findings if f["problem"] and f["problem"] != "weak"]
+        airborne = sum(seg["end_s"] - seg["start_s"] for seg in s.segments)
+        table.add_row(
+            escape(path.name), s.format, escape(s.profile), s.controls.get("kind", "none"),
+            str(len(s.segments)), f"{airborne:.1f}", str(len(problems)),
+        )  # fmt: skip
+    out.print(table)
+    written = write_datasets(datasets, output / "data")
+    out.print(f"wrote {len(written)} datasets to {escape(str(output / 'data'))}")
+
+
 def print_summary(summary: Any) -> None:
     """The ingest summary: streams, segments, controls, findings, what was dropped."""
     s = summary

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -182,8 +183,23 @@ def rank_profiles(path: Path, fmt: str, options: IngestOptions) -> list[tuple[Pr
     return ranked
 
 
-def _vehicle(options: IngestOptions, profile: Profile) -> Vehicle | None:
-    name = options.vehicle or profile.vehicle
+SIDECAR_SUFFIX = ".sim.json"
+
+
+def sidecar_vehicle(path: Path) -> str | None:
+    """The vehicle named by a simulated log's ground-truth sidecar (``<log>.sim.json``)."""
+    sidecar = path.with_name(path.name + SIDECAR_SUFFIX)
+    if not sidecar.exists():
+        return None
+    try:
+        params = json.loads(sidecar.read_text())
+        return str(params["vehicle"]["name"])
+    except (ValueError, KeyError, TypeError):
+        return None
+
+
+def _vehicle(options: IngestOptions, profile: Profile, path: Path) -> Vehicle | None:
+    name = options.vehicle or sidecar_vehicle(path) or profile.vehicle
     return load_vehicle(name) if name else None
 
 
@@ -213,7 +229,7 @@ def ingest_log(
         expected_types=profile.expected_types(options.namespace),
     )
     mapped = map_log(raw, profile, controls=options.controls, namespace=options.namespace)
-    vehicle = _vehicle(options, profile)
+    vehicle = _vehicle(options, profile, path)
     controls = dict(mapped.controls)
     if controls["kind"] == "motors" and not controls.get("range") and vehicle is not None:
         lo_hi = [vehicle.command_min, vehicle.command_max]

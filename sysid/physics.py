@@ -26,7 +26,7 @@ def rigid_body_derivative(
     drag_per_s: np.ndarray | None = None,
     accel_ext_m_s2: np.ndarray | None = None,
 ) -> np.ndarray:
-    """State derivatives ``(n, 12)`` from states ``(n, 12)``, thrust ``(n,)``, moments ``(n, 3)``."""
+    """Derivatives ``(n, 12)`` from states ``(n, 12)``, thrust ``(n,)`` and moments ``(n, 3)``."""
     s = np.atleast_2d(np.asarray(states, dtype=float))
     thrust = np.asarray(thrust_n, dtype=float).reshape(-1)
     tau = np.atleast_2d(np.asarray(moments_n_m, dtype=float))

@@ -108,8 +108,9 @@ def test_a_csv_from_another_lab_ingests_with_a_readme_style_mapping(tmp_path):
     t = np.arange(0, 8.0, 0.01)
     truth = other_lab_csv(tmp_path / "lab.csv", t)
     (tmp_path / "lab.toml").write_text(LAB_MAPPING)
-    code = main(["ingest", str(tmp_path / "lab.csv"), "--mapping", str(tmp_path / "lab.toml"),
-                 "--keep-ground", "--deriv", "fd", "-o", str(tmp_path / "lab.parquet")])  # fmt: skip
+    mapping, out = str(tmp_path / "lab.toml"), str(tmp_path / "lab.parquet")
+    code = main(["ingest", str(tmp_path / "lab.csv"), "--mapping", mapping, "--keep-ground",
+                 "--deriv", "fd", "-o", out])  # fmt: skip
     assert code == 0
     ds = read_datasets(tmp_path / "lab.parquet")[0]
     n = ds.n_samples

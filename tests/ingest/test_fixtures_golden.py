@@ -1,4 +1,4 @@
-"""The bundled fixtures ingest to their golden summaries (regenerate: python -m sysid.sim.fixtures)."""
+"""The bundled fixtures ingest to their golden summaries (python -m sysid.sim.fixtures)."""
 
 from __future__ import annotations
 

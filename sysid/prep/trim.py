@@ -17,8 +17,8 @@ RUNNING_FRACTION = 0.05  # of the command range: below it a motor counts as stop
 SATURATION_FRACTION = 1e-3  # of the command range: this close to an edge counts as saturated
 
 
-def control_ranges(frame: pd.DataFrame, controls: dict[str, Any]) -> np.ndarray | None:
-    """``(m, 2)`` ranges of the control columns, or None where the log does not say."""
+def control_ranges(controls: dict[str, Any]) -> np.ndarray | None:
+    """``(m, 2)`` ranges of the control columns (from the profile or the vehicle), or None."""
     ranges = controls.get("range")
     if not ranges:
         return None
@@ -33,7 +33,7 @@ def motors_running(frame: pd.DataFrame, controls: dict[str, Any]) -> np.ndarray:
         return np.ones(n, dtype=bool)
     if kind == "motors":
         u = frame[list(controls["columns"])].to_numpy()
-        ranges = control_ranges(frame, controls)
+        ranges = control_ranges(controls)
         if ranges is None:
             lo, hi = np.nanmin(u, axis=0), np.nanmax(u, axis=0)
         else:
@@ -62,16 +62,17 @@ def airborne_span(
 
 
 def saturated(frame: pd.DataFrame, controls: dict[str, Any]) -> np.ndarray:
-    """Per sample: is any command at the edge of its range?"""
-    ranges = control_ranges(frame, controls)
-    if ranges is None or controls.get("kind") == "attitude_thrust":
-        if controls.get("kind") == "attitude_thrust" and ranges is not None:
-            u = frame[["u1"]].to_numpy()
-            lo, hi = ranges[:1, 0], ranges[:1, 1]
-        else:
-            return np.zeros(len(frame), dtype=bool)
-    else:
-        u = frame[list(controls["columns"])].to_numpy()
-        lo, hi = ranges[:, 0], ranges[:, 1]
+    """Per sample: is any command at the edge of its range?
+
+    For ``attitude_thrust`` only the thrust has a range; a log without ranges flags nothing.
+    """
+    ranges = control_ranges(controls)
+    if ranges is None:
+        return np.zeros(len(frame), dtype=bool)
+    columns = list(controls["columns"])
+    if controls.get("kind") == "attitude_thrust":
+        columns, ranges = columns[:1], ranges[:1]
+    u = frame[columns].to_numpy()
+    lo, hi = ranges[:, 0], ranges[:, 1]
     margin = SATURATION_FRACTION * (hi - lo)
     return ((u <= lo + margin) | (u >= hi - margin)).any(axis=1)

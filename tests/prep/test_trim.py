@@ -1,0 +1,46 @@
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from sysid.prep.trim import airborne_span, motors_running, saturated
+from sysid.sim import NoiseConfig, simulate
+
+MOTORS = {"kind": "motors", "columns": ["m1", "m2", "m3", "m4"], "range": [[0.0, 1.0]] * 4}
+
+
+@pytest.fixture(scope="module")
+def flight():
+    return simulate(trajectory="hover", duration_s=14.0, takeoff_land=True,
+                    noise=NoiseConfig.zero(), seed=3).dataset.frame  # fmt: skip
+
+
+def test_airborne_span_runs_from_5_cm_up_with_motors_running_to_touch_down(flight):
+    lo, hi = airborne_span(flight, MOTORS)
+    height = flight["z"].iloc[0] - flight["z"].to_numpy()
+    assert height[lo] > 0.05 >= height[lo - 1]
+    assert height[hi - 1] > 0.05 >= height[hi]
+    running = motors_running(flight, MOTORS)
+    # The motors spin on the ground for about a second before lift-off.
+    first_running = int(np.argmax(running))
+    assert 0.5 < flight["t"].iloc[lo] - flight["t"].iloc[first_running] < 3.0
+
+
+def test_a_log_that_never_leaves_the_ground_has_no_airborne_span(flight):
+    ground = flight[flight["t"] < 1.5].reset_index(drop=True)
+    assert airborne_span(ground, MOTORS) is None
+
+
+def test_lifting_without_motors_is_not_flight():
+    # Carried by hand: height changes with every command at zero.
+    frame = pd.DataFrame({"t": np.arange(300) * 0.01, "z": -np.linspace(0, 1, 300),
+                          **{f"m{i}": np.zeros(300) for i in range(1, 5)}})  # fmt: skip
+    assert airborne_span(frame, MOTORS) is None
+
+
+def test_commands_at_either_edge_of_their_range_are_saturated():
+    frame = pd.DataFrame({"m1": [0.5, 1.0, 0.0, 0.9995], "m2": [0.5] * 4, "m3": [0.5] * 4,
+                          "m4": [0.5] * 4})  # fmt: skip
+    np.testing.assert_array_equal(saturated(frame, MOTORS), [False, True, True, True])
+    assert not saturated(frame, {**MOTORS, "range": None}).any()

@@ -12,6 +12,14 @@ from typing import Annotated, Any
 import typer
 from rich.console import Console
 from rich.markup import escape
+from rich.progress import (
+    BarColumn,
+    MofNCompleteColumn,
+    Progress,
+    SpinnerColumn,
+    TextColumn,
+    TimeElapsedColumn,
+)
 from rich.table import Table
 
 from sysid.errors import SysidError
@@ -148,9 +156,18 @@ def ingest(
         namespace=namespace,
     )
     results = []
-    with err.status("ingesting") as status:
+    with Progress(
+        SpinnerColumn(), TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
+        TimeElapsedColumn(), console=err, transient=True,
+    ) as progress:  # fmt: skip
+        task = progress.add_task("ingesting", total=len(logs))
         for log in logs:
-            results.append(ingest_log(log, options, progress=lambda m: status.update(escape(m))))
+            results.append(
+                ingest_log(
+                    log, options, progress=lambda m: progress.update(task, description=escape(m))
+                )
+            )
+            progress.advance(task)
     datasets = [ds for r in results for ds in r.datasets]
     written = write_datasets(datasets, output)
     for result in results:

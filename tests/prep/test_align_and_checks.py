@@ -5,6 +5,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 from conftest import analytic_flight
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from sysid.frames import WORLD_TO_NED
 from sysid.ingest.mapping import map_log
@@ -161,3 +163,34 @@ def test_consistent_signals_raise_no_problem():
         stream("imu", 100.0, ["wx", "wy", "wz"]),
     )
     assert consistency.problems(findings_for(raw)) == []
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    pos_rate=st.floats(5.0, 300.0),
+    att_rate=st.floats(5.0, 300.0),
+    grid_rate=st.floats(10.0, 400.0),
+    jitter=st.floats(0.0, 0.3),
+    seed=st.integers(0, 1000),
+)
+def test_resampling_keeps_time_uniform_and_monotonic(pos_rate, att_rate, grid_rate, jitter, seed):
+    rng = np.random.default_rng(seed)
+
+    def jittered(name, rate, fields):
+        s = stream(name, rate, fields, duration_s=4.0)
+        step = 1e9 / rate
+        t = s.t_ns + np.round(rng.uniform(-jitter, jitter, len(s.t_ns)) * 0.5 * step)
+        return Stream(name, np.sort(t.astype(np.int64)), s.fields)
+
+    raw = raw_log(
+        jittered("pos", pos_rate, ["x", "y", "z", "vx", "vy", "vz"]),
+        jittered("att", att_rate, ["qw", "qx", "qy", "qz", "roll", "pitch", "yaw"]),
+        jittered("imu", att_rate, ["wx", "wy", "wz"]),
+    )
+    alignment = align(map_log(raw, parse_profile(PROFILE)), rate_hz=grid_rate, min_segment_s=0.0)
+    for seg in alignment.segments:
+        t = seg["t"].to_numpy()
+        assert np.all(np.diff(t) > 0)
+        np.testing.assert_allclose(np.diff(t), round(1e9 / grid_rate) * 1e-9, rtol=1e-9)
+        q = seg[["qw", "qx", "qy", "qz"]].to_numpy()
+        np.testing.assert_allclose(np.linalg.norm(q, axis=1), 1.0, atol=1e-12)

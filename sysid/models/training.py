@@ -6,7 +6,8 @@ Training is seeded and reproducible (`torch.manual_seed` inside `torch.random.fo
 caller's generator is left alone; minibatches drawn from a seeded `torch.Generator`), runs on
 the CPU in float32 with minibatches of many samples (no per-sample Python loop), respects
 `torch.set_num_threads` unless ``n_threads`` is given, and stops early when the validation loss
-has not improved for ``patience`` epochs, keeping the best weights; the Adam step shrinks by
+has not improved by a fraction ``min_improvement`` for ``patience`` epochs, keeping the best
+weights; the Adam step shrinks by
 ``lr_decay`` whenever the validation loss stalls for a quarter of that.
 """
 
@@ -32,6 +33,7 @@ class TrainConfig:
     weight_decay: float = 0.0
     patience: int = 30
     lr_decay: float = 0.5
+    min_improvement: float = 1e-3
     seed: int = 0
     n_threads: int | None = None
 
@@ -156,7 +158,10 @@ def train_network(
         )
         # Shrink the step when the validation loss stalls, well before early stopping.
         scheduler = torch.optim.lr_scheduler.ReduceLROnPlateau(
-            optimiser, factor=config.lr_decay, patience=max(config.patience // 4, 1)
+            optimiser,
+            factor=config.lr_decay,
+            patience=max(config.patience // 4, 1),
+            threshold=config.min_improvement,
         )
         generator = torch.Generator().manual_seed(config.seed)
         n = len(xt)
@@ -189,7 +194,7 @@ def train_network(
             if not math.isfinite(train_loss):
                 curve.stopped = f"non-finite loss at epoch {epoch}"
                 break
-            if val_loss < best:
+            if val_loss < best * (1.0 - config.min_improvement):
                 best, since_best, curve.best_epoch = val_loss, 0, epoch
                 best_state = {k: v.detach().clone() for k, v in net.state_dict().items()}
             else:

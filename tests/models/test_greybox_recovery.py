@@ -1,0 +1,147 @@
+"""Grey-box parameter recovery on synthetic flights with known parameters and noise."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from sysid.frames import GRAVITY_M_S2
+from sysid.models import GreyBox, model_inputs
+from sysid.models._synthetic import synthetic_flight
+
+# Realistic noise on the targets: smoothed derivatives of motion-capture velocity (0.3 m/s^2)
+# and of gyro rates (1 rad/s^2). Yaw accelerations are ~20 times smaller than roll ones on a
+# quad, so the yaw gain sets how much data the 3 % test needs.
+NOISE = {"noise_accel_m_s2": 0.3, "noise_angular_rad_s2": 1.0}
+
+
+@pytest.fixture(scope="module")
+def generic_x() -> tuple[list, dict, GreyBox]:
+    out = [synthetic_flight(n=10000, seed=seed, **NOISE) for seed in (11, 12)]
+    flights = [f for f, _, _ in out]
+    params = out[0][1]
+    return flights, params, GreyBox().fit(flights)
+
+
+def rel_err(got: np.ndarray | float, want: np.ndarray | float) -> np.ndarray:
+    return np.abs(np.asarray(got) - want) / np.abs(want)
+
+
+def test_from_params_reproduces_the_exact_derivatives() -> None:
+    for vehicle, kind in (
+        ("generic_x", "motors"),
+        ("crazyflie21", "motors"),
+        ("generic_x", "wrench_si"),
+    ):
+        ds, params, truth = synthetic_flight(vehicle, n=500, seed=3, kind=kind)
+        model = GreyBox.from_params(params)
+        exact = model.derivative(ds.states(), model_inputs(model, ds))
+        np.testing.assert_allclose(exact, truth, rtol=1e-10, atol=1e-9)
+
+
+def test_greybox_recovers_generic_x_parameters_within_3_percent(generic_x) -> None:
+    _, params, model = generic_x
+    truth = GreyBox.from_params(params)
+    # mass-normalised thrust coefficient k_T / m (normalised command), per motor
+    assert rel_err(model.thrust_coef_[2], truth.thrust_coef_[2]) < 0.03
+    assert np.all(rel_err(model.moment_gain_, truth.moment_gain_) < 0.03)
+    assert np.all(rel_err(model.drag_per_s_, truth.drag_per_s_) < 0.03)
+    assert rel_err(model.input_lag_s_[0], params["motor_time_constant_s"]) < 0.03
+    np.testing.assert_array_equal(model.input_lag_s_, np.full(4, model.input_lag_s_[0]))
+
+
+def test_greybox_standard_errors_cover_the_truth(generic_x) -> None:
+    _, params, model = generic_x
+    truth = GreyBox.from_params(params)
+    se = model.stderr_
+    assert np.all(np.abs(model.moment_gain_ - truth.moment_gain_) < 5 * se["moment_gain"])
+    assert abs(model.thrust_coef_[2] - truth.thrust_coef_[2]) < 5 * se["thrust_k2"]
+    assert np.all(np.abs(model.drag_per_s_ - truth.drag_per_s_) < 5 * se["drag"])
+    assert 0 < se["input_lag"] < 0.01 * params["motor_time_constant_s"]
+
+
+def test_standard_errors_grow_for_autocorrelated_residuals() -> None:
+    white, _, truth = synthetic_flight(n=3000, seed=21, **NOISE)
+    coloured = synthetic_flight(n=3000, seed=21, **NOISE)[0]
+    # low-pass the noise, as a smoothing differentiator does: same variance, long memory
+    rng = np.random.default_rng(5)
+    kernel = np.ones(10) / np.sqrt(10)
+    for j, col in ((3, "d_vx"), (4, "d_vy"), (5, "d_vz")):
+        noise = np.convolve(rng.normal(size=len(truth) + 9), kernel, mode="valid")
+        coloured.frame[col] = truth[:, j] + NOISE["noise_accel_m_s2"] * noise
+    se_white = GreyBox().fit([white]).stderr_["drag"]
+    se_coloured = GreyBox().fit([coloured]).stderr_["drag"]
+    assert np.all(se_coloured > 2 * se_white)
+
+
+def test_greybox_recovers_a_polynomial_thrust_map_of_pwm_commands() -> None:
+    flights = [synthetic_flight("crazyflie21", n=6000, seed=s, **NOISE)[0] for s in (1, 2)]
+    params = synthetic_flight("crazyflie21", n=10)[1]
+    model = GreyBox(thrust_map="polynomial").fit(flights)
+    truth = GreyBox.from_params(params)
+    # the map is what is identified: compare thrust over the flown command range
+    c = np.linspace(0.35, 0.75, 9)
+    fitted_map = np.polynomial.polynomial.polyval(c, model.thrust_coef_)
+    true_map = np.polynomial.polynomial.polyval(c, truth.thrust_coef_)
+    assert np.all(rel_err(fitted_map, true_map) < 0.01)
+    assert np.all(rel_err(model.moment_gain_, truth.moment_gain_) < 0.03)
+    assert rel_err(model.input_lag_s_[0], 0.05) < 0.03
+
+
+def test_greybox_recovers_wrench_gains() -> None:
+    flights = [synthetic_flight(n=4000, seed=s, kind="wrench_si", **NOISE)[0] for s in (1, 2)]
+    model = GreyBox().fit(flights)
+    truth = GreyBox.from_params(synthetic_flight(n=10, kind="wrench_si")[1])
+    assert model.input_columns == ("u1", "u2", "u3", "u4")
+    assert rel_err(model.collective_gain_, 1 / 1.5) < 0.01
+    assert np.all(rel_err(model.moment_gain_, truth.moment_gain_) < 0.03)
+
+
+def test_greybox_skips_saturated_samples_by_default() -> None:
+    flights = [synthetic_flight(n=4000, seed=s, saturate_fraction=0.05, **NOISE)[0] for s in (1, 2)]
+    for ds in flights:
+        assert ds.frame["saturated"].mean() > 0.04
+    truth = GreyBox.from_params(synthetic_flight(n=10)[1])
+    # a saturated sample's command is not the thrust flown: corrupt those targets to see
+    for ds in flights:
+        sat = ds.frame["saturated"].to_numpy()
+        ds.frame.loc[sat, "d_wx"] += 200.0
+    skipping = GreyBox().fit(flights)
+    keeping = GreyBox(skip_saturated=False).fit(flights)
+    assert rel_err(skipping.moment_gain_[0], truth.moment_gain_[0]) < 0.01
+    assert rel_err(keeping.moment_gain_[0], truth.moment_gain_[0]) > 0.05
+
+
+def test_external_force_per_flight_absorbs_a_constant_wind() -> None:
+    flights = []
+    for seed, wind in ((1, (0.5, 0.0, 0.0)), (2, (-0.3, 0.4, 0.0))):
+        ds = synthetic_flight(n=3000, seed=seed, **NOISE)[0]
+        for col, a in zip(("d_vx", "d_vy", "d_vz"), wind, strict=True):
+            ds.frame[col] += a
+        flights.append(ds)
+    model = GreyBox(external_force=True).fit(flights)
+    np.testing.assert_allclose(
+        model.accel_ext_per_flight_, [[0.5, 0.0, 0.0], [-0.3, 0.4, 0.0]], atol=0.03
+    )
+    np.testing.assert_allclose(model.accel_ext_m_s2_, [0.1, 0.2, 0.0], atol=0.03)
+
+
+def test_hover_input_holds_the_vehicle_still(generic_x) -> None:
+    _, _, model = generic_x
+    s = np.zeros((1, 12))
+    u = model.hover_input()[None, :]
+    np.testing.assert_allclose(model.derivative(s, u), 0.0, atol=1e-9)
+    assert 0.5 < u[0, 0] < 0.7
+    np.testing.assert_allclose(4 * model.thrust_coef_[2] * u[0, 0] ** 2, GRAVITY_M_S2)
+
+
+def test_vbat_scaling_recovers_the_voltage_gain() -> None:
+    flights = []
+    for seed in (1, 2):
+        ds = synthetic_flight(n=4000, seed=seed, vbat=True, **NOISE)[0]
+        flights.append(ds)
+    model = GreyBox(vbat_scaling=True).fit(flights)
+    assert model.input_columns == ("m1", "m2", "m3", "m4", "vbat")
+    # the synthetic thrust does not depend on vbat
+    assert abs(model.vbat_gain_per_v_) < 3 * model.stderr_["vbat_gain"] + 1e-3
+    np.testing.assert_array_equal(model.input_lag_s_[4], 0.0)

@@ -21,6 +21,8 @@ from sysid.models.base import apply_input_lag
 from sysid.physics import rigid_body_derivative
 from sysid.vehicles import load_vehicle
 
+VBAT_NOMINAL_V = 16.0
+
 
 def _smooth(rng: np.random.Generator, n: int, k: int, cutoff_hz: float, dt_s: float) -> np.ndarray:
     sos = butter(2, cutoff_hz, fs=1.0 / dt_s, output="sos")
@@ -55,7 +57,8 @@ def synthetic_flight(
     -------
     dataset
         `FlightDataset` with states, quaternions, controls of `kind` (``motors`` or
-        ``wrench_si``), noisy ``d_*`` targets and ``saturated``; ``vbat`` if asked.
+        ``wrench_si``), noisy ``d_*`` targets and ``saturated``; ``vbat`` if asked, which
+        then scales the motor thrust as ``(vbat / 16 V)^2``.
     params
         The true parameters in the form `GreyBox.from_params` takes.
     truth
@@ -78,7 +81,7 @@ def synthetic_flight(
     c_hover = (poly - hover_thrust).roots()
     c_hover = float(c_hover.real[np.isreal(c_hover) & (c_hover.real > veh.command_min)].min())
     wiggle = _smooth(rng, n, n_mot, command_cutoff_hz, dt_s)
-    volts = 16.0 + 0.6 * _smooth(rng, n, 1, 0.05, dt_s)[:, 0] if vbat else None
+    volts = VBAT_NOMINAL_V + 0.6 * _smooth(rng, n, 1, 0.05, dt_s)[:, 0] if vbat else None
     if kind == "motors":
         commands = c_hover + command_spread * span * wiggle
         if saturate_fraction > 0:
@@ -87,6 +90,8 @@ def synthetic_flight(
         commands = np.clip(commands, veh.command_min, veh.command_max)
         lagged = apply_input_lag(commands, dt_s, np.full(n_mot, tau))
         thrust_per_motor = veh.motor_thrust_n(lagged)
+        if volts is not None:  # thrust ~ (V / V_nominal)^2, V_nominal = 16 V
+            thrust_per_motor = thrust_per_motor * ((volts / VBAT_NOMINAL_V) ** 2)[:, None]
         wrench = thrust_per_motor @ veh.mixer().T
         saturated = np.any((commands >= veh.command_max) | (commands <= veh.command_min), axis=1)
         controls = commands
@@ -142,8 +147,9 @@ def synthetic_flight(
         },
         "rate_hz": 1.0 / dt_s,
     }
-    params = {
+    params: dict[str, Any] = {
         "vehicle": veh.name,
+        "vbat_nominal_v": VBAT_NOMINAL_V if volts is not None and kind == "motors" else None,
         "controls": kind,
         "motor_time_constant_s": tau,
         "drag_per_s": list(drag_per_s),

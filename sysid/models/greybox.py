@@ -5,7 +5,7 @@ a map of its command ``c`` normalised to [0, 1] by the vehicle's command range::
 
     a_i = k0 + k1 c_i + k2 c_i^2            (thrust_map: "quadratic" k2 only, "affine" k0 + k1,
                                               "polynomial" all three)
-    a_i *= 1 + k_v (vbat - vbat_ref)        (vbat_scaling=True; vbat_ref the training mean)
+    a_i *= (vbat / vbat_ref)^p              (vbat_scaling=True; vbat_ref the training mean)
 
 The collective specific thrust is ``A = sum_i a_i`` and the angular acceleration from the
 moments ``alpha = G * (M a)`` with the vehicle geometry ``M`` (rows ``-y_i``, ``x_i``,
@@ -89,7 +89,8 @@ class GreyBox(DynamicsModel):
         ``"quadratic"`` (k c^2), ``"affine"`` (k0 + k1 c) or ``"polynomial"`` (both);
         motor controls only.
     vbat_scaling
-        Scale each motor's thrust by ``1 + k_v (vbat - vbat_ref)``; needs a ``vbat`` column.
+        Scale each motor's thrust by ``(vbat / vbat_ref)^p`` with a fitted exponent ``p``
+        (2 for a motor whose speed follows the voltage); needs a ``vbat`` column.
     input_lag
         ``"fit"`` the first-order lag time constant, take the vehicle's ``"nominal"`` one, or
         ``"none"``.
@@ -140,7 +141,12 @@ class GreyBox(DynamicsModel):
             ``yaw_torque_per_thrust_m``, ``motor_time_constant_s``, ``drag_per_s`` (3,),
             ``drag_quadratic_per_m`` (3,), ``accel_ext_m_s2`` (3,), ``controls`` (a kind, or
             ``{"kind": ..., "columns": [...]}``; default ``motors`` with m1 .. mN) and
-            ``input_columns`` (adds ``vbat`` to ignore). Keys may also sit under ``vehicle``.
+            ``vbat_nominal_v`` (thrust scales as (vbat / vbat_nominal_v)^2, adding a ``vbat``
+            input; None for no scaling). Keys may also sit under ``vehicle``. The sidecar of
+            `sysid.sim` is read as written: its ``thrust_map`` table (``coefficients``,
+            ``yaw_torque_per_thrust_m``, ``v_nominal_v``, None without a battery) and
+            ``battery.enabled``. A wind (drag on the air velocity) is not representable and
+            is left out.
         """
         params = dict(params)
         vdef = params.get("vehicle")
@@ -150,9 +156,21 @@ class GreyBox(DynamicsModel):
             vehicle = _vehicle_from_dict(vdict)
         elif vdef is not None:
             vehicle = load_vehicle(str(vdef))
-            merged = params
+            merged = dict(params)
         else:
             raise FitError("GreyBox.from_params: params need a 'vehicle' (name, path or dict)")
+        table = merged.get("thrust_map")
+        if isinstance(table, Mapping):
+            for key, name in (
+                ("coefficients", "thrust_coefficients"),
+                ("yaw_torque_per_thrust_m", "yaw_torque_per_thrust_m"),
+            ):
+                if key in table:
+                    merged[name] = table[key]
+            battery = merged.get("battery")
+            enabled = not isinstance(battery, Mapping) or battery.get("enabled", True)
+            if table.get("v_nominal_v") and enabled:
+                merged.setdefault("vbat_nominal_v", table["v_nominal_v"])
         controls = merged.get("controls", "motors")
         kind = controls.get("kind", "motors") if isinstance(controls, Mapping) else str(controls)
         if kind not in KINDS:
@@ -182,10 +200,16 @@ class GreyBox(DynamicsModel):
             model.moment_gain_ = 1.0 / inertia
         if isinstance(controls, Mapping) and controls.get("columns"):
             columns = tuple(controls["columns"])
+        vbat_nominal = merged.get("vbat_nominal_v")
+        model.vbat_exponent_ = 0.0
+        model.vbat_ref_v_ = 1.0
+        if vbat_nominal and kind == "motors":
+            model.vbat_scaling = True
+            model.vbat_exponent_ = 2.0
+            model.vbat_ref_v_ = float(vbat_nominal)
+            columns = (*columns, "vbat")
         model.input_columns_ = columns
-        model.vbat_gain_per_v_ = 0.0
-        model.vbat_ref_v_ = 0.0
-        model.input_lag_s_ = np.full(len(columns), tau)
+        model.input_lag_s_ = np.array([0.0 if c == "vbat" else tau for c in columns])
         model.drag_per_s_ = np.asarray(merged.get("drag_per_s", np.zeros(3)), dtype=float)
         model.drag_quadratic_per_m_ = np.asarray(
             merged.get("drag_quadratic_per_m", np.zeros(3)), dtype=float
@@ -279,7 +303,7 @@ class GreyBox(DynamicsModel):
             has_vbat = "vbat" in self.input_columns_
             if has_vbat:
                 vbat = u[:, self.input_columns_.index("vbat")]
-                scale = 1.0 + self.vbat_gain_per_v_ * (vbat - self.vbat_ref_v_)
+                scale = (vbat / self.vbat_ref_v_) ** self.vbat_exponent_
             a = base * scale[:, None]
             geometry = _geometry(vehicle)
             thrust = a.sum(axis=1)
@@ -295,8 +319,9 @@ class GreyBox(DynamicsModel):
             )
             if has_vbat:
                 j = self.input_columns_.index("vbat")
-                d_thrust[:, j] = base.sum(axis=1) * self.vbat_gain_per_v_
-                d_alpha[:, :, j] = self.moment_gain_ * (base @ geometry.T) * self.vbat_gain_per_v_
+                d_scale = self.vbat_exponent_ * scale / vbat
+                d_thrust[:, j] = base.sum(axis=1) * d_scale
+                d_alpha[:, :, j] = self.moment_gain_ * (base @ geometry.T) * d_scale[:, None]
             return thrust, alpha, d_thrust, d_alpha
         thrust = self.collective_gain_ * u[:, 0]
         alpha = self.moment_gain_ * u[:, 1:4]
@@ -371,8 +396,10 @@ class GreyBox(DynamicsModel):
                     se.get(f"thrust_k{j}"),
                     f"m/s^2 per motor at command c normalised to [0, 1] (c^{j})",
                 )
-            coeffs["vbat_gain_per_v"] = coefficient(
-                self.vbat_gain_per_v_, se.get("vbat_gain"), "1/V"
+            coeffs["vbat_exponent"] = coefficient(
+                self.vbat_exponent_,
+                se.get("vbat_exponent"),
+                "1 (thrust scales as (vbat / vbat_ref)^p; 0 without vbat_scaling)",
             )
             coeffs["vbat_ref_v"] = coefficient(self.vbat_ref_v_, None, "V")
             kyaw_scale = self.inertia_kg_m2_[2] / self.vehicle_.mass_kg
@@ -409,7 +436,7 @@ class GreyBox(DynamicsModel):
             "thrust_coef": self.thrust_coef_,
             "collective_gain": self.collective_gain_,
             "moment_gain": self.moment_gain_,
-            "vbat_gain_per_v": self.vbat_gain_per_v_,
+            "vbat_exponent": self.vbat_exponent_,
             "vbat_ref_v": self.vbat_ref_v_,
             "drag_per_s": self.drag_per_s_,
             "drag_quadratic_per_m": self.drag_quadratic_per_m_,
@@ -433,7 +460,7 @@ class GreyBox(DynamicsModel):
         ):
             setattr(self, f"{key}_", np.asarray(st[key], dtype=float))
         self.collective_gain_ = float(st["collective_gain"])
-        self.vbat_gain_per_v_ = float(st["vbat_gain_per_v"])
+        self.vbat_exponent_ = float(st["vbat_exponent"])
         self.vbat_ref_v_ = float(st["vbat_ref_v"])
         self.stderr_ = {
             k: (np.asarray(v) if isinstance(v, list) else v) for k, v in st["stderr"].items()
@@ -469,7 +496,7 @@ class _Problem:
             if "vbat" in columns
             else None
         )
-        self.vbat_ref = float(self.vbat.mean()) if self.vbat is not None and len(s) else 0.0
+        self.vbat_ref = float(self.vbat.mean()) if self.vbat is not None and len(s) else 1.0
         if self.n_rows:
             terms = rigid_body_terms(
                 s,
@@ -502,7 +529,7 @@ class _Problem:
                     _Param(f"thrust_k{j}", 1, np.zeros(1), 0.0 if j == 2 else -np.inf, np.inf)
                 )
             if m.vbat_scaling:
-                out.append(_Param("vbat_gain", 1, np.zeros(1), -np.inf, np.inf))
+                out.append(_Param("vbat_exponent", 1, np.array([2.0]), -10.0, 10.0))
             nominal = np.array(
                 [
                     v.mass_kg / v.inertia_kg_m2[0],
@@ -558,8 +585,8 @@ class _Problem:
             for j in (0, 1, 2):
                 if f"thrust_k{j}" in p:
                     a = a + p[f"thrust_k{j}"][0] * c**j
-            if "vbat_gain" in p:
-                a = a * (1.0 + p["vbat_gain"][0] * (self.vbat - self.vbat_ref))[:, None]
+            if "vbat_exponent" in p:
+                a = a * ((self.vbat / self.vbat_ref) ** p["vbat_exponent"][0])[:, None]
             thrust = a.sum(axis=1)
             alpha = p["moment_gain"] * (a @ _geometry(self.vehicle).T)
         else:
@@ -657,13 +684,13 @@ class _Problem:
         n_in = len(m.input_columns_)
         m.thrust_coef_ = np.zeros(3)
         m.collective_gain_ = 0.0
-        m.vbat_gain_per_v_ = 0.0
+        m.vbat_exponent_ = 0.0
         m.vbat_ref_v_ = self.vbat_ref
         for j in (0, 1, 2):
             if f"thrust_k{j}" in p:
                 m.thrust_coef_[j] = p[f"thrust_k{j}"][0]
-        if "vbat_gain" in p:
-            m.vbat_gain_per_v_ = float(p["vbat_gain"][0])
+        if "vbat_exponent" in p:
+            m.vbat_exponent_ = float(p["vbat_exponent"][0])
         if "collective_gain" in p:
             m.collective_gain_ = float(p["collective_gain"][0])
         m.moment_gain_ = p["moment_gain"].copy()

@@ -5,9 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from sysid.dataset import DERIVATIVE_COLUMNS, FlightDataset
 from sysid.frames import GRAVITY_M_S2
 from sysid.models import GreyBox, model_inputs
 from sysid.models._synthetic import synthetic_flight
+from sysid.sim import BatteryConfig, SimConfig, simulate
 
 # Realistic noise on the targets: smoothed derivatives of motion-capture velocity (0.3 m/s^2)
 # and of gyro rates (1 rad/s^2). Yaw accelerations are ~20 times smaller than roll ones on a
@@ -135,13 +137,67 @@ def test_hover_input_holds_the_vehicle_still(generic_x) -> None:
     np.testing.assert_allclose(4 * model.thrust_coef_[2] * u[0, 0] ** 2, GRAVITY_M_S2)
 
 
-def test_vbat_scaling_recovers_the_voltage_gain() -> None:
-    flights = []
-    for seed in (1, 2):
-        ds = synthetic_flight(n=4000, seed=seed, vbat=True, **NOISE)[0]
-        flights.append(ds)
+def test_vbat_scaling_recovers_the_voltage_exponent() -> None:
+    flights = [synthetic_flight(n=4000, seed=s, vbat=True, **NOISE)[0] for s in (1, 2)]
     model = GreyBox(vbat_scaling=True).fit(flights)
     assert model.input_columns == ("m1", "m2", "m3", "m4", "vbat")
-    # the synthetic thrust does not depend on vbat
-    assert abs(model.vbat_gain_per_v_) < 3 * model.stderr_["vbat_gain"] + 1e-3
+    assert abs(model.vbat_exponent_ - 2.0) < max(3 * model.stderr_["vbat_exponent"], 0.05)
     np.testing.assert_array_equal(model.input_lag_s_[4], 0.0)
+    # the thrust coefficient refers to the mean training voltage
+    truth = GreyBox.from_params(synthetic_flight(n=10, vbat=True)[1])
+    ratio = (model.vbat_ref_v_ / truth.vbat_ref_v_) ** 2
+    assert rel_err(model.thrust_coef_[2], truth.thrust_coef_[2] * ratio) < 0.01
+    ds = flights[0]
+    exact = truth.derivative(ds.states(), model_inputs(truth, ds))
+    fitted = model.derivative(ds.states(), model_inputs(model, ds))
+    assert np.sqrt(np.mean((fitted - exact)[:, 3:6] ** 2)) < 0.02
+
+
+# -- on the simulator ---------------------------------------------------------------------
+
+
+def simulated(seed: int, **config: object) -> tuple[FlightDataset, dict]:
+    """A sysid.sim flight with the true derivatives plus realistic noise as targets."""
+    cfg = SimConfig(
+        trajectory="random_waypoints",
+        trajectory_params={"segment_s": 1.5, "half_width_m": 1.5},
+        duration_s=30.0,
+        seed=seed,
+        **config,
+    )
+    result = simulate(cfg)
+    frame = result.dataset.frame.copy()
+    rng = np.random.default_rng(seed)
+    d = result.truth.frame.loc[:, list(DERIVATIVE_COLUMNS)].to_numpy().copy()
+    d[:, 3:6] += NOISE["noise_accel_m_s2"] * rng.normal(size=(len(d), 3))
+    d[:, 9:12] += NOISE["noise_angular_rad_s2"] * rng.normal(size=(len(d), 3))
+    for j, name in enumerate(DERIVATIVE_COLUMNS):
+        frame[name] = d[:, j]
+    return FlightDataset(frame, dict(result.dataset.meta)), result.params
+
+
+def test_from_params_of_the_simulator_sidecar_reproduces_its_derivatives() -> None:
+    result = simulate(
+        SimConfig(trajectory="random_waypoints", duration_s=10.0, seed=3, motor_lag=False)
+    )
+    model = GreyBox.from_params(result.params)
+    assert model.input_columns == ("m1", "m2", "m3", "m4", "vbat")
+    ds = result.truth
+    airborne = ds.frame["airborne"].to_numpy()
+    pred = model.derivative(ds.states(), model_inputs(model, ds))
+    np.testing.assert_allclose(pred[airborne], ds.derivatives()[airborne], atol=1e-9)
+
+
+def test_greybox_recovers_simulated_parameters_within_3_percent() -> None:
+    # The controller runs at the log rate so that each logged command is the one held over
+    # the sample (a faster controller changes commands between samples, which no model of
+    # the logged commands sees). The simulator's flights barely excite yaw and vertical drag,
+    # so the yaw gain and d_z are pinned on synthetic data above.
+    config = {"battery": BatteryConfig(enabled=False), "controller_rate_hz": 100.0}
+    flights = [simulated(seed, **config) for seed in (1, 2)]
+    model = GreyBox().fit([ds for ds, _ in flights])
+    truth = GreyBox.from_params(flights[0][1])
+    assert rel_err(model.thrust_coef_[2], truth.thrust_coef_[2]) < 0.03
+    assert np.all(rel_err(model.moment_gain_[:2], truth.moment_gain_[:2]) < 0.03)
+    assert np.all(rel_err(model.drag_per_s_[:2], truth.drag_per_s_[:2]) < 0.03)
+    assert rel_err(model.input_lag_s_[0], flights[0][1]["motor_time_constant_s"]) < 0.03

@@ -316,6 +316,9 @@ def stack_rows(
 def check_sample_count(family: str, n_rows: int, n_parameters: int, n_outputs: int) -> None:
     """Require at least as many scalar targets as parameters, and at least 20 rows.
 
+    The network families pass a tenth of their weight count: they are over-parameterised by
+    design, and early stopping, not the count, guards them against over-fitting.
+
     Raises
     ------
     FitError

@@ -18,6 +18,7 @@ from sysid.prep.derivatives import (
     differentiate,
     estimate_jerk_psd,
     estimate_measurement_std,
+    estimate_spectral_noise,
     rts_reference,
 )
 
@@ -248,6 +249,55 @@ def test_estimated_jerk_psd_recovers_a_planted_white_jerk_within_20_percent():
     np.testing.assert_allclose(estimated, [10.0, 1e3], rtol=0.2)
 
 
+@pytest.mark.parametrize("noise_std", [1e-4, 1e-3, 0.02])
+def test_spectral_estimate_recovers_a_planted_white_noise_within_20_percent(noise_std):
+    rng = np.random.default_rng(6)
+    clean, _ = sines(6000, (0.2, 1.0, 3.0))
+    track, _ = white_jerk_track(6000, 50.0, rng)
+    values = np.column_stack([clean, track])
+    values += noise_std * rng.standard_normal(values.shape)
+    estimated = estimate_spectral_noise(values, DT_S)
+    np.testing.assert_allclose(estimated.measurement_std, noise_std, rtol=0.2)
+    assert estimated.floor == ["knee"] * 4
+
+
+def test_spectral_crossover_of_a_planted_white_jerk_is_within_15_percent_of_its_wiener_one():
+    # The crossover sets the smoothing; q = r^2 dt (2 pi f_c)^6 follows it to the sixth power.
+    rng = np.random.default_rng(7)
+    jerk_psd = np.array([10.0, 1e3])
+    tracks = [white_jerk_track(8000, psd, rng)[0] for psd in jerk_psd]
+    values = np.column_stack(tracks) + 1e-3 * rng.standard_normal((8000, 2))
+    estimated = estimate_spectral_noise(values, DT_S)
+    wiener_hz = (jerk_psd / (1e-3**2 * DT_S)) ** (1.0 / 6.0) / (2.0 * np.pi)
+    np.testing.assert_allclose(estimated.crossover_hz, wiener_hz, rtol=0.15)
+    np.testing.assert_allclose(
+        estimated.jerk_psd,
+        estimated.measurement_std**2 * DT_S * (2.0 * np.pi * estimated.crossover_hz) ** 6,
+    )
+
+
+def test_spectral_estimate_smooths_pure_noise_most_and_leaves_exact_data_alone():
+    rng = np.random.default_rng(12)
+    noise = 0.01 * rng.standard_normal((3000, 2)) + np.array([1.0, -2.0])
+    estimated = estimate_spectral_noise(noise, DT_S)
+    assert estimated.floor == ["white", "white"]
+    # The lowest frequency resolved by the Welch segments.
+    lowest_hz = 1.0 / (estimated.segment_samples * DT_S)
+    np.testing.assert_allclose(estimated.crossover_hz, lowest_hz)
+    np.testing.assert_allclose(estimated.measurement_std, 0.01, rtol=0.1)
+    exact, _ = sines(3000, (0.5, 2.0))
+    estimated = estimate_spectral_noise(exact, DT_S)
+    assert estimated.floor == ["none", "none"]
+    np.testing.assert_allclose(estimated.crossover_hz, 0.5 / DT_S)
+
+
+def test_spectral_estimate_checks_its_input():
+    with pytest.raises(SchemaError, match="estimate_spectral_noise: needs at least 16 samples"):
+        estimate_spectral_noise(np.zeros((15, 1)), DT_S)
+    with pytest.raises(SchemaError, match="dt_s must be positive"):
+        estimate_spectral_noise(np.zeros((100, 1)), -0.01)
+
+
 def test_rts_records_estimated_noise_levels_per_channel_as_json():
     rng = np.random.default_rng(8)
     clean, _ = sines(1000, (0.5, 2.0))
@@ -258,7 +308,33 @@ def test_rts_records_estimated_noise_levels_per_channel_as_json():
     assert len(recorded["measurement_std"]) == 2 and len(recorded["jerk_psd"]) == 2
     np.testing.assert_allclose(recorded["measurement_std"], [0.01, 0.001], rtol=0.2)
     assert all(psd > 0 for psd in recorded["jerk_psd"])
+    # The default spectral estimator and its intermediate values, per channel.
+    assert recorded["noise_estimator"] == "spectral"
+    assert len(recorded["crossover_hz"]) == 2
+    assert all(0.0 < f_hz <= 0.5 / DT_S for f_hz in recorded["crossover_hz"])
+    # The smoother's crossover is the estimated one: (q dt^5 / r^2)^(1/6) / (2 pi dt).
+    ratio = np.array(recorded["process_noise_ratio"])
+    np.testing.assert_allclose(
+        ratio ** (1.0 / 6.0) / (2.0 * np.pi * DT_S), recorded["crossover_hz"], rtol=1e-9
+    )
+    assert recorded["noise_floor"] == ["knee", "knee"]
+    assert recorded["spectral_segment_samples"] > 0
     assert json.loads(json.dumps(recorded)) == recorded
+
+
+def test_rts_with_the_difference_estimator_records_its_difference_order():
+    rng = np.random.default_rng(8)
+    clean, _ = sines(1000, (0.5, 2.0))
+    values = clean + np.array([0.01, 0.001]) * rng.standard_normal(clean.shape)
+    recorded = differentiate(values, DT_S, "rts", noise="difference").settings
+    assert recorded["noise_estimator"] == "difference"
+    assert recorded["noise_difference_order"] == 6
+    assert "crossover_hz" not in recorded
+    np.testing.assert_allclose(recorded["measurement_std"], estimate_measurement_std(values))
+    np.testing.assert_allclose(
+        recorded["jerk_psd"],
+        estimate_jerk_psd(values, DT_S, estimate_measurement_std(values)),
+    )
 
 
 def test_rts_records_given_noise_levels_as_used_per_channel():
@@ -280,6 +356,23 @@ def test_rts_estimates_only_the_noise_level_not_given():
     recorded = differentiate(values, DT_S, "rts", measurement_std=0.01).settings
     assert recorded["measurement_std"] == [0.01]
     assert not recorded["measurement_std_estimated"] and recorded["jerk_psd_estimated"]
+
+
+@pytest.mark.parametrize("noise", ["spectral", "difference"])
+def test_rts_given_a_larger_measurement_std_smooths_more(noise):
+    rng = np.random.default_rng(9)
+    clean, _ = sines(1000, (0.5,))
+    values = clean + 0.01 * rng.standard_normal(clean.shape)
+    ratios = [
+        differentiate(values, DT_S, "rts", measurement_std=std, noise=noise).settings[
+            "process_noise_ratio"
+        ][0]
+        for std in (0.01, 0.1)
+    ]
+    assert ratios[1] < ratios[0] / 10.0
+    if noise == "spectral":
+        # Its q is the signal's, estimated apart from r: the ratio q dt^5 / r^2 scales as 1/r^2.
+        np.testing.assert_allclose(ratios[1], ratios[0] / 100.0, rtol=1e-9)
 
 
 def test_rts_keeps_a_constant_channel_constant_with_zero_derivative():
@@ -328,6 +421,8 @@ def test_non_finite_input_is_a_schema_error_locating_the_sample(method, bad):
 
 def test_bad_option_values_and_shapes_are_schema_errors():
     values = np.zeros((50, 3))
+    with pytest.raises(SchemaError, match="option noise must be one of spectral, difference"):
+        differentiate(values, DT_S, "rts", noise="mad")
     with pytest.raises(SchemaError, match="3 channels"):
         differentiate(values, DT_S, "rts", measurement_std=[0.1, 0.2])
     with pytest.raises(SchemaError, match="jerk_psd must be positive"):

@@ -250,6 +250,72 @@ def demo(
     out.print(f"wrote {len(written)} datasets to {escape(str(output / 'data'))}")
 
 
+@app.command()
+def fit(
+    data: Annotated[list[Path], typer.Argument(help="datasets: Parquet files or folders")],
+    output: Annotated[Path, typer.Option("-o", "--output", help="model folder")],
+    model: Annotated[str, typer.Option(help="linear, greybox, nn-bansal, nn-deep, hybrid or all")],
+    val: Annotated[
+        list[Path] | None, typer.Option("--val", help="validation datasets, repeatable")
+    ] = None,
+    split: Annotated[
+        Path | None, typer.Option(help="split file (TOML) assigning DATA's flights to train/val")
+    ] = None,
+    threads: Annotated[int, typer.Option(help="torch threads for the networks")] = 1,
+) -> None:
+    """Fit model families and print their one-step RMSE on the validation flights."""
+    from sysid.dataset import dataset_files, read_datasets
+    from sysid.fit import fit_models, read_split
+    from sysid.models import ALL_MODELS
+
+    files = [f for p in data for f in dataset_files(p)]
+    datasets = read_datasets(files)
+    val_sets = read_datasets(val) if val else []
+    if split is not None:
+        chosen = read_split(split).select(datasets, [str(f) for f in files])
+        train_sets, val_sets = chosen.train, chosen.val + val_sets
+        for pattern in chosen.unmatched:
+            err.print(f"[yellow]warning[/yellow]: split entry {escape(pattern)} matched no flight")
+    else:
+        train_sets = datasets
+    networks = {"nn-bansal", "nn-deep", "hybrid"}
+    params = {name: {"n_threads": threads} for name in ALL_MODELS if name in networks}
+    names = list(ALL_MODELS) if model == "all" else [model]
+    with Progress(
+        SpinnerColumn(), TextColumn("fitting {task.description}"), BarColumn(),
+        MofNCompleteColumn(), TimeElapsedColumn(), console=err, transient=True,
+    ) as bar:  # fmt: skip
+        task = bar.add_task("", total=len(names))
+
+        def advance(name: str) -> None:
+            done = names.index(name) if name in names else 0
+            bar.update(task, description=name, completed=done)
+
+        report = fit_models(
+            train_sets, val_sets, model=model, out_dir=output, params=params, progress=advance
+        )
+    print_fit_report(report)
+
+
+def print_fit_report(report: Any) -> None:
+    """One-step RMSE per derivative group, with the aggregates, one row per family."""
+    where = "validation" if report.evaluated_on == "val" else "training (no validation given)"
+    table = Table(title=f"one-step RMSE on the {where} flights", title_justify="left")
+    columns = ["accel", "angular_accel", "d_vx", "d_vy", "d_vz", "d_wx", "d_wy", "d_wz"]
+    table.add_column("model")
+    for column in (*columns, "fit (s)"):
+        table.add_column(column, justify="right")
+    for name, summary in report.models.items():
+        fit_s = f"{summary.fit_time_s:.1f}" if summary.fit_time_s is not None else "-"
+        table.add_row(escape(name), *(f"{summary.rmse[c]:.4g}" for c in columns), fit_s)
+    out.print(table)
+    for name, reason in report.skipped.items():
+        out.print(f"skipped {escape(name)}: {escape(reason)}")
+    out.print(
+        f"units: m/s^2 (accelerations), rad/s^2 (angular); models in {escape(str(report.out_dir))}"
+    )
+
+
 def print_summary(summary: Any) -> None:
     """The ingest summary: streams, segments, controls, findings, what was dropped."""
     s = summary

@@ -25,7 +25,7 @@ import fnmatch
 import glob
 import os
 import tomllib
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -137,6 +137,7 @@ def fit_models(
     out_dir: str | os.PathLike[str] = "models",
     *,
     params: Mapping[str, Mapping[str, Any]] | None = None,
+    progress: Callable[[str], None] | None = None,
 ) -> FitReport:
     """Fit model families, save each model folder and score it one step ahead.
 
@@ -153,6 +154,8 @@ def fit_models(
         Model folder, or folder of model folders.
     params
         Hyperparameters per family name, passed to the constructor.
+    progress
+        Called with each family's name before it is fitted (the CLI's progress bar).
 
     Raises
     ------
@@ -186,6 +189,8 @@ def fit_models(
                 f"(takes {', '.join(cls.kinds)})"
             )
             continue
+        if progress is not None:
+            progress(name)
         fitted = cls(**dict(params.get(name, {}))).fit(train, val=val)
         path = out / name if nested else out
         fitted.save(path)

@@ -155,6 +155,11 @@ def choose_profile(path: Path, fmt: str, options: IngestOptions) -> tuple[Profil
                 f"not {fmt}; use --profile auto or a profile for {fmt}"
             )
         return profile, "given with --profile"
+    candidates = [p for p in builtin_profiles() if fmt in load_profile(p).formats]
+    if len(candidates) == 1:
+        # One profile for this format: no need to scan the log to choose; mapping says what
+        # is missing, if anything.
+        return load_profile(candidates[0]), f"the built-in profile for {fmt} logs"
     matches = rank_profiles(path, fmt, options)
     if not matches or matches[0][1] is None:
         names = ", ".join(p.name for p, _ in matches) or "none"

@@ -64,10 +64,20 @@ class Alignment:
 
 
 def default_rate_hz(mapped: MappedLog) -> float:
-    """The rate of the fastest position or attitude stream, rounded, at most 250 Hz."""
-    rates = [_rate_hz(s.t_ns) for s in mapped.signals if s.group in ("position", "attitude")]
+    """The mean rate of the fastest position or attitude stream, rounded, at most 250 Hz.
+
+    The mean, not the median interval: a 100 Hz stream picked from 250 Hz ticks alternates
+    8 and 12 ms intervals, whose median says 83 or 125 Hz.
+    """
+    rates = [_mean_rate_hz(s.t_ns) for s in mapped.signals if s.group in ("position", "attitude")]
     rate = max(r for r in rates if np.isfinite(r))
     return float(min(MAX_DEFAULT_RATE_HZ, max(1.0, round(rate))))
+
+
+def _mean_rate_hz(t_ns: np.ndarray) -> float:
+    if len(t_ns) < 2:
+        return float("nan")
+    return (len(t_ns) - 1) * 1e9 / float(t_ns[-1] - t_ns[0])
 
 
 def _rate_hz(t_ns: np.ndarray) -> float:

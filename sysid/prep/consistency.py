@@ -82,11 +82,16 @@ def estimate_offset_s(reference: np.ndarray, signal: np.ndarray, dt_s: float) ->
     # their overlap and pulls the peak towards zero on slow signals.
     core = reference[max_lag : len(reference) - max_lag]
     core = core - core.mean()
-    window = np.empty(2 * max_lag + 1)
-    for i, lag in enumerate(range(-max_lag, max_lag + 1)):
-        part = signal[max_lag + lag : len(signal) - max_lag + lag]
-        part = part - part.mean()
-        window[i] = np.dot(core, part) / (np.linalg.norm(part) + 1e-300)
+    m = len(core)
+    # All lags in one pass: dot products by a valid-mode correlation, and each window's
+    # centred norm from running sums (the inputs are detrended, so nothing cancels badly).
+    dots = np.correlate(signal, core, mode="valid")
+    sums = np.cumsum(np.r_[0.0, signal])
+    squares = np.cumsum(np.r_[0.0, signal * signal])
+    window_sum = sums[m:] - sums[:-m]
+    window_sq = squares[m:] - squares[:-m]
+    norms = np.sqrt(np.maximum(window_sq - window_sum**2 / m, 0.0))
+    window = dots / (norms + 1e-300)
     k = int(np.argmax(window))
     shift = float(k - max_lag)
     if 0 < k < len(window) - 1:  # parabolic refinement of the peak

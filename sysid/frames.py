@@ -62,6 +62,8 @@ def attitude_to_ned_frd(q_wxyz: np.ndarray, world: str, body: str) -> np.ndarray
 
     R_ned_frd = C_world R_world_body D_body^T, with C and D the fixed frame rotations.
     """
+    if world == "ned" and body == "frd":
+        return canonical_sign(np.asarray(q_wxyz, dtype=float))
     c = Rotation.from_matrix(world_rotation(world))
     d = Rotation.from_matrix(body_rotation(body))
     r = Rotation.from_quat(np.asarray(q_wxyz, dtype=float), scalar_first=True)
@@ -128,18 +130,68 @@ def euler_rate_matrix(roll_rad: np.ndarray, pitch_rad: np.ndarray) -> np.ndarray
     return e
 
 
+def quat_multiply(a_wxyz: np.ndarray, b_wxyz: np.ndarray) -> np.ndarray:
+    """Hamilton products ``a b`` of quaternion arrays ``(n, 4)``, scalar first."""
+    aw, ax, ay, az = np.moveaxis(np.asarray(a_wxyz, dtype=float), -1, 0)
+    bw, bx, by, bz = np.moveaxis(np.asarray(b_wxyz, dtype=float), -1, 0)
+    return np.stack(
+        [
+            aw * bw - ax * bx - ay * by - az * bz,
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+        ],
+        axis=-1,
+    )
+
+
+def quat_conjugate(q_wxyz: np.ndarray) -> np.ndarray:
+    return np.asarray(q_wxyz, dtype=float) * np.array([1.0, -1.0, -1.0, -1.0])
+
+
+def quat_to_rotvec(q_wxyz: np.ndarray) -> np.ndarray:
+    """Rotation vectors ``(n, 3)`` (axis times angle, rad) of unit quaternions."""
+    q = np.asarray(q_wxyz, dtype=float)
+    q = np.where(q[:, :1] < 0, -q, q)  # the shorter way round
+    sin_half = np.linalg.norm(q[:, 1:], axis=1)
+    angle = 2.0 * np.arctan2(sin_half, q[:, 0])
+    # angle / sin(angle / 2) tends to 2 as the angle goes to zero.
+    scale = np.where(sin_half > 1e-12, angle / np.maximum(sin_half, 1e-300), 2.0)
+    return q[:, 1:] * scale[:, None]
+
+
+def slerp(t_s: np.ndarray, q_wxyz: np.ndarray, t_new_s: np.ndarray) -> np.ndarray:
+    """Spherical linear interpolation of unit quaternions ``(n, 4)`` at times inside their span."""
+    t = np.asarray(t_s, dtype=float)
+    q = canonical_sign(q_wxyz)
+    g = np.clip(np.asarray(t_new_s, dtype=float), t[0], t[-1])
+    hi = np.clip(np.searchsorted(t, g, side="right"), 1, len(t) - 1)
+    lo = hi - 1
+    w = ((g - t[lo]) / (t[hi] - t[lo]))[:, None]
+    q0, q1 = q[lo], q[hi]
+    cos = np.clip(np.einsum("ij,ij->i", q0, q1), -1.0, 1.0)[:, None]
+    theta = np.arccos(cos)
+    sin = np.sin(theta)
+    small = sin < 1e-9  # nearly equal: linear interpolation is exact to rounding
+    safe = np.where(small, 1.0, sin)
+    a = np.where(small, 1.0 - w, np.sin((1.0 - w) * theta) / safe)
+    b = np.where(small, w, np.sin(w * theta) / safe)
+    out = a * q0 + b * q1
+    return out / np.linalg.norm(out, axis=1, keepdims=True)
+
+
 def body_rates_from_quaternions(t_s: np.ndarray, q_wxyz: np.ndarray) -> np.ndarray:
     """Body rates ``(n, 3)`` in rad/s implied by a sampled attitude, by central differences.
 
     w(n) is the rotation vector of q(n-1)^-1 q(n+1) over 2 dt, expressed in the body frame;
     the end samples use one-sided differences.
     """
-    r = Rotation.from_quat(np.asarray(q_wxyz, dtype=float), scalar_first=True)
+    q = np.asarray(q_wxyz, dtype=float)
     t = np.asarray(t_s, dtype=float)
     n = len(t)
     if n < 2:
         return np.zeros((n, 3))
     lo = np.r_[0, np.arange(n - 2), n - 2]
     hi = np.r_[1, np.arange(2, n), n - 1]
-    delta = (r[lo].inv() * r[hi]).as_rotvec()
+    delta = quat_to_rotvec(quat_multiply(quat_conjugate(q[lo]), q[hi]))
     return delta / (t[hi] - t[lo])[:, None]

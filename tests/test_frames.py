@@ -111,3 +111,25 @@ def test_unknown_frame_names_are_refused():
 
     with pytest.raises(ProfileError, match="unknown world frame 'nwu'"):
         vectors_to_ned(np.zeros((1, 3)), "nwu")
+
+
+@settings(max_examples=50, deadline=None)
+@given(st.integers(0, 10_000))
+def test_numpy_slerp_and_rotation_vectors_match_scipy(seed):
+    from scipy.spatial.transform import Rotation, Slerp
+
+    from sysid.frames import quat_multiply, quat_to_rotvec, slerp
+
+    rng = np.random.default_rng(seed)
+    t = np.cumsum(rng.uniform(0.01, 0.1, 20))
+    r = Rotation.from_rotvec(np.cumsum(rng.normal(0, 0.3, (20, 3)), axis=0))
+    q = r.as_quat(scalar_first=True)
+    t_new = rng.uniform(t[0], t[-1], 50)
+    expected = Slerp(t, r)(t_new).as_quat(scalar_first=True)
+    got = slerp(t, q, t_new)
+    np.testing.assert_allclose(np.abs(np.einsum("ij,ij->i", got, expected)), 1.0, atol=1e-12)
+    np.testing.assert_allclose(quat_to_rotvec(q), r.as_rotvec(), atol=1e-12)
+    np.testing.assert_allclose(
+        np.abs(np.einsum("ij,ij->i", quat_multiply(q[:-1], q[1:]),
+                         (r[:-1] * r[1:]).as_quat(scalar_first=True))), 1.0, atol=1e-12
+    )  # fmt: skip

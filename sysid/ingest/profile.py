@@ -51,6 +51,7 @@ or ``body_vector`` (a body-rate setpoint re-expressed in FRD).
 
 from __future__ import annotations
 
+import functools
 import os
 import tomllib
 from collections.abc import Mapping, Sequence
@@ -176,12 +177,22 @@ def load_profile(name_or_path: str | os.PathLike[str]) -> Profile:
     """A built-in profile by name, or a user's mapping file by path."""
     path = Path(name_or_path)
     if path.suffix != ".toml" and not path.exists():
-        path = PROFILE_DIR / f"{name_or_path}.toml"
-        if not path.exists():
+        if not (PROFILE_DIR / f"{name_or_path}.toml").exists():
             raise ProfileError(
                 f"unknown profile {str(name_or_path)!r}; built-in profiles are "
                 f"{', '.join(builtin_profiles())}, or pass your own file with --mapping FILE"
             )
+        return _builtin_profile(str(name_or_path))
+    return _read_profile(path)
+
+
+@functools.cache
+def _builtin_profile(name: str) -> Profile:
+    # Built-in files do not change while the process runs; profile detection loads each often.
+    return _read_profile(PROFILE_DIR / f"{name}.toml")
+
+
+def _read_profile(path: Path) -> Profile:
     try:
         raw = tomllib.loads(path.read_text())
     except FileNotFoundError:

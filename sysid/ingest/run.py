@@ -37,8 +37,6 @@ from sysid.prep.derivatives import differentiate
 from sysid.prep.trim import airborne_span, saturated
 from sysid.vehicles import Vehicle, load_vehicle
 
-ANGLE_STATES = ("roll", "pitch", "yaw")
-
 
 @dataclass
 class IngestOptions:
@@ -374,29 +372,24 @@ def _finish_frame(
     seg: pd.DataFrame, controls: dict[str, Any], options: IngestOptions
 ) -> tuple[pd.DataFrame, dict[str, Any]]:
     """Canonical column order, saturation flags and derivative targets of one segment."""
-    frame = seg.copy()
-    frame["t"] = frame["t"].to_numpy(dtype=float)
-    for name in ANGLE_STATES:  # unwrap again: trimming may start mid-turn
-        frame[name] = np.unwrap(frame[name].to_numpy())
-    frame["saturated"] = saturated(frame, controls)
-    dt = float((frame["t"].iloc[-1] - frame["t"].iloc[0]) / (len(frame) - 1))
+    t = seg["t"].to_numpy(dtype=float)
+    dt = float((t[-1] - t[0]) / (len(t) - 1))
     result = differentiate(
-        frame[list(STATE_COLUMNS)].to_numpy(dtype=float),
+        seg[list(STATE_COLUMNS)].to_numpy(dtype=float),
         dt,
         method=options.deriv,
         **options.deriv_options,
     )
-    for i, name in enumerate(DERIVATIVE_COLUMNS):
-        frame[name] = result.derivative[:, i]
     keep = np.isfinite(result.derivative).all(axis=1)
-    frame = frame.loc[keep].reset_index(drop=True)
     first = ["t", *STATE_COLUMNS, *QUATERNION_COLUMNS, *controls.get("columns", [])]
-    exo = [c for c in frame.columns if c not in first and not c.startswith(("check_", "d_"))]
-    exo = [c for c in exo if c not in (*SPECIFIC_FORCE_COLUMNS, "saturated")]
-    acc = [c for c in SPECIFIC_FORCE_COLUMNS if c in frame.columns]
-    order = first + exo + acc + ["saturated", *DERIVATIVE_COLUMNS]
-    settings = dict(result.settings)
-    return frame[order], settings
+    exo = [c for c in seg.columns if c not in first and not c.startswith("check_")]
+    exo = [c for c in exo if c not in SPECIFIC_FORCE_COLUMNS]
+    acc = [c for c in SPECIFIC_FORCE_COLUMNS if c in seg.columns]
+    data = {c: seg[c].to_numpy()[keep] for c in first + exo + acc}
+    data["saturated"] = saturated(seg, controls)[keep]
+    for i, name in enumerate(DERIVATIVE_COLUMNS):
+        data[name] = result.derivative[keep, i]
+    return pd.DataFrame(data), dict(result.settings)
 
 
 def ingest(

@@ -12,7 +12,6 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
-from scipy.spatial.transform import Rotation, Slerp
 
 from sysid.errors import IngestError
 from sysid.frames import (
@@ -20,6 +19,7 @@ from sysid.frames import (
     canonical_sign,
     quat_to_euler,
     quat_to_matrix,
+    slerp,
 )
 from sysid.ingest.mapping import MappedLog, Signal
 
@@ -112,9 +112,8 @@ def interpolate_quaternions(
 ) -> np.ndarray:
     """Spherical linear interpolation of attitudes onto a grid inside their span."""
     t = (t_ns - t_ns[0]) * 1e-9
-    g = np.clip((grid_ns - t_ns[0]) * 1e-9, t[0], t[-1])
-    slerp = Slerp(t, Rotation.from_quat(q_wxyz, scalar_first=True))
-    return canonical_sign(slerp(g).as_quat(scalar_first=True))
+    g = (grid_ns - t_ns[0]) * 1e-9
+    return canonical_sign(slerp(t, q_wxyz, g))
 
 
 def align(
@@ -189,21 +188,20 @@ def align(
         prefix = "check_" if s.group == "euler_check" else ""
         for i, name in enumerate(s.columns):
             columns[prefix + name] = values[:, i]
-    frame = pd.DataFrame(columns)
-
     segments, dropped, derived = [], [], []
+    t_grid = columns["t"]
     for lo, hi in _runs(valid):
-        seg = frame.iloc[lo:hi].reset_index(drop=True)
         duration = (hi - lo - 1) / rate_hz
         if duration < min_segment_s:
             if hi - lo > 0:
                 dropped.append(
-                    f"segment {seg['t'].iloc[0]:.2f}-{seg['t'].iloc[-1]:.2f} s shorter than "
+                    f"segment {t_grid[lo]:.2f}-{t_grid[hi - 1]:.2f} s shorter than "
                     f"{min_segment_s} s"
                 )
             continue
+        seg = {name: values[lo:hi] for name, values in columns.items()}
         derived = _complete_states(seg, mapped)
-        segments.append(seg)
+        segments.append(pd.DataFrame(seg))
     return Alignment(segments, float(rate_hz), rate_source, origin_ns, list(reports.values()),
                      dropped, derived)  # fmt: skip
 
@@ -231,28 +229,30 @@ def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
     return list(zip(edges[::2].tolist(), edges[1::2].tolist(), strict=True))
 
 
-def _complete_states(frame: pd.DataFrame, mapped: MappedLog) -> list[str]:
-    """Fill Euler angles, world velocity and body rates on the grid; say what was derived."""
+def _complete_states(seg: dict[str, np.ndarray], mapped: MappedLog) -> list[str]:
+    """Fill Euler angles, world velocity and body rates of a segment; say what was derived."""
     derived = []
-    t = frame["t"].to_numpy()
-    q = frame[["qw", "qx", "qy", "qz"]].to_numpy()
+    t = seg["t"]
+    q = np.column_stack([seg[c] for c in ("qw", "qx", "qy", "qz")])
     euler = quat_to_euler(q)
-    euler[:, 0] = np.unwrap(euler[:, 0])
-    euler[:, 2] = np.unwrap(euler[:, 2])
-    frame["roll"], frame["pitch"], frame["yaw"] = euler.T
+    seg["roll"], seg["pitch"], seg["yaw"] = (
+        np.unwrap(euler[:, 0]),
+        euler[:, 1],
+        np.unwrap(euler[:, 2]),
+    )
     velocity = mapped.group("velocity")
     if not velocity:
-        p = frame[["x", "y", "z"]].to_numpy()
+        p = np.column_stack([seg["x"], seg["y"], seg["z"]])
         v = np.gradient(p, t, axis=0) if len(t) > 2 else np.zeros_like(p)
-        frame["vx"], frame["vy"], frame["vz"] = v.T
+        seg["vx"], seg["vy"], seg["vz"] = v.T
         derived.append("velocity from central differences of position")
     elif velocity[0].frame == "body":
-        v_body = frame[["vx", "vy", "vz"]].to_numpy()
+        v_body = np.column_stack([seg["vx"], seg["vy"], seg["vz"]])
         v = np.einsum("nij,nj->ni", quat_to_matrix(q), v_body)
-        frame["vx"], frame["vy"], frame["vz"] = v.T
+        seg["vx"], seg["vy"], seg["vz"] = v.T
         derived.append("world velocity from body-frame velocity and attitude")
     if not mapped.has("body_rates"):
         w = body_rates_from_quaternions(t, q)
-        frame["wx"], frame["wy"], frame["wz"] = w.T
+        seg["wx"], seg["wy"], seg["wz"] = w.T
         derived.append("body rates from differences of the attitude")
     return derived

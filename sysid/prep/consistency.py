@@ -11,12 +11,13 @@ reported as a likely unit, sign, frame or clock error.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import asdict, dataclass
 from typing import Any
 
 import numpy as np
 import pandas as pd
-from scipy.signal import butter, detrend, sosfiltfilt
+from scipy.signal import butter, sosfiltfilt
 from scipy.spatial.transform import Rotation
 
 from sysid.frames import (
@@ -68,8 +69,20 @@ class Finding:
 def lowpass(values: np.ndarray, rate_hz: float, cutoff_hz: float = LOWPASS_HZ) -> np.ndarray:
     if len(values) < 30 or cutoff_hz >= 0.45 * rate_hz:
         return values
-    sos = butter(2, cutoff_hz / (0.5 * rate_hz), output="sos")
-    return sosfiltfilt(sos, values, axis=0)
+    return sosfiltfilt(_butter_sos(cutoff_hz / (0.5 * rate_hz)), values, axis=0)
+
+
+@functools.lru_cache(maxsize=32)
+def _butter_sos(normalised_cutoff: float) -> np.ndarray:
+    return butter(2, normalised_cutoff, output="sos")
+
+
+def detrend(values: np.ndarray) -> np.ndarray:
+    """`values` less their least-squares straight line (closed form: this runs often)."""
+    n = len(values)
+    x = np.arange(n, dtype=float) - 0.5 * (n - 1)
+    slope = np.dot(x, values) / np.dot(x, x)
+    return values - values.mean() - slope * x
 
 
 def estimate_offset_s(reference: np.ndarray, signal: np.ndarray, dt_s: float) -> float:
@@ -119,9 +132,8 @@ def compare_axis(
     *,
     keep_mean: bool = False,
 ) -> Finding:
-    """Offset, scale and agreement of one axis of a redundant pair."""
-    rate = 1.0 / dt_s
-    ref_f, sig_f = lowpass(reference, rate), lowpass(signal, rate)
+    """Offset, scale and agreement of one axis of a redundant pair, both low-pass filtered."""
+    ref_f, sig_f = reference, signal
     if np.std(ref_f) < 1e-9 or np.std(sig_f) < 1e-9:
         return Finding(
             check, group, axis, np.nan, np.nan, np.nan, np.nan, "", "too little motion to check"
@@ -194,6 +206,25 @@ def _judge(
     return "", f"{name} agrees with {check} (factor {factor:.3f}, correlation {corr:.2f}{clock})"
 
 
+def compare_vectors(
+    check: str,
+    group: str,
+    reference: np.ndarray,
+    signal: np.ndarray,
+    dt_s: float,
+    *,
+    axes: tuple[str, ...] = AXES,
+    keep_mean: bool = False,
+) -> list[Finding]:
+    """`compare_axis` for each column of ``(n, 3)`` arrays, filtered once together."""
+    rate = 1.0 / dt_s
+    ref_f, sig_f = lowpass(reference, rate), lowpass(signal, rate)
+    return [
+        compare_axis(check, group, axis, ref_f[:, i], sig_f[:, i], dt_s, keep_mean=keep_mean)
+        for i, axis in enumerate(axes)
+    ]
+
+
 def check_segment(
     frame: pd.DataFrame, measured: set[str], source_frames: tuple[str, str] = ("ned", "frd")
 ) -> list[Finding]:
@@ -207,59 +238,36 @@ def check_segment(
     if "body_rates" in measured:
         ref = body_rates_from_quaternions(t, q)
         w = frame[["wx", "wy", "wz"]].to_numpy()
-        for i, axis in enumerate(AXES):
-            findings.append(
-                compare_axis("attitude derivative", "body_rates", axis, ref[:, i], w[:, i], dt)
-            )
+        findings += compare_vectors("attitude derivative", "body_rates", ref, w, dt)
     p = frame[["x", "y", "z"]].to_numpy()
     v = frame[["vx", "vy", "vz"]].to_numpy()
     if "velocity" in measured:
         ref = np.gradient(p, dt, axis=0)
         findings += _axis_swap("position derivative", "velocity", ref, v, dt)
-        for i, axis in enumerate(AXES):
-            findings.append(
-                compare_axis("position derivative", "velocity", axis, ref[:, i], v[:, i], dt)
-            )
+        findings += compare_vectors("position derivative", "velocity", ref, v, dt)
     if "specific_force" in measured:
         # One difference of the velocity: two of the position amplify its noise too much.
         # The velocity's own clock was checked against the position above.
         source = v if "velocity" in measured else np.gradient(p, dt, axis=0)
-        # Unfiltered: compare_axis filters both sides alike, and a reference filtered twice
+        # Unfiltered: both sides are filtered alike below, and a reference filtered twice
         # would shift the small residual of thrust, gravity and tilt.
         dv = np.gradient(source, dt, axis=0)
         dv[:, 2] -= GRAVITY_M_S2
         ref = np.einsum("nji,nj->ni", quat_to_matrix(q), dv)
         acc = frame[["acc_x", "acc_y", "acc_z"]].to_numpy()
-        for i, axis in enumerate(AXES):
-            findings.append(
-                compare_axis(
-                    "velocity derivative less gravity",
-                    "specific_force",
-                    axis,
-                    ref[:, i],
-                    acc[:, i],
-                    dt,
-                    keep_mean=True,
-                )  # fmt: skip
-            )
+        findings += compare_vectors(
+            "velocity derivative less gravity", "specific_force", ref, acc, dt, keep_mean=True
+        )
     if {"check_roll", "check_pitch", "check_yaw"} <= set(frame.columns):
         c = Rotation.from_matrix(world_rotation(source_frames[0]))
         d = Rotation.from_matrix(body_rotation(source_frames[1]))
         r = c.inv() * Rotation.from_quat(q, scalar_first=True) * d
         ref = np.unwrap(quat_to_euler(r.as_quat(scalar_first=True)), axis=0)
         logged = frame[["check_roll", "check_pitch", "check_yaw"]].to_numpy()
-        for i, axis in enumerate(("roll", "pitch", "yaw")):
-            findings.append(
-                compare_axis(
-                    "quaternion Euler angles",
-                    "euler",
-                    axis,
-                    ref[:, i],
-                    logged[:, i],
-                    dt,
-                    keep_mean=True,
-                )  # fmt: skip
-            )
+        findings += compare_vectors(
+            "quaternion Euler angles", "euler", ref, logged, dt,
+            axes=("roll", "pitch", "yaw"), keep_mean=True,
+        )  # fmt: skip
     return findings
 
 

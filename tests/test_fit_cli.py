@@ -1,0 +1,59 @@
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from sysid.cli import main
+from sysid.sim.fixtures import FIXTURES_DIR
+
+
+@pytest.fixture(scope="module")
+def data(tmp_path_factory):
+    out = tmp_path_factory.mktemp("data") / "data"
+    logs = [str(FIXTURES_DIR / n) for n in ("circle.csv", "figure8.ulg", "sine_xy_mavros.bag")]
+    assert main(["ingest", *logs, "--deriv", "savgol", "--rate", "100", "-o", str(out)]) == 0
+    return out
+
+
+def test_fit_prints_one_step_rmse_per_group_and_saves_the_model(data, tmp_path, capsys):
+    split = tmp_path / "split.toml"
+    split.write_text('[split]\ntrain = ["circle", "figure8"]\nval = ["sine_xy_mavros"]\n')
+    code = main(["fit", str(data), "--split", str(split), "--model", "greybox",
+                 "-o", str(tmp_path / "gb")])  # fmt: skip
+    assert code == 0
+    output = capsys.readouterr().out
+    assert "one-step RMSE on the validation flights" in output
+    for column in ("accel", "angular_accel", "d_vz"):
+        assert column in output
+    manifest = json.loads((tmp_path / "gb" / "model.json").read_text())
+    assert manifest["family"] == "greybox"
+    assert manifest["fit_time_s"] > 0
+
+
+def test_fit_all_writes_one_folder_per_family(data, tmp_path):
+    code = main(["fit", str(data), "--model", "all", "-o", str(tmp_path / "m")])
+    assert code == 0
+    assert {p.name for p in (tmp_path / "m").iterdir()} == {
+        "linear", "greybox", "nn-bansal", "nn-deep", "hybrid"
+    }  # fmt: skip
+
+
+def test_fitting_a_log_without_controls_is_a_clear_error(tmp_path, capsys):
+    import pandas as pd
+
+    out = tmp_path / "nocontrols"
+    # A CSV without motor columns ingests with control kind none: inspectable, not fittable.
+    frame = pd.read_csv(FIXTURES_DIR / "circle.csv")
+    frame.drop(columns=[c for c in frame.columns if c.startswith("m")]).to_csv(
+        tmp_path / "f.csv", index=False
+    )
+    assert main(["ingest", str(tmp_path / "f.csv"), "--deriv", "central", "-o", str(out)]) == 0
+    assert main(["fit", str(out), "--model", "greybox", "-o", str(tmp_path / "gb")]) == 1
+    assert "none" in capsys.readouterr().err
+    assert not (tmp_path / "gb").exists()
+
+
+def test_fit_with_an_unknown_family_lists_the_known_ones(data, tmp_path, capsys):
+    assert main(["fit", str(data), "--model", "gp", "-o", str(tmp_path / "x")]) == 1
+    assert "nn-bansal" in capsys.readouterr().err

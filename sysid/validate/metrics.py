@@ -1,0 +1,364 @@
+"""Validation of models on held-out flights, and the metrics file (JSON) that records it.
+
+`validate` scores each model one step ahead (`sysid.fit.one_step_rmse`, seed eq. 7) and by
+open-loop rollouts (`sysid.validate.rollout.rollout_errors`), always beside the
+constant-velocity predictor ``naive-cv`` on the same windows, and returns a JSON-serialisable
+dict with these keys (stable; a reader may rely on each of them)::
+
+    {
+      "sysid_version": "0.1.0",
+      "data": [                                   # one entry per held-out flight segment
+        {"flight": str, "segment": int, "path": str | null, "sha256": str,
+         "hash_of": "source" | "data", "samples": int, "duration_s": float}, ...
+      ],
+      "derivative_method": str | null,            # of the held-out d_* targets (metadata);
+                                                  # several methods: sorted, joined by ", "
+      "horizon_s": float,                         # as asked
+      "integrator": "euler" | "rk4",
+      "dt_s": float,                              # step of the data and of the rollouts
+      "models": {
+        NAME: {                                   # family name; the folder name when several
+                                                  # folders share a family; "naive-cv"
+          "family": str,
+          "path": str | null,                     # model folder, null for objects
+          "fit_time_s": float | null,             # null for naive-cv
+          "one_step_rmse": {"d_x": float, ..., "d_wz": float,
+                            "accel": float, "angular_accel": float},
+          "rollout": {
+            "horizon_s": float,                   # steps[-1]: H dt with H = round(horizon/dt)
+            "steps": [float, ...],                # horizon of each entry, h dt, h = 1 .. H (s)
+            "pos_err_m": [float, ...],            # mean 3-D position error norm per step
+            "vel_err_m_s": [float, ...],          # mean 3-D velocity error norm
+            "att_err_rad": [float, ...],          # mean rotation angle pred -> log
+            "rate_err_rad_s": [float, ...],       # mean 3-D body-rate error norm
+            "alive": [int, ...],                  # windows in each mean (not yet diverged)
+            "diverged": int,                      # windows that diverged within the horizon
+            "starts": int                         # windows (start points), all flights
+          },
+          "scp": dict | null                      # from the scp callable; null for naive-cv
+        }, ...
+      }
+    }
+
+``sha256`` is the source log's SHA-256 where the metadata records it (``hash_of: "source"``),
+else a hash of the dataset's values (``"data"``), as in model.json's ``training_data``. The
+rollout definitions (windows, input lag, integrators, divergence) are those of
+`sysid.validate.rollout`. Every number is finite: the file is written with
+``allow_nan=False``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from collections.abc import Callable, Iterable, Sequence
+from pathlib import Path
+from typing import Any
+
+from sysid import __version__
+from sysid.dataset import FlightDataset, dataset_files
+from sysid.fit import one_step_rmse
+from sysid.models import load_model
+from sysid.models.base import EXOGENOUS_COLUMNS, MODEL_FILE, _jsonable, dataset_hash
+from sysid.validate.rollout import (
+    INTEGRATORS,
+    NaiveCV,
+    ValidationError,
+    common_dt,
+    naive_cv,
+    rollout_errors,
+)
+
+METRICS_KEYS = (
+    "sysid_version",
+    "data",
+    "derivative_method",
+    "horizon_s",
+    "integrator",
+    "dt_s",
+    "models",
+)
+MODEL_KEYS = ("family", "path", "fit_time_s", "one_step_rmse", "rollout", "scp")
+ROLLOUT_KEYS = (
+    "horizon_s",
+    "steps",
+    "pos_err_m",
+    "vel_err_m_s",
+    "att_err_rad",
+    "rate_err_rad_s",
+    "alive",
+    "diverged",
+    "starts",
+)
+DATA_KEYS = ("flight", "segment", "path", "sha256", "hash_of", "samples", "duration_s")
+
+ScpFunction = Callable[[Any, Sequence[FlightDataset]], dict[str, Any]]
+ModelSpec = str | os.PathLike[str] | Any
+DataSpec = FlightDataset | str | os.PathLike[str]
+
+
+def validate(
+    model_dirs_or_models: ModelSpec | Iterable[ModelSpec],
+    datasets: DataSpec | Iterable[DataSpec],
+    *,
+    horizon_s: float = 1.0,
+    integrator: str = "euler",
+    scp: ScpFunction | None = None,
+    stride: int | None = None,
+    max_starts: int | None = None,
+) -> dict[str, Any]:
+    """Score models on held-out flights: one-step RMSE, rollout curves, optional SCP.
+
+    Parameters
+    ----------
+    model_dirs_or_models
+        Model folders (loaded with `sysid.models.load_model`), folders holding one model folder
+        per family (as ``sysid fit --model all`` writes), or model objects (anything with the
+        `DynamicsModel` interface, e.g. ``GreyBox.from_params(sidecar)``). ``naive-cv`` is
+        added; one given here is not added twice.
+    datasets
+        Held-out flights: `FlightDataset` objects, Parquet files or folders of them. They need
+        controls (kind other than ``none``), ``d_*`` targets and one common time step.
+    horizon_s, integrator, stride, max_starts
+        Rollout settings, see `sysid.validate.rollout.rollout_errors`.
+    scp
+        ``scp(model, datasets) -> dict`` run for each model but ``naive-cv``; its dict goes
+        under the model's ``scp`` key. None leaves every ``scp`` null.
+
+    Returns
+    -------
+    The metrics dict documented in the module docstring.
+
+    Raises
+    ------
+    SysidError
+        A dataset without controls or without derivative targets, a model whose control kind
+        or input columns the data does not have, flights with different time steps, no model
+        folder at a path, or no window as long as the horizon.
+    """
+    if integrator not in INTEGRATORS:
+        raise ValidationError(
+            f"unknown integrator {integrator!r}; use one of {', '.join(INTEGRATORS)}"
+        )
+    flights, paths = _resolve_datasets(datasets)
+    _check_datasets(flights)
+    dt = common_dt(flights)
+    models = _resolve_models(model_dirs_or_models)
+    if not any(isinstance(m, NaiveCV) for _, m, _ in models):
+        models.append((NaiveCV.name, naive_cv, None))
+    for name, model, _ in models:
+        _check_model_data(name, model, flights)
+
+    out_models: dict[str, Any] = {}
+    for name, model, path in models:
+        rollout = rollout_errors(
+            model,
+            flights,
+            horizon_s=horizon_s,
+            integrator=integrator,
+            stride=stride,
+            max_starts=max_starts,
+        )
+        is_naive = isinstance(model, NaiveCV)
+        fit_time = None if is_naive else getattr(model, "fit_time_s_", None)
+        out_models[name] = {
+            "family": str(getattr(model, "name", type(model).__name__)),
+            "path": None if path is None else str(path),
+            "fit_time_s": None if fit_time is None else float(fit_time),
+            "one_step_rmse": one_step_rmse(model, flights),
+            "rollout": rollout.to_dict(),
+            "scp": None if (scp is None or is_naive) else _jsonable(scp(model, flights)),
+        }
+    return {
+        "sysid_version": __version__,
+        "data": [_data_entry(ds, p) for ds, p in zip(flights, paths, strict=True)],
+        "derivative_method": _derivative_method(flights),
+        "horizon_s": float(horizon_s),
+        "integrator": integrator,
+        "dt_s": dt,
+        "models": out_models,
+    }
+
+
+def write_metrics(metrics: dict[str, Any], path: str | os.PathLike[str]) -> Path:
+    """Write `metrics` as JSON (indented, sorted keys) atomically: temporary file, then rename.
+
+    Raises
+    ------
+    ValueError
+        A value is not JSON-serialisable or not finite (NaN or infinity).
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    text = json.dumps(metrics, indent=2, sort_keys=True, allow_nan=False)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w") as handle:
+            handle.write(text + "\n")
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def read_metrics(path: str | os.PathLike[str]) -> dict[str, Any]:
+    """Read a metrics file written by `write_metrics`.
+
+    Raises
+    ------
+    ValidationError
+        No such file, not JSON, or a JSON value without the top-level keys.
+    """
+    path = Path(path)
+    try:
+        record = json.loads(path.read_text())
+    except FileNotFoundError as err:
+        raise ValidationError(
+            f"{path}: no such metrics file; write it with sysid validate"
+        ) from err
+    except (json.JSONDecodeError, UnicodeDecodeError) as err:
+        raise ValidationError(f"{path}: not a JSON metrics file ({err})") from err
+    missing = [k for k in METRICS_KEYS if not isinstance(record, dict) or k not in record]
+    if missing:
+        raise ValidationError(
+            f"{path}: not a sysid metrics file (missing {', '.join(missing)}); "
+            "write it with sysid validate"
+        )
+    return record
+
+
+# -- inputs ----------------------------------------------------------------------------------
+
+
+def _resolve_datasets(
+    datasets: DataSpec | Iterable[DataSpec],
+) -> tuple[list[FlightDataset], list[str | None]]:
+    if isinstance(datasets, (FlightDataset, str, os.PathLike)):
+        datasets = [datasets]
+    flights: list[FlightDataset] = []
+    paths: list[str | None] = []
+    for item in datasets:
+        if isinstance(item, FlightDataset):
+            flights.append(item)
+            paths.append(item.meta.get("path"))
+        else:
+            for file in dataset_files(item):
+                flights.append(FlightDataset.read_parquet(file))
+                paths.append(str(file))
+    if not flights:
+        raise ValidationError("no held-out dataset given; pass --data with a Parquet file")
+    return flights, paths
+
+
+def _check_datasets(flights: Sequence[FlightDataset]) -> None:
+    for ds in flights:
+        if ds.control_kind == "none":
+            raise ValidationError(
+                f"{ds.name}: control kind 'none' (no controls logged); rollouts need the "
+                "logged inputs: re-ingest with --controls motors|wrench_si|..."
+            )
+        if not ds.has_derivatives:
+            raise ValidationError(
+                f"{ds.name}: no derivative targets d_*; one-step validation needs them: "
+                "ingest it with --deriv METHOD"
+            )
+
+
+def _resolve_models(specs: ModelSpec | Iterable[ModelSpec]) -> list[tuple[str, Any, Path | None]]:
+    """``(name, model, folder)`` per model, named by family or, where shared, by folder."""
+    if isinstance(specs, (str, os.PathLike)) or hasattr(specs, "derivative"):
+        specs = [specs]
+    loaded: list[tuple[Any, Path | None]] = []
+    for spec in specs:
+        if isinstance(spec, (str, os.PathLike)):
+            for folder in _model_folders(Path(spec)):
+                loaded.append((load_model(folder), folder))
+        elif hasattr(spec, "derivative"):
+            loaded.append((spec, None))
+        else:
+            raise ValidationError(
+                f"{spec!r} is neither a model folder nor a model (no derivative method)"
+            )
+    families = [str(getattr(m, "name", type(m).__name__)) for m, _ in loaded]
+    names: list[str] = []
+    for (_, folder), family in zip(loaded, families, strict=True):
+        name = family
+        if families.count(family) > 1:
+            name = folder.name if folder is not None else family
+        names.append(name)
+    # Still shared (the same folder name under two parents, or two objects): the path as
+    # given, or a counter.
+    out = []
+    for i, ((model, folder), name) in enumerate(zip(loaded, names, strict=True)):
+        if names.count(name) > 1:
+            name = str(folder) if folder is not None else f"{name}-{names[:i].count(name) + 1}"
+        out.append((name, model, folder))
+    final = [n for n, _, _ in out]
+    if len(set(final)) != len(final):
+        raise ValidationError(f"two models would share a name in the metrics: {final}")
+    return out
+
+
+def _model_folders(path: Path) -> list[Path]:
+    if (path / MODEL_FILE).is_file():
+        return [path]
+    if path.is_dir():
+        subs = sorted(p for p in path.iterdir() if (p / MODEL_FILE).is_file())
+        if subs:
+            return subs
+    raise ValidationError(
+        f"{path}: no {MODEL_FILE} in it or in its sub-folders: not a model folder written by "
+        "`sysid fit`"
+    )
+
+
+def _check_model_data(name: str, model: Any, flights: Sequence[FlightDataset]) -> None:
+    kind = getattr(model, "control_kind_", None)
+    columns = tuple(getattr(model, "input_columns", ()))
+    for ds in flights:
+        if kind is not None and ds.control_kind != kind:
+            raise ValidationError(
+                f"model {name!r} takes control kind {kind!r} but flight {ds.name} has "
+                f"{ds.control_kind!r}; validate it on flights of its kind (or re-ingest with "
+                f"--controls {kind})"
+            )
+        missing = [c for c in columns if c not in ds.frame.columns]
+        if missing:
+            raise ValidationError(
+                f"model {name!r} needs input column(s) {', '.join(missing)} that flight "
+                f"{ds.name} does not have (it has controls {list(ds.control_columns)})"
+            )
+        controls = tuple(c for c in columns if c not in EXOGENOUS_COLUMNS)
+        if kind == "motors" and controls != ds.control_columns:
+            raise ValidationError(
+                f"model {name!r} takes motors {list(controls)} but flight {ds.name} has "
+                f"{list(ds.control_columns)}; validate on flights of the same vehicle"
+            )
+
+
+# -- outputs ---------------------------------------------------------------------------------
+
+
+def _data_entry(ds: FlightDataset, path: str | None) -> dict[str, Any]:
+    ident = dataset_hash(ds)
+    return {
+        "flight": str(ds.meta.get("flight", "flight")),
+        "segment": int(ds.meta.get("segment", 0)),
+        "path": path,
+        "sha256": ident["sha256"],
+        "hash_of": ident["hash_of"],
+        "samples": int(ds.n_samples),
+        "duration_s": float(ds.duration_s),
+    }
+
+
+def _derivative_method(flights: Sequence[FlightDataset]) -> str | None:
+    methods = set()
+    for ds in flights:
+        info = ds.meta.get("derivative")
+        method = info.get("method") if isinstance(info, dict) else None
+        if method is not None:
+            methods.add(str(method))
+    return ", ".join(sorted(methods)) if methods else None

@@ -316,6 +316,70 @@ def print_fit_report(report: Any) -> None:
     )
 
 
+@app.command()
+def validate(
+    model_dirs: Annotated[list[Path], typer.Argument(help="model folders (or a folder of them)")],
+    data: Annotated[list[Path], typer.Option("--data", help="held-out datasets, repeatable")],
+    output: Annotated[Path, typer.Option("-o", "--output", help="metrics.json")],
+    horizon: Annotated[float, typer.Option(help="rollout horizon in s")] = 1.0,
+    integrator: Annotated[str, typer.Option(help="euler (eq. 11) or rk4")] = "euler",
+    scp_steps: Annotated[
+        int, typer.Option(help="SCP window length N_H in steps; 0 skips SCP")
+    ] = 50,
+    scp_every: Annotated[
+        int | None, typer.Option(help="start an SCP window every K steps (default: spread out)")
+    ] = None,
+) -> None:
+    """Validate models on held-out flights: one-step RMSE, rollouts, SCP; write metrics.json."""
+    import functools
+
+    from sysid.validate import validate as validate_models
+    from sysid.validate import write_metrics
+
+    scp = None
+    if scp_steps > 0:
+        from sysid.validate.scp import scp_across_log
+
+        scp = functools.partial(scp_across_log, steps=scp_steps, every=scp_every)
+    with err.status("validating"):
+        metrics = validate_models(
+            [str(p) for p in model_dirs], [str(p) for p in data], horizon_s=horizon,
+            integrator=integrator, scp=scp,
+        )  # fmt: skip
+    write_metrics(metrics, output)
+    print_metrics(metrics)
+    out.print(f"wrote {escape(str(output))}")
+
+
+def print_metrics(metrics: dict[str, Any]) -> None:
+    """One row per model: one-step RMSE, rollout errors at 0.1, 0.5 and 1 s, SCP."""
+    table = Table(title="validation on the held-out flights", title_justify="left")
+    for column in ("model", "accel", "ang. accel", "pos 0.1 s", "pos 0.5 s", "pos 1 s",
+                   "diverged", "SCP pos", "SCP ctrl", "SCP conv."):  # fmt: skip
+        table.add_column(column, justify="left" if column == "model" else "right")
+    for name, entry in metrics["models"].items():
+        rollout = entry["rollout"]
+        steps = rollout["steps"]
+
+        def at(seconds: float, key: str = "pos_err_m", rollout=rollout, steps=steps) -> str:
+            if not steps or seconds > steps[-1] + 1e-9:
+                return "-"
+            i = min(range(len(steps)), key=lambda k: abs(steps[k] - seconds))
+            return f"{rollout[key][i]:.3f}"
+
+        scp = entry.get("scp") or {}
+        table.add_row(
+            escape(name), f"{entry['one_step_rmse']['accel']:.3f}",
+            f"{entry['one_step_rmse']['angular_accel']:.3f}", at(0.1), at(0.5), at(1.0),
+            str(rollout["diverged"]),
+            f"{scp['pos_rmse_m']:.3f}" if scp else "-",
+            f"{scp['control_rmse']:.3f}" if scp else "-",
+            f"{scp['converged_frac']:.2f}" if scp else "-",
+        )  # fmt: skip
+    out.print(table)
+    out.print("units: m/s^2, rad/s^2, m; SCP control error as a fraction of the command range")
+
+
 def print_summary(summary: Any) -> None:
     """The ingest summary: streams, segments, controls, findings, what was dropped."""
     s = summary

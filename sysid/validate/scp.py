@@ -417,7 +417,9 @@ class TrackingResult:
     cost
         Final value of the merit function ``J``.
     cost_history
-        ``J`` after each iteration, the initial guess's first, ``(iterations + 1,)``.
+        ``J`` of the initial guess, then after each iteration ``(iterations + 1,)``; an
+        iteration that ends without a step (stationary, or the trust region collapsed)
+        repeats the previous value.
     iterations
         Linearisations (SCP iterations) used.
     rejected
@@ -662,13 +664,19 @@ class _Solver:
                 lo = np.minimum(np.maximum(box_lo, -radius), 0.0)
                 hi = np.maximum(np.minimum(box_hi, radius), 0.0)
                 d, predicted = self.solve_subproblem(sub, lo, hi)
-                if predicted <= self.ftol * max(cost, self.atol):
+                step = float(np.max(np.abs(d)))
+                inside = step < 0.99 * radius or radius >= self.max_radius
+                if predicted <= self.ftol * max(cost, self.atol) and inside:
+                    # The trust region is not active, so this is the best step within the
+                    # bounds alone: a stationary point of the linearised problem.
                     status = TrackingStatus.STATIONARY
                     break
-                u_new = p.clip((x + d).reshape(n_h, m_c) * p.span)
-                new_cost, new_states, new_model_u = self.evaluate(u_new)
-                ratio = (cost - new_cost) / predicted if np.isfinite(new_cost) else -np.inf
-                step = float(np.max(np.abs(d)))
+                if predicted > 0:
+                    u_new = p.clip((x + d).reshape(n_h, m_c) * p.span)
+                    new_cost, new_states, new_model_u = self.evaluate(u_new)
+                    ratio = (cost - new_cost) / predicted if np.isfinite(new_cost) else -np.inf
+                else:
+                    ratio = -np.inf
                 if ratio >= ACCEPT_RATIO:
                     if ratio > GOOD_RATIO and step >= 0.9 * radius:
                         radius = min(2.0 * radius, self.max_radius)
@@ -681,6 +689,7 @@ class _Solver:
                     status = TrackingStatus.TRUST_REGION_COLLAPSED
                     break
             if status is not None:
+                history.append(cost)  # this linearisation ended without a step
                 break
             decrease = cost - new_cost
             u, cost, states, model_u = u_new, new_cost, new_states, new_model_u

@@ -38,10 +38,12 @@ affine in the controls. ``y(0)`` is the logged command filtered from the start o
    decrease the subproblem predicted is above `ACCEPT_RATIO`; grow the trust region after a
    good step that reached its edge, shrink it after a poor or rejected one.
 
-Stopping criteria (`TrackingStatus`): converged when an accepted step lowers ``J`` by less
-than ``ftol`` relative, when the step is below ``xtol`` (fraction of the command span), when
-the subproblem predicts less than ``ftol`` relative decrease (a stationary point) or when
-``J`` is below ``atol``; not converged when ``max_iter`` linearisations are used up, when the
+Stopping criteria (`TrackingStatus`): converged when an accepted step that the trust region
+did not limit lowers ``J`` by less than ``ftol`` relative (default 1e-5), when the step is
+below ``xtol`` (fraction of the command span), when the subproblem, its trust region
+inactive, predicts less than ``ftol`` relative decrease (a stationary point within the
+bounds; checked before the rollout, so it costs no model evaluation) or when ``J`` is below
+``atol``; not converged when ``max_iter`` linearisations are used up, when the
 trust region shrinks below ``min_radius`` (the model and its linearisation disagree), or
 when the rollout from the initial guess is not finite.
 """
@@ -73,6 +75,7 @@ DEFAULT_WIDEN = 0.1  # bounds: logged min/max widened by this fraction of the co
 ACCEPT_RATIO = 0.1  # accept a step when actual / predicted decrease exceeds this
 GOOD_RATIO = 0.75  # and grow the trust region above this ratio (if the step hit its edge)
 POOR_RATIO = 0.25  # shrink it below this ratio
+SHRINK = 0.5  # a rejected step shrinks the trust region to this fraction of its length
 RIDGE = 1e-10  # relative ridge on the subproblem Hessian, for a safe Cholesky factor
 
 
@@ -470,7 +473,7 @@ def solve_tracking(
     *,
     initial_controls: np.ndarray | None = None,
     max_iter: int = 30,
-    ftol: float = 1e-6,
+    ftol: float = 1e-5,
     xtol: float = 1e-7,
     atol: float = 1e-14,
     radius: float = 0.1,
@@ -492,8 +495,8 @@ def solve_tracking(
     max_iter
         Limit on linearisations.
     ftol
-        Converged when an accepted step lowers ``J`` by less than this fraction, or the
-        subproblem predicts less.
+        Converged when an accepted step inside the trust region lowers ``J`` by less than
+        this fraction, or the subproblem, its trust region inactive, predicts less.
     xtol
         Converged when the step is below this fraction of the command span (infinity norm).
     atol
@@ -540,9 +543,19 @@ class _Subproblem:
     grad: np.ndarray  # g (n,)
     hessian: np.ndarray  # H (n, n)
     chol: np.ndarray  # L, lower, H = L L^T
-    inv_t: np.ndarray  # L^-T (n, n)
     b: np.ndarray  # L^-1 g
     newton: np.ndarray  # unconstrained minimiser -H^-1 g
+    _inv_t: np.ndarray | None = None
+
+    @property
+    def inv_t(self) -> np.ndarray:
+        """``L^-T`` (n, n), formed only when SLSQP is needed."""
+        if self._inv_t is None:
+            eye = np.eye(len(self.chol))
+            self._inv_t = solve_triangular(
+                self.chol, eye, lower=True, trans="T", check_finite=False
+            )
+        return self._inv_t
 
 
 class _Solver:
@@ -588,10 +601,9 @@ class _Solver:
         hessian[np.diag_indices_from(hessian)] += ridge
         chol, _ = cho_factor(hessian, lower=True, check_finite=False)
         chol = np.tril(chol)
-        eye = np.eye(len(hessian))
-        inv_t = solve_triangular(chol, eye, lower=True, trans="T", check_finite=False)
         b = solve_triangular(chol, grad, lower=True, check_finite=False)
-        return _Subproblem(grad, hessian, chol, inv_t, b, -(inv_t @ b))
+        newton = -solve_triangular(chol, b, lower=True, trans="T", check_finite=False)
+        return _Subproblem(grad, hessian, chol, b, newton)
 
     def solve_subproblem(
         self, sub: _Subproblem, lo: np.ndarray, hi: np.ndarray
@@ -684,7 +696,7 @@ class _Solver:
                         radius = 0.5 * radius
                     break
                 rejected += 1
-                radius = 0.25 * step
+                radius = SHRINK * step
                 if radius < self.min_radius:
                     status = TrackingStatus.TRUST_REGION_COLLAPSED
                     break
@@ -696,7 +708,7 @@ class _Solver:
             history.append(cost)
             if cost <= self.atol:
                 status = TrackingStatus.CONVERGED_ZERO
-            elif decrease <= self.ftol * cost:
+            elif decrease <= self.ftol * cost and inside:
                 status = TrackingStatus.CONVERGED_COST
             elif step <= self.xtol:
                 status = TrackingStatus.CONVERGED_STEP

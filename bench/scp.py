@@ -1,0 +1,340 @@
+"""Benchmark: eq. 11 tracking by sysid's SCP against two full transcriptions of the same problem.
+
+One tracking problem: a grey-box model fitted on one simulated flight (no motor lag, default
+sensor noise, rts derivative targets, linear drag, no fitted lag), a window of N_H = 50 steps
+(dt 0.01 s) of another flight (figure 8, no noise), 12 states, 4 motor commands as decision
+variables (``vbat`` at its logged values), the bounds and weights of
+`TrackingProblem.from_flight`, and every method starting from the logged commands (the
+default of `solve_tracking`, as `scp_across_log` runs it; states: their rollout). The same
+cost ``J`` (squared weighted tracking error plus the control-rate term, see
+`sysid.validate.scp`) is minimised three ways:
+
+(a) `sysid.validate.scp.solve_tracking` (median wall time of `REPEATS`);
+(b) SLSQP on the full nonlinear transcription (states and controls as variables, the Euler
+    dynamics as equality constraints) with scipy's finite-difference constraint Jacobians and
+    the exact gradient of the quadratic objective (once: it takes about a minute);
+(c) CasADi + IPOPT on the same transcription, with the grey-box dynamics written symbolically
+    (checked against ``model.derivative`` first) and exact sparse derivatives (median of
+    `REPEATS` solves; building the NLP is timed separately).
+
+Every final cost is re-evaluated by the nonlinear rollout of that method's controls
+(`TrackingProblem.cost`), so the costs compare directly. Targets: (a) at least 20x faster than
+(b) at an equal or lower cost, and within 3x of (c)'s time at a cost within 1 % of (c)'s. The
+run exits 1 if a target is missed; without casadi it says so, skips (c) and judges (a)
+against (b) only. A second, harder start from hover commands is solved by (a) and (c) and
+printed beside them, without a target.
+
+BLAS is limited to one thread (``OPENBLAS_NUM_THREADS=1`` unless set): these are small dense
+problems, and on a loaded machine multi-threaded OpenBLAS makes a 200 x 200 Cholesky factor
+take 0.3 s instead of 0.2 ms. Run as ``python bench/scp.py``.
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import statistics  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+
+import numpy as np  # noqa: E402
+from scipy.optimize import minimize  # noqa: E402
+
+from sysid.dataset import DERIVATIVE_COLUMNS, FlightDataset  # noqa: E402
+from sysid.frames import GRAVITY_M_S2  # noqa: E402
+from sysid.models import GreyBox  # noqa: E402
+from sysid.models.greybox import _geometry  # noqa: E402
+from sysid.prep.derivatives import differentiate  # noqa: E402
+from sysid.sim import NoiseConfig, simulate  # noqa: E402
+from sysid.validate.scp import TrackingProblem, solve_tracking  # noqa: E402
+
+STEPS = 50
+START = 150
+REPEATS = 5
+SLSQP_MAXITER = 300
+TARGET_VS_SLSQP = 20.0
+TARGET_VS_IPOPT = 3.0
+COST_TOLERANCE = 0.01
+
+
+def with_derivatives(ds: FlightDataset) -> FlightDataset:
+    """`ds` plus ``d_<state>`` targets by the default ``rts`` smoother, as ingest adds them."""
+    frame = ds.frame.copy()
+    result = differentiate(ds.states(), ds.dt_s, "rts")
+    for i, name in enumerate(DERIVATIVE_COLUMNS):
+        frame[name] = result.derivative[:, i]
+    return FlightDataset(frame, {**ds.meta, "derivative": dict(result.settings)})
+
+
+def make_problem() -> tuple[GreyBox, TrackingProblem]:
+    train = simulate(trajectory="random_waypoints", duration_s=30.0, motor_lag=False, seed=11)
+    model = GreyBox(input_lag="none", drag="linear").fit([with_derivatives(train.dataset)])
+    test = simulate(
+        trajectory="figure8", duration_s=6.0, noise=NoiseConfig.zero(), motor_lag=False, seed=5
+    )
+    return model, TrackingProblem.from_flight(model, test.dataset, START, STEPS)
+
+
+def guesses(model: GreyBox, problem: TrackingProblem) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """Initial controls and their rollout: the logged commands, and hover."""
+    hover = np.tile(model.hover_input()[problem.control_index], (problem.steps, 1))
+    out = {}
+    for name, controls in (("logged", problem.logged_controls), ("hover", hover)):
+        controls = problem.clip(controls)
+        out[name] = (controls, problem.rollout(controls)[0])
+    return out
+
+
+# -- (a) sysid's SCP --------------------------------------------------------------------------
+
+
+def run_scp(model: GreyBox, problem: TrackingProblem, guess: np.ndarray) -> dict:
+    times, res = [], None
+    for _ in range(REPEATS):
+        res = solve_tracking(model, problem, initial_controls=guess)
+        times.append(res.wall_time_s)
+    return {
+        "time_s": statistics.median(times),
+        "controls": res.controls,
+        "note": f"{res.status.name}, {res.iterations} iterations, {res.rejected} rejected, "
+        f"{res.subproblem_iterations} SLSQP iterations",
+    }
+
+
+# -- the full transcription -------------------------------------------------------------------
+
+
+class Transcription:
+    """Variables ``[s(1..N) (N x 12), u(0..N-1) (N x m_c)]``; ``s(0)`` fixed."""
+
+    def __init__(self, problem: TrackingProblem) -> None:
+        self.p = problem
+        self.n_s = problem.steps * 12
+        self.n_u = problem.steps * problem.n_controls
+
+    def split(self, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        p = self.p
+        states = np.vstack([p.initial_state, v[: self.n_s].reshape(p.steps, 12)])
+        return states, v[self.n_s :].reshape(p.steps, p.n_controls)
+
+    def pack(self, states: np.ndarray, controls: np.ndarray) -> np.ndarray:
+        return np.concatenate([states[1:].ravel(), controls.ravel()])
+
+    def objective(self, v: np.ndarray) -> tuple[float, np.ndarray]:
+        p = self.p
+        states, controls = self.split(v)
+        w2 = 1.0 / p.state_scale**2
+        e = states[1:] - p.reference[1:]
+        d = np.diff(controls, axis=0) / p.span
+        value = float(np.sum(e * e * w2)) / p.steps + p.rate_weight * float(np.sum(d * d)) / (
+            p.steps
+        )
+        grad_s = 2.0 * e * w2 / p.steps
+        grad_u = np.zeros_like(controls)
+        dd = 2.0 * p.rate_weight * d / p.span / p.steps
+        grad_u[1:] += dd
+        grad_u[:-1] -= dd
+        return value, np.concatenate([grad_s.ravel(), grad_u.ravel()])
+
+    def defects(self, v: np.ndarray) -> np.ndarray:
+        p = self.p
+        states, controls = self.split(v)
+        model_u = p.inputs.copy()
+        model_u[:, p.control_index] = controls
+        f = p.model.derivative(states[:-1], model_u)
+        return (states[1:] - states[:-1] - p.dt_s * f).ravel()
+
+
+def run_slsqp(problem: TrackingProblem, guess_u: np.ndarray, guess_s: np.ndarray) -> dict:
+    tr = Transcription(problem)
+    box = list(zip(problem.lower, problem.upper, strict=True))
+    bounds = [(None, None)] * tr.n_s + box * problem.steps
+    started = time.perf_counter()
+    res = minimize(
+        tr.objective,
+        tr.pack(guess_s, guess_u),
+        jac=True,
+        method="SLSQP",
+        bounds=bounds,
+        constraints=[{"type": "eq", "fun": tr.defects}],  # Jacobian by finite differences
+        options={"maxiter": SLSQP_MAXITER, "ftol": 1e-12},
+    )
+    elapsed = time.perf_counter() - started
+    _, controls = tr.split(res.x)
+    return {
+        "time_s": elapsed,
+        "controls": problem.clip(controls),
+        "note": f"{res.message} ({res.nit} iterations, max defect "
+        f"{np.max(np.abs(tr.defects(res.x))):.1e})",
+    }
+
+
+# -- (c) CasADi + IPOPT -----------------------------------------------------------------------
+
+
+def casadi_dynamics(ca, model: GreyBox):  # noqa: ANN001, ANN201 - casadi is optional
+    """``f(s, u)`` of the grey-box model as a CasADi Function (motor controls)."""
+    s = ca.SX.sym("s", 12)
+    u = ca.SX.sym("u", len(model.input_columns))
+    vehicle = model.vehicle_
+    n_mot = vehicle.n_motors
+    span = vehicle.command_max - vehicle.command_min
+    k0, k1, k2 = (float(k) for k in model.thrust_coef_)
+    c = (u[:n_mot] - vehicle.command_min) / span
+    gain = ca.DM(getattr(model, "motor_gain_", np.ones(n_mot)))
+    a = gain * (k0 + k1 * c + k2 * c**2)
+    if "vbat" in model.input_columns:
+        vbat = u[model.input_columns.index("vbat")]
+        mode = getattr(model, "vbat_mode_", "power")
+        if mode == "power":
+            a = a * (vbat / model.vbat_ref_v_) ** model.vbat_exponent_
+        elif mode == "offset":
+            a = a + model.vbat_offset_ * (vbat - model.vbat_ref_v_)
+    geometry = ca.DM(_geometry(vehicle))
+    thrust = ca.sum1(a)
+    alpha = ca.DM(model.moment_gain_) * (geometry @ a)
+    v, w = s[3:6], s[9:12]
+    roll, pitch, yaw = s[6], s[7], s[8]
+    cr, sr, cp, sp, cy, sy = (
+        ca.cos(roll),
+        ca.sin(roll),
+        ca.cos(pitch),
+        ca.sin(pitch),
+        ca.cos(yaw),
+        ca.sin(yaw),
+    )
+    rot = ca.vertcat(
+        ca.horzcat(cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr),
+        ca.horzcat(sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr),
+        ca.horzcat(-sp, cp * sr, cp * cr),
+    )
+    vb = rot.T @ v
+    q = ca.DM(model.drag_per_s_) * vb
+    if np.any(model.drag_quadratic_per_m_):
+        q = q + ca.DM(model.drag_quadratic_per_m_) * ca.fabs(vb) * vb
+    tilt = ca.DM([*getattr(model, "thrust_tilt_", np.zeros(2)), 1.0])  # thrust along -R t
+    accel = -thrust * (rot @ tilt) - rot @ q + ca.DM(model.accel_ext_m_s2_)
+    accel[2] += GRAVITY_M_S2
+    tp = sp / cp
+    e_mat = ca.vertcat(
+        ca.horzcat(1, sr * tp, cr * tp), ca.horzcat(0, cr, -sr), ca.horzcat(0, sr / cp, cr / cp)
+    )
+    inertia = ca.DM(model.inertia_kg_m2_)
+    w_dot = alpha - ca.cross(w, inertia * w) / inertia
+    return ca.Function("f", [s, u], [ca.vertcat(v, accel, e_mat @ w, w_dot)])
+
+
+def run_ipopt(
+    ca,  # noqa: ANN001 - casadi is optional
+    model: GreyBox,
+    problem: TrackingProblem,
+    guess_u: np.ndarray,
+    guess_s: np.ndarray,
+) -> dict:
+    f = casadi_dynamics(ca, model)
+    rng = np.random.default_rng(3)
+    s_test = problem.reference[:-1] + rng.normal(0.0, 0.05, (problem.steps, 12))
+    u_test = problem.inputs.copy()
+    u_test[:, problem.control_index] += rng.normal(0.0, 0.02, guess_u.shape)
+    symbolic = np.array(f.map(problem.steps)(s_test.T, u_test.T)).T
+    mismatch = float(np.max(np.abs(symbolic - model.derivative(s_test, u_test))))
+    if mismatch > 1e-9:
+        raise SystemExit(f"CasADi dynamics differ from model.derivative by {mismatch:.2e}")
+
+    started = time.perf_counter()
+    n_h, m_c = problem.steps, problem.n_controls
+    x = ca.SX.sym("x", 12, n_h)
+    uc = ca.SX.sym("u", m_c, n_h)
+    exo = ca.DM(problem.inputs.T)
+    u_full = ca.SX(exo)
+    for j, col in enumerate(problem.control_index):
+        u_full[int(col), :] = uc[j, :]
+    prev = ca.horzcat(ca.DM(problem.initial_state), x[:, :-1])
+    defects = x - prev - problem.dt_s * f.map(n_h)(prev, u_full)
+    w = ca.DM(1.0 / problem.state_scale)
+    e = (x - ca.DM(problem.reference[1:].T)) * ca.repmat(w, 1, n_h)
+    d = (uc[:, 1:] - uc[:, :-1]) / ca.repmat(ca.DM(problem.span), 1, n_h - 1)
+    cost = (ca.sumsqr(e) + problem.rate_weight * ca.sumsqr(d)) / n_h
+    nlp = {"x": ca.vertcat(ca.vec(x), ca.vec(uc)), "f": cost, "g": ca.vec(defects)}
+    solver = ca.nlpsol(
+        "tracking", "ipopt", nlp, {"print_time": False, "ipopt": {"print_level": 0, "tol": 1e-10}}
+    )
+    n_x = 12 * n_h
+    lbx = np.concatenate([np.full(n_x, -np.inf), np.tile(problem.lower, n_h)])
+    ubx = np.concatenate([np.full(n_x, np.inf), np.tile(problem.upper, n_h)])
+    x0 = np.concatenate([guess_s[1:].ravel(), guess_u.ravel()])  # column-major = row-major .T
+    setup_s = time.perf_counter() - started
+    times, sol = [], None
+    for _ in range(REPEATS):
+        started = time.perf_counter()
+        sol = solver(x0=x0, lbx=lbx, ubx=ubx, lbg=0.0, ubg=0.0)
+        times.append(time.perf_counter() - started)
+    stats = solver.stats()
+    controls = np.array(sol["x"][n_x:]).reshape(n_h, m_c)
+    return {
+        "time_s": statistics.median(times),
+        "controls": problem.clip(controls),
+        "note": f"{stats['return_status']}, {stats['iter_count']} iterations; NLP built in "
+        f"{setup_s:.3f} s; f matches model.derivative to {mismatch:.1e}",
+    }
+
+
+def main() -> int:
+    model, problem = make_problem()
+    starts = guesses(model, problem)
+    guess_u, guess_s = starts["logged"]
+    print(
+        f"tracking problem: N_H = {problem.steps}, 12 states, {problem.n_controls} controls "
+        f"({', '.join(problem.control_columns)}), dt {problem.dt_s:g} s, grey-box model; "
+        f"start from the logged commands (cost {problem.cost(guess_u):.4g}); "
+        f"OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS')}, {os.cpu_count()} cores"
+    )
+    try:
+        import casadi as ca
+    except ImportError:
+        ca = None
+        print("casadi is not installed (pip install casadi): skipping (c) CasADi + IPOPT")
+    results = {"(a) sysid SCP": run_scp(model, problem, guess_u)}
+    if ca is not None:
+        results["(c) CasADi + IPOPT"] = run_ipopt(ca, model, problem, guess_u, guess_s)
+    results["(b) SLSQP full transcription, FD Jacobians"] = run_slsqp(problem, guess_u, guess_s)
+    for name, r in results.items():
+        r["cost"] = problem.cost(r["controls"])
+        print(f"{name:45s} {r['time_s']:9.3f} s   cost {r['cost']:.6g}   {r['note']}")
+    hover_u, hover_s = starts["hover"]
+    print(f"from hover commands (cost {problem.cost(hover_u):.4g}), no target:")
+    extra = {"(a) sysid SCP": run_scp(model, problem, hover_u)}
+    if ca is not None:
+        extra["(c) CasADi + IPOPT"] = run_ipopt(ca, model, problem, hover_u, hover_s)
+    for name, r in extra.items():
+        cost = problem.cost(r["controls"])
+        print(f"  {name:43s} {r['time_s']:9.3f} s   cost {cost:.6g}   {r['note']}")
+
+    a = results["(a) sysid SCP"]
+    b = results["(b) SLSQP full transcription, FD Jacobians"]
+    ok = True
+    speedup = b["time_s"] / a["time_s"]
+    cost_ok = a["cost"] <= b["cost"] * (1.0 + 1e-9)
+    print(
+        f"(b) / (a) time: {speedup:.1f}x (target >= {TARGET_VS_SLSQP:g}x), cost (a) / (b) "
+        f"{a['cost'] / b['cost']:.4f} (target <= 1)"
+    )
+    ok &= speedup >= TARGET_VS_SLSQP and cost_ok
+    if ca is not None:
+        c = results["(c) CasADi + IPOPT"]
+        ratio = a["time_s"] / c["time_s"]
+        rel = a["cost"] / c["cost"] - 1.0
+        print(
+            f"(a) / (c) time: {ratio:.2f}x (target <= {TARGET_VS_IPOPT:g}x), cost (a) / (c) - 1: "
+            f"{rel:+.2%} (target within {COST_TOLERANCE:.0%})"
+        )
+        ok &= ratio <= TARGET_VS_IPOPT and abs(rel) <= COST_TOLERANCE
+    print("all targets met" if ok else "TARGET MISSED")
+    return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

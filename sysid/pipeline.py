@@ -75,6 +75,7 @@ import dataclasses
 import fnmatch
 import glob
 import hashlib
+import html
 import inspect
 import json
 import os
@@ -809,6 +810,27 @@ def _validate_task(
     return _jsonable(metrics)
 
 
+def _compare_task(
+    model_dirs: list[str], files: list[str], settings: dict[str, Any]
+) -> dict[str, Any]:
+    """Validate a group's models on all its held-out flights at once (the report's table).
+
+    Flights at another time step than the most common one are left out (named in
+    ``excluded``): rollouts need one step.
+    """
+    from collections import Counter
+
+    from sysid.dataset import read_datasets
+
+    datasets = read_datasets(files)
+    steps = Counter(round(ds.dt_s, 9) for ds in datasets)
+    dt = steps.most_common(1)[0][0]
+    kept = [f for f, ds in zip(files, datasets, strict=True) if round(ds.dt_s, 9) == dt]
+    excluded = sorted({ds.name for ds in datasets if round(ds.dt_s, 9) != dt})
+    metrics = _validate_task(model_dirs, kept, settings)
+    return {"metrics": metrics, "files": kept, "excluded": excluded}
+
+
 # -- planning -------------------------------------------------------------------------------
 
 
@@ -1100,6 +1122,20 @@ class _Run:
                 )
                 args = ([str(d) for d in fitted.values()], log.info["files"], settings)
                 jobs.append(_Job(step, digest, [], _validate_task, args))
+            if fitted:
+                held_out = group.role("val") + group.role("test") or group.role("train")
+                digest = _digest(
+                    {
+                        "step": "compare",
+                        "logs": sorted(log.hash for log in held_out),
+                        "models": {f: self.steps[f"fit:{group.name}/{f}"].hash for f in fitted},
+                        "settings": settings,
+                        "version": __version__,
+                    }
+                )
+                files = [f for log in held_out for f in log.info["files"]]
+                args = ([str(d) for d in fitted.values()], files, settings)
+                jobs.append(_Job(f"compare:{group.name}", digest, [], _compare_task, args))
         return self._stage("validate", jobs)
 
     def _stage(self, stage: str, jobs: Sequence[_Job]) -> dict[str, Any]:
@@ -1176,11 +1212,22 @@ class _Run:
                     "status": step.status if step else "skipped",
                     "error": step.error if step else None,
                 }
+            compare = validated.get(f"compare:{name}") or {}
+            held_out = group.role("val") + group.role("test")
             out_groups[name] = {
                 "models_dir": str(group.base),
                 **{role: [log.flight for log in group.role(role)] for role in SPLIT_GROUPS},
+                "evaluated_on": "held-out" if held_out else "train",
                 "fit": fit,
+                "comparison": compare.get("metrics"),
+                "comparison_files": compare.get("files", []),
+                "comparison_excluded": compare.get("excluded", []),
             }
+            if compare.get("excluded"):
+                self.warnings.append(
+                    f"group {name}: {', '.join(compare['excluded'])} left out of the comparison "
+                    "table (another time step); set [ingest] rate_hz to resample every log alike"
+                )
         per_log = {}
         for log in logs:
             ingest = self.steps[f"ingest:{log.flight}"]
@@ -1381,53 +1428,62 @@ def read_results(folder: str | os.PathLike[str]) -> Any:
 def write_batch_report(
     pipeline: Pipeline, metrics: Mapping[str, Any], rows: Sequence[Mapping[str, Any]], path: Path
 ) -> Path:
-    """One comparison report across the logs, conditions and models of a batch."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    try:
-        from sysid.report import write_report
-    except ImportError:
-        write_report = None
-    if write_report is None:
-        text = batch_html(pipeline.report_title, metrics, rows)
-        tmp = path.with_name(path.name + ".tmp")
-        tmp.write_text(text)
-        os.replace(tmp, path)
-        return path
-    from sysid.dataset import read_datasets
+    """One comparison report across the logs, conditions and models of a batch.
 
-    model_dirs = [Path(m["path"]) for g in metrics["groups"].values() for m in _fitted_models(g)]
-    files = [f for log in metrics["logs"].values() for f in log.get("files") or []]
-    datasets = read_datasets(files) if files else []
-    config = {
-        "title": pipeline.report_title,
-        "pipeline": pipeline.name,
-        "file": str(pipeline.path),
-        "batch_html": batch_tables_html(metrics, rows),
-        "failures": metrics["failures"],
-        "warnings": metrics["warnings"],
-    }
-    write_report(
-        model_dirs,
-        datasets,
-        metrics=metrics,
-        command=f"sysid batch {pipeline.path}",
-        config=config,
-        path=path,
-    )
+    The page is `sysid.report.build_report` of the largest fit group (its models on its
+    held-out flights, ``metrics["groups"][name]["comparison"]``) with a batch section added:
+    failures, every (log, model) row of the results table, and the mean errors of each model
+    per value of each tag. Without any compared group it is the batch section alone.
+    """
+    from sysid.report import build_report
+
+    compared = {name: g for name, g in metrics["groups"].items() if g.get("comparison") is not None}
+    batch = batch_tables_html(metrics, rows)
+    if compared:
+        name = max(compared, key=lambda n: (len(metrics["groups"][n]["comparison_files"]), n))
+        group = compared[name]
+        model_dirs = [Path(m["path"]) for m in _fitted_models(group)]
+        text = build_report(
+            model_dirs,
+            group["comparison_files"],
+            metrics=group["comparison"],
+            command=f"sysid batch {pipeline.path}",
+            config=pipeline.path.read_text(),
+        )
+        others = [n for n in metrics["groups"] if n != name]
+        intro = (
+            f"<p>Models and comparison above: group {html.escape(name)} "
+            f"({len(group['comparison_files'])} held-out dataset(s)). "
+            + (
+                f"Other groups, in the tables below: {html.escape(', '.join(others))}.</p>"
+                if others
+                else "</p>"
+            )
+        )
+        section = (
+            f"<section id=batch><style>{_CSS}</style><h1>{html.escape(pipeline.report_title)}"
+            f": every log</h1>{intro}{batch}</section>"
+        )
+        cut = text.rfind("</body>")
+        text = text[:cut] + section + text[cut:] if cut >= 0 else text + section
+    else:
+        text = batch_html(pipeline.report_title, metrics, rows)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(text, encoding="utf-8")
+    os.replace(tmp, path)
     return path
 
 
 _CSS = (
-    "body{font-family:system-ui,sans-serif;margin:2em;color:#222}"
-    "table{border-collapse:collapse;margin:1em 0;font-size:13px}"
-    "th,td{border:1px solid #ccc;padding:3px 8px;text-align:right}"
-    "th{background:#f3f3f3}td.l,th.l{text-align:left}.failed{color:#b00}"
+    "#batch{font-family:system-ui,sans-serif;margin:2em;color:#222}"
+    "#batch table{border-collapse:collapse;margin:1em 0;font-size:13px}"
+    "#batch th,#batch td{border:1px solid #ccc;padding:3px 8px;text-align:right}"
+    "#batch th{background:#f3f3f3}#batch .l{text-align:left}#batch .failed{color:#b00}"
 )
 
 
 def _fmt(value: Any) -> str:
-    import html
-
     if value is None:
         return ""
     if isinstance(value, float):
@@ -1438,8 +1494,6 @@ def _fmt(value: Any) -> str:
 def batch_tables_html(metrics: Mapping[str, Any], rows: Sequence[Mapping[str, Any]]) -> str:
     """HTML tables of a batch: failures, and per log and model the one-step and rollout errors,
     then the mean of each model per value of each tag (the per-condition comparison)."""
-    import html
-
     parts = []
     failures = metrics.get("failures") or {}
     if failures:
@@ -1460,7 +1514,7 @@ def batch_tables_html(metrics: Mapping[str, Any], rows: Sequence[Mapping[str, An
         *(f"att_err_rad_{_horizon_label(h)}" for h in ROLLOUT_HORIZONS_S),
         "diverged",
     ]
-    head = ["flight", "role", *tag_cols, "model", *value_cols, "status", "error"]
+    head = ["flight", "group", "role", *tag_cols, "model", *value_cols, "status", "error"]
     parts.append("<h2>Per log and model</h2><table><tr>")
     parts += [f"<th class=l>{html.escape(c.removeprefix('tag_'))}</th>" for c in head]
     parts.append("</tr>")
@@ -1500,14 +1554,12 @@ def batch_tables_html(metrics: Mapping[str, Any], rows: Sequence[Mapping[str, An
 
 def batch_html(title: str, metrics: Mapping[str, Any], rows: Sequence[Mapping[str, Any]]) -> str:
     """A self-contained HTML page of `batch_tables_html`."""
-    import html
-
     return (
         f"<!doctype html><html><head><meta charset=utf-8><title>{html.escape(title)}</title>"
         f"<style>{_CSS}</style></head><body><h1>{html.escape(title)}</h1>"
         f"<p>pipeline {html.escape(str(metrics.get('file')))}, sysid "
         f"{html.escape(str(metrics.get('sysid_version')))}</p>"
-        f"{batch_tables_html(metrics, rows)}</body></html>\n"
+        f"<section id=batch>{batch_tables_html(metrics, rows)}</section></body></html>\n"
     )
 
 

@@ -375,12 +375,7 @@ def rollout_errors(
     rollouts: Mapping[str, Mapping[str, Any]], colours: Mapping[str, str]
 ) -> go.Figure:
     """Mean open-loop rollout error against horizon, one line per model, position and attitude."""
-    fig = make_subplots(
-        rows=1,
-        cols=len(ROLLOUT_PANELS),
-        subplot_titles=[title for _, title in ROLLOUT_PANELS],
-        horizontal_spacing=0.1,
-    )
+    fig = make_subplots(rows=1, cols=len(ROLLOUT_PANELS), horizontal_spacing=0.1)
     for c, (key, title) in enumerate(ROLLOUT_PANELS, start=1):
         for name, roll in rollouts.items():
             steps, values = roll.get("steps") or [], roll.get(key) or []
@@ -404,16 +399,15 @@ def rollout_errors(
             )
         fig.update_xaxes(title={"text": "horizon (s)"}, row=1, col=c)
         fig.update_yaxes(title={"text": title}, row=1, col=c)
-    fig.update_annotations(font={"size": 13})
     return _layout(fig, height=400)
 
 
 SCP_SUMMARY_PANELS = (
-    ("pos_rmse_m", "tracking: position RMSE (m)"),
-    ("att_rmse_rad", "tracking: attitude RMSE (rad)"),
-    ("control_rmse", "control RMSE vs log"),
+    ("pos_rmse_m", "position RMSE (m)"),
+    ("att_rmse_rad", "attitude RMSE (rad)"),
+    ("control_rmse", "control RMSE"),
     ("converged_frac", "converged fraction"),
-    ("median_solve_s", "median solve time (s)"),
+    ("median_solve_s", "median solve (s)"),
 )
 
 
@@ -440,7 +434,9 @@ def scp_summary(scp: Mapping[str, Mapping[str, Any]], colours: Mapping[str, str]
             col=c,
         )
     fig.update_annotations(font={"size": 12})
-    return _layout(fig, height=340, hovermode="closest")
+    _layout(fig, height=340, hovermode="closest")
+    fig.update_layout(margin={"t": 64})
+    return fig
 
 
 def scp_controls(series: Mapping[str, Mapping[str, Any]], colours: Mapping[str, str]) -> go.Figure:

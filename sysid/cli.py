@@ -380,6 +380,38 @@ def print_metrics(metrics: dict[str, Any]) -> None:
     out.print("units: m/s^2, rad/s^2, m; SCP control error as a fraction of the command range")
 
 
+@app.command()
+def report(
+    model_dirs: Annotated[list[Path], typer.Argument(help="model folders (or a folder of them)")],
+    data: Annotated[list[Path], typer.Option("--data", help="held-out datasets, repeatable")],
+    output: Annotated[Path, typer.Option("-o", "--output", help="report.html")],
+    metrics_json: Annotated[
+        Path | None, typer.Option("--json", help="metrics.json written by `sysid validate`")
+    ] = None,
+) -> None:
+    """Write one self-contained HTML report: data, derivatives, models, comparison, plots."""
+    import json
+
+    from sysid.dataset import read_datasets
+    from sysid.report import write_report
+
+    metrics = None
+    if metrics_json is not None:
+        try:
+            metrics = json.loads(metrics_json.read_text())
+        except (OSError, ValueError) as error:
+            raise SysidError(
+                f"{metrics_json}: not a readable metrics file ({error}); write one with "
+                "`sysid validate`"
+            ) from error
+    with err.status("rendering the report"):
+        path = write_report(
+            [str(p) for p in model_dirs], read_datasets(data), output, metrics=metrics,
+            command=["sysid", *sys.argv[1:]],
+        )  # fmt: skip
+    out.print(f"wrote {escape(str(path))}")
+
+
 def print_summary(summary: Any) -> None:
     """The ingest summary: streams, segments, controls, findings, what was dropped."""
     s = summary

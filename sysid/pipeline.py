@@ -227,7 +227,7 @@ def _strings(value: Any, where: str, path: Path) -> tuple[str, ...]:
 
 def _resolve(base: Path, value: str) -> Path:
     p = Path(os.path.expanduser(value))
-    return p if p.is_absolute() else base / p
+    return Path(os.path.normpath(p if p.is_absolute() else base / p))
 
 
 def _glob(base: Path, pattern: str) -> list[Path]:

@@ -616,6 +616,12 @@ def _limit_threads() -> None:
     """One thread per worker for torch and the BLAS libraries: the workers are the parallelism."""
     for var in THREAD_ENV_VARS:
         os.environ[var] = "1"
+    try:  # BLAS already loaded (a Dask worker): limit it in place where threadpoolctl is there
+        from threadpoolctl import threadpool_limits
+
+        threadpool_limits(1)
+    except ImportError:
+        pass
     import torch
 
     if torch.get_num_threads() != 1:
@@ -646,16 +652,24 @@ def _guarded(fn: Callable[..., Any], *args: Any) -> dict[str, Any]:
 
 
 class _LocalExecutor:
-    """A lazily started pool of spawned worker processes."""
+    """A lazily started pool of spawned worker processes, one BLAS/OpenMP/torch thread each.
+
+    The thread variables are set in this process's environment while the pool lives, so that
+    each worker starts with them: BLAS reads them when numpy is first imported, which happens
+    in a spawned worker before its initializer runs.
+    """
 
     def __init__(self, workers: int) -> None:
         self.workers = workers
         self._pool: ProcessPoolExecutor | None = None
+        self._saved_env: dict[str, str | None] = {}
 
     def submit(self, fn: Callable[..., Any], *args: Any) -> Future[Any]:
         if self._pool is None:
             import multiprocessing
 
+            self._saved_env = {var: os.environ.get(var) for var in THREAD_ENV_VARS}
+            os.environ.update({var: "1" for var in THREAD_ENV_VARS})
             self._pool = ProcessPoolExecutor(
                 max_workers=self.workers,
                 mp_context=multiprocessing.get_context("spawn"),
@@ -670,6 +684,11 @@ class _LocalExecutor:
         if self._pool is not None:
             self._pool.shutdown(wait=True, cancel_futures=True)
             self._pool = None
+            for var, value in self._saved_env.items():
+                if value is None:
+                    os.environ.pop(var, None)
+                else:
+                    os.environ[var] = value
 
 
 class _DaskExecutor:

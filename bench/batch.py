@@ -54,7 +54,7 @@ families = ["linear", "greybox"]
 horizon_s = 1.0
 integrator = "rk4"
 scp_steps = 20
-scp_every = 400
+scp_every = 200
 """
 
 

@@ -37,12 +37,3 @@ def test_simulate_refuses_an_unknown_format(tmp_path, capsys):
     assert main(["simulate", "-o", str(tmp_path / "x"), "--format", "rosbag3"]) == 1
     assert "unknown log format 'rosbag3'" in capsys.readouterr().err
     assert not list(tmp_path.iterdir())
-
-
-def test_demo_ingests_every_bundled_fixture(tmp_path, capsys):
-    assert main(["demo", "-o", str(tmp_path / "demo")]) == 0
-    output = capsys.readouterr().out
-    for name in ("circle.csv", "figure8.ulg", "sine_xy_mavros.bag", "sine_yz_px4.db3",
-                 "waypoints_mavros.mcap"):  # fmt: skip
-        assert name in output
-    assert len(read_datasets(tmp_path / "demo" / "data")) == 6

@@ -41,7 +41,7 @@ from sysid.models.base import (
     dataset_hash,
     flight_arrays,
     resolve_inputs,
-    split_tail,
+    split_flights,
     stack_rows,
 )
 from sysid.models.training import GroupMLP, TrainConfig, train_network
@@ -185,7 +185,7 @@ class NetworkModel(DynamicsModel):
                 val, spec.columns, family=self.name, skip_saturated=self.skip_saturated
             )
         else:
-            flights, val_flights = split_tail(flights, self.val_fraction)
+            flights, val_flights = split_flights(flights, self.val_fraction, self.seed)
         self.control_kind_ = spec.control_kind
         self.input_columns_ = spec.columns
         self._prepare(train, val, spec)
@@ -246,7 +246,8 @@ class NetworkModel(DynamicsModel):
         """State derivative ``(n, 12)`` from states ``(n, 12)`` and inputs ``(n, m)``."""
         s, u = self._check_arrays(s, u)
         with torch.no_grad():
-            out = self._torch_derivative(torch.as_tensor(s), torch.as_tensor(u)).numpy()
+            # Copies: datasets hand out read-only views, which torch refuses to wrap.
+            out = self._torch_derivative(torch.tensor(s), torch.tensor(u)).numpy()
         base = self._base_derivative(s, u)
         return out if base is None else out + base
 

@@ -1,0 +1,104 @@
+"""`sysid demo` end to end, and its report drawn by headless Chromium (Debian's packages)."""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import pytest
+from conftest import REPO
+
+CHROMIUM = "/usr/bin/chromium"
+CHROMEDRIVER = shutil.which("chromedriver") or "/usr/bin/chromedriver"
+
+
+def browser():
+    if not Path(CHROMIUM).exists() or not Path(CHROMEDRIVER).exists():
+        pytest.skip(
+            "headless Chromium not installed: apt-get install chromium chromium-driver "
+            "(.ci/run does this)"
+        )
+    webdriver = pytest.importorskip("selenium.webdriver", reason="selenium is in the [dev] extra")
+    options = webdriver.ChromeOptions()
+    options.binary_location = CHROMIUM
+    for flag in (
+        "--headless=new", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage",
+        "--enable-unsafe-swiftshader", "--use-angle=swiftshader", "--disable-background-networking",
+        "--disable-component-update", "--disable-sync", "--no-first-run", "--window-size=1600,1200",
+    ):  # fmt: skip
+        options.add_argument(flag)
+    options.set_capability("goog:loggingPrefs", {"browser": "ALL"})
+    service = webdriver.ChromeService(executable_path=CHROMEDRIVER)
+    return webdriver.Chrome(options=options, service=service)
+
+
+@pytest.fixture(scope="module")
+def demo_report():
+    from sysid.cli import main
+
+    out = REPO / "reports" / "demo.html"
+    assert main(["demo"]) == 0
+    assert out.exists()
+    return out
+
+
+def test_demo_runs_every_input_format_and_every_model_family(demo_report):
+    import json
+
+    from sysid.pipeline import read_results
+
+    batch = json.loads((REPO / "reports" / "demo" / "metrics.json").read_text())
+    comparison = batch["groups"]["generic_x"]["comparison"]
+    assert set(comparison["models"]) == {
+        "linear", "greybox", "nn-bansal", "nn-deep", "hybrid", "naive-cv"
+    }  # fmt: skip
+    assert batch["failures"] == {}
+    results = read_results(REPO / "reports" / "demo" / "results")
+    assert {"circle", "figure8", "sine_xy_mavros", "sine_yz_px4", "waypoints_mavros"} <= set(
+        results["flight"].to_pylist()
+    )
+    html = demo_report.read_text()
+    for flight in ("sine_yz_px4", "waypoints_mavros"):
+        assert flight in html
+
+
+def test_demo_report_loads_without_errors_and_every_plot_draws(demo_report):
+    driver = browser()
+    try:
+        driver.get(demo_report.as_uri())
+        driver.implicitly_wait(2)
+        # Figures render lazily: wait until plotly has drawn every one.
+        driver.set_script_timeout(120)
+        count = driver.execute_async_script(
+            """
+            const done = arguments[arguments.length - 1];
+            const figures = document.querySelectorAll('div.plot');
+            const start = Date.now();
+            (function poll() {
+              const drawn = [...figures].filter(f =>
+                f.querySelector('svg.main-svg') || f.querySelector('canvas'));
+              if (drawn.length === figures.length || Date.now() - start > 100000) {
+                done([figures.length, drawn.length]);
+              } else { setTimeout(poll, 250); }
+            })();
+            """
+        )
+        total, drawn = count
+        assert total > 5
+        assert drawn == total, f"{total - drawn} of {total} plots did not draw"
+        errors = [entry for entry in driver.get_log("browser") if entry["level"] == "SEVERE"]
+        assert errors == [], errors
+        screenshot = REPO / "reports" / "demo.png"
+        driver.save_screenshot(str(screenshot))
+        print(f"screenshot: {screenshot}")
+    finally:
+        driver.quit()
+
+
+def test_demo_report_has_no_network_references(demo_report):
+    import re
+
+    html = demo_report.read_text()
+    assert not re.search(r"<script[^>]+src=", html)
+    assert not re.search(r"<link[^>]+href=[\"']https?:", html)
+    assert html.count("Plotly.newPlot") >= 1

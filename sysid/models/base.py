@@ -243,14 +243,46 @@ class FlightArrays:
     keep: np.ndarray  # (n,) bool
 
 
+# A segment that climbs this far above its first sample is a flight from the ground up.
+TOUCHDOWN_CLIMB_M = 0.3
+
+
+def touchdown_row(height_m: np.ndarray) -> int | None:
+    """First row of ground contact at the end of a segment that starts at lift-off, or None.
+
+    A segment that starts at its lowest point and climbs more than `TOUCHDOWN_CLIMB_M` above
+    it is taken to start at lift-off; its touch-down is the first row after its highest point
+    at or below that first height. Rows from there on are ground contact (the landing impact
+    and any bounce), not flight dynamics: a segment trimmed at the *last* sample above the
+    lift-off height keeps them (a bounce lifts the vehicle again). Savitzky-Golay and RTS
+    targets smear the impact over half a window, so the cut at lift-off height, some
+    centimetres above the floor, also drops the rows just before contact.
+
+    Parameters
+    ----------
+    height_m
+        Height ``(n,)`` (m, up), ``-z`` of the NED state.
+    """
+    h = np.asarray(height_m, dtype=float)
+    if len(h) < 2:
+        return None
+    top = int(np.argmax(h))
+    if h[top] - h[0] < TOUCHDOWN_CLIMB_M or h[0] > h[: top + 1].min() + 0.02:
+        return None
+    down = np.flatnonzero(h[top:] <= h[0])
+    return top + int(down[0]) if len(down) else None
+
+
 def flight_arrays(
     datasets: Sequence[FlightDataset],
     columns: Sequence[str],
     *,
     family: str,
     skip_saturated: bool = True,
+    skip_touchdown: bool = True,
 ) -> list[FlightArrays]:
-    """Arrays of each flight, checked finite; ``keep`` drops ``saturated`` samples if asked.
+    """Arrays of each flight, checked finite; ``keep`` drops ``saturated`` samples if asked,
+    and rows of ground contact after the touch-down (`touchdown_row`) unless told not to.
 
     Raises
     ------
@@ -281,6 +313,9 @@ def flight_arrays(
         keep = np.ones(len(s), dtype=bool)
         if skip_saturated and "saturated" in ds.frame.columns:
             keep &= ~ds.frame["saturated"].to_numpy(dtype=bool)
+        contact = touchdown_row(-s[:, 2]) if skip_touchdown else None
+        if contact is not None:
+            keep[contact:] = False
         out.append(FlightArrays(ds.name, ds.dt_s, s, u, d, keep))
     return out
 
@@ -345,6 +380,27 @@ def split_tail(
         if cut < n:
             tail.append(_slice_flight(f, slice(cut, n), suffix="tail"))
     return head, tail
+
+
+def split_flights(
+    flights: Sequence[FlightArrays], fraction: float, seed: int = 0
+) -> tuple[list[FlightArrays], list[FlightArrays]]:
+    """Hold out whole flights (about `fraction` of them, at least one) for validation.
+
+    Early stopping on the tails of the training flights cannot see what differs from flight
+    to flight (a battery, a motion-capture frame set up anew, the weather), so it lets a
+    network learn each flight's quirks; held-out flights can, if there are at least two of
+    them (one flight is a single draw of that variation, and a noisy stopping signal). With
+    fewer flights than that at this `fraction` it falls back to `split_tail`. The flights
+    held out are drawn with `seed`.
+    """
+    k = int(round(len(flights) * fraction))
+    if k < 2 or k >= len(flights):
+        return split_tail(flights, fraction)
+    held = set(np.random.default_rng(seed).permutation(len(flights))[:k].tolist())
+    train = [f for i, f in enumerate(flights) if i not in held]
+    val = [f for i, f in enumerate(flights) if i in held]
+    return train, val
 
 
 def _slice_flight(f: FlightArrays, sl: slice, suffix: str = "") -> FlightArrays:

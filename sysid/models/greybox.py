@@ -3,9 +3,20 @@
 For ``motors`` controls each motor's thrust over the vehicle mass (its specific thrust, m/s^2) is
 a map of its command ``c`` normalised to [0, 1] by the vehicle's command range::
 
-    a_i = k0 + k1 c_i + k2 c_i^2            (thrust_map: "quadratic" k2 only, "affine" k0 + k1,
+    a_i = g_i (k0 + k1 c_i + k2 c_i^2)      (thrust_map: "quadratic" k2 only, "affine" k0 + k1,
                                               "polynomial" all three)
-    a_i *= (vbat / vbat_ref)^p              (vbat_scaling=True; vbat_ref the training mean)
+    a_i *= (vbat / vbat_ref)^p              (vbat_scaling="power")
+    a_i += k_v (vbat - vbat_ref)            (vbat_scaling="offset", the default with a vbat column)
+
+with ``vbat_ref`` the training mean and per-motor efficiencies ``g_i`` of mean 1
+(``motor_gains=True``: worn motors and propellers differ; a Crazyflie's hover commands differ by
+10 %). A real motor works over a narrow band of commands (a Crazyflie near 0.8-0.95 of full PWM),
+where k c^2 through the origin has the wrong slope; "polynomial" is the default. The battery
+changes the thrust of a command by far more than its band-wise linearisation of (c vbat)^2
+predicts (the logged voltage sags with load), so the default adds a fitted thrust per volt.
+The thrust axis may be tilted in the body frame, ``-A R (t_x, t_y, 1)`` (``thrust_tilt=True``): a
+motion-capture body frame is set by marker placement, and a Crazyflie hovers at a mean pitch of
+about -0.01 rad in the NanoBench frames, which untilted physics reads as 0.1 m/s^2 forward.
 
 The collective specific thrust is ``A = sum_i a_i`` and the angular acceleration from the
 moments ``alpha = G * (M a)`` with the vehicle geometry ``M`` (rows ``-y_i``, ``x_i``,
@@ -20,7 +31,7 @@ Drag is body-frame linear ``d`` (1/s) and optionally quadratic ``d2`` (1/m); an 
 constant external acceleration per training flight absorbs wind or a thrust-map offset (a new
 flight gets the mean of the fitted ones). The gyroscopic term uses the vehicle file's inertia.
 
-Coefficients are fitted by `scipy.optimize.least_squares` (trust region reflective, bounds)
+Coefficients are fitted by `scipy.optimize.least_squares` (dogbox, bounds)
 on the six dynamic targets ``d_vx .. d_vz, d_wx .. d_wz``, each scaled by its standard
 deviation, after a linear least-squares start. Standard errors are corrected for
 autocorrelated residuals by an effective sample size per residual channel (see
@@ -29,6 +40,7 @@ autocorrelated residuals by an effective sample size per residual channel (see
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -40,11 +52,12 @@ from scipy.optimize import least_squares
 from sysid.dataset import FlightDataset
 from sysid.errors import FitError
 from sysid.frames import GRAVITY_M_S2
-from sysid.models._rigid import rigid_body_terms
+from sysid.models._rigid import rigid_body_terms, rotation_partials
 from sysid.models.base import (
     DYNAMIC_INDEX,
     DynamicsModel,
     FlightArrays,
+    InputSpec,
     ModelInputError,
     apply_input_lag,
     autocorrelation_factor,
@@ -59,6 +72,7 @@ from sysid.vehicles import Vehicle, load_vehicle, parse_vehicle
 THRUST_MAPS = {"quadratic": (2,), "affine": (0, 1), "polynomial": (0, 1, 2)}
 DRAG_MODELS = ("none", "linear", "quadratic")
 INPUT_LAGS = ("fit", "nominal", "none")
+VBAT_MODES = ("auto", "none", "power", "offset")
 KINDS = ("motors", "wrench_si", "wrench_normalised")
 STDERR_METHOD = (
     "effective sample size: sandwich covariance (J'J)^-1 J' diag(s_c^2 n/n_eff_c) J (J'J)^-1, "
@@ -89,8 +103,14 @@ class GreyBox(DynamicsModel):
         ``"quadratic"`` (k c^2), ``"affine"`` (k0 + k1 c) or ``"polynomial"`` (both);
         motor controls only.
     vbat_scaling
-        Scale each motor's thrust by ``(vbat / vbat_ref)^p`` with a fitted exponent ``p``
-        (2 for a motor whose speed follows the voltage); needs a ``vbat`` column.
+        ``"power"`` (or True): scale each motor's thrust by ``(vbat / vbat_ref)^p`` with a
+        fitted exponent ``p`` (2 for a motor whose speed follows the voltage); ``"offset"``:
+        add ``k_v (vbat - vbat_ref)`` per motor; False: ignore ``vbat``; None: ``"offset"``
+        where every flight has a ``vbat`` column and the controls are motors, else False.
+    motor_gains
+        Fit a thrust efficiency per motor (mean 1); motor controls only.
+    thrust_tilt
+        Fit a constant tilt of the thrust axis in the body frame (two small angles, rad).
     input_lag
         ``"fit"`` the first-order lag time constant, take the vehicle's ``"nominal"`` one, or
         ``"none"``.
@@ -110,8 +130,10 @@ class GreyBox(DynamicsModel):
     def __init__(
         self,
         vehicle: str | None = None,
-        thrust_map: str = "quadratic",
-        vbat_scaling: bool = False,
+        thrust_map: str = "polynomial",
+        vbat_scaling: bool | str | None = None,
+        motor_gains: bool = False,
+        thrust_tilt: bool = False,
         input_lag: str = "fit",
         drag: str = "linear",
         external_force: bool = False,
@@ -121,6 +143,8 @@ class GreyBox(DynamicsModel):
         self.vehicle = vehicle
         self.thrust_map = thrust_map
         self.vbat_scaling = vbat_scaling
+        self.motor_gains = motor_gains
+        self.thrust_tilt = thrust_tilt
         self.input_lag = input_lag
         self.drag = drag
         self.external_force = external_force
@@ -203,8 +227,16 @@ class GreyBox(DynamicsModel):
         vbat_nominal = merged.get("vbat_nominal_v")
         model.vbat_exponent_ = 0.0
         model.vbat_ref_v_ = 1.0
+        model.vbat_mode_ = "none"
+        model.vbat_offset_ = 0.0
+        model.motor_gain_ = np.ones(vehicle.n_motors if kind == "motors" else 0)
+        model.thrust_tilt_ = np.zeros(2)
+        model.vbat_scaling = False
+        model.motor_gains = False
+        model.thrust_tilt = False
         if vbat_nominal and kind == "motors":
-            model.vbat_scaling = True
+            model.vbat_scaling = "power"
+            model.vbat_mode_ = "power"
             model.vbat_exponent_ = 2.0
             model.vbat_ref_v_ = float(vbat_nominal)
             columns = (*columns, "vbat")
@@ -231,6 +263,11 @@ class GreyBox(DynamicsModel):
             )
         if self.drag not in DRAG_MODELS:
             raise FitError(f"greybox: drag {self.drag!r}; use one of {', '.join(DRAG_MODELS)}")
+        if _vbat_mode(self.vbat_scaling) not in VBAT_MODES:
+            raise FitError(
+                f"greybox: vbat_scaling {self.vbat_scaling!r}; use None, False, True, "
+                f"{', '.join(repr(m) for m in VBAT_MODES if m != 'auto')}"
+            )
         if self.input_lag not in INPUT_LAGS:
             raise FitError(
                 f"greybox: input_lag {self.input_lag!r}; use one of {', '.join(INPUT_LAGS)}"
@@ -259,11 +296,21 @@ class GreyBox(DynamicsModel):
         """
         started = time.perf_counter()
         self._validate_hyperparameters()
+        mode = _vbat_mode(self.vbat_scaling)
         spec = resolve_inputs(
-            train, family=self.name, kinds=KINDS, use_vbat=bool(self.vbat_scaling)
+            train,
+            family=self.name,
+            kinds=KINDS,
+            use_vbat=None if mode == "auto" else mode != "none",
         )
-        if self.vbat_scaling and spec.control_kind != "motors":
+        if mode in ("power", "offset") and spec.control_kind != "motors":
             raise FitError("greybox: vbat_scaling applies to motor commands only")
+        if mode == "auto":
+            usable = "vbat" in spec.columns and spec.control_kind == "motors"
+            mode = "offset" if usable else "none"
+        if mode == "none" and spec.exogenous_columns:
+            spec = InputSpec(spec.control_kind, spec.control_columns, ())
+        self.vbat_mode_ = mode
         vehicle = self._resolve_vehicle(train)
         if spec.control_kind == "motors" and len(spec.control_columns) != vehicle.n_motors:
             raise FitError(
@@ -298,19 +345,24 @@ class GreyBox(DynamicsModel):
             span = vehicle.command_max - vehicle.command_min
             c = (u[:, :n_mot] - vehicle.command_min) / span
             k0, k1, k2 = self.thrust_coef_
-            base = k0 + k1 * c + k2 * c**2
+            gain = self.motor_gain_
+            base = gain * (k0 + k1 * c + k2 * c**2)
             scale = np.ones(n)
+            offset = np.zeros(n)
             has_vbat = "vbat" in self.input_columns_
             if has_vbat:
                 vbat = u[:, self.input_columns_.index("vbat")]
-                scale = (vbat / self.vbat_ref_v_) ** self.vbat_exponent_
-            a = base * scale[:, None]
+                if self.vbat_mode_ == "power":
+                    scale = (vbat / self.vbat_ref_v_) ** self.vbat_exponent_
+                elif self.vbat_mode_ == "offset":
+                    offset = self.vbat_offset_ * (vbat - self.vbat_ref_v_)
+            a = base * scale[:, None] + offset[:, None]
             geometry = _geometry(vehicle)
             thrust = a.sum(axis=1)
             alpha = self.moment_gain_ * (a @ geometry.T)
             if not partials:
                 return thrust, alpha, None, None
-            da_dc = (k1 + 2.0 * k2 * c) * scale[:, None] / span  # (n, N)
+            da_dc = gain * (k1 + 2.0 * k2 * c) * scale[:, None] / span  # (n, N)
             d_thrust = np.zeros((n, m))
             d_thrust[:, :n_mot] = da_dc
             d_alpha = np.zeros((n, 3, m))
@@ -319,9 +371,16 @@ class GreyBox(DynamicsModel):
             )
             if has_vbat:
                 j = self.input_columns_.index("vbat")
-                d_scale = self.vbat_exponent_ * scale / vbat
-                d_thrust[:, j] = base.sum(axis=1) * d_scale
-                d_alpha[:, :, j] = self.moment_gain_ * (base @ geometry.T) * d_scale[:, None]
+                d_scale = (
+                    self.vbat_exponent_ * scale / vbat
+                    if self.vbat_mode_ == "power"
+                    else np.zeros(n)
+                )
+                da_dv = base * d_scale[:, None]
+                if self.vbat_mode_ == "offset":
+                    da_dv = da_dv + self.vbat_offset_
+                d_thrust[:, j] = da_dv.sum(axis=1)
+                d_alpha[:, :, j] = self.moment_gain_ * (da_dv @ geometry.T)
             return thrust, alpha, d_thrust, d_alpha
         thrust = self.collective_gain_ * u[:, 0]
         alpha = self.moment_gain_ * u[:, 1:4]
@@ -345,6 +404,16 @@ class GreyBox(DynamicsModel):
             accel_ext_m_s2=self.accel_ext_m_s2_,
             partials=partials,
         )
+        tilt = np.array([*self.thrust_tilt_, 0.0])
+        if np.any(tilt):
+            # thrust along -R (t_x, t_y, 1): add -A R t and its partials
+            rot, d_rot = rotation_partials(s[:, 6:9])
+            rt = rot @ tilt
+            terms.f[:, 3:6] -= thrust[:, None] * rt
+            if partials:
+                terms.df_dA[:, 3:6] -= rt
+                for k in range(3):
+                    terms.df_ds[:, 3:6, 6 + k] -= thrust[:, None] * (d_rot[:, k] @ tilt)
         return terms, d_thrust, d_alpha
 
     def derivative(self, s: np.ndarray, u: np.ndarray) -> np.ndarray:
@@ -363,8 +432,9 @@ class GreyBox(DynamicsModel):
     def hover_input(self) -> np.ndarray:
         """Lagged input ``(m,)`` that holds the vehicle level and still (zero moments).
 
-        For motors: the least-norm deviation from equal commands that zeroes the moments while
-        the collective thrust balances gravity; ``vbat`` at its reference value.
+        For motors: the commands of equal thrusts (zero moments) whose sum balances gravity,
+        each from its motor's efficiency; ``vbat`` at its reference value. A thrust tilt
+        (`thrust_tilt`) is ignored: level holding then needs the attitude that cancels it.
         """
         self.check_fitted()
         m = len(self.input_columns_)
@@ -376,13 +446,15 @@ class GreyBox(DynamicsModel):
             u[self.input_columns_.index("vbat")] = self.vbat_ref_v_
         vehicle = self.vehicle_
         n_mot = vehicle.n_motors
-        k0, k1, k2 = self.thrust_coef_
-        target = (GRAVITY_M_S2 - self.accel_ext_m_s2_[2]) / n_mot
-        roots = np.roots([k2, k1, k0 - target]) if k2 else np.array([(target - k0) / k1])
-        real = roots[np.isreal(roots)].real
-        c = real[real >= 0].min() if (real >= 0).any() else real.max()
         span = vehicle.command_max - vehicle.command_min
-        u[:n_mot] = vehicle.command_min + c * span
+        # equal thrusts: zero moments; each motor's command from its own efficiency
+        target = (GRAVITY_M_S2 - self.accel_ext_m_s2_[2]) / n_mot
+        for i, g in enumerate(self.motor_gain_):
+            k0, k1, k2 = g * self.thrust_coef_
+            roots = np.roots([k2, k1, k0 - target]) if k2 else np.array([(target - k0) / k1])
+            real = roots[np.isreal(roots)].real
+            c = real[real >= 0].min() if (real >= 0).any() else real.max()
+            u[i] = vehicle.command_min + c * span
         return u
 
     # -- storage ------------------------------------------------------------------------
@@ -402,6 +474,14 @@ class GreyBox(DynamicsModel):
                 "1 (thrust scales as (vbat / vbat_ref)^p; 0 without vbat_scaling)",
             )
             coeffs["vbat_ref_v"] = coefficient(self.vbat_ref_v_, None, "V")
+            coeffs["vbat_offset_m_s2_per_v"] = coefficient(
+                self.vbat_offset_,
+                se.get("vbat_offset"),
+                "m/s^2 per V per motor (vbat_scaling='offset'; 0 otherwise)",
+            )
+            coeffs["motor_gain"] = coefficient(
+                self.motor_gain_, se.get("motor_gain"), "1, per motor, mean 1"
+            )
             kyaw_scale = self.inertia_kg_m2_[2] / self.vehicle_.mass_kg
             se_yaw = se.get("moment_gain")
             coeffs["yaw_torque_per_thrust_m"] = coefficient(
@@ -422,6 +502,9 @@ class GreyBox(DynamicsModel):
             "s (first-order lag of the commands)",
         )
         coeffs["drag_per_s"] = coefficient(self.drag_per_s_, se.get("drag"), "1/s, body FRD")
+        coeffs["thrust_tilt_rad"] = coefficient(
+            self.thrust_tilt_, se.get("thrust_tilt"), "rad, thrust axis -(t_x, t_y, 1) body FRD"
+        )
         coeffs["drag_quadratic_per_m"] = coefficient(
             self.drag_quadratic_per_m_, se.get("drag_quadratic"), "1/m, body FRD"
         )
@@ -438,6 +521,10 @@ class GreyBox(DynamicsModel):
             "moment_gain": self.moment_gain_,
             "vbat_exponent": self.vbat_exponent_,
             "vbat_ref_v": self.vbat_ref_v_,
+            "vbat_mode": self.vbat_mode_,
+            "vbat_offset": self.vbat_offset_,
+            "motor_gain": self.motor_gain_,
+            "thrust_tilt": self.thrust_tilt_,
             "drag_per_s": self.drag_per_s_,
             "drag_quadratic_per_m": self.drag_quadratic_per_m_,
             "accel_ext_m_s2": self.accel_ext_m_s2_,
@@ -462,6 +549,13 @@ class GreyBox(DynamicsModel):
         self.collective_gain_ = float(st["collective_gain"])
         self.vbat_exponent_ = float(st["vbat_exponent"])
         self.vbat_ref_v_ = float(st["vbat_ref_v"])
+        # model folders written before these coefficients existed lack them
+        legacy = "power" if "vbat" in self.input_columns_ else "none"
+        self.vbat_mode_ = str(st.get("vbat_mode", legacy))
+        self.vbat_offset_ = float(st.get("vbat_offset", 0.0))
+        n_mot = self.vehicle_.n_motors if self.control_kind_ == "motors" else 0
+        self.motor_gain_ = np.asarray(st.get("motor_gain", np.ones(n_mot)), dtype=float)
+        self.thrust_tilt_ = np.asarray(st.get("thrust_tilt", np.zeros(2)), dtype=float)
         self.stderr_ = {
             k: (np.asarray(v) if isinstance(v, list) else v) for k, v in st["stderr"].items()
         }
@@ -518,6 +612,15 @@ class _Problem:
             self.weight = 1.0 / np.where(scale > 1e-9, scale, 1.0)
         self.params = self._layout()
         self.n_params = sum(p.size for p in self.params)
+        # The thrust polynomial is fitted about the mean command: over the narrow band a motor
+        # works in, 1, c and c^2 are nearly collinear and the fit crawls. `solve` returns the
+        # coefficients in c itself. A map without the lower powers cannot be shifted.
+        powers = THRUST_MAPS[model.thrust_map] if self.motors else ()
+        self.c_ref = 0.0
+        if self.motors and self.n_rows and tuple(powers) == tuple(range(len(powers))):
+            span = self.vehicle.command_max - self.vehicle.command_min
+            raw = cat([f.inputs[k, : self.n_controls] for f, k in zip(flights, kept, strict=True)])
+            self.c_ref = float(((raw - self.vehicle.command_min) / span).mean())
 
     # -- layout -------------------------------------------------------------------------
     def _layout(self) -> list[_Param]:
@@ -528,8 +631,14 @@ class _Problem:
                 out.append(
                     _Param(f"thrust_k{j}", 1, np.zeros(1), 0.0 if j == 2 else -np.inf, np.inf)
                 )
-            if m.vbat_scaling:
+            if m.motor_gains:
+                # N - 1 free deviations from 1; the last one makes their mean 0
+                k = v.n_motors - 1
+                out.append(_Param("motor_gain", k, np.zeros(k), -0.5, 0.5))
+            if m.vbat_mode_ == "power":
                 out.append(_Param("vbat_exponent", 1, np.array([2.0]), -10.0, 10.0))
+            elif m.vbat_mode_ == "offset":
+                out.append(_Param("vbat_offset", 1, np.zeros(1), -np.inf, np.inf))
             nominal = np.array(
                 [
                     v.mass_kg / v.inertia_kg_m2[0],
@@ -550,6 +659,8 @@ class _Problem:
             out.append(_Param("drag", 3, np.full(3, 1e-3), 0.0, np.inf))
         if m.drag == "quadratic":
             out.append(_Param("drag_quadratic", 3, np.full(3, 1e-4), 0.0, np.inf))
+        if m.thrust_tilt:
+            out.append(_Param("thrust_tilt", 2, np.zeros(2), -0.2, 0.2))
         if m.external_force:
             k = len(self.flights)
             out.append(_Param("accel_ext", 3 * k, np.zeros(3 * k), -np.inf, np.inf))
@@ -580,13 +691,17 @@ class _Problem:
         """Dynamic derivatives (n, 6) for parameters `p` and lagged `controls` (n, n_controls)."""
         if self.motors:
             span = self.vehicle.command_max - self.vehicle.command_min
-            c = (controls - self.vehicle.command_min) / span
+            c = (controls - self.vehicle.command_min) / span - self.c_ref
             a = np.zeros_like(c)
             for j in (0, 1, 2):
                 if f"thrust_k{j}" in p:
                     a = a + p[f"thrust_k{j}"][0] * c**j
+            if "motor_gain" in p:
+                a = a * motor_gains(p["motor_gain"])
             if "vbat_exponent" in p:
                 a = a * ((self.vbat / self.vbat_ref) ** p["vbat_exponent"][0])[:, None]
+            if "vbat_offset" in p:
+                a = a + (p["vbat_offset"][0] * (self.vbat - self.vbat_ref))[:, None]
             thrust = a.sum(axis=1)
             alpha = p["moment_gain"] * (a @ _geometry(self.vehicle).T)
         else:
@@ -598,7 +713,10 @@ class _Problem:
         if "drag_quadratic" in p:
             q = q + p["drag_quadratic"] * np.abs(self.v_body) * self.v_body
         out = self.base.copy()
-        out[:, 0:3] -= thrust[:, None] * self.rot[:, :, 2] + np.einsum("nij,nj->ni", self.rot, q)
+        axis = self.rot[:, :, 2]
+        if "thrust_tilt" in p:
+            axis = axis + self.rot[:, :, :2] @ p["thrust_tilt"]
+        out[:, 0:3] -= thrust[:, None] * axis + np.einsum("nij,nj->ni", self.rot, q)
         if "accel_ext" in p:
             out[:, 0:3] += p["accel_ext"].reshape(-1, 3)[self.flight_index]
         out[:, 3:6] += alpha
@@ -622,12 +740,16 @@ class _Problem:
         observed = -np.einsum("ni,ni->n", self.targets[:, 0:3] - self.base[:, 0:3], z_body)
         if self.motors:
             span = self.vehicle.command_max - self.vehicle.command_min
-            c = (controls - self.vehicle.command_min) / span
+            c = (controls - self.vehicle.command_min) / span - self.c_ref
             powers = THRUST_MAPS[self.model.thrust_map]
             basis = np.stack([(c**j).sum(axis=1) for j in powers], axis=1)
+            if "vbat_offset" in p:
+                basis = np.column_stack([basis, c.shape[1] * (self.vbat - self.vbat_ref)])
             k, *_ = np.linalg.lstsq(basis, observed, rcond=None)
-            for j, kj in zip(powers, k, strict=True):
+            for j, kj in zip(powers, k[: len(powers)], strict=True):
                 p[f"thrust_k{j}"][0] = max(kj, 0.0) if j == 2 else kj
+            if "vbat_offset" in p:
+                p["vbat_offset"][0] = k[-1]
             a = sum(p[f"thrust_k{j}"][0] * c**j for j in powers)
             drive = a @ _geometry(self.vehicle).T
         else:
@@ -652,7 +774,9 @@ class _Problem:
                 self.residuals,
                 x0,
                 bounds=(lower, upper),
-                method="trf",
+                # dogbox: a third of trf's evaluations here (nearly flat directions of the
+                # thrust polynomial, the vertical drag at its bound)
+                method="dogbox",
                 x_scale="jac",
                 max_nfev=max_nfev,
             )
@@ -662,9 +786,31 @@ class _Problem:
             raise FitError(f"greybox: the least-squares fit did not converge: {result.message}")
         if not np.all(np.isfinite(result.x)):
             raise FitError("greybox: the fit produced non-finite coefficients; check the data")
-        return result.x, self.stderr(result.x, result.jac, result.fun)
+        shift = self.uncentre()
+        return shift @ result.x, self.stderr(result.x, result.jac, result.fun, shift)
 
-    def stderr(self, theta: np.ndarray, jac: np.ndarray, fun: np.ndarray) -> np.ndarray:
+    def uncentre(self) -> np.ndarray:
+        """Linear map of the parameters from the polynomial in ``c - c_ref`` to one in ``c``."""
+        out = np.eye(self.n_params)
+        if not self.c_ref:
+            return out
+        index, i = {}, 0
+        for p in self.params:
+            index[p.name] = i
+            i += p.size
+        powers = [j for j in (0, 1, 2) if f"thrust_k{j}" in index]
+        for j in powers:
+            # coefficient of c^j in sum_k k_k (c - r)^k
+            for k in powers:
+                if k >= j:
+                    out[index[f"thrust_k{j}"], index[f"thrust_k{k}"]] = math.comb(k, j) * (
+                        -self.c_ref
+                    ) ** (k - j)
+        return out
+
+    def stderr(
+        self, theta: np.ndarray, jac: np.ndarray, fun: np.ndarray, shift: np.ndarray
+    ) -> np.ndarray:
         n, n_ch, n_p = self.n_rows, 6, len(theta)
         j = np.asarray(jac).reshape(n, n_ch, n_p)
         r = fun.reshape(n, n_ch)
@@ -676,8 +822,17 @@ class _Problem:
             var = float(r[:, c] @ r[:, c]) / dof * n_ch
             kappa = autocorrelation_factor(r[:, c], self.flight_index)
             meat += var * kappa * (j[:, c].T @ j[:, c])
-        cov = h_inv @ meat @ h_inv
-        return np.sqrt(np.clip(np.diag(cov), 0.0, None))
+        cov = shift @ h_inv @ meat @ h_inv @ shift.T
+        out = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+        if any(p.name == "motor_gain" for p in self.params):
+            # the last gain is minus the sum of the free ones: variance 1' C 1, appended
+            i = 0
+            for p in self.params:
+                if p.name == "motor_gain":
+                    block = cov[i : i + p.size, i : i + p.size]
+                    self.last_gain_stderr = float(np.sqrt(max(block.sum(), 0.0)))
+                i += p.size
+        return out
 
     def assign(self, theta: np.ndarray, stderr: np.ndarray) -> None:
         m, p, se = self.model, self.unpack(theta), self.unpack(stderr)
@@ -691,6 +846,10 @@ class _Problem:
                 m.thrust_coef_[j] = p[f"thrust_k{j}"][0]
         if "vbat_exponent" in p:
             m.vbat_exponent_ = float(p["vbat_exponent"][0])
+        m.vbat_offset_ = float(p["vbat_offset"][0]) if "vbat_offset" in p else 0.0
+        n_mot = self.vehicle.n_motors if self.motors else 0
+        m.motor_gain_ = motor_gains(p["motor_gain"]) if "motor_gain" in p else np.ones(n_mot)
+        m.thrust_tilt_ = p["thrust_tilt"].copy() if "thrust_tilt" in p else np.zeros(2)
         if "collective_gain" in p:
             m.collective_gain_ = float(p["collective_gain"][0])
         m.moment_gain_ = p["moment_gain"].copy()
@@ -706,9 +865,11 @@ class _Problem:
         m.accel_ext_per_flight_ = ext.copy()
         m.accel_ext_m_s2_ = ext.mean(axis=0)
         m.stderr_ = {
-            k: (float(v[0]) if len(v) == 1 and k != "accel_ext" else v.copy())
+            k: (float(v[0]) if len(v) == 1 and k not in ("accel_ext", "motor_gain") else v.copy())
             for k, v in se.items()
         }
+        if "motor_gain" in m.stderr_:
+            m.stderr_["motor_gain"] = np.append(m.stderr_["motor_gain"], self.last_gain_stderr)
         if "accel_ext" in m.stderr_:
             m.stderr_["accel_ext"] = m.stderr_["accel_ext"].reshape(-1, 3)
 
@@ -756,3 +917,20 @@ def _vehicle_from_dict(raw: Mapping[str, Any]) -> Vehicle:
         },
     }
     return parse_vehicle(toml_like, source=str(raw.get("source", "")))
+
+
+def _vbat_mode(value: bool | str | None) -> str:
+    """The vbat model of a `GreyBox.vbat_scaling` value: auto, none, power or offset."""
+    if value is None:
+        return "auto"
+    if value is True:
+        return "power"
+    if value is False:
+        return "none"
+    return str(value)
+
+
+def motor_gains(deviations: np.ndarray) -> np.ndarray:
+    """Per-motor efficiencies ``(N,)`` of mean 1 from ``N - 1`` free deviations."""
+    d = np.asarray(deviations, dtype=float)
+    return 1.0 + np.append(d, -d.sum())

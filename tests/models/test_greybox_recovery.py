@@ -22,7 +22,8 @@ def generic_x() -> tuple[list, dict, GreyBox]:
     out = [synthetic_flight(n=10000, seed=seed, **NOISE) for seed in (11, 12)]
     flights = [f for f, _, _ in out]
     params = out[0][1]
-    return flights, params, GreyBox().fit(flights)
+    # the simulator's generic_x thrust is k c^2: fit that map, as hover_input's check assumes
+    return flights, params, GreyBox(thrust_map="quadratic").fit(flights)
 
 
 def rel_err(got: np.ndarray | float, want: np.ndarray | float) -> np.ndarray:
@@ -139,7 +140,7 @@ def test_hover_input_holds_the_vehicle_still(generic_x) -> None:
 
 def test_vbat_scaling_recovers_the_voltage_exponent() -> None:
     flights = [synthetic_flight(n=4000, seed=s, vbat=True, **NOISE)[0] for s in (1, 2)]
-    model = GreyBox(vbat_scaling=True).fit(flights)
+    model = GreyBox(thrust_map="quadratic", vbat_scaling=True).fit(flights)
     assert model.input_columns == ("m1", "m2", "m3", "m4", "vbat")
     assert abs(model.vbat_exponent_ - 2.0) < max(3 * model.stderr_["vbat_exponent"], 0.05)
     np.testing.assert_array_equal(model.input_lag_s_[4], 0.0)
@@ -195,7 +196,7 @@ def test_greybox_recovers_simulated_parameters_within_3_percent() -> None:
     # so the yaw gain and d_z are pinned on synthetic data above.
     config = {"battery": BatteryConfig(enabled=False), "controller_rate_hz": 100.0}
     flights = [simulated(seed, **config) for seed in (1, 2)]
-    model = GreyBox().fit([ds for ds, _ in flights])
+    model = GreyBox(thrust_map="quadratic").fit([ds for ds, _ in flights])
     truth = GreyBox.from_params(flights[0][1])
     assert rel_err(model.thrust_coef_[2], truth.thrust_coef_[2]) < 0.03
     assert np.all(rel_err(model.moment_gain_[:2], truth.moment_gain_[:2]) < 0.03)

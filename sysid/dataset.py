@@ -225,7 +225,7 @@ def validate_frame(frame: pd.DataFrame, meta: dict[str, Any], *, where: str) -> 
     dt = (t[-1] - t[0]) / (len(t) - 1)
     if np.max(np.abs(steps - dt)) > UNIFORM_STEP_TOLERANCE * dt + 1e-9:
         raise SchemaError(f"{where}: time step is not uniform (dt {dt:.6g} s); resample it")
-    numeric = [c for c in frame.columns if c != "saturated" and frame[c].dtype.kind in "fiu"]
+    numeric = [c for c, d in frame.dtypes.items() if c != "saturated" and d.kind in "fiu"]
     values = frame[numeric].to_numpy(dtype=float)
     if not np.isfinite(values).all():
         row, col = np.argwhere(~np.isfinite(values))[0]

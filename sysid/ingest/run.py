@@ -372,10 +372,14 @@ def _finish_frame(
     seg: pd.DataFrame, controls: dict[str, Any], options: IngestOptions
 ) -> tuple[pd.DataFrame, dict[str, Any]]:
     """Canonical column order, saturation flags and derivative targets of one segment."""
-    t = seg["t"].to_numpy(dtype=float)
+    # One float matrix of the segment: column access through pandas costs more than the maths.
+    names = list(seg.columns)
+    matrix = seg.to_numpy(dtype=float)
+    index = {c: i for i, c in enumerate(names)}
+    t = matrix[:, index["t"]]
     dt = float((t[-1] - t[0]) / (len(t) - 1))
     result = differentiate(
-        seg[list(STATE_COLUMNS)].to_numpy(dtype=float),
+        matrix[:, [index[c] for c in STATE_COLUMNS]],
         dt,
         method=options.deriv,
         **options.deriv_options,
@@ -385,7 +389,7 @@ def _finish_frame(
     exo = [c for c in seg.columns if c not in first and not c.startswith("check_")]
     exo = [c for c in exo if c not in SPECIFIC_FORCE_COLUMNS]
     acc = [c for c in SPECIFIC_FORCE_COLUMNS if c in seg.columns]
-    data = {c: seg[c].to_numpy()[keep] for c in first + exo + acc}
+    data = {c: matrix[keep, index[c]] for c in first + exo + acc}
     data["saturated"] = saturated(seg, controls)[keep]
     for i, name in enumerate(DERIVATIVE_COLUMNS):
         data[name] = result.derivative[keep, i]

@@ -11,6 +11,7 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
+from threadpoolctl import threadpool_limits
 
 from sysid.dataset import (
     CONTROL_PREFERENCE,
@@ -217,8 +218,14 @@ def ingest_log(
     progress: Callable[[str], None] | None = None,
 ) -> IngestResult:
     """Ingest one log into datasets (one per kept segment) and a summary."""
-    options = options or IngestOptions()
-    path = Path(path)
+    # The arrays here are long but the matrices small: BLAS threads only add contention.
+    with threadpool_limits(limits=1, user_api="blas"):
+        return _ingest_log(Path(path), options or IngestOptions(), progress)
+
+
+def _ingest_log(
+    path: Path, options: IngestOptions, progress: Callable[[str], None] | None
+) -> IngestResult:
     say = progress or (lambda _msg: None)
     fmt = detect_format(path)
     profile, reason = choose_profile(path, fmt, options)

@@ -278,6 +278,168 @@ def demo(
     _run_pipeline_with_progress(path, workers=workers)
 
 
+@app.command()
+def fit(
+    data: Annotated[list[Path], typer.Argument(help="datasets: Parquet files or folders")],
+    output: Annotated[Path, typer.Option("-o", "--output", help="model folder")],
+    model: Annotated[str, typer.Option(help="linear, greybox, nn-bansal, nn-deep, hybrid or all")],
+    val: Annotated[
+        list[Path] | None, typer.Option("--val", help="validation datasets, repeatable")
+    ] = None,
+    split: Annotated[
+        Path | None, typer.Option(help="split file (TOML) assigning DATA's flights to train/val")
+    ] = None,
+    threads: Annotated[int, typer.Option(help="torch threads for the networks")] = 1,
+) -> None:
+    """Fit model families and print their one-step RMSE on the validation flights."""
+    from sysid.dataset import dataset_files, read_datasets
+    from sysid.fit import fit_models, read_split
+    from sysid.models import ALL_MODELS
+
+    files = [f for p in data for f in dataset_files(p)]
+    datasets = read_datasets(files)
+    val_sets = read_datasets(val) if val else []
+    if split is not None:
+        chosen = read_split(split).select(datasets, [str(f) for f in files])
+        train_sets, val_sets = chosen.train, chosen.val + val_sets
+        for pattern in chosen.unmatched:
+            err.print(f"[yellow]warning[/yellow]: split entry {escape(pattern)} matched no flight")
+    else:
+        train_sets = datasets
+    networks = {"nn-bansal", "nn-deep", "hybrid"}
+    params = {name: {"n_threads": threads} for name in ALL_MODELS if name in networks}
+    names = list(ALL_MODELS) if model == "all" else [model]
+    with Progress(
+        SpinnerColumn(), TextColumn("fitting {task.description}"), BarColumn(),
+        MofNCompleteColumn(), TimeElapsedColumn(), console=err, transient=True,
+    ) as bar:  # fmt: skip
+        task = bar.add_task("", total=len(names))
+
+        def advance(name: str) -> None:
+            done = names.index(name) if name in names else 0
+            bar.update(task, description=name, completed=done)
+
+        report = fit_models(
+            train_sets, val_sets, model=model, out_dir=output, params=params, progress=advance
+        )
+    print_fit_report(report)
+
+
+def print_fit_report(report: Any) -> None:
+    """One-step RMSE per derivative group, with the aggregates, one row per family."""
+    where = "validation" if report.evaluated_on == "val" else "training (no validation given)"
+    table = Table(title=f"one-step RMSE on the {where} flights", title_justify="left")
+    columns = ["accel", "angular_accel", "d_vx", "d_vy", "d_vz", "d_wx", "d_wy", "d_wz"]
+    table.add_column("model", no_wrap=True)
+    for column in (*columns, "fit (s)"):
+        table.add_column(column, justify="right", no_wrap=True)
+    for name, summary in report.models.items():
+        fit_s = f"{summary.fit_time_s:.1f}" if summary.fit_time_s is not None else "-"
+        table.add_row(escape(name), *(f"{summary.rmse[c]:.4g}" for c in columns), fit_s)
+    out.print(table)
+    for name, reason in report.skipped.items():
+        out.print(f"skipped {escape(name)}: {escape(reason)}")
+    out.print(
+        f"units: m/s^2 (accelerations), rad/s^2 (angular); models in {escape(str(report.out_dir))}"
+    )
+
+
+@app.command()
+def validate(
+    model_dirs: Annotated[list[Path], typer.Argument(help="model folders (or a folder of them)")],
+    data: Annotated[list[Path], typer.Option("--data", help="held-out datasets, repeatable")],
+    output: Annotated[Path, typer.Option("-o", "--output", help="metrics.json")],
+    horizon: Annotated[float, typer.Option(help="rollout horizon in s")] = 1.0,
+    integrator: Annotated[str, typer.Option(help="euler (eq. 11) or rk4")] = "euler",
+    scp_steps: Annotated[
+        int, typer.Option(help="SCP window length N_H in steps; 0 skips SCP")
+    ] = 50,
+    scp_every: Annotated[
+        int | None, typer.Option(help="start an SCP window every K steps (default: spread out)")
+    ] = None,
+) -> None:
+    """Validate models on held-out flights: one-step RMSE, rollouts, SCP; write metrics.json."""
+    import functools
+
+    from sysid.validate import validate as validate_models
+    from sysid.validate import write_metrics
+
+    scp = None
+    if scp_steps > 0:
+        from sysid.validate.scp import scp_across_log
+
+        scp = functools.partial(scp_across_log, steps=scp_steps, every=scp_every)
+    with err.status("validating"):
+        metrics = validate_models(
+            [str(p) for p in model_dirs], [str(p) for p in data], horizon_s=horizon,
+            integrator=integrator, scp=scp,
+        )  # fmt: skip
+    write_metrics(metrics, output)
+    print_metrics(metrics)
+    out.print(f"wrote {escape(str(output))}")
+
+
+def print_metrics(metrics: dict[str, Any]) -> None:
+    """One row per model: one-step RMSE, rollout errors at 0.1, 0.5 and 1 s, SCP."""
+    table = Table(title="validation on the held-out flights", title_justify="left")
+    for column in ("model", "accel", "ang. accel", "pos 0.1 s", "pos 0.5 s", "pos 1 s",
+                   "diverged", "SCP pos", "SCP ctrl", "SCP conv."):  # fmt: skip
+        table.add_column(column, justify="left" if column == "model" else "right")
+    for name, entry in metrics["models"].items():
+        rollout = entry["rollout"]
+        steps = rollout["steps"]
+
+        def at(seconds: float, key: str = "pos_err_m", rollout=rollout, steps=steps) -> str:
+            if not steps or seconds > steps[-1] + 1e-9:
+                return "-"
+            i = min(range(len(steps)), key=lambda k: abs(steps[k] - seconds))
+            return f"{rollout[key][i]:.3f}"
+
+        scp = entry.get("scp") or {}
+        table.add_row(
+            escape(name), f"{entry['one_step_rmse']['accel']:.3f}",
+            f"{entry['one_step_rmse']['angular_accel']:.3f}", at(0.1), at(0.5), at(1.0),
+            str(rollout["diverged"]),
+            f"{scp['pos_rmse_m']:.3f}" if scp else "-",
+            f"{scp['control_rmse']:.3f}" if scp else "-",
+            f"{scp['converged_frac']:.2f}" if scp else "-",
+        )  # fmt: skip
+    out.print(table)
+    out.print("units: m/s^2, rad/s^2, m; SCP control error as a fraction of the command range")
+
+
+@app.command()
+def report(
+    model_dirs: Annotated[list[Path], typer.Argument(help="model folders (or a folder of them)")],
+    data: Annotated[list[Path], typer.Option("--data", help="held-out datasets, repeatable")],
+    output: Annotated[Path, typer.Option("-o", "--output", help="report.html")],
+    metrics_json: Annotated[
+        Path | None, typer.Option("--json", help="metrics.json written by `sysid validate`")
+    ] = None,
+) -> None:
+    """Write one self-contained HTML report: data, derivatives, models, comparison, plots."""
+    import json
+
+    from sysid.dataset import read_datasets
+    from sysid.report import write_report
+
+    metrics = None
+    if metrics_json is not None:
+        try:
+            metrics = json.loads(metrics_json.read_text())
+        except (OSError, ValueError) as error:
+            raise SysidError(
+                f"{metrics_json}: not a readable metrics file ({error}); write one with "
+                "`sysid validate`"
+            ) from error
+    with err.status("rendering the report"):
+        path = write_report(
+            [str(p) for p in model_dirs], read_datasets(data), output, metrics=metrics,
+            command=["sysid", *sys.argv[1:]],
+        )  # fmt: skip
+    out.print(f"wrote {escape(str(path))}")
+
+
 def print_summary(summary: Any) -> None:
     """The ingest summary: streams, segments, controls, findings, what was dropped."""
     s = summary

@@ -1,7 +1,9 @@
 """The airborne part of a flight, and command saturation.
 
 Airborne means from lift-off (5 cm above the take-off point with the motors running) to
-touch-down (the last sample that high with the motors running).
+touch-down: the first return to within 5 cm of the take-off height (or the motors stopping)
+after lift-off. A flight that bounces on landing thus ends before the impact; the last
+`TOUCHDOWN_MARGIN_S` before it go too, since smoothed derivatives smear the impact into them.
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ import pandas as pd
 
 LIFTOFF_HEIGHT_M = 0.05
 TAKEOFF_WINDOW_S = 0.5
+TOUCHDOWN_MARGIN_S = 0.1
 RUNNING_FRACTION = 0.05  # of the command range: below it a motor counts as stopped
 SATURATION_FRACTION = 1e-3  # of the command range: this close to an edge counts as saturated
 
@@ -48,7 +51,8 @@ def airborne_span(
 ) -> tuple[int, int] | None:
     """Half-open row range from lift-off to touch-down, or None if it never leaves the ground.
 
-    The take-off point is the median height over the first half second of the segment.
+    The take-off point is the median height over the first half second of the segment; a
+    segment that is still airborne at its end keeps its last sample.
     """
     t = frame["t"].to_numpy()
     z = frame["z"].to_numpy()
@@ -57,8 +61,14 @@ def airborne_span(
     up = (ground_z - z > height_m) & motors_running(frame, controls)  # NED: up is -z
     if not up.any():
         return None
-    rows = np.flatnonzero(up)
-    return int(rows[0]), int(rows[-1]) + 1
+    lift_off = int(np.argmax(up))
+    down = np.flatnonzero(~up[lift_off:])
+    if len(down) == 0:
+        return lift_off, len(frame)  # still in the air when the log ends
+    touch_down = lift_off + int(down[0])
+    dt = (t[-1] - t[0]) / max(len(t) - 1, 1)
+    end = max(lift_off + 1, touch_down - int(round(TOUCHDOWN_MARGIN_S / dt)))
+    return lift_off, end
 
 
 def saturated(frame: pd.DataFrame, controls: dict[str, Any]) -> np.ndarray:

@@ -86,14 +86,16 @@ def ingest_fixture(path: Path) -> list[FlightDataset]:
     return ingest_log(path, IngestOptions(deriv="central", rate_hz=100.0)).datasets
 
 
-def regenerate(folder: Path = FIXTURES_DIR) -> list[Path]:
+def regenerate(folder: Path = FIXTURES_DIR, *, golden_only: bool = False) -> list[Path]:
     folder.mkdir(parents=True, exist_ok=True)
     written = []
     for name, request in FIXTURES.items():
         target = folder / name
-        request = SimulateRequest(**{**request.__dict__, "output": target})
-        written.append(simulate_log(request))
+        if not golden_only:
+            request = SimulateRequest(**{**request.__dict__, "output": target})
+            written.append(simulate_log(request))
         golden = golden_path(target)
+        written.append(golden)
         golden.parent.mkdir(exist_ok=True)
         text = json.dumps(golden_summary(ingest_fixture(target)), indent=1, sort_keys=True)
         tmp = golden.with_suffix(".tmp")
@@ -105,8 +107,11 @@ def regenerate(folder: Path = FIXTURES_DIR) -> list[Path]:
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=FIXTURES_DIR, help="fixtures folder")
+    parser.add_argument(
+        "--golden-only", action="store_true", help="keep the logs, rewrite the summaries"
+    )
     args = parser.parse_args(argv)
-    for path in regenerate(args.out):
+    for path in regenerate(args.out, golden_only=args.golden_only):
         print(path)
     return 0
 

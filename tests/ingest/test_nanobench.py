@@ -41,14 +41,17 @@ def test_nanobench_flight_starts_at_lift_off_and_ends_at_touch_down(circle):
     t = raw["t"].to_numpy() - raw["t"].iloc[0]
     height = raw["pz"].to_numpy() - np.median(raw["pz"][t < 0.5])
     running = (raw[[f"motor_motor_m{i}" for i in range(1, 5)]] > 0.05 * 65535).any(axis=1)
-    airborne = np.flatnonzero((height > 0.05) & running.to_numpy())
+    up = (height > 0.05) & running.to_numpy()
+    lift_off = int(np.argmax(up))
+    touch_down = lift_off + int(np.argmax(~up[lift_off:]))
     motors_on = t[np.argmax(running.to_numpy())]
     ds = rts.datasets[0]
     assert len(rts.datasets) == 1
     # The motors run on the ground first: lift-off comes later than spin-up.
     assert ds.frame["t"].iloc[0] > motors_on + 0.5
-    assert ds.frame["t"].iloc[0] == pytest.approx(t[airborne[0]], abs=0.011)
-    assert ds.frame["t"].iloc[-1] == pytest.approx(t[airborne[-1]], abs=0.011)
+    assert ds.frame["t"].iloc[0] == pytest.approx(t[lift_off], abs=0.011)
+    # It ends 0.1 s before the first touch-down, ahead of the landing impact.
+    assert ds.frame["t"].iloc[-1] == pytest.approx(t[touch_down] - 0.1, abs=0.025)
     assert ds.frame["m1"].iloc[0] > 0
 
 

@@ -20,7 +20,9 @@ def test_airborne_span_runs_from_5_cm_up_with_motors_running_to_touch_down(fligh
     lo, hi = airborne_span(flight, MOTORS)
     height = flight["z"].iloc[0] - flight["z"].to_numpy()
     assert height[lo] > 0.05 >= height[lo - 1]
-    assert height[hi - 1] > 0.05 >= height[hi]
+    touch_down = lo + int(np.argmax(height[lo:] <= 0.05))
+    assert hi == touch_down - 10  # 0.1 s before touch-down at 100 Hz
+    assert (height[lo:hi] > 0.05).all()
     running = motors_running(flight, MOTORS)
     # The motors spin on the ground for about a second before lift-off.
     first_running = int(np.argmax(running))
@@ -30,6 +32,18 @@ def test_airborne_span_runs_from_5_cm_up_with_motors_running_to_touch_down(fligh
 def test_a_log_that_never_leaves_the_ground_has_no_airborne_span(flight):
     ground = flight[flight["t"] < 1.5].reset_index(drop=True)
     assert airborne_span(ground, MOTORS) is None
+
+
+def test_a_bounce_on_landing_ends_the_flight_at_the_first_touch_down():
+    t = np.arange(1000) * 0.01
+    height = np.clip(np.minimum(t - 1.0, 7.0 - t), 0.0, 1.0)  # up at 1 s, down at 7 s
+    height[(t > 7.2) & (t < 7.5)] = 0.2  # bounces back up after the impact
+    frame = pd.DataFrame(
+        {"t": t, "z": -height, **{f"m{i}": np.full(1000, 0.6) for i in range(1, 5)}}
+    )
+    lo, hi = airborne_span(frame, MOTORS)
+    assert t[lo] == pytest.approx(1.05, abs=0.011)
+    assert t[hi - 1] < 6.95 - 0.09
 
 
 def test_lifting_without_motors_is_not_flight():

@@ -73,3 +73,20 @@ def test_formats_at_their_own_rates_match_the_truth_within_interpolation_error(o
         # 100 Hz pose of a 1 m/s^2 flight: linear interpolation is good to about 1e-4 m.
         tolerance = 2e-3 if column.startswith("w") else 1e-3
         np.testing.assert_allclose(frame[column], expected, atol=tolerance, err_msg=column)
+
+
+@pytest.mark.parametrize(("fmt", "name"), [("bag", "flight.bag"), ("mcap", "flight.mcap")])
+def test_a_real_flight_converted_to_a_bag_ingests_like_its_csv(shared_data, tmp_path, fmt, name):
+    csv = shared_data / "nanobench" / "B3_figure8_fast_rep1.csv"
+    options = IngestOptions(deriv="central", keep_ground=True)
+    from_csv = ingest_log(csv, options).datasets[0]
+    bag = write_log(from_csv, tmp_path / name, fmt=fmt, topics="mavros")
+    from_bag = ingest_log(bag, IngestOptions(deriv="central", keep_ground=True,
+                                             vehicle="crazyflie21")).datasets[0]  # fmt: skip
+    a, b = from_csv.frame, from_bag.frame
+    n = min(len(a), len(b))
+    assert abs(len(a) - len(b)) <= 2
+    np.testing.assert_allclose(a["t"][:n] - a["t"].iloc[0], b["t"][:n] - b["t"].iloc[0], atol=1e-6)
+    for column in STATES:
+        scale = max(1.0, float(np.max(np.abs(a[column]))))
+        np.testing.assert_allclose(a[column][:n], b[column][:n], atol=2e-6 * scale, err_msg=column)

@@ -67,6 +67,12 @@ def one_step_rmse(model: DynamicsModel, datasets: Sequence[FlightDataset]) -> di
             raise FitError(f"{ds.name} has no derivative targets; ingest it with --deriv METHOD")
         pred = model.derivative(ds.states(), model_inputs(model, ds))
         errors.append(pred - ds.derivatives())
+    return rmse_of_errors(errors)
+
+
+def rmse_of_errors(errors: Sequence[np.ndarray]) -> dict[str, float]:
+    """RMSE per ``d_*`` target and the ``accel`` / ``angular_accel`` aggregates of ``(n, 12)``
+    derivative errors, pooled over flights."""
     e = np.concatenate(errors)
     out = {name: float(np.sqrt(np.mean(e[:, j] ** 2))) for j, name in enumerate(DERIVATIVE_COLUMNS)}
     out["accel"] = float(np.sqrt(np.mean(np.sum(e[:, list(ACCEL_INDEX)] ** 2, axis=1))))

@@ -31,10 +31,11 @@ import jinja2
 import numpy as np
 import plotly.offline
 
-from sysid.dataset import DERIVATIVE_COLUMNS, FlightDataset, read_datasets, sha256_file
+from sysid.dataset import FlightDataset, read_datasets, sha256_file
 from sysid.errors import SysidError
+from sysid.fit import rmse_of_errors
 from sysid.models import ALL_MODELS, DynamicsModel, load_model, model_inputs
-from sysid.models.base import ACCEL_INDEX, ANGULAR_ACCEL_INDEX, MODEL_FILE, read_model_folder
+from sysid.models.base import MODEL_FILE, read_model_folder
 from sysid.report import figures
 
 TEMPLATES = Path(__file__).parent / "templates"
@@ -163,13 +164,7 @@ def predict_all(entries: Sequence[ModelEntry], datasets: Sequence[FlightDataset]
 
 
 def _rmse(errors: list[np.ndarray]) -> dict[str, float]:
-    e = np.concatenate(errors)
-    out = {name: float(np.sqrt(np.mean(e[:, j] ** 2))) for j, name in enumerate(DERIVATIVE_COLUMNS)}
-    out["accel"] = float(np.sqrt(np.mean(np.sum(e[:, list(ACCEL_INDEX)] ** 2, axis=1))))
-    out["angular_accel"] = float(
-        np.sqrt(np.mean(np.sum(e[:, list(ANGULAR_ACCEL_INDEX)] ** 2, axis=1)))
-    )
-    return out
+    return rmse_of_errors(errors)
 
 
 def computed_metrics(

@@ -145,7 +145,8 @@ def compare_axis(
         sig_c = sig_f
     else:
         offset = estimate_offset_s(ref_d, sig_d, dt_s)
-        offset_std = _offset_spread_s(ref_d, sig_d, dt_s)
+        if abs(offset) > _clock_threshold_s(dt_s):  # the spread only matters for a candidate
+            offset_std = _offset_spread_s(ref_d, sig_d, dt_s)
         sig_c = _shift(sig_f, offset, dt_s)
     if keep_mean:
         factor = float(np.dot(ref_f, sig_c) / np.dot(ref_f, ref_f))
@@ -155,6 +156,11 @@ def compare_axis(
     corr = float(np.corrcoef(ref_f, sig_c)[0, 1])
     problem, message = _judge(check, group, axis, factor, offset, offset_std, corr, dt_s)
     return Finding(check, group, axis, factor, offset, corr, offset_std, problem, message)
+
+
+def _clock_threshold_s(dt_s: float) -> float:
+    """Offsets below half a step (or 4 ms) are not worth reporting."""
+    return max(0.5 * dt_s, 0.004)
 
 
 def _offset_spread_s(reference: np.ndarray, signal: np.ndarray, dt_s: float) -> float:
@@ -191,7 +197,7 @@ def _judge(
     if factor < 0 and abs(abs(factor) - 1.0) < 0.3:
         return "sign", f"{name} has the opposite sign of {check}: likely a sign or frame error"
     trusted = np.isfinite(offset_std) and abs(offset) > 3.0 * offset_std
-    if np.isfinite(offset) and trusted and abs(offset) > max(0.5 * dt_s, 0.004):
+    if np.isfinite(offset) and trusted and abs(offset) > _clock_threshold_s(dt_s):
         # offset > 0: the signal's stamps are early, so its features show up before the
         # reference's (its clock runs behind).
         relation = "leads" if offset > 0 else "lags"

@@ -489,7 +489,8 @@ def main(argv: list[str] | None = None) -> int:
         # sysid's linear algebra is on small matrices, where BLAS threads cost far more than
         # they save (a 200x200 Cholesky: 0.2 ms on one thread, 0.3 s with two on a busy box).
         with threadpool_limits(limits=1, user_api="blas"):
-            app(args=argv, standalone_mode=False, prog_name="sysid")
+            # Outside standalone mode click returns the code of a `typer.Exit` instead.
+            code = app(args=argv, standalone_mode=False, prog_name="sysid")
     except SysidError as error:
         err.print(f"[red]error:[/red] {escape(str(error))}")
         return 1
@@ -500,7 +501,7 @@ def main(argv: list[str] | None = None) -> int:
     except typer.TyperException as usage:  # bad usage: unknown option, missing argument, ...
         usage.show(file=sys.stderr)  # type: ignore[attr-defined]
         return 2
-    return 0
+    return code if isinstance(code, int) else 0
 
 
 def run() -> None:

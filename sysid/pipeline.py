@@ -819,13 +819,22 @@ def _validate_task(
         scp = partial(
             scp_across_log, steps=settings["scp_steps"], every=settings["scp_every"] or None
         )
+    # A flight shorter than the horizon (a hop that touches down early) is still scored, on
+    # the horizon it has; the metrics say so.
+    horizon_s = settings["horizon_s"]
+    longest_s = max(ds.duration_s for ds in datasets)
+    shortened = longest_s <= horizon_s
+    if shortened:
+        horizon_s = max(datasets[0].dt_s, 0.5 * longest_s)
     metrics = validate(
         [Path(d) for d in model_dirs],
         datasets,
-        horizon_s=settings["horizon_s"],
+        horizon_s=horizon_s,
         integrator=settings["integrator"],
         scp=scp,
     )
+    if shortened:
+        metrics["horizon_shortened_from_s"] = settings["horizon_s"]
     return _jsonable(metrics)
 
 

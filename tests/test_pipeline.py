@@ -175,6 +175,17 @@ def test_failing_log_is_reported_and_the_batch_finishes_the_others(tmp_path):
     assert "broken_mavros" in report and "ingest:broken_mavros" in report
 
 
+def test_batch_command_exits_1_when_a_log_fails(tmp_path, capsys):
+    from sysid.cli import main
+
+    logs = copy_fixtures(tmp_path / "logs", SMALL[:2])
+    (logs / "broken_mavros.mcap").write_bytes(b"\x89MCAP0\r\n" + b"garbage" * 64)
+    path = write_pipeline(tmp_path)
+    path.write_text(path.read_text().replace("waypoints_mavros", "broken_mavros"))
+    assert main(["batch", str(path), "--workers", "1"]) == 1
+    assert "broken_mavros" in capsys.readouterr().err
+
+
 def test_unknown_key_is_an_error_naming_it_and_the_allowed_keys(tmp_path):
     copy_fixtures(tmp_path / "logs")
     path = write_pipeline(tmp_path)

@@ -225,15 +225,18 @@ def validate_frame(frame: pd.DataFrame, meta: dict[str, Any], *, where: str) -> 
     dt = (t[-1] - t[0]) / (len(t) - 1)
     if np.max(np.abs(steps - dt)) > UNIFORM_STEP_TOLERANCE * dt + 1e-9:
         raise SchemaError(f"{where}: time step is not uniform (dt {dt:.6g} s); resample it")
+    # Column by column through numpy: pandas' list indexing costs more than the checks.
     numeric = [c for c, d in frame.dtypes.items() if c != "saturated" and d.kind in "fiu"]
-    values = frame[numeric].to_numpy(dtype=float)
-    if not np.isfinite(values).all():
-        row, col = np.argwhere(~np.isfinite(values))[0]
-        raise SchemaError(
-            f"{where}: column {numeric[col]!r} is not finite at row {row} (t={t[row]:.3f} s); "
-            "drop or fill the gap before building a dataset"
-        )
-    norms = np.linalg.norm(frame.loc[:, list(QUATERNION_COLUMNS)].to_numpy(dtype=float), axis=1)
+    for name in numeric:
+        column = frame[name].to_numpy()
+        if not np.isfinite(column).all():
+            row = int(np.argmax(~np.isfinite(column)))
+            raise SchemaError(
+                f"{where}: column {name!r} is not finite at row {row} (t={t[row]:.3f} s); "
+                "drop or fill the gap before building a dataset"
+            )
+    q = np.column_stack([frame[c].to_numpy(dtype=float) for c in QUATERNION_COLUMNS])
+    norms = np.sqrt(np.einsum("ij,ij->i", q, q))
     if np.max(np.abs(norms - 1.0)) > QUATERNION_NORM_TOLERANCE:
         row = int(np.argmax(np.abs(norms - 1.0)))
         raise SchemaError(

@@ -31,7 +31,7 @@ FLIGHTS = (
     ("circle", 7),
     ("figure8", 8),
 )
-DURATION_S = 20.0
+DURATION_S = 45.0  # long enough that per-log work outweighs pool start-up and the report
 TARGET_SPEEDUP = 1.6
 
 PIPELINE = """

@@ -24,7 +24,6 @@ from __future__ import annotations
 import fnmatch
 import glob
 import os
-import tomllib
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -36,6 +35,7 @@ from sysid.dataset import DERIVATIVE_COLUMNS, FlightDataset
 from sysid.errors import FitError, SysidError
 from sysid.models import ALL_MODELS, DynamicsModel, model_inputs
 from sysid.models.base import ACCEL_INDEX, ANGULAR_ACCEL_INDEX
+from sysid.tomlfile import read_toml
 
 SPLIT_GROUPS = ("train", "val", "test")
 
@@ -314,12 +314,7 @@ def read_split(path: str | os.PathLike[str]) -> Split:
         that is not a list of strings, or no ``train`` entry.
     """
     path = Path(path)
-    try:
-        raw = tomllib.loads(path.read_text())
-    except FileNotFoundError:
-        raise SplitError(f"split file {path} does not exist") from None
-    except tomllib.TOMLDecodeError as err:
-        raise SplitError(f"split file {path} is not valid TOML: {err}") from err
+    raw = read_toml(path, SplitError, "split file")
     table = raw.get("split")
     if not isinstance(table, dict):
         raise SplitError(

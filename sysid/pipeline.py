@@ -82,7 +82,6 @@ import os
 import re
 import shutil
 import time
-import tomllib
 import traceback
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from concurrent.futures import Future, ProcessPoolExecutor
@@ -95,6 +94,7 @@ from sysid import __version__
 from sysid.dataset import partition_path
 from sysid.errors import SysidError
 from sysid.ingest.run import SIDECAR_SUFFIX, IngestOptions
+from sysid.tomlfile import read_toml
 
 CACHE_FILE = ".sysid-cache.json"
 SCHEDULER_ENV = "DASK_SCHEDULER_ADDRESS"
@@ -249,12 +249,7 @@ def load_pipeline(path: str | os.PathLike[str]) -> Pipeline:
     from sysid.models import ALL_MODELS
 
     path = Path(path)
-    try:
-        raw = tomllib.loads(path.read_text())
-    except FileNotFoundError:
-        raise PipelineError(f"pipeline file {path} does not exist") from None
-    except tomllib.TOMLDecodeError as err:
-        raise PipelineError(f"pipeline file {path} is not valid TOML: {err}") from err
+    raw = read_toml(path, PipelineError, "pipeline file")
     base = path.resolve().parent
     _check_keys(raw, "", "the top level", path)
 

@@ -53,7 +53,6 @@ from __future__ import annotations
 
 import functools
 import os
-import tomllib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -68,6 +67,7 @@ from sysid.dataset import (
 )
 from sysid.errors import ProfileError
 from sysid.frames import BODY_TO_FRD, WORLD_TO_NED
+from sysid.tomlfile import read_toml
 
 PROFILE_DIR = Path(__file__).parent / "profiles"
 GROUPS = ("position", "velocity", "attitude", "body_rates", "specific_force", "controls")
@@ -193,13 +193,7 @@ def _builtin_profile(name: str) -> Profile:
 
 
 def _read_profile(path: Path) -> Profile:
-    try:
-        raw = tomllib.loads(path.read_text())
-    except FileNotFoundError:
-        raise ProfileError(f"mapping file {path} does not exist") from None
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
-        raise ProfileError(f"mapping file {path} is not valid TOML: {err}") from err
-    return parse_profile(raw, source=str(path))
+    return parse_profile(read_toml(path, ProfileError, "mapping file"), source=str(path))
 
 
 def parse_profile(raw: Mapping[str, Any], *, source: str = "profile") -> Profile:

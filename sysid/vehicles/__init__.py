@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import os
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -11,6 +10,7 @@ from typing import Any
 import numpy as np
 
 from sysid.errors import VehicleError
+from sysid.tomlfile import read_toml
 
 VEHICLE_DIR = Path(__file__).parent
 SPIN_SIGN = {"cw": 1.0, "ccw": -1.0}  # about FRD z (down): clockwise seen from above is +
@@ -92,13 +92,7 @@ def load_vehicle(name_or_path: str | os.PathLike[str]) -> Vehicle:
                 f"unknown vehicle {str(name_or_path)!r}; built-in vehicles are "
                 f"{', '.join(builtin_vehicles())}, or pass a TOML file with --vehicle FILE"
             )
-    try:
-        raw = tomllib.loads(path.read_text())
-    except FileNotFoundError:
-        raise VehicleError(f"vehicle file {path} does not exist") from None
-    except tomllib.TOMLDecodeError as err:
-        raise VehicleError(f"vehicle file {path} is not valid TOML: {err}") from err
-    return parse_vehicle(raw, source=str(path))
+    return parse_vehicle(read_toml(path, VehicleError, "vehicle file"), source=str(path))
 
 
 def parse_vehicle(raw: dict[str, Any], *, source: str = "") -> Vehicle:

@@ -34,7 +34,7 @@ from sysid.ingest.profile import (
 )
 from sysid.ingest.readers import detect_format, inspect_log, read_log
 from sysid.prep import consistency
-from sysid.prep.align import Alignment, align
+from sysid.prep.align import Alignment, Segment, align
 from sysid.prep.derivatives import differentiate
 from sysid.prep.trim import airborne_span, saturated
 from sysid.vehicles import Vehicle, load_vehicle
@@ -338,35 +338,35 @@ def _ingest_log(
 
 def _trim(
     alignment: Alignment, controls: dict[str, Any], options: IngestOptions, path: Path
-) -> tuple[list[pd.DataFrame], list[str]]:
+) -> tuple[list[Segment], list[str]]:
     dropped = list(alignment.dropped)
     if options.keep_ground:
         return list(alignment.segments), dropped
     kept = []
     for seg in alignment.segments:
         span = airborne_span(seg, controls)
-        t0, t1 = float(seg["t"].iloc[0]), float(seg["t"].iloc[-1])
+        t = seg["t"]
+        t0, t1 = float(t[0]), float(t[-1])
         if span is None:
             dropped.append(f"segment {t0:.2f}-{t1:.2f} s never leaves the ground")
             continue
         lo, hi = span
         if lo > 0:
-            dropped.append(
-                f"{t0:.2f}-{float(seg['t'].iloc[lo]):.2f} s on the ground before lift-off"
-            )
-        if hi < len(seg):
-            dropped.append(f"{float(seg['t'].iloc[hi - 1]):.2f}-{t1:.2f} s after touch-down")
+            dropped.append(f"{t0:.2f}-{float(t[lo]):.2f} s on the ground before lift-off")
+        if hi < len(t):
+            dropped.append(f"{float(t[hi - 1]):.2f}-{t1:.2f} s after touch-down")
         if hi - lo >= 3:
-            kept.append(seg.iloc[lo:hi].reset_index(drop=True))
+            kept.append({name: values[lo:hi] for name, values in seg.items()})
     return kept, dropped
 
 
 def _check(
-    segments: Sequence[pd.DataFrame], measured: set[str], source_frames: tuple[str, str]
+    segments: Sequence[Segment], measured: set[str], source_frames: tuple[str, str]
 ) -> list[consistency.Finding]:
     if not segments:
         return []
-    longest = max(segments, key=len)  # offsets and factors are properties of the log
+    # Offsets and factors are properties of the log: the longest segment says most.
+    longest = max(segments, key=lambda seg: len(seg["t"]))
     return consistency.check_segment(longest, measured, source_frames)
 
 
@@ -383,27 +383,23 @@ def _nothing_kept_message(
 
 
 def _finish_frame(
-    seg: pd.DataFrame, controls: dict[str, Any], options: IngestOptions
+    seg: Segment, controls: dict[str, Any], options: IngestOptions
 ) -> tuple[pd.DataFrame, dict[str, Any]]:
     """Canonical column order, saturation flags and derivative targets of one segment."""
-    # One float matrix of the segment: column access through pandas costs more than the maths.
-    names = list(seg.columns)
-    matrix = seg.to_numpy(dtype=float)
-    index = {c: i for i, c in enumerate(names)}
-    t = matrix[:, index["t"]]
+    t = seg["t"]
     dt = float((t[-1] - t[0]) / (len(t) - 1))
     result = differentiate(
-        matrix[:, [index[c] for c in STATE_COLUMNS]],
+        np.column_stack([seg[c] for c in STATE_COLUMNS]),
         dt,
         method=options.deriv,
         **options.deriv_options,
     )
     keep = np.isfinite(result.derivative).all(axis=1)
     first = ["t", *STATE_COLUMNS, *QUATERNION_COLUMNS, *controls.get("columns", [])]
-    exo = [c for c in seg.columns if c not in first and not c.startswith("check_")]
+    exo = [c for c in seg if c not in first and not c.startswith("check_")]
     exo = [c for c in exo if c not in SPECIFIC_FORCE_COLUMNS]
-    acc = [c for c in SPECIFIC_FORCE_COLUMNS if c in seg.columns]
-    data = {c: matrix[keep, index[c]] for c in first + exo + acc}
+    acc = [c for c in SPECIFIC_FORCE_COLUMNS if c in seg]
+    data = {c: np.asarray(seg[c], dtype=float)[keep] for c in first + exo + acc}
     data["saturated"] = saturated(seg, controls)[keep]
     for i, name in enumerate(DERIVATIVE_COLUMNS):
         data[name] = result.derivative[keep, i]

@@ -11,7 +11,6 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-import pandas as pd
 
 from sysid.errors import IngestError
 from sysid.frames import (
@@ -26,6 +25,11 @@ from sysid.ingest.mapping import MappedLog, Signal
 DEFAULT_GAP_FACTOR = 5.0
 DEFAULT_MIN_SEGMENT_S = 1.0
 MAX_DEFAULT_RATE_HZ = 250.0
+
+Segment = dict[str, np.ndarray]
+"""One aligned segment as columns: name (``t``, ``x``, ..., ``check_roll``) -> ``(n,)`` float
+array, all of one length. Plain arrays, not a DataFrame: trimming and checking a segment
+touches many columns, and each pandas column lookup costs more than the arithmetic."""
 
 
 @dataclass
@@ -52,9 +56,9 @@ class StreamReport:
 
 @dataclass
 class Alignment:
-    """Aligned segments (DataFrames on a uniform grid, ``t`` in s since the log's start)."""
+    """Aligned segments (`Segment` columns on a uniform grid, ``t`` in s since the log's start)."""
 
-    segments: list[pd.DataFrame]
+    segments: list[Segment]
     rate_hz: float
     rate_source: str
     origin_ns: int
@@ -188,7 +192,9 @@ def align(
         prefix = "check_" if s.group == "euler_check" else ""
         for i, name in enumerate(s.columns):
             columns[prefix + name] = values[:, i]
-    segments, dropped, derived = [], [], []
+    segments: list[Segment] = []
+    dropped: list[str] = []
+    derived: list[str] = []
     t_grid = columns["t"]
     for lo, hi in _runs(valid):
         duration = (hi - lo - 1) / rate_hz
@@ -201,7 +207,7 @@ def align(
             continue
         seg = {name: values[lo:hi] for name, values in columns.items()}
         derived = _complete_states(seg, mapped)
-        segments.append(pd.DataFrame(seg))
+        segments.append(seg)
     return Alignment(segments, float(rate_hz), rate_source, origin_ns, list(reports.values()),
                      dropped, derived)  # fmt: skip
 
@@ -229,7 +235,7 @@ def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
     return list(zip(edges[::2].tolist(), edges[1::2].tolist(), strict=True))
 
 
-def _complete_states(seg: dict[str, np.ndarray], mapped: MappedLog) -> list[str]:
+def _complete_states(seg: Segment, mapped: MappedLog) -> list[str]:
     """Fill Euler angles, world velocity and body rates of a segment; say what was derived."""
     derived = []
     t = seg["t"]

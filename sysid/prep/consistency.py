@@ -12,11 +12,11 @@ reported as a likely unit, sign, frame or clock error.
 from __future__ import annotations
 
 import functools
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import pandas as pd
 from scipy.signal import butter, sosfiltfilt
 from scipy.spatial.transform import Rotation
 
@@ -28,6 +28,11 @@ from sysid.frames import (
     quat_to_matrix,
     world_rotation,
 )
+
+if TYPE_CHECKING:
+    import pandas as pd
+
+    from sysid.prep.align import Segment
 
 LOWPASS_HZ = 5.0
 MAX_LAG_S = 0.25
@@ -231,22 +236,29 @@ def compare_vectors(
     ]
 
 
+def _columns(frame: Segment | pd.DataFrame, names: Sequence[str]) -> np.ndarray:
+    """``(n, len(names))`` values of a segment's columns or a DataFrame's."""
+    return np.column_stack([np.asarray(frame[name]) for name in names])
+
+
 def check_segment(
-    frame: pd.DataFrame, measured: set[str], source_frames: tuple[str, str] = ("ned", "frd")
+    frame: Segment | pd.DataFrame,
+    measured: set[str],
+    source_frames: tuple[str, str] = ("ned", "frd"),
 ) -> list[Finding]:
     """Compare every redundant pair that `frame` carries; `measured` names the logged groups."""
-    t = frame["t"].to_numpy()
+    t = np.asarray(frame["t"])
     if len(t) < 50:
         return []
     dt = float((t[-1] - t[0]) / (len(t) - 1))
-    q = frame[["qw", "qx", "qy", "qz"]].to_numpy()
+    q = _columns(frame, ("qw", "qx", "qy", "qz"))
     findings: list[Finding] = []
     if "body_rates" in measured:
         ref = body_rates_from_quaternions(t, q)
-        w = frame[["wx", "wy", "wz"]].to_numpy()
+        w = _columns(frame, ("wx", "wy", "wz"))
         findings += compare_vectors("attitude derivative", "body_rates", ref, w, dt)
-    p = frame[["x", "y", "z"]].to_numpy()
-    v = frame[["vx", "vy", "vz"]].to_numpy()
+    p = _columns(frame, ("x", "y", "z"))
+    v = _columns(frame, ("vx", "vy", "vz"))
     if "velocity" in measured:
         ref = np.gradient(p, dt, axis=0)
         findings += _axis_swap("position derivative", "velocity", ref, v, dt)
@@ -260,16 +272,16 @@ def check_segment(
         dv = np.gradient(source, dt, axis=0)
         dv[:, 2] -= GRAVITY_M_S2
         ref = np.einsum("nji,nj->ni", quat_to_matrix(q), dv)
-        acc = frame[["acc_x", "acc_y", "acc_z"]].to_numpy()
+        acc = _columns(frame, ("acc_x", "acc_y", "acc_z"))
         findings += compare_vectors(
             "velocity derivative less gravity", "specific_force", ref, acc, dt, keep_mean=True
         )
-    if {"check_roll", "check_pitch", "check_yaw"} <= set(frame.columns):
+    if all(name in frame for name in ("check_roll", "check_pitch", "check_yaw")):
         c = Rotation.from_matrix(world_rotation(source_frames[0]))
         d = Rotation.from_matrix(body_rotation(source_frames[1]))
         r = c.inv() * Rotation.from_quat(q, scalar_first=True) * d
         ref = np.unwrap(quat_to_euler(r.as_quat(scalar_first=True)), axis=0)
-        logged = frame[["check_roll", "check_pitch", "check_yaw"]].to_numpy()
+        logged = _columns(frame, ("check_roll", "check_pitch", "check_yaw"))
         findings += compare_vectors(
             "quaternion Euler angles", "euler", ref, logged, dt,
             axes=("roll", "pitch", "yaw"), keep_mean=True,

@@ -3,6 +3,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 import pytest
 from conftest import analytic_flight
 from hypothesis import given, settings
@@ -51,7 +52,7 @@ def test_streams_at_10_and_250_hz_align_onto_100_hz_within_interpolation_error()
     assert len(alignment.segments) == 1
     assert all(not s.gaps_s for s in alignment.streams)
     seg = alignment.segments[0]
-    t = seg["t"].to_numpy()
+    t = seg["t"]
     np.testing.assert_allclose(np.diff(t), 0.01, atol=1e-12)
     truth = analytic_flight(t)
     # Linear interpolation error is at most h^2/8 max|f''|: 0.1^2/8 * 0.96 m/s^2 for position.
@@ -69,8 +70,8 @@ def test_a_gap_several_times_a_streams_median_interval_splits_the_log():
                   stream("imu", 250.0, ["wx", "wy", "wz"]))  # fmt: skip
     alignment = align(map_log(raw, parse_profile(PROFILE)), rate_hz=100.0)
     assert len(alignment.segments) == 2
-    assert alignment.segments[0]["t"].iloc[-1] <= 10.0 + 1e-9
-    assert alignment.segments[1]["t"].iloc[0] >= 12.1 - 1e-9
+    assert alignment.segments[0]["t"][-1] <= 10.0 + 1e-9
+    assert alignment.segments[1]["t"][0] >= 12.1 - 1e-9
 
 
 def test_a_10_hz_stream_has_no_gap_every_tenth_of_a_second():
@@ -108,8 +109,23 @@ def test_aligning_clocks_removes_the_planted_offset():
     mapped = map_log(raw, parse_profile(PROFILE))
     alignment = align(mapped, rate_hz=100.0, time_offsets_s={"body_rates": 0.020})
     seg = alignment.segments[0]
-    truth = analytic_flight(seg["t"].to_numpy() + alignment.origin_ns * 1e-9 - 1.0)
+    truth = analytic_flight(seg["t"] + alignment.origin_ns * 1e-9 - 1.0)
     assert np.max(np.abs(seg["wx"] - truth["wx"])) < 1e-4
+
+
+def test_checks_of_a_segment_and_of_its_dataframe_agree():
+    raw = raw_log(
+        stream("pos", 100.0, ["x", "y", "z", "vx", "vy", "vz"]),
+        stream("att", 100.0, ["qw", "qx", "qy", "qz", "roll", "pitch", "yaw"]),
+        stream("imu", 250.0, ["wx", "wy", "wz"], clock_offset_s=0.020),
+    )
+    mapped = map_log(raw, parse_profile(PROFILE))
+    seg = align(mapped, rate_hz=100.0).segments[0]
+    measured = {s.group for s in mapped.signals}
+    from_frame = consistency.check_segment(pd.DataFrame(seg), measured)
+    assert [f.to_dict() for f in from_frame] == [
+        f.to_dict() for f in consistency.check_segment(seg, measured)
+    ]
 
 
 def test_a_planted_degrees_for_radians_column_is_found():
@@ -189,8 +205,8 @@ def test_resampling_keeps_time_uniform_and_monotonic(pos_rate, att_rate, grid_ra
     )
     alignment = align(map_log(raw, parse_profile(PROFILE)), rate_hz=grid_rate, min_segment_s=0.0)
     for seg in alignment.segments:
-        t = seg["t"].to_numpy()
+        t = seg["t"]
         assert np.all(np.diff(t) > 0)
         np.testing.assert_allclose(np.diff(t), round(1e9 / grid_rate) * 1e-9, rtol=1e-9)
-        q = seg[["qw", "qx", "qy", "qz"]].to_numpy()
+        q = np.column_stack([seg[c] for c in ("qw", "qx", "qy", "qz")])
         np.testing.assert_allclose(np.linalg.norm(q, axis=1), 1.0, atol=1e-12)

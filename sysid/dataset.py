@@ -15,7 +15,7 @@ import os
 import re
 import shutil
 import tempfile
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -96,9 +96,25 @@ class FlightDataset:
     meta: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        self.meta.setdefault("schema_version", SCHEMA_VERSION)
-        self.meta.setdefault("controls", {"kind": "none", "columns": []})
+        _set_default_meta(self.meta)
         validate_frame(self.frame, self.meta, where=self.meta.get("flight", "dataset"))
+
+    @classmethod
+    def from_columns(
+        cls, columns: Mapping[str, np.ndarray], meta: dict[str, Any] | None = None
+    ) -> FlightDataset:
+        """A dataset from ``(n,)`` numpy columns, in frame order, and its metadata.
+
+        The constructor's checks, run on the arrays before they become a DataFrame: the same
+        errors, without a pandas column lookup per check.
+        """
+        meta = {} if meta is None else meta
+        frame = pd.DataFrame(columns)  # unequal lengths raise here, as they would before
+        _set_default_meta(meta)
+        validate_columns(columns, meta, where=meta.get("flight", "dataset"))
+        dataset = cls.__new__(cls)  # not the constructor: it would check the frame again
+        dataset.frame, dataset.meta = frame, meta
+        return dataset
 
     # -- views -------------------------------------------------------------------------------
     @property
@@ -201,21 +217,56 @@ class FlightDataset:
         return cls.from_table(table, where=str(path))
 
 
+def _set_default_meta(meta: dict[str, Any]) -> None:
+    meta.setdefault("schema_version", SCHEMA_VERSION)
+    meta.setdefault("controls", {"kind": "none", "columns": []})
+
+
 def validate_frame(frame: pd.DataFrame, meta: dict[str, Any], *, where: str) -> None:
     """Check the canonical schema; raise `SchemaError` naming the column and the fix."""
+    kinds = {name: dtype.kind for name, dtype in frame.dtypes.items()}
+
+    def column(name: str, dtype: Any = None) -> np.ndarray:
+        return frame[name].to_numpy(dtype=dtype)
+
+    _validate(column, kinds, len(frame), meta, where)
+
+
+def validate_columns(
+    columns: Mapping[str, np.ndarray], meta: dict[str, Any], *, where: str
+) -> None:
+    """`validate_frame` of the DataFrame that ``(n,)`` arrays `columns` would make."""
+    arrays = {name: np.asarray(values) for name, values in columns.items()}
+    kinds = {name: values.dtype.kind for name, values in arrays.items()}
+
+    def column(name: str, dtype: Any = None) -> np.ndarray:
+        return np.asarray(arrays[name], dtype=dtype)
+
+    _validate(column, kinds, len(next(iter(arrays.values()), ())), meta, where)
+
+
+def _validate(
+    column: Callable[..., np.ndarray],
+    kinds: Mapping[str, str],
+    n_rows: int,
+    meta: dict[str, Any],
+    where: str,
+) -> None:
+    """The checks of `validate_frame`; `column(name, dtype=None)` gives a column's values and
+    `kinds` every column's dtype kind, in order."""
     controls = meta.get("controls", {})
     kind = controls.get("kind", "none")
     required = ("t", *STATE_COLUMNS, *QUATERNION_COLUMNS)
     required += control_columns_for(kind, controls.get("columns", ()))
-    missing = [c for c in required if c not in frame.columns]
+    missing = [c for c in required if c not in kinds]
     if missing:
         raise SchemaError(
             f"{where}: missing column(s) {', '.join(missing)} for control kind {kind!r}; "
             "map them in the profile or pick another --controls kind"
         )
-    if len(frame) < 2:
-        raise SchemaError(f"{where}: {len(frame)} sample(s); a dataset needs at least 2")
-    t = frame["t"].to_numpy(dtype=float)
+    if n_rows < 2:
+        raise SchemaError(f"{where}: {n_rows} sample(s); a dataset needs at least 2")
+    t = column("t", dtype=float)
     steps = np.diff(t)
     if not np.all(steps > 0):
         bad = int(np.argmax(steps <= 0))
@@ -226,23 +277,23 @@ def validate_frame(frame: pd.DataFrame, meta: dict[str, Any], *, where: str) -> 
     if np.max(np.abs(steps - dt)) > UNIFORM_STEP_TOLERANCE * dt + 1e-9:
         raise SchemaError(f"{where}: time step is not uniform (dt {dt:.6g} s); resample it")
     # Column by column through numpy: pandas' list indexing costs more than the checks.
-    numeric = [c for c, d in frame.dtypes.items() if c != "saturated" and d.kind in "fiu"]
+    numeric = [c for c, k in kinds.items() if c != "saturated" and k in "fiu"]
     for name in numeric:
-        column = frame[name].to_numpy()
-        if not np.isfinite(column).all():
-            row = int(np.argmax(~np.isfinite(column)))
+        values = column(name)
+        if not np.isfinite(values).all():
+            row = int(np.argmax(~np.isfinite(values)))
             raise SchemaError(
                 f"{where}: column {name!r} is not finite at row {row} (t={t[row]:.3f} s); "
                 "drop or fill the gap before building a dataset"
             )
-    q = np.column_stack([frame[c].to_numpy(dtype=float) for c in QUATERNION_COLUMNS])
+    q = np.column_stack([column(c, dtype=float) for c in QUATERNION_COLUMNS])
     norms = np.sqrt(np.einsum("ij,ij->i", q, q))
     if np.max(np.abs(norms - 1.0)) > QUATERNION_NORM_TOLERANCE:
         row = int(np.argmax(np.abs(norms - 1.0)))
         raise SchemaError(
             f"{where}: quaternion qw qx qy qz is not unit at row {row} (norm {norms[row]:.6g})"
         )
-    derivs = [c for c in DERIVATIVE_COLUMNS if c in frame.columns]
+    derivs = [c for c in DERIVATIVE_COLUMNS if c in kinds]
     if derivs and len(derivs) != len(DERIVATIVE_COLUMNS):
         raise SchemaError(f"{where}: derivative columns are incomplete ({derivs})")
 

@@ -11,7 +11,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import pandas as pd
 from threadpoolctl import threadpool_limits
 
 from sysid.dataset import (
@@ -283,7 +282,8 @@ def _ingest_log(
     vehicle_name = vehicle.name if vehicle else "unknown"
     datasets, seg_reports, deriv_settings = [], [], {}
     for k, seg in enumerate(segments):
-        frame, deriv_settings = _finish_frame(seg, controls, options)
+        columns, deriv_settings = _finish_segment(seg, controls, options)
+        t, n_saturated = columns["t"], int(columns["saturated"].sum())
         meta = {
             "source": source,
             "format": fmt,
@@ -302,16 +302,16 @@ def _ingest_log(
             "derived": alignment.derived,
             "derivative": deriv_settings,
             "warnings": warnings,
-            "saturated_samples": int(frame["saturated"].sum()),
+            "saturated_samples": n_saturated,
         }
-        datasets.append(FlightDataset(frame, meta))
+        datasets.append(FlightDataset.from_columns(columns, meta))
         seg_reports.append(
             {
                 "segment": k,
-                "start_s": round(float(frame["t"].iloc[0]), 4),
-                "end_s": round(float(frame["t"].iloc[-1]), 4),
-                "samples": len(frame),
-                "saturated_samples": int(frame["saturated"].sum()),
+                "start_s": round(float(t[0]), 4),
+                "end_s": round(float(t[-1]), 4),
+                "samples": len(t),
+                "saturated_samples": n_saturated,
             }
         )
     summary = IngestSummary(
@@ -382,10 +382,11 @@ def _nothing_kept_message(
     return f"{path}: no segment kept ({reasons}); {hint}"
 
 
-def _finish_frame(
+def _finish_segment(
     seg: Segment, controls: dict[str, Any], options: IngestOptions
-) -> tuple[pd.DataFrame, dict[str, Any]]:
-    """Canonical column order, saturation flags and derivative targets of one segment."""
+) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+    """The dataset columns of one segment, in canonical order, with saturation flags and
+    derivative targets; and the derivative's settings."""
     t = seg["t"]
     dt = float((t[-1] - t[0]) / (len(t) - 1))
     result = differentiate(
@@ -403,7 +404,7 @@ def _finish_frame(
     data["saturated"] = saturated(seg, controls)[keep]
     for i, name in enumerate(DERIVATIVE_COLUMNS):
         data[name] = result.derivative[keep, i]
-    return pd.DataFrame(data), dict(result.settings)
+    return data, dict(result.settings)
 
 
 def ingest(

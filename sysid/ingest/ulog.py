@@ -32,8 +32,6 @@ FORMAT = "ulog"
 US_TO_NS = 1000
 _HEADER_BYTES = 16  # magic (7), version (1), start timestamp (8)
 _MAX_TIMESTAMP_US = np.iinfo(np.int64).max // US_TO_NS
-# Files up to this size are parsed from memory; larger ones through a buffered file.
-_IN_MEMORY_MAX_BYTES = 256 << 20
 
 # A complete logging message appended after the file's last byte. If pyulog parses it as a
 # message of its own, the file ended on a message boundary; if not, the last message was cut
@@ -50,6 +48,10 @@ _SENTINEL = (
 
 class _FileWithSentinel(io.RawIOBase):
     """A read-only raw file whose content is the file followed by `_SENTINEL`."""
+
+    # A plain attribute, not IOBase's property: a BufferedReader reads `raw.closed` on every
+    # read, pyulog reads twice per message, and the property made the parse ~8 % slower.
+    closed = False
 
     def __init__(self, path: Path) -> None:
         self._file = open(path, "rb")  # noqa: SIM115 - closed by close()
@@ -91,31 +93,7 @@ class _FileWithSentinel(io.RawIOBase):
     def close(self) -> None:
         self._file.close()
         super().close()
-
-
-class _InMemoryFile:
-    """A file's bytes in memory, read by pyulog at C speed, that seeks as a real file does.
-
-    Not a BytesIO subclass: pyulog's ~2 reads per message are ~5 % slower through one.
-    """
-
-    def __init__(self, content: bytes) -> None:
-        self._buffer = io.BytesIO(content)
-        self.read = self._buffer.read
-        self.tell = self._buffer.tell
-        self.close = self._buffer.close
-
-    def seek(self, offset: int, whence: int = io.SEEK_SET) -> int:
-        base = {
-            io.SEEK_SET: 0,
-            io.SEEK_CUR: self.tell(),
-            io.SEEK_END: len(self._buffer.getbuffer()),
-        }
-        if base[whence] + offset < 0:
-            # BytesIO would clamp to 0 or raise ValueError; pyulog, cut off inside the
-            # definitions, can seek before the start and must then fail as on a file.
-            raise OSError(22, "Invalid argument: seek before the start of the file")
-        return self._buffer.seek(offset, whence)
+        self.closed = True
 
 
 def _parse(path: Path, message_names: list[str] | None) -> tuple[ULog, list[str], bool]:
@@ -135,14 +113,10 @@ def _parse(path: Path, message_names: list[str] | None) -> tuple[ULog, list[str]
             f"{path}: the file is cut off inside the ULog header ({len(header)} bytes); "
             "it holds no data: copy the log from the vehicle again"
         )
-    in_memory = path.stat().st_size <= _IN_MEMORY_MAX_BYTES
     printed = io.StringIO()
     # pyulog reports corruption by printing to stdout: keep it for the warnings instead.
     with contextlib.redirect_stdout(printed):
-        if in_memory:
-            handle: Any = _InMemoryFile(path.read_bytes() + _SENTINEL)
-        else:
-            handle = io.BufferedReader(_FileWithSentinel(path), buffer_size=1 << 16)
+        handle = io.BufferedReader(_FileWithSentinel(path), buffer_size=1 << 16)
         try:
             ulog = ULog(handle, message_names, disable_str_exceptions=True)
         except Exception as err:  # pyulog raises many kinds on malformed input

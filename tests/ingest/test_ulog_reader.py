@@ -198,22 +198,6 @@ def test_ulog_reader_fails_as_on_a_file_when_pyulog_seeks_before_the_start(
         read_ulog(path, ATTITUDE)
 
 
-@pytest.mark.parametrize("fraction", [0.5, 1.0])
-def test_ulog_reader_reads_large_files_through_a_file_as_small_ones_from_memory(
-    events_log: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, fraction: float
-) -> None:
-    data = events_log.read_bytes()
-    path = tmp_path / "log.ulg"
-    path.write_bytes(data[: int(len(data) * fraction)])
-    in_memory = read_ulog(path, ATTITUDE)
-    monkeypatch.setattr("sysid.ingest.ulog._IN_MEMORY_MAX_BYTES", 0)
-    from_file = read_ulog(path, ATTITUDE)
-    assert from_file.info == in_memory.info
-    assert from_file.warnings == in_memory.warnings
-    for name, values in in_memory.streams["vehicle_attitude"].fields.items():
-        assert np.array_equal(from_file.streams["vehicle_attitude"].fields[name], values)
-
-
 def test_ulog_reader_names_an_absent_message_and_lists_the_others(events_log: Path) -> None:
     with pytest.raises(
         IngestError,

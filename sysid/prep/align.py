@@ -101,14 +101,22 @@ def find_gaps(t_ns: np.ndarray, gap_factor: float = DEFAULT_GAP_FACTOR) -> list[
 
 
 def interpolate_linear(t_ns: np.ndarray, values: np.ndarray, grid_ns: np.ndarray) -> np.ndarray:
-    """Linear interpolation of ``(n, k)`` samples onto a grid inside their span."""
+    """Linear interpolation of ``(n, k)`` samples onto a grid inside their span.
+
+    Returns ``(len(grid_ns), k)`` in Fortran order: each column is contiguous.
+    """
     # Work in float seconds relative to the first sample: int64 ns would overflow float precision.
     t = (t_ns - t_ns[0]) * 1e-9
     g = (grid_ns - t_ns[0]) * 1e-9
     hi = np.clip(np.searchsorted(t, g, side="right"), 1, len(t) - 1)
     lo = hi - 1
-    w = ((g - t[lo]) / (t[hi] - t[lo]))[:, None]
-    return values[lo] * (1.0 - w) + values[hi] * w
+    w = (g - t[lo]) / (t[hi] - t[lo])
+    w_lo = 1.0 - w
+    # Column by column: broadcasting over rows of 3 or 4 values runs numpy's loop per row.
+    out = np.empty((len(g), values.shape[1]), order="F")
+    for j, column in enumerate(values.T):
+        out[:, j] = column[lo] * w_lo + column[hi] * w
+    return out
 
 
 def interpolate_quaternions(

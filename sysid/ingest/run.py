@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 from collections.abc import Callable, Mapping, Sequence
@@ -11,7 +12,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from threadpoolctl import threadpool_limits
+from threadpoolctl import ThreadpoolController
 
 from sysid.dataset import (
     CONTROL_PREFERENCE,
@@ -211,6 +212,13 @@ def _flight_name(path: Path) -> str:
     return path.name if path.is_dir() else path.stem
 
 
+@functools.cache
+def _blas_controller() -> ThreadpoolController:
+    # Made once: finding the loaded BLAS libraries reads /proc/self/maps (~1 ms). numpy's and
+    # scipy's are loaded by the imports above.
+    return ThreadpoolController()
+
+
 def ingest_log(
     path: str | os.PathLike[str],
     options: IngestOptions | None = None,
@@ -220,7 +228,7 @@ def ingest_log(
     """Ingest one log into datasets (one per kept segment) and a summary."""
     path = Path(path)
     # The arrays here are long but the matrices small: BLAS threads only add contention.
-    with threadpool_limits(limits=1, user_api="blas"), ThreadPoolExecutor(1) as pool:
+    with _blas_controller().limit(limits=1, user_api="blas"), ThreadPoolExecutor(1) as pool:
         # Hash the source while it is parsed: hashlib releases the GIL on large buffers.
         sha256 = pool.submit(sha256_path, path)
         return _ingest_log(path, options or IngestOptions(), progress, sha256)

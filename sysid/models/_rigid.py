@@ -15,6 +15,7 @@ through its input map. The values equal `sysid.physics.rigid_body_derivative` ex
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -153,3 +154,55 @@ def rigid_body_terms(
     df_dalpha = np.zeros((n, 12, 3))
     df_dalpha[:, 9:12] = np.eye(3)
     return RigidBodyTerms(f, a, df_da, df_dalpha)
+
+
+def rigid_body_row(
+    s: list[float],
+    specific_thrust_m_s2: float,
+    alpha_rad_s2: list[float],
+    *,
+    inertia_kg_m2: list[float],
+    drag_per_s: list[float],
+    drag_quadratic_per_m: list[float],
+    accel_ext_m_s2: list[float],
+    thrust_axis: tuple[float, float, float] = (0.0, 0.0, 1.0),
+) -> list[float]:
+    """`rigid_body_terms`' derivative of one state, in Python floats.
+
+    A sequential rollout evaluates one state at a time, where numpy's per-call cost is some
+    twenty times the arithmetic. The thrust acts along ``-R thrust_axis`` (``e3`` unless the
+    family fits a tilt).
+    """
+    _, _, _, vx, vy, vz, roll, pitch, yaw, wx, wy, wz = s
+    cr, sr = math.cos(roll), math.sin(roll)
+    cp, sp = math.cos(pitch), math.sin(pitch)
+    cy, sy = math.cos(yaw), math.sin(yaw)
+    rot = (
+        (cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr),
+        (sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr),
+        (-sp, cp * sr, cp * cr),
+    )
+    v = (vx, vy, vz)
+    vb = [rot[0][i] * vx + rot[1][i] * vy + rot[2][i] * vz for i in range(3)]
+    q = [drag_per_s[i] * vb[i] + drag_quadratic_per_m[i] * abs(vb[i]) * vb[i] for i in range(3)]
+    tx, ty, tz = thrust_axis
+    accel = [
+        -specific_thrust_m_s2 * (r[0] * tx + r[1] * ty + r[2] * tz)
+        - (r[0] * q[0] + r[1] * q[1] + r[2] * q[2])
+        + accel_ext_m_s2[i]
+        for i, r in enumerate(rot)
+    ]
+    accel[2] += GRAVITY_M_S2
+    tp = sp / cp
+    jx, jy, jz = inertia_kg_m2
+    ax, ay, az = alpha_rad_s2
+    return [
+        *v,
+        *accel,
+        wx + sr * tp * wy + cr * tp * wz,
+        cr * wy - sr * wz,
+        (sr * wy + cr * wz) / cp,
+        ax - (wy * jz * wz - wz * jy * wy) / jx,
+        ay - (wz * jx * wx - wx * jz * wz) / jy,
+        az - (wx * jy * wy - wy * jx * wx) / jz,
+    ]

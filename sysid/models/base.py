@@ -534,6 +534,12 @@ class DynamicsModel(ABC):
     def jacobians(self, s: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``A = df/ds`` ``(n, 12, 12)`` and ``B = df/du`` ``(n, 12, m)`` at each sample."""
 
+    def derivative_one(self, s: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """`derivative` of one state ``(12,)`` and input ``(m,)``: the step of a sequential
+        rollout. Families whose array code costs far more per call than its arithmetic
+        override it with a scalar path giving the same values."""
+        return self.derivative(s[None, :], u[None, :])[0]
+
     @abstractmethod
     def _to_record(self) -> tuple[dict[str, Any], dict[str, np.ndarray] | None]:
         """The model.json fields of this family, and the weights to store (or None)."""

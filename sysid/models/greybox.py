@@ -52,7 +52,7 @@ from scipy.optimize import least_squares
 from sysid.dataset import FlightDataset
 from sysid.errors import FitError
 from sysid.frames import GRAVITY_M_S2
-from sysid.models._rigid import rigid_body_terms, rotation_partials
+from sysid.models._rigid import rigid_body_row, rigid_body_terms, rotation_partials
 from sysid.models.base import (
     DYNAMIC_INDEX,
     DynamicsModel,
@@ -421,6 +421,51 @@ class GreyBox(DynamicsModel):
         s, u = self._check_arrays(s, u)
         terms, _, _ = self._terms(s, u, partials=False)
         return terms.f
+
+    def derivative_one(self, s: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """`derivative` of one state ``(12,)`` and input ``(m,)`` in Python floats."""
+        self.check_fitted()
+        u_row = np.asarray(u, dtype=float).tolist()
+        moment_gain = self.moment_gain_.tolist()
+        if self.control_kind_ == "motors":
+            vehicle = self.vehicle_
+            span = vehicle.command_max - vehicle.command_min
+            k0, k1, k2 = self.thrust_coef_.tolist()
+            scale, offset = 1.0, 0.0
+            if "vbat" in self.input_columns_:
+                vbat = u_row[self.input_columns_.index("vbat")]
+                if self.vbat_mode_ == "power":
+                    scale = (vbat / self.vbat_ref_v_) ** self.vbat_exponent_
+                elif self.vbat_mode_ == "offset":
+                    offset = self.vbat_offset_ * (vbat - self.vbat_ref_v_)
+            a = []
+            for gain, command in zip(self.motor_gain_.tolist(), u_row, strict=False):
+                c = (command - vehicle.command_min) / span
+                a.append(gain * (k0 + k1 * c + k2 * c * c) * scale + offset)
+            thrust = sum(a)
+            arms = _geometry(vehicle).tolist()
+            alpha = [g * sum(r * x for r, x in zip(row, a, strict=True))
+                     for g, row in zip(moment_gain, arms, strict=True)]  # fmt: skip
+        else:
+            thrust = self.collective_gain_ * u_row[0]
+            alpha = [g * x for g, x in zip(moment_gain, u_row[1:4], strict=True)]
+        tx, ty = self.thrust_tilt_.tolist()
+        try:
+            f = rigid_body_row(
+                np.asarray(s, dtype=float).tolist(),
+                float(thrust),
+                alpha,
+                inertia_kg_m2=self.inertia_kg_m2_.tolist(),
+                drag_per_s=self.drag_per_s_.tolist(),
+                drag_quadratic_per_m=self.drag_quadratic_per_m_.tolist(),
+                accel_ext_m_s2=self.accel_ext_m_s2_.tolist(),
+                thrust_axis=(tx, ty, 1.0),
+            )
+        except (ValueError, OverflowError, ZeroDivisionError):
+            # A diverged state (inf angles, pitch at 90 deg): numpy's inf/nan semantics.
+            with np.errstate(all="ignore"):
+                return self.derivative(s[None, :], u[None, :])[0]
+        return np.array(f)
 
     def jacobians(self, s: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Analytic ``A`` ``(n, 12, 12)`` and ``B`` ``(n, 12, m)``."""

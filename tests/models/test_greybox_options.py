@@ -109,3 +109,35 @@ def test_fitting_skips_rows_after_touch_down() -> None:
         [ds], ("m1", "m2", "m3", "m4"), family="greybox", skip_saturated=False, skip_touchdown=False
     )[0].keep
     assert kept_all.all()
+
+
+@pytest.mark.parametrize("vbat_mode", ["offset", "power"])
+def test_derivative_one_with_every_option_equals_derivative(with_options, vbat_mode) -> None:
+    model, flights = with_options
+    model = GreyBox(**{**OPTIONS, "vbat_scaling": vbat_mode, "drag": "quadratic"}).fit(flights[:1])
+    model.thrust_tilt_ = np.array([0.03, -0.02])
+    model.motor_gain_ = np.array([0.9, 1.1, 1.05, 0.95])
+    model.drag_quadratic_per_m_ = np.array([0.05, 0.04, 0.1])
+    ds = flights[1]
+    s, u = ds.states()[::211], model_inputs(model, ds)[::211]
+    rows = np.array([model.derivative_one(si, ui) for si, ui in zip(s, u, strict=True)])
+    np.testing.assert_allclose(rows, model.derivative(s, u), rtol=1e-12, atol=1e-12)
+
+
+def test_derivative_one_of_a_diverged_state_is_not_finite_like_derivative(with_options) -> None:
+    model, flights = with_options
+    ds = flights[0]
+    s, u = ds.states()[0].copy(), model_inputs(model, ds)[0]
+    s[6] = np.inf  # roll: math.cos raises where numpy returns nan
+    with np.errstate(all="ignore"):
+        expected = model.derivative(s[None, :], u[None, :])[0]
+    np.testing.assert_array_equal(np.isfinite(model.derivative_one(s, u)), np.isfinite(expected))
+
+
+def test_derivative_one_of_a_wrench_model_equals_derivative() -> None:
+    flights = [synthetic_flight(n=1500, seed=s, kind="wrench_si", **NOISE)[0] for s in (1, 2)]
+    model = GreyBox().fit(flights)
+    ds = flights[1]
+    s, u = ds.states()[::211], model_inputs(model, ds)[::211]
+    rows = np.array([model.derivative_one(si, ui) for si, ui in zip(s, u, strict=True)])
+    np.testing.assert_allclose(rows, model.derivative(s, u), rtol=1e-12, atol=1e-12)

@@ -95,6 +95,16 @@ def test_derivative_maps_n_states_and_inputs_to_n_by_12(
 
 
 @pytest.mark.parametrize("name", FAMILIES)
+def test_derivative_one_equals_a_row_of_derivative(
+    name: str, fitted: dict[str, DynamicsModel], flights: list[FlightDataset]
+) -> None:
+    model, ds = fitted[name], flights[1]
+    s, u = ds.states()[::101], model_inputs(model, ds)[::101]
+    rows = np.array([model.derivative_one(si, ui) for si, ui in zip(s, u, strict=True)])
+    np.testing.assert_allclose(rows, model.derivative(s, u), rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("name", FAMILIES)
 def test_jacobians_match_central_differences_of_derivative(
     name: str, fitted: dict[str, DynamicsModel], flights: list[FlightDataset]
 ) -> None:

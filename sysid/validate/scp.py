@@ -21,31 +21,45 @@ extra states, ``y(n+1) = a y(n) + (1 - a) u(n)`` (`sysid.models.base.lag_discret
 and ``f`` sees ``y`` in place of the command; the filter is linear, so the subproblems stay
 affine in the controls. ``y(0)`` is the logged command filtered from the start of the flight.
 
-`solve_tracking` runs sequential convex programming:
+`solve_tracking` runs sequential convex programming. An iterate is the controls and a state
+trajectory at the nodes ``n = 0..N`` that need not obey the dynamics yet; its *defects*
+``c(n) = s(n) + f(s(n), u(n)) dt - s(n + 1)`` say by how much. The first iterate is the
+rollout of the initial controls (no defects). Then:
 
-1. roll the nonlinear model out from the current controls and linearise about that
-   trajectory with ``model.jacobians``;
-2. eliminate the states: under the linearised dynamics ``s = s_k + G du``, ``G`` built by
-   forward propagation, so the subproblem is a quadratic program in the ``N x m`` controls
+1. linearise the dynamics at the nodes with ``model.jacobians`` (one call for all steps);
+2. eliminate the states: under the linearised dynamics they are affine in the controls,
+   ``s = nodes + h + G du``, with ``G`` built by forward propagation and ``h`` the defects
+   carried forward, so the subproblem is a quadratic program in the ``N x m`` controls
    alone, with box constraints = trust region (infinity norm, a fraction of each command span)
-   intersected with the control bounds;
+   intersected with the control bounds. Its solution closes the linearised defects;
 3. solve it with ``scipy.optimize.minimize(method="SLSQP")`` and exact gradients, after the
    change of variables ``du = L^-T z`` by the Cholesky factor of the subproblem's Hessian
    ``H = L L^T``: SLSQP starts from an identity Hessian, which is then the true one, so it
    takes a few iterations instead of hundreds. SLSQP starts from the Newton step clipped to
    the box; when the Newton step is inside the box it is the solution and SLSQP is skipped;
-4. accept the step if the ratio of the actual decrease of ``J`` (nonlinear rollout) to the
+4. move the nodes to the states the linearisation predicts and the controls by the step,
+   and accept the step if the ratio of the actual decrease of the merit function
+   ``J(nodes) + mu sum |c / state_scale|`` (defects evaluated in one model call) to the
    decrease the subproblem predicted is above `ACCEPT_RATIO`; grow the trust region after a
-   good step that reached its edge, shrink it after a poor or rejected one.
+   good step that reached its edge, shrink it after a poor or rejected one. The penalty
+   weight ``mu`` is kept above twice the largest multiplier of the linearised dynamics (from
+   one backward pass), which makes the merit function exact.
+
+Linearising at the nodes rather than at a fresh rollout (multiple shooting, condensed) keeps
+the nonlinearity of a long rollout out of each step: on a grey-box tracking problem it takes
+5 linearisations where linearising each rollout took 9 and 4 rejected steps. The result's
+states are the model's own rollout of the final controls, and its cost their ``J``; should
+that be worse than the initial guess (an unconverged solve whose nodes are still off the
+dynamics), the initial guess is returned.
 
 Stopping criteria (`TrackingStatus`): converged when an accepted step that the trust region
-did not limit lowers ``J`` by less than ``ftol`` relative (default 1e-5), when the step is
-below ``xtol`` (fraction of the command span), when the subproblem, its trust region
-inactive, predicts less than ``ftol`` relative decrease (a stationary point within the
-bounds; checked before the rollout, so it costs no model evaluation) or when ``J`` is below
-``atol``; not converged when ``max_iter`` linearisations are used up, when the
-trust region shrinks below ``min_radius`` (the model and its linearisation disagree), or
-when the rollout from the initial guess is not finite.
+did not limit lowers the merit by less than ``ftol`` relative (default 1e-5) with the defect
+penalty below ``ftol`` of it, when such a step is below ``xtol`` (fraction of the command
+span), when the subproblem, its trust region inactive, predicts less than ``ftol`` relative
+decrease (a stationary point within the bounds; checked before the defects are evaluated)
+or when the merit is below ``atol``; not converged when ``max_iter`` linearisations are used
+up, when the trust region shrinks below ``min_radius`` (the model and its linearisation
+disagree), or when the rollout from the initial guess is not finite.
 """
 
 from __future__ import annotations
@@ -293,6 +307,21 @@ class TrackingProblem:
         return self.reference[0]
 
     # -- the nonlinear model ------------------------------------------------------------------
+    def model_inputs(self, controls: np.ndarray) -> np.ndarray:
+        """Model inputs ``(N, m)`` for commands ``(N, m_c)``: the exogenous columns as logged,
+        the commands through the lag filter where the model has one."""
+        u = np.asarray(controls, dtype=float).reshape(self.steps, self.n_controls)
+        model_u = self.inputs.copy()
+        if not self.lagged.any():
+            model_u[:, self.control_index] = u
+            return model_u
+        y = self.lag_state0.copy()
+        a, ci, lagged = self.poles, self.control_index, self.lagged
+        for n in range(self.steps):
+            model_u[n, ci] = np.where(lagged, y, u[n])
+            y = a * y + (1.0 - a) * u[n]
+        return model_u
+
     def rollout(self, controls: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Forward-Euler rollout of the model from the initial state.
 
@@ -305,19 +334,21 @@ class TrackingProblem:
         -------
         states ``(N + 1, 12)`` and the model inputs seen at each step ``(N, m)``.
         """
-        u = np.asarray(controls, dtype=float).reshape(self.steps, self.n_controls)
-        model_u = self.inputs.copy()
+        model_u = self.model_inputs(controls)
         states = np.empty((self.steps + 1, N_STATES))
         states[0] = self.initial_state
-        y = self.lag_state0.copy()
-        a, ci, lagged = self.poles, self.control_index, self.lagged
         with np.errstate(all="ignore"):
             for n in range(self.steps):
-                model_u[n, ci] = np.where(lagged, y, u[n])
-                f = self.model.derivative(states[n : n + 1], model_u[n : n + 1])[0]
+                f = self.model.derivative_one(states[n], model_u[n])
                 states[n + 1] = states[n] + self.dt_s * f
-                y = a * y + (1.0 - a) * u[n]
         return states, model_u
+
+    def defects(self, nodes: np.ndarray, model_u: np.ndarray) -> np.ndarray:
+        """``s(n) + f(s(n), u(n)) dt - s(n + 1)`` ``(N, 12)`` of a state trajectory ``(N + 1, 12)``:
+        zero for a rollout. All steps in one model call."""
+        with np.errstate(all="ignore"):
+            f = self.model.derivative(nodes[:-1], model_u)
+        return nodes[:-1] + self.dt_s * f - nodes[1:]
 
     def tracking_cost(self, states: np.ndarray) -> float:
         """``1/N sum_{n>=1} |W (s(n) - s_d(n))|^2`` of states ``(N + 1, 12)``."""
@@ -342,14 +373,19 @@ class TrackingProblem:
         return np.clip(np.asarray(controls, dtype=float), self.lower, self.upper)
 
     # -- the convex subproblem ---------------------------------------------------------------
-    def sensitivity(self, states: np.ndarray, model_u: np.ndarray) -> np.ndarray:
-        """``G = ds/du`` ``(N, 12, N m_c)``: states 1..N against the flattened controls.
+    def linearisation(
+        self, nodes: np.ndarray, model_u: np.ndarray, defects: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The states 1..N affine in the controls under the dynamics linearised at `nodes`.
 
-        Forward propagation of the Euler-discretised linearisation about a rollout, with the
-        lag filter states appended to the state where the model has a lag.
+        ``s(n) = nodes(n) + h(n) + G(n) du``: ``G = ds/du`` ``(N, 12, N m_c)`` against the
+        flattened commands, and ``h`` ``(N, 12)`` the `defects` carried forward (zero about a
+        rollout). Forward propagation of the Euler-discretised linearisation, with the lag
+        filter states appended to the state where the model has a lag. Also returns the state
+        transition matrices ``(N, 12, 12)``, for the multipliers.
         """
         n_h, m_c, dt = self.steps, self.n_controls, self.dt_s
-        a_c, b_c = self.model.jacobians(states[:-1], model_u)
+        a_c, b_c = self.model.jacobians(nodes[:-1], model_u)
         b_c = b_c[:, :, self.control_index]
         nz = N_STATES + m_c
         lagged = self.lagged.astype(float)
@@ -361,11 +397,13 @@ class TrackingProblem:
         gamma[:, :N_STATES, :] = dt * b_c * (1.0 - lagged)
         gamma[:, N_STATES:, :] = np.diag(1.0 - self.poles)
         g = np.zeros((n_h + 1, nz, n_h * m_c))
+        h = np.zeros((n_h + 1, N_STATES))
         for n in range(n_h):
             cols = (n + 1) * m_c  # later controls do not act yet
             g[n + 1, :, :cols] = phi[n] @ g[n, :, :cols]
             g[n + 1, :, n * m_c : cols] += gamma[n]
-        return g[1:, :N_STATES, :]
+            h[n + 1] = phi[n, :N_STATES, :N_STATES] @ h[n] + defects[n]
+        return g[1:, :N_STATES, :], h[1:], phi[:, :N_STATES, :N_STATES]
 
 
 def command_range(dataset: FlightDataset, columns: Sequence[str]) -> np.ndarray | None:
@@ -418,11 +456,12 @@ class TrackingResult:
     control_columns
         Names of the decision columns.
     cost
-        Final value of the merit function ``J``.
+        ``J`` of `states` (the rollout of `controls`).
     cost_history
-        ``J`` of the initial guess, then after each iteration ``(iterations + 1,)``; an
-        iteration that ends without a step (stationary, or the trust region collapsed)
-        repeats the previous value.
+        The merit function (module docstring): ``J`` of the initial guess, whose rollout
+        has no defects, then after each iteration ``(iterations + 1,)``; an iteration that
+        ends without a step (stationary, or the trust region collapsed) repeats the
+        previous value.
     iterations
         Linearisations (SCP iterations) used.
     rejected
@@ -495,12 +534,14 @@ def solve_tracking(
     max_iter
         Limit on linearisations.
     ftol
-        Converged when an accepted step inside the trust region lowers ``J`` by less than
-        this fraction, or the subproblem, its trust region inactive, predicts less.
+        Converged when an accepted step inside the trust region lowers the merit function
+        by less than this fraction (the defects closed to within it), or the subproblem,
+        its trust region inactive, predicts less.
     xtol
-        Converged when the step is below this fraction of the command span (infinity norm).
+        Converged when such a step is below this fraction of the command span (infinity
+        norm).
     atol
-        Converged when ``J`` is below this value.
+        Converged when the merit function is below this value.
     radius, max_radius, min_radius
         Initial, largest and smallest trust-region radius (fraction of the command span,
         infinity norm); below `min_radius` the solve stops unconverged.
@@ -538,8 +579,16 @@ def solve_tracking(
 
 @dataclass
 class _Subproblem:
-    """The quadratic model ``q(d) = g.d + d.H.d / 2`` in scaled controls, factorised."""
+    """The linearisation at an iterate and its quadratic model of ``J`` in scaled controls.
 
+    ``J`` of the linearised states is ``model0 + q(d)``, ``q(d) = g.d + d.H.d / 2``; the
+    linearised defects are zero after any step.
+    """
+
+    sensitivity: np.ndarray  # G (N, 12, N m_c), per unit of command
+    carried: np.ndarray  # h (N, 12), the defects carried forward
+    transition: np.ndarray  # (N, 12, 12)
+    model0: float  # J of nodes + h, the model at d = 0
     grad: np.ndarray  # g (n,)
     hessian: np.ndarray  # H (n, n)
     chol: np.ndarray  # L, lower, H = L L^T
@@ -556,6 +605,19 @@ class _Subproblem:
                 self.chol, eye, lower=True, trans="T", check_finite=False
             )
         return self._inv_t
+
+    def value(self, d: np.ndarray) -> float:
+        return float(self.grad @ d + 0.5 * d @ self.hessian @ d)
+
+
+@dataclass
+class _Iterate:
+    """Controls, the state trajectory at the nodes, the model inputs and the defects."""
+
+    controls: np.ndarray  # (N, m_c)
+    nodes: np.ndarray  # (N + 1, 12)
+    model_u: np.ndarray  # (N, m)
+    defects: np.ndarray  # (N, 12)
 
 
 class _Solver:
@@ -580,69 +642,96 @@ class _Solver:
         diff[idx, idx + m_c] = 1.0
         self.rate_hessian = (2.0 * problem.rate_weight / n_h) * (diff.T @ diff)
         self.weight = 1.0 / problem.state_scale
+        self.span_flat = np.tile(problem.span, n_h)
+        self.penalty_weight = 0.0
         self.sub_iterations = 0
 
     # -- pieces ---------------------------------------------------------------------------
-    def evaluate(self, u: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
-        states, model_u = self.p.rollout(u)
-        return self.p.tracking_cost(states) + self.p.regulariser(u), states, model_u
+    def penalty(self, it: _Iterate) -> float:
+        """The defects' l1 norm, in units of the state scales."""
+        return float(np.sum(np.abs(it.defects) * self.weight))
 
-    def subproblem(self, u: np.ndarray, states: np.ndarray, model_u: np.ndarray) -> _Subproblem:
+    def merit(self, it: _Iterate) -> float:
+        p = self.p
+        value = p.tracking_cost(it.nodes) + p.regulariser(it.controls)
+        return value + self.penalty_weight * self.penalty(it)
+
+    def subproblem(self, it: _Iterate) -> _Subproblem:
         p = self.p
         n_h = p.steps
-        g = p.sensitivity(states, model_u)  # (N, 12, N m_c) per unit of command
-        g = g * self.weight[None, :, None] * np.tile(p.span, n_h)[None, None, :]
-        g = g.reshape(n_h * N_STATES, -1)
-        r0 = ((states[1:] - p.reference[1:]) * self.weight).ravel()
-        x = (u / p.span).ravel()
-        hessian = (2.0 / n_h) * (g.T @ g) + self.rate_hessian
-        grad = (2.0 / n_h) * (g.T @ r0) + self.rate_hessian @ x
+        g, h, transition = p.linearisation(it.nodes, it.model_u, it.defects)
+        gs = (g * self.weight[None, :, None] * self.span_flat[None, None, :]).reshape(
+            n_h * N_STATES, -1
+        )
+        r0 = ((it.nodes[1:] + h - p.reference[1:]) * self.weight).ravel()
+        x = (it.controls / p.span).ravel()
+        hessian = (2.0 / n_h) * (gs.T @ gs) + self.rate_hessian
+        grad = (2.0 / n_h) * (gs.T @ r0) + self.rate_hessian @ x
         ridge = RIDGE * max(float(np.trace(hessian)) / len(hessian), 1e-300)
         hessian[np.diag_indices_from(hessian)] += ridge
         chol, _ = cho_factor(hessian, lower=True, check_finite=False)
         chol = np.tril(chol)
         b = solve_triangular(chol, grad, lower=True, check_finite=False)
         newton = -solve_triangular(chol, b, lower=True, trans="T", check_finite=False)
-        return _Subproblem(grad, hessian, chol, b, newton)
+        model0 = float(r0 @ r0) / n_h + p.regulariser(it.controls)
+        return _Subproblem(g, h, transition, model0, grad, hessian, chol, b, newton)
 
-    def solve_subproblem(
-        self, sub: _Subproblem, lo: np.ndarray, hi: np.ndarray
-    ) -> tuple[np.ndarray, float]:
+    def solve_subproblem(self, sub: _Subproblem, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
         """Minimise ``q`` over ``lo <= d <= hi`` by SLSQP in ``z = L^T d``."""
         d0 = np.clip(sub.newton, lo, hi)
-        if not np.array_equal(d0, sub.newton):
-            m_inv = sub.inv_t
+        if np.array_equal(d0, sub.newton):
+            # The Newton step is inside the box: it is the subproblem's solution (SLSQP,
+            # started there, would stop at once), so SLSQP is not called.
+            return d0
+        m_inv = sub.inv_t
 
-            def objective(z: np.ndarray) -> tuple[float, np.ndarray]:
-                return float(sub.b @ z + 0.5 * z @ z), sub.b + z
+        def objective(z: np.ndarray) -> tuple[float, np.ndarray]:
+            return float(sub.b @ z + 0.5 * z @ z), sub.b + z
 
-            constraints = {
-                "type": "ineq",
-                "fun": lambda z: np.concatenate([hi - m_inv @ z, m_inv @ z - lo]),
-                "jac": lambda z: np.vstack([-m_inv, m_inv]),
-            }
-            z0 = sub.chol.T @ d0
-            scale = max(float(sub.b @ sub.b), 1e-300)
-            res = minimize(
-                objective,
-                z0,
-                jac=True,
-                method="SLSQP",
-                constraints=[constraints],
-                options={"maxiter": 200, "ftol": 1e-9 * scale},
-            )
-            self.sub_iterations += int(res.nit)
-            if np.all(np.isfinite(res.x)):
-                d = np.clip(m_inv @ res.x, lo, hi)  # SLSQP may overstep a bound by rounding
-                if self.model_value(sub, d) < self.model_value(sub, d0):
-                    d0 = d
-        # else the Newton step is inside the box: it is the subproblem's solution (SLSQP,
-        # started there, would stop at once), so SLSQP is not called.
-        return d0, -self.model_value(sub, d0)
+        constraints = {
+            "type": "ineq",
+            "fun": lambda z: np.concatenate([hi - m_inv @ z, m_inv @ z - lo]),
+            "jac": lambda z: np.vstack([-m_inv, m_inv]),
+        }
+        scale = max(float(sub.b @ sub.b), 1e-300)
+        res = minimize(
+            objective,
+            sub.chol.T @ d0,
+            jac=True,
+            method="SLSQP",
+            constraints=[constraints],
+            options={"maxiter": 200, "ftol": 1e-9 * scale},
+        )
+        self.sub_iterations += int(res.nit)
+        if np.all(np.isfinite(res.x)):
+            d = np.clip(m_inv @ res.x, lo, hi)  # SLSQP may overstep a bound by rounding
+            if sub.value(d) < sub.value(d0):
+                d0 = d
+        return d0
 
-    @staticmethod
-    def model_value(sub: _Subproblem, d: np.ndarray) -> float:
-        return float(sub.grad @ d + 0.5 * d @ sub.hessian @ d)
+    def step_to(self, it: _Iterate, sub: _Subproblem, d: np.ndarray) -> tuple[_Iterate, np.ndarray]:
+        """The iterate after step `d`: the nodes move to their linearised prediction."""
+        p = self.p
+        du = d * self.span_flat
+        shift = sub.carried + np.einsum("nij,j->ni", sub.sensitivity, du)
+        nodes = it.nodes.copy()
+        nodes[1:] += shift
+        controls = p.clip(it.controls + du.reshape(p.steps, -1))
+        model_u = p.model_inputs(controls)
+        return _Iterate(controls, nodes, model_u, p.defects(nodes, model_u)), nodes[1:]
+
+    def raise_penalty(self, sub: _Subproblem, predicted_states: np.ndarray) -> None:
+        """Keep the penalty weight above twice the multipliers of the linearised dynamics
+        (in state-scale units), so that the merit function is exact."""
+        p = self.p
+        w2 = self.weight**2
+        grad_s = (2.0 / p.steps) * (predicted_states - p.reference[1:]) * w2
+        adjoint = np.empty_like(grad_s)
+        adjoint[-1] = grad_s[-1]
+        for n in range(p.steps - 2, -1, -1):
+            adjoint[n] = grad_s[n] + sub.transition[n + 1].T @ adjoint[n + 1]
+        bound = 2.0 * float(np.max(np.abs(adjoint) * p.state_scale))
+        self.penalty_weight = max(self.penalty_weight, bound)
 
     # -- the loop -------------------------------------------------------------------------
     def run(self, initial: np.ndarray | None, max_iter: int, started: float) -> TrackingResult:
@@ -655,7 +744,9 @@ class _Solver:
                 f"{list(p.control_columns)}, got {u.shape}"
             )
         u = p.clip(u)
-        cost, states, model_u = self.evaluate(u)
+        nodes, model_u = p.rollout(u)  # a feasible start: its merit is J
+        it = _Iterate(u, nodes, model_u, np.zeros((n_h, N_STATES)))
+        cost = self.merit(it)
         history = [cost]
         rejected, iterations, radius = 0, 0, self.radius
         status: TrackingStatus | None = None
@@ -663,30 +754,34 @@ class _Solver:
             status = TrackingStatus.NOT_FINITE
         elif cost <= self.atol:
             status = TrackingStatus.CONVERGED_ZERO
-        lo_x, hi_x = (p.lower / p.span), (p.upper / p.span)
+        lo_x, hi_x = np.tile(p.lower / p.span, n_h), np.tile(p.upper / p.span, n_h)
         while status is None:
             if iterations >= max_iter:
                 status = TrackingStatus.MAX_ITERATIONS
                 break
             iterations += 1
-            sub = self.subproblem(u, states, model_u)
-            x = (u / p.span).ravel()
-            box_lo, box_hi = np.tile(lo_x, n_h) - x, np.tile(hi_x, n_h) - x
+            sub = self.subproblem(it)
+            x = (it.controls / p.span).ravel()
+            box_lo, box_hi = lo_x - x, hi_x - x
             while True:
                 lo = np.minimum(np.maximum(box_lo, -radius), 0.0)
                 hi = np.maximum(np.minimum(box_hi, radius), 0.0)
-                d, predicted = self.solve_subproblem(sub, lo, hi)
+                d = self.solve_subproblem(sub, lo, hi)
                 step = float(np.max(np.abs(d)))
                 inside = step < 0.99 * radius or radius >= self.max_radius
+                new, predicted_states = self.step_to(it, sub, d)
+                self.raise_penalty(sub, predicted_states)
+                cost = self.merit(it)
+                # The linearised defects are zero after the step: the model predicts J alone.
+                predicted = cost - (sub.model0 + sub.value(d))
                 if predicted <= self.ftol * max(cost, self.atol) and inside:
                     # The trust region is not active, so this is the best step within the
                     # bounds alone: a stationary point of the linearised problem.
                     status = TrackingStatus.STATIONARY
                     break
-                if predicted > 0:
-                    u_new = p.clip((x + d).reshape(n_h, m_c) * p.span)
-                    new_cost, new_states, new_model_u = self.evaluate(u_new)
-                    ratio = (cost - new_cost) / predicted if np.isfinite(new_cost) else -np.inf
+                new_cost = self.merit(new)
+                if predicted > 0 and np.isfinite(new_cost):
+                    ratio = (cost - new_cost) / predicted
                 else:
                     ratio = -np.inf
                 if ratio >= ACCEPT_RATIO:
@@ -704,22 +799,30 @@ class _Solver:
                 history.append(cost)  # this linearisation ended without a step
                 break
             decrease = cost - new_cost
-            u, cost, states, model_u = u_new, new_cost, new_states, new_model_u
+            it, cost = new, new_cost
             history.append(cost)
-            if cost <= self.atol:
+            closed = self.penalty_weight * self.penalty(it) <= self.ftol * cost
+            if cost <= self.atol:  # the merit: J and the defects both negligible
                 status = TrackingStatus.CONVERGED_ZERO
-            elif decrease <= self.ftol * cost and inside:
+            elif decrease <= self.ftol * cost and inside and closed:
                 status = TrackingStatus.CONVERGED_COST
-            elif step <= self.xtol:
+            elif step <= self.xtol and inside and closed:
                 status = TrackingStatus.CONVERGED_STEP
+        # Report the model's own rollout of the controls, not the nodes. Unconverged, the
+        # nodes may still be off the dynamics: never return worse than the start.
+        controls = it.controls
+        states, _ = p.rollout(controls)
+        final = p.tracking_cost(states) + p.regulariser(controls)
+        if not final <= history[0]:
+            controls, states, final = u, nodes, history[0]
         return TrackingResult(
             status=status,
             success=status.converged,
-            message=_message(status, iterations, max_iter, cost, radius),
+            message=_message(status, iterations, max_iter, final, radius),
             states=states,
-            controls=u,
+            controls=controls,
             control_columns=p.control_columns,
-            cost=float(cost),
+            cost=float(final),
             cost_history=np.asarray(history),
             iterations=iterations,
             rejected=rejected,

@@ -138,6 +138,9 @@ class _WrongJacobians:
     def derivative(self, s, u):
         return self.model.derivative(s, u)
 
+    def derivative_one(self, s, u):
+        return self.model.derivative_one(s, u)
+
     def jacobians(self, s, u):
         a, b = self.model.jacobians(s, u)
         return a, -b
@@ -150,7 +153,8 @@ def test_wrong_jacobians_collapse_the_trust_region_and_say_what_to_check(flight,
     assert not res.success
     assert res.status is TrackingStatus.TRUST_REGION_COLLAPSED
     assert "jacobians" in res.message
-    assert res.cost == pytest.approx(res.cost_history[0])  # no step was accepted
+    # No step improved the rollout of the start, so the start is returned.
+    assert res.cost == pytest.approx(res.cost_history[0])
 
 
 def test_input_lag_states_make_the_lagged_model_track_exactly_its_own_rollout(flight):

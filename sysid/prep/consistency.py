@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import functools
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass, fields
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -65,7 +65,7 @@ class Finding:
     message: str
 
     def to_dict(self) -> dict[str, Any]:
-        d = asdict(self)
+        d = {f.name: getattr(self, f.name) for f in fields(self)}  # all flat: no deep copy
         for key in ("factor", "offset_s", "correlation", "offset_std_s"):
             d[key] = None if not np.isfinite(d[key]) else round(float(d[key]), 5)
         return d
@@ -230,6 +230,19 @@ def compare_vectors(
     """`compare_axis` for each column of ``(n, 3)`` arrays, filtered once together."""
     rate = 1.0 / dt_s
     ref_f, sig_f = lowpass(reference, rate), lowpass(signal, rate)
+    return _compare_filtered(check, group, ref_f, sig_f, dt_s, axes=axes, keep_mean=keep_mean)
+
+
+def _compare_filtered(
+    check: str,
+    group: str,
+    ref_f: np.ndarray,
+    sig_f: np.ndarray,
+    dt_s: float,
+    *,
+    axes: tuple[str, ...] = AXES,
+    keep_mean: bool = False,
+) -> list[Finding]:
     return [
         compare_axis(check, group, axis, ref_f[:, i], sig_f[:, i], dt_s, keep_mean=keep_mean)
         for i, axis in enumerate(axes)
@@ -260,9 +273,10 @@ def check_segment(
     p = _columns(frame, ("x", "y", "z"))
     v = _columns(frame, ("vx", "vy", "vz"))
     if "velocity" in measured:
-        ref = np.gradient(p, dt, axis=0)
-        findings += _axis_swap("position derivative", "velocity", ref, v, dt)
-        findings += compare_vectors("position derivative", "velocity", ref, v, dt)
+        # Filtered once for both checks.
+        ref_f, v_f = lowpass(np.gradient(p, dt, axis=0), 1.0 / dt), lowpass(v, 1.0 / dt)
+        findings += _axis_swap("position derivative", "velocity", ref_f, v_f)
+        findings += _compare_filtered("position derivative", "velocity", ref_f, v_f, dt)
     if "specific_force" in measured:
         # One difference of the velocity: two of the position amplify its noise too much.
         # The velocity's own clock was checked against the position above.
@@ -289,12 +303,8 @@ def check_segment(
     return findings
 
 
-def _axis_swap(
-    check: str, group: str, reference: np.ndarray, signal: np.ndarray, dt_s: float
-) -> list[Finding]:
-    """A finding where an axis of `signal` matches another axis of `reference` best."""
-    rate = 1.0 / dt_s
-    ref, sig = lowpass(reference, rate), lowpass(signal, rate)
+def _axis_swap(check: str, group: str, ref: np.ndarray, sig: np.ndarray) -> list[Finding]:
+    """A finding where an axis of `sig` matches another axis of `ref` best (both filtered)."""
     if (np.std(ref, axis=0) < 1e-9).any() or (np.std(sig, axis=0) < 1e-9).any():
         return []
     corr = np.corrcoef(sig.T, ref.T)[:3, 3:]

@@ -43,11 +43,15 @@ rollout of the initial controls (no defects). Then:
    decrease the subproblem predicted is above `ACCEPT_RATIO`; grow the trust region after a
    good step that reached its edge, shrink it after a poor or rejected one. The penalty
    weight ``mu`` is kept above twice the largest multiplier of the linearised dynamics (from
-   one backward pass), which makes the merit function exact.
+   one backward pass), which makes the merit function exact. Where the step is not well
+   predicted (ratio below `GOOD_RATIO`), the rollout of the new controls, an iterate without
+   defects, is tried as well and the one of lower merit kept: far from the solution the
+   penalty on the nodes' defects can condemn a step whose rollout is good.
 
 Linearising at the nodes rather than at a fresh rollout (multiple shooting, condensed) keeps
-the nonlinearity of a long rollout out of each step: on a grey-box tracking problem it takes
-5 linearisations where linearising each rollout took 9 and 4 rejected steps. The result's
+the nonlinearity of a long rollout out of each step: on the grey-box tracking problem of
+``bench/scp.py`` it takes 5 linearisations where linearising each rollout took 9 and 4
+rejected steps. The result's
 states are the model's own rollout of the final controls, and its cost their ``J``; should
 that be worse than the initial guess (an unconverged solve whose nodes are still off the
 dynamics), the initial guess is returned.
@@ -720,6 +724,11 @@ class _Solver:
         model_u = p.model_inputs(controls)
         return _Iterate(controls, nodes, model_u, p.defects(nodes, model_u)), nodes[1:]
 
+    def simulated(self, controls: np.ndarray) -> _Iterate:
+        """The iterate of `controls` with the nodes on their rollout (no defects)."""
+        nodes, model_u = self.p.rollout(controls)
+        return _Iterate(controls, nodes, model_u, np.zeros_like(nodes[1:]))
+
     def raise_penalty(self, sub: _Subproblem, predicted_states: np.ndarray) -> None:
         """Keep the penalty weight above twice the multipliers of the linearised dynamics
         (in state-scale units), so that the merit function is exact."""
@@ -744,8 +753,8 @@ class _Solver:
                 f"{list(p.control_columns)}, got {u.shape}"
             )
         u = p.clip(u)
-        nodes, model_u = p.rollout(u)  # a feasible start: its merit is J
-        it = _Iterate(u, nodes, model_u, np.zeros((n_h, N_STATES)))
+        it = self.simulated(u)  # a feasible start: its merit is J
+        nodes = it.nodes
         cost = self.merit(it)
         history = [cost]
         rejected, iterations, radius = 0, 0, self.radius
@@ -780,6 +789,13 @@ class _Solver:
                     status = TrackingStatus.STATIONARY
                     break
                 new_cost = self.merit(new)
+                if predicted > 0 and not cost - new_cost > GOOD_RATIO * predicted:
+                    # Far from the dynamics the defects' penalty can reject a step whose
+                    # rollout is good: try the rollout too, a feasible iterate.
+                    simulated = self.simulated(new.controls)
+                    simulated_cost = self.merit(simulated)
+                    if simulated_cost < new_cost or not np.isfinite(new_cost):
+                        new, new_cost = simulated, simulated_cost
                 if predicted > 0 and np.isfinite(new_cost):
                     ratio = (cost - new_cost) / predicted
                 else:

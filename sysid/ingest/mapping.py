@@ -168,7 +168,7 @@ def _missing_message(raw: RawLog, profile: Profile, group: str, namespace: str |
 
 def _part_values(raw: RawLog, part: Part, namespace: str | None) -> tuple[Stream, np.ndarray]:
     stream = raw.streams[apply_namespace(part.stream, namespace)]
-    values = np.column_stack([stream.fields[f] for f in part.fields]).astype(float)
+    values = np.column_stack([stream.fields[f] for f in part.fields]).astype(float, copy=False)
     return stream, values * np.asarray(part.scale)
 
 
@@ -180,18 +180,19 @@ def _signals(raw: RawLog, alt: Alternative, namespace: str | None) -> list[Signa
         stream, values = _part_values(raw, part, namespace)
         t_ns = stream.t_ns
         finite = np.isfinite(values)
-        keep = finite.all(axis=1)
-        partial = finite.any(axis=1) & ~keep
-        if partial.any():
-            row = int(np.argmax(partial))
-            bad = [f for f, ok in zip(part.fields, finite[row], strict=True) if not ok]
-            raise IngestError(
-                f"{raw.path}: {_describe(raw, stream, part)}: {', '.join(bad)} empty or NaN at "
-                f"sample {row} (t={(stream.t_ns[row] - stream.t_ns[0]) * 1e-9:.3f} s) while "
-                f"the other fields are set, in {int(partial.sum())} samples; fill or drop those "
-                "rows"
-            )
-        if not keep.all():  # a merged CSV leaves a sensor's cells empty where it did not report
+        if not finite.all():  # row by row only then: numpy reduces rows of 3 values slowly
+            keep = finite.all(axis=1)
+            partial = finite.any(axis=1) & ~keep
+            if partial.any():
+                row = int(np.argmax(partial))
+                bad = [f for f, ok in zip(part.fields, finite[row], strict=True) if not ok]
+                raise IngestError(
+                    f"{raw.path}: {_describe(raw, stream, part)}: {', '.join(bad)} empty or NaN "
+                    f"at sample {row} (t={(stream.t_ns[row] - stream.t_ns[0]) * 1e-9:.3f} s) "
+                    f"while the other fields are set, in {int(partial.sum())} samples; fill or "
+                    "drop those rows"
+                )
+            # A merged CSV leaves a sensor's cells empty where it did not report.
             t_ns, values = t_ns[keep], values[keep]
         columns = alt.columns[offset : offset + len(part.fields)] if alt.columns else ()
         offset += len(part.fields)

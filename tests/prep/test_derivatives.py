@@ -448,7 +448,8 @@ PROPERTY_SAMPLES = {"rts": 600}
 @settings(max_examples=40, deadline=None)
 @given(
     method=st.sampled_from(ALL_METHODS),
-    gain=st.floats(-100.0, 100.0),
+    # Subnormal gains lose the relative precision the tolerance below assumes.
+    gain=st.floats(-100.0, 100.0, allow_subnormal=False),
     offset=st.floats(-1e3, 1e3),
     seed=st.integers(0, 2**32 - 1),
 )

@@ -403,7 +403,9 @@ def _finish_segment(
         method=options.deriv,
         **options.deriv_options,
     )
-    keep = np.isfinite(result.derivative).all(axis=1)
+    finite = np.isfinite(result.derivative)
+    # Rows with a derivative; all of them (and no copies) for most methods.
+    keep = slice(None) if finite.all() else finite.all(axis=1)
     first = ["t", *STATE_COLUMNS, *QUATERNION_COLUMNS, *controls.get("columns", [])]
     exo = [c for c in seg if c not in first and not c.startswith("check_")]
     exo = [c for c in exo if c not in SPECIFIC_FORCE_COLUMNS]

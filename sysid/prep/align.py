@@ -204,6 +204,9 @@ def align(
     dropped: list[str] = []
     derived: list[str] = []
     t_grid = columns["t"]
+    # Euler angles are pointwise: one conversion for the grid, not one per segment.
+    q_grid = np.column_stack([columns[c] for c in ("qw", "qx", "qy", "qz")])
+    euler_grid = quat_to_euler(q_grid)
     for lo, hi in _runs(valid):
         duration = (hi - lo - 1) / rate_hz
         if duration < min_segment_s:
@@ -214,7 +217,7 @@ def align(
                 )
             continue
         seg = {name: values[lo:hi] for name, values in columns.items()}
-        derived = _complete_states(seg, mapped)
+        derived = _complete_states(seg, mapped, q_grid[lo:hi], euler_grid[lo:hi])
         segments.append(seg)
     return Alignment(segments, float(rate_hz), rate_source, origin_ns, list(reports.values()),
                      dropped, derived)  # fmt: skip
@@ -243,12 +246,15 @@ def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
     return list(zip(edges[::2].tolist(), edges[1::2].tolist(), strict=True))
 
 
-def _complete_states(seg: Segment, mapped: MappedLog) -> list[str]:
-    """Fill Euler angles, world velocity and body rates of a segment; say what was derived."""
+def _complete_states(
+    seg: Segment, mapped: MappedLog, q: np.ndarray, euler: np.ndarray
+) -> list[str]:
+    """Fill Euler angles, world velocity and body rates of a segment; say what was derived.
+
+    `q` ``(n, 4)`` and `euler` ``(n, 3)`` are the segment's attitude and its Euler angles.
+    """
     derived = []
     t = seg["t"]
-    q = np.column_stack([seg[c] for c in ("qw", "qx", "qy", "qz")])
-    euler = quat_to_euler(q)
     seg["roll"], seg["pitch"], seg["yaw"] = (
         np.unwrap(euler[:, 0]),
         euler[:, 1],

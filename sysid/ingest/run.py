@@ -288,6 +288,11 @@ def _ingest_log(
     say(f"differentiating ({options.deriv})")
     source = {"path": str(path), "sha256": sha256.result(), "format": fmt}
     vehicle_name = vehicle.name if vehicle else "unknown"
+    # The same for every segment of the log: computed once and shared, as `source` is.
+    vehicle_params = vehicle.to_dict() if vehicle else None
+    streams = [s.to_dict() for s in alignment.streams]
+    gaps = [g for s in streams for g in s["gaps_s"]]
+    problems = [f.to_dict() for f in consistency.problems(findings)]
     datasets, seg_reports, deriv_settings = [], [], {}
     for k, seg in enumerate(segments):
         columns, deriv_settings = _finish_segment(seg, controls, options)
@@ -297,16 +302,16 @@ def _ingest_log(
             "format": fmt,
             "profile": profile.name,
             "vehicle": vehicle_name,
-            "vehicle_params": vehicle.to_dict() if vehicle else None,
+            "vehicle_params": vehicle_params,
             "flight": _flight_name(path),
             "segment": k,
             "controls": controls,
             "rate_hz": alignment.rate_hz,
-            "streams": [s.to_dict() for s in alignment.streams],
-            "gaps": [g for s in alignment.streams for g in s.to_dict()["gaps_s"]],
+            "streams": streams,
+            "gaps": gaps,
             "clock_offsets_s": offsets,
             "clock_offsets_applied": applied,
-            "findings": [f.to_dict() for f in consistency.problems(findings)],
+            "findings": problems,
             "derived": alignment.derived,
             "derivative": deriv_settings,
             "warnings": warnings,

@@ -139,13 +139,14 @@ def compare_axis(
 ) -> Finding:
     """Offset, scale and agreement of one axis of a redundant pair, both low-pass filtered."""
     ref_f, sig_f = reference, signal
-    if np.std(ref_f) < 1e-9 or np.std(sig_f) < 1e-9:
+    ref_std, sig_std = np.std(ref_f), np.std(sig_f)
+    if ref_std < 1e-9 or sig_std < 1e-9:
         return Finding(
             check, group, axis, np.nan, np.nan, np.nan, np.nan, "", "too little motion to check"
         )
     ref_d, sig_d = detrend(ref_f), detrend(sig_f)
     offset_std = np.nan
-    if np.std(ref_d) < 1e-3 * np.std(ref_f) or np.std(sig_d) < 1e-3 * np.std(sig_f):
+    if np.std(ref_d) < 1e-3 * ref_std or np.std(sig_d) < 1e-3 * sig_std:
         offset = np.nan  # a ramp (a steady turn) fits every lag: no clock to judge
         sig_c = sig_f
     else:

@@ -49,11 +49,12 @@ _SENTINEL = (
 class _FileWithSentinel(io.RawIOBase):
     """A read-only raw file whose content is the file followed by `_SENTINEL`."""
 
-    # A plain attribute, not IOBase's property: a BufferedReader reads `raw.closed` on every
+    # `closed` as a slot, not IOBase's property: a BufferedReader reads `raw.closed` on every
     # read, pyulog reads twice per message, and the property made the parse ~8 % slower.
-    closed = False
+    __slots__ = ("closed", "_file", "_size", "_total", "_pos")
 
     def __init__(self, path: Path) -> None:
+        self.closed = False
         self._file = open(path, "rb")  # noqa: SIM115 - closed by close()
         self._size = os.fstat(self._file.fileno()).st_size
         self._total = self._size + len(_SENTINEL)

@@ -169,7 +169,9 @@ def _missing_message(raw: RawLog, profile: Profile, group: str, namespace: str |
 def _part_values(raw: RawLog, part: Part, namespace: str | None) -> tuple[Stream, np.ndarray]:
     stream = raw.streams[apply_namespace(part.stream, namespace)]
     values = np.column_stack([stream.fields[f] for f in part.fields]).astype(float, copy=False)
-    return stream, values * np.asarray(part.scale)
+    if any(factor != 1.0 for factor in part.scale):  # a new array either way
+        values = values * np.asarray(part.scale)
+    return stream, values
 
 
 def _signals(raw: RawLog, alt: Alternative, namespace: str | None) -> list[Signal]:
@@ -198,7 +200,7 @@ def _signals(raw: RawLog, alt: Alternative, namespace: str | None) -> list[Signa
         offset += len(part.fields)
         where = f"{raw.path}: {_describe(raw, stream, part)}"
         _check_time(t_ns, where)
-        signal = _convert(alt, part, values * unit_scale, where)
+        signal = _convert(alt, part, values * unit_scale if unit_scale != 1.0 else values, where)
         signal.t_ns = t_ns
         signal.stream = stream.name
         signal.time_source = stream.time_source

@@ -84,18 +84,22 @@ def _mean_rate_hz(t_ns: np.ndarray) -> float:
     return (len(t_ns) - 1) * 1e9 / float(t_ns[-1] - t_ns[0])
 
 
-def _rate_hz(t_ns: np.ndarray) -> float:
-    if len(t_ns) < 2:
-        return float("nan")
-    return 1e9 / float(np.median(np.diff(t_ns)))
+def find_gaps(
+    t_ns: np.ndarray,
+    gap_factor: float = DEFAULT_GAP_FACTOR,
+    *,
+    median_step_ns: float | None = None,
+) -> list[tuple[int, int]]:
+    """Intervals ``(t_before_ns, t_after_ns)`` longer than `gap_factor` median intervals.
 
-
-def find_gaps(t_ns: np.ndarray, gap_factor: float = DEFAULT_GAP_FACTOR) -> list[tuple[int, int]]:
-    """Intervals ``(t_before_ns, t_after_ns)`` longer than `gap_factor` median intervals."""
+    `median_step_ns` is the median interval of `t_ns`, where the caller has it already.
+    """
     if len(t_ns) < 3:
         return []
     steps = np.diff(t_ns)
-    limit = gap_factor * float(np.median(steps))
+    if median_step_ns is None:
+        median_step_ns = float(np.median(steps))
+    limit = gap_factor * median_step_ns
     idx = np.flatnonzero(steps > limit)
     return [(int(t_ns[i]), int(t_ns[i + 1])) for i in idx]
 
@@ -182,12 +186,13 @@ def align(
     valid = np.ones(len(grid_ns), dtype=bool)
     reports: dict[str, StreamReport] = {}
     for s in signals:
-        gaps = find_gaps(s.t_ns, gap_factor)
+        median_step_ns = float(np.median(np.diff(s.t_ns)))  # at least 2 samples, checked above
+        gaps = find_gaps(s.t_ns, gap_factor, median_step_ns=median_step_ns)
         for a, b in gaps:
             valid &= ~((grid_ns > a) & (grid_ns < b))
         report = reports.setdefault(
             s.stream + "|" + s.group,
-            StreamReport(s.stream, s.group, len(s.t_ns), _rate_hz(s.t_ns), s.time_source),
+            StreamReport(s.stream, s.group, len(s.t_ns), 1e9 / median_step_ns, s.time_source),
         )
         report.gaps_s = [((a - origin_ns) * 1e-9, (b - origin_ns) * 1e-9) for a, b in gaps]
 

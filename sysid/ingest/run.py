@@ -6,7 +6,6 @@ import functools
 import json
 import os
 from collections.abc import Callable, Mapping, Sequence
-from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -226,19 +225,13 @@ def ingest_log(
     progress: Callable[[str], None] | None = None,
 ) -> IngestResult:
     """Ingest one log into datasets (one per kept segment) and a summary."""
-    path = Path(path)
     # The arrays here are long but the matrices small: BLAS threads only add contention.
-    with _blas_controller().limit(limits=1, user_api="blas"), ThreadPoolExecutor(1) as pool:
-        # Hash the source while it is parsed: hashlib releases the GIL on large buffers.
-        sha256 = pool.submit(sha256_path, path)
-        return _ingest_log(path, options or IngestOptions(), progress, sha256)
+    with _blas_controller().limit(limits=1, user_api="blas"):
+        return _ingest_log(Path(path), options or IngestOptions(), progress)
 
 
 def _ingest_log(
-    path: Path,
-    options: IngestOptions,
-    progress: Callable[[str], None] | None,
-    sha256: Future[str],
+    path: Path, options: IngestOptions, progress: Callable[[str], None] | None
 ) -> IngestResult:
     say = progress or (lambda _msg: None)
     fmt = detect_format(path)
@@ -286,7 +279,7 @@ def _ingest_log(
         raise IngestError(_nothing_kept_message(path, alignment, dropped, options))
 
     say(f"differentiating ({options.deriv})")
-    source = {"path": str(path), "sha256": sha256.result(), "format": fmt}
+    source = {"path": str(path), "sha256": sha256_path(path), "format": fmt}
     vehicle_name = vehicle.name if vehicle else "unknown"
     # The same for every segment of the log: computed once and shared, as `source` is.
     vehicle_params = vehicle.to_dict() if vehicle else None

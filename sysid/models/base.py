@@ -537,7 +537,7 @@ class DynamicsModel(ABC):
     def derivative_one(self, s: np.ndarray, u: np.ndarray) -> np.ndarray:
         """`derivative` of one state ``(12,)`` and input ``(m,)``: the step of a sequential
         rollout. Families whose array code costs far more per call than its arithmetic
-        override it with a scalar path giving the same values."""
+        override it with a scalar path giving the same values to rounding."""
         return self.derivative(s[None, :], u[None, :])[0]
 
     @abstractmethod

@@ -425,35 +425,16 @@ class GreyBox(DynamicsModel):
     def derivative_one(self, s: np.ndarray, u: np.ndarray) -> np.ndarray:
         """`derivative` of one state ``(12,)`` and input ``(m,)`` in Python floats."""
         self.check_fitted()
-        u_row = np.asarray(u, dtype=float).tolist()
-        moment_gain = self.moment_gain_.tolist()
-        if self.control_kind_ == "motors":
-            vehicle = self.vehicle_
-            span = vehicle.command_max - vehicle.command_min
-            k0, k1, k2 = self.thrust_coef_.tolist()
-            scale, offset = 1.0, 0.0
-            if "vbat" in self.input_columns_:
-                vbat = u_row[self.input_columns_.index("vbat")]
-                if self.vbat_mode_ == "power":
-                    scale = (vbat / self.vbat_ref_v_) ** self.vbat_exponent_
-                elif self.vbat_mode_ == "offset":
-                    offset = self.vbat_offset_ * (vbat - self.vbat_ref_v_)
-            a = []
-            for gain, command in zip(self.motor_gain_.tolist(), u_row, strict=False):
-                c = (command - vehicle.command_min) / span
-                a.append(gain * (k0 + k1 * c + k2 * c * c) * scale + offset)
-            thrust = sum(a)
-            arms = _geometry(vehicle).tolist()
-            alpha = [g * sum(r * x for r, x in zip(row, a, strict=True))
-                     for g, row in zip(moment_gain, arms, strict=True)]  # fmt: skip
-        else:
-            thrust = self.collective_gain_ * u_row[0]
-            alpha = [g * x for g, x in zip(moment_gain, u_row[1:4], strict=True)]
-        tx, ty = self.thrust_tilt_.tolist()
+        s_row = np.asarray(s, dtype=float).reshape(-1).tolist()
+        u_row = np.asarray(u, dtype=float).reshape(-1).tolist()
+        if len(s_row) != 12 or len(u_row) != len(self.input_columns_):
+            self._check_arrays(np.reshape(s, (1, -1)), np.reshape(u, (1, -1)))  # raises
         try:
+            thrust, alpha = self._input_map_one(u_row)
+            tx, ty = self.thrust_tilt_.tolist()
             f = rigid_body_row(
-                np.asarray(s, dtype=float).tolist(),
-                float(thrust),
+                s_row,
+                thrust,
                 alpha,
                 inertia_kg_m2=self.inertia_kg_m2_.tolist(),
                 drag_per_s=self.drag_per_s_.tolist(),
@@ -462,10 +443,36 @@ class GreyBox(DynamicsModel):
                 thrust_axis=(tx, ty, 1.0),
             )
         except (ValueError, OverflowError, ZeroDivisionError):
-            # A diverged state (inf angles, pitch at 90 deg): numpy's inf/nan semantics.
+            # Non-finite or out-of-domain values (inf angles, a negative battery voltage
+            # under a power law): numpy's inf/nan semantics.
             with np.errstate(all="ignore"):
-                return self.derivative(s[None, :], u[None, :])[0]
+                return self.derivative(np.reshape(s, (1, -1)), np.reshape(u, (1, -1)))[0]
         return np.array(f)
+
+    def _input_map_one(self, u_row: list[float]) -> tuple[float, list[float]]:
+        """`_input_map` of one input row: specific thrust and alpha ``(3,)``."""
+        moment_gain = self.moment_gain_.tolist()
+        if self.control_kind_ != "motors":
+            thrust = self.collective_gain_ * u_row[0]
+            return thrust, [g * x for g, x in zip(moment_gain, u_row[1:4], strict=True)]
+        vehicle = self.vehicle_
+        span = vehicle.command_max - vehicle.command_min
+        k0, k1, k2 = self.thrust_coef_.tolist()
+        scale, offset = 1.0, 0.0
+        if "vbat" in self.input_columns_:
+            vbat = u_row[self.input_columns_.index("vbat")]
+            if self.vbat_mode_ == "power":
+                scale = math.pow(vbat / self.vbat_ref_v_, self.vbat_exponent_)
+            elif self.vbat_mode_ == "offset":
+                offset = self.vbat_offset_ * (vbat - self.vbat_ref_v_)
+        a = []
+        for gain, command in zip(self.motor_gain_.tolist(), u_row[: vehicle.n_motors], strict=True):
+            c = (command - vehicle.command_min) / span
+            a.append(gain * (k0 + k1 * c + k2 * c * c) * scale + offset)
+        arms = _geometry(vehicle).tolist()
+        alpha = [g * sum(r * x for r, x in zip(row, a, strict=True))
+                 for g, row in zip(moment_gain, arms, strict=True)]  # fmt: skip
+        return sum(a), alpha
 
     def jacobians(self, s: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Analytic ``A`` ``(n, 12, 12)`` and ``B`` ``(n, 12, m)``."""

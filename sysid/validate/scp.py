@@ -41,26 +41,26 @@ rollout of the initial controls (no defects). Then:
    and accept the step if the ratio of the actual decrease of the merit function
    ``J(nodes) + mu sum |c / state_scale|`` (defects evaluated in one model call) to the
    decrease the subproblem predicted is above `ACCEPT_RATIO`; grow the trust region after a
-   good step that reached its edge, shrink it after a poor or rejected one. The penalty
-   weight ``mu`` is kept above twice the largest multiplier of the linearised dynamics (from
-   one backward pass), which makes the merit function exact. Where the step is not well
-   predicted (ratio below `GOOD_RATIO`), the rollout of the new controls, an iterate without
-   defects, is tried as well and the one of lower merit kept: far from the solution the
-   penalty on the nodes' defects can condemn a step whose rollout is good.
+   good step that reached its edge, shrink it after a poor or rejected one. For each trial
+   step the penalty weight ``mu`` is twice the largest multiplier of the linearised dynamics
+   at that step (one backward pass), which makes the merit function exact there. Where the
+   step is not well predicted (ratio below `GOOD_RATIO`), the rollout of the new controls,
+   an iterate without defects, is tried as well and the one of lower merit kept: far from
+   the solution the penalty on the nodes' defects can condemn a step whose rollout is good.
 
 Linearising at the nodes rather than at a fresh rollout (multiple shooting, condensed) keeps
 the nonlinearity of a long rollout out of each step: on the grey-box tracking problem of
 ``bench/scp.py`` it takes 5 linearisations where linearising each rollout took 9 and 4
-rejected steps. The result's
-states are the model's own rollout of the final controls, and its cost their ``J``; should
-that be worse than the initial guess (an unconverged solve whose nodes are still off the
-dynamics), the initial guess is returned.
+rejected steps. The result's states are the model's own rollout, and its cost their ``J``:
+the rollout of the last iterate's controls or, where it was better, of an earlier one (the
+start, or one tried for a step), as an unconverged solve can leave the nodes off the
+dynamics.
 
 Stopping criteria (`TrackingStatus`): converged when an accepted step that the trust region
 did not limit lowers the merit by less than ``ftol`` relative (default 1e-5) with the defect
 penalty below ``ftol`` of it, when such a step is below ``xtol`` (fraction of the command
 span), when the subproblem, its trust region inactive, predicts less than ``ftol`` relative
-decrease (a stationary point within the bounds; checked before the defects are evaluated)
+decrease (a stationary point within the bounds; checked before any rollout)
 or when the merit is below ``atol``; not converged when ``max_iter`` linearisations are used
 up, when the trust region shrinks below ``min_radius`` (the model and its linearisation
 disagree), or when the rollout from the initial guess is not finite.
@@ -104,7 +104,7 @@ class TrackingError(SysidError, ValueError):
 class TrackingStatus(IntEnum):
     """Why `solve_tracking` stopped; the first four are convergence."""
 
-    CONVERGED_COST = 0  # relative decrease of J below ftol
+    CONVERGED_COST = 0  # relative decrease of the merit function below ftol
     CONVERGED_STEP = 1  # step below xtol
     STATIONARY = 2  # the subproblem predicts less than ftol relative decrease
     CONVERGED_ZERO = 3  # J below atol
@@ -368,7 +368,7 @@ class TrackingProblem:
         return self.rate_weight * float(np.einsum("ij,ij->", d, d)) / self.steps
 
     def cost(self, controls: np.ndarray) -> float:
-        """The merit function ``J`` (module docstring) of controls ``(N, m_c)``."""
+        """``J`` (module docstring) of controls ``(N, m_c)``, by their rollout."""
         states, _ = self.rollout(controls)
         return self.tracking_cost(states) + self.regulariser(controls)
 
@@ -463,9 +463,10 @@ class TrackingResult:
         ``J`` of `states` (the rollout of `controls`).
     cost_history
         The merit function (module docstring): ``J`` of the initial guess, whose rollout
-        has no defects, then after each iteration ``(iterations + 1,)``; an iteration that
-        ends without a step (stationary, or the trust region collapsed) repeats the
-        previous value.
+        has no defects, then after each iteration ``(iterations + 1,)``, each at the
+        penalty weight of its own iteration (so it may rise where the weight grows); an
+        iteration that ends without a step (stationary, or the trust region collapsed)
+        records the merit of the iterate it kept.
     iterations
         Linearisations (SCP iterations) used.
     rejected
@@ -713,7 +714,7 @@ class _Solver:
                 d0 = d
         return d0
 
-    def step_to(self, it: _Iterate, sub: _Subproblem, d: np.ndarray) -> tuple[_Iterate, np.ndarray]:
+    def step_to(self, it: _Iterate, sub: _Subproblem, d: np.ndarray) -> _Iterate:
         """The iterate after step `d`: the nodes move to their linearised prediction."""
         p = self.p
         du = d * self.span_flat
@@ -722,25 +723,23 @@ class _Solver:
         nodes[1:] += shift
         controls = p.clip(it.controls + du.reshape(p.steps, -1))
         model_u = p.model_inputs(controls)
-        return _Iterate(controls, nodes, model_u, p.defects(nodes, model_u)), nodes[1:]
+        return _Iterate(controls, nodes, model_u, p.defects(nodes, model_u))
 
     def simulated(self, controls: np.ndarray) -> _Iterate:
         """The iterate of `controls` with the nodes on their rollout (no defects)."""
         nodes, model_u = self.p.rollout(controls)
         return _Iterate(controls, nodes, model_u, np.zeros_like(nodes[1:]))
 
-    def raise_penalty(self, sub: _Subproblem, predicted_states: np.ndarray) -> None:
-        """Keep the penalty weight above twice the multipliers of the linearised dynamics
-        (in state-scale units), so that the merit function is exact."""
+    def penalty_bound(self, sub: _Subproblem, predicted_states: np.ndarray) -> float:
+        """Twice the largest multiplier of the linearised dynamics at a step (state-scale
+        units, one backward pass): a penalty weight above it makes the merit function exact."""
         p = self.p
-        w2 = self.weight**2
-        grad_s = (2.0 / p.steps) * (predicted_states - p.reference[1:]) * w2
+        grad_s = (2.0 / p.steps) * (predicted_states - p.reference[1:]) * self.weight**2
         adjoint = np.empty_like(grad_s)
         adjoint[-1] = grad_s[-1]
         for n in range(p.steps - 2, -1, -1):
             adjoint[n] = grad_s[n] + sub.transition[n + 1].T @ adjoint[n + 1]
-        bound = 2.0 * float(np.max(np.abs(adjoint) * p.state_scale))
-        self.penalty_weight = max(self.penalty_weight, bound)
+        return 2.0 * float(np.max(np.abs(adjoint) * p.state_scale))
 
     # -- the loop -------------------------------------------------------------------------
     def run(self, initial: np.ndarray | None, max_iter: int, started: float) -> TrackingResult:
@@ -752,10 +751,9 @@ class _Solver:
                 f"solve_tracking: initial_controls must be ({n_h}, {m_c}) for columns "
                 f"{list(p.control_columns)}, got {u.shape}"
             )
-        u = p.clip(u)
-        it = self.simulated(u)  # a feasible start: its merit is J
-        nodes = it.nodes
+        it = self.simulated(p.clip(u))  # a feasible start: its merit is J
         cost = self.merit(it)
+        best = _Best(cost, it)
         history = [cost]
         rejected, iterations, radius = 0, 0, self.radius
         status: TrackingStatus | None = None
@@ -778,8 +776,8 @@ class _Solver:
                 d = self.solve_subproblem(sub, lo, hi)
                 step = float(np.max(np.abs(d)))
                 inside = step < 0.99 * radius or radius >= self.max_radius
-                new, predicted_states = self.step_to(it, sub, d)
-                self.raise_penalty(sub, predicted_states)
+                new = self.step_to(it, sub, d)
+                self.penalty_weight = self.penalty_bound(sub, new.nodes[1:])
                 cost = self.merit(it)
                 # The linearised defects are zero after the step: the model predicts J alone.
                 predicted = cost - (sub.model0 + sub.value(d))
@@ -790,12 +788,13 @@ class _Solver:
                     break
                 new_cost = self.merit(new)
                 if predicted > 0 and not cost - new_cost > GOOD_RATIO * predicted:
-                    # Far from the dynamics the defects' penalty can reject a step whose
+                    # Far from the dynamics the defects' penalty can condemn a step whose
                     # rollout is good: try the rollout too, a feasible iterate.
-                    simulated = self.simulated(new.controls)
-                    simulated_cost = self.merit(simulated)
-                    if simulated_cost < new_cost or not np.isfinite(new_cost):
-                        new, new_cost = simulated, simulated_cost
+                    resimulated = self.simulated(new.controls)
+                    resimulated_cost = self.merit(resimulated)
+                    best.offer(resimulated_cost, resimulated)
+                    if resimulated_cost < new_cost or not np.isfinite(new_cost):
+                        new, new_cost = resimulated, resimulated_cost
                 if predicted > 0 and np.isfinite(new_cost):
                     ratio = (cost - new_cost) / predicted
                 else:
@@ -808,7 +807,7 @@ class _Solver:
                     break
                 rejected += 1
                 radius = SHRINK * step
-                if radius < self.min_radius:
+                if not radius >= self.min_radius:  # NaN too: a subproblem that is not finite
                     status = TrackingStatus.TRUST_REGION_COLLAPSED
                     break
             if status is not None:
@@ -824,21 +823,19 @@ class _Solver:
                 status = TrackingStatus.CONVERGED_COST
             elif step <= self.xtol and inside and closed:
                 status = TrackingStatus.CONVERGED_STEP
-        # Report the model's own rollout of the controls, not the nodes. Unconverged, the
-        # nodes may still be off the dynamics: never return worse than the start.
-        controls = it.controls
-        states, _ = p.rollout(controls)
-        final = p.tracking_cost(states) + p.regulariser(controls)
-        if not final <= history[0]:
-            controls, states, final = u, nodes, history[0]
+        # Report the model's own rollout, not the nodes: that of the last iterate unless an
+        # earlier rollout (the start, or a step's) was better, as it can be unconverged.
+        last = self.simulated(it.controls) if self.penalty(it) else it
+        best.offer(self.merit(last), last)
         return TrackingResult(
             status=status,
             success=status.converged,
-            message=_message(status, iterations, max_iter, final, radius),
-            states=states,
-            controls=controls,
+            message=_message(status, iterations, max_iter, best.cost, radius)
+            + ("" if best.iterate is last else _EARLIER_ROLLOUT),
+            states=best.iterate.nodes,
+            controls=best.iterate.controls,
             control_columns=p.control_columns,
-            cost=float(final),
+            cost=float(best.cost),
             cost_history=np.asarray(history),
             iterations=iterations,
             rejected=rejected,
@@ -846,6 +843,23 @@ class _Solver:
             wall_time_s=time.perf_counter() - started,
             trust_radius=float(radius),
         )
+
+
+_EARLIER_ROLLOUT = (
+    "; the rollout of the last iterate's controls was worse than an earlier one, which is returned"
+)
+
+
+@dataclass
+class _Best:
+    """The best rollout seen: its ``J`` and its iterate (no defects)."""
+
+    cost: float
+    iterate: _Iterate
+
+    def offer(self, cost: float, iterate: _Iterate) -> None:
+        if cost < self.cost:
+            self.cost, self.iterate = cost, iterate
 
 
 def _message(

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sysid.models import GreyBox, load_model, model_inputs
+from sysid.models import GreyBox, ModelInputError, load_model, model_inputs
 from sysid.models._synthetic import synthetic_flight
 from sysid.models.base import flight_arrays, touchdown_row
 
@@ -141,3 +141,23 @@ def test_derivative_one_of_a_wrench_model_equals_derivative() -> None:
     s, u = ds.states()[::211], model_inputs(model, ds)[::211]
     rows = np.array([model.derivative_one(si, ui) for si, ui in zip(s, u, strict=True)])
     np.testing.assert_allclose(rows, model.derivative(s, u), rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("vbat_v", [-1.0, 1e300])
+def test_derivative_one_of_an_impossible_battery_voltage_does_not_raise(vbat_v) -> None:
+    flights = [synthetic_flight(n=1500, seed=s, vbat=True, **NOISE)[0] for s in (1, 2)]
+    model = GreyBox(vbat_scaling="power").fit(flights)
+    model.vbat_exponent_ = 2.03  # a negative base to a fractional power has no real value
+    ds = flights[0]
+    s, u = ds.states()[0], model_inputs(model, ds)[0].copy()
+    u[model.input_columns.index("vbat")] = vbat_v
+    with np.errstate(all="ignore"):
+        expected = model.derivative(s[None, :], u[None, :])[0]
+    np.testing.assert_array_equal(np.isfinite(model.derivative_one(s, u)), np.isfinite(expected))
+
+
+def test_derivative_one_rejects_inputs_of_the_wrong_length(with_options) -> None:
+    model, flights = with_options
+    s = flights[0].states()[0]
+    with pytest.raises(ModelInputError, match="inputs must be"):
+        model.derivative_one(s, np.zeros(len(model.input_columns) + 1))

@@ -94,8 +94,10 @@ def test_tracking_result_fields_and_cost_history(flight, heavy_model):
     assert res.controls.shape == (STEPS, 4)
     assert res.control_columns == ("m1", "m2", "m3", "m4")
     assert res.cost_history.shape == (res.iterations + 1,)
-    assert np.all(np.diff(res.cost_history) <= 0)  # only accepted steps change the cost
+    assert res.cost_history[0] == pytest.approx(problem.cost(problem.clip(problem.logged_controls)))
     assert res.cost == pytest.approx(problem.cost(res.controls))
+    # Converged, the nodes obey the dynamics: the last merit is the rollout's cost.
+    assert res.cost_history[-1] == pytest.approx(res.cost, rel=1e-4)
     assert res.cost < 1e-3 * res.cost_history[0]
     assert res.wall_time_s > 0
 
@@ -185,3 +187,31 @@ def test_a_window_past_the_end_of_the_flight_is_refused(flight, true_model):
     ds = flight[0]
     with pytest.raises(TrackingError, match="does not fit"):
         TrackingProblem.from_flight(true_model, ds, ds.n_samples - 10, STEPS)
+
+
+class _NanJacobians(_WrongJacobians):
+    """A model whose linearisation is not finite: the subproblem cannot be solved."""
+
+    def jacobians(self, s, u):
+        a, b = self.model.jacobians(s, u)
+        a[-1, 0, 0] = np.nan
+        return a, b
+
+
+def test_a_linearisation_that_is_not_finite_stops_the_solve(flight, heavy_model):
+    model = _NanJacobians(heavy_model)
+    problem = TrackingProblem.from_flight(model, flight[0], 100, 20)
+    res = solve_tracking(model, problem)
+    assert not res.success
+    assert res.status is TrackingStatus.TRUST_REGION_COLLAPSED
+    assert np.all(np.isfinite(res.controls))
+
+
+@pytest.mark.parametrize("max_iter", [1, 2, 3])
+def test_a_stopped_solve_returns_a_rollout_no_worse_than_its_start(flight, heavy_model, max_iter):
+    # Stopped early, the nodes are off the dynamics: the result is the best rollout seen.
+    problem = TrackingProblem.from_flight(heavy_model, flight[0], 100, STEPS)
+    res = solve_tracking(heavy_model, problem, max_iter=max_iter)
+    assert res.cost <= res.cost_history[0]
+    assert res.cost == pytest.approx(problem.cost(res.controls))
+    np.testing.assert_allclose(res.states, problem.rollout(res.controls)[0])

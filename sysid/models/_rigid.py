@@ -45,6 +45,26 @@ def rotation_partials(euler: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return rot, d_rot
 
 
+def _rotation(euler: np.ndarray) -> np.ndarray:
+    """R = Rz(yaw) Ry(pitch) Rx(roll) ``(n, 3, 3)``, without its partials."""
+    c, s = np.cos(euler), np.sin(euler)
+    cr, cp, cy = c[:, 0], c[:, 1], c[:, 2]
+    sr, sp, sy = s[:, 0], s[:, 1], s[:, 2]
+    rot = np.empty((len(euler), 3, 3))
+    rot[:, 0, 0], rot[:, 0, 1], rot[:, 0, 2] = (
+        cy * cp,
+        cy * sp * sr - sy * cr,
+        cy * sp * cr + sy * sr,
+    )
+    rot[:, 1, 0], rot[:, 1, 1], rot[:, 1, 2] = (
+        sy * cp,
+        sy * sp * sr + cy * cr,
+        sy * sp * cr - cy * sr,
+    )
+    rot[:, 2, 0], rot[:, 2, 1], rot[:, 2, 2] = -sp, cp * sr, cp * cr
+    return rot
+
+
 def euler_rate_partials(euler: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """E(roll, pitch) ``(n, 3, 3)`` and dE/d(roll, pitch, yaw) ``(n, 3, 3, 3)``."""
     euler = np.atleast_2d(euler)
@@ -120,8 +140,11 @@ def rigid_body_terms(
     inertia = np.asarray(inertia_kg_m2, dtype=float)
     d1 = np.asarray(drag_per_s, dtype=float)
     d2 = np.asarray(drag_quadratic_per_m, dtype=float)
-    rot, d_rot = rotation_partials(euler)
-    e_mat, d_e = euler_rate_partials(euler)
+    if partials:
+        rot, d_rot = rotation_partials(euler)
+        e_mat, d_e = euler_rate_partials(euler)
+    else:
+        rot, e_mat = _rotation(euler), None
     vb = np.einsum("nji,nj->ni", rot, v)
     q = d1 * vb + d2 * np.abs(vb) * vb
     z_body = rot[:, :, 2]
@@ -129,7 +152,17 @@ def rigid_body_terms(
     accel[:, 2] += GRAVITY_M_S2
     jw = w * inertia
     w_dot = alpha - np.cross(w, jw) / inertia
-    f = np.hstack([v, accel, np.einsum("nij,nj->ni", e_mat, w), w_dot])
+    if e_mat is None:
+        sr, cr = np.sin(euler[:, 0]), np.cos(euler[:, 0])
+        tp, cp = np.tan(euler[:, 1]), np.cos(euler[:, 1])
+        euler_dot = np.column_stack(
+            [w[:, 0] + tp * (sr * w[:, 1] + cr * w[:, 2]),
+             cr * w[:, 1] - sr * w[:, 2],
+             (sr * w[:, 1] + cr * w[:, 2]) / cp]
+        )  # fmt: skip
+    else:
+        euler_dot = np.einsum("nij,nj->ni", e_mat, w)
+    f = np.hstack([v, accel, euler_dot, w_dot])
     if not partials:
         return RigidBodyTerms(f, None, None, None)
 

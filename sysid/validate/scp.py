@@ -56,14 +56,16 @@ the rollout of the last iterate's controls or, where it was better, of an earlie
 start, or one tried for a step), as an unconverged solve can leave the nodes off the
 dynamics.
 
-Stopping criteria (`TrackingStatus`): converged when an accepted step that the trust region
-did not limit lowers the merit by less than ``ftol`` relative (default 1e-5) with the defect
-penalty below ``ftol`` of it, when such a step is below ``xtol`` (fraction of the command
-span), when the subproblem, its trust region inactive, predicts less than ``ftol`` relative
-decrease (a stationary point within the bounds; checked before any rollout)
-or when the merit is below ``atol``; not converged when ``max_iter`` linearisations are used
-up, when the trust region shrinks below ``min_radius`` (the model and its linearisation
-disagree), or when the rollout from the initial guess is not finite.
+Stopping criteria (`TrackingStatus`): converged when an accepted step lowers the merit by
+less than ``ftol`` relative (default 1e-5) and the subproblem predicted as little (MINPACK's
+test; where the trust region stays small, as at the kinks of a ReLU network's dynamics, this
+ends the solve), with the defect penalty below ``ftol`` of the merit; when such a step, the
+trust region not limiting it, is below ``xtol`` (fraction of the command span); when the
+subproblem, its trust region inactive, predicts less than ``ftol`` relative decrease (a
+stationary point within the bounds; checked before any rollout); or when the merit is below
+``atol``. Not converged when ``max_iter`` linearisations are used up, when the trust region
+shrinks below ``min_radius`` (the model and its linearisation disagree), or when the rollout
+from the initial guess is not finite.
 """
 
 from __future__ import annotations
@@ -539,9 +541,9 @@ def solve_tracking(
     max_iter
         Limit on linearisations.
     ftol
-        Converged when an accepted step inside the trust region lowers the merit function
-        by less than this fraction (the defects closed to within it), or the subproblem,
-        its trust region inactive, predicts less.
+        Converged when an accepted step lowers the merit function by less than this
+        fraction and the subproblem predicted as little (the defects closed to within it),
+        or the subproblem, its trust region inactive, predicts less.
     xtol
         Converged when such a step is below this fraction of the command span (infinity
         norm).
@@ -819,7 +821,7 @@ class _Solver:
             closed = self.penalty_weight * self.penalty(it) <= self.ftol * cost
             if cost <= self.atol:  # the merit: J and the defects both negligible
                 status = TrackingStatus.CONVERGED_ZERO
-            elif decrease <= self.ftol * cost and inside and closed:
+            elif decrease <= self.ftol * cost and predicted <= self.ftol * cost and closed:
                 status = TrackingStatus.CONVERGED_COST
             elif step <= self.xtol and inside and closed:
                 status = TrackingStatus.CONVERGED_STEP

@@ -91,6 +91,7 @@ from pathlib import Path
 from typing import Any, NamedTuple
 
 from sysid import __version__
+from sysid.atomic import atomic_write_text
 from sysid.dataset import partition_path
 from sysid.errors import SysidError
 from sysid.ingest.run import SIDECAR_SUFFIX, IngestOptions
@@ -599,9 +600,9 @@ class _Cache:
             "sysid_version": __version__,
             "steps": {k: v for k, v in self.steps.items() if k in keep},
         }
-        tmp = self.path.with_name(self.path.name + ".tmp")
-        tmp.write_text(json.dumps(data, indent=1, sort_keys=True, default=_json_default))
-        os.replace(tmp, self.path)
+        atomic_write_text(
+            self.path, json.dumps(data, indent=1, sort_keys=True, default=_json_default)
+        )
 
 
 # -- executors ------------------------------------------------------------------------------
@@ -1322,9 +1323,7 @@ class _Run:
 
 
 def _write_json(obj: Any, path: Path) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(obj, indent=1, default=_json_default))
-    os.replace(tmp, path)
+    atomic_write_text(path, json.dumps(obj, indent=1, default=_json_default))
 
 
 # -- results table --------------------------------------------------------------------------
@@ -1491,11 +1490,7 @@ def write_batch_report(
         text = text[:cut] + section + text[cut:] if cut >= 0 else text + section
     else:
         text = batch_html(pipeline.report_title, metrics, rows)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(text, encoding="utf-8")
-    os.replace(tmp, path)
-    return path
+    return atomic_write_text(path, text, mode=0o644)
 
 
 _CSS = (

@@ -53,6 +53,7 @@ import numpy as np
 import pandas as pd
 from scipy.signal import lfilter
 
+from sysid.atomic import atomic_write_text
 from sysid.dataset import DERIVATIVE_COLUMNS, STATE_COLUMNS, FlightDataset, sha256_file
 from sysid.errors import FitError, SysidError
 
@@ -584,9 +585,7 @@ class DynamicsModel(ABC):
         else:
             weights_path.unlink(missing_ok=True)
         text = json.dumps(record, indent=2, sort_keys=True, allow_nan=False)
-        tmp = path / f".{MODEL_FILE}.tmp"
-        tmp.write_text(text + "\n")
-        os.replace(tmp, path / MODEL_FILE)
+        atomic_write_text(path / MODEL_FILE, text + "\n")
 
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> Self:

@@ -20,7 +20,6 @@ import math
 import os
 import platform
 import shlex
-import tempfile
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from importlib import metadata
@@ -31,6 +30,7 @@ import jinja2
 import numpy as np
 import plotly.offline
 
+from sysid.atomic import atomic_write_text
 from sysid.dataset import FlightDataset, read_datasets, sha256_file
 from sysid.errors import SysidError
 from sysid.fit import rmse_of_errors
@@ -979,15 +979,5 @@ def write_report(
 ) -> Path:
     """`build_report` written to `path` atomically (temporary file beside it, then rename)."""
     text = build_report(model_dirs, datasets, metrics=metrics, command=command, config=config)
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as handle:
-            handle.write(text)
-        os.chmod(tmp, 0o644)  # mkstemp makes it private; a report is meant to be shared
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+    # A report is meant to be shared, so not the temporary file's private mode.
+    return atomic_write_text(path, text, mode=0o644)

@@ -41,6 +41,7 @@ from rosbags.typesys import Stores, get_typestore
 from rosbags.typesys.store import Typestore
 from scipy.spatial.transform import Rotation
 
+from sysid.atomic import replace_tree
 from sysid.dataset import FlightDataset
 from sysid.errors import SysidError
 from sysid.frames import BODY_TO_FRD, GRAVITY_M_S2, WORLD_TO_NED, quat_to_matrix
@@ -487,20 +488,10 @@ def write_bag(
             folder = staging / (path.stem if bare else path.name)
             _write_ros2(folder, store, messages, fmt)
             built = folder / f"{folder.name}.{fmt}" if bare else folder
-        _replace(built, path)
+        replace_tree(built, path)
     finally:
         shutil.rmtree(staging, ignore_errors=True)
     return path
-
-
-def _replace(built: Path, path: Path) -> None:
-    if path.is_dir() and not path.is_symlink():
-        old = path.with_name(f".{path.name}.old")
-        os.replace(path, old)
-        os.replace(built, path)
-        shutil.rmtree(old, ignore_errors=True)
-    else:
-        os.replace(built, path)
 
 
 def _time_order(messages: list[tuple[str, str, np.ndarray, list[bytes]]]) -> np.ndarray:

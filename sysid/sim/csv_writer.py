@@ -9,10 +9,10 @@ ingested. Floats are written at full precision (shortest repr that reads back ex
 from __future__ import annotations
 
 import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
+from sysid.atomic import atomic_path
 from sysid.dataset import FlightDataset
 from sysid.sim.simulator import write_sidecar
 
@@ -40,16 +40,8 @@ def write_csv(
         The CSV file written.
     """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    # A temporary name in the same folder, then a rename: readers never see half a file.
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", newline="") as handle:
-            dataset.frame.to_csv(handle, index=False)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with atomic_path(path) as tmp, open(tmp, "w", newline="") as handle:
+        dataset.frame.to_csv(handle, index=False)
     if params is not None:
         write_sidecar(params, path)
     return path

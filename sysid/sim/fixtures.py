@@ -9,13 +9,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from sysid.atomic import atomic_write_text
 from sysid.dataset import STATE_COLUMNS, FlightDataset
 from sysid.sim.export import SimulateRequest, simulate_log
 
@@ -98,9 +98,7 @@ def regenerate(folder: Path = FIXTURES_DIR, *, golden_only: bool = False) -> lis
         written.append(golden)
         golden.parent.mkdir(exist_ok=True)
         text = json.dumps(golden_summary(ingest_fixture(target)), indent=1, sort_keys=True)
-        tmp = golden.with_suffix(".tmp")
-        tmp.write_text(text + "\n")
-        os.replace(tmp, golden)
+        atomic_write_text(golden, text + "\n")
     return written
 
 

@@ -25,7 +25,6 @@ import json
 import math
 import operator
 import os
-import tempfile
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -36,6 +35,7 @@ from scipy.signal import lfilter
 from scipy.spatial.transform import Rotation
 
 import sysid
+from sysid.atomic import atomic_write_text
 from sysid.dataset import (
     EULER_COLUMNS,
     QUATERNION_COLUMNS,
@@ -270,18 +270,9 @@ def sidecar_path(path: str | os.PathLike[str]) -> Path:
 
 def write_sidecar(params: dict[str, Any], path: str | os.PathLike[str]) -> Path:
     """Write ``params`` as JSON beside the output file ``path``, atomically; returns its path."""
-    target = sidecar_path(path)
-    target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
-    try:
-        with os.fdopen(fd, "w") as handle:
-            json.dump(params, handle, indent=2, sort_keys=True)
-            handle.write("\n")
-        os.replace(tmp, target)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return target
+    return atomic_write_text(
+        sidecar_path(path), json.dumps(params, indent=2, sort_keys=True) + "\n"
+    )
 
 
 # -- simulation ----------------------------------------------------------------------------

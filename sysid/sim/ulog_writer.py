@@ -31,7 +31,6 @@ dataset's ``t`` is the time since the log start and also the absolute timestamp.
 from __future__ import annotations
 
 import os
-import tempfile
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -42,6 +41,7 @@ import numpy as np
 from pyulog.core import ULog
 
 import sysid
+from sysid.atomic import atomic_path
 from sysid.dataset import FlightDataset
 from sysid.errors import SchemaError
 from sysid.sim.simulator import write_sidecar
@@ -272,15 +272,8 @@ def write_ulog(
         ulog._msg_info_dict[key] = value
         ulog._msg_info_dict_types[key] = f"char[{len(value.encode())}]"
 
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as handle:
-            ulog.write_ulog(handle)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with atomic_path(path) as tmp, open(tmp, "wb") as handle:
+        ulog.write_ulog(handle)
     if params is not None:
         write_sidecar(dict(params), path)
     return path

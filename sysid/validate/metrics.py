@@ -51,12 +51,12 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
 from sysid import __version__
+from sysid.atomic import atomic_write_text
 from sysid.dataset import FlightDataset, dataset_files
 from sysid.fit import one_step_rmse
 from sysid.models import load_model
@@ -189,18 +189,8 @@ def write_metrics(metrics: dict[str, Any], path: str | os.PathLike[str]) -> Path
     ValueError
         A value is not JSON-serialisable or not finite (NaN or infinity).
     """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     text = json.dumps(metrics, indent=2, sort_keys=True, allow_nan=False)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as handle:
-            handle.write(text + "\n")
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+    return atomic_write_text(path, text + "\n")
 
 
 def read_metrics(path: str | os.PathLike[str]) -> dict[str, Any]:

@@ -299,6 +299,12 @@ def _partition_value(value: object) -> str:
     return re.sub(r"[^A-Za-z0-9_.+-]", "_", str(value)) or "_"
 
 
+def flight_name(path: str | os.PathLike[str]) -> str:
+    """The flight name a log gets in its datasets' metadata: its file stem, or its folder name."""
+    path = Path(path)
+    return path.name if path.is_dir() else path.stem
+
+
 def partition_path(meta: dict[str, Any]) -> Path:
     """Relative path of a segment in a dataset folder."""
     return (

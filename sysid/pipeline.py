@@ -92,7 +92,7 @@ from typing import Any, NamedTuple
 
 from sysid import __version__
 from sysid.atomic import atomic_write_text
-from sysid.dataset import partition_path
+from sysid.dataset import flight_name, partition_path
 from sysid.errors import SysidError
 from sysid.ingest.run import SIDECAR_SUFFIX, IngestOptions
 from sysid.tomlfile import read_toml
@@ -453,11 +453,6 @@ def _check_keys_list(table: Mapping[str, Any], allowed: Sequence[str], where: st
             f"{', '.join(repr(k) for k in unknown)} in {where}; allowed keys are "
             f"{', '.join(allowed)}"
         )
-
-
-def flight_name(path: Path) -> str:
-    """The flight name ingest gives a log (its file stem, or its folder name)."""
-    return path.name if path.is_dir() else path.stem
 
 
 # -- results --------------------------------------------------------------------------------

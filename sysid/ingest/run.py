@@ -20,6 +20,7 @@ from sysid.dataset import (
     SPECIFIC_FORCE_COLUMNS,
     STATE_COLUMNS,
     FlightDataset,
+    flight_name,
     sha256_path,
 )
 from sysid.errors import IngestError
@@ -207,10 +208,6 @@ def _vehicle(options: IngestOptions, profile: Profile, path: Path) -> Vehicle | 
     return load_vehicle(name) if name else None
 
 
-def _flight_name(path: Path) -> str:
-    return path.name if path.is_dir() else path.stem
-
-
 @functools.cache
 def _blas_controller() -> ThreadpoolController:
     # Made once: finding the loaded BLAS libraries reads /proc/self/maps (~1 ms). numpy's and
@@ -296,7 +293,7 @@ def _ingest_log(
             "profile": profile.name,
             "vehicle": vehicle_name,
             "vehicle_params": vehicle_params,
-            "flight": _flight_name(path),
+            "flight": flight_name(path),
             "segment": k,
             "controls": controls,
             "rate_hz": alignment.rate_hz,

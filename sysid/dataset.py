@@ -26,9 +26,9 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from sysid.atomic import atomic_path
+from sysid.dataset_meta import SCHEMA_VERSION, DatasetMeta
 from sysid.errors import SchemaError
 
-SCHEMA_VERSION = 1
 METADATA_KEY = b"sysid"
 
 POSITION_COLUMNS = ("x", "y", "z")
@@ -94,11 +94,11 @@ class FlightDataset:
     """
 
     frame: pd.DataFrame
-    meta: dict[str, Any] = field(default_factory=dict)
+    meta: DatasetMeta = field(default_factory=DatasetMeta)
 
     def __post_init__(self) -> None:
-        _set_default_meta(self.meta)
-        validate_frame(self.frame, self.meta, where=self.meta.get("flight", "dataset"))
+        self.meta = _typed_meta(self.meta)
+        validate_frame(self.frame, self.meta, where=self.meta.label)
 
     @classmethod
     def from_columns(
@@ -109,10 +109,9 @@ class FlightDataset:
         The constructor's checks, run on the arrays before they become a DataFrame: the same
         errors, without a pandas column lookup per check.
         """
-        meta = {} if meta is None else meta
+        meta = _typed_meta({} if meta is None else meta)
         frame = pd.DataFrame(columns)  # unequal lengths raise here, as they would before
-        _set_default_meta(meta)
-        validate_columns(columns, meta, where=meta.get("flight", "dataset"))
+        validate_columns(columns, meta, where=meta.label)
         dataset = cls.__new__(cls)  # not the constructor: it would check the frame again
         dataset.frame, dataset.meta = frame, meta
         return dataset
@@ -138,11 +137,11 @@ class FlightDataset:
 
     @property
     def control_kind(self) -> str:
-        return self.meta["controls"]["kind"]
+        return self.meta.controls.kind
 
     @property
     def control_columns(self) -> tuple[str, ...]:
-        return tuple(self.meta["controls"]["columns"])
+        return self.meta.controls.columns
 
     @property
     def has_derivatives(self) -> bool:
@@ -150,7 +149,7 @@ class FlightDataset:
 
     @property
     def name(self) -> str:
-        return f"{self.meta.get('flight', 'flight')}#{self.meta.get('segment', 0)}"
+        return f"{self.meta.flight}#{self.meta.segment}"
 
     def states(self) -> np.ndarray:
         """States as ``(n, 12)`` in the order of `STATE_COLUMNS`."""
@@ -211,9 +210,12 @@ class FlightDataset:
         return cls.from_table(table, where=str(path))
 
 
-def _set_default_meta(meta: dict[str, Any]) -> None:
-    meta.setdefault("schema_version", SCHEMA_VERSION)
-    meta.setdefault("controls", {"kind": "none", "columns": []})
+def _typed_meta(meta: Mapping[str, Any]) -> DatasetMeta:
+    # A plain dict (older callers, JSON from Parquet) becomes the typed record, keeping its keys.
+    typed = meta if isinstance(meta, DatasetMeta) else DatasetMeta(meta)
+    typed.setdefault("schema_version", SCHEMA_VERSION)
+    typed.setdefault("controls", {"kind": "none", "columns": []})
+    return typed
 
 
 def validate_frame(frame: pd.DataFrame, meta: dict[str, Any], *, where: str) -> None:
@@ -305,12 +307,13 @@ def flight_name(path: str | os.PathLike[str]) -> str:
     return path.name if path.is_dir() else path.stem
 
 
-def partition_path(meta: dict[str, Any]) -> Path:
+def partition_path(meta: Mapping[str, Any]) -> Path:
     """Relative path of a segment in a dataset folder."""
+    meta = _typed_meta(meta)
     return (
-        Path(f"vehicle={_partition_value(meta.get('vehicle', 'unknown'))}")
-        / f"flight={_partition_value(meta.get('flight', 'flight'))}"
-        / f"segment={int(meta.get('segment', 0))}"
+        Path(f"vehicle={_partition_value(meta.vehicle)}")
+        / f"flight={_partition_value(meta.flight)}"
+        / f"segment={meta.segment}"
         / "part-0.parquet"
     )
 

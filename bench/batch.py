@@ -18,7 +18,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from sysid.pipeline import run_pipeline
+from sysid.batch import run_pipeline
 from sysid.sim.export import SimulateRequest, simulate_log
 
 FLIGHTS = (

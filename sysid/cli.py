@@ -220,7 +220,7 @@ REPO_DIR = Path(__file__).resolve().parents[1]
 
 def _run_pipeline_with_progress(path: Path, **options: Any) -> Any:
     """Run a pipeline file with one progress bar per stage; print failures and warnings."""
-    from sysid.pipeline import run_pipeline
+    from sysid.batch import run_pipeline
 
     with Progress(
         SpinnerColumn(), TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),

@@ -45,7 +45,7 @@ def demo_report():
 def test_demo_runs_every_input_format_and_every_model_family(demo_report):
     import json
 
-    from sysid.pipeline import read_results
+    from sysid.batch import read_results
 
     batch = json.loads((REPO / "reports" / "demo" / "metrics.json").read_text())
     comparison = batch["groups"]["generic_x"]["comparison"]

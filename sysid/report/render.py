@@ -842,6 +842,22 @@ def build_report(
 ) -> str:
     """One self-contained HTML report of data, derivatives, models and their comparison.
 
+    `report_context` rendered with ``report.html.j2`` (its parameters); returns the document.
+    """
+    context = report_context(model_dirs, datasets, metrics=metrics, command=command, config=config)
+    return _environment().get_template("report.html.j2").render(**context)
+
+
+def report_context(
+    model_dirs: Sequence[PathLike] | PathLike,
+    datasets: Sequence[FlightDataset | PathLike],
+    *,
+    metrics: Mapping[str, Any] | None = None,
+    command: str | Sequence[str] | None = None,
+    config: Mapping[str, Any] | str | None = None,
+) -> dict[str, Any]:
+    """The template context of `build_report`, for pages that extend ``report.html.j2``.
+
     Parameters
     ----------
     model_dirs
@@ -859,7 +875,8 @@ def build_report(
 
     Returns
     -------
-    The HTML document. It opens offline: plotly.js is embedded once, nothing is fetched.
+    The context of ``report.html.j2``; the page it renders opens offline: plotly.js is embedded
+    once, nothing is fetched.
     """
     entries = load_entries(model_dirs)
     datasets = _as_datasets(datasets)
@@ -965,7 +982,7 @@ def build_report(
         "figures": figs.items,
         "plotly_js": _plotly_js(),
     }
-    return _environment().get_template("report.html.j2").render(**context)
+    return context
 
 
 def write_report(

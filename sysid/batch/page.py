@@ -1,0 +1,166 @@
+"""The batch report page: the largest group's report with a batch section, or that section alone.
+
+The page is rendered from ``sysid/report/templates/batch.html.j2`` with the report's own
+jinja2 environment. With a compared group, the template extends ``report.html.j2`` and fills
+its ``extra_sections`` block, so the report's sections stay as `sysid.report.build_report` makes
+them; without one it is a standalone page of the batch tables. This module only builds the
+batch section's data (plain strings; the template escapes them).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+from sysid.atomic import atomic_write_text
+from sysid.batch.config import Pipeline
+from sysid.batch.results import ROLLOUT_HORIZONS_S, horizon_label
+
+TEMPLATE = "batch.html.j2"
+VALUE_COLUMNS = (
+    "rmse_accel",
+    "rmse_angular_accel",
+    *(f"pos_err_m_{horizon_label(h)}" for h in ROLLOUT_HORIZONS_S),
+    *(f"att_err_rad_{horizon_label(h)}" for h in ROLLOUT_HORIZONS_S),
+    "diverged",
+)
+# the per-tag tables compare models by their mean position error at the middle horizon
+BY_TAG_KEY = "pos_err_m_" + horizon_label(ROLLOUT_HORIZONS_S[1])
+
+
+def _fmt(value: Any) -> str:
+    """A cell's text: floats to 4 significant digits, None empty."""
+    if value is None:
+        return ""
+    if isinstance(value, float):
+        return f"{value:.4g}"
+    return str(value)
+
+
+def _per_log_table(rows: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+    """Every (log, model) row: its columns (``left``: a text column) and cells."""
+    tag_cols = sorted({k for r in rows for k in r if k.startswith("tag_")})
+    head = ["flight", "group", "role", *tag_cols, "model", *VALUE_COLUMNS, "status", "error"]
+    return {
+        "columns": [c.removeprefix("tag_") for c in head],
+        "rows": [
+            {
+                "failed": r.get("status") == "failed",
+                "cells": [{"text": _fmt(r.get(c)), "left": c not in VALUE_COLUMNS} for c in head],
+            }
+            for r in rows
+        ],
+    }
+
+
+def _mean_cell(rows: Sequence[Mapping[str, Any]], tag: str, value: Any, model: str) -> str:
+    """``<mean pos error> / <mean accel RMSE>`` of a model's rows with tag value, or ""."""
+    sel = [r for r in rows if r.get(tag) == value and r.get("model") == model]
+    pos = [r[BY_TAG_KEY] for r in sel if r.get(BY_TAG_KEY) is not None]
+    acc = [r["rmse_accel"] for r in sel if r.get("rmse_accel") is not None]
+    return f"{sum(pos) / len(pos):.3g} / {sum(acc) / len(acc):.3g}" if pos and acc else ""
+
+
+def _by_tag_tables(rows: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
+    """Per tag: the mean errors of each model per value of the tag (per-condition comparison)."""
+    tag_cols = sorted({k for r in rows for k in r if k.startswith("tag_")})
+    models = sorted({r["model"] for r in rows if r.get("model")})
+    tables = []
+    for tag in tag_cols:
+        values = sorted({r[tag] for r in rows if r.get(tag) is not None})
+        if not values:
+            continue
+        tables.append(
+            {
+                "name": tag.removeprefix("tag_"),
+                "models": models,
+                "rows": [
+                    {"value": str(v), "cells": [_mean_cell(rows, tag, v, m) for m in models]}
+                    for v in values
+                ],
+            }
+        )
+    return tables
+
+
+def batch_context(
+    pipeline: Pipeline, metrics: Mapping[str, Any], rows: Sequence[Mapping[str, Any]]
+) -> dict[str, Any]:
+    """The ``batch`` variable of ``batch.html.j2``: failures, warnings and the tables."""
+    return {
+        "standalone": True,
+        "title": pipeline.report_title,
+        "file": str(metrics.get("file")),
+        "sysid_version": str(metrics.get("sysid_version")),
+        "failures": [(step, str(error)) for step, error in (metrics.get("failures") or {}).items()],
+        "warnings": list(metrics.get("warnings") or []),
+        "per_log": _per_log_table(rows),
+        "by_tag": _by_tag_tables(rows),
+        "by_tag_key": BY_TAG_KEY,
+        "group": None,
+    }
+
+
+def _fitted_models(group: Mapping[str, Any]) -> list[dict[str, Any]]:
+    return [
+        m for report in group["fit"].values() for m in (report or {}).get("models", {}).values()
+    ]
+
+
+def _largest_compared_group(metrics: Mapping[str, Any]) -> str | None:
+    """The group whose comparison has the most held-out datasets (ties: the last name)."""
+    compared = [n for n, g in metrics["groups"].items() if g.get("comparison") is not None]
+    if not compared:
+        return None
+    return max(compared, key=lambda n: (len(metrics["groups"][n]["comparison_files"]), n))
+
+
+def _render(context: Mapping[str, Any]) -> str:
+    # The report's own environment (loader, autoescape, strict undefined), so the batch page
+    # renders exactly as the report does.
+    from sysid.report.render import _environment
+
+    return _environment().get_template(TEMPLATE).render(**context)
+
+
+def render_batch_page(
+    pipeline: Pipeline, metrics: Mapping[str, Any], rows: Sequence[Mapping[str, Any]]
+) -> str:
+    """The batch page's HTML (`write_batch_report`)."""
+    batch = batch_context(pipeline, metrics, rows)
+    name = _largest_compared_group(metrics)
+    if name is None:
+        return _render({"batch": batch})
+    from sysid.report.render import report_context
+
+    group = metrics["groups"][name]
+    context = report_context(
+        [Path(m["path"]) for m in _fitted_models(group)],
+        group["comparison_files"],
+        metrics=group["comparison"],
+        command=f"sysid batch {pipeline.path}",
+        config=pipeline.path.read_text(),
+    )
+    batch["standalone"] = False
+    batch["group"] = {
+        "name": name,
+        "datasets": len(group["comparison_files"]),
+        "others": [n for n in metrics["groups"] if n != name],
+    }
+    return _render({**context, "batch": batch})
+
+
+def write_batch_report(
+    pipeline: Pipeline, metrics: Mapping[str, Any], rows: Sequence[Mapping[str, Any]], path: Path
+) -> Path:
+    """One comparison report across the logs, conditions and models of a batch.
+
+    The page is `sysid.report.build_report` of the largest fit group (its models on its
+    held-out flights, ``metrics["groups"][name]["comparison"]``) with a batch section added:
+    failures, every (log, model) row of the results table, and the mean errors of each model
+    per value of each tag. Without any compared group it is the batch section alone.
+    """
+    text = render_batch_page(pipeline, metrics, rows)
+    # A report is meant to be shared, so not the temporary file's private mode.
+    return atomic_write_text(path, text, mode=0o644)

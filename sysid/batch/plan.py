@@ -1,0 +1,342 @@
+"""Planning: which steps a pipeline has, their hashes, their inputs, and which are skipped.
+
+Nothing here runs a task. Each ``plan_*`` function turns the pipeline and what the earlier
+stages produced into `Job`s (a step to run unless cached) and `Skip`s (a step that cannot run,
+and why); `sysid.batch.run` executes them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import fnmatch
+import re
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, NamedTuple
+
+from sysid import __version__
+from sysid.batch.cache import Cache, digest, file_sha
+from sysid.batch.config import SPLIT_GROUPS, LogGroup, Pipeline, SplitSpec
+from sysid.batch.steps import StepId
+from sysid.batch.tasks import compare_task, fit_task, ingest_task, validate_task
+from sysid.dataset import flight_name
+from sysid.ingest.run import SIDECAR_SUFFIX
+
+NETWORK_FAMILIES = ("nn-bansal", "nn-deep", "hybrid")
+
+
+class Job(NamedTuple):
+    """A step to run (unless the cache holds its hash): the task and its plain-data arguments."""
+
+    step: StepId
+    hash: str
+    outputs: list[Path]  # the step reruns when one of them is missing
+    fn: Callable[..., Any]
+    args: tuple[Any, ...]
+
+
+class Skip(NamedTuple):
+    """A step that cannot run in `stage`, and why."""
+
+    step: StepId
+    stage: str
+    reason: str
+
+
+@dataclass
+class PlannedLog:
+    """One log through the batch: its ingest settings, hash, result, tags and split role."""
+
+    path: Path
+    group: LogGroup
+    flight: str
+    options: dict[str, Any]
+    hash: str = ""
+    info: dict[str, Any] | None = None  # the ingest task's result
+    error: str | None = None
+    tags: dict[str, Any] = field(default_factory=dict)
+    role: str | None = None
+    fit_group: str | None = None
+
+
+@dataclass
+class FitGroup:
+    """Flights of one vehicle and control kind, and where their models go."""
+
+    name: str
+    base: Path
+    members: list[PlannedLog]
+    families: dict[str, Path] = field(default_factory=dict)  # planned family -> model folder
+
+    def role(self, role: str) -> list[PlannedLog]:
+        return [log for log in self.members if log.role == role]
+
+    def held_out(self) -> list[PlannedLog]:
+        """The flights a comparison is scored on: val and test, else the training flights."""
+        return self.role("val") + self.role("test") or self.role("train")
+
+
+# -- ingest ---------------------------------------------------------------------------------
+
+
+def ingest_options(pipeline: Pipeline, group: LogGroup) -> dict[str, Any]:
+    """``[ingest]`` with the ``[[logs]]`` table's profile, mapping and vehicle on top."""
+    options = dict(pipeline.ingest)
+    if group.profile is not None:
+        options["profile"] = group.profile
+        options.pop("mapping", None)
+    if group.mapping is not None:
+        options["mapping"] = str(group.mapping)
+        options.pop("profile", None)
+    if group.vehicle is not None:
+        options["vehicle"] = group.vehicle
+    return options
+
+
+def ingest_hash(log: PlannedLog) -> str:
+    """Hash of the log's bytes, its sidecar, mapping and vehicle files, and its options."""
+    sidecar = log.path.with_name(log.path.name + SIDECAR_SUFFIX)
+    opts = log.options
+    vehicle = opts.get("vehicle")
+    return digest(
+        {
+            "step": "ingest",
+            "log": file_sha(log.path),
+            "sidecar": file_sha(sidecar) if sidecar.exists() else None,
+            "mapping": file_sha(opts.get("mapping")),
+            "vehicle_file": file_sha(vehicle) if vehicle and vehicle.endswith(".toml") else None,
+            "options": opts,
+            "version": __version__,
+        }
+    )
+
+
+def plan_ingest(
+    pipeline: Pipeline, data_dir: Path, cache: Cache
+) -> tuple[list[PlannedLog], list[Job]]:
+    """Every log of the pipeline and its ingest job (outputs: the files it wrote last time)."""
+    logs = [
+        PlannedLog(p, g, flight_name(p), ingest_options(pipeline, g))
+        for g in pipeline.logs
+        for p in g.paths
+    ]
+    jobs = []
+    for log in logs:
+        log.hash = ingest_hash(log)
+        step = StepId.ingest(log.flight)
+        outputs = [Path(f) for f in cache.previous(step).get("files", [])]
+        args = (str(log.path), log.options, str(data_dir))
+        jobs.append(Job(step, log.hash, outputs, ingest_task, args))
+    return logs, jobs
+
+
+def log_tags(log: PlannedLog) -> dict[str, Any]:
+    """Fixed tags, then named groups of ``tag_pattern``, then ``tags_from_meta`` values."""
+    tags: dict[str, Any] = dict(log.group.tags)
+    if log.group.tag_pattern:
+        match = re.search(log.group.tag_pattern, log.path.name) or re.search(
+            log.group.tag_pattern, log.flight
+        )
+        if match:
+            tags.update({k: v for k, v in match.groupdict().items() if v is not None})
+    meta = (log.info or {}).get("meta", {})
+    for key in log.group.tags_from_meta:
+        value: Any = meta
+        for part in key.split("."):  # "source.format" reaches into nested metadata
+            value = value.get(part) if isinstance(value, dict) else None
+        if value is not None and not isinstance(value, (dict, list)):
+            tags[key] = value
+    return tags
+
+
+# -- fit ------------------------------------------------------------------------------------
+
+
+def _split_names(split: SplitSpec, log: PlannedLog, base: Path) -> list[str] | None:
+    """The names a split pattern may match for `log` (None: no value of tag ``by``)."""
+    if split.by is not None:
+        value = log.tags.get(split.by)
+        return None if value is None else [str(value)]
+    names = [log.flight, *(f"{log.flight}#{k}" for k in range(8)), str(log.path)]
+    try:
+        names.append(log.path.resolve().relative_to(base).as_posix())
+    except ValueError:
+        pass
+    return names
+
+
+def assign_roles(split: SplitSpec, logs: Sequence[PlannedLog], base: Path) -> list[str]:
+    """Set each ingested log's split role; return warnings (patterns or flights left out).
+
+    Raises
+    ------
+    sysid.fit.SplitError
+        A flight matches patterns of two split groups.
+    """
+    from sysid.fit import SplitError
+
+    warnings = []
+    used: set[str] = set()
+    for log in logs:
+        if not split.given:
+            log.role = "train"
+            continue
+        names = _split_names(split, log, base)
+        if names is None:
+            warnings.append(
+                f"{log.flight}: no tag {split.by!r} for [split] by; the flight is left out"
+            )
+            continue
+        hits = []
+        for group in SPLIT_GROUPS:
+            matched = [
+                p for p in getattr(split, group) if any(fnmatch.fnmatchcase(n, p) for n in names)
+            ]
+            used.update(matched)
+            if matched:
+                hits.append(group)
+        if len(hits) > 1:
+            raise SplitError(
+                f"flight {log.flight} is in split groups {' and '.join(hits)}; a flight may be "
+                "in one group only"
+            )
+        log.role = hits[0] if hits else None
+    for group in SPLIT_GROUPS:
+        for p in getattr(split, group):
+            if p not in used:
+                warnings.append(f"split.{group} entry {p!r} matched no flight")
+    return warnings
+
+
+def group_key(info: Mapping[str, Any], multi: bool) -> str:
+    """A fit group's name: the vehicle, or ``<vehicle>-<control kind>`` when kinds differ."""
+    return f"{info['vehicle']}-{info['control_kind']}" if multi else str(info["vehicle"])
+
+
+def fit_groups(logs: Sequence[PlannedLog], models_dir: Path) -> dict[str, FitGroup]:
+    """Group ingested logs by vehicle (and control kind where one vehicle has several).
+
+    One group's models go to `models_dir`; several groups' to ``models_dir/<group>``.
+    """
+    pairs = {(log.info["vehicle"], log.info["control_kind"]) for log in logs}
+    several_kinds = len(pairs) != len({vehicle for vehicle, _ in pairs})
+    for log in logs:
+        log.fit_group = group_key(log.info, several_kinds)
+    names = sorted({log.fit_group for log in logs})
+    nested = len(names) > 1
+    return {
+        name: FitGroup(
+            name,
+            models_dir / name if nested else models_dir,
+            [log for log in logs if log.fit_group == name],
+        )
+        for name in names
+    }
+
+
+def _fit_params(pipeline: Pipeline, family: str) -> dict[str, Any]:
+    params = dict(pipeline.params.get(family, {}))
+    if family in NETWORK_FAMILIES:  # the workers are the parallelism (executors.py)
+        params.setdefault("n_threads", 1)
+    return params
+
+
+def _fit_job(pipeline: Pipeline, group: FitGroup, family: str) -> Job:
+    train, val = group.role("train"), group.role("val")
+    params = _fit_params(pipeline, family)
+    hashed = digest(
+        {
+            "step": "fit",
+            "family": family,
+            "params": params,
+            "train": sorted(log.hash for log in train),
+            "val": sorted(log.hash for log in val),
+            "version": __version__,
+        }
+    )
+    folder = group.families[family] = group.base / family
+    args = (
+        family,
+        params,
+        [f for log in train for f in log.info["files"]],
+        [f for log in val for f in log.info["files"]],
+        str(folder),
+    )
+    return Job(StepId.fit(group.name, family), hashed, [folder / "model.json"], fit_task, args)
+
+
+def plan_fits(pipeline: Pipeline, groups: Mapping[str, FitGroup]) -> tuple[list[Job], list[Skip]]:
+    """One fit job per (group, family); a group without training flights, or a family that
+    does not take the group's control kind, is a skip. Records each planned model folder."""
+    from sysid.models import ALL_MODELS
+
+    jobs, skips = [], []
+    for group in groups.values():
+        kind = group.members[0].info["control_kind"]
+        for family in pipeline.families:
+            step = StepId.fit(group.name, family)
+            kinds = ALL_MODELS[family].kinds
+            if not group.role("train"):
+                reason = f"no flight of group {group.name} is in split.train"
+                skips.append(Skip(step, "fit", reason))
+            elif kind not in kinds:
+                reason = f"{family} does not take control kind {kind!r} (takes {', '.join(kinds)})"
+                skips.append(Skip(step, "fit", reason))
+            else:
+                jobs.append(_fit_job(pipeline, group, family))
+    return jobs, skips
+
+
+# -- validate -------------------------------------------------------------------------------
+
+
+def plan_validation(
+    pipeline: Pipeline,
+    groups: Mapping[str, FitGroup],
+    fit_hashes: Mapping[StepId, str | None],
+) -> tuple[list[Job], list[Skip]]:
+    """Per log, its group's fitted models on it; per group, a comparison on its held-out logs.
+
+    `fit_hashes` holds the hash of every fit step that succeeded (ran or cached).
+    """
+    settings = dataclasses.asdict(pipeline.validate)
+    jobs, skips = [], []
+    for group in groups.values():
+        fitted = {
+            family: folder
+            for family, folder in group.families.items()
+            if StepId.fit(group.name, family) in fit_hashes
+        }
+        models = {f: fit_hashes[StepId.fit(group.name, f)] for f in fitted}
+        dirs = [str(d) for d in fitted.values()]
+        for log in group.members:
+            step = StepId.validate(log.flight)
+            if not fitted:
+                skips.append(Skip(step, "validate", f"no model of group {group.name} was fitted"))
+                continue
+            hashed = digest(
+                {
+                    "step": "validate",
+                    "log": log.hash,
+                    "models": models,
+                    "settings": settings,
+                    "version": __version__,
+                }
+            )
+            jobs.append(Job(step, hashed, [], validate_task, (dirs, log.info["files"], settings)))
+        if fitted:
+            held_out = group.held_out()
+            hashed = digest(
+                {
+                    "step": "compare",
+                    "logs": sorted(log.hash for log in held_out),
+                    "models": models,
+                    "settings": settings,
+                    "version": __version__,
+                }
+            )
+            files = [f for log in held_out for f in log.info["files"]]
+            step = StepId.compare(group.name)
+            jobs.append(Job(step, hashed, [], compare_task, (dirs, files, settings)))
+    return jobs, skips

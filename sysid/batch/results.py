@@ -1,0 +1,141 @@
+"""The results table: one row per (log, model) of a batch, as a Parquet dataset by flight.
+
+Columns: flight, log, format, profile, group, role, ``tag_<name>`` per tag, the flight
+conditions, model, fit_time_s, one-step RMSE (``rmse_accel`` in m/s², ``rmse_angular_accel``
+in rad/s²), rollout errors ``<group>_<ms>ms`` at `ROLLOUT_HORIZONS_S`, diverged, starts, SCP
+tracking, status and error.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+ROLLOUT_HORIZONS_S = (0.1, 0.5, 1.0)
+ROLLOUT_GROUPS = ("pos_err_m", "vel_err_m_s", "att_err_rad", "rate_err_rad_s")
+
+
+def horizon_label(h: float) -> str:
+    """A horizon (s) as a column suffix: 0.5 -> ``500ms``."""
+    return f"{int(round(h * 1000))}ms"
+
+
+def _model_entries(metrics: Mapping[str, Any] | None) -> dict[str, dict[str, Any]]:
+    """Model name -> its metrics entry, in the validate metrics dict."""
+    if not metrics:
+        return {}
+    models = metrics.get("models", metrics)
+    if isinstance(models, list):
+        return {str(m.get("model", m.get("name", i))): m for i, m in enumerate(models)}
+    return {k: v for k, v in models.items() if isinstance(v, dict)}
+
+
+def _rollout_error_at(curve: Mapping[str, Any], group: str, horizon_s: float) -> float | None:
+    """The rollout error of `group` at `horizon_s` (s) in a rollout curve, or None.
+
+    The rule: the first step within 1e-6 s + 0.1 % of `horizon_s` (an exact match up to
+    float noise); else the nearest step, if it is within half a step (the first step's time,
+    ``steps[0]``, taken as the step) of `horizon_s`; else None (out of the horizon). No
+    interpolation. One of the three copies of this lookup in the code (ARCHITECTURE.md).
+    """
+    steps = curve.get("steps") or curve.get("steps_s")
+    values = curve.get(group)
+    if not steps or not values:
+        return None
+    for s, v in zip(steps, values, strict=False):
+        if abs(float(s) - horizon_s) <= 1e-6 + 1e-3 * horizon_s:
+            return float(v)
+    dt = float(steps[0])
+    best = min(range(len(steps)), key=lambda i: abs(float(steps[i]) - horizon_s))
+    return float(values[best]) if abs(float(steps[best]) - horizon_s) <= 0.5 * dt else None
+
+
+def _str_or_none(value: Any) -> str | None:
+    return None if value is None else str(value)
+
+
+def _float(value: Any) -> float | None:
+    return None if value is None else float(value)
+
+
+def _row(
+    base: Mapping[str, Any], model: str | None, entry: Mapping[str, Any], status: str, error: Any
+) -> dict[str, Any]:
+    """`base` (the log's columns) with one model's errors; a model's own error fails the row."""
+    row = dict(base)
+    row["model"] = model
+    row["fit_time_s"] = _float(entry.get("fit_time_s"))
+    one = entry.get("one_step_rmse") or {}
+    row["rmse_accel"] = _float(one.get("accel"))
+    row["rmse_angular_accel"] = _float(one.get("angular_accel"))
+    curve = entry.get("rollout") or {}
+    for group in ROLLOUT_GROUPS:
+        for h in ROLLOUT_HORIZONS_S:
+            row[f"{group}_{horizon_label(h)}"] = _rollout_error_at(curve, group, h)
+    row["diverged"] = curve.get("diverged")
+    row["starts"] = curve.get("starts")
+    scp = entry.get("scp") or {}
+    row["scp_pos_rmse_m"] = _float(scp.get("pos_rmse_m"))
+    row["scp_att_rmse_rad"] = _float(scp.get("att_rmse_rad"))
+    row["scp_converged_frac"] = _float(scp.get("converged_frac"))
+    row["status"] = status if entry.get("error") is None else "failed"
+    row["error"] = error if entry.get("error") is None else str(entry["error"])
+    return row
+
+
+def results_rows(metrics: Mapping[str, Any]) -> list[dict[str, Any]]:
+    """One row per (log, model) of a pipeline's metrics (a failed log: one row, model None)."""
+    tag_names = sorted({k for log in metrics["logs"].values() for k in log["tags"]})
+    cond_names = sorted({k for log in metrics["logs"].values() for k in log["conditions"]})
+    rows = []
+    for flight, log in metrics["logs"].items():
+        base: dict[str, Any] = {
+            "flight": flight,
+            "log": log["path"],
+            "format": log["format"],
+            "profile": log["profile"],
+            "group": log["group"],
+            "role": log["role"],
+        }
+        base.update({f"tag_{k}": _str_or_none(log["tags"].get(k)) for k in tag_names})
+        base.update({k: log["conditions"].get(k) for k in cond_names})
+        entries = _model_entries(log["metrics"])
+        if not entries:
+            rows.append(_row(base, None, {}, log["status"], log["error"]))
+            continue
+        for model, entry in entries.items():
+            rows.append(_row(base, model, entry, log["status"], log["error"]))
+    return rows
+
+
+def write_results(rows: Sequence[Mapping[str, Any]], folder: Path) -> Path:
+    """Write the rows as a Parquet dataset partitioned by flight (``flight=<name>/...``)."""
+    import pyarrow as pa
+    import pyarrow.dataset as pads
+
+    folder = Path(folder)
+    if folder.exists():
+        shutil.rmtree(folder)
+    if not rows:
+        folder.mkdir(parents=True)
+        return folder
+    names = list(dict.fromkeys(k for r in rows for k in r))
+    table = pa.Table.from_pylist([{k: r.get(k) for k in names} for r in rows])
+    pads.write_dataset(
+        table,
+        folder,
+        format="parquet",
+        partitioning=pads.partitioning(pa.schema([("flight", pa.string())]), flavor="hive"),
+        basename_template="part-{i}.parquet",
+    )
+    return folder
+
+
+def read_results(folder: str | os.PathLike[str]) -> Any:
+    """The results dataset of a pipeline as a pyarrow Table (flight restored as a column)."""
+    import pyarrow.dataset as pads
+
+    return pads.dataset(str(folder), format="parquet", partitioning="hive").to_table()

@@ -1,0 +1,151 @@
+"""Step identities and what each step, and a whole run, report.
+
+A step is one unit of cached work: ``ingest:<flight>``, ``fit:<group>/<family>``,
+``validate:<flight>``, ``compare:<group>`` and ``report``. `StepId` is the only place that
+builds or parses those strings; they are the keys of ``.sysid-cache.json`` and of
+`PipelineResult.steps`, so their spelling is part of the on-disk format (ARCHITECTURE.md).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, NamedTuple
+
+STEP_KINDS = ("ingest", "fit", "validate", "compare", "report")
+
+
+@dataclass(frozen=True, order=True)
+class StepId:
+    """One step: its kind and, for all but the report, what it is of.
+
+    Attributes
+    ----------
+    kind
+        ``ingest``, ``fit``, ``validate``, ``compare`` or ``report``. A ``compare`` step runs
+        in the ``validate`` stage of the progress events.
+    name
+        The flight (ingest, validate), ``<group>/<family>`` (fit), the fit group (compare), or
+        ``""`` (report).
+    """
+
+    kind: str
+    name: str = ""
+
+    def __post_init__(self) -> None:
+        if self.kind not in STEP_KINDS:
+            raise ValueError(f"unknown step kind {self.kind!r}; one of {', '.join(STEP_KINDS)}")
+
+    @classmethod
+    def ingest(cls, flight: str) -> StepId:
+        return cls("ingest", flight)
+
+    @classmethod
+    def fit(cls, group: str, family: str) -> StepId:
+        return cls("fit", f"{group}/{family}")
+
+    @classmethod
+    def validate(cls, flight: str) -> StepId:
+        return cls("validate", flight)
+
+    @classmethod
+    def compare(cls, group: str) -> StepId:
+        return cls("compare", group)
+
+    @classmethod
+    def report(cls) -> StepId:
+        return cls("report")
+
+    @property
+    def key(self) -> str:
+        """The step's string, ``<kind>:<name>`` or ``report`` (cache and result keys)."""
+        return f"{self.kind}:{self.name}" if self.name else self.kind
+
+    @classmethod
+    def parse(cls, key: str) -> StepId:
+        """The `StepId` whose `key` is `key` (the kind never holds a colon; a name may)."""
+        kind, _, name = key.partition(":")
+        return cls(kind, name)
+
+    def __str__(self) -> str:
+        return self.key
+
+
+class ProgressEvent(NamedTuple):
+    """One step of a stage started, finished, was cached or failed.
+
+    ``done`` of ``total`` steps of ``stage`` (``ingest``, ``fit``, ``validate``, ``report``)
+    are finished after this event; ``status`` is ``"start"``, ``"ran"``, ``"cached"`` or
+    ``"failed"``; ``item`` is the step's `StepId.key`.
+    """
+
+    stage: str
+    item: str
+    status: str
+    done: int
+    total: int
+
+
+@dataclass
+class StepResult:
+    """One step: ``ingest:<flight>``, ``fit:<group>/<family>``, ``validate:<flight>``, ``report``.
+
+    ``name`` is the step's `StepId.key`. ``status`` is ``"ran"``, ``"cached"`` (hash unchanged,
+    outputs kept), ``"failed"`` (with ``error``) or ``"skipped"`` (an input failed, or the
+    family does not take the data). ``seconds`` is the task's wall time (s).
+    """
+
+    name: str
+    stage: str
+    status: str
+    hash: str | None = None
+    error: str | None = None
+    seconds: float = 0.0
+
+    @property
+    def id(self) -> StepId:
+        return StepId.parse(self.name)
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+@dataclass
+class PipelineResult:
+    """What `run_pipeline` did and wrote; ``steps`` is keyed by `StepId.key`."""
+
+    name: str
+    output: Path
+    steps: dict[str, StepResult]
+    report_path: Path | None
+    metrics_path: Path
+    results_path: Path
+    warnings: list[str] = field(default_factory=list)
+    seconds: float = 0.0
+
+    @property
+    def ok(self) -> bool:
+        """No step failed (the CLI exits 1 otherwise)."""
+        return not self.failures
+
+    @property
+    def failures(self) -> dict[str, str]:
+        return {k: s.error or "failed" for k, s in self.steps.items() if s.status == "failed"}
+
+    def status(self, stage: str | None = None) -> dict[str, str]:
+        """Step name -> status, for one stage or all."""
+        return {k: s.status for k, s in self.steps.items() if stage in (None, s.stage)}
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "name": self.name,
+            "output": str(self.output),
+            "ok": self.ok,
+            "steps": {k: s.to_dict() for k, s in self.steps.items()},
+            "report": str(self.report_path) if self.report_path else None,
+            "metrics": str(self.metrics_path),
+            "results": str(self.results_path),
+            "warnings": self.warnings,
+            "seconds": self.seconds,
+        }

@@ -1,0 +1,163 @@
+"""The tasks the workers run; their arguments and results are plain data (paths as str).
+
+Each task is a module-level function so that spawned processes and Dask workers can import it.
+"""
+
+from __future__ import annotations
+
+import shutil
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from sysid.batch.cache import jsonable
+from sysid.dataset import flight_name, partition_path
+from sysid.ingest.run import IngestOptions
+
+
+def ingest_task(log: str, options: dict[str, Any], data_dir: str) -> dict[str, Any]:
+    """Ingest one log into `data_dir` (partitioned Parquet), replacing its earlier datasets.
+
+    Returns
+    -------
+    dict
+        The written ``files``, the ``flight``, ``vehicle``, ``control_kind``, ``format``,
+        ``profile``, ingest ``warnings``, the first dataset's ``meta`` (without streams) and
+        the flight ``conditions`` (`conditions`).
+    """
+    from sysid.dataset import write_datasets
+    from sysid.ingest.run import ingest_log
+
+    path = Path(log)
+    result = ingest_log(path, IngestOptions(**options))
+    data = Path(data_dir)
+    clear_flight(data, flight_name(path))
+    files = write_datasets(result.datasets, data)
+    s = result.summary
+    first = result.datasets[0]
+    return {
+        "files": [str(f) for f in files],
+        "flight": flight_name(path),
+        "vehicle": s.vehicle,
+        "control_kind": first.control_kind,
+        "format": s.format,
+        "profile": s.profile,
+        "warnings": list(s.warnings),
+        "meta": jsonable({k: v for k, v in first.meta.items() if k not in ("streams",)}),
+        "conditions": conditions(result.datasets),
+    }
+
+
+def clear_flight(data: Path, flight: str) -> None:
+    """Remove a flight's partitions under every vehicle (its vehicle may have changed)."""
+    folder = partition_path({"flight": flight}).parent.parent.name
+    for old in data.glob(f"vehicle=*/{folder}"):
+        shutil.rmtree(old, ignore_errors=True)
+
+
+def conditions(datasets: Sequence[Any]) -> dict[str, float | None]:
+    """Flight conditions of a log for the results table (speeds, battery, saturation).
+
+    Returns
+    -------
+    dict
+        ``segments``, ``duration_s`` (s), ``samples``, ``rate_hz`` (Hz), mean and max speed
+        (m/s), mean body rate (rad/s), the saturated fraction of samples, and the mean battery
+        voltage (V; None without ``vbat``).
+    """
+    import numpy as np
+
+    frames = [ds.frame for ds in datasets]
+    v = np.concatenate([np.linalg.norm(f[["vx", "vy", "vz"]].to_numpy(), axis=1) for f in frames])
+    w = np.concatenate([np.linalg.norm(f[["wx", "wy", "wz"]].to_numpy(), axis=1) for f in frames])
+    n = sum(len(f) for f in frames)
+    sat = sum(int(f["saturated"].sum()) for f in frames if "saturated" in f)
+    vbat = [f["vbat"].to_numpy() for f in frames if "vbat" in f]
+    return {
+        "segments": len(frames),
+        "duration_s": float(sum(ds.duration_s for ds in datasets)),
+        "samples": int(n),
+        "rate_hz": float(1.0 / datasets[0].dt_s),
+        "mean_speed_m_s": float(np.mean(v)),
+        "max_speed_m_s": float(np.max(v)),
+        "mean_body_rate_rad_s": float(np.mean(w)),
+        "saturated_fraction": float(sat / n) if n else 0.0,
+        "mean_vbat_v": float(np.mean(np.concatenate(vbat))) if vbat else None,
+    }
+
+
+def fit_task(
+    family: str,
+    params: dict[str, Any],
+    train_files: list[str],
+    val_files: list[str],
+    out_dir: str,
+) -> dict[str, Any]:
+    """Fit one family into a fresh `out_dir`; the fit report as plain data."""
+    from sysid.dataset import read_datasets
+    from sysid.fit import fit_models
+
+    train = read_datasets(train_files)
+    val = read_datasets(val_files) if val_files else []
+    out = Path(out_dir)
+    if out.exists():
+        shutil.rmtree(out)
+    report = fit_models(train, val, model=family, out_dir=out, params={family: params})
+    return jsonable(report.to_dict())
+
+
+def validate_task(
+    model_dirs: list[str], files: list[str], settings: dict[str, Any]
+) -> dict[str, Any]:
+    """Validate models on datasets with `ValidateSettings` (as a dict); the metrics dict."""
+    from sysid.dataset import read_datasets
+    from sysid.validate.metrics import validate
+
+    datasets = read_datasets(files)
+    scp = None
+    if settings["scp_steps"] > 0:
+        from functools import partial
+
+        from sysid.validate.scp import scp_across_log
+
+        scp = partial(
+            scp_across_log, steps=settings["scp_steps"], every=settings["scp_every"] or None
+        )
+    # A flight shorter than the horizon (a hop that touches down early) is still scored, on
+    # the horizon it has; the metrics say so.
+    horizon_s = settings["horizon_s"]
+    longest_s = max(ds.duration_s for ds in datasets)
+    shortened = longest_s <= horizon_s
+    if shortened:
+        horizon_s = max(datasets[0].dt_s, 0.5 * longest_s)
+    metrics = validate(
+        [Path(d) for d in model_dirs],
+        datasets,
+        horizon_s=horizon_s,
+        integrator=settings["integrator"],
+        scp=scp,
+    )
+    if shortened:
+        metrics["horizon_shortened_from_s"] = settings["horizon_s"]
+    return jsonable(metrics)
+
+
+def compare_task(
+    model_dirs: list[str], files: list[str], settings: dict[str, Any]
+) -> dict[str, Any]:
+    """Validate a group's models on all its held-out flights at once (the report's table).
+
+    Flights at another time step than the most common one are left out (named in
+    ``excluded``): rollouts need one step.
+    """
+    from collections import Counter
+
+    from sysid.dataset import read_datasets
+
+    datasets = read_datasets(files)
+    steps = Counter(round(ds.dt_s, 9) for ds in datasets)
+    dt = steps.most_common(1)[0][0]
+    kept = [f for f, ds in zip(files, datasets, strict=True) if round(ds.dt_s, 9) == dt]
+    excluded = sorted({ds.name for ds in datasets if round(ds.dt_s, 9) != dt})
+    metrics = validate_task(model_dirs, kept, settings)
+    return {"metrics": metrics, "files": kept, "excluded": excluded}

@@ -1,0 +1,40 @@
+"""The pipeline file: unknown keys and globs that match nothing are errors naming them."""
+
+from __future__ import annotations
+
+import pytest
+from pipeline_helpers import SMALL, copy_fixtures, write_pipeline
+
+from sysid.batch import PipelineError, load_pipeline, run_pipeline
+from sysid.errors import SysidError
+
+
+def test_unknown_key_is_an_error_naming_it_and_the_allowed_keys(tmp_path):
+    copy_fixtures(tmp_path / "logs")
+    path = write_pipeline(tmp_path)
+    text = path.read_text()
+    path.write_text(text.replace("horizon_s = 1.0", "horizon_s = 1.0\nhorizon = 2"))
+    with pytest.raises(SysidError, match=r"unknown key 'horizon' in \[validate\]; allowed .*"):
+        load_pipeline(path)
+    path.write_text(text.replace('deriv = "savgol"', 'deriv = "savgol"\nrate = 50'))
+    with pytest.raises(PipelineError, match=r"'rate' in \[ingest\].*rate_hz"):
+        load_pipeline(path)
+    path.write_text(
+        text.replace('tags = { source = "csv" }', 'tags = { source = "csv" }\npath = "x"')
+    )
+    with pytest.raises(PipelineError, match=r"'path' in \[\[logs\]\] #1; allowed keys are glob"):
+        load_pipeline(path)
+    path.write_text(text + "\n[models.params.linear]\ndarg = true\n")
+    with pytest.raises(PipelineError, match=r"'darg' in \[models.params.linear\].*drag"):
+        load_pipeline(path)
+    path.write_text("[pipelines]\nname = 'x'\n" + text)
+    with pytest.raises(PipelineError, match=r"'pipelines' in the top level"):
+        load_pipeline(path)
+
+
+def test_glob_matching_nothing_is_an_error_naming_it(tmp_path):
+    copy_fixtures(tmp_path / "logs", SMALL[:1])
+    path = write_pipeline(tmp_path)
+    path.write_text(path.read_text().replace("logs/*_mavros.*", "logs/*.ulg"))
+    with pytest.raises(PipelineError, match=r"glob 'logs/\*\.ulg' matches no file"):
+        run_pipeline(path)

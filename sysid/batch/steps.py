@@ -103,10 +103,6 @@ class StepResult:
     error: str | None = None
     seconds: float = 0.0
 
-    @property
-    def id(self) -> StepId:
-        return StepId.parse(self.name)
-
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
 

@@ -36,7 +36,7 @@ from pyulog.core import ULog
 
 from sysid.dataset import STATE_COLUMNS
 from sysid.ingest.profile import load_profile
-from sysid.ingest.run import IngestOptions, ingest_log
+from sysid.ingest_log import IngestOptions, ingest_log
 from sysid.prep.derivatives import differentiate, rts_reference
 
 DEFAULT_LOG = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "px4" / "sample.ulg"

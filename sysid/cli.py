@@ -70,7 +70,7 @@ def inspect(
 ) -> None:
     """List a log's topics or columns with their rates, and which profiles match."""
     from sysid.ingest.readers import detect_format, inspect_log
-    from sysid.ingest.run import IngestOptions, profile_matches
+    from sysid.ingest_log import IngestOptions, profile_matches
 
     options = IngestOptions(ros_distro=ros_distro, msg_dir=msg_dir, namespace=namespace)
     fmt = detect_format(log)
@@ -134,7 +134,7 @@ def ingest(
 ) -> None:
     """Read logs, map them to the canonical dataset and write Parquet."""
     from sysid.dataset import write_datasets
-    from sysid.ingest.run import IngestOptions, ingest_log
+    from sysid.ingest_log import IngestOptions, ingest_log
 
     resolved = {p.resolve() for p in logs}
     if output.resolve() in resolved:

@@ -94,7 +94,7 @@ from sysid import __version__
 from sysid.atomic import atomic_write_text
 from sysid.dataset import flight_name, partition_path
 from sysid.errors import SysidError
-from sysid.ingest.run import SIDECAR_SUFFIX, IngestOptions
+from sysid.ingest_log import SIDECAR_SUFFIX, IngestOptions
 from sysid.tomlfile import read_toml
 
 CACHE_FILE = ".sysid-cache.json"
@@ -724,7 +724,7 @@ def _result_of(future: Any) -> dict[str, Any]:
 
 def _ingest_task(log: str, options: dict[str, Any], data_dir: str) -> dict[str, Any]:
     from sysid.dataset import write_datasets
-    from sysid.ingest.run import ingest_log
+    from sysid.ingest_log import ingest_log
 
     path = Path(log)
     result = ingest_log(path, IngestOptions(**options))

@@ -7,7 +7,7 @@ import itertools
 import numpy as np
 import pytest
 
-from sysid.ingest.run import IngestOptions, ingest_log
+from sysid.ingest_log import IngestOptions, ingest_log
 from sysid.sim import NoiseConfig, simulate
 from sysid.sim.export import write_log
 

@@ -13,7 +13,7 @@ from sysid.dataset import read_datasets
 from sysid.errors import IngestError, ProfileError, SysidError
 from sysid.frames import BODY_TO_FRD, WORLD_TO_NED
 from sysid.ingest.csv import read_csv_log
-from sysid.ingest.run import IngestOptions, ingest_log
+from sysid.ingest_log import IngestOptions, ingest_log
 
 CANONICAL = ["t", "x", "y", "z", "vx", "vy", "vz", "qw", "qx", "qy", "qz", "wx", "wy", "wz",
              "m1", "m2", "m3", "m4", "vbat"]  # fmt: skip

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from sysid.frames import quat_to_euler
-from sysid.ingest.run import IngestOptions, ingest_log
+from sysid.ingest_log import IngestOptions, ingest_log
 
 FLIGHT = "nanobench/B2_circle_medium_rep2.csv"
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from sysid.errors import IngestError
-from sysid.ingest.run import IngestOptions, ingest_log
+from sysid.ingest_log import IngestOptions, ingest_log
 
 GROUND_ONLY = ["sample.ulg", "sample_log_small.ulg", "sample_logging_tagged_and_default_params.ulg"]
 

@@ -1,4 +1,9 @@
-"""`ingest`: log -> profile -> aligned, trimmed, checked, differentiated `FlightDataset`s."""
+"""`ingest`: log -> profile -> aligned, trimmed, checked, differentiated `FlightDataset`s.
+
+The orchestrator sits above both layers it drives (see ARCHITECTURE.md): `sysid.ingest`
+reads and maps logs and knows nothing of `sysid.prep`, which aligns, trims, checks and
+differentiates them; only this module imports both.
+"""
 
 from __future__ import annotations
 
@@ -24,7 +29,7 @@ from sysid.dataset import (
     sha256_path,
 )
 from sysid.errors import IngestError
-from sysid.ingest.mapping import map_log
+from sysid.ingest.mapping import MappedLog, map_log
 from sysid.ingest.profile import (
     REQUIRED_GROUPS,
     Profile,
@@ -227,10 +232,47 @@ def ingest_log(
         return _ingest_log(Path(path), options or IngestOptions(), progress)
 
 
+@dataclass
+class _Mapped:
+    """A log read and mapped onto the canonical signals, with the vehicle it flew."""
+
+    fmt: str
+    profile: Profile
+    reason: str
+    mapped: MappedLog
+    vehicle: Vehicle | None
+    controls: dict[str, Any]
+    warnings: list[str]
+
+
+@dataclass
+class _Aligned:
+    """The aligned log, its kept segments and what the consistency checks found."""
+
+    alignment: Alignment
+    segments: list[Segment]
+    dropped: list[str]
+    findings: list[consistency.Finding]
+    offsets: dict[str, float]
+    applied: bool
+
+
 def _ingest_log(
     path: Path, options: IngestOptions, progress: Callable[[str], None] | None
 ) -> IngestResult:
     say = progress or (lambda _msg: None)
+    read = _read_and_map(path, options, say)
+    say("aligning streams")
+    aligned = _align_and_check(path, read, options, say)
+    if not aligned.segments:
+        raise IngestError(_nothing_kept_message(path, aligned.alignment, aligned.dropped, options))
+    say(f"differentiating ({options.deriv})")
+    datasets, seg_reports, deriv_settings = _datasets(path, read, aligned, options)
+    return IngestResult(datasets, _summary(path, read, aligned, seg_reports, deriv_settings))
+
+
+def _read_and_map(path: Path, options: IngestOptions, say: Callable[[str], None]) -> _Mapped:
+    """Read the log with the chosen profile and map it; fill a motor range from the vehicle."""
     fmt = detect_format(path)
     profile, reason = choose_profile(path, fmt, options)
     say(f"reading {path.name} ({fmt}, profile {profile.name})")
@@ -250,9 +292,15 @@ def _ingest_log(
         controls["range"] = [lo_hi] * len(controls["columns"])
         controls["unit"] = controls.get("unit") or vehicle.command_unit
     warnings = list(raw.warnings) + mapped.warnings
-    measured = {s.group for s in mapped.signals}
+    return _Mapped(fmt, profile, reason, mapped, vehicle, controls, warnings)
 
-    say("aligning streams")
+
+def _align_and_check(
+    path: Path, read: _Mapped, options: IngestOptions, say: Callable[[str], None]
+) -> _Aligned:
+    """Align, trim and check; once more with the estimated clock offsets if asked to."""
+    mapped, controls = read.mapped, read.controls
+    measured = {s.group for s in mapped.signals}
     alignment = align(mapped, rate_hz=options.rate_hz, start_s=options.start_s, end_s=options.end_s)
     segments, dropped = _trim(alignment, controls, options, path)
     source_frames = next(
@@ -272,25 +320,29 @@ def _ingest_log(
         )
         segments, dropped = _trim(alignment, controls, options, path)
         applied = True
-    if not segments:
-        raise IngestError(_nothing_kept_message(path, alignment, dropped, options))
+    return _Aligned(alignment, segments, dropped, findings, offsets, applied)
 
-    say(f"differentiating ({options.deriv})")
-    source = {"path": str(path), "sha256": sha256_path(path), "format": fmt}
+
+def _datasets(
+    path: Path, read: _Mapped, aligned: _Aligned, options: IngestOptions
+) -> tuple[list[FlightDataset], list[dict[str, Any]], dict[str, Any]]:
+    """One dataset per kept segment, the segments' reports and the derivative's settings."""
+    alignment, controls, vehicle = aligned.alignment, read.controls, read.vehicle
+    source = {"path": str(path), "sha256": sha256_path(path), "format": read.fmt}
     vehicle_name = vehicle.name if vehicle else "unknown"
     # The same for every segment of the log: computed once and shared, as `source` is.
     vehicle_params = vehicle.to_dict() if vehicle else None
     streams = [s.to_dict() for s in alignment.streams]
     gaps = [g for s in streams for g in s["gaps_s"]]
-    problems = [f.to_dict() for f in consistency.problems(findings)]
+    problems = [f.to_dict() for f in consistency.problems(aligned.findings)]
     datasets, seg_reports, deriv_settings = [], [], {}
-    for k, seg in enumerate(segments):
+    for k, seg in enumerate(aligned.segments):
         columns, deriv_settings = _finish_segment(seg, controls, options)
         t, n_saturated = columns["t"], int(columns["saturated"].sum())
         meta = {
             "source": source,
-            "format": fmt,
-            "profile": profile.name,
+            "format": read.fmt,
+            "profile": read.profile.name,
             "vehicle": vehicle_name,
             "vehicle_params": vehicle_params,
             "flight": flight_name(path),
@@ -299,12 +351,12 @@ def _ingest_log(
             "rate_hz": alignment.rate_hz,
             "streams": streams,
             "gaps": gaps,
-            "clock_offsets_s": offsets,
-            "clock_offsets_applied": applied,
+            "clock_offsets_s": aligned.offsets,
+            "clock_offsets_applied": aligned.applied,
             "findings": problems,
             "derived": alignment.derived,
             "derivative": deriv_settings,
-            "warnings": warnings,
+            "warnings": read.warnings,
             "saturated_samples": n_saturated,
         }
         datasets.append(FlightDataset.from_columns(columns, meta))
@@ -317,26 +369,36 @@ def _ingest_log(
                 "saturated_samples": n_saturated,
             }
         )
-    summary = IngestSummary(
+    return datasets, seg_reports, deriv_settings
+
+
+def _summary(
+    path: Path,
+    read: _Mapped,
+    aligned: _Aligned,
+    seg_reports: list[dict[str, Any]],
+    deriv_settings: dict[str, Any],
+) -> IngestSummary:
+    alignment = aligned.alignment
+    return IngestSummary(
         path=path,
-        format=fmt,
-        profile=profile.name,
-        profile_reason=reason,
-        vehicle=vehicle_name,
-        controls=controls,
+        format=read.fmt,
+        profile=read.profile.name,
+        profile_reason=read.reason,
+        vehicle=read.vehicle.name if read.vehicle else "unknown",
+        controls=read.controls,
         rate_hz=alignment.rate_hz,
         rate_source=alignment.rate_source,
         streams=[s.to_dict() for s in alignment.streams],
         segments=seg_reports,
-        dropped=dropped,
+        dropped=aligned.dropped,
         derived=alignment.derived,
-        findings=[f.to_dict() for f in findings],
-        clock_offsets_s=offsets,
-        clock_offsets_applied=applied,
-        warnings=warnings,
+        findings=[f.to_dict() for f in aligned.findings],
+        clock_offsets_s=aligned.offsets,
+        clock_offsets_applied=aligned.applied,
+        warnings=read.warnings,
         derivative=deriv_settings,
     )
-    return IngestResult(datasets, summary)
 
 
 def _trim(

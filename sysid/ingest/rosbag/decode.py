@@ -171,15 +171,25 @@ def _layouts(
 
     rows = np.arange(mat.shape[0])
     if not ros1:
-        # bulk decoding is for little-endian CDR only
-        little = (mat[:, 0] == 0) & (mat[:, 1] == 1) if length >= 4 else np.zeros(len(rows), bool)
-        if not little.all():
-            failed.append(rows[~little])
-            rows = rows[little]
+        rows, other = _split_little_endian(mat, rows)
+        if len(other):
+            failed.append(other)
     if len(rows):
         walk(ops, 0, origin, rows, {})
     left = np.concatenate(failed) if failed else np.empty(0, dtype=np.int64)
     return layouts, np.sort(left)
+
+
+def _split_little_endian(mat: np.ndarray, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Rows of a CDR group in little-endian encoding, and the others."""
+    # bulk decoding is for little-endian CDR only
+    if mat.shape[1] >= 4:
+        little = (mat[:, 0] == 0) & (mat[:, 1] == 1)
+    else:
+        little = np.zeros(len(rows), bool)
+    if little.all():
+        return rows, np.empty(0, dtype=rows.dtype)
+    return rows[little], rows[~little]
 
 
 def _locate_field(placed: Mapping[str, tuple[int, str, int]], path: str) -> tuple[int, str] | None:

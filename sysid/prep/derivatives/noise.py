@@ -348,16 +348,7 @@ def _spectral_noise_rows(rows: np.ndarray, dt_s: float) -> SpectralNoise:
         if k == 1:
             crossover[channel] = freqs[1]
             continue
-        # Where the spectrum crosses FLOOR_PEAK_FACTOR * level, log-log interpolated between
-        # the bins about the window's start.
-        threshold = FLOOR_PEAK_FACTOR * level
-        above, at = psd[channel, k - 1], psd[channel, k]
-        if above > threshold and 0.0 < at <= threshold:
-            fraction = np.log(above / threshold) / np.log(above / at)
-            crossing = freqs[k - 1] * (freqs[k] / freqs[k - 1]) ** fraction
-        else:
-            crossing = freqs[k]
-        crossover[channel] = min(nyquist, crossing * (FLOOR_PEAK_FACTOR - 1.0) ** (1 / 6))
+        crossover[channel] = _crossover_hz(psd[channel], freqs, k, level, nyquist)
     std = np.sqrt(floor_psd / (2.0 * dt_s * median_bias))
     scale = np.max(np.abs(rows), axis=1)
     least = np.where(scale > 0.0, RELATIVE_NOISE_FLOOR * scale, 1.0)
@@ -368,3 +359,19 @@ def _spectral_noise_rows(rows: np.ndarray, dt_s: float) -> SpectralNoise:
     std = np.maximum(std, least)
     jerk_psd = std**2 * dt_s * (2.0 * np.pi * crossover) ** 6
     return SpectralNoise(std, jerk_psd, crossover, kinds, int(segment))
+
+
+def _crossover_hz(
+    psd: np.ndarray, freqs: np.ndarray, k: int, level: float, nyquist: float
+) -> float:
+    """The signal-noise crossover of one channel whose floor window starts at bin ``k``."""
+    # Where the spectrum crosses FLOOR_PEAK_FACTOR * level, log-log interpolated between
+    # the bins about the window's start.
+    threshold = FLOOR_PEAK_FACTOR * level
+    above, at = psd[k - 1], psd[k]
+    if above > threshold and 0.0 < at <= threshold:
+        fraction = np.log(above / threshold) / np.log(above / at)
+        crossing = freqs[k - 1] * (freqs[k] / freqs[k - 1]) ** fraction
+    else:
+        crossing = freqs[k]
+    return min(nyquist, crossing * (FLOOR_PEAK_FACTOR - 1.0) ** (1 / 6))

@@ -1,13 +1,16 @@
-"""One flight written in every format ingests to the same dataset."""
+"""`sysid.ingest_log`, the orchestrator: one flight written in every format ingests to the
+same dataset; profiles are ranked per log; the readers below it know nothing of it or of prep."""
 
 from __future__ import annotations
 
+import ast
 import itertools
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from sysid.ingest_log import IngestOptions, ingest_log
+from sysid.ingest_log import IngestOptions, ingest_log, profile_matches, sidecar_vehicle
 from sysid.sim import NoiseConfig, simulate
 from sysid.sim.export import write_log
 
@@ -90,3 +93,52 @@ def test_a_real_flight_converted_to_a_bag_ingests_like_its_csv(shared_data, tmp_
     for column in STATES:
         scale = max(1.0, float(np.max(np.abs(a[column]))))
         np.testing.assert_allclose(a[column][:n], b[column][:n], atol=2e-6 * scale, err_msg=column)
+
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _imported_modules(path: Path) -> set[str]:
+    """Every module a source file imports, at the top or inside a function."""
+    names = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            names.update(alias.name for alias in node.names)
+        elif isinstance(node, ast.ImportFrom) and node.module:
+            names.add(node.module)
+            names.update(f"{node.module}.{alias.name}" for alias in node.names)
+    return names
+
+
+def test_the_readers_import_neither_prep_nor_the_orchestrator():
+    sources = sorted((REPO / "sysid" / "ingest").rglob("*.py"))
+    assert sources
+    offending = {
+        str(path.relative_to(REPO)): sorted(
+            name
+            for name in _imported_modules(path)
+            if name.startswith(("sysid.prep", "sysid.ingest_log"))
+        )
+        for path in sources
+    }
+    assert {path: names for path, names in offending.items() if names} == {}
+
+
+@pytest.mark.parametrize(
+    ("name", "best"),
+    [
+        ("sine_xy_mavros.bag", "mavros"),
+        ("sine_yz_px4.db3", "px4_ros2"),
+        ("circle.csv", "canonical"),
+    ],
+)
+def test_profile_matches_puts_the_profile_that_finds_most_first(name, best):
+    matches = profile_matches(REPO / "fixtures" / name)
+    assert matches[0][0] == best
+    assert matches[0][1] is not None and matches[0][2] == ["motors"]
+    assert all(score is None for _, score, _ in matches[1:])
+
+
+def test_a_simulated_log_names_its_vehicle_in_its_sidecar(tmp_path):
+    assert sidecar_vehicle(REPO / "fixtures" / "circle.csv") == "generic_x"
+    assert sidecar_vehicle(tmp_path / "no_sidecar.csv") is None

@@ -20,7 +20,7 @@ from typing import Any
 
 from sysid.dataset import flight_name
 from sysid.errors import SysidError
-from sysid.ingest.run import SIDECAR_SUFFIX, IngestOptions
+from sysid.ingest_log import SIDECAR_SUFFIX, IngestOptions
 from sysid.tomlfile import read_toml
 
 SPLIT_GROUPS = ("train", "val", "test")

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import sys
 from pathlib import Path
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 from rich.console import Console
@@ -23,6 +23,9 @@ from rich.progress import (
 from rich.table import Table
 
 from sysid.errors import SysidError
+
+if TYPE_CHECKING:
+    from sysid.validate.results import Metrics
 
 app = typer.Typer(
     name="sysid",
@@ -361,8 +364,7 @@ def validate(
     """Validate models on held-out flights: one-step RMSE, rollouts, SCP; write metrics.json."""
     import functools
 
-    from sysid.validate import validate as validate_models
-    from sysid.validate import write_metrics
+    from sysid.validate import validate_metrics, write_metrics
 
     scp = None
     if scp_steps > 0:
@@ -370,7 +372,7 @@ def validate(
 
         scp = functools.partial(scp_across_log, steps=scp_steps, every=scp_every)
     with err.status("validating"):
-        metrics = validate_models(
+        metrics = validate_metrics(
             [str(p) for p in model_dirs], [str(p) for p in data], horizon_s=horizon,
             integrator=integrator, scp=scp,
         )  # fmt: skip
@@ -379,30 +381,25 @@ def validate(
     out.print(f"wrote {escape(str(output))}")
 
 
-def print_metrics(metrics: dict[str, Any]) -> None:
-    """One row per model: one-step RMSE, rollout errors at 0.1, 0.5 and 1 s, SCP."""
+def print_metrics(metrics: Metrics) -> None:
+    """One row per model of a `Metrics`: one-step RMSE, rollout errors at 0.1, 0.5, 1 s, SCP."""
     table = Table(title="validation on the held-out flights", title_justify="left")
     for column in ("model", "accel", "ang. accel", "pos 0.1 s", "pos 0.5 s", "pos 1 s",
                    "diverged", "SCP pos", "SCP ctrl", "SCP conv."):  # fmt: skip
         table.add_column(column, justify="left" if column == "model" else "right")
-    for name, entry in metrics["models"].items():
-        rollout = entry["rollout"]
-        steps = rollout["steps"]
 
-        def at(seconds: float, key: str = "pos_err_m", rollout=rollout, steps=steps) -> str:
-            if not steps or seconds > steps[-1] + 1e-9:
-                return "-"
-            i = min(range(len(steps)), key=lambda k: abs(steps[k] - seconds))
-            return f"{rollout[key][i]:.3f}"
+    def number(value: float | None, digits: int = 3) -> str:
+        return "-" if value is None else f"{value:.{digits}f}"
 
-        scp = entry.get("scp") or {}
+    for name, entry in metrics.models.items():
+        one, rollout, scp = entry.one_step_rmse or {}, entry.rollout, entry.scp
+        at = [number(rollout.at(h) if rollout else None) for h in (0.1, 0.5, 1.0)]
         table.add_row(
-            escape(name), f"{entry['one_step_rmse']['accel']:.3f}",
-            f"{entry['one_step_rmse']['angular_accel']:.3f}", at(0.1), at(0.5), at(1.0),
-            str(rollout["diverged"]),
-            f"{scp['pos_rmse_m']:.3f}" if scp else "-",
-            f"{scp['control_rmse']:.3f}" if scp else "-",
-            f"{scp['converged_frac']:.2f}" if scp else "-",
+            escape(name), number(one.get("accel")), number(one.get("angular_accel")), *at,
+            str(rollout.diverged) if rollout else "-",
+            number(scp.pos_rmse_m if scp else None),
+            number(scp.control_rmse if scp else None),
+            number(scp.converged_frac if scp else None, 2),
         )  # fmt: skip
     out.print(table)
     out.print("units: m/s^2, rad/s^2, m; SCP control error as a fraction of the command range")
@@ -422,12 +419,15 @@ def report(
 
     from sysid.dataset import read_datasets
     from sysid.report import write_report
+    from sysid.validate import Metrics
 
     metrics = None
     if metrics_json is not None:
         try:
-            metrics = json.loads(metrics_json.read_text())
-        except (OSError, ValueError) as error:
+            # Tolerant of older files and of extra keys; read_metrics would also insist on
+            # every top-level key, which a hand-made or batch comparison file may lack.
+            metrics = Metrics.from_json(json.loads(metrics_json.read_text()))
+        except (OSError, ValueError, AttributeError, TypeError) as error:
             raise SysidError(
                 f"{metrics_json}: not a readable metrics file ({error}); write one with "
                 "`sysid validate`"

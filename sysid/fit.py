@@ -44,15 +44,19 @@ class SplitError(SysidError, ValueError):
     """A split file is missing, malformed, or assigns a flight to two groups."""
 
 
-# -- one-step error -------------------------------------------------------------------------
+# -- one-step error of the fit summary -----------------------------------------------------
+#
+# Validation scores with `sysid.validate.scoring.one_step_rmse`. fit sits below validate in the
+# layers (ARCHITECTURE.md), so it cannot import it; this small copy serves the FitReport only,
+# and tests/validate/test_scoring.py pins it to the validation one, number for number. Its
+# natural shared home is `sysid.models.base`, which this change does not touch.
 
 
 def one_step_rmse(model: DynamicsModel, datasets: Sequence[FlightDataset]) -> dict[str, float]:
-    """One-step RMSE of every ``d_*`` target over all samples of `datasets` (seed eq. 7).
+    """One-step RMSE of the ``d_*`` targets and the ``accel`` / ``angular_accel`` aggregates.
 
-    Inputs pass through the model's input lag flight by flight. Besides one entry per target
-    (unit of the target per second), ``accel`` = sqrt(mean_n |e_n|^2) over the three linear
-    accelerations (m/s^2) and ``angular_accel`` likewise (rad/s^2).
+    The fit summary's score; `sysid.validate.scoring.one_step_rmse` is the validation one
+    (same definition, seed eq. 7). Kept public for the callers of ``sysid.fit.one_step_rmse``.
 
     Raises
     ------
@@ -65,20 +69,11 @@ def one_step_rmse(model: DynamicsModel, datasets: Sequence[FlightDataset]) -> di
     for ds in datasets:
         if not ds.has_derivatives:
             raise FitError(f"{ds.name} has no derivative targets; ingest it with --deriv METHOD")
-        pred = model.derivative(ds.states(), model_inputs(model, ds))
-        errors.append(pred - ds.derivatives())
-    return rmse_of_errors(errors)
-
-
-def rmse_of_errors(errors: Sequence[np.ndarray]) -> dict[str, float]:
-    """RMSE per ``d_*`` target and the ``accel`` / ``angular_accel`` aggregates of ``(n, 12)``
-    derivative errors, pooled over flights."""
+        errors.append(model.derivative(ds.states(), model_inputs(model, ds)) - ds.derivatives())
     e = np.concatenate(errors)
     out = {name: float(np.sqrt(np.mean(e[:, j] ** 2))) for j, name in enumerate(DERIVATIVE_COLUMNS)}
-    out["accel"] = float(np.sqrt(np.mean(np.sum(e[:, list(ACCEL_INDEX)] ** 2, axis=1))))
-    out["angular_accel"] = float(
-        np.sqrt(np.mean(np.sum(e[:, list(ANGULAR_ACCEL_INDEX)] ** 2, axis=1)))
-    )
+    for key, index in (("accel", ACCEL_INDEX), ("angular_accel", ANGULAR_ACCEL_INDEX)):
+        out[key] = float(np.sqrt(np.mean(np.sum(e[:, list(index)] ** 2, axis=1))))
     return out
 
 

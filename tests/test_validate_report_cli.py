@@ -4,11 +4,16 @@ from __future__ import annotations
 
 import json
 import re
+from html.parser import HTMLParser
 
 import pytest
 
 from sysid.cli import main
+from sysid.dataset import read_datasets
+from sysid.report.render import load_entries, models_under_test, report_context
+from sysid.report.sections import TABLE_DIGITS, fmt
 from sysid.sim.fixtures import FIXTURES_DIR
+from sysid.validate import one_step_results, read_metrics
 
 
 @pytest.fixture(scope="module")
@@ -71,3 +76,84 @@ def test_report_with_an_unreadable_metrics_file_is_a_clear_error(fitted, tmp_pat
     assert code == 1
     assert "not a readable metrics file" in capsys.readouterr().err
     assert not (tmp_path / "r.html").exists()
+
+
+class TableCells(HTMLParser):
+    """Model name -> the texts of its row of the comparison table."""
+
+    def __init__(self) -> None:
+        super().__init__(convert_charrefs=True)
+        self.rows: dict[str, list[str]] = {}
+        self._table = False
+        self._row: list[str] | None = None
+        self._name: list[str] | None = None
+        self._cell: list[str] | None = None
+        self._current = ""
+
+    def handle_starttag(self, tag, attrs):
+        a = dict(attrs)
+        if tag == "table" and "comparison" in (a.get("class") or ""):
+            self._table = True
+        elif self._table and tag == "tr":
+            self._row = []
+        elif self._row is not None and tag == "th" and a.get("scope") == "row":
+            self._name = []
+        elif self._row is not None and tag == "td":
+            self._cell = []
+
+    def handle_endtag(self, tag):
+        if tag == "table":
+            self._table = False
+        elif tag == "th" and self._name is not None:
+            self._current = "".join(self._name).split("(baseline)")[0].strip()
+            self._name = None
+        elif tag == "td" and self._cell is not None:
+            self._row.append("".join(self._cell).replace("★", "").replace("(best)", "").strip())
+            self._cell = None
+        elif tag == "tr" and self._row is not None:
+            if self._current:
+                self.rows[self._current] = self._row
+            self._row, self._current = None, ""
+
+    def handle_data(self, data):
+        for part in (self._name, self._cell):
+            if part is not None:
+                part.append(data)
+
+
+# columns of a report without --json: one-step RMSE (accel, angular, 6 axes), fit time
+ONE_STEP_COLUMNS = ("accel", "angular_accel", "d_vx", "d_vy", "d_vz", "d_wx", "d_wy", "d_wz")
+
+
+def test_validate_and_report_without_json_agree_on_every_number(fitted, tmp_path):
+    metrics_path = tmp_path / "metrics.json"
+    assert main(["validate", str(fitted / "models"), "--data", str(fitted / "val"), "-o",
+                 str(metrics_path), "--scp-steps", "0"]) == 0  # fmt: skip
+    validated = read_metrics(metrics_path)
+    page = tmp_path / "report.html"
+    assert main(["report", str(fitted / "models"), "--data", str(fitted / "val"),
+                 "-o", str(page)]) == 0  # fmt: skip
+
+    # The report's own one-step results, at full precision: the numbers of `sysid validate`,
+    # naive-cv included (one definition: attitude held, Euler rates 0).
+    entries = load_entries([fitted / "models"])
+    datasets = read_datasets(fitted / "val")
+    results = one_step_results(models_under_test(entries), datasets)
+    assert set(results.metrics.models) == set(validated.models) == {"linear", "greybox",
+                                                                    "naive-cv"}  # fmt: skip
+    for name, scores in results.metrics.models.items():
+        assert scores.one_step_rmse == validated.models[name].one_step_rmse, name
+        assert scores.fit_time_s == validated.models[name].fit_time_s, name
+
+    # And every number of the page's table and of the context it was rendered from.
+    parser = TableCells()
+    parser.feed(page.read_text())
+    context = report_context(entries, datasets, results, None)
+    assert set(parser.rows) == set(validated.models)
+    for name, cells in parser.rows.items():
+        want = validated.models[name]
+        expected = [fmt(want.one_step_rmse[c], TABLE_DIGITS) for c in ONE_STEP_COLUMNS]
+        expected.append(fmt(want.fit_time_s, TABLE_DIGITS))
+        assert cells == expected, name
+        row = next(r for r in context["comparison"]["rows"] if r["name"] == name)
+        assert [c["text"] for c in row["cells"]] == expected, name

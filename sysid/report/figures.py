@@ -7,6 +7,9 @@ a model folder (flight names, model names) goes through `label`, which HTML-esca
 renders a subset of HTML in legends and titles, so an unescaped ``<a href=...>`` or ``<b>`` in a
 flight name would be interpreted.
 
+Figures only draw: the numbers they show (predictions, forward differences, rollout and SCP
+errors) come from `sysid.validate` as typed results and traces.
+
 Frames: positions are world NED; the 3-D view plots east on x, north on y and altitude (-z) on
 z, a right-handed frame, so a flight is not shown mirrored.
 """
@@ -15,7 +18,7 @@ from __future__ import annotations
 
 import html
 from collections.abc import Mapping, Sequence
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 import plotly.graph_objects as go
@@ -23,6 +26,8 @@ import plotly.io as pio
 from plotly.subplots import make_subplots
 
 from sysid.dataset import DERIVATIVE_COLUMNS, FlightDataset
+from sysid.validate.results import RolloutCurve, ScpSummary
+from sysid.validate.traces import FlightTraces
 
 FONT_STACK = (
     "system-ui, -apple-system, 'Segoe UI', Roboto, 'Helvetica Neue', Arial, 'Noto Sans', sans-serif"
@@ -100,8 +105,18 @@ def _f32(values: np.ndarray) -> np.ndarray:
     return np.asarray(values, dtype=np.float32)
 
 
-def display_window(ds: FlightDataset, window_s: float = WINDOW_S) -> slice:
-    """Rows of at most `window_s` seconds from the middle of a flight (all of a short one)."""
+class _Sampled(Protocol):
+    @property
+    def n_samples(self) -> int: ...
+    @property
+    def dt_s(self) -> float: ...
+
+
+def display_window(ds: _Sampled, window_s: float = WINDOW_S) -> slice:
+    """Rows of at most `window_s` seconds from the middle of a flight (all of a short one).
+
+    `ds` is a `FlightDataset` or a `FlightTraces` (anything with ``n_samples`` and ``dt_s``).
+    """
     n = ds.n_samples
     dt = ds.dt_s
     rows = int(round(window_s / dt)) + 1 if np.isfinite(dt) and dt > 0 else n
@@ -186,28 +201,22 @@ def trajectory_3d(datasets: Sequence[FlightDataset], *, title: str | None = None
 # -- derivatives ----------------------------------------------------------------------------
 
 
-def forward_difference(ds: FlightDataset) -> np.ndarray:
-    """``(s[n+1] - s[n]) / dt`` of the 12 states, ``(n, 12)``, NaN on the last row."""
-    s = ds.states()
-    out = np.full_like(s, np.nan)
-    out[:-1] = np.diff(s, axis=0) / ds.dt_s
-    return out
-
-
 DERIVATIVE_PLOT_COLUMNS = ("d_vx", "d_vz", "d_wx")
 
 
 def derivative_comparison(
-    ds: FlightDataset, *, window_s: float = 4.0, columns: Sequence[str] = DERIVATIVE_PLOT_COLUMNS
+    ds: FlightTraces, *, window_s: float = 4.0, columns: Sequence[str] = DERIVATIVE_PLOT_COLUMNS
 ) -> go.Figure:
-    """The dataset's derivative targets against a forward difference of its states.
+    """A flight's derivative targets against a forward difference of its states.
 
-    A window of `window_s` seconds from the middle of the flight, one row per target.
+    A window of `window_s` seconds from the middle of the flight, one row per target; `ds`
+    carries both (`sysid.validate.traces.FlightTraces` with targets).
     """
-    method = str(ds.meta.get("derivative", {}).get("method", "dataset"))
+    method = ds.derivative_method or "dataset"
     rows = display_window(ds, window_s)
     t = ds.t_s[rows]
-    fd = forward_difference(ds)[rows]
+    fd = ds.forward_difference[rows]
+    targets = ds.targets if ds.targets is not None else np.full_like(fd, np.nan)
     fig = make_subplots(rows=len(columns), cols=1, shared_xaxes=True, vertical_spacing=0.06)
     for r, name in enumerate(columns, start=1):
         j = DERIVATIVE_COLUMNS.index(name)
@@ -229,7 +238,7 @@ def derivative_comparison(
             go.Scatter(
                 x0=float(t[0]),
                 dx=ds.dt_s,
-                y=_f32(ds.frame[name].to_numpy()[rows]),
+                y=_f32(targets[rows, j]),
                 name=f"{label(method)} (dataset)",
                 legendgroup="method",
                 showlegend=first,
@@ -241,17 +250,6 @@ def derivative_comparison(
         fig.update_yaxes(title={"text": f"{name} ({UNITS[name[:3]]})"}, row=r, col=1)
     fig.update_xaxes(title={"text": "t (s)"}, row=len(columns), col=1)
     return _layout(fig, height=170 * len(columns) + 90)
-
-
-def derivative_difference_rms(ds: FlightDataset) -> dict[str, float]:
-    """RMS of (dataset target - forward difference) per dynamic target: what the method smooths."""
-    fd = forward_difference(ds)[:-1]
-    out = {}
-    for name in ("d_vx", "d_vy", "d_vz", "d_wx", "d_wy", "d_wz"):
-        j = DERIVATIVE_COLUMNS.index(name)
-        diff = ds.frame[name].to_numpy()[:-1] - fd[:, j]
-        out[name] = float(np.sqrt(np.mean(diff**2))) if len(diff) else float("nan")
-    return out
 
 
 # -- models ---------------------------------------------------------------------------------
@@ -310,7 +308,7 @@ def training_curves(
 
 
 def measured_vs_predicted(
-    ds: FlightDataset,
+    ds: FlightTraces,
     predictions: Mapping[str, np.ndarray],
     colours: Mapping[str, str],
     columns: Sequence[str],
@@ -319,6 +317,8 @@ def measured_vs_predicted(
 
     Parameters
     ----------
+    ds
+        The flight's traces, with targets.
     predictions
         Model name -> predicted derivative ``(n, 12)`` on `ds`, columns of `STATE_COLUMNS`.
     columns
@@ -338,7 +338,7 @@ def measured_vs_predicted(
             go.Scatter(
                 x0=t0,
                 dx=dt,
-                y=_f32(ds.frame[name].to_numpy()[take]),
+                y=_f32(ds.targets[take, j]),
                 name="measured",
                 legendgroup="measured",
                 showlegend=first,
@@ -371,14 +371,12 @@ def measured_vs_predicted(
 ROLLOUT_PANELS = (("pos_err_m", "position error (m)"), ("att_err_rad", "attitude error (rad)"))
 
 
-def rollout_errors(
-    rollouts: Mapping[str, Mapping[str, Any]], colours: Mapping[str, str]
-) -> go.Figure:
+def rollout_errors(rollouts: Mapping[str, RolloutCurve], colours: Mapping[str, str]) -> go.Figure:
     """Mean open-loop rollout error against horizon, one line per model, position and attitude."""
     fig = make_subplots(rows=1, cols=len(ROLLOUT_PANELS), horizontal_spacing=0.1)
     for c, (key, title) in enumerate(ROLLOUT_PANELS, start=1):
         for name, roll in rollouts.items():
-            steps, values = roll.get("steps") or [], roll.get(key) or []
+            steps, values = list(roll.steps), list(getattr(roll, key))
             if not values:
                 continue
             fig.add_trace(
@@ -411,7 +409,7 @@ SCP_SUMMARY_PANELS = (
 )
 
 
-def scp_summary(scp: Mapping[str, Mapping[str, Any]], colours: Mapping[str, str]) -> go.Figure:
+def scp_summary(scp: Mapping[str, ScpSummary], colours: Mapping[str, str]) -> go.Figure:
     """SCP summary numbers per model as bars, one small panel per number."""
     fig = make_subplots(
         rows=1,
@@ -488,9 +486,8 @@ def scp_controls(series: Mapping[str, Mapping[str, Any]], colours: Mapping[str, 
 
 __all__ = [
     "derivative_comparison",
-    "derivative_difference_rms",
+    "display_window",
     "figure_json",
-    "forward_difference",
     "label",
     "measured_vs_predicted",
     "model_colours",

@@ -1,11 +1,13 @@
 """Validation of models on held-out flights, and the metrics file (JSON) that records it.
 
-`validate` scores each model one step ahead (`sysid.fit.one_step_rmse`, seed eq. 7) and by
-open-loop rollouts (`sysid.validate.rollout.rollout_errors`), always beside the
-constant-velocity predictor ``naive-cv`` on the same windows, and returns a JSON-serialisable
-dict with these keys (stable; a reader may rely on each of them)::
+`validate_metrics` scores each model one step ahead (`sysid.validate.scoring.one_step_rmse`,
+seed eq. 7) and by open-loop rollouts (`sysid.validate.rollout.rollout_errors`), always beside
+the constant-velocity predictor ``naive-cv`` on the same windows, and returns a
+`sysid.validate.results.Metrics`; `validate` returns the same as its JSON dict. The file has
+these keys (stable; a reader may rely on each of them)::
 
     {
+      "format_version": 1,                        # layout of the file (absent: 1)
       "sysid_version": "0.1.0",
       "data": [                                   # one entry per held-out flight segment
         {"flight": str, "segment": int, "path": str | null, "sha256": str,
@@ -51,16 +53,16 @@ from __future__ import annotations
 
 import json
 import os
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 from sysid import __version__
 from sysid.atomic import atomic_write_text
 from sysid.dataset import FlightDataset, dataset_files
-from sysid.fit import one_step_rmse
 from sysid.models import load_model
 from sysid.models.base import EXOGENOUS_COLUMNS, MODEL_FILE, _jsonable, dataset_hash
+from sysid.validate.results import Metrics, ModelScores, ScpSummary
 from sysid.validate.rollout import (
     INTEGRATORS,
     NaiveCV,
@@ -69,8 +71,10 @@ from sysid.validate.rollout import (
     naive_cv,
     rollout_errors,
 )
+from sysid.validate.scoring import one_step_rmse
 
 METRICS_KEYS = (
+    "format_version",
     "sysid_version",
     "data",
     "derivative_method",
@@ -91,6 +95,8 @@ ROLLOUT_KEYS = (
     "diverged",
     "starts",
 )
+# What a file must have to be read: files written before format_version have all but it.
+REQUIRED_KEYS = tuple(k for k in METRICS_KEYS if k != "format_version")
 DATA_KEYS = ("flight", "segment", "path", "sha256", "hash_of", "samples", "duration_s")
 
 ScpFunction = Callable[[Any, Sequence[FlightDataset]], dict[str, Any]]
@@ -108,6 +114,32 @@ def validate(
     stride: int | None = None,
     max_starts: int | None = None,
 ) -> dict[str, Any]:
+    """`validate_metrics` as its JSON dict (the metrics file's content).
+
+    Kept for the callers of the plain dict (the batch pipeline adds keys to it); new code
+    takes the typed `validate_metrics`.
+    """
+    return validate_metrics(
+        model_dirs_or_models,
+        datasets,
+        horizon_s=horizon_s,
+        integrator=integrator,
+        scp=scp,
+        stride=stride,
+        max_starts=max_starts,
+    ).to_json()
+
+
+def validate_metrics(
+    model_dirs_or_models: ModelSpec | Iterable[ModelSpec],
+    datasets: DataSpec | Iterable[DataSpec],
+    *,
+    horizon_s: float = 1.0,
+    integrator: str = "euler",
+    scp: ScpFunction | None = None,
+    stride: int | None = None,
+    max_starts: int | None = None,
+) -> Metrics:
     """Score models on held-out flights: one-step RMSE, rollout curves, optional SCP.
 
     Parameters
@@ -128,7 +160,8 @@ def validate(
 
     Returns
     -------
-    The metrics dict documented in the module docstring.
+    Metrics
+        What the module docstring documents, typed.
 
     Raises
     ------
@@ -150,7 +183,7 @@ def validate(
     for name, model, _ in models:
         _check_model_data(name, model, flights)
 
-    out_models: dict[str, Any] = {}
+    out_models: dict[str, ModelScores] = {}
     for name, model, path in models:
         rollout = rollout_errors(
             model,
@@ -162,39 +195,45 @@ def validate(
         )
         is_naive = isinstance(model, NaiveCV)
         fit_time = None if is_naive else getattr(model, "fit_time_s_", None)
-        out_models[name] = {
-            "family": str(getattr(model, "name", type(model).__name__)),
-            "path": None if path is None else str(path),
-            "fit_time_s": None if fit_time is None else float(fit_time),
-            "one_step_rmse": one_step_rmse(model, flights),
-            "rollout": rollout.to_dict(),
-            "scp": None if (scp is None or is_naive) else _jsonable(scp(model, flights)),
-        }
-    return {
-        "sysid_version": __version__,
-        "data": [_data_entry(ds, p) for ds, p in zip(flights, paths, strict=True)],
-        "derivative_method": _derivative_method(flights),
-        "horizon_s": float(horizon_s),
-        "integrator": integrator,
-        "dt_s": dt,
-        "models": out_models,
-    }
+        scp_result = None if (scp is None or is_naive) else _jsonable(scp(model, flights))
+        out_models[name] = ModelScores(
+            family=str(getattr(model, "name", type(model).__name__)),
+            path=None if path is None else str(path),
+            fit_time_s=None if fit_time is None else float(fit_time),
+            one_step_rmse=one_step_rmse(model, flights),
+            rollout=rollout.curve(),
+            scp=None if scp_result is None else ScpSummary.from_json(scp_result),
+        )
+    return Metrics(
+        models=out_models,
+        data=[_data_entry(ds, p) for ds, p in zip(flights, paths, strict=True)],
+        sysid_version=__version__,
+        derivative_method=_derivative_method(flights),
+        horizon_s=float(horizon_s),
+        integrator=integrator,
+        dt_s=dt,
+    )
 
 
-def write_metrics(metrics: dict[str, Any], path: str | os.PathLike[str]) -> Path:
+def write_metrics(metrics: Metrics | Mapping[str, Any], path: str | os.PathLike[str]) -> Path:
     """Write `metrics` as JSON (indented, sorted keys) atomically: temporary file, then rename.
+
+    A plain dict (what `validate` returns) is read through `Metrics.from_json` first, so the
+    file always has the typed layout and its ``format_version``.
 
     Raises
     ------
     ValueError
         A value is not JSON-serialisable or not finite (NaN or infinity).
     """
-    text = json.dumps(metrics, indent=2, sort_keys=True, allow_nan=False)
+    if not isinstance(metrics, Metrics):
+        metrics = Metrics.from_json(metrics)
+    text = json.dumps(metrics.to_json(), indent=2, sort_keys=True, allow_nan=False)
     return atomic_write_text(path, text + "\n")
 
 
-def read_metrics(path: str | os.PathLike[str]) -> dict[str, Any]:
-    """Read a metrics file written by `write_metrics`.
+def read_metrics(path: str | os.PathLike[str]) -> Metrics:
+    """Read a metrics file written by `write_metrics` (any ``format_version``).
 
     Raises
     ------
@@ -210,13 +249,13 @@ def read_metrics(path: str | os.PathLike[str]) -> dict[str, Any]:
         ) from err
     except (json.JSONDecodeError, UnicodeDecodeError) as err:
         raise ValidationError(f"{path}: not a JSON metrics file ({err})") from err
-    missing = [k for k in METRICS_KEYS if not isinstance(record, dict) or k not in record]
+    missing = [k for k in REQUIRED_KEYS if not isinstance(record, dict) or k not in record]
     if missing:
         raise ValidationError(
             f"{path}: not a sysid metrics file (missing {', '.join(missing)}); "
             "write it with sysid validate"
         )
-    return record
+    return Metrics.from_json(record)
 
 
 # -- inputs ----------------------------------------------------------------------------------

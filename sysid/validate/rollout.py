@@ -58,7 +58,9 @@ import numpy as np
 
 from sysid.dataset import FlightDataset
 from sysid.errors import SysidError
+from sysid.frames import euler_to_quat
 from sysid.models.base import model_inputs
+from sysid.validate.results import RolloutCurve
 
 INTEGRATORS = ("euler", "rk4")
 STARTS_PER_FLIGHT = 200  # the default stride aims at between half of this and this many
@@ -129,6 +131,10 @@ class RolloutResult:
             "starts": int(self.starts),
         }
 
+    def curve(self) -> RolloutCurve:
+        """The typed ``rollout`` entry of the metrics file."""
+        return RolloutCurve.from_json(self.to_dict())
+
 
 class NaiveCV:
     """Constant-velocity predictor: ``p_dot = v``, every other derivative 0, no inputs.
@@ -167,22 +173,6 @@ naive_cv = NaiveCV()
 # -- attitude --------------------------------------------------------------------------------
 
 
-def _euler_to_quat(rpy: np.ndarray) -> np.ndarray:
-    """ZYX Euler angles ``(n, 3)`` to quaternions ``(n, 4)`` (w x y z), R = Rz Ry Rx."""
-    half = 0.5 * rpy
-    cr, cp, cy = np.cos(half).T
-    sr, sp, sy = np.sin(half).T
-    return np.stack(
-        [
-            cr * cp * cy + sr * sp * sy,
-            sr * cp * cy - cr * sp * sy,
-            cr * sp * cy + sr * cp * sy,
-            cr * cp * sy - sr * sp * cy,
-        ],
-        axis=1,
-    )
-
-
 def attitude_error_rad(rpy_a: np.ndarray, rpy_b: np.ndarray) -> np.ndarray:
     """Angle (rad, in [0, pi]) of the rotation between two attitudes given as Euler angles.
 
@@ -195,7 +185,9 @@ def attitude_error_rad(rpy_a: np.ndarray, rpy_b: np.ndarray) -> np.ndarray:
     -------
     ``(n,)`` the angle of ``R_a^T R_b``.
     """
-    qa, qb = _euler_to_quat(rpy_a), _euler_to_quat(rpy_b)
+    # The dataset's convention (ZYX, R = Rz Ry Rx, scalar first), from the one conversion in
+    # sysid.frames; the sign of each quaternion does not matter, |q_a . q_b| is taken below.
+    qa, qb = euler_to_quat(rpy_a), euler_to_quat(rpy_b)
     # q_a^* q_b: its scalar part is the dot product, its vector norm the rest.
     dot = np.abs(np.sum(qa * qb, axis=1))
     vec = np.sqrt(np.maximum(np.sum(qa * qa, axis=1) * np.sum(qb * qb, axis=1) - dot**2, 0.0))

@@ -9,7 +9,15 @@ from sysid.dataset import DERIVATIVE_COLUMNS, FlightDataset
 from sysid.errors import SysidError
 from sysid.models import GreyBox
 from sysid.sim import NoiseConfig, simulate
-from sysid.validate import ValidationError, read_metrics, validate, write_metrics
+from sysid.validate import (
+    FORMAT_VERSION,
+    Metrics,
+    ValidationError,
+    read_metrics,
+    validate,
+    validate_metrics,
+    write_metrics,
+)
 from sysid.validate.metrics import DATA_KEYS, METRICS_KEYS, MODEL_KEYS, ROLLOUT_KEYS
 
 HORIZON_S = 0.3
@@ -162,3 +170,36 @@ def test_model_of_another_control_kind_is_refused_naming_both(sim):
 
     with pytest.raises(SysidError, match="control kind 'wrench_si'.*has 'motors'"):
         validate([WrenchModel()], [sim.truth])
+
+
+def test_read_metrics_returns_the_typed_metrics_and_the_file_has_its_version(metrics, tmp_path):
+    path = write_metrics(metrics, tmp_path / "metrics.json")
+    typed = read_metrics(path)
+    assert isinstance(typed, Metrics)
+    assert json.loads(path.read_text())["format_version"] == FORMAT_VERSION
+    assert (
+        typed.models["greybox"].rollout.at(HORIZON_S)
+        == metrics["models"]["greybox"]["rollout"]["pos_err_m"][-1]
+    )
+    assert read_metrics(write_metrics(typed, tmp_path / "again.json")) == typed
+
+
+def test_a_metrics_file_from_before_format_version_still_reads(metrics, tmp_path):
+    old = {k: v for k, v in metrics.items() if k != "format_version"}
+    path = tmp_path / "old.json"
+    path.write_text(json.dumps(old))
+    typed = read_metrics(path)
+    assert typed.format_version == 1
+    assert typed.to_json() == {**old, "format_version": FORMAT_VERSION}
+
+
+def test_validate_is_the_json_of_validate_metrics(sim, true_model, metrics):
+    typed = validate_metrics(
+        [true_model],
+        [sim.truth],
+        horizon_s=HORIZON_S,
+        integrator="rk4",
+        scp=lambda model, datasets: {"windows": len(datasets), "family": model.name},
+    )
+    assert isinstance(typed, Metrics)
+    assert typed.to_json() == metrics

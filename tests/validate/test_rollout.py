@@ -193,3 +193,38 @@ def test_flights_with_different_steps_are_refused(figure8):
     other = _flight("circle", rate_hz=50.0, duration_s=3.0)
     with pytest.raises(ValidationError, match="different time steps"):
         rollout_errors(model, [sim.truth, other.truth])
+
+
+def test_attitude_error_uses_the_dataset_quaternion_convention():
+    # sysid.frames.euler_to_quat (ZYX, R = Rz Ry Rx, scalar first) is the closed form that
+    # rollout.py had of its own, up to the sign of each quaternion.
+    from sysid.frames import euler_to_quat
+
+    rng = np.random.default_rng(3)
+    rpy = rng.uniform(-3.0, 3.0, size=(200, 3)) * np.array([1.0, 0.5, 1.0])
+    half = 0.5 * rpy
+    cr, cp, cy = np.cos(half).T
+    sr, sp, sy = np.sin(half).T
+    closed = np.stack(
+        [
+            cr * cp * cy + sr * sp * sy,
+            sr * cp * cy - cr * sp * sy,
+            cr * sp * cy + sr * cp * sy,
+            cr * cp * sy - sr * sp * cy,
+        ],
+        axis=1,
+    )
+    q = euler_to_quat(rpy)
+    sign = np.sign(np.sum(q * closed, axis=1))[:, None]
+    np.testing.assert_allclose(q, sign * closed, atol=1e-12)
+    # a known answer: nose up by 0.3 rad against level is 0.3 rad, whatever the heading
+    assert attitude_error_rad(np.array([[0.0, 0.3, 1.0]]), np.array([[0.0, 0.0, 1.0]]))[
+        0
+    ] == pytest.approx(0.3)
+
+
+def test_rollout_result_gives_the_typed_curve(figure8, true_rollouts):
+    result = true_rollouts["rk4"]
+    curve = result.curve()
+    assert curve.to_json() == result.to_dict()
+    assert curve.at(0.5) == pytest.approx(float(result.pos_err_m[_at(result, 0.5)]))

@@ -11,13 +11,14 @@ from pathlib import Path
 import pytest
 
 from sysid.dataset import DERIVATIVE_COLUMNS, FlightDataset
-from sysid.fit import fit_models, one_step_rmse
+from sysid.fit import fit_models
 from sysid.ingest.run import ingest_log
 from sysid.models import load_model
 from sysid.prep.derivatives import differentiate
 from sysid.report import NOT_COMPUTED, build_report, write_report
 from sysid.report.render import TABLE_DIGITS, fmt
 from sysid.sim import simulate
+from sysid.validate.scoring import one_step_rmse
 
 FIXTURES = Path(__file__).resolve().parents[2] / "fixtures"
 SECTIONS = ("data", "derivatives", "models", "comparison", "plots", "provenance")

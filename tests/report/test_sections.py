@@ -1,0 +1,52 @@
+"""Section contexts: the comparison table reads the typed metrics, horizons by RolloutCurve.at."""
+
+from __future__ import annotations
+
+from sysid.report.sections import TABLE_DIGITS, comparison_context, fmt, summary_cards
+from sysid.validate.results import Metrics, ModelScores, RolloutCurve
+
+
+def _curve(n: int, dt: float, slope: float) -> RolloutCurve:
+    steps = tuple(round(dt * (k + 1), 9) for k in range(n))
+    return RolloutCurve(
+        horizon_s=steps[-1],
+        steps=steps,
+        pos_err_m=tuple(slope * s for s in steps),
+        vel_err_m_s=(0.0,) * n,
+        att_err_rad=tuple(2 * slope * s for s in steps),
+        rate_err_rad_s=(0.0,) * n,
+        diverged=1,
+        starts=40,
+    )
+
+
+def test_rollout_cells_are_the_curve_at_each_horizon_and_blank_past_it():
+    metrics = Metrics(
+        models={
+            "a": ModelScores("linear", rollout=_curve(100, 0.01, 1.0), fit_time_s=2.0),
+            "b": ModelScores("linear", rollout=_curve(50, 0.01, 3.0), fit_time_s=1.0),
+        }
+    )
+    table = comparison_context(metrics)
+    labels = [c["label"] for c in table["columns"]]
+    row = {r["name"]: dict(zip(labels, r["cells"], strict=True)) for r in table["rows"]}
+    a, b = metrics.models["a"].rollout, metrics.models["b"].rollout
+    assert row["a"]["pos 0.1 s"]["text"] == fmt(a.at(0.1), TABLE_DIGITS)
+    assert row["a"]["att 1 s"]["text"] == fmt(a.at(1.0, "att_err_rad"), TABLE_DIGITS)
+    assert row["a"]["pos 0.5 s"]["title"] == "step 0.5 s"
+    assert row["b"]["pos 0.5 s"]["text"] == fmt(b.at(0.5), TABLE_DIGITS)
+    assert row["b"]["pos 1 s"]["text"] == "—"  # past b's 0.5 s horizon
+    assert row["a"]["diverged"]["text"] == "1 / 40"
+    assert table["best"]["pos@0.1"] == ["a"] and table["best"]["fit_time_s"] == ["b"]
+
+
+def test_the_best_1_s_card_reads_the_curve_at_1_s():
+    metrics = Metrics(
+        models={
+            "a": ModelScores("linear", rollout=_curve(100, 0.01, 1.0)),
+            "b": ModelScores("greybox", rollout=_curve(100, 0.01, 3.0)),
+        }
+    )
+    cards = summary_cards([], metrics, comparison_context(metrics))
+    a = metrics.models["a"].rollout
+    assert cards[-1]["value"] == "a" and cards[-1]["detail"] == f"{fmt(a.at(1.0))} m"

@@ -79,6 +79,9 @@ class RolloutCurve:
         Windows that diverged within the horizon; windows in all.
     extra
         Keys of the record that are not documented here, kept for the round trip.
+    present
+        The documented keys a partial record had (None: all of them), so that `to_json`
+        leaves the others out again; not part of equality.
     """
 
     horizon_s: float | None
@@ -103,10 +106,11 @@ class RolloutCurve:
     def at(self, horizon_s: float, group: str = "pos_err_m") -> float | None:
         """The mean error of `group` at `horizon_s`, or None where the curve has no such step.
 
-        The rule: the exact step ``h = round(horizon_s / dt)`` with ``dt = steps[0]`` (the
-        rollouts' own ``H = round(horizon / dt)``), i.e. the step nearest to `horizon_s`,
-        never more than half a step away. A horizon whose ``h`` falls outside ``1 .. H`` is
-        None, not the last value: a 1 s column of a 0.5 s run must not show the 0.5 s error.
+        The rule: the exact step ``h = round(horizon_s / dt)`` with ``dt = steps[0]`` (Python's
+        round, as the rollouts' own ``H = round(horizon / dt)``), i.e. the step nearest to
+        `horizon_s`, never more than half a step away. A horizon whose ``h`` falls outside
+        ``1 .. H`` is None, not the last value: a 1 s column of a 0.5 s run must not show the
+        0.5 s error.
 
         Parameters
         ----------
@@ -166,6 +170,7 @@ class ScpSummary:
     Built from the dict `sysid.validate.scp.scp_across_log` returns. Every number may be None
     (no window converged or ran). ``series`` holds per-window control traces where a caller
     recorded them (``{"t_s", "columns", "u", "u_logged"}`` each); the report plots the first.
+    ``extra`` and ``present`` as in `RolloutCurve`.
     """
 
     windows: int | None = None
@@ -220,6 +225,8 @@ class ModelScores:
         ``d_x`` .. ``d_wz``, ``accel``, ``angular_accel``; None where not computed.
     rollout, scp
         None where not computed (``scp`` is always None for ``naive-cv``).
+    extra, present
+        As in `RolloutCurve`.
     """
 
     family: str

@@ -129,6 +129,27 @@ def _flight_traces(ds: FlightDataset) -> FlightTraces:
     )
 
 
+def _predict(
+    name: str,
+    model: Any,
+    datasets: Sequence[FlightDataset],
+    flights: Sequence[FlightTraces],
+    problems: list[str],
+) -> list[np.ndarray]:
+    """Store `model`'s predictions in `flights`; return its errors on flights with targets."""
+    errors = []
+    for ds, traces in zip(datasets, flights, strict=True):
+        try:
+            pred = predict_derivatives(model, ds)
+        except SysidError as err:
+            problems.append(f"model {name} cannot predict {ds.name}: {err}")
+            continue
+        traces.predictions[name] = pred
+        if traces.targets is not None:
+            errors.append(pred - traces.targets)
+    return errors
+
+
 def one_step_results(
     models: Sequence[ModelUnderTest], datasets: Sequence[FlightDataset]
 ) -> OneStepResults:
@@ -151,20 +172,11 @@ def one_step_results(
     scored = [ds for ds in datasets if ds.has_derivatives]
     scores: dict[str, ModelScores] = {}
     for entry in models:
+        errors: list[np.ndarray] = []
         if entry.model is None:
             problems.append(f"model {entry.name} could not be loaded: {entry.error}")
-        errors = []
-        for ds, traces in zip(datasets, flights, strict=True):
-            if entry.model is None:
-                break
-            try:
-                pred = predict_derivatives(entry.model, ds)
-            except SysidError as err:
-                problems.append(f"model {entry.name} cannot predict {ds.name}: {err}")
-                continue
-            traces.predictions[entry.name] = pred
-            if traces.targets is not None:
-                errors.append(pred - traces.targets)
+        else:
+            errors = _predict(entry.name, entry.model, datasets, flights, problems)
         scores[entry.name] = ModelScores(
             family=entry.family,
             path=entry.path,

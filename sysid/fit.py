@@ -29,57 +29,17 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
-from sysid.dataset import DERIVATIVE_COLUMNS, FlightDataset
+from sysid.dataset import FlightDataset
 from sysid.errors import FitError, SysidError
-from sysid.models import ALL_MODELS, DynamicsModel, model_inputs
-from sysid.models.base import ACCEL_INDEX, ANGULAR_ACCEL_INDEX
+from sysid.models import ALL_MODELS
 from sysid.tomlfile import read_toml
+from sysid.validate.scoring import one_step_rmse
 
 SPLIT_GROUPS = ("train", "val", "test")
 
 
 class SplitError(SysidError, ValueError):
     """A split file is missing, malformed, or assigns a flight to two groups."""
-
-
-# -- one-step error -------------------------------------------------------------------------
-
-
-def one_step_rmse(model: DynamicsModel, datasets: Sequence[FlightDataset]) -> dict[str, float]:
-    """One-step RMSE of every ``d_*`` target over all samples of `datasets` (seed eq. 7).
-
-    Inputs pass through the model's input lag flight by flight. Besides one entry per target
-    (unit of the target per second), ``accel`` = sqrt(mean_n |e_n|^2) over the three linear
-    accelerations (m/s^2) and ``angular_accel`` likewise (rad/s^2).
-
-    Raises
-    ------
-    FitError
-        No dataset, or a dataset without derivative targets.
-    """
-    if not datasets:
-        raise FitError("one-step RMSE needs at least one dataset")
-    errors = []
-    for ds in datasets:
-        if not ds.has_derivatives:
-            raise FitError(f"{ds.name} has no derivative targets; ingest it with --deriv METHOD")
-        pred = model.derivative(ds.states(), model_inputs(model, ds))
-        errors.append(pred - ds.derivatives())
-    return rmse_of_errors(errors)
-
-
-def rmse_of_errors(errors: Sequence[np.ndarray]) -> dict[str, float]:
-    """RMSE per ``d_*`` target and the ``accel`` / ``angular_accel`` aggregates of ``(n, 12)``
-    derivative errors, pooled over flights."""
-    e = np.concatenate(errors)
-    out = {name: float(np.sqrt(np.mean(e[:, j] ** 2))) for j, name in enumerate(DERIVATIVE_COLUMNS)}
-    out["accel"] = float(np.sqrt(np.mean(np.sum(e[:, list(ACCEL_INDEX)] ** 2, axis=1))))
-    out["angular_accel"] = float(
-        np.sqrt(np.mean(np.sum(e[:, list(ANGULAR_ACCEL_INDEX)] ** 2, axis=1)))
-    )
-    return out
 
 
 # -- fitting --------------------------------------------------------------------------------

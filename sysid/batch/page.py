@@ -16,6 +16,7 @@ from typing import Any
 from sysid.atomic import atomic_write_text
 from sysid.batch.config import Pipeline
 from sysid.batch.results import ROLLOUT_HORIZONS_S, horizon_label
+from sysid.report.render import environment, page_context
 
 TEMPLATE = "batch.html.j2"
 VALUE_COLUMNS = (
@@ -119,9 +120,7 @@ def _largest_compared_group(metrics: Mapping[str, Any]) -> str | None:
 def _render(context: Mapping[str, Any]) -> str:
     # The report's own environment (loader, autoescape, strict undefined), so the batch page
     # renders exactly as the report does.
-    from sysid.report.render import _environment
-
-    return _environment().get_template(TEMPLATE).render(**context)
+    return environment().get_template(TEMPLATE).render(**context)
 
 
 def render_batch_page(
@@ -132,10 +131,8 @@ def render_batch_page(
     name = _largest_compared_group(metrics)
     if name is None:
         return _render({"batch": batch})
-    from sysid.report.render import report_context
-
     group = metrics["groups"][name]
-    context = report_context(
+    context = page_context(
         [Path(m["path"]) for m in _fitted_models(group)],
         group["comparison_files"],
         metrics=group["comparison"],

@@ -10,9 +10,10 @@ import pytest
 
 from sysid.dataset import DERIVATIVE_COLUMNS, FlightDataset
 from sysid.errors import FitError
-from sysid.fit import SplitError, fit_models, one_step_rmse, read_split
+from sysid.fit import SplitError, fit_models, read_split
 from sysid.models import ALL_MODELS, GreyBox, load_model
 from sysid.models._synthetic import synthetic_flight
+from sysid.validate.scoring import one_step_rmse
 
 FAST = {
     "nn-bansal": {"hidden": [8], "max_epochs": 3, "n_threads": 1},

@@ -18,10 +18,11 @@ from pathlib import Path
 import pytest
 
 from sysid.dataset import FlightDataset
-from sysid.fit import one_step_rmse, read_split
+from sysid.fit import read_split
 from sysid.ingest_log import IngestOptions, ingest_log
 from sysid.models import ALL_MODELS
 from sysid.models.base import touchdown_row
+from sysid.validate.scoring import one_step_rmse
 
 REPO = Path(__file__).resolve().parents[2]
 SPLIT = REPO / "pipelines" / "nanobench-split.toml"

@@ -10,9 +10,9 @@ from __future__ import annotations
 
 import pytest
 
-from sysid.fit import one_step_rmse
 from sysid.models import ALL_MODELS, GreyBox
 from sysid.models._synthetic import synthetic_flight
+from sysid.validate.scoring import one_step_rmse
 
 DATA = {
     "noise_accel_m_s2": 0.5,

@@ -14,6 +14,8 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from sysid.validate.results import RolloutCurve
+
 ROLLOUT_HORIZONS_S = (0.1, 0.5, 1.0)
 ROLLOUT_GROUPS = ("pos_err_m", "vel_err_m_s", "att_err_rad", "rate_err_rad_s")
 
@@ -31,26 +33,6 @@ def _model_entries(metrics: Mapping[str, Any] | None) -> dict[str, dict[str, Any
     if isinstance(models, list):
         return {str(m.get("model", m.get("name", i))): m for i, m in enumerate(models)}
     return {k: v for k, v in models.items() if isinstance(v, dict)}
-
-
-def _rollout_error_at(curve: Mapping[str, Any], group: str, horizon_s: float) -> float | None:
-    """The rollout error of `group` at `horizon_s` (s) in a rollout curve, or None.
-
-    The rule: the first step within 1e-6 s + 0.1 % of `horizon_s` (an exact match up to
-    float noise); else the nearest step, if it is within half a step (the first step's time,
-    ``steps[0]``, taken as the step) of `horizon_s`; else None (out of the horizon). No
-    interpolation. One of the three copies of this lookup in the code (ARCHITECTURE.md).
-    """
-    steps = curve.get("steps") or curve.get("steps_s")
-    values = curve.get(group)
-    if not steps or not values:
-        return None
-    for s, v in zip(steps, values, strict=False):
-        if abs(float(s) - horizon_s) <= 1e-6 + 1e-3 * horizon_s:
-            return float(v)
-    dt = float(steps[0])
-    best = min(range(len(steps)), key=lambda i: abs(float(steps[i]) - horizon_s))
-    return float(values[best]) if abs(float(steps[best]) - horizon_s) <= 0.5 * dt else None
 
 
 def _str_or_none(value: Any) -> str | None:
@@ -74,7 +56,7 @@ def _row(
     curve = entry.get("rollout") or {}
     for group in ROLLOUT_GROUPS:
         for h in ROLLOUT_HORIZONS_S:
-            row[f"{group}_{horizon_label(h)}"] = _rollout_error_at(curve, group, h)
+            row[f"{group}_{horizon_label(h)}"] = RolloutCurve.from_json(curve).at(h, group)
     row["diverged"] = curve.get("diverged")
     row["starts"] = curve.get("starts")
     scp = entry.get("scp") or {}

@@ -111,7 +111,7 @@ def validate_task(
 ) -> dict[str, Any]:
     """Validate models on datasets with `ValidateSettings` (as a dict); the metrics dict."""
     from sysid.dataset import read_datasets
-    from sysid.validate.metrics import validate
+    from sysid.validate.metrics import validate_metrics
 
     datasets = read_datasets(files)
     scp = None
@@ -130,7 +130,7 @@ def validate_task(
     shortened = longest_s <= horizon_s
     if shortened:
         horizon_s = max(datasets[0].dt_s, 0.5 * longest_s)
-    metrics = validate(
+    metrics = validate_metrics(
         [Path(d) for d in model_dirs],
         datasets,
         horizon_s=horizon_s,
@@ -138,8 +138,8 @@ def validate_task(
         scp=scp,
     )
     if shortened:
-        metrics["horizon_shortened_from_s"] = settings["horizon_s"]
-    return jsonable(metrics)
+        metrics.extra["horizon_shortened_from_s"] = settings["horizon_s"]
+    return jsonable(metrics.to_json())
 
 
 def compare_task(

@@ -18,6 +18,7 @@ import numpy as np
 from sysid import __version__
 from sysid.dataset import DERIVATIVE_COLUMNS, FlightDataset
 from sysid.errors import SysidError
+from sysid.prep.derivatives import forward_difference
 from sysid.validate.metrics import _data_entry, _derivative_method
 from sysid.validate.results import Metrics, ModelScores
 from sysid.validate.rollout import NaiveCV, naive_cv
@@ -93,15 +94,6 @@ class OneStepResults:
     problems: list[str]
 
 
-def _forward_difference(ds: FlightDataset) -> np.ndarray:
-    """``(s[n+1] - s[n]) / dt`` of the 12 states, ``(n, 12)``, NaN on the last row."""
-    # The one forward difference of validation; it moves to sysid.prep.derivatives at merge.
-    s = ds.states()
-    out = np.full_like(s, np.nan)
-    out[:-1] = np.diff(s, axis=0) / ds.dt_s
-    return out
-
-
 def _target_minus_fd_rms(ds: FlightDataset, fd: np.ndarray) -> dict[str, float]:
     out = {}
     for name in DYNAMIC_TARGETS:
@@ -117,7 +109,7 @@ def _method(ds: FlightDataset) -> str | None:
 
 
 def _flight_traces(ds: FlightDataset) -> FlightTraces:
-    fd = _forward_difference(ds)
+    fd = forward_difference(ds.states(), ds.dt_s)
     return FlightTraces(
         name=ds.name,
         t_s=ds.t_s,

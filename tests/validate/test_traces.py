@@ -8,12 +8,12 @@ import pytest
 from sysid.dataset import DERIVATIVE_COLUMNS
 from sysid.models import GreyBox
 from sysid.models._synthetic import synthetic_flight
+from sysid.prep.derivatives import forward_difference
 from sysid.validate import naive_cv
 from sysid.validate.scoring import one_step_rmse, predict_derivatives
 from sysid.validate.traces import (
     DYNAMIC_TARGETS,
     ModelUnderTest,
-    _forward_difference,
     one_step_results,
 )
 
@@ -33,14 +33,6 @@ def results(flights):
         ModelUnderTest("broken", None, "nn-deep", error="weights hash mismatch"),
     ]
     return one_step_results(models, datasets)
-
-
-def test_forward_difference_is_s_next_minus_s_over_dt_with_the_last_row_nan(flights):
-    (ds, _), _ = flights
-    fd = _forward_difference(ds)
-    s = ds.states()
-    np.testing.assert_allclose(fd[:-1], (s[1:] - s[:-1]) / ds.dt_s)
-    assert np.isnan(fd[-1]).all() and np.isfinite(fd[:-1]).all()
 
 
 def test_one_step_metrics_are_those_of_validation(results, flights):
@@ -73,5 +65,5 @@ def test_traces_carry_the_predictions_targets_and_fd_difference(results, flights
         np.testing.assert_array_equal(traces.targets, ds.derivatives())
         assert list(traces.target_minus_fd_rms) == list(DYNAMIC_TARGETS)
         j = DERIVATIVE_COLUMNS.index("d_vz")
-        diff = ds.frame["d_vz"].to_numpy()[:-1] - _forward_difference(ds)[:-1, j]
+        diff = ds.frame["d_vz"].to_numpy()[:-1] - forward_difference(ds.states(), ds.dt_s)[:-1, j]
         assert traces.target_minus_fd_rms["d_vz"] == pytest.approx(np.sqrt(np.mean(diff**2)))

@@ -29,7 +29,7 @@ def test_rollout_columns_take_the_matching_step_else_the_nearest_within_half_a_s
     # steps every 0.03 s: no horizon is a step; the nearest steps, 0.09, 0.51 and 0.99 s, are
     # within half a step of 0.1, 0.5 and 1 s
     steps = [round(0.03 * k, 6) for k in range(1, 35)]
-    curve = {"steps_s": steps, "pos_err_m": [10.0 * s for s in steps]}
+    curve = {"steps": steps, "pos_err_m": [10.0 * s for s in steps]}
     (row,) = results_rows(_metrics(curve))
     assert row["pos_err_m_100ms"] == pytest.approx(0.9)
     assert row["pos_err_m_500ms"] == pytest.approx(5.1)

@@ -14,7 +14,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from sysid.validate.results import RolloutCurve
+from sysid.validate.results import Metrics, ModelScores
 
 ROLLOUT_HORIZONS_S = (0.1, 0.5, 1.0)
 ROLLOUT_GROUPS = ("pos_err_m", "vel_err_m_s", "att_err_rad", "rate_err_rad_s")
@@ -25,46 +25,40 @@ def horizon_label(h: float) -> str:
     return f"{int(round(h * 1000))}ms"
 
 
-def _model_entries(metrics: Mapping[str, Any] | None) -> dict[str, dict[str, Any]]:
-    """Model name -> its metrics entry, in the validate metrics dict."""
+def _model_entries(metrics: Mapping[str, Any] | None) -> dict[str, ModelScores]:
+    """Model name -> its typed scores, from a log's validate metrics (None: not validated)."""
     if not metrics:
         return {}
-    models = metrics.get("models", metrics)
-    if isinstance(models, list):
-        return {str(m.get("model", m.get("name", i))): m for i, m in enumerate(models)}
-    return {k: v for k, v in models.items() if isinstance(v, dict)}
+    return dict(Metrics.from_json(metrics).models)
 
 
 def _str_or_none(value: Any) -> str | None:
     return None if value is None else str(value)
 
 
-def _float(value: Any) -> float | None:
-    return None if value is None else float(value)
-
-
 def _row(
-    base: Mapping[str, Any], model: str | None, entry: Mapping[str, Any], status: str, error: Any
+    base: Mapping[str, Any], model: str | None, scores: ModelScores | None, status: str, error: Any
 ) -> dict[str, Any]:
     """`base` (the log's columns) with one model's errors; a model's own error fails the row."""
     row = dict(base)
     row["model"] = model
-    row["fit_time_s"] = _float(entry.get("fit_time_s"))
-    one = entry.get("one_step_rmse") or {}
-    row["rmse_accel"] = _float(one.get("accel"))
-    row["rmse_angular_accel"] = _float(one.get("angular_accel"))
-    curve = entry.get("rollout") or {}
+    row["fit_time_s"] = scores.fit_time_s if scores else None
+    one = (scores.one_step_rmse if scores else None) or {}
+    row["rmse_accel"] = one.get("accel")
+    row["rmse_angular_accel"] = one.get("angular_accel")
+    curve = scores.rollout if scores else None
     for group in ROLLOUT_GROUPS:
         for h in ROLLOUT_HORIZONS_S:
-            row[f"{group}_{horizon_label(h)}"] = RolloutCurve.from_json(curve).at(h, group)
-    row["diverged"] = curve.get("diverged")
-    row["starts"] = curve.get("starts")
-    scp = entry.get("scp") or {}
-    row["scp_pos_rmse_m"] = _float(scp.get("pos_rmse_m"))
-    row["scp_att_rmse_rad"] = _float(scp.get("att_rmse_rad"))
-    row["scp_converged_frac"] = _float(scp.get("converged_frac"))
-    row["status"] = status if entry.get("error") is None else "failed"
-    row["error"] = error if entry.get("error") is None else str(entry["error"])
+            row[f"{group}_{horizon_label(h)}"] = curve.at(h, group) if curve else None
+    row["diverged"] = curve.diverged if curve else None
+    row["starts"] = curve.starts if curve else None
+    scp = scores.scp if scores else None
+    row["scp_pos_rmse_m"] = scp.pos_rmse_m if scp else None
+    row["scp_att_rmse_rad"] = scp.att_rmse_rad if scp else None
+    row["scp_converged_frac"] = scp.converged_frac if scp else None
+    own_error = scores.extra.get("error") if scores else None
+    row["status"] = status if own_error is None else "failed"
+    row["error"] = error if own_error is None else str(own_error)
     return row
 
 
@@ -86,7 +80,7 @@ def results_rows(metrics: Mapping[str, Any]) -> list[dict[str, Any]]:
         base.update({k: log["conditions"].get(k) for k in cond_names})
         entries = _model_entries(log["metrics"])
         if not entries:
-            rows.append(_row(base, None, {}, log["status"], log["error"]))
+            rows.append(_row(base, None, None, log["status"], log["error"]))
             continue
         for model, entry in entries.items():
             rows.append(_row(base, model, entry, log["status"], log["error"]))

@@ -46,7 +46,7 @@ from scipy.optimize import minimize  # noqa: E402
 from sysid.dataset import DERIVATIVE_COLUMNS, FlightDataset  # noqa: E402
 from sysid.frames import GRAVITY_M_S2  # noqa: E402
 from sysid.models import GreyBox  # noqa: E402
-from sysid.models.greybox import _geometry  # noqa: E402
+from sysid.models.greybox import motor_geometry as _geometry  # noqa: E402
 from sysid.prep.derivatives import differentiate  # noqa: E402
 from sysid.sim import NoiseConfig, simulate  # noqa: E402
 from sysid.validate.scp import TrackingProblem, solve_tracking  # noqa: E402

@@ -459,7 +459,7 @@ class DynamicsModel(ABC):
 
     Subclasses set the class attribute `name` (the family key of `ALL_MODELS`), take only
     hyperparameters in ``__init__`` and store them unchanged, and implement `fit`,
-    `derivative`, `jacobians` and the two halves of storage, `_to_record` and `_from_record`.
+    `derivative`, `jacobians` and the two halves of storage, `_to_record` and `_set_record`.
     """
 
     name: ClassVar[str]

@@ -38,6 +38,7 @@ from sysid.models.base import (
     resolve_inputs,
     stack_rows,
 )
+from sysid.rigid_body import rigid_body_partials
 
 LINEAR_KINDS = ("motors", "wrench_si", "wrench_normalised")
 STDERR_METHOD = (
@@ -140,20 +141,12 @@ class Linear(DynamicsModel):
         u0 = u_mean.copy()
         u0[:n_ctrl] -= np.linalg.pinv(g_ctrl) @ residual
 
-        a = np.zeros((12, 12))
-        a[0:3, 3:6] = np.eye(3)
-        g = GRAVITY_M_S2
-        a[3, 6], a[3, 7] = -g * sy, -g * cy
-        a[4, 6], a[4, 7] = g * cy, -g * sy
-        rz3 = np.eye(3)
-        rz3[:2, :2] = rz
-        a[3:6, 3:6] = -rz3 @ np.diag(drag) @ rz3.T
-        a[6:9, 9:12] = np.eye(3)
+        s0 = np.zeros(12)
+        s0[8] = self.yaw_rad
+        a = _hover_state_matrix(s0, drag)
         b = np.zeros((12, m))
         b[5] = gains[0]
         b[9:12] = gains[1:]
-        s0 = np.zeros(12)
-        s0[8] = self.yaw_rad
 
         self.control_kind_ = spec.control_kind
         self.input_columns_ = spec.columns
@@ -232,6 +225,23 @@ class Linear(DynamicsModel):
         self.input_hover_ = np.asarray(st["input_hover"], dtype=float)
         self.drag_per_s_ = np.asarray(st["drag_per_s"], dtype=float)
         self.stderr_ = {k: np.asarray(v, dtype=float) for k, v in st["stderr"].items()}
+
+
+def _hover_state_matrix(state_hover: np.ndarray, drag_per_s: np.ndarray) -> np.ndarray:
+    """``A = df/ds`` ``(12, 12)`` of `sysid.rigid_body` at hover: level, still, thrust = g.
+
+    At hover the partials reduce to the module docstring's gravity tilt (the thrust g turning
+    with roll and pitch), the drag ``-Rz diag(d) Rz^T`` and ``euler_dot = w``; the gyroscopic
+    term vanishes with ``w = 0``, so the inertia does not matter.
+    """
+    partials = rigid_body_partials(
+        state_hover[None, :],
+        np.array([GRAVITY_M_S2]),
+        np.zeros((1, 3)),
+        inertia_kg_m2=np.ones(3),
+        drag_per_s=drag_per_s,
+    )
+    return partials.df_ds[0]
 
 
 def _ols(x: np.ndarray, y: np.ndarray, flight: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -1,7 +1,7 @@
 """Reference quadrotor simulator: the rigid-body model plus motors, wind, battery and sensors.
 
-The plant is `sysid.physics.rigid_body_derivative` (world NED, body FRD, states ordered as
-`sysid.dataset.STATE_COLUMNS`) with, on top of it:
+The plant is the rigid-body model of `sysid.rigid_body` (world NED, body FRD, states ordered
+as `sysid.dataset.STATE_COLUMNS`) with, on top of it:
 
 - per-motor thrust from the vehicle's polynomial map of the command (clipped to the command
   range; a motor at the bottom of the range is stopped), scaled by ``(V / V_nominal)^2``,
@@ -13,10 +13,11 @@ The plant is `sysid.physics.rigid_body_derivative` (world NED, body FRD, states 
 - white sensor noise on the logged signals (the controller flies on the true state).
 
 One loop integrates the 12 states by RK4 at ``internal_rate_hz`` with the commands held over
-each step and the motor lag solved exactly within it. The loop uses a float-by-float copy of
-the rigid-body model for speed; the derivatives reported in ``truth`` come from
-`sysid.physics.rigid_body_derivative` itself, so a test comparing them with differences of
-the integrated states checks that the two agree.
+each step and the motor lag solved exactly within it (`_fly`, with the plant's constants in
+`_Plant` and the controller with its reference in `_Pilot`). The loop evaluates the model's
+float-by-float form `sysid.rigid_body.rigid_body_row` for speed; the derivatives reported in
+``truth`` come from its vectorised form `sysid.rigid_body.rigid_body_derivative`, so a test
+comparing them with differences of the integrated states checks that the two agree.
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ import json
 import math
 import operator
 import os
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -41,7 +42,6 @@ from sysid.dataset import (
     QUATERNION_COLUMNS,
     SPECIFIC_FORCE_COLUMNS,
     STATE_COLUMNS,
-    WRENCH_COLUMNS,
     FlightDataset,
     motor_columns,
 )
@@ -49,17 +49,15 @@ from sysid.errors import SysidError
 from sysid.frames import (
     GRAVITY_M_S2,
     canonical_sign,
-    euler_to_matrix,
-    euler_to_quat,
     quat_to_euler,
 )
-from sysid.physics import rigid_body_derivative
+from sysid.rigid_body import rigid_body_row
 from sysid.sim.controller import CascadedController, ControllerGains, ThrustMap
-from sysid.sim.trajectories import make_trajectory
+from sysid.sim.trajectories import Trajectory, make_trajectory
+from sysid.sim.truth import truth_frame_of_run
 from sysid.vehicles import Vehicle, load_vehicle
 
 SIDECAR_SUFFIX = ".sim.json"
-WIND_COLUMNS = ("wind_x", "wind_y", "wind_z")
 IDLE_THRUST_FRACTION = 0.15  # of the hover thrust, per motor, while spun up on the ground
 
 
@@ -338,174 +336,27 @@ def simulate(config: SimConfig | None = None, **overrides: Any) -> SimResult:
         takeoff_land=cfg.takeoff_land,
         **cfg.trajectory_params,
     )
-    t_ctrl = np.arange(0, n_steps + 1, steps_per_ctrl) * h
-    ref = trajectory.sample(t_ctrl)
-    # Python lists: indexing them per step is much cheaper than indexing numpy arrays.
-    ref_pos, ref_vel, ref_acc = ref.pos_m.tolist(), ref.vel_m_s.tolist(), ref.acc_m_s2.tolist()
-    ref_yaw, ref_yaw_rate = ref.yaw_rad.tolist(), ref.yaw_rate_rad_s.tolist()
     wind = _gusts(cfg.wind, n_steps + 1, h, np.random.default_rng(wind_seq))
+    plant = _Plant.build(cfg, vehicle, h)
+    pilot = _Pilot.build(cfg, vehicle, trajectory, h, n_steps, steps_per_ctrl)
+    records = _fly(cfg, plant, pilot, trajectory, wind, n_steps, (steps_per_ctrl, steps_per_out))
 
-    battery = cfg.battery.resolve(vehicle)
-    hover_current_a = float(battery.hover_current_a or 0.0)
-    resistance_ohm = float(battery.internal_resistance_ohm or 0.0)
-    capacity_as = 3600.0 * float(battery.capacity_ah or 0.0)
-    thrust_map = ThrustMap(vehicle)
-    controller = CascadedController(vehicle, steps_per_ctrl * h, cfg.gains)
-    lag_s = vehicle.motor_time_constant_s if cfg.motor_lag else 0.0
-    mixer = vehicle.mixer()
-    mix_rows = [tuple(float(v) for v in row) for row in mixer]
-    n_motors = vehicle.n_motors
-    mass, g = vehicle.mass_kg, GRAVITY_M_S2
-    jx, jy, jz = (float(v) for v in vehicle.inertia_kg_m2)
-    dx, dy, dz = (float(v) for v in cfg.drag_per_s)
-    hover_motor_n = mass * g / n_motors
-    hover_power = n_motors * hover_motor_n**1.5
-    c_min, c_max = vehicle.command_min, vehicle.command_max
-    c_idle = float(thrust_map.command(IDLE_THRUST_FRACTION * hover_motor_n))
-
-    def derivative(s: list[float], u: list[float], w: list[float]) -> list[float]:
-        # sysid.physics.rigid_body_derivative for one state, drag on the air-relative velocity.
-        _, _, _, vx, vy, vz, roll, pitch, yaw, p, q, r = s
-        sr, cr = math.sin(roll), math.cos(roll)
-        sp, cp = math.sin(pitch), math.cos(pitch)
-        sy, cy = math.sin(yaw), math.cos(yaw)
-        r00, r01, r02 = cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr
-        r10, r11, r12 = sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr
-        r20, r21, r22 = -sp, cp * sr, cp * cr
-        ax, ay, az = vx - w[0], vy - w[1], vz - w[2]
-        bx = dx * (r00 * ax + r10 * ay + r20 * az)
-        by = dy * (r01 * ax + r11 * ay + r21 * az)
-        bz = dz * (r02 * ax + r12 * ay + r22 * az)
-        f = u[0] / mass
-        tp = sp / cp
-        return [
-            vx,
-            vy,
-            vz,
-            -f * r02 - (r00 * bx + r01 * by + r02 * bz),
-            -f * r12 - (r10 * bx + r11 * by + r12 * bz),
-            g - f * r22 - (r20 * bx + r21 * by + r22 * bz),
-            p + sr * tp * q + cr * tp * r,
-            cr * q - sr * r,
-            (sr * q + cr * r) / cp,
-            (u[1] - (jz - jy) * q * r) / jx,
-            (u[2] - (jx - jz) * r * p) / jy,
-            (u[3] - (jy - jx) * p * q) / jz,
-        ]
-
-    def wrench(thrust: list[float]) -> list[float]:
-        return [sum(map(operator.mul, row, thrust)) for row in mix_rows]
-
-    # Initial state: at rest on the ground below the start, or hovering at the start.
-    start = trajectory.sample(np.array([0.0]))
-    s = [0.0] * 12
-    s[0:3] = start.pos_m[0].tolist()
-    s[8] = float(start.yaw_rad[0])
-    grounded = cfg.takeoff_land
-    if grounded:
-        s[2] = 0.0
-    thrust = [0.0 if grounded else hover_motor_n] * n_motors
-    soc = battery.initial_soc
-    if battery.enabled:
-        volt = battery.open_circuit_v(soc) - resistance_ohm * (0.0 if grounded else hover_current_a)
-    else:
-        volt = battery.v_nominal_v
-
-    landed = False
-    commands = np.full(n_motors, c_min)
-    nominal_thrust: list[float] = [0.0] * n_motors
-    saturated = False
-    e_half = math.exp(-0.5 * h / lag_s) if lag_s > 0 else 0.0
-    e_full = e_half * e_half
-    rec_t, rec_s, rec_c, rec_thrust, rec_v, rec_ground, rec_sat, rec_wind = ([] for _ in range(8))
-
-    for k in range(n_steps + 1):
-        gain = (volt / battery.v_nominal_v) ** 2 if battery.enabled else 1.0
-        if k % steps_per_ctrl == 0:
-            j = k // steps_per_ctrl
-            landed = landed or (grounded and bool(ref.landing[j]))
-            if landed or not ref.flying[j]:
-                controller.reset()
-                spin = 0.0 if landed else float(ref.spin[j])
-                commands = np.full(n_motors, c_min + spin * (c_idle - c_min))
-                clipped = False
-            else:
-                commands, clipped = controller.update(
-                    s,
-                    ref_pos[j],
-                    ref_vel[j],
-                    ref_acc[j],
-                    ref_yaw[j],
-                    ref_yaw_rate[j],
-                    gain if cfg.voltage_compensation else 1.0,
-                )
-            saturated = clipped or bool(np.any(commands <= c_min) or np.any(commands >= c_max))
-            nominal_thrust = thrust_map.thrust_n(commands).tolist()
-        target = [gain * t for t in nominal_thrust]
-        if lag_s <= 0:
-            thrust = target
-        w = wind[k].tolist()
-        if k % steps_per_out == 0:
-            rec_t.append(k * h)
-            rec_s.append(list(s))
-            rec_c.append(commands)
-            rec_thrust.append(list(thrust))
-            rec_v.append(volt)
-            rec_ground.append(grounded)
-            rec_sat.append(saturated)
-            rec_wind.append(w)
-        if k == n_steps:
-            break
-
-        # Thrust over the step: exact solution of the lag with the target held (the wrench
-        # is linear in the thrusts, so it follows the same exponential).
-        u0 = wrench(thrust)
-        if lag_s > 0:
-            u_target = wrench(target)
-            u_mid = [b + (a - b) * e_half for a, b in zip(u0, u_target, strict=True)]
-            u_end = [b + (a - b) * e_full for a, b in zip(u0, u_target, strict=True)]
-            end = [b + (a - b) * e_full for a, b in zip(thrust, target, strict=True)]
-        else:
-            u_mid = u_end = u0
-            end = thrust
-
-        k1 = derivative(s, u0, w)
-        if grounded and k1[5] < 0:
-            grounded = False  # the thrust lifts the vehicle off
-        if not grounded:
-            k2 = derivative([a + 0.5 * h * b for a, b in zip(s, k1, strict=True)], u_mid, w)
-            k3 = derivative([a + 0.5 * h * b for a, b in zip(s, k2, strict=True)], u_mid, w)
-            k4 = derivative([a + h * b for a, b in zip(s, k3, strict=True)], u_end, w)
-            s = [
-                a + h / 6 * (b1 + 2 * b2 + 2 * b3 + b4)
-                for a, b1, b2, b3, b4 in zip(s, k1, k2, k3, k4, strict=True)
-            ]
-            if cfg.ground and s[2] > 0:
-                # Touch-down: the ground stops the vehicle and levels it.
-                s = [s[0], s[1], 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, s[8], 0.0, 0.0, 0.0]
-                grounded = True
-        thrust = end
-
-        if battery.enabled:
-            current_a = hover_current_a * sum(t**1.5 for t in thrust) / hover_power
-            soc -= current_a * h / capacity_as
-            volt = battery.open_circuit_v(soc) - resistance_ohm * current_a
-
-    truth_frame = _truth_frame(
-        vehicle,
-        cfg,
-        t_s=np.array(rec_t),
-        states=np.array(rec_s),
-        commands=np.array(rec_c),
-        thrust_n=np.array(rec_thrust),
-        vbat_v=np.array(rec_v),
-        grounded=np.array(rec_ground, dtype=bool),
-        saturated=np.array(rec_sat, dtype=bool),
-        wind_m_s=np.array(rec_wind),
-    )
+    truth_frame = truth_frame_of_run(vehicle, cfg.drag_per_s, **records.arrays())
     measured = _measure(truth_frame, vehicle, cfg.noise, np.random.default_rng(noise_seq))
-    params = _params(cfg, vehicle, battery, trajectory.describe(), traj_seed, lag_s)
-    flight = cfg.flight or f"sim-{trajectory.name}-{cfg.seed}"
+    params = _params(cfg, vehicle, plant.battery, trajectory.describe(), traj_seed, plant.lag_s)
+    return _result(cfg, vehicle, trajectory.name, truth_frame, measured, params)
+
+
+def _result(
+    cfg: SimConfig,
+    vehicle: Vehicle,
+    trajectory_name: str,
+    truth_frame: pd.DataFrame,
+    measured: pd.DataFrame,
+    params: dict[str, Any],
+) -> SimResult:
+    """The `SimResult` of one run: the frames with their metadata."""
+    flight = cfg.flight or f"sim-{trajectory_name}-{cfg.seed}"
     meta = {
         "source": "sysid.sim",
         "format": "sim",
@@ -515,18 +366,280 @@ def simulate(config: SimConfig | None = None, **overrides: Any) -> SimResult:
         "segment": 0,
         "controls": _controls_meta(vehicle),
         "rate_hz": cfg.rate_hz,
-        "sim": {"seed": cfg.seed, "trajectory": trajectory.name, "noise": asdict(cfg.noise)},
+        "sim": {"seed": cfg.seed, "trajectory": trajectory_name, "noise": asdict(cfg.noise)},
     }
     truth_meta = {
         **json.loads(json.dumps(meta)),
         "flight": f"{flight}-truth",
-        "derivative": {"method": "truth", "settings": {"source": "sysid.physics"}},
+        "derivative": {"method": "truth", "settings": {"source": "sysid.rigid_body"}},
     }
     return SimResult(
         dataset=FlightDataset(measured, meta),
         truth=FlightDataset(truth_frame, truth_meta),
         params=params,
     )
+
+
+@dataclass(frozen=True)
+class _Plant:
+    """The constants of one run's plant: rigid body, mixer, motor lag, battery, ground."""
+
+    h: float  # internal step (s)
+    mass_kg: float
+    inertia: tuple[float, float, float]
+    drag: tuple[float, float, float]
+    mix_rows: list[tuple[float, ...]]
+    lag_s: float
+    e_half: float  # motor-lag decay over half a step and a full step
+    e_full: float
+    ground: bool
+    battery: BatteryConfig
+    hover_current_a: float
+    resistance_ohm: float
+    capacity_as: float
+    hover_power: float  # n T_hover^1.5, momentum-theory power at hover
+
+    @classmethod
+    def build(cls, cfg: SimConfig, vehicle: Vehicle, h: float) -> _Plant:
+        battery = cfg.battery.resolve(vehicle)
+        lag_s = vehicle.motor_time_constant_s if cfg.motor_lag else 0.0
+        e_half = math.exp(-0.5 * h / lag_s) if lag_s > 0 else 0.0
+        hover_motor_n = vehicle.mass_kg * GRAVITY_M_S2 / vehicle.n_motors
+        jx, jy, jz = (float(v) for v in vehicle.inertia_kg_m2)
+        dx, dy, dz = (float(v) for v in cfg.drag_per_s)
+        return cls(
+            h=h,
+            mass_kg=vehicle.mass_kg,
+            inertia=(jx, jy, jz),
+            drag=(dx, dy, dz),
+            mix_rows=[tuple(float(v) for v in row) for row in vehicle.mixer()],
+            lag_s=lag_s,
+            e_half=e_half,
+            e_full=e_half * e_half,
+            ground=cfg.ground,
+            battery=battery,
+            hover_current_a=float(battery.hover_current_a or 0.0),
+            resistance_ohm=float(battery.internal_resistance_ohm or 0.0),
+            capacity_as=3600.0 * float(battery.capacity_ah or 0.0),
+            hover_power=vehicle.n_motors * hover_motor_n**1.5,
+        )
+
+    def derivative(self, s: list[float], u: list[float], w: list[float]) -> list[float]:
+        """`sysid.rigid_body.rigid_body_row` of wrench ``u`` (N, N m), drag on ``v - w``."""
+        jx, jy, jz = self.inertia
+        return rigid_body_row(
+            s,
+            u[0] / self.mass_kg,
+            (u[1] / jx, u[2] / jy, u[3] / jz),
+            inertia_kg_m2=self.inertia,
+            drag_per_s=self.drag,
+            wind_m_s=w,
+        )
+
+    def wrench(self, thrust: list[float]) -> list[float]:
+        return [sum(map(operator.mul, row, thrust)) for row in self.mix_rows]
+
+    def step(
+        self,
+        s: list[float],
+        thrust: list[float],
+        target: list[float],
+        w: list[float],
+        grounded: bool,
+    ) -> tuple[list[float], list[float], bool]:
+        """One RK4 step: the new state, the motor thrusts at its end and whether grounded."""
+        h = self.h
+        # Thrust over the step: exact solution of the lag with the target held (the wrench
+        # is linear in the thrusts, so it follows the same exponential).
+        u0 = self.wrench(thrust)
+        if self.lag_s > 0:
+            u_target = self.wrench(target)
+            u_mid = [b + (a - b) * self.e_half for a, b in zip(u0, u_target, strict=True)]
+            u_end = [b + (a - b) * self.e_full for a, b in zip(u0, u_target, strict=True)]
+            end = [b + (a - b) * self.e_full for a, b in zip(thrust, target, strict=True)]
+        else:
+            u_mid = u_end = u0
+            end = thrust
+        k1 = self.derivative(s, u0, w)
+        if grounded and k1[5] < 0:
+            grounded = False  # the thrust lifts the vehicle off
+        if not grounded:
+            k2 = self.derivative([a + 0.5 * h * b for a, b in zip(s, k1, strict=True)], u_mid, w)
+            k3 = self.derivative([a + 0.5 * h * b for a, b in zip(s, k2, strict=True)], u_mid, w)
+            k4 = self.derivative([a + h * b for a, b in zip(s, k3, strict=True)], u_end, w)
+            s = [
+                a + h / 6 * (b1 + 2 * b2 + 2 * b3 + b4)
+                for a, b1, b2, b3, b4 in zip(s, k1, k2, k3, k4, strict=True)
+            ]
+            if self.ground and s[2] > 0:
+                # Touch-down: the ground stops the vehicle and levels it.
+                s = [s[0], s[1], 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, s[8], 0.0, 0.0, 0.0]
+                grounded = True
+        return s, end, grounded
+
+    def voltage(self, soc: float, current_a: float) -> float:
+        """Terminal voltage (V): open circuit at charge ``soc`` less the sag R I."""
+        return self.battery.open_circuit_v(soc) - self.resistance_ohm * current_a
+
+    def drain(self, soc: float, thrust: list[float]) -> tuple[float, float]:
+        """Charge left and terminal voltage after one step drawing the current of ``thrust``."""
+        current_a = self.hover_current_a * sum(t**1.5 for t in thrust) / self.hover_power
+        soc -= current_a * self.h / self.capacity_as
+        return soc, self.voltage(soc, current_a)
+
+
+@dataclass
+class _Pilot:
+    """The controller with its reference, sampled at the controller's steps."""
+
+    controller: CascadedController
+    thrust_map: ThrustMap
+    ref: Any  # sysid.sim.trajectories.Reference at the controller's steps
+    # Python lists: indexing them per step is much cheaper than indexing numpy arrays.
+    ref_rows: tuple[list[Any], ...]
+    n_motors: int
+    c_min: float
+    c_max: float
+    c_idle: float
+    voltage_compensation: bool
+
+    @classmethod
+    def build(
+        cls,
+        cfg: SimConfig,
+        vehicle: Vehicle,
+        trajectory: Trajectory,
+        h: float,
+        n_steps: int,
+        steps_per_ctrl: int,
+    ) -> _Pilot:
+        t_ctrl = np.arange(0, n_steps + 1, steps_per_ctrl) * h
+        ref = trajectory.sample(t_ctrl)
+        thrust_map = ThrustMap(vehicle)
+        hover_motor_n = vehicle.mass_kg * GRAVITY_M_S2 / vehicle.n_motors
+        return cls(
+            controller=CascadedController(vehicle, steps_per_ctrl * h, cfg.gains),
+            thrust_map=thrust_map,
+            ref=ref,
+            ref_rows=(
+                ref.pos_m.tolist(),
+                ref.vel_m_s.tolist(),
+                ref.acc_m_s2.tolist(),
+                ref.yaw_rad.tolist(),
+                ref.yaw_rate_rad_s.tolist(),
+            ),
+            n_motors=vehicle.n_motors,
+            c_min=vehicle.command_min,
+            c_max=vehicle.command_max,
+            c_idle=float(thrust_map.command(IDLE_THRUST_FRACTION * hover_motor_n)),
+            voltage_compensation=cfg.voltage_compensation,
+        )
+
+    def command(
+        self, j: int, s: list[float], gain: float, landed: bool
+    ) -> tuple[np.ndarray, bool, list[float]]:
+        """Commands at controller step ``j``, whether saturated, and their nominal thrusts."""
+        if landed or not self.ref.flying[j]:
+            self.controller.reset()
+            spin = 0.0 if landed else float(self.ref.spin[j])
+            commands = np.full(self.n_motors, self.c_min + spin * (self.c_idle - self.c_min))
+            clipped = False
+        else:
+            pos, vel, acc, yaw, yaw_rate = (rows[j] for rows in self.ref_rows)
+            commands, clipped = self.controller.update(
+                s, pos, vel, acc, yaw, yaw_rate, gain if self.voltage_compensation else 1.0
+            )
+        saturated = clipped or bool(
+            np.any(commands <= self.c_min) or np.any(commands >= self.c_max)
+        )
+        return commands, saturated, self.thrust_map.thrust_n(commands).tolist()
+
+
+@dataclass
+class _Records:
+    """What the loop logs at each output sample."""
+
+    t_s: list[float] = field(default_factory=list)
+    states: list[list[float]] = field(default_factory=list)
+    commands: list[np.ndarray] = field(default_factory=list)
+    thrust_n: list[list[float]] = field(default_factory=list)
+    vbat_v: list[float] = field(default_factory=list)
+    grounded: list[bool] = field(default_factory=list)
+    saturated: list[bool] = field(default_factory=list)
+    wind_m_s: list[list[float]] = field(default_factory=list)
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """The records as arrays, keyed as `sysid.sim.truth.truth_frame_of_run` takes them."""
+        out = {f.name: np.array(getattr(self, f.name)) for f in fields(self)}
+        out["grounded"] = np.array(self.grounded, dtype=bool)
+        out["saturated"] = np.array(self.saturated, dtype=bool)
+        return out
+
+
+def _start(cfg: SimConfig, trajectory: Trajectory) -> tuple[list[float], bool]:
+    """Initial state: at rest on the ground below the start, or hovering at the start."""
+    start = trajectory.sample(np.array([0.0]))
+    s = [0.0] * 12
+    s[0:3] = start.pos_m[0].tolist()
+    s[8] = float(start.yaw_rad[0])
+    grounded = cfg.takeoff_land
+    if grounded:
+        s[2] = 0.0
+    return s, grounded
+
+
+def _fly(
+    cfg: SimConfig,
+    plant: _Plant,
+    pilot: _Pilot,
+    trajectory: Trajectory,
+    wind: np.ndarray,
+    n_steps: int,
+    steps_per: tuple[int, int],
+) -> _Records:
+    """The integration loop: controller, motor lag, RK4 and battery, logged at the output rate.
+
+    ``steps_per`` is the number of internal steps per controller step and per output sample.
+    """
+    steps_per_ctrl, steps_per_out = steps_per
+    s, grounded = _start(cfg, trajectory)
+    battery = plant.battery
+    hover_motor_n = plant.mass_kg * GRAVITY_M_S2 / pilot.n_motors
+    thrust = [0.0 if grounded else hover_motor_n] * pilot.n_motors
+    soc = battery.initial_soc
+    if battery.enabled:
+        volt = plant.voltage(soc, 0.0 if grounded else plant.hover_current_a)
+    else:
+        volt = battery.v_nominal_v
+    landed = saturated = False
+    commands = np.full(pilot.n_motors, pilot.c_min)
+    nominal_thrust: list[float] = [0.0] * pilot.n_motors
+    rec = _Records()
+    for k in range(n_steps + 1):
+        gain = (volt / battery.v_nominal_v) ** 2 if battery.enabled else 1.0
+        if k % steps_per_ctrl == 0:
+            j = k // steps_per_ctrl
+            landed = landed or (grounded and bool(pilot.ref.landing[j]))
+            commands, saturated, nominal_thrust = pilot.command(j, s, gain, landed)
+        target = [gain * t for t in nominal_thrust]
+        if plant.lag_s <= 0:
+            thrust = target
+        w = wind[k].tolist()
+        if k % steps_per_out == 0:
+            rec.t_s.append(k * plant.h)
+            rec.states.append(list(s))
+            rec.commands.append(commands)
+            rec.thrust_n.append(list(thrust))
+            rec.vbat_v.append(volt)
+            rec.grounded.append(grounded)
+            rec.saturated.append(saturated)
+            rec.wind_m_s.append(w)
+        if k == n_steps:
+            break
+        s, thrust, grounded = plant.step(s, thrust, target, w, grounded)
+        if battery.enabled:
+            soc, volt = plant.drain(soc, thrust)
+    return rec
 
 
 def _controls_meta(vehicle: Vehicle) -> dict[str, Any]:
@@ -536,68 +649,6 @@ def _controls_meta(vehicle: Vehicle) -> dict[str, Any]:
         "unit": vehicle.command_unit,
         "range": [vehicle.command_min, vehicle.command_max],
     }
-
-
-def _wrap_angle(angle_rad: np.ndarray) -> np.ndarray:
-    return (np.asarray(angle_rad) + math.pi) % (2 * math.pi) - math.pi
-
-
-def _truth_frame(
-    vehicle: Vehicle,
-    cfg: SimConfig,
-    *,
-    t_s: np.ndarray,
-    states: np.ndarray,
-    commands: np.ndarray,
-    thrust_n: np.ndarray,
-    vbat_v: np.ndarray,
-    grounded: np.ndarray,
-    saturated: np.ndarray,
-    wind_m_s: np.ndarray,
-) -> pd.DataFrame:
-    """The true signals at the output samples, with derivatives from `sysid.physics`."""
-    wrench = thrust_n @ vehicle.mixer().T
-    rot = euler_to_matrix(states[:, 6:9])
-    drag = np.asarray(cfg.drag_per_s, dtype=float)
-    # Drag acts on v - wind: the wind's share enters the model as an external acceleration.
-    wind_body = np.einsum("nji,nj->ni", rot, wind_m_s)
-    accel_wind = np.einsum("nij,nj->ni", rot, drag * wind_body)
-    deriv = rigid_body_derivative(
-        states,
-        wrench[:, 0],
-        wrench[:, 1:],
-        mass_kg=vehicle.mass_kg,
-        inertia_kg_m2=np.asarray(vehicle.inertia_kg_m2),
-        drag_per_s=drag,
-        accel_ext_m_s2=accel_wind,
-    )
-    deriv[grounded] = 0.0  # the ground holds the vehicle still
-    gravity = np.array([0.0, 0.0, GRAVITY_M_S2])
-    specific_force = np.einsum("nji,nj->ni", rot, deriv[:, 3:6] - gravity)
-
-    frame = pd.DataFrame({"t": t_s})
-    for i, name in enumerate(STATE_COLUMNS):
-        frame[name] = states[:, i]
-    frame["yaw"] = _wrap_angle(frame["yaw"].to_numpy())
-    quat = euler_to_quat(states[:, 6:9])
-    for i, name in enumerate(QUATERNION_COLUMNS):
-        frame[name] = quat[:, i]
-    for i, name in enumerate(motor_columns(vehicle.n_motors)):
-        frame[name] = commands[:, i]
-    frame["vbat"] = vbat_v
-    for i, name in enumerate(SPECIFIC_FORCE_COLUMNS):
-        frame[name] = specific_force[:, i]
-    frame["saturated"] = saturated
-    for i, name in enumerate(STATE_COLUMNS):
-        frame[f"d_{name}"] = deriv[:, i]
-    for i, name in enumerate(WRENCH_COLUMNS):
-        frame[name] = wrench[:, i]
-    for i in range(vehicle.n_motors):
-        frame[f"thrust_m{i + 1}"] = thrust_n[:, i]
-    for i, name in enumerate(WIND_COLUMNS):
-        frame[name] = wind_m_s[:, i]
-    frame["airborne"] = ~grounded
-    return frame
 
 
 def _measure(

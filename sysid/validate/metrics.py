@@ -115,8 +115,9 @@ def validate(
     model_dirs_or_models
         Model folders (loaded with `sysid.models.load_model`), folders holding one model folder
         per family (as ``sysid fit --model all`` writes), or model objects (anything with the
-        `DynamicsModel` interface, e.g. ``GreyBox.from_params(sidecar)``). ``naive-cv`` is
-        added; one given here is not added twice.
+        `DynamicsModel` interface, e.g.
+        ``GreyBox.from_params(**sysid.sim.truth.greybox_parameters(sidecar))``). ``naive-cv``
+        is added; one given here is not added twice.
     datasets
         Held-out flights: `FlightDataset` objects, Parquet files or folders of them. They need
         controls (kind other than ``none``), ``d_*`` targets and one common time step.

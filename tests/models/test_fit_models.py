@@ -12,7 +12,8 @@ from sysid.dataset import DERIVATIVE_COLUMNS, FlightDataset
 from sysid.errors import FitError
 from sysid.fit import SplitError, fit_models, one_step_rmse, read_split
 from sysid.models import ALL_MODELS, GreyBox, load_model
-from sysid.models._synthetic import synthetic_flight
+from sysid.sim.synthetic import synthetic_flight
+from sysid.sim.truth import greybox_parameters
 
 FAST = {
     "nn-bansal": {"hidden": [8], "max_epochs": 3, "n_threads": 1},
@@ -81,7 +82,7 @@ def test_fit_rejects_an_unknown_family_listing_the_known_ones(flights: dict) -> 
 
 
 def test_one_step_rmse_aggregates_are_norms_of_the_vector_errors(flights: dict) -> None:
-    truth = GreyBox.from_params(synthetic_flight(n=10)[1])
+    truth = GreyBox.from_params(**greybox_parameters(synthetic_flight(n=10)[1]))
     rmse = one_step_rmse(truth, flights["val"])
     accel = np.sqrt(sum(rmse[c] ** 2 for c in ("d_vx", "d_vy", "d_vz")))
     angular = np.sqrt(sum(rmse[c] ** 2 for c in ("d_wx", "d_wy", "d_wz")))
@@ -93,7 +94,7 @@ def test_one_step_rmse_aggregates_are_norms_of_the_vector_errors(flights: dict) 
 
 def test_one_step_rmse_is_zero_for_the_true_model_on_exact_targets() -> None:
     ds, params, _ = synthetic_flight(n=300, seed=4, noise_accel_m_s2=0.0, noise_angular_rad_s2=0.0)
-    rmse = one_step_rmse(GreyBox.from_params(params), [ds])
+    rmse = one_step_rmse(GreyBox.from_params(**greybox_parameters(params)), [ds])
     assert max(rmse.values()) < 1e-9
 
 

@@ -21,7 +21,7 @@ from sysid.models import (
     load_model,
     model_inputs,
 )
-from sysid.models._synthetic import synthetic_flight
+from sysid.sim.synthetic import synthetic_flight
 
 # Small nets and few epochs: the contract is about shapes, storage and errors, not accuracy.
 FAST = {

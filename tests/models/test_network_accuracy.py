@@ -12,7 +12,8 @@ import pytest
 
 from sysid.fit import one_step_rmse
 from sysid.models import ALL_MODELS, GreyBox
-from sysid.models._synthetic import synthetic_flight
+from sysid.sim.synthetic import synthetic_flight
+from sysid.sim.truth import greybox_parameters
 
 DATA = {
     "noise_accel_m_s2": 0.5,
@@ -38,7 +39,7 @@ def data() -> dict:
     train = [synthetic_flight(n=3000, seed=s, **DATA)[0] for s in range(10)]
     val = [synthetic_flight(n=2000, seed=100, **DATA)[0]]
     test, params, _ = synthetic_flight(n=3000, seed=101, **DATA)
-    floor = one_step_rmse(GreyBox.from_params(params), [test])
+    floor = one_step_rmse(GreyBox.from_params(**greybox_parameters(params)), [test])
     return {"train": train, "val": val, "test": [test], "floor": floor}
 
 

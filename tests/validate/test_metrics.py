@@ -9,6 +9,7 @@ from sysid.dataset import DERIVATIVE_COLUMNS, FlightDataset
 from sysid.errors import SysidError
 from sysid.models import GreyBox
 from sysid.sim import NoiseConfig, simulate
+from sysid.sim.truth import greybox_parameters
 from sysid.validate import ValidationError, read_metrics, validate, write_metrics
 from sysid.validate.metrics import DATA_KEYS, METRICS_KEYS, MODEL_KEYS, ROLLOUT_KEYS
 
@@ -24,7 +25,7 @@ def sim():
 
 @pytest.fixture(scope="module")
 def true_model(sim):
-    return GreyBox.from_params(sim.params)
+    return GreyBox.from_params(**greybox_parameters(sim.params))
 
 
 @pytest.fixture(scope="module")

@@ -8,6 +8,7 @@ from scipy.spatial.transform import Rotation
 
 from sysid.models import GreyBox
 from sysid.sim import NoiseConfig, simulate
+from sysid.sim.truth import greybox_parameters
 from sysid.validate import (
     NaiveCV,
     ValidationError,
@@ -28,7 +29,7 @@ def _flight(trajectory: str = "figure8", **overrides):
 @pytest.fixture(scope="module")
 def figure8():
     sim = _flight()
-    return sim, GreyBox.from_params(sim.params)
+    return sim, GreyBox.from_params(**greybox_parameters(sim.params))
 
 
 @pytest.fixture(scope="module")
@@ -77,7 +78,9 @@ def test_true_model_rollout_error_is_at_integration_error_level(figure8, true_ro
 
 def test_euler_rollout_error_halves_with_the_step(figure8, true_rollouts):
     coarse = _flight(rate_hz=50.0)
-    at_50 = rollout_errors(GreyBox.from_params(coarse.params), [coarse.truth], integrator="euler")
+    at_50 = rollout_errors(
+        GreyBox.from_params(**greybox_parameters(coarse.params)), [coarse.truth], integrator="euler"
+    )
     ratio = at_50.pos_err_m[-1] / true_rollouts["euler"].pos_err_m[-1]
     assert 1.6 < ratio < 2.4
 
@@ -133,9 +136,9 @@ def test_diverged_windows_leave_the_means_from_the_step_they_diverge(figure8):
 
 def test_rollout_uses_the_model_input_lag():
     sim = _flight("circle", motor_lag=True, duration_s=6.0)
-    lagged = GreyBox.from_params(sim.params)
+    lagged = GreyBox.from_params(**greybox_parameters(sim.params))
     assert np.any(lagged.input_lag_s_ > 0)
-    no_lag = GreyBox.from_params(sim.params)
+    no_lag = GreyBox.from_params(**greybox_parameters(sim.params))
     no_lag.input_lag_s_ = np.zeros_like(lagged.input_lag_s_)
     with_lag = rollout_errors(lagged, [sim.truth], horizon_s=0.5, integrator="rk4")
     without = rollout_errors(no_lag, [sim.truth], horizon_s=0.5, integrator="rk4")

@@ -9,6 +9,7 @@ import pytest
 
 from sysid.models import GreyBox
 from sysid.sim import NoiseConfig, simulate
+from sysid.sim.truth import greybox_parameters
 from sysid.validate.scp import (
     TrackingError,
     TrackingProblem,
@@ -34,7 +35,7 @@ def flight():
 
 @pytest.fixture(scope="module")
 def true_model(flight):
-    return GreyBox.from_params(flight[1])
+    return GreyBox.from_params(**greybox_parameters(flight[1]))
 
 
 @pytest.fixture(scope="module")
@@ -43,7 +44,7 @@ def heavy_model(flight):
     # multiplies the moment gains by it (m / J), so only the specific thrust is 20 % low.
     params = dict(flight[1])
     params["mass_kg"] = 1.2 * params["mass_kg"]
-    return GreyBox.from_params(params)
+    return GreyBox.from_params(**greybox_parameters(params))
 
 
 @pytest.fixture(scope="module")
@@ -163,7 +164,7 @@ def test_input_lag_states_make_the_lagged_model_track_exactly_its_own_rollout(fl
     # A model with a 30 ms lag tracks states it produced itself from known commands.
     params = dict(flight[1])
     params["motor_time_constant_s"] = 0.03
-    model = GreyBox.from_params(params)
+    model = GreyBox.from_params(**greybox_parameters(params))
     ds = flight[0]
     problem = TrackingProblem.from_flight(model, ds, 100, 30, rate_weight=0.0)
     rng = np.random.default_rng(7)

@@ -8,7 +8,7 @@ import pytest
 
 from sysid.frames import GRAVITY_M_S2
 from sysid.models import GreyBox, Linear
-from sysid.models._synthetic import synthetic_flight
+from sysid.sim.synthetic import synthetic_flight
 
 NEAR_HOVER = {
     "lag_s": 0.0,

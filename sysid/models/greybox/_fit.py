@@ -1,0 +1,337 @@
+"""The least-squares problem of one grey-box fit: parameter layout, residuals, errors.
+
+`GreyBox.fit` builds a `_Problem` from the training flights, `solve` runs a linear start then
+`scipy.optimize.least_squares` (dogbox, bounds) on the six dynamic targets scaled by their
+standard deviations, and `assign` writes the coefficients and their standard errors (see
+`STDERR_METHOD`) onto the model.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from sysid.errors import FitError
+from sysid.models.base import (
+    DYNAMIC_INDEX,
+    FlightArrays,
+    apply_input_lag,
+    autocorrelation_factor,
+)
+from sysid.models.greybox._params import (
+    LAG_BOUNDS_S,
+    THRUST_MAPS,
+    _Param,
+    motor_gains,
+    motor_geometry,
+)
+from sysid.rigid_body import rigid_body_derivative, rotation_partials
+
+if TYPE_CHECKING:
+    from sysid.models.greybox._model import GreyBox
+
+
+class _Problem:
+    """Parameter layout, residuals and standard errors of one grey-box fit."""
+
+    def __init__(self, model: GreyBox, flights: list[FlightArrays]) -> None:
+        self.model = model
+        self.flights = flights
+        self.vehicle = model.vehicle_
+        self.motors = model.control_kind_ == "motors"
+        columns = model.input_columns_
+        self.n_controls = len(columns) - (1 if "vbat" in columns else 0)
+        kept = [f.keep for f in flights]
+        self.rows = [np.flatnonzero(k) for k in kept]
+        cat = np.concatenate
+        s = cat([f.states[k] for f, k in zip(flights, kept, strict=True)])
+        self.s = s
+        self.targets = cat([f.targets[k] for f, k in zip(flights, kept, strict=True)])[
+            :, list(DYNAMIC_INDEX)
+        ]
+        self.flight_index = cat([np.full(len(r), i) for i, r in enumerate(self.rows)])
+        self.n_rows = len(s)
+        self.vbat = (
+            cat([f.inputs[k, columns.index("vbat")] for f, k in zip(flights, kept, strict=True)])
+            if "vbat" in columns
+            else None
+        )
+        self.vbat_ref = float(self.vbat.mean()) if self.vbat is not None and len(s) else 1.0
+        if self.n_rows:
+            # Thrust-free, drag-free part: gravity and the gyroscopic term.
+            base = rigid_body_derivative(
+                s,
+                np.zeros(self.n_rows),
+                np.zeros((self.n_rows, 3)),
+                inertia_kg_m2=model.inertia_kg_m2_,
+            )
+            self.base = base[:, list(DYNAMIC_INDEX)]
+            self.rot = rotation_partials(s[:, 6:9])[0]
+            self.v_body = np.einsum("nji,nj->ni", self.rot, s[:, 3:6])
+            scale = self.targets.std(axis=0)
+            self.weight = 1.0 / np.where(scale > 1e-9, scale, 1.0)
+        self.params = self._layout()
+        self.n_params = sum(p.size for p in self.params)
+        # The thrust polynomial is fitted about the mean command: over the narrow band a motor
+        # works in, 1, c and c^2 are nearly collinear and the fit crawls. `solve` returns the
+        # coefficients in c itself. A map without the lower powers cannot be shifted.
+        powers = THRUST_MAPS[model.thrust_map] if self.motors else ()
+        self.c_ref = 0.0
+        if self.motors and self.n_rows and tuple(powers) == tuple(range(len(powers))):
+            span = self.vehicle.command_max - self.vehicle.command_min
+            raw = cat([f.inputs[k, : self.n_controls] for f, k in zip(flights, kept, strict=True)])
+            self.c_ref = float(((raw - self.vehicle.command_min) / span).mean())
+
+    # -- layout -------------------------------------------------------------------------
+    def _layout(self) -> list[_Param]:
+        m, v = self.model, self.vehicle
+        out: list[_Param] = []
+        if self.motors:
+            for j in THRUST_MAPS[m.thrust_map]:
+                out.append(
+                    _Param(f"thrust_k{j}", 1, np.zeros(1), 0.0 if j == 2 else -np.inf, np.inf)
+                )
+            if m.motor_gains:
+                # N - 1 free deviations from 1; the last one makes their mean 0
+                k = v.n_motors - 1
+                out.append(_Param("motor_gain", k, np.zeros(k), -0.5, 0.5))
+            if m.vbat_mode_ == "power":
+                out.append(_Param("vbat_exponent", 1, np.array([2.0]), -10.0, 10.0))
+            elif m.vbat_mode_ == "offset":
+                out.append(_Param("vbat_offset", 1, np.zeros(1), -np.inf, np.inf))
+            nominal = np.array(
+                [
+                    v.mass_kg / v.inertia_kg_m2[0],
+                    v.mass_kg / v.inertia_kg_m2[1],
+                    v.mass_kg * v.yaw_torque_per_thrust_m / v.inertia_kg_m2[2],
+                ]
+            )
+        else:
+            out.append(_Param("collective_gain", 1, np.array([1.0 / v.mass_kg]), 0.0, np.inf))
+            nominal = 1.0 / np.asarray(v.inertia_kg_m2)
+        out.append(_Param("moment_gain", 3, nominal, -np.inf, np.inf))
+        if m.input_lag == "fit":
+            tau0 = v.motor_time_constant_s or 0.03
+            out.append(
+                _Param("input_lag", 1, np.array([np.clip(tau0, *LAG_BOUNDS_S)]), *LAG_BOUNDS_S)
+            )
+        if m.drag in ("linear", "quadratic"):
+            out.append(_Param("drag", 3, np.full(3, 1e-3), 0.0, np.inf))
+        if m.drag == "quadratic":
+            out.append(_Param("drag_quadratic", 3, np.full(3, 1e-4), 0.0, np.inf))
+        if m.thrust_tilt:
+            out.append(_Param("thrust_tilt", 2, np.zeros(2), -0.2, 0.2))
+        if m.external_force:
+            k = len(self.flights)
+            out.append(_Param("accel_ext", 3 * k, np.zeros(3 * k), -np.inf, np.inf))
+        return out
+
+    def unpack(self, theta: np.ndarray) -> dict[str, np.ndarray]:
+        out, i = {}, 0
+        for p in self.params:
+            out[p.name] = theta[i : i + p.size]
+            i += p.size
+        return out
+
+    def fixed_lag(self) -> float:
+        if self.model.input_lag == "nominal":
+            return self.vehicle.motor_time_constant_s
+        return 0.0
+
+    # -- model ----------------------------------------------------------------------------
+    def lagged_controls(self, tau: float) -> np.ndarray:
+        lag = np.full(self.n_controls, tau)
+        parts = [
+            apply_input_lag(f.inputs[:, : self.n_controls], f.dt_s, lag)[r]
+            for f, r in zip(self.flights, self.rows, strict=True)
+        ]
+        return np.concatenate(parts)
+
+    def predict(self, p: dict[str, np.ndarray], controls: np.ndarray) -> np.ndarray:
+        """Dynamic derivatives (n, 6) for parameters `p` and lagged `controls` (n, n_controls)."""
+        if self.motors:
+            span = self.vehicle.command_max - self.vehicle.command_min
+            c = (controls - self.vehicle.command_min) / span - self.c_ref
+            a = np.zeros_like(c)
+            for j in (0, 1, 2):
+                if f"thrust_k{j}" in p:
+                    a = a + p[f"thrust_k{j}"][0] * c**j
+            if "motor_gain" in p:
+                a = a * motor_gains(p["motor_gain"])
+            if "vbat_exponent" in p:
+                a = a * ((self.vbat / self.vbat_ref) ** p["vbat_exponent"][0])[:, None]
+            if "vbat_offset" in p:
+                a = a + (p["vbat_offset"][0] * (self.vbat - self.vbat_ref))[:, None]
+            thrust = a.sum(axis=1)
+            alpha = p["moment_gain"] * (a @ motor_geometry(self.vehicle).T)
+        else:
+            thrust = p["collective_gain"][0] * controls[:, 0]
+            alpha = p["moment_gain"] * controls[:, 1:4]
+        q = np.zeros_like(self.v_body)
+        if "drag" in p:
+            q = q + p["drag"] * self.v_body
+        if "drag_quadratic" in p:
+            q = q + p["drag_quadratic"] * np.abs(self.v_body) * self.v_body
+        out = self.base.copy()
+        axis = self.rot[:, :, 2]
+        if "thrust_tilt" in p:
+            axis = axis + self.rot[:, :, :2] @ p["thrust_tilt"]
+        out[:, 0:3] -= thrust[:, None] * axis + np.einsum("nij,nj->ni", self.rot, q)
+        if "accel_ext" in p:
+            out[:, 0:3] += p["accel_ext"].reshape(-1, 3)[self.flight_index]
+        out[:, 3:6] += alpha
+        return out
+
+    def residuals(self, theta: np.ndarray) -> np.ndarray:
+        p = self.unpack(theta)
+        tau = p["input_lag"][0] if "input_lag" in p else self.fixed_lag()
+        controls = self.lagged_controls(tau)
+        return ((self.predict(p, controls) - self.targets) * self.weight).ravel()
+
+    # -- solving --------------------------------------------------------------------------
+    def linear_start(self) -> np.ndarray:
+        """Initial thrust and moment gains by linear least squares at the initial lag."""
+        theta = np.concatenate([p.init for p in self.params])
+        p = self.unpack(theta.copy())
+        tau = p["input_lag"][0] if "input_lag" in p else self.fixed_lag()
+        controls = self.lagged_controls(tau)
+        z_body = self.rot[:, :, 2]
+        # specific thrust seen in the data (drag ignored): A = -(v_dot - g e3) . z_body
+        observed = -np.einsum("ni,ni->n", self.targets[:, 0:3] - self.base[:, 0:3], z_body)
+        if self.motors:
+            span = self.vehicle.command_max - self.vehicle.command_min
+            c = (controls - self.vehicle.command_min) / span - self.c_ref
+            powers = THRUST_MAPS[self.model.thrust_map]
+            basis = np.stack([(c**j).sum(axis=1) for j in powers], axis=1)
+            if "vbat_offset" in p:
+                basis = np.column_stack([basis, c.shape[1] * (self.vbat - self.vbat_ref)])
+            k, *_ = np.linalg.lstsq(basis, observed, rcond=None)
+            for j, kj in zip(powers, k[: len(powers)], strict=True):
+                p[f"thrust_k{j}"][0] = max(kj, 0.0) if j == 2 else kj
+            if "vbat_offset" in p:
+                p["vbat_offset"][0] = k[-1]
+            a = sum(p[f"thrust_k{j}"][0] * c**j for j in powers)
+            drive = a @ motor_geometry(self.vehicle).T
+        else:
+            gain = observed @ controls[:, 0] / max(controls[:, 0] @ controls[:, 0], 1e-12)
+            p["collective_gain"][0] = max(gain, 1e-9)
+            drive = controls[:, 1:4]
+        ang = self.targets[:, 3:6] - self.base[:, 3:6]
+        denom = (drive**2).sum(axis=0)
+        p["moment_gain"][:] = np.where(
+            denom > 1e-12,
+            (drive * ang).sum(axis=0) / np.where(denom > 1e-12, denom, 1.0),
+            p["moment_gain"],
+        )
+        return np.concatenate([p[q.name] for q in self.params])
+
+    def solve(self, max_nfev: int | None) -> tuple[np.ndarray, np.ndarray]:
+        lower = np.concatenate([np.full(p.size, p.lower) for p in self.params])
+        upper = np.concatenate([np.full(p.size, p.upper) for p in self.params])
+        x0 = np.clip(self.linear_start(), lower, upper)
+        try:
+            result = least_squares(
+                self.residuals,
+                x0,
+                bounds=(lower, upper),
+                # dogbox: a third of trf's evaluations here (nearly flat directions of the
+                # thrust polynomial, the vertical drag at its bound)
+                method="dogbox",
+                x_scale="jac",
+                max_nfev=max_nfev,
+            )
+        except ValueError as err:
+            raise FitError(f"greybox: the least-squares fit failed ({err})") from err
+        if result.status <= 0 and max_nfev is None:
+            raise FitError(f"greybox: the least-squares fit did not converge: {result.message}")
+        if not np.all(np.isfinite(result.x)):
+            raise FitError("greybox: the fit produced non-finite coefficients; check the data")
+        shift = self.uncentre()
+        return shift @ result.x, self.stderr(result.x, result.jac, result.fun, shift)
+
+    def uncentre(self) -> np.ndarray:
+        """Linear map of the parameters from the polynomial in ``c - c_ref`` to one in ``c``."""
+        out = np.eye(self.n_params)
+        if not self.c_ref:
+            return out
+        index, i = {}, 0
+        for p in self.params:
+            index[p.name] = i
+            i += p.size
+        powers = [j for j in (0, 1, 2) if f"thrust_k{j}" in index]
+        for j in powers:
+            # coefficient of c^j in sum_k k_k (c - r)^k
+            for k in powers:
+                if k >= j:
+                    out[index[f"thrust_k{j}"], index[f"thrust_k{k}"]] = math.comb(k, j) * (
+                        -self.c_ref
+                    ) ** (k - j)
+        return out
+
+    def stderr(
+        self, theta: np.ndarray, jac: np.ndarray, fun: np.ndarray, shift: np.ndarray
+    ) -> np.ndarray:
+        n, n_ch, n_p = self.n_rows, 6, len(theta)
+        j = np.asarray(jac).reshape(n, n_ch, n_p)
+        r = fun.reshape(n, n_ch)
+        dof = max(n * n_ch - n_p, 1)
+        hessian = np.einsum("nci,ncj->ij", j, j)
+        h_inv = np.linalg.pinv(hessian)
+        meat = np.zeros((n_p, n_p))
+        for c in range(n_ch):
+            var = float(r[:, c] @ r[:, c]) / dof * n_ch
+            kappa = autocorrelation_factor(r[:, c], self.flight_index)
+            meat += var * kappa * (j[:, c].T @ j[:, c])
+        cov = shift @ h_inv @ meat @ h_inv @ shift.T
+        out = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+        if any(p.name == "motor_gain" for p in self.params):
+            # the last gain is minus the sum of the free ones: variance 1' C 1, appended
+            i = 0
+            for p in self.params:
+                if p.name == "motor_gain":
+                    block = cov[i : i + p.size, i : i + p.size]
+                    self.last_gain_stderr = float(np.sqrt(max(block.sum(), 0.0)))
+                i += p.size
+        return out
+
+    def assign(self, theta: np.ndarray, stderr: np.ndarray) -> None:
+        m, p, se = self.model, self.unpack(theta), self.unpack(stderr)
+        n_in = len(m.input_columns_)
+        m.thrust_coef_ = np.zeros(3)
+        m.collective_gain_ = 0.0
+        m.vbat_exponent_ = 0.0
+        m.vbat_ref_v_ = self.vbat_ref
+        for j in (0, 1, 2):
+            if f"thrust_k{j}" in p:
+                m.thrust_coef_[j] = p[f"thrust_k{j}"][0]
+        if "vbat_exponent" in p:
+            m.vbat_exponent_ = float(p["vbat_exponent"][0])
+        m.vbat_offset_ = float(p["vbat_offset"][0]) if "vbat_offset" in p else 0.0
+        n_mot = self.vehicle.n_motors if self.motors else 0
+        m.motor_gain_ = motor_gains(p["motor_gain"]) if "motor_gain" in p else np.ones(n_mot)
+        m.thrust_tilt_ = p["thrust_tilt"].copy() if "thrust_tilt" in p else np.zeros(2)
+        if "collective_gain" in p:
+            m.collective_gain_ = float(p["collective_gain"][0])
+        m.moment_gain_ = p["moment_gain"].copy()
+        tau = float(p["input_lag"][0]) if "input_lag" in p else self.fixed_lag()
+        lag = np.zeros(n_in)
+        lag[: self.n_controls] = tau
+        m.input_lag_s_ = lag
+        m.drag_per_s_ = p["drag"].copy() if "drag" in p else np.zeros(3)
+        m.drag_quadratic_per_m_ = (
+            p["drag_quadratic"].copy() if "drag_quadratic" in p else np.zeros(3)
+        )
+        ext = p["accel_ext"].reshape(-1, 3) if "accel_ext" in p else np.zeros((1, 3))
+        m.accel_ext_per_flight_ = ext.copy()
+        m.accel_ext_m_s2_ = ext.mean(axis=0)
+        m.stderr_ = {
+            k: (float(v[0]) if len(v) == 1 and k not in ("accel_ext", "motor_gain") else v.copy())
+            for k, v in se.items()
+        }
+        if "motor_gain" in m.stderr_:
+            m.stderr_["motor_gain"] = np.append(m.stderr_["motor_gain"], self.last_gain_stderr)
+        if "accel_ext" in m.stderr_:
+            m.stderr_["accel_ext"] = m.stderr_["accel_ext"].reshape(-1, 3)

@@ -53,7 +53,7 @@ from sysid.frames import (
 )
 from sysid.rigid_body import rigid_body_row
 from sysid.sim.controller import CascadedController, ControllerGains, ThrustMap
-from sysid.sim.trajectories import Trajectory, make_trajectory
+from sysid.sim.trajectories import Reference, Trajectory, make_trajectory
 from sysid.sim.truth import truth_frame_of_run
 from sysid.vehicles import Vehicle, load_vehicle
 
@@ -494,7 +494,7 @@ class _Pilot:
 
     controller: CascadedController
     thrust_map: ThrustMap
-    ref: Any  # sysid.sim.trajectories.Reference at the controller's steps
+    ref: Reference  # at the controller's steps
     # Python lists: indexing them per step is much cheaper than indexing numpy arrays.
     ref_rows: tuple[list[Any], ...]
     n_motors: int

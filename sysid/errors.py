@@ -25,3 +25,15 @@ class VehicleError(SysidError, ValueError):
 
 class FitError(SysidError, ValueError):
     """A model cannot be fitted on the data given."""
+
+
+class NotFittedError(SysidError, AttributeError):
+    """A model was used before `fit` (or `load`, or `from_params`)."""
+
+
+class ModelInputError(SysidError, ValueError):
+    """Arrays given to a model have the wrong shape or the model does not accept them."""
+
+
+class ModelFileError(SysidError, ValueError):
+    """A model folder is missing, malformed, of an unknown family, or its weights do not match."""

@@ -21,7 +21,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("errors",),
     ("atomic", "tomlfile"),
     ("frames",),
-    ("rigid_body", "vehicles"),
+    ("rigid_body", "input_lag", "vehicles"),
     ("dataset_meta",),
     ("dataset",),
     ("ingest",),

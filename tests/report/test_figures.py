@@ -7,8 +7,9 @@ import pytest
 
 from sysid.dataset import DERIVATIVE_COLUMNS
 from sysid.models import GreyBox
-from sysid.models._synthetic import synthetic_flight
 from sysid.report import figures
+from sysid.sim.synthetic import synthetic_flight
+from sysid.sim.truth import greybox_parameters
 from sysid.validate.results import RolloutCurve, ScpSummary
 from sysid.validate.traces import ModelUnderTest, one_step_results
 
@@ -16,7 +17,7 @@ from sysid.validate.traces import ModelUnderTest, one_step_results
 @pytest.fixture(scope="module")
 def traces():
     ds, params, _ = synthetic_flight(n=400, seed=5)
-    model = GreyBox.from_params(params)
+    model = GreyBox.from_params(**greybox_parameters(params))
     return one_step_results([ModelUnderTest("truth", model, "greybox")], [ds]).flights[0]
 
 

@@ -9,6 +9,7 @@ from sysid.dataset import DERIVATIVE_COLUMNS, FlightDataset
 from sysid.errors import SysidError
 from sysid.models import GreyBox
 from sysid.sim import NoiseConfig, simulate
+from sysid.sim.truth import greybox_parameters
 from sysid.validate import (
     FORMAT_VERSION,
     Metrics,
@@ -32,7 +33,7 @@ def sim():
 
 @pytest.fixture(scope="module")
 def true_model(sim):
-    return GreyBox.from_params(sim.params)
+    return GreyBox.from_params(**greybox_parameters(sim.params))
 
 
 @pytest.fixture(scope="module")

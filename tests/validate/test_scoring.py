@@ -7,7 +7,8 @@ import pytest
 
 from sysid.dataset import FlightDataset
 from sysid.models import GreyBox
-from sysid.models._synthetic import synthetic_flight
+from sysid.sim.synthetic import synthetic_flight
+from sysid.sim.truth import greybox_parameters
 from sysid.validate import ValidationError
 from sysid.validate.scoring import one_step_rmse, predict_derivatives, rmse_of_errors
 
@@ -33,14 +34,14 @@ def test_rmse_pools_the_flights_and_aggregates_the_vectors():
 
 def test_one_step_rmse_is_the_rmse_of_the_predictions(flights):
     datasets, params = flights
-    model = GreyBox.from_params(params)
+    model = GreyBox.from_params(**greybox_parameters(params))
     errors = [predict_derivatives(model, ds) - ds.derivatives() for ds in datasets]
     assert one_step_rmse(model, datasets) == rmse_of_errors(errors)
 
 
 def test_one_step_rmse_needs_flights_with_targets(flights):
     datasets, params = flights
-    model = GreyBox.from_params(params)
+    model = GreyBox.from_params(**greybox_parameters(params))
     with pytest.raises(ValidationError, match="at least one dataset"):
         one_step_rmse(model, [])
     bare = datasets[0].frame.drop(columns=[c for c in datasets[0].frame if c.startswith("d_")])

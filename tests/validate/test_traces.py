@@ -7,8 +7,9 @@ import pytest
 
 from sysid.dataset import DERIVATIVE_COLUMNS
 from sysid.models import GreyBox
-from sysid.models._synthetic import synthetic_flight
 from sysid.prep.derivatives import forward_difference
+from sysid.sim.synthetic import synthetic_flight
+from sysid.sim.truth import greybox_parameters
 from sysid.validate import naive_cv
 from sysid.validate.scoring import one_step_rmse, predict_derivatives
 from sysid.validate.traces import (
@@ -22,7 +23,7 @@ from sysid.validate.traces import (
 def flights():
     ds_a, params, _ = synthetic_flight(n=500, seed=3)
     ds_b, _, _ = synthetic_flight(n=300, seed=4)
-    return [ds_a, ds_b], GreyBox.from_params(params)
+    return [ds_a, ds_b], GreyBox.from_params(**greybox_parameters(params))
 
 
 @pytest.fixture(scope="module")

@@ -38,7 +38,8 @@ import numpy as np
 
 from sysid.dataset import STATE_COLUMNS, FlightDataset
 from sysid.errors import SysidError
-from sysid.models.base import EXOGENOUS_COLUMNS, DynamicsModel, lag_discretisation, model_inputs
+from sysid.input_lag import lag_discretisation
+from sysid.models.base import EXOGENOUS_COLUMNS, DynamicsModel, model_inputs
 
 if TYPE_CHECKING:  # the status enum lives with the solver that sets it
     from sysid.validate.scp.solver import TrackingStatus

@@ -12,6 +12,7 @@ from typing import Any
 from sysid.dataset import FlightDataset
 from sysid.models import GreyBox
 from sysid.sim import NoiseConfig, simulate
+from sysid.sim.truth import greybox_parameters
 
 Flight = tuple[FlightDataset, dict[str, Any]]
 
@@ -28,7 +29,7 @@ def simulated_flight() -> Flight:
 
 def true_model_of(flight: Flight) -> GreyBox:
     """The grey-box model of the simulator's plant."""
-    return GreyBox.from_params(flight[1])
+    return GreyBox.from_params(**greybox_parameters(flight[1]))
 
 
 def heavy_model_of(flight: Flight) -> GreyBox:
@@ -37,4 +38,4 @@ def heavy_model_of(flight: Flight) -> GreyBox:
     # multiplies the moment gains by it (m / J), so only the specific thrust is 20 % low.
     params = dict(flight[1])
     params["mass_kg"] = 1.2 * params["mass_kg"]
-    return GreyBox.from_params(params)
+    return GreyBox.from_params(**greybox_parameters(params))

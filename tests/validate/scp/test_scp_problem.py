@@ -7,6 +7,7 @@ import pytest
 from _scp_fixtures import simulated_flight, true_model_of
 
 from sysid.models import GreyBox
+from sysid.sim.truth import greybox_parameters
 from sysid.validate.scp import TrackingError, TrackingProblem, solve_tracking
 
 STEPS = 50
@@ -40,7 +41,7 @@ def test_input_lag_states_make_the_lagged_model_track_exactly_its_own_rollout(fl
     # A model with a 30 ms lag tracks states it produced itself from known commands.
     params = dict(flight[1])
     params["motor_time_constant_s"] = 0.03
-    model = GreyBox.from_params(params)
+    model = GreyBox.from_params(**greybox_parameters(params))
     ds = flight[0]
     problem = TrackingProblem.from_flight(model, ds, 100, 30, rate_weight=0.0)
     rng = np.random.default_rng(7)

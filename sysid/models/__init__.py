@@ -8,13 +8,12 @@ from __future__ import annotations
 
 import os
 
+from sysid.input_lag import apply_input_lag, lag_discretisation
 from sysid.models.base import (
     DynamicsModel,
     ModelFileError,
     ModelInputError,
     NotFittedError,
-    apply_input_lag,
-    lag_discretisation,
     model_inputs,
     read_model_folder,
 )

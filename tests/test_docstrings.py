@@ -41,7 +41,11 @@ def _public_callables() -> list[tuple[str, object]]:
             elif inspect.isclass(obj) and not issubclass(obj, BaseException):
                 for attr, member in vars(obj).items():
                     is_api = attr == "__init__" or not attr.startswith("_")
-                    if inspect.isfunction(member) and is_api:
+                    # Only the project's own functions: a Protocol class gets typing's
+                    # placeholder ``__init__(self, *args, **kwargs)``, which is no constructor
+                    # of ours (a Protocol cannot be instantiated).
+                    ours = getattr(member, "__module__", None) == obj.__module__
+                    if inspect.isfunction(member) and is_api and ours:
                         found[f"{obj.__module__}.{obj.__qualname__}.{attr}"] = member
     return sorted(found.items())
 

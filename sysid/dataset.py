@@ -160,6 +160,13 @@ class FlightDataset:
         return self.frame.loc[:, list(self.control_columns)].to_numpy(dtype=float)
 
     def columns(self, names: Sequence[str]) -> np.ndarray:
+        """The named columns as a float ``(n, len(names))`` array, in the order given.
+
+        Parameters
+        ----------
+        names
+            Column names, in the order wanted; each must be in the frame.
+        """
         missing = [n for n in names if n not in self.frame.columns]
         if missing:
             raise SchemaError(
@@ -183,7 +190,13 @@ class FlightDataset:
         return table.replace_schema_metadata(schema_meta)
 
     def write_parquet(self, path: str | os.PathLike[str]) -> Path:
-        """Write one Parquet file atomically (temporary name, then rename)."""
+        """Write one Parquet file atomically (temporary name, then rename).
+
+        Parameters
+        ----------
+        path
+            The ``.parquet`` file to write; replaced if it exists.
+        """
         path = Path(path)
         with atomic_path(path) as tmp:
             pq.write_table(self.to_table(), tmp)
@@ -323,6 +336,14 @@ def write_datasets(datasets: Sequence[FlightDataset], out: str | os.PathLike[str
 
     The folder is built under a temporary name beside ``out`` and moved into place when every
     file is complete, so an error leaves nothing half-written.
+
+    Parameters
+    ----------
+    datasets
+        The segments to write; at least one, and only one for a ``.parquet`` `out`.
+    out
+        A ``.parquet`` file, or a folder that receives one file per segment at
+        ``vehicle=<v>/flight=<f>/segment=<k>/part-0.parquet``.
     """
     out = Path(out)
     if not datasets:
@@ -371,7 +392,14 @@ def dataset_files(path: str | os.PathLike[str]) -> list[Path]:
 def read_datasets(
     paths: str | os.PathLike[str] | Iterable[str | os.PathLike[str]],
 ) -> list[FlightDataset]:
-    """Read every dataset in the given files or folders, in path order."""
+    """Read every dataset in the given files or folders, in path order.
+
+    Parameters
+    ----------
+    paths
+        A file or folder, or several; a folder is searched recursively for ``.parquet`` files
+        (names starting with ``.`` are skipped).
+    """
     if isinstance(paths, (str, os.PathLike)):
         paths = [paths]
     return [FlightDataset.read_parquet(f) for p in paths for f in dataset_files(p)]

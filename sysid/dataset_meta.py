@@ -57,7 +57,17 @@ class ControlsMeta:
 
 @dataclass(frozen=True)
 class SourceMeta:
-    """Where a dataset came from: the log's path, its SHA-256 and its format."""
+    """Where a dataset came from: the log's path, its SHA-256 and its format.
+
+    Attributes
+    ----------
+    path
+        The source log's path as given to ingest, or None.
+    sha256
+        SHA-256 hex of the log file (of every file, for a folder such as a ROS 2 bag), or None.
+    format
+        The log's format: ``csv``, ``ulog``, ``bag1``, ``db3`` or ``mcap``; None if unknown.
+    """
 
     path: str | None = None
     sha256: str | None = None

@@ -46,7 +46,31 @@ class PipelineError(SysidError, ValueError):
 
 @dataclass(frozen=True)
 class LogGroup:
-    """One ``[[logs]]`` table: the files its glob matched and how to ingest and tag them."""
+    """One ``[[logs]]`` table: the files its glob matched and how to ingest and tag them.
+
+    Attributes
+    ----------
+    glob
+        The table's ``glob`` as written, relative to the pipeline file's folder (``**``
+        recurses).
+    paths
+        The log files it matched, resolved and sorted; never empty.
+    profile
+        Ingest profile name (``profile =``), or None; not given together with `mapping`.
+    mapping
+        Column-mapping TOML file (``mapping =``), resolved, or None.
+    vehicle
+        Vehicle name, or a vehicle ``.toml`` file (resolved against the pipeline's folder), or
+        None for the ingest default.
+    tags
+        Fixed tags of these logs (tag name -> string, int, float or bool).
+    tag_pattern
+        Regular expression searched in each log's file name (then its flight name); its named
+        groups become tags. None for none.
+    tags_from_meta
+        Dataset metadata keys copied into the tags; a dotted key (``"source.format"``) reaches
+        into nested metadata.
+    """
 
     glob: str
     paths: tuple[Path, ...]
@@ -60,7 +84,19 @@ class LogGroup:
 
 @dataclass(frozen=True)
 class SplitSpec:
-    """``[split]``: globs over flight names (``by=None``) or over the values of tag ``by``."""
+    """``[split]``: globs over flight names (``by=None``) or over the values of tag ``by``.
+
+    Attributes
+    ----------
+    train, val, test
+        Globs over flight names, or over values of tag `by` when it is given; empty for a
+        group not named.
+    by
+        Tag whose values the groups select, or None to select by flight name.
+    file
+        The split file (`sysid.fit.read_split`) the groups were read from, resolved, or None
+        when they were given in the table.
+    """
 
     train: tuple[str, ...] = ()
     val: tuple[str, ...] = ()
@@ -76,7 +112,20 @@ class SplitSpec:
 
 @dataclass(frozen=True)
 class ValidateSettings:
-    """``[validate]``: rollout horizon (s), integrator, SCP window (samples) and spacing."""
+    """``[validate]``: rollout horizon (s), integrator, SCP window (samples) and spacing.
+
+    Attributes
+    ----------
+    horizon_s
+        Rollout horizon (s), positive.
+    integrator
+        Rollout integrator: ``"euler"`` or ``"rk4"``.
+    scp_steps
+        Length of one SCP trajectory-optimisation window (samples); 0 runs no SCP.
+    scp_every
+        Start an SCP window every this many samples; 0 means every `scp_steps` (windows side by
+        side).
+    """
 
     horizon_s: float = 1.0
     integrator: str = "rk4"
@@ -86,7 +135,37 @@ class ValidateSettings:
 
 @dataclass(frozen=True)
 class Pipeline:
-    """A parsed pipeline file (`sysid.batch`); paths are resolved against its folder."""
+    """A parsed pipeline file (`sysid.batch`); paths are resolved against its folder.
+
+    Attributes
+    ----------
+    path
+        The pipeline file, as given to `load_pipeline`.
+    name
+        ``[pipeline] name``; default the file's stem.
+    output
+        Folder of every output (``[pipeline] output``); default ``<stem>-output`` beside the
+        file.
+    logs
+        The ``[[logs]]`` tables, in file order.
+    ingest
+        ``[ingest]``: keyword arguments of `sysid.ingest_log.IngestOptions`, path values
+        resolved.
+    split
+        ``[split]``, possibly empty (`SplitSpec.given` False: every flight trains).
+    families
+        Model families to fit (keys of `sysid.models.ALL_MODELS`).
+    params
+        Constructor arguments per family (family -> argument name -> value).
+    validate
+        ``[validate]`` settings.
+    report_title
+        ``[report] title``; default `name`.
+    report_path
+        The report page (HTML); default ``<output>/report.html``.
+    raw
+        The file's TOML as read, for the record.
+    """
 
     path: Path
     name: str

@@ -63,7 +63,15 @@ def _row(
 
 
 def results_rows(metrics: Mapping[str, Any]) -> list[dict[str, Any]]:
-    """One row per (log, model) of a pipeline's metrics (a failed log: one row, model None)."""
+    """One row per (log, model) of a pipeline's metrics (a failed log: one row, model None).
+
+    Parameters
+    ----------
+    metrics
+        A pipeline's ``metrics.json`` content: ``logs`` maps each flight to its path, format,
+        profile, group, role, tags, conditions, status, error and validate ``metrics`` (None
+        when the log was not validated).
+    """
     tag_names = sorted({k for log in metrics["logs"].values() for k in log["tags"]})
     cond_names = sorted({k for log in metrics["logs"].values() for k in log["conditions"]})
     rows = []
@@ -88,7 +96,15 @@ def results_rows(metrics: Mapping[str, Any]) -> list[dict[str, Any]]:
 
 
 def write_results(rows: Sequence[Mapping[str, Any]], folder: Path) -> Path:
-    """Write the rows as a Parquet dataset partitioned by flight (``flight=<name>/...``)."""
+    """Write the rows as a Parquet dataset partitioned by flight (``flight=<name>/...``).
+
+    Parameters
+    ----------
+    rows
+        Rows of `results_rows`; a key missing from a row is written as null.
+    folder
+        The dataset's folder; replaced if it exists.
+    """
     import pyarrow as pa
     import pyarrow.dataset as pads
 
@@ -111,7 +127,13 @@ def write_results(rows: Sequence[Mapping[str, Any]], folder: Path) -> Path:
 
 
 def read_results(folder: str | os.PathLike[str]) -> Any:
-    """The results dataset of a pipeline as a pyarrow Table (flight restored as a column)."""
+    """The results dataset of a pipeline as a pyarrow Table (flight restored as a column).
+
+    Parameters
+    ----------
+    folder
+        A folder written by `write_results`.
+    """
     import pyarrow.dataset as pads
 
     return pads.dataset(str(folder), format="parquet", partitioning="hive").to_table()

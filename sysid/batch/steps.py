@@ -94,6 +94,23 @@ class StepResult:
     ``name`` is the step's `StepId.key`. ``status`` is ``"ran"``, ``"cached"`` (hash unchanged,
     outputs kept), ``"failed"`` (with ``error``) or ``"skipped"`` (an input failed, or the
     family does not take the data). ``seconds`` is the task's wall time (s).
+
+    Attributes
+    ----------
+    name
+        The step's `StepId.key`, e.g. ``fit:<group>/<family>``.
+    stage
+        The stage it ran in: ``ingest``, ``fit``, ``validate`` (also the ``compare`` steps) or
+        ``report``.
+    status
+        ``"ran"``, ``"cached"``, ``"failed"`` or ``"skipped"``.
+    hash
+        The step's cache hash (SHA-256 hex of its inputs, settings and the sysid version), or
+        None when it was not computed (skipped steps).
+    error
+        The error message of a failed or skipped step, else None.
+    seconds
+        Wall time of the task (s); 0 for a cached or skipped step.
     """
 
     name: str
@@ -109,7 +126,27 @@ class StepResult:
 
 @dataclass
 class PipelineResult:
-    """What `run_pipeline` did and wrote; ``steps`` is keyed by `StepId.key`."""
+    """What `run_pipeline` did and wrote; ``steps`` is keyed by `StepId.key`.
+
+    Attributes
+    ----------
+    name
+        The pipeline's name (`Pipeline.name`).
+    output
+        Folder of every output.
+    steps
+        Every step's result, keyed by `StepId.key`.
+    report_path
+        The report page written, or None when the report step failed.
+    metrics_path
+        ``<output>/metrics.json``.
+    results_path
+        ``<output>/results/``, the results table (`write_results`).
+    warnings
+        Warnings of the run (split patterns that match no flight, flights left out).
+    seconds
+        Wall time of the whole run (s).
+    """
 
     name: str
     output: Path
@@ -130,7 +167,13 @@ class PipelineResult:
         return {k: s.error or "failed" for k, s in self.steps.items() if s.status == "failed"}
 
     def status(self, stage: str | None = None) -> dict[str, str]:
-        """Step name -> status, for one stage or all."""
+        """Step name -> status, for one stage or all.
+
+        Parameters
+        ----------
+        stage
+            ``ingest``, ``fit``, ``validate`` or ``report``; None for every step.
+        """
         return {k: s.status for k, s in self.steps.items() if stage in (None, s.stage)}
 
     def to_dict(self) -> dict[str, Any]:

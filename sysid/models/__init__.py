@@ -31,6 +31,11 @@ ALL_MODELS: dict[str, type[DynamicsModel]] = {
 def load_model(path: str | os.PathLike[str]) -> DynamicsModel:
     """Read a model folder written by `DynamicsModel.save`, whatever its family.
 
+    Parameters
+    ----------
+    path
+        A model folder written by `DynamicsModel.save` (holding ``model.json``).
+
     Raises
     ------
     ModelFileError

@@ -74,7 +74,15 @@ EXOGENOUS_COLUMNS = ("vbat",)
 
 
 def model_inputs(model: DynamicsModel, dataset: FlightDataset) -> np.ndarray:
-    """Inputs ``(n, m)`` of `dataset` in `model`'s column order, through its input lag."""
+    """Inputs ``(n, m)`` of `dataset` in `model`'s column order, through its input lag.
+
+    Parameters
+    ----------
+    model
+        A fitted model; its `input_columns` and ``input_lag_s_`` (s, None for no lag) are used.
+    dataset
+        A flight holding every one of those columns.
+    """
     u = dataset.columns(model.input_columns)
     return apply_input_lag(u, dataset.dt_s, getattr(model, "input_lag_s_", None))
 
@@ -458,20 +466,56 @@ class DynamicsModel(ABC):
     # -- the interface ----------------------------------------------------------------
     @abstractmethod
     def fit(self, train: Sequence[FlightDataset], *, val: Sequence[FlightDataset] = ()) -> Self:
-        """Fit on training flights; validation flights steer early stopping where used."""
+        """Fit on training flights; validation flights steer early stopping where used.
+
+        Parameters
+        ----------
+        train
+            Training flights, with derivative targets (``d_<state>`` columns) and one control kind.
+        val
+            Validation flights, same vehicle and control kind; may be empty.
+        """
 
     @abstractmethod
     def derivative(self, s: np.ndarray, u: np.ndarray) -> np.ndarray:
-        """State derivative ``(n, 12)`` from states ``(n, 12)`` and lagged inputs ``(n, m)``."""
+        """State derivative ``(n, 12)`` from states ``(n, 12)`` and lagged inputs ``(n, m)``.
+
+        Parameters
+        ----------
+        s
+            States ``(n, 12)``: x y z (m, world NED), vx vy vz (m/s, world NED), roll pitch yaw
+            (rad, ZYX Euler of body FRD in NED), wx wy wz (rad/s, body FRD).
+        u
+            Inputs ``(n, m)`` in the order of `input_columns` (controls, then exogenous signals
+            such as ``vbat`` in V), already through the model's input lag (`model_inputs`).
+        """
 
     @abstractmethod
     def jacobians(self, s: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``A = df/ds`` ``(n, 12, 12)`` and ``B = df/du`` ``(n, 12, m)`` at each sample."""
+        """``A = df/ds`` ``(n, 12, 12)`` and ``B = df/du`` ``(n, 12, m)`` at each sample.
+
+        Parameters
+        ----------
+        s
+            States ``(n, 12)``: x y z (m, world NED), vx vy vz (m/s, world NED), roll pitch yaw
+            (rad, ZYX Euler of body FRD in NED), wx wy wz (rad/s, body FRD).
+        u
+            Inputs ``(n, m)`` in the order of `input_columns` (controls, then exogenous signals
+            such as ``vbat`` in V), already through the model's input lag (`model_inputs`).
+        """
 
     def derivative_one(self, s: np.ndarray, u: np.ndarray) -> np.ndarray:
         """`derivative` of one state ``(12,)`` and input ``(m,)``: the step of a sequential
         rollout. Families whose array code costs far more per call than its arithmetic
-        override it with a scalar path giving the same values to rounding."""
+        override it with a scalar path giving the same values to rounding.
+
+        Parameters
+        ----------
+        s
+            One state ``(12,)``, as a row of the states of `derivative`.
+        u
+            One lagged input ``(m,)``, as a row of the inputs of `derivative`.
+        """
         return self.derivative(s[None, :], u[None, :])[0]
 
     @abstractmethod
@@ -484,7 +528,14 @@ class DynamicsModel(ABC):
 
     # -- storage ----------------------------------------------------------------------
     def save(self, path: str | os.PathLike[str]) -> None:
-        """Write the model folder `path` (created if needed): model.json and any weights."""
+        """Write the model folder `path` (created if needed): model.json and any weights.
+
+        Parameters
+        ----------
+        path
+            The model folder; created with its parents if needed. Its ``model.json`` is replaced,
+            and a ``weights.safetensors`` of an earlier save is removed when the model has none.
+        """
         self.check_fitted()
         path = Path(path)
         path.mkdir(parents=True, exist_ok=True)

@@ -96,7 +96,17 @@ class HybridModel(NetworkModel):
         return torch.cat([zeros, dyn[..., 0:3], zeros, dyn[..., 3:6]], dim=-1)
 
     def jacobians(self, s: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Analytic grey-box Jacobians plus the residual net's from autograd."""
+        """Analytic grey-box Jacobians plus the residual net's from autograd.
+
+        Parameters
+        ----------
+        s
+            States ``(n, 12)``: x y z (m, world NED), vx vy vz (m/s, world NED), roll pitch yaw
+            (rad, ZYX Euler of body FRD in NED), wx wy wz (rad/s, body FRD).
+        u
+            Inputs ``(n, m)`` in the order of `input_columns` (controls, then exogenous signals
+            such as ``vbat`` in V), already through the model's input lag (`model_inputs`).
+        """
         s, u = self._check_arrays(s, u)
         a_net, b_net = self._net_jacobians(s, u)
         a_phys, b_phys = self.physics_.jacobians(s, u[:, self._physics_index])

@@ -85,6 +85,13 @@ class Linear(DynamicsModel):
     def fit(self, train: Sequence[FlightDataset], *, val: Sequence[FlightDataset] = ()) -> Self:
         """Fit the gains on `train` (`val` is not needed by least squares).
 
+        Parameters
+        ----------
+        train
+            Training flights with derivative targets, of one supported control kind.
+        val
+            Accepted for the common interface; unused.
+
         Raises
         ------
         FitError
@@ -162,12 +169,28 @@ class Linear(DynamicsModel):
         return self
 
     def derivative(self, s: np.ndarray, u: np.ndarray) -> np.ndarray:
-        """``A (s - s0) + B (u - u0)`` ``(n, 12)``."""
+        """``A (s - s0) + B (u - u0)`` ``(n, 12)``.
+
+        Parameters
+        ----------
+        s
+            States ``(n, 12)`` (`DynamicsModel.derivative`); the full states, not deviations.
+        u
+            Lagged inputs ``(n, m)`` in the order of `input_columns`.
+        """
         s, u = self._check_arrays(s, u)
         return (s - self.state_hover_) @ self.A_.T + (u - self.input_hover_) @ self.B_.T
 
     def jacobians(self, s: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The constant ``A`` ``(n, 12, 12)`` and ``B`` ``(n, 12, m)``."""
+        """The constant ``A`` ``(n, 12, 12)`` and ``B`` ``(n, 12, m)``.
+
+        Parameters
+        ----------
+        s
+            States ``(n, 12)``; only their count is used.
+        u
+            Inputs ``(n, m)``; only checked.
+        """
         s, u = self._check_arrays(s, u)
         n = len(s)
         return np.broadcast_to(self.A_, (n, 12, 12)).copy(), np.broadcast_to(

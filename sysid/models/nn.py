@@ -108,11 +108,28 @@ class NetworkModel(DynamicsModel):
 
     # -- family hooks -------------------------------------------------------------------
     def features(self, s: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
-        """Features ``(..., k)`` from states ``(..., 12)`` and inputs ``(..., m)``."""
+        """Features ``(..., k)`` from states ``(..., 12)`` and inputs ``(..., m)``.
+
+        Parameters
+        ----------
+        s
+            States ``(..., 12)`` as torch tensors, in the order of `DynamicsModel.derivative`.
+        u
+            Inputs ``(..., m)`` through the input lag, in the order of `input_columns`.
+        """
         euler = s[..., 6:9]
         return torch.cat([s[..., 3:6], s[..., 9:12], torch.sin(euler), torch.cos(euler), u], dim=-1)
 
     def groups(self, spec: InputSpec) -> list[tuple[list[int], int, list[int]]]:
+        """Which features each net reads: one ``(feature_indices, n_outputs, hidden_sizes)``
+        per net (`GroupMLP`); the nets' outputs, concatenated in order, are the six
+        accelerations ``d_vx d_vy d_vz d_wx d_wy d_wz`` (their residuals for the hybrid).
+
+        Parameters
+        ----------
+        spec
+            The inputs the model takes: control kind and columns, then exogenous columns.
+        """
         raise NotImplementedError
 
     def _hidden(self) -> list[int]:
@@ -167,6 +184,13 @@ class NetworkModel(DynamicsModel):
     def fit(self, train: Sequence[FlightDataset], *, val: Sequence[FlightDataset] = ()) -> Self:
         """Train on `train`, stopping early on `val` (or the last `val_fraction` of each
         training flight when `val` is empty).
+
+        Parameters
+        ----------
+        train
+            Training flights, with derivative targets (``d_<state>`` columns) and one control kind.
+        val
+            Validation flights, same vehicle and control kind; may be empty.
 
         Raises
         ------
@@ -243,7 +267,17 @@ class NetworkModel(DynamicsModel):
         return self.net_(x) * st["target_std"] + st["target_mean"]
 
     def derivative(self, s: np.ndarray, u: np.ndarray) -> np.ndarray:
-        """State derivative ``(n, 12)`` from states ``(n, 12)`` and inputs ``(n, m)``."""
+        """State derivative ``(n, 12)`` from states ``(n, 12)`` and inputs ``(n, m)``.
+
+        Parameters
+        ----------
+        s
+            States ``(n, 12)``: x y z (m, world NED), vx vy vz (m/s, world NED), roll pitch yaw
+            (rad, ZYX Euler of body FRD in NED), wx wy wz (rad/s, body FRD).
+        u
+            Inputs ``(n, m)`` in the order of `input_columns` (controls, then exogenous signals
+            such as ``vbat`` in V), already through the model's input lag (`model_inputs`).
+        """
         s, u = self._check_arrays(s, u)
         with torch.no_grad():
             # Copies: datasets hand out read-only views, which torch refuses to wrap.
@@ -257,7 +291,17 @@ class NetworkModel(DynamicsModel):
         return a.numpy(), b.numpy()
 
     def jacobians(self, s: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``A`` ``(n, 12, 12)`` and ``B`` ``(n, 12, m)`` by torch autograd."""
+        """``A`` ``(n, 12, 12)`` and ``B`` ``(n, 12, m)`` by torch autograd.
+
+        Parameters
+        ----------
+        s
+            States ``(n, 12)``: x y z (m, world NED), vx vy vz (m/s, world NED), roll pitch yaw
+            (rad, ZYX Euler of body FRD in NED), wx wy wz (rad/s, body FRD).
+        u
+            Inputs ``(n, m)`` in the order of `input_columns` (controls, then exogenous signals
+            such as ``vbat`` in V), already through the model's input lag (`model_inputs`).
+        """
         s, u = self._check_arrays(s, u)
         return self._net_jacobians(s, u)
 

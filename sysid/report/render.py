@@ -77,6 +77,12 @@ __all__ = [
 def expand_model_dirs(model_dirs: Sequence[PathLike] | PathLike) -> list[Path]:
     """Model folders from folders that are one (hold model.json) or hold several.
 
+    Parameters
+    ----------
+    model_dirs
+        A path or several: each a model folder (holding ``model.json``) or a folder whose
+        subfolders are model folders (``sysid fit --model all``), which are taken sorted.
+
     Raises
     ------
     SysidError
@@ -381,7 +387,17 @@ def write_report(
     command: str | Sequence[str] | None = None,
     config: Mapping[str, Any] | str | None = None,
 ) -> Path:
-    """`build_report` written to `path` atomically (temporary file beside it, then rename)."""
+    """`build_report` written to `path` atomically (temporary file beside it, then rename).
+
+    Parameters
+    ----------
+    model_dirs, datasets
+        As for `build_report`.
+    path
+        The HTML file to write; replaced if it exists, and left readable by all (mode 0644).
+    metrics, command, config
+        As for `build_report`.
+    """
     text = build_report(model_dirs, datasets, metrics=metrics, command=command, config=config)
     # A report is meant to be shared, so not the temporary file's private mode.
     return atomic_write_text(path, text, mode=0o644)

@@ -56,6 +56,30 @@ class ControllerGains:
     Position: a = a_ref + kp e_p + kd e_v + ki int(e_p) (1/s^2, 1/s, 1/s^3). Attitude: rate
     setpoint = -att_p e_R (1/s). Rates: angular acceleration = rate_p e_w + rate_i int(e_w)
     (1/s, 1/s^2), times the inertia.
+
+    Attributes
+    ----------
+    pos_p_per_s2
+        Position proportional gains ``kp`` (1/s^2), x y z world NED.
+    pos_d_per_s
+        Velocity gains ``kd`` (1/s), x y z world NED.
+    pos_i_per_s3
+        Position integral gains ``ki`` (1/s^3), x y z world NED.
+    pos_i_limit_m_s2
+        Bound on each axis of the position integral term (m/s^2), anti-windup.
+    att_p_per_s
+        Attitude gains (1/s) on the rotation error ``e_R``, body roll pitch yaw axes (FRD).
+    rate_p_per_s
+        Body-rate proportional gains (1/s), FRD x y z.
+    rate_i_per_s2
+        Body-rate integral gains (1/s^2), FRD x y z.
+    rate_i_limit_rad_s2
+        Bound on each axis of the rate integral term (rad/s^2), anti-windup.
+    max_tilt_rad
+        Largest tilt of the thrust direction from vertical (rad).
+    min_thrust_fraction
+        Least collective specific thrust, as a fraction of gravity, so that the attitude stays
+        controllable while descending.
     """
 
     pos_p_per_s2: tuple[float, float, float] = (6.0, 6.0, 6.0)
@@ -95,6 +119,13 @@ class ThrustMap:
 
     Thrust is ``max(poly(c), 0)`` for a running motor and 0 for a stopped one (command at the
     bottom of the range), scaled by ``gain`` (battery voltage) where given.
+
+    Parameters
+    ----------
+    vehicle
+        The vehicle: command range and per-motor thrust polynomial (N of command).
+    n_grid
+        Samples of the command range in the table the inverse map interpolates.
     """
 
     def __init__(self, vehicle: Vehicle, n_grid: int = 4001) -> None:
@@ -108,12 +139,31 @@ class ThrustMap:
         self.thrust_max_n = float(self._grid_t[-1])
 
     def thrust_n(self, command: np.ndarray, gain: float = 1.0) -> np.ndarray:
+        """Per-motor thrust (N) at ``command``: 0 for a stopped motor, else the map times ``gain``.
+
+        Parameters
+        ----------
+        command
+            Motor commands, any shape, in the vehicle's command units.
+        gain
+            Thrust per command relative to the nominal map (battery voltage compensation; 1 for
+            nominal).
+        """
         c = np.asarray(command, dtype=float)
         t = np.maximum(np.polynomial.polynomial.polyval(c, self.coefficients), 0.0)
         return np.where(c <= self.command_min, 0.0, gain * t)
 
     def command(self, thrust_n: np.ndarray, gain: float = 1.0) -> np.ndarray:
-        """Commands giving per-motor ``thrust_n`` at thrust ``gain``, clipped to the range."""
+        """Commands giving per-motor ``thrust_n`` at thrust ``gain``, clipped to the range.
+
+        Parameters
+        ----------
+        thrust_n
+            Per-motor thrusts (N), any shape.
+        gain
+            Thrust per command relative to the nominal map (battery voltage compensation; 1 for
+            nominal).
+        """
         return np.interp(np.asarray(thrust_n, dtype=float) / gain, self._grid_t, self._grid_c)
 
 
@@ -147,7 +197,14 @@ class CascadedController:
         self._rate_int = [0.0, 0.0, 0.0]
 
     def hover_command(self, gain: float = 1.0) -> float:
-        """Command holding the weight shared equally by every motor."""
+        """Command holding the weight shared equally by every motor.
+
+        Parameters
+        ----------
+        gain
+            Thrust per command relative to the nominal map (battery voltage compensation; 1 for
+            nominal).
+        """
         weight_per_motor_n = self.mass_kg * GRAVITY_M_S2 / self.vehicle.n_motors
         return float(self.thrust_map.command(weight_per_motor_n, gain))
 
@@ -243,6 +300,15 @@ class CascadedController:
 
         The yaw moment is the first to give way: where the full wrench needs a motor beyond
         its range, the yaw part is scaled down until it fits, then the rest is clipped.
+
+        Parameters
+        ----------
+        thrust_n
+            Collective thrust (N) along body -z.
+        moments_n_m
+            Roll, pitch and yaw moments (N m), body FRD.
+        thrust_gain
+            Thrust per command relative to the nominal map (battery compensation).
         """
         lo = self.thrust_map.thrust_min_n * thrust_gain
         hi = self.thrust_map.thrust_max_n * thrust_gain

@@ -74,6 +74,12 @@ class WindConfig:
 
     The gust on each axis is a stationary first-order Gauss-Markov process with standard
     deviation ``gust_std_m_s`` and correlation time ``gust_time_constant_s``.
+
+    Attributes
+    ----------
+    steady_m_s, gust_std_m_s, gust_time_constant_s
+        Steady air velocity and gust standard deviation per axis (m/s, world NED; 0 for no
+        gusts), and the gusts' correlation time (s).
     """
 
     steady_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
@@ -115,6 +121,16 @@ class BatteryConfig:
     I = hover_current (sum_i T_i^1.5) / (sum_i T_hover^1.5) (momentum theory: power ~ T^1.5).
     Thrust per command scales as (V / (cells v_nominal))^2. Fields left as None come from the
     vehicle (`resolve`). With ``enabled=False`` the voltage stays at nominal.
+
+    Attributes
+    ----------
+    enabled, initial_soc
+        Simulate the pack (False keeps the voltage at nominal); its charge at the start, 0-1.
+    cells, capacity_ah, internal_resistance_ohm, hover_current_a
+        Cells in series, capacity (A h), internal resistance R (ohm), current drawn at hover
+        thrust (A); None for the vehicle's defaults.
+    v_full_per_cell, v_empty_per_cell, v_nominal_per_cell
+        Cell voltage (V) full (soc 1), empty (soc 0), and where the thrust map holds as given.
     """
 
     enabled: bool = True
@@ -128,6 +144,13 @@ class BatteryConfig:
     initial_soc: float = 1.0
 
     def resolve(self, vehicle: Vehicle) -> BatteryConfig:
+        """This pack with the fields left as None filled from the vehicle's defaults.
+
+        Parameters
+        ----------
+        vehicle
+            The vehicle: ``crazyflie21`` has its own pack, any other a 4S pack sized by mass.
+        """
         defaults = _BATTERY_DEFAULTS.get(
             vehicle.name,
             {
@@ -147,6 +170,13 @@ class BatteryConfig:
         return float(self.cells or 0) * self.v_nominal_per_cell
 
     def open_circuit_v(self, soc: float) -> float:
+        """Open-circuit voltage of the pack (V) at state of charge ``soc``, without sag.
+
+        Parameters
+        ----------
+        soc
+            State of charge, 0 (empty) to 1 (full).
+        """
         per_cell = self.v_empty_per_cell + (self.v_full_per_cell - self.v_empty_per_cell) * soc
         return float(self.cells or 0) * per_cell
 
@@ -157,6 +187,13 @@ class NoiseConfig:
 
     ``attitude_rad`` is a random body-frame rotation per axis applied to the quaternion (the
     Euler angles follow from the noisy quaternion); the others add per axis.
+
+    Attributes
+    ----------
+    position_m, velocity_m_s, attitude_rad
+        Position (m) and velocity (m/s) noise, world NED; attitude (rad) per body FRD axis.
+    gyro_rad_s, accel_m_s2, vbat_v
+        Body-rate (rad/s) and specific-force (m/s^2) noise, body FRD; battery voltage (V).
     """
 
     position_m: float = 0.002
@@ -256,18 +293,36 @@ class SimResult:
     params: dict[str, Any]
 
     def write_sidecar(self, path: str | os.PathLike[str]) -> Path:
-        """Write ``params`` as ``<path>.sim.json`` beside the output file ``path``."""
+        """Write ``params`` as ``<path>.sim.json`` beside the output file ``path``.
+
+        Parameters
+        ----------
+        path
+            The simulated log's output file; the sidecar is `sidecar_path` of it.
+        """
         return write_sidecar(self.params, path)
 
 
 def sidecar_path(path: str | os.PathLike[str]) -> Path:
-    """``<path>.sim.json``: where the ground truth of a simulated log ``path`` is kept."""
+    """``<path>.sim.json``: where the ground truth of a simulated log ``path`` is kept.
+
+    Parameters
+    ----------
+    path
+        The simulated log's output file.
+    """
     path = Path(path)
     return path.with_name(path.name + SIDECAR_SUFFIX)
 
 
 def write_sidecar(params: dict[str, Any], path: str | os.PathLike[str]) -> Path:
-    """Write ``params`` as JSON beside the output file ``path``, atomically; returns its path."""
+    """Write ``params`` as JSON beside the output file ``path``, atomically; returns its path.
+
+    Parameters
+    ----------
+    params, path
+        JSON-serialisable ground truth (`SimResult.params`); the simulated log's output file.
+    """
     return atomic_write_text(
         sidecar_path(path), json.dumps(params, indent=2, sort_keys=True) + "\n"
     )

@@ -37,6 +37,8 @@ class Reference:
 
     Attributes
     ----------
+    t_s
+        ``(n,)`` sample times (s) from the start of the trajectory.
     pos_m, vel_m_s, acc_m_s2
         ``(n, 3)`` position, velocity and acceleration references, world NED.
     yaw_rad, yaw_rate_rad_s
@@ -62,10 +64,24 @@ class Reference:
 
 
 class Trajectory(Protocol):
+    """What the simulator flies: a named reference lasting ``duration_s`` seconds.
+
+    `PathTrajectory` (the factories of `TRAJECTORIES`) and `TakeoffLand` implement it.
+    """
+
     name: str
     duration_s: float
 
-    def sample(self, t_s: np.ndarray) -> Reference: ...
+    def sample(self, t_s: np.ndarray) -> Reference:
+        """The references at times ``t_s``.
+
+        Parameters
+        ----------
+        t_s
+            ``(n,)`` times (s) from the start of the trajectory; times outside
+            ``[0, duration_s]`` hold the end values.
+        """
+        ...
 
     def describe(self) -> dict[str, Any]: ...
 
@@ -394,6 +410,24 @@ class TakeoffLand:
     a minimum-jerk descent of ``descent_s`` to ``sink_m`` below the ground below its end (so
     that the vehicle touches down before the descent ends), then idle on the ground with the
     motors off for ``after_s``.
+
+    Attributes
+    ----------
+    flight
+        The flight between climb and descent; its start and end positions give the take-off and
+        touch-down points (straight below them, at z = 0, NED).
+    off_s
+        Motors off on the ground at the start (s).
+    spinup_s
+        Spin-up to idle on the ground (s).
+    climb_s
+        Minimum-jerk climb to the flight's start (s).
+    descent_s
+        Minimum-jerk descent from the flight's end (s).
+    after_s
+        Idle on the ground, motors off, after the descent (s).
+    sink_m
+        Depth below the ground (m, NED z positive down) that the descent aims for.
     """
 
     flight: PathTrajectory
@@ -418,6 +452,13 @@ class TakeoffLand:
         return self.flight.duration_s + self.ground_s
 
     def sample(self, t_s: np.ndarray) -> Reference:
+        """The references at times ``t_s``: ground phases, climb, the flight, descent.
+
+        Parameters
+        ----------
+        t_s
+            ``(n,)`` times (s) from the start of the log (motors off at t = 0).
+        """
         t = np.asarray(t_s, dtype=float)
         t_climb = self.off_s + self.spinup_s
         t_flight = t_climb + self.climb_s
@@ -479,6 +520,19 @@ def make_trajectory(
 
     With ``takeoff_land`` the ground phases, climb and descent (`TakeoffLand`, 10 s) come out
     of ``duration_s`` and the flight gets the rest.
+
+    Parameters
+    ----------
+    name
+        A key of `TRAJECTORIES` (``hover``, ``circle``, ``figure8``, ``sine_xy``, ...).
+    duration_s
+        Length of the whole log (s); at least the ground phases plus 2 s with ``takeoff_land``.
+    seed
+        Seed of the random trajectories (``random_waypoints``); the others ignore it.
+    takeoff_land
+        Wrap the flight in `TakeoffLand` with its default phases.
+    **params
+        Keyword parameters of the trajectory's factory; an unknown one is an error.
     """
     try:
         factory = TRAJECTORIES[name]

@@ -118,6 +118,11 @@ def validate(
 
     Kept for the callers of the plain dict (the batch pipeline adds keys to it); new code
     takes the typed `validate_metrics`.
+
+    Parameters
+    ----------
+    model_dirs_or_models, datasets, horizon_s, integrator, scp, stride, max_starts
+        As for `validate_metrics`.
     """
     return validate_metrics(
         model_dirs_or_models,
@@ -222,6 +227,13 @@ def write_metrics(metrics: Metrics | Mapping[str, Any], path: str | os.PathLike[
     A plain dict (what `validate` returns) is read through `Metrics.from_json` first, so the
     file always has the typed layout and its ``format_version``.
 
+    Parameters
+    ----------
+    metrics
+        `validate_metrics`'s result, or its JSON dict (what `validate` returns).
+    path
+        The JSON file to write; replaced if it exists.
+
     Raises
     ------
     ValueError
@@ -235,6 +247,11 @@ def write_metrics(metrics: Metrics | Mapping[str, Any], path: str | os.PathLike[
 
 def read_metrics(path: str | os.PathLike[str]) -> Metrics:
     """Read a metrics file written by `write_metrics` (any ``format_version``).
+
+    Parameters
+    ----------
+    path
+        A ``metrics.json`` file.
 
     Raises
     ------

@@ -132,7 +132,13 @@ class RolloutCurve:
         return None if value is None else float(value)
 
     def step_at(self, horizon_s: float) -> float | None:
-        """The horizon (s) of the step `at` reads for `horizon_s`, None where it reads none."""
+        """The horizon (s) of the step `at` reads for `horizon_s`, None where it reads none.
+
+        Parameters
+        ----------
+        horizon_s
+            Horizon (s), as for `at`.
+        """
         if self.at(horizon_s, ROLLOUT_GROUPS[0]) is None or self.dt_s is None:
             return None
         return float(self.steps[round(horizon_s / self.dt_s) - 1])
@@ -171,6 +177,33 @@ class ScpSummary:
     (no window converged or ran). ``series`` holds per-window control traces where a caller
     recorded them (``{"t_s", "columns", "u", "u_logged"}`` each); the report plots the first.
     ``extra`` and ``present`` as in `RolloutCurve`.
+
+    Attributes
+    ----------
+    windows
+        Windows solved, over every flight.
+    converged_frac
+        Fraction of the windows whose solve converged, 0 to 1.
+    pos_rmse_m
+        RMS over windows and steps of the 3-D position error (m, world NED) of the optimised
+        trajectory against the log.
+    att_rmse_rad
+        RMS of its Euler-angle error (rad).
+    control_rmse
+        RMS of the optimised minus the logged commands, each divided by its command's range
+        (dimensionless).
+    median_solve_s, p95_solve_s
+        Median and 95th percentile of the solve time of a window (s).
+    median_iterations
+        Median SCP iterations per window.
+    steps
+        Window length (samples).
+    every
+        Samples between the starts of consecutive windows.
+    series
+        Per-window control traces, or None.
+    extra, present
+        As in `RolloutCurve`.
     """
 
     windows: int | None = None
@@ -188,7 +221,13 @@ class ScpSummary:
     present: tuple[str, ...] | None = field(default=None, compare=False, repr=False)
 
     def get(self, key: str) -> Any:
-        """The value of a documented key (None when absent): what the figures and tables read."""
+        """The value of a documented key (None when absent): what the figures and tables read.
+
+        Parameters
+        ----------
+        key
+            One of `SCP_KEYS` (an attribute), or any other key of the record (from `extra`).
+        """
         return getattr(self, key) if key in SCP_KEYS else self.extra.get(key)
 
     def to_json(self) -> dict[str, Any]:

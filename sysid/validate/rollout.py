@@ -150,14 +150,30 @@ class NaiveCV:
     fit_time_s_ = None
 
     def derivative(self, s: np.ndarray, u: np.ndarray) -> np.ndarray:
-        """``(n, 12)`` derivative from states ``(n, 12)``; the inputs ``(n, 0)`` are unused."""
+        """``(n, 12)`` derivative from states ``(n, 12)``; the inputs ``(n, 0)`` are unused.
+
+        Parameters
+        ----------
+        s
+            States ``(n, 12)``; only vx vy vz (m/s, world NED) are used.
+        u
+            Inputs ``(n, 0)``; unused.
+        """
         s = np.atleast_2d(np.asarray(s, dtype=float))
         out = np.zeros_like(s)
         out[:, _POS] = s[:, _VEL]
         return out
 
     def jacobians(self, s: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``A`` ``(n, 12, 12)`` (identity block dp_dot/dv) and ``B`` ``(n, 12, 0)``."""
+        """``A`` ``(n, 12, 12)`` (identity block dp_dot/dv) and ``B`` ``(n, 12, 0)``.
+
+        Parameters
+        ----------
+        s
+            States ``(n, 12)``; only their count is used.
+        u
+            Inputs ``(n, 0)``; unused.
+        """
         n = np.atleast_2d(s).shape[0]
         a = np.zeros((n, 12, 12))
         a[:, 0:3, 3:6] = np.eye(3)

@@ -18,7 +18,15 @@ from sysid.validate.rollout import ValidationError
 
 
 def predict_derivatives(model: Any, ds: FlightDataset) -> np.ndarray:
-    """``(n, 12)`` one-step prediction of `model` on `ds`, inputs through its input lag."""
+    """``(n, 12)`` one-step prediction of `model` on `ds`, inputs through its input lag.
+
+    Parameters
+    ----------
+    model
+        A fitted model (the `DynamicsModel` interface).
+    ds
+        A flight holding the states and the model's input columns.
+    """
     return np.asarray(model.derivative(ds.states(), model_inputs(model, ds)), dtype=float)
 
 
@@ -28,6 +36,13 @@ def one_step_rmse(model: Any, datasets: Sequence[FlightDataset]) -> dict[str, fl
     Inputs pass through the model's input lag flight by flight. Besides one entry per target
     (unit of the target per second), ``accel`` = sqrt(mean_n |e_n|^2) over the three linear
     accelerations (m/s^2) and ``angular_accel`` likewise (rad/s^2).
+
+    Parameters
+    ----------
+    model
+        A fitted model (the `DynamicsModel` interface).
+    datasets
+        Flights with derivative targets and the model's input columns; at least one.
 
     Raises
     ------
@@ -48,7 +63,14 @@ def one_step_rmse(model: Any, datasets: Sequence[FlightDataset]) -> dict[str, fl
 
 def rmse_of_errors(errors: Sequence[np.ndarray]) -> dict[str, float]:
     """RMSE per ``d_*`` target and the ``accel`` / ``angular_accel`` aggregates of ``(n, 12)``
-    derivative errors, pooled over flights."""
+    derivative errors, pooled over flights.
+
+    Parameters
+    ----------
+    errors
+        One ``(n, 12)`` array per flight: predicted minus target derivatives, in the order of
+        `sysid.dataset.DERIVATIVE_COLUMNS`.
+    """
     e = np.concatenate(errors)
     out = {name: float(np.sqrt(np.mean(e[:, j] ** 2))) for j, name in enumerate(DERIVATIVE_COLUMNS)}
     out["accel"] = float(np.sqrt(np.mean(np.sum(e[:, list(ACCEL_INDEX)] ** 2, axis=1))))

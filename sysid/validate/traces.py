@@ -34,6 +34,10 @@ class ModelUnderTest:
 
     Attributes
     ----------
+    name
+        The model's name in the results (its folder's name in the report).
+    model
+        The loaded model (the `DynamicsModel` interface), or None when it failed to load.
     family, path, fit_time_s
         From its model.json, so that a model that did not load still has a row.
     error
@@ -87,7 +91,17 @@ class FlightTraces:
 
 @dataclass(frozen=True)
 class OneStepResults:
-    """What `one_step_results` returns: one-step metrics, traces per flight, problems met."""
+    """What `one_step_results` returns: one-step metrics, traces per flight, problems met.
+
+    Attributes
+    ----------
+    metrics
+        One-step RMSEs per model, ``naive-cv`` included; ``rollout`` and ``scp`` are None.
+    flights
+        Per-sample traces of each held-out flight, in the order given.
+    problems
+        Messages for the models that did not load or could not predict a flight.
+    """
 
     metrics: Metrics
     flights: list[FlightTraces]

@@ -207,7 +207,18 @@ def _locate_field(placed: Mapping[str, tuple[int, str, int]], path: str) -> tupl
 
 
 def check_field_paths(typestore: Typestore, msgtype: str, paths: Iterable[str]) -> list[str]:
-    """The wanted field paths that the message type does not have (sequence indices allowed)."""
+    """The wanted field paths that the message type does not have (sequence indices allowed).
+
+    Parameters
+    ----------
+    typestore
+        Typestore holding `msgtype` and every type it refers to.
+    msgtype
+        The message type, e.g. ``geometry_msgs/msg/PoseStamped``.
+    paths
+        Field paths as `message_fields` spells them: dotted names with ``[i]`` sequence or
+        array indices (``pose.position.x``, ``controls[0]``).
+    """
     bad = []
     for path in paths:
         typename = msgtype
@@ -250,6 +261,15 @@ def message_fields(
     Header fields are left out (their stamps give the times). Sequences are expanded to the
     lengths they have in `sample` (one deserialized message); without a sample, or for a
     sequence empty in it, they show as ``name[]``.
+
+    Parameters
+    ----------
+    typestore
+        Typestore holding `msgtype` and every type it refers to.
+    msgtype
+        The message type, e.g. ``geometry_msgs/msg/PoseStamped``.
+    sample
+        One deserialized message of the type, to give its sequences their lengths; or None.
     """
     out: list[str] = []
 
@@ -316,6 +336,21 @@ def decode_payloads(
     ``bulk`` (as auto; kept for symmetry in tests) or ``deserializer`` (every message through
     rosbags). Returns the arrays and how many messages each method decoded. A sequence index
     beyond a message's sequence gives NaN.
+
+    Parameters
+    ----------
+    payloads
+        The raw messages of one connection, grouped by payload length (``_Payloads``).
+    msgtype
+        Their message type.
+    paths
+        Numeric leaf field paths to decode (see `check_field_paths`).
+    typestore
+        Typestore holding `msgtype` and every type it refers to.
+    ros1
+        True for ROS1 serialisation (no alignment, no CDR header), False for CDR (ROS 2).
+    method
+        ``"auto"``, ``"bulk"`` or ``"deserializer"``, as above.
     """
     n = len(payloads)
     out = {path: np.full(n, np.nan) for path in paths}

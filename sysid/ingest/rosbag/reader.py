@@ -48,7 +48,14 @@ class BagInfo(NamedTuple):
 
 
 def detect_format(path: str | os.PathLike[str]) -> str:
-    """``bag1``, ``db3`` or ``mcap`` for a bag path; `IngestError` if it is none of them."""
+    """``bag1``, ``db3`` or ``mcap`` for a bag path; `IngestError` if it is none of them.
+
+    Parameters
+    ----------
+    path
+        A ROS1 ``.bag`` file, a ROS 2 ``.db3`` or ``.mcap`` file, or a rosbag2 folder holding
+        ``metadata.yaml``.
+    """
     path = Path(path)
     if not path.exists():
         raise IngestError(
@@ -132,6 +139,18 @@ def bag_info(
 
     Counts come from the bag index or metadata, rates from the median interval of the index's
     receive times; fields are empty for types with no definition found.
+
+    Parameters
+    ----------
+    path
+        A ROS1 ``.bag`` file, a ROS 2 ``.db3`` or ``.mcap`` file, or a rosbag2 folder.
+
+    ros_distro
+        ROS distribution whose standard message types to use (``"humble"``, ``"noetic"``...);
+        None to take it from the bag's metadata, else the default for its ROS version.
+    msg_dir
+        Folder of custom definitions, ``<pkg>/msg/<Name>.msg``, used after those the bag
+        carries; or None.
     """
     path = Path(path)
     bag = _open_bag(path)
@@ -167,7 +186,20 @@ def inspect_bag(
     ros_distro: str | None = None,
     msg_dir: str | os.PathLike[str] | None = None,
 ) -> list[StreamInfo]:
-    """One `StreamInfo` per topic: name, type, count, rate (Hz) and flattened field names."""
+    """One `StreamInfo` per topic: name, type, count, rate (Hz) and flattened field names.
+
+    Parameters
+    ----------
+    path
+        A ROS1 ``.bag`` file, a ROS 2 ``.db3`` or ``.mcap`` file, or a rosbag2 folder.
+
+    ros_distro
+        ROS distribution whose standard message types to use (``"humble"``, ``"noetic"``...);
+        None to take it from the bag's metadata, else the default for its ROS version.
+    msg_dir
+        Folder of custom definitions, ``<pkg>/msg/<Name>.msg``, used after those the bag
+        carries; or None.
+    """
     return bag_info(path, ros_distro=ros_distro, msg_dir=msg_dir).topics
 
 

@@ -121,7 +121,14 @@ def _deps(fielddef: Any) -> list[str]:
 
 
 def resolve_distro(ros_distro: str | None) -> Stores | None:
-    """The rosbags store for a distribution name ("humble", "ros2_humble", "noetic")."""
+    """The rosbags store for a distribution name ("humble", "ros2_humble", "noetic").
+
+    Parameters
+    ----------
+    ros_distro
+        Distribution name, case-insensitive, with or without the ``ros1_`` / ``ros2_`` prefix;
+        None gives None.
+    """
     if ros_distro is None:
         return None
     store = DISTROS.get(ros_distro.lower())

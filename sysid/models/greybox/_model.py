@@ -271,6 +271,13 @@ class GreyBox(DynamicsModel):
     def fit(self, train: Sequence[FlightDataset], *, val: Sequence[FlightDataset] = ()) -> Self:
         """Fit the coefficients on `train` (`val` is not needed by a least-squares fit).
 
+        Parameters
+        ----------
+        train
+            Training flights with derivative targets, of one supported control kind.
+        val
+            Accepted for the common interface; unused.
+
         Raises
         ------
         FitError
@@ -388,13 +395,31 @@ class GreyBox(DynamicsModel):
         }
 
     def derivative(self, s: np.ndarray, u: np.ndarray) -> np.ndarray:
-        """State derivative ``(n, 12)`` (SI units) from states ``(n, 12)`` and lagged inputs."""
+        """State derivative ``(n, 12)`` (SI units) from states ``(n, 12)`` and lagged inputs.
+
+        Parameters
+        ----------
+        s
+            States ``(n, 12)``: x y z (m, world NED), vx vy vz (m/s, world NED), roll pitch yaw
+            (rad, ZYX Euler of body FRD in NED), wx wy wz (rad/s, body FRD).
+        u
+            Inputs ``(n, m)`` in the order of `input_columns` (controls, then exogenous signals
+            such as ``vbat`` in V), already through the model's input lag (`model_inputs`).
+        """
         s, u = self._check_arrays(s, u)
         thrust, alpha, _, _ = self._input_map(u, partials=False)
         return rigid_body_derivative(s, thrust, alpha, **self._rigid_body_kwargs())
 
     def derivative_one(self, s: np.ndarray, u: np.ndarray) -> np.ndarray:
-        """`derivative` of one state ``(12,)`` and input ``(m,)`` in Python floats."""
+        """`derivative` of one state ``(12,)`` and input ``(m,)`` in Python floats.
+
+        Parameters
+        ----------
+        s
+            One state ``(12,)``, as a row of the states of `derivative`.
+        u
+            One lagged input ``(m,)``, as a row of the inputs of `derivative`.
+        """
         self.check_fitted()
         s_row = np.asarray(s, dtype=float).reshape(-1).tolist()
         u_row = np.asarray(u, dtype=float).reshape(-1).tolist()
@@ -446,7 +471,17 @@ class GreyBox(DynamicsModel):
         return sum(a), alpha
 
     def jacobians(self, s: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Analytic ``A`` ``(n, 12, 12)`` and ``B`` ``(n, 12, m)``."""
+        """Analytic ``A`` ``(n, 12, 12)`` and ``B`` ``(n, 12, m)``.
+
+        Parameters
+        ----------
+        s
+            States ``(n, 12)``: x y z (m, world NED), vx vy vz (m/s, world NED), roll pitch yaw
+            (rad, ZYX Euler of body FRD in NED), wx wy wz (rad/s, body FRD).
+        u
+            Inputs ``(n, m)`` in the order of `input_columns` (controls, then exogenous signals
+            such as ``vbat`` in V), already through the model's input lag (`model_inputs`).
+        """
         s, u = self._check_arrays(s, u)
         thrust, alpha, d_thrust, d_alpha = self._input_map(u, partials=True)
         terms: RigidBodyPartials = rigid_body_partials(

@@ -87,7 +87,13 @@ class DerivativeMethod(ABC):
 
     @abstractmethod
     def min_samples(self, dt_s: float) -> int:
-        """Fewest samples the method accepts at step ``dt_s``; raises for bad options."""
+        """Fewest samples the method accepts at step ``dt_s``; raises for bad options.
+
+        Parameters
+        ----------
+        dt_s
+            Sample step (s); a method whose window is set in seconds (``savgol``) needs it.
+        """
 
     @abstractmethod
     def _differentiate(self, array: np.ndarray, dt_s: float) -> DerivativeResult:
@@ -99,6 +105,15 @@ class DerivativeMethod(ABC):
         return check_values(values, dt, self.name, self.min_samples(dt)), dt
 
     def differentiate(self, values: np.ndarray, dt_s: float) -> DerivativeResult:
-        """Differentiate ``values`` ``(n, c)`` sampled every ``dt_s`` seconds."""
+        """Differentiate ``values`` ``(n, c)`` sampled every ``dt_s`` seconds.
+
+        Parameters
+        ----------
+        values
+            ``(n_samples, n_channels)`` samples (any unit) on a uniform grid; finite, and at least
+            `min_samples` rows.
+        dt_s
+            Sample step (s), positive and finite.
+        """
         array, dt = self._validated(values, dt_s)
         return self._differentiate(array, dt)

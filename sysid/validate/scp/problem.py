@@ -249,7 +249,14 @@ class TrackingProblem:
     # -- the nonlinear model ------------------------------------------------------------------
     def model_inputs(self, controls: np.ndarray) -> np.ndarray:
         """Model inputs ``(N, m)`` for commands ``(N, m_c)``: the exogenous columns as logged,
-        the commands through the lag filter where the model has one."""
+        the commands through the lag filter where the model has one.
+
+        Parameters
+        ----------
+        controls
+            Commands ``(N, m_c)`` of `control_columns` in command units, before any lag (or the
+            same values flattened).
+        """
         u = np.asarray(controls, dtype=float).reshape(self.steps, self.n_controls)
         model_u = self.inputs.copy()
         if not self.lagged.any():
@@ -285,31 +292,65 @@ class TrackingProblem:
 
     def defects(self, nodes: np.ndarray, model_u: np.ndarray) -> np.ndarray:
         """``s(n) + f(s(n), u(n)) dt - s(n + 1)`` ``(N, 12)`` of a state trajectory ``(N + 1, 12)``:
-        zero for a rollout. All steps in one model call."""
+        zero for a rollout. All steps in one model call.
+
+        Parameters
+        ----------
+        nodes
+            State trajectory ``(N + 1, 12)`` (world NED, body FRD; m, m/s, rad, rad/s).
+        model_u
+            Model inputs ``(N, m)`` at each step, as `model_inputs` gives them.
+        """
         with np.errstate(all="ignore"):
             f = self.model.derivative(nodes[:-1], model_u)
         return nodes[:-1] + self.dt_s * f - nodes[1:]
 
     def tracking_cost(self, states: np.ndarray) -> float:
-        """``1/N sum_{n>=1} |W (s(n) - s_d(n))|^2`` of states ``(N + 1, 12)``."""
+        """``1/N sum_{n>=1} |W (s(n) - s_d(n))|^2`` of states ``(N + 1, 12)``.
+
+        Parameters
+        ----------
+        states
+            State trajectory ``(N + 1, 12)``; ``states[0]`` (the fixed initial state) is not scored.
+        """
         e = (states[1:] - self.reference[1:]) / self.state_scale
         value = float(np.einsum("ij,ij->", e, e)) / self.steps
         return value if np.isfinite(value) else float("inf")
 
     def regulariser(self, controls: np.ndarray) -> float:
-        """``rho/N sum |(u(n) - u(n-1)) / span|^2`` of controls ``(N, m_c)``."""
+        """``rho/N sum |(u(n) - u(n-1)) / span|^2`` of controls ``(N, m_c)``.
+
+        Parameters
+        ----------
+        controls
+            Commands ``(N, m_c)`` of `control_columns` in command units, before any lag (or the
+            same values flattened).
+        """
         if not self.rate_weight:
             return 0.0
         d = np.diff(np.asarray(controls).reshape(self.steps, -1), axis=0) / self.span
         return self.rate_weight * float(np.einsum("ij,ij->", d, d)) / self.steps
 
     def cost(self, controls: np.ndarray) -> float:
-        """``J`` (this module's docstring) of controls ``(N, m_c)``, by their rollout."""
+        """``J`` (this module's docstring) of controls ``(N, m_c)``, by their rollout.
+
+        Parameters
+        ----------
+        controls
+            Commands ``(N, m_c)`` of `control_columns` in command units, before any lag (or the
+            same values flattened).
+        """
         states, _ = self.rollout(controls)
         return self.tracking_cost(states) + self.regulariser(controls)
 
     def clip(self, controls: np.ndarray) -> np.ndarray:
-        """Controls ``(N, m_c)`` clipped to the bounds."""
+        """Controls ``(N, m_c)`` clipped to the bounds.
+
+        Parameters
+        ----------
+        controls
+            Commands ``(N, m_c)`` in command units.
+        """
         return np.clip(np.asarray(controls, dtype=float), self.lower, self.upper)
 
     # -- the convex subproblem ---------------------------------------------------------------
@@ -323,6 +364,15 @@ class TrackingProblem:
         rollout). Forward propagation of the Euler-discretised linearisation, with the lag
         filter states appended to the state where the model has a lag. Also returns the state
         transition matrices ``(N, 12, 12)``, for the multipliers.
+
+        Parameters
+        ----------
+        nodes
+            State trajectory ``(N + 1, 12)`` to linearise about; ``nodes[0]`` is the initial state.
+        model_u
+            Model inputs ``(N, m)`` at each step (`model_inputs` of the current controls).
+        defects
+            ``(N, 12)`` `defects` of `nodes` under `model_u`.
         """
         n_h, m_c, dt = self.steps, self.n_controls, self.dt_s
         a_c, b_c = self.model.jacobians(nodes[:-1], model_u)
@@ -371,7 +421,16 @@ def _default_state_scale(states: np.ndarray) -> np.ndarray:
 
 
 def command_range(dataset: FlightDataset, columns: Sequence[str]) -> np.ndarray | None:
-    """``(2, m_c)`` command range of ``meta["controls"]["range"]`` for `columns`, or None."""
+    """``(2, m_c)`` command range of ``meta["controls"]["range"]`` for `columns`, or None.
+
+    Parameters
+    ----------
+    dataset
+        The flight; its ``meta["controls"]["range"]`` is a ``(2,)``, ``(m_c, 2)`` or
+        ``(2, m_c)`` range of the commands, or absent.
+    columns
+        Control columns, in the order wanted.
+    """
     controls = dataset.meta.get("controls", {})
     rng = controls.get("range") if isinstance(controls, dict) else None
     if rng is None:
@@ -389,7 +448,19 @@ def command_range(dataset: FlightDataset, columns: Sequence[str]) -> np.ndarray 
 def command_span(
     dataset: FlightDataset, columns: Sequence[str], raw: np.ndarray | None = None
 ) -> np.ndarray:
-    """Command range per control: from the metadata, else the range seen in the flight."""
+    """Command range per control: from the metadata, else the range seen in the flight.
+
+    Parameters
+    ----------
+    dataset
+        The flight; its ``meta["controls"]["range"]`` is a ``(2,)``, ``(m_c, 2)`` or
+        ``(2, m_c)`` range of the commands, or absent.
+    columns
+        Control columns, in the order wanted.
+    raw
+        The logged commands ``(n, m_c)`` of `columns`, when the caller has them; default read
+        from `dataset`.
+    """
     rng = command_range(dataset, columns)
     if rng is not None and np.all(rng[1] > rng[0]):
         return rng[1] - rng[0]

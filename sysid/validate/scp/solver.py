@@ -130,6 +130,9 @@ def solve_tracking(
     radius, max_radius, min_radius
         Initial, largest and smallest trust-region radius (fraction of the command span,
         infinity norm); below `min_radius` the solve stops unconverged.
+    **problem_options
+        Keywords of `TrackingProblem.from_flight` (``bounds``, ``widen``, ``state_scale``,
+        ``rate_weight``) when `window` is a `FlightDataset`.
 
     Returns
     -------

@@ -186,7 +186,9 @@ def simulate(
         float, typer.Option(help="flight length in s, ground time included")
     ] = 20.0,
     wind: Annotated[float, typer.Option(help="steady wind speed in m/s, with gusts")] = 0.0,
-    fmt: Annotated[str, typer.Option("--format", help="csv, ulog, bag, db3 or mcap")] = "csv",
+    fmt: Annotated[
+        str, typer.Option("--format", help="csv, ulog, bag, db3, mcap or dataflash")
+    ] = "csv",
     topics: Annotated[str, typer.Option(help="bag topics: mavros or px4_ros2")] = "mavros",
     vehicle: Annotated[str, typer.Option(help="vehicle name or TOML file")] = "generic_x",
     seed: Annotated[int, typer.Option(help="random seed")] = 0,

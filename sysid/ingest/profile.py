@@ -5,7 +5,7 @@ own with ``--mapping FILE``). Each signal group is an array of alternatives; the
 alternative whose streams and fields all exist in the log is used::
 
     name = "nanobench"
-    formats = ["csv"]            # csv, ulog, bag1, db3, mcap
+    formats = ["csv"]            # csv, ulog, bag1, db3, mcap, dataflash
     world = "zup"                # ned | enu | zup (z up, x kept), for every group unless overridden
     body = "flu"                 # frd | flu
     vehicle = "crazyflie21"      # default vehicle (optional)
@@ -90,7 +90,7 @@ UNIT_SCALE = {
     "m/s^2": 1.0, "g": 9.80665, "V": 1.0, "mV": 0.001, "1": 1.0,
 }  # fmt: skip
 TIME_UNIT_NS = {"s": 1_000_000_000, "ms": 1_000_000, "us": 1_000, "ns": 1}
-FORMATS = ("csv", "ulog", "bag1", "db3", "mcap")
+FORMATS = ("csv", "ulog", "bag1", "db3", "mcap", "dataflash")
 CONVERSIONS = ("none", "attitude", "body_vector")
 
 

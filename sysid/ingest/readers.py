@@ -11,13 +11,21 @@ from sysid.errors import IngestError
 from sysid.ingest.streams import RawLog, StreamInfo
 
 # Formats in the order `ALL_READERS` tests them; each name is a `RawLog.format`.
-ALL_READERS = ("csv", "ulog", "bag1", "db3", "mcap")
-SUFFIX_FORMAT = {".csv": "csv", ".ulg": "ulog", ".bag": "bag1", ".db3": "db3", ".mcap": "mcap"}
+ALL_READERS = ("csv", "ulog", "bag1", "db3", "mcap", "dataflash")
+SUFFIX_FORMAT = {
+    ".csv": "csv",
+    ".ulg": "ulog",
+    ".bag": "bag1",
+    ".db3": "db3",
+    ".mcap": "mcap",
+    ".bin": "dataflash",
+}
 MAGIC_FORMAT = (
     (b"ULog\x01\x12\x35", "ulog"),
     (b"#ROSBAG V2.0", "bag1"),
     (b"\x89MCAP", "mcap"),
     (b"SQLite format 3\x00", "db3"),
+    (b"\xa3\x95\x80", "dataflash"),  # a DataFlash log starts with an FMT record
 )
 
 
@@ -41,8 +49,8 @@ def detect_format(path: str | os.PathLike[str]) -> str:
         if head.startswith(magic):
             return fmt
     raise IngestError(
-        f"{path}: unknown log format; sysid reads .csv, .ulg, .bag, .db3, .mcap and ROS2 bag "
-        "folders"
+        f"{path}: unknown log format; sysid reads .csv, .ulg, .bag, .db3, .mcap, .bin (ArduPilot "
+        "DataFlash) and ROS2 bag folders"
     )
 
 
@@ -70,6 +78,10 @@ def read_log(
         from sysid.ingest.ulog import read_ulog
 
         return read_ulog(path, wanted, missing="skip")
+    if fmt == "dataflash":
+        from sysid.ingest.dataflash import read_dataflash
+
+        return read_dataflash(path, wanted, missing="skip")
     from sysid.ingest.rosbag import read_bag
 
     return read_bag(
@@ -92,6 +104,10 @@ def inspect_log(
         from sysid.ingest.ulog import inspect_ulog
 
         return inspect_ulog(path)
+    if fmt == "dataflash":
+        from sysid.ingest.dataflash import inspect_dataflash
+
+        return inspect_dataflash(path)
     from sysid.ingest.rosbag import inspect_bag
 
     options = {k: v for k, v in dict(ros_options or {}).items() if k != "namespace"}

@@ -10,7 +10,7 @@ from typing import Any
 from sysid.dataset import FlightDataset
 from sysid.errors import SysidError
 
-LOG_FORMATS = ("csv", "ulog", "bag", "db3", "mcap")
+LOG_FORMATS = ("csv", "ulog", "bag", "db3", "mcap", "dataflash")
 # Realistic per-stream rates for logs written from a high-rate simulation (PX4 and mavros
 # defaults); CSV keeps the dataset's own rate, as a motion-capture export would.
 MAVROS_RATES_HZ = {
@@ -63,6 +63,17 @@ def write_log(
             }.get(dataset.control_kind, set())
             rates = {k: v for k, v in PX4_DEFAULT_RATES_HZ.items() if k in written}
         return write_ulog(dataset, path, rates_hz=rates, params=params)
+    if fmt == "dataflash":
+        from sysid.sim.dataflash_writer import ARDUPILOT_DEFAULT_RATES_HZ, write_dataflash
+
+        rates = ARDUPILOT_DEFAULT_RATES_HZ if realistic_rates else None
+        if rates is not None:
+            columns = set(dataset.frame.columns)
+            unwritten = {"IMU"} if "acc_x" not in columns else set()
+            unwritten |= {"BAT"} if "vbat" not in columns else set()
+            unwritten |= {"RCOU"} if dataset.control_kind != "motors" else set()
+            rates = {k: v for k, v in rates.items() if k not in unwritten}
+        return write_dataflash(dataset, path, rates_hz=rates, params=params)
     if fmt in ("bag", "db3", "mcap"):
         from sysid.sim.bag_writer import write_bag
 

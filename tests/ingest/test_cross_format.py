@@ -17,6 +17,7 @@ FORMATS = {
     "bag": ("flight.bag", "mavros"),
     "db3": ("flight.db3", "px4_ros2"),
     "mcap": ("flight.mcap", "mavros"),
+    "dataflash": ("flight.bin", "mavros"),
 }
 STATES = ["x", "y", "z", "vx", "vy", "vz", "qw", "qx", "qy", "qz", "wx", "wy", "wz"]
 

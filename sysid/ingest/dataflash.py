@@ -164,6 +164,14 @@ class _Log:
         }
         if ends and max(ends.values()) > self.size:
             self.cut_type = max(ends, key=ends.__getitem__)
+        # Bytes in no record: pymavlink's indexer skips them (corrupt data) and says so only
+        # on the C-level stderr, so count them here.
+        in_records = sum(
+            len(self.reader.offsets[type_id]) * self.reader.formats[type_id].len
+            for type_id in self.types.values()
+        )
+        overhang = max(ends.values()) - self.size if self.cut_type else 0
+        self.skipped_bytes = max(0, self.size - (in_records - overhang))
 
     def close(self) -> None:
         self.reader.close()
@@ -245,6 +253,11 @@ def _warnings(log: _Log, last_time_ns: int | None) -> list[str]:
             f"{log.path}: the file ends in the middle of a {log.cut_type} record (cut off "
             f"while logging); the data{after} was read and the partial record was dropped"
         )
+    if log.skipped_bytes:
+        found.append(
+            f"{log.path}: {log.skipped_bytes} byte(s) belong to no record (corrupt data that "
+            "pymavlink skipped); the streams read may miss samples there"
+        )
     found.extend(f"{log.path}: pymavlink: {line}" for line in log.complaints)
     return found
 
@@ -320,8 +333,8 @@ def read_dataflash(
         (int64 ns, exactly 1000 x the logged microseconds since boot) and float64 fields
         ``(n,)`` in the units ArduPilot logs them (degrees, deg/s, m, m/s, m/s^2, V, PWM us),
         centi-unit fields already scaled as pymavlink scales them. ``info`` holds
-        ``message_types`` (every type in the log with its record count), ``truncated`` and
-        ``last_time_ns``; ``warnings`` the recoverable defects (a record cut off at the end of
+        ``message_types`` (every type in the log with its record count), ``truncated``,
+        ``last_time_ns`` and ``skipped_bytes`` (bytes in no record); ``warnings`` the recoverable defects (a record cut off at the end of
         the file, bytes pymavlink skipped), each naming the file.
 
     Raises
@@ -400,6 +413,7 @@ def _read(log: _Log, wanted: Mapping[str, Collection[str]] | None, missing: str)
         "message_types": {n: log.count(n) for n in log.types if log.count(n)},
         "truncated": log.cut_type is not None,
         "last_time_ns": max(last) if last else None,
+        "skipped_bytes": log.skipped_bytes,
     }
     if missing == "skip":
         info["skipped"] = skipped

@@ -334,8 +334,9 @@ def read_dataflash(
         ``(n,)`` in the units ArduPilot logs them (degrees, deg/s, m, m/s, m/s^2, V, PWM us),
         centi-unit fields already scaled as pymavlink scales them. ``info`` holds
         ``message_types`` (every type in the log with its record count), ``truncated``,
-        ``last_time_ns`` and ``skipped_bytes`` (bytes in no record); ``warnings`` the recoverable defects (a record cut off at the end of
-        the file, bytes pymavlink skipped), each naming the file.
+        ``last_time_ns`` and ``skipped_bytes`` (bytes in no record); ``warnings`` the
+        recoverable defects (a record cut off at the end of the file, bytes pymavlink
+        skipped), each naming the file.
 
     Raises
     ------

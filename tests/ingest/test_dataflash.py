@@ -10,7 +10,7 @@ import pytest
 from sysid.errors import IngestError
 from sysid.ingest.dataflash import inspect_dataflash, read_dataflash
 from sysid.ingest.readers import detect_format, inspect_log, read_log
-from sysid.ingest.run import IngestOptions, ingest_log
+from sysid.ingest_log import IngestOptions, ingest_log
 from sysid.sim import NoiseConfig, simulate
 from sysid.sim.dataflash_writer import ARDUPILOT_DEFAULT_RATES_HZ, encode_dataflash
 from sysid.sim.export import write_log

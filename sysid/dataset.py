@@ -108,6 +108,13 @@ class FlightDataset:
 
         The constructor's checks, run on the arrays before they become a DataFrame: the same
         errors, without a pandas column lookup per check.
+
+        Parameters
+        ----------
+        columns
+            Column name -> ``(n,)`` array, in frame order (``t`` first).
+        meta
+            The metadata record; a plain dict becomes a `DatasetMeta`.
         """
         meta = _typed_meta({} if meta is None else meta)
         frame = pd.DataFrame(columns)  # unequal lengths raise here, as they would before
@@ -204,6 +211,15 @@ class FlightDataset:
 
     @classmethod
     def from_table(cls, table: pa.Table, *, where: str = "table") -> FlightDataset:
+        """A dataset from a pyarrow table written by `to_table`, validated.
+
+        Parameters
+        ----------
+        table
+            A pyarrow table whose schema metadata holds the record under ``sysid``.
+        where
+            How errors name the table (its file).
+        """
         raw = (table.schema.metadata or {}).get(METADATA_KEY)
         if raw is None:
             raise SchemaError(
@@ -215,6 +231,13 @@ class FlightDataset:
 
     @classmethod
     def read_parquet(cls, path: str | os.PathLike[str]) -> FlightDataset:
+        """Read one dataset file, validated; an unreadable file is a `SchemaError` naming it.
+
+        Parameters
+        ----------
+        path
+            One Parquet file written by `write_parquet` or `write_datasets`.
+        """
         path = Path(path)
         try:
             table = pq.read_table(path)

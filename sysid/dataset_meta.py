@@ -44,7 +44,13 @@ class ControlsMeta:
 
     @classmethod
     def from_dict(cls, record: Mapping[str, Any] | None) -> ControlsMeta:
-        """The typed view of a ``controls`` record (missing keys take their defaults)."""
+        """The typed view of a ``controls`` record (missing keys take their defaults).
+
+        Parameters
+        ----------
+        record
+            The ``controls`` entry of a metadata record, or None.
+        """
         record = record or {}
         return cls(
             kind=str(record.get("kind", "none")),
@@ -75,7 +81,13 @@ class SourceMeta:
 
     @classmethod
     def from_dict(cls, record: Mapping[str, Any] | None) -> SourceMeta:
-        """The typed view of a ``source`` record."""
+        """The typed view of a ``source`` record.
+
+        Parameters
+        ----------
+        record
+            The ``source`` entry of a metadata record, or None.
+        """
         record = record or {}
         return cls(record.get("path"), record.get("sha256"), record.get("format"))
 

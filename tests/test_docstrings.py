@@ -44,6 +44,8 @@ def _public_callables() -> list[tuple[str, object]]:
                     # Only the project's own functions: a Protocol class gets typing's
                     # placeholder ``__init__(self, *args, **kwargs)``, which is no constructor
                     # of ours (a Protocol cannot be instantiated).
+                    if isinstance(member, classmethod | staticmethod):
+                        member = member.__func__
                     ours = getattr(member, "__module__", None) == obj.__module__
                     if inspect.isfunction(member) and is_api and ours:
                         found[f"{obj.__module__}.{obj.__qualname__}.{attr}"] = member

@@ -39,18 +39,48 @@ class StepId:
 
     @classmethod
     def ingest(cls, flight: str) -> StepId:
+        """The step that ingests one log.
+
+        Parameters
+        ----------
+        flight
+            The flight name (the log's stem).
+        """
         return cls("ingest", flight)
 
     @classmethod
     def fit(cls, group: str, family: str) -> StepId:
+        """The step that fits one family on one group.
+
+        Parameters
+        ----------
+        group
+            The fit group.
+        family
+            The model family fitted.
+        """
         return cls("fit", f"{group}/{family}")
 
     @classmethod
     def validate(cls, flight: str) -> StepId:
+        """The step that validates a group's models on one flight.
+
+        Parameters
+        ----------
+        flight
+            The held-out flight validated.
+        """
         return cls("validate", flight)
 
     @classmethod
     def compare(cls, group: str) -> StepId:
+        """The step that compares a group's models.
+
+        Parameters
+        ----------
+        group
+            The fit group whose models are compared on its held-out flights.
+        """
         return cls("compare", group)
 
     @classmethod
@@ -64,7 +94,13 @@ class StepId:
 
     @classmethod
     def parse(cls, key: str) -> StepId:
-        """The `StepId` whose `key` is `key` (the kind never holds a colon; a name may)."""
+        """The `StepId` whose `key` is `key` (the kind never holds a colon; a name may).
+
+        Parameters
+        ----------
+        key
+            A cache key as `key` writes it, ``kind:name`` (``report`` alone).
+        """
         kind, _, name = key.partition(":")
         return cls(kind, name)
 

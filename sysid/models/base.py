@@ -573,7 +573,13 @@ class DynamicsModel(ABC):
 
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> Self:
-        """Read a model folder written by `save`; the family must be this class's."""
+        """Read a model folder written by `save`; the family must be this class's.
+
+        Parameters
+        ----------
+        path
+            The model folder (``model.json``, and ``weights.safetensors`` for networks).
+        """
         record, weights = read_model_folder(path)
         if record["family"] != cls.name:
             raise ModelFileError(

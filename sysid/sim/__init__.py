@@ -11,7 +11,6 @@ from sysid.sim.simulator import (
     SimConfig,
     SimResult,
     SimulationError,
-    WindConfig,
     sidecar_path,
     simulate,
     write_sidecar,
@@ -24,6 +23,7 @@ from sysid.sim.trajectories import (
     TrajectoryError,
     make_trajectory,
 )
+from sysid.sim.wind import WindConfig
 
 __all__ = [
     "SIDECAR_SUFFIX",

@@ -95,7 +95,13 @@ class ControllerGains:
 
     @classmethod
     def for_vehicle(cls, vehicle: Vehicle) -> ControllerGains:
-        """Default gains with the inner loops kept below the motors' bandwidth."""
+        """Default gains with the inner loops kept below the motors' bandwidth.
+
+        Parameters
+        ----------
+        vehicle
+            The vehicle flown: its motor time constant bounds the inner loops' bandwidth.
+        """
         gains = cls()
         tau_s = vehicle.motor_time_constant_s
         if tau_s <= 0:

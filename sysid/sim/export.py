@@ -114,7 +114,8 @@ class SimulateRequest:
 
 def simulate_log(request: SimulateRequest) -> Path:
     """Simulate a flight and write it as a log with its ground-truth sidecar."""
-    from sysid.sim.simulator import NoiseConfig, SimConfig, WindConfig, simulate
+    from sysid.sim.simulator import NoiseConfig, SimConfig, simulate
+    from sysid.sim.wind import WindConfig
 
     if request.fmt not in LOG_FORMATS:
         raise SysidError(f"unknown log format {request.fmt!r}; use one of {', '.join(LOG_FORMATS)}")

@@ -32,7 +32,6 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
-from scipy.signal import lfilter
 from scipy.spatial.transform import Rotation
 
 import sysid
@@ -55,6 +54,7 @@ from sysid.rigid_body import rigid_body_row
 from sysid.sim.controller import CascadedController, ControllerGains, ThrustMap
 from sysid.sim.trajectories import Reference, Trajectory, make_trajectory
 from sysid.sim.truth import truth_frame_of_run
+from sysid.sim.wind import WindConfig, wind_series
 from sysid.vehicles import Vehicle, load_vehicle
 
 SIDECAR_SUFFIX = ".sim.json"
@@ -66,40 +66,6 @@ class SimulationError(SysidError, ValueError):
 
 
 # -- settings ------------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class WindConfig:
-    """Air velocity, world NED (m/s): steady plus Ornstein-Uhlenbeck gusts per axis.
-
-    The gust on each axis is a stationary first-order Gauss-Markov process with standard
-    deviation ``gust_std_m_s`` and correlation time ``gust_time_constant_s``.
-
-    Attributes
-    ----------
-    steady_m_s, gust_std_m_s, gust_time_constant_s
-        Steady air velocity and gust standard deviation per axis (m/s, world NED; 0 for no
-        gusts), and the gusts' correlation time (s).
-    """
-
-    steady_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    gust_std_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    gust_time_constant_s: float = 2.0
-
-    @classmethod
-    def of_speed(
-        cls, speed_m_s: float, *, from_heading_rad: float = 0.0, gust_fraction: float = 0.2
-    ) -> WindConfig:
-        """Horizontal wind of ``speed_m_s`` blowing from ``from_heading_rad`` (0 = north)."""
-        gust = gust_fraction * speed_m_s
-        return cls(
-            steady_m_s=(
-                -speed_m_s * math.cos(from_heading_rad),
-                -speed_m_s * math.sin(from_heading_rad),
-                0.0,
-            ),
-            gust_std_m_s=(gust, gust, 0.5 * gust),
-        )
 
 
 # Packs of the built-in vehicles; any other vehicle gets a 4S pack sized by its mass.
@@ -342,19 +308,6 @@ def _steps_per(internal_rate_hz: float, rate_hz: float, name: str) -> int:
     return steps
 
 
-def _gusts(cfg: WindConfig, n: int, dt_s: float, rng: np.random.Generator) -> np.ndarray:
-    """Wind ``(n, 3)`` NED (m/s) at each internal step: steady plus stationary OU gusts."""
-    std = np.asarray(cfg.gust_std_m_s, dtype=float)
-    steady = np.asarray(cfg.steady_m_s, dtype=float)
-    if not np.any(std > 0):
-        return np.tile(steady, (n, 1))
-    a = math.exp(-dt_s / cfg.gust_time_constant_s)
-    # Exact discretisation: w[k+1] = a w[k] + std sqrt(1 - a^2) xi, from the stationary law.
-    drive = rng.standard_normal((n, 3)) * std * math.sqrt(1 - a * a)
-    drive[0] = rng.standard_normal(3) * std
-    return steady + lfilter([1.0], [1.0, -a], drive, axis=0)
-
-
 def simulate(config: SimConfig | None = None, **overrides: Any) -> SimResult:
     """Fly one trajectory and return the logged signals, the truth and the parameters.
 
@@ -391,7 +344,7 @@ def simulate(config: SimConfig | None = None, **overrides: Any) -> SimResult:
         takeoff_land=cfg.takeoff_land,
         **cfg.trajectory_params,
     )
-    wind = _gusts(cfg.wind, n_steps + 1, h, np.random.default_rng(wind_seq))
+    wind = wind_series(cfg.wind, n_steps + 1, h, np.random.default_rng(wind_seq))
     plant = _Plant.build(cfg, vehicle, h)
     pilot = _Pilot.build(cfg, vehicle, trajectory, h, n_steps, steps_per_ctrl)
     records = _fly(cfg, plant, pilot, trajectory, wind, n_steps, (steps_per_ctrl, steps_per_out))

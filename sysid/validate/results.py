@@ -157,6 +157,13 @@ class RolloutCurve:
 
     @classmethod
     def from_json(cls, record: Mapping[str, Any]) -> RolloutCurve:
+        """A rollout curve from its metrics entry.
+
+        Parameters
+        ----------
+        record
+            The ``rollout`` entry of a model's scores; unknown keys are kept in ``extra``.
+        """
         return cls(
             horizon_s=record.get("horizon_s"),
             steps=_tuple(record.get("steps")),
@@ -239,6 +246,14 @@ class ScpSummary:
 
     @classmethod
     def from_json(cls, record: Mapping[str, Any]) -> ScpSummary:
+        """An SCP summary from its metrics entry.
+
+        Parameters
+        ----------
+        record
+            The ``scp`` entry of a model's scores (`scp_across_log`'s summary); unknown keys are
+            kept in ``extra``.
+        """
         series = record.get("series")
         return cls(
             **{k: record.get(k) for k in SCP_KEYS},
@@ -293,6 +308,13 @@ class ModelScores:
 
     @classmethod
     def from_json(cls, record: Mapping[str, Any]) -> ModelScores:
+        """One model's scores from its metrics entry.
+
+        Parameters
+        ----------
+        record
+            One model's entry under ``models``; unknown keys are kept in ``extra``.
+        """
         one, roll, scp = record.get("one_step_rmse"), record.get("rollout"), record.get("scp")
         return cls(
             family=str(record.get("family", "?")),
@@ -368,6 +390,11 @@ class Metrics(Mapping[str, Any]):
     @classmethod
     def from_json(cls, record: Mapping[str, Any]) -> Metrics:
         """A metrics dict as `sysid validate` writes it (any version), or one entry of
+
+        Parameters
+        ----------
+        record
+            The metrics dict; unknown keys are kept in ``extra``.
         ``groups.<vehicle>.comparison`` / ``logs.<flight>.metrics`` of a batch metrics file."""
         models = record.get("models") or {}
         return cls(
@@ -385,6 +412,11 @@ class Metrics(Mapping[str, Any]):
     @classmethod
     def from_batch(cls, record: Mapping[str, Any]) -> dict[str, Metrics]:
         """Group name -> `Metrics` of a batch metrics file's ``groups.<name>.comparison``
+
+        Parameters
+        ----------
+        record
+            A batch pipeline's ``metrics.json`` (with ``groups``).
         (groups without a comparison left out)."""
         groups = record.get("groups") or {}
         return {

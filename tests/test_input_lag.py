@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from sysid.models import apply_input_lag, lag_discretisation
+from sysid.input_lag import apply_input_lag, lag_discretisation
 
 
 def test_step_response_is_the_exact_exponential_at_the_samples() -> None:

@@ -13,7 +13,14 @@ import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
-__all__ = ["atomic_dir", "atomic_path", "atomic_write_bytes", "atomic_write_text"]
+__all__ = [
+    "atomic_dir",
+    "atomic_path",
+    "atomic_write_bytes",
+    "atomic_write_text",
+    "replace_tree",
+    "staging_dir",
+]
 
 
 @contextlib.contextmanager
@@ -87,6 +94,27 @@ def atomic_write_text(path: str | os.PathLike[str], text: str, *, mode: int | No
 
 
 @contextlib.contextmanager
+def staging_dir(path: str | os.PathLike[str]) -> Iterator[Path]:
+    """Yield an empty folder beside ``path`` to build outputs in; it is removed on exit.
+
+    The caller moves what it built onto its targets (`replace_tree`, or one rename per file);
+    whatever is left, on success or failure, goes with the folder.
+
+    Parameters
+    ----------
+    path
+        The output the staged files are for; the folder is made in its parent.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    staging = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent))
+    try:
+        yield staging
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+
+
+@contextlib.contextmanager
 def atomic_dir(path: str | os.PathLike[str]) -> Iterator[Path]:
     """Yield an empty staging folder beside ``path``; on success it replaces ``path``.
 
@@ -110,7 +138,15 @@ def atomic_dir(path: str | os.PathLike[str]) -> Iterator[Path]:
 
 
 def replace_tree(built: Path, path: Path) -> None:
-    """Move ``built`` onto ``path``, swapping out an existing folder there as one rename."""
+    """Move ``built`` onto ``path``, swapping out an existing folder there as one rename.
+
+    Parameters
+    ----------
+    built
+        A finished file or folder, on the same file system as ``path``.
+    path
+        Where it goes; an existing folder there is moved aside, then removed.
+    """
     if path.is_dir() and not path.is_symlink():
         old = path.with_name(f".{path.name}.old")
         shutil.rmtree(old, ignore_errors=True)

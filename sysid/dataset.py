@@ -13,8 +13,6 @@ import hashlib
 import json
 import os
 import re
-import shutil
-import tempfile
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -25,7 +23,7 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from sysid.atomic import atomic_path
+from sysid.atomic import atomic_path, staging_dir
 from sysid.dataset_meta import SCHEMA_VERSION, DatasetMeta
 from sysid.errors import SchemaError
 
@@ -378,25 +376,21 @@ def write_datasets(datasets: Sequence[FlightDataset], out: str | os.PathLike[str
                 "one; give a folder as -o to keep them all"
             )
         return [datasets[0].write_parquet(out)]
-    out.parent.mkdir(parents=True, exist_ok=True)
-    staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent))
-    try:
-        relative = [partition_path(ds.meta) for ds in datasets]
-        if len(set(relative)) != len(relative):
-            raise SchemaError(
-                f"{out}: two segments share a partition path; give each log a distinct name"
-            )
+    relative = [partition_path(ds.meta) for ds in datasets]
+    if len(set(relative)) != len(relative):
+        raise SchemaError(
+            f"{out}: two segments share a partition path; give each log a distinct name"
+        )
+    with staging_dir(out) as staging:
         for ds, rel in zip(datasets, relative, strict=True):
             (staging / rel).parent.mkdir(parents=True, exist_ok=True)
             pq.write_table(ds.to_table(), staging / rel)
         if not out.exists():
             os.replace(staging, out)
-        else:
+        else:  # other logs' segments stay: each file is replaced on its own
             for rel in relative:
                 (out / rel).parent.mkdir(parents=True, exist_ok=True)
                 os.replace(staging / rel, out / rel)
-    finally:
-        shutil.rmtree(staging, ignore_errors=True)
     return [out / rel for rel in relative]
 
 

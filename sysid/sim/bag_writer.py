@@ -29,8 +29,6 @@ from __future__ import annotations
 
 import os
 import re
-import shutil
-import tempfile
 from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
@@ -41,7 +39,7 @@ from rosbags.typesys import Stores, get_typestore
 from rosbags.typesys.store import Typestore
 from scipy.spatial.transform import Rotation
 
-from sysid.atomic import replace_tree
+from sysid.atomic import replace_tree, staging_dir
 from sysid.dataset import FlightDataset
 from sysid.errors import SysidError
 from sysid.frames import BODY_TO_FRD, GRAVITY_M_S2, WORLD_TO_NED, quat_to_matrix
@@ -477,9 +475,7 @@ def write_bag(
     store = writer_typestore(ros1)
     build = _mavros_messages if topics == "mavros" else _px4_messages
     messages = build(dataset, store, ros1, dict(rates_hz or {}))
-    path.parent.mkdir(parents=True, exist_ok=True)
-    staging = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent))
-    try:
+    with staging_dir(path) as staging:
         if ros1:
             built = staging / path.name
             _write_ros1(built, store, messages)
@@ -489,8 +485,6 @@ def write_bag(
             _write_ros2(folder, store, messages, fmt)
             built = folder / f"{folder.name}.{fmt}" if bare else folder
         replace_tree(built, path)
-    finally:
-        shutil.rmtree(staging, ignore_errors=True)
     return path
 
 

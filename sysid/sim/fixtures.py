@@ -45,6 +45,9 @@ FIXTURES: dict[str, SimulateRequest] = {
     "crazyflie_sine_xz.csv": SimulateRequest(
         Path("crazyflie_sine_xz.csv"), "sine_xz", 14.0, "crazyflie21", seed=6
     ),
+    "figure8_ardupilot.bin": SimulateRequest(
+        Path("figure8_ardupilot.bin"), "figure8", 14.0, "generic_x", fmt="dataflash", seed=7
+    ),
 }
 
 

@@ -188,7 +188,24 @@ def simulate(
     duration: Annotated[
         float, typer.Option(help="flight length in s, ground time included")
     ] = 20.0,
-    wind: Annotated[float, typer.Option(help="steady wind speed in m/s, with gusts")] = 0.0,
+    wind: Annotated[float, typer.Option(help="mean wind speed in m/s")] = 0.0,
+    wind_profile: Annotated[
+        str,
+        typer.Option(
+            help="steady (gusts of 20% of the speed), sinusoidal (speed + 0.28 speed sin t) "
+            "or dryden (turbulence)"
+        ),
+    ] = "steady",
+    wind_from_deg: Annotated[
+        float, typer.Option(help="where the wind comes from, degrees clockwise from north")
+    ] = 0.0,
+    airspeed_thrust: Annotated[
+        str,
+        typer.Option(
+            help="G_H,G_A: thrust change per m/s of horizontal and axial air speed (body); "
+            "0,0 is off"
+        ),
+    ] = "0,0",
     fmt: Annotated[
         str, typer.Option("--format", help="csv, ulog, bag, db3, mcap or dataflash")
     ] = "csv",
@@ -209,6 +226,9 @@ def simulate(
             duration_s=duration,
             vehicle=vehicle,
             wind_m_s=wind,
+            wind_profile=wind_profile,
+            wind_from_deg=wind_from_deg,
+            airspeed_thrust_gain_s_m=_two_floats(airspeed_thrust, "--airspeed-thrust"),
             fmt=fmt,
             topics=topics,
             seed=seed,
@@ -218,6 +238,16 @@ def simulate(
         )  # fmt: skip
     )
     out.print(f"wrote {escape(str(path))} and its ground truth {escape(str(path))}.sim.json")
+
+
+def _two_floats(text: str, option: str) -> tuple[float, float]:
+    try:
+        first, second = (float(v) for v in text.split(","))
+    except ValueError:
+        raise typer.BadParameter(
+            f"{option} takes two numbers, e.g. 0.02,0.05; got {text!r}"
+        ) from None
+    return first, second
 
 
 REPO_DIR = Path(__file__).resolve().parents[1]

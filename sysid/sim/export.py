@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -103,6 +104,9 @@ class SimulateRequest:
     duration_s: float = 20.0
     vehicle: str = "generic_x"
     wind_m_s: float = 0.0
+    wind_profile: str = "steady"
+    wind_from_deg: float = 0.0
+    airspeed_thrust_gain_s_m: tuple[float, float] = (0.0, 0.0)
     fmt: str = "csv"
     topics: str = "mavros"
     seed: int = 0
@@ -129,7 +133,14 @@ def simulate_log(request: SimulateRequest) -> Path:
         duration_s=request.duration_s,
         rate_hz=rate_hz,
         motor_lag=request.motor_lag,
-        wind=WindConfig.of_speed(request.wind_m_s) if request.wind_m_s else WindConfig(),
+        wind=WindConfig.of_speed(
+            request.wind_m_s,
+            from_heading_rad=math.radians(request.wind_from_deg),
+            profile=request.wind_profile,
+        )
+        if request.wind_m_s
+        else WindConfig(profile=request.wind_profile),
+        airspeed_thrust_gain_s_m=tuple(request.airspeed_thrust_gain_s_m),
         noise=NoiseConfig() if request.noise else NoiseConfig.zero(),
         seed=request.seed,
         flight=request.output.stem if request.output.suffix else request.output.name,

@@ -54,7 +54,7 @@ from sysid.rigid_body import rigid_body_row
 from sysid.sim.controller import CascadedController, ControllerGains, ThrustMap
 from sysid.sim.trajectories import Reference, Trajectory, make_trajectory
 from sysid.sim.truth import truth_frame_of_run
-from sysid.sim.wind import WindConfig, wind_series
+from sysid.sim.wind import WIND_MODELS, WindConfig, airspeed_thrust_factor, wind_series
 from sysid.vehicles import Vehicle, load_vehicle
 
 SIDECAR_SUFFIX = ".sim.json"
@@ -198,6 +198,11 @@ class SimConfig:
         exactly the 12-state model.
     drag_per_s
         Linear drag coefficients per body axis (FRD), 1/s, on the air-relative velocity.
+    airspeed_thrust_gain_s_m
+        ``(horizontal, axial)`` fractional change of every rotor's thrust per m/s of the
+        air-relative velocity in the body frame: translational lift grows with the horizontal
+        air speed; along the thrust axis (FRD z), air from below raises the thrust and air from
+        above lowers it. The factor is clipped to [0.5, 1.5]; ``(0, 0)`` is off.
     wind, battery, noise
         See `WindConfig`, `BatteryConfig`, `NoiseConfig`.
     gains
@@ -222,6 +227,7 @@ class SimConfig:
     controller_rate_hz: float = 500.0
     motor_lag: bool = True
     drag_per_s: tuple[float, float, float] = (0.3, 0.3, 0.15)
+    airspeed_thrust_gain_s_m: tuple[float, float] = (0.0, 0.0)
     wind: WindConfig = field(default_factory=WindConfig)
     battery: BatteryConfig = field(default_factory=BatteryConfig)
     noise: NoiseConfig = field(default_factory=NoiseConfig)
@@ -623,16 +629,19 @@ def _fly(
     commands = np.full(pilot.n_motors, pilot.c_min)
     nominal_thrust: list[float] = [0.0] * pilot.n_motors
     rec = _Records()
+    airspeed_gains = tuple(float(g) for g in cfg.airspeed_thrust_gain_s_m)
     for k in range(n_steps + 1):
         gain = (volt / battery.v_nominal_v) ** 2 if battery.enabled else 1.0
         if k % steps_per_ctrl == 0:
             j = k // steps_per_ctrl
             landed = landed or (grounded and bool(pilot.ref.landing[j]))
             commands, saturated, nominal_thrust = pilot.command(j, s, gain, landed)
+        w = wind[k].tolist()
+        if airspeed_gains != (0.0, 0.0):
+            gain *= airspeed_thrust_factor(s, w, airspeed_gains)
         target = [gain * t for t in nominal_thrust]
         if plant.lag_s <= 0:
             thrust = target
-        w = wind[k].tolist()
         if k % steps_per_out == 0:
             rec.t_s.append(k * plant.h)
             rec.states.append(list(s))
@@ -734,7 +743,10 @@ def _params(
         "motor_time_constant_s": lag_s,
         "drag_per_s": list(cfg.drag_per_s),
         "drag_form": "a_drag = -R diag(drag_per_s) R^T (v - wind), body FRD",
-        "wind": {**asdict(cfg.wind), "model": "steady + Ornstein-Uhlenbeck gusts, NED"},
+        "wind": {**asdict(cfg.wind), "model": WIND_MODELS[cfg.wind.profile]},
+        "airspeed_thrust_gain_s_m": list(cfg.airspeed_thrust_gain_s_m),
+        "airspeed_thrust_form": "thrust x clip(1 + g_h |v_air,xy| + g_a v_air,z, 0.5, 1.5); "
+        "v_air = R^T (v - wind), body FRD",
         "battery": {**asdict(battery), "v_nominal_v": battery.v_nominal_v},
         "noise": asdict(cfg.noise),
         "ground": {"enabled": cfg.ground, "z_m": 0.0},

@@ -64,6 +64,16 @@ def _parse_options(pairs: list[str]) -> dict[str, Any]:
     return options
 
 
+def _parse_tags(pairs: list[str]) -> dict[str, str]:
+    tags: dict[str, str] = {}
+    for pair in pairs:
+        key, sep, value = pair.partition("=")
+        if not sep or not key.strip():
+            raise typer.BadParameter(f"{pair!r} is not KEY=VALUE", param_hint="--tag")
+        tags[key.strip()] = value.strip()
+    return tags
+
+
 @app.command()
 def inspect(
     log: Annotated[Path, typer.Argument(help="a .csv, .ulg, .bag, .db3, .mcap or ROS2 bag folder")],
@@ -131,6 +141,10 @@ def ingest(
     end: Annotated[float | None, typer.Option(help="window end, s since the log's start")] = None,
     keep_ground: Annotated[bool, typer.Option(help="keep time on the ground")] = False,
     align_clocks: Annotated[bool, typer.Option(help="apply the estimated clock offsets")] = False,
+    tag: Annotated[
+        list[str] | None,
+        typer.Option(help="KEY=VALUE condition tag of these flights (wind_m_s=4.2), repeatable"),
+    ] = None,
     ros_distro: RosDistro = None,
     msg_dir: MsgDir = None,
     namespace: Namespace = None,
@@ -154,6 +168,7 @@ def ingest(
         end_s=end,
         keep_ground=keep_ground,
         align_clocks=align_clocks,
+        tags=_parse_tags(tag or []),
         ros_distro=ros_distro,
         msg_dir=msg_dir,
         namespace=namespace,

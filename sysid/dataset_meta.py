@@ -136,6 +136,16 @@ class DatasetMeta(dict):
         """The vehicle file's parameters as ingest read them, or None."""
         return self.get("vehicle_params")
 
+    @property
+    def tags(self) -> dict[str, str]:
+        """Condition tags (``sysid ingest --tag KEY=VALUE``, a pipeline's tags)."""
+        return {str(k): str(v) for k, v in (self.get("tags") or {}).items()}
+
+    @property
+    def condition(self) -> str:
+        """The flight's condition: its ``condition`` tag, else the flight itself."""
+        return self.tags.get("condition", self.flight)
+
     # -- provenance --------------------------------------------------------------------------
     @property
     def source(self) -> SourceMeta:

@@ -60,6 +60,7 @@ class IngestOptions:
     end_s: float | None = None
     keep_ground: bool = False
     align_clocks: bool = False
+    tags: dict[str, str] = field(default_factory=dict)
     ros_distro: str | None = None
     msg_dir: str | os.PathLike[str] | None = None
     namespace: str | None = None
@@ -358,6 +359,7 @@ def _datasets(
             "derivative": deriv_settings,
             "warnings": read.warnings,
             "saturated_samples": n_saturated,
+            "tags": dict(options.tags),
         }
         datasets.append(FlightDataset.from_columns(columns, meta))
         seg_reports.append(

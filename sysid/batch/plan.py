@@ -123,6 +123,11 @@ def plan_ingest(
     ]
     jobs = []
     for log in logs:
+        # The tags known before ingest (fixed, and from the file name) go into the datasets'
+        # metadata, as ``sysid ingest --tag`` puts them.
+        named = name_tags(log)
+        if named:
+            log.options = {**log.options, "tags": {k: str(v) for k, v in named.items()}}
         log.hash = ingest_hash(log)
         step = StepId.ingest(log.flight)
         outputs = [Path(f) for f in cache.previous(step).get("files", [])]
@@ -131,8 +136,8 @@ def plan_ingest(
     return logs, jobs
 
 
-def log_tags(log: PlannedLog) -> dict[str, Any]:
-    """Fixed tags, then named groups of ``tag_pattern``, then ``tags_from_meta`` values."""
+def name_tags(log: PlannedLog) -> dict[str, Any]:
+    """Fixed tags, then the named groups of ``tag_pattern`` in the file name or flight."""
     tags: dict[str, Any] = dict(log.group.tags)
     if log.group.tag_pattern:
         match = re.search(log.group.tag_pattern, log.path.name) or re.search(
@@ -140,6 +145,12 @@ def log_tags(log: PlannedLog) -> dict[str, Any]:
         )
         if match:
             tags.update({k: v for k, v in match.groupdict().items() if v is not None})
+    return tags
+
+
+def log_tags(log: PlannedLog) -> dict[str, Any]:
+    """Fixed tags, then named groups of ``tag_pattern``, then ``tags_from_meta`` values."""
+    tags = name_tags(log)
     meta = (log.info or {}).get("meta", {})
     for key in log.group.tags_from_meta:
         value: Any = meta

@@ -1,0 +1,34 @@
+"""The command line: options become typed arguments; bad usage exits 2 and names the option."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from conftest import FIXTURES
+
+from sysid.cli import main
+from sysid.dataset import read_datasets
+
+
+def test_ingest_tags_each_flight_with_its_conditions(tmp_path: Path):
+    out = tmp_path / "circle.parquet"
+    args = ["ingest", str(FIXTURES / "circle.csv"), "-o", str(out), "--deriv", "fd"]
+    assert main([*args, "--tag", "wind_m_s=4.2", "--tag", "condition=calm"]) == 0
+    (ds,) = read_datasets(out)
+    assert ds.meta.tags == {"wind_m_s": "4.2", "condition": "calm"}
+    assert ds.meta.condition == "calm"
+
+
+def test_a_flight_without_a_condition_tag_is_its_own_condition(tmp_path: Path):
+    out = tmp_path / "circle.parquet"
+    assert main(["ingest", str(FIXTURES / "circle.csv"), "-o", str(out), "--deriv", "fd"]) == 0
+    (ds,) = read_datasets(out)
+    assert ds.meta.tags == {} and ds.meta.condition == "circle"
+
+
+def test_a_tag_without_a_value_is_bad_usage(tmp_path: Path, capsys):
+    out = tmp_path / "x.parquet"
+    code = main(["ingest", str(FIXTURES / "circle.csv"), "-o", str(out), "--tag", "calm"])
+    assert code == 2
+    assert "--tag" in capsys.readouterr().err
+    assert not out.exists()

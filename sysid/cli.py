@@ -70,6 +70,12 @@ def inspect(
     ros_distro: RosDistro = None,
     msg_dir: MsgDir = None,
     namespace: Namespace = None,
+    suggest_mapping: Annotated[
+        Path | None,
+        typer.Option(
+            "--suggest-mapping", help="write a starting mapping profile (TOML) for this log"
+        ),
+    ] = None,
 ) -> None:
     """List a log's topics or columns with their rates, and which profiles match."""
     from sysid.ingest.readers import detect_format, inspect_log
@@ -77,7 +83,17 @@ def inspect(
 
     options = IngestOptions(ros_distro=ros_distro, msg_dir=msg_dir, namespace=namespace)
     fmt = detect_format(log)
-    infos = inspect_log(log, ros_options=options.ros_options())
+    time_column = "t"
+    if fmt == "csv":
+        from sysid.ingest.suggest import guess_time_column
+
+        try:
+            time_column, time_unit, _ = guess_time_column(log)
+        except SysidError:
+            time_unit = "s"  # inspect_log names the missing time column
+    infos = inspect_log(log, time_column=time_column, ros_options=options.ros_options())
+    if fmt == "csv":
+        infos = _csv_column_groups(infos, time_unit)
     table = Table(title=f"{escape(str(log))} ({fmt})", title_justify="left")
     for column in ("stream", "type", "count", "rate (Hz)", "fields"):
         table.add_column(column, overflow="fold")
@@ -105,7 +121,45 @@ def inspect(
                 "not fitted"
             )
     else:
-        out.print("no built-in profile applies: write a --mapping file (see the README)")
+        out.print(
+            "no built-in profile matches this log: `sysid inspect LOG --suggest-mapping FILE` "
+            "writes a starting mapping to check and pass with --mapping FILE (see the README)"
+        )
+    if suggest_mapping is not None:
+        from sysid.ingest.suggest import write_suggested_mapping
+
+        suggestion = write_suggested_mapping(
+            log, suggest_mapping, ros_options=options.ros_options()
+        )
+        found = "; ".join(f"{g}: {', '.join(f)}" for g, f in suggestion.groups.items())
+        out.print(f"wrote a suggested mapping to {escape(str(suggest_mapping))} ({escape(found)})")
+        for note in suggestion.notes:
+            out.print(f"[yellow]note[/yellow]: {escape(note)}")
+        out.print("check its comments, then: sysid ingest LOG --mapping FILE -o OUT")
+
+
+def _csv_column_groups(infos: list[Any], time_unit: str) -> list[Any]:
+    """A CSV's columns as one row per candidate group (``q*``: qw qx qy qz), then the rest;
+    rates in Hz of the time column's guessed unit (`inspect_log` reads it as seconds)."""
+    from sysid.ingest.profile import TIME_UNIT_NS
+    from sysid.ingest.streams import StreamInfo
+    from sysid.ingest.suggest_names import field_groups
+
+    per_s = TIME_UNIT_NS["s"] / TIME_UNIT_NS[time_unit]
+    infos = [info._replace(rate_hz=info.rate_hz * per_s) for info in infos]
+
+    by_name = {info.name: info for info in infos}
+    rows, used = [], set()
+    for cand in field_groups("csv", list(by_name)):
+        if used & set(cand.fields):
+            continue  # a column belongs to its first group only
+        used |= set(cand.fields)
+        first = by_name[cand.fields[0]]
+        name = cand.key.replace("{}", "*").replace("#", "*")
+        kind = f"{len(cand.fields)} columns"
+        rows.append(StreamInfo(name, kind, first.count, first.rate_hz, cand.fields))
+    rows += [info for info in infos if info.name not in used]
+    return rows
 
 
 @app.command()

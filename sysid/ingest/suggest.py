@@ -31,6 +31,7 @@ import numpy as np
 from scipy.signal import butter, sosfiltfilt
 
 from sysid.atomic import atomic_write_text
+from sysid.errors import IngestError
 from sysid.frames import (
     GRAVITY_M_S2,
     body_rates_from_quaternions,
@@ -84,8 +85,20 @@ class _Series:
 # --------------------------------------------------------------------------- reading
 
 
-def _guess_time(path: Path) -> tuple[str, str, str]:
-    """A CSV's time column, its unit and the evidence, from names, monotony and step."""
+def guess_time_column(path: str | os.PathLike[str]) -> tuple[str, str, str]:
+    """A CSV's time column, its unit and the evidence, from names, monotony and step.
+
+    Parameters
+    ----------
+    path
+        The CSV file.
+
+    Returns
+    -------
+    tuple of str
+        The column, its unit (``s``, ``ms``, ``us`` or ``ns``) and why, in words.
+    """
+    path = Path(path)
     import pandas as pd
 
     from sysid.ingest.csv import csv_columns
@@ -102,12 +115,9 @@ def _guess_time(path: Path) -> tuple[str, str, str]:
         if len(steps) and (steps > 0).mean() > 0.99:
             unit, why = _time_unit(column, float(np.median(steps)), float(np.nanmax(np.abs(t))))
             return column, unit, why
-    raise_for = ", ".join(header[:10])
-    from sysid.errors import IngestError
-
     raise IngestError(
         f"{path}: no column looks like time (named t/time/stamp and increasing); columns are "
-        f"{raise_for}. Write the [time] table of the mapping by hand"
+        f"{', '.join(header[:10])}. Write the [time] table of the mapping by hand"
     )
 
 
@@ -136,7 +146,7 @@ def _read(path: Path, ros_options: dict[str, Any] | None) -> tuple[RawLog, list[
 
     lines: list[str] = []
     if detect_format(path) == "csv":
-        column, unit, why = _guess_time(path)
+        column, unit, why = guess_time_column(path)
         lines += ["[time]", f"column = {_q(column)}", f"unit = {_q(unit)}  # {why}", ""]
         return read_log(path, time_column=column, time_unit=unit), lines
     return read_log(path, ros_options=ros_options), lines
@@ -170,14 +180,17 @@ def _smooth(values: np.ndarray, rate_hz: float, cutoff_hz: float = LOWPASS_HZ) -
 
 
 def _agreement(reference: np.ndarray, signal: np.ndarray) -> tuple[np.ndarray, float]:
-    """Per-axis correlation ``(k,)`` and the least-squares factor taking `signal` to
-    `reference` over all axes together (both ``(n, k)``, already filtered)."""
+    """Per-axis correlation ``(k,)`` and the factor taking `signal` to `reference` over all
+    axes together (both ``(n, k)``, already filtered)."""
     corr = []
     for a, b in zip(reference.T, signal.T, strict=True):
         ok = np.std(a) > 1e-9 and np.std(b) > 1e-9
         corr.append(float(np.corrcoef(a, b)[0, 1]) if ok else np.nan)
     r0, s0 = reference - reference.mean(axis=0), signal - signal.mean(axis=0)
-    factor = float(np.sum(r0 * s0) / max(np.sum(s0 * s0), 1e-300))
+    # The ratio of spreads, signed: least squares would shrink the factor by the noise of the
+    # side it regresses on (a gyro's against a differentiated attitude's, say).
+    cov = float(np.sum(r0 * s0))
+    factor = math.copysign(math.sqrt(np.sum(r0 * r0) / max(np.sum(s0 * s0), 1e-300)), cov)
     return np.asarray(corr), factor
 
 
@@ -300,6 +313,22 @@ def _euler_option(cand: Candidate, series: _Series, rates: _Series | None) -> _A
     return _Attitude(cand, q, (1.0,) * 3, cand.fields, unit, agree, corr, factor, evidence)
 
 
+def _why_not(option: _Attitude, best: _Attitude) -> str:
+    reasons = []
+    if option.cand.name_class > best.cand.name_class:
+        reasons.append(
+            ("named like an estimate", "named like a setpoint")[option.cand.name_class - 1]
+        )
+    agree = option.rates_agreement
+    if option.cand.kind == "euler" and best.cand.kind != "euler":
+        reasons.append("Euler angles, and a quaternion is preferred")
+    if np.isfinite(agree):
+        less = np.isfinite(best.rates_agreement) and agree < best.rates_agreement
+        reasons.append(f"d/dt {'agrees less' if less else 'agrees'} with the body rates "
+                       f"(corr {agree:.2f})")  # fmt: skip
+    return "; ".join(reasons) or "ranked lower"
+
+
 def choose_attitude(
     raw: RawLog, candidates: list[Candidate], rates: _Series | None
 ) -> tuple[_Attitude | None, list[str]]:
@@ -330,13 +359,7 @@ def choose_attitude(
 
     options.sort(key=rank)
     best = options[0]
-    others = [
-        f"not {', '.join(o.cand.fields)}: "
-        + ("named like a setpoint, " if o.cand.name_class == 2 else "")
-        + ("named like an estimate, " if o.cand.name_class == 1 else "")
-        + (f"d/dt corr {o.rates_agreement:.2f}" if np.isfinite(o.rates_agreement) else "kept")
-        for o in options[1:]
-    ]
+    others = [f"not {', '.join(o.cand.fields)}: {_why_not(o, best)}" for o in options[1:]]
     return best, others
 
 

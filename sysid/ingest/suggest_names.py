@@ -103,8 +103,8 @@ def field_groups(stream: str, names: list[str], start: int = 0) -> list[Candidat
             index = int(match.group(2) if bracket else match.group(3))
             indices.setdefault(key, {}).setdefault(index, (pos, name))
         for angle in ("roll", "pitch", "yaw"):
-            i = low.find(angle)
-            if i >= 0:
+            i = low.rfind(angle)  # "controller" holds a "roll": take a word's start only
+            if i >= 0 and (i == 0 or not low[i - 1].isalpha() or name[i].isupper()):
                 key = name[:i] + "{}" + name[i + len(angle) :]
                 angles.setdefault(key, {}).setdefault(angle, (pos, name))
     out: list[Candidate] = []

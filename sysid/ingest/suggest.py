@@ -533,7 +533,11 @@ def _pick(
 ) -> list[Candidate]:
     """Vector candidates of a role, best first: by name class, preferred tokens, log order."""
     found = [c for c in candidates if c.kind == "vector" and c.role == role]
-    return sorted(found, key=lambda c: (c.name_class, not (set(c.tokens) & prefer), c.order))
+
+    def preferred(c: Candidate) -> bool:  # the stream's name counts too: /mavros/imu/data
+        return bool((set(c.tokens) | set(re.split(r"[^a-z0-9]+", c.stream.lower()))) & prefer)
+
+    return sorted(found, key=lambda c: (c.name_class, not preferred(c), c.order))
 
 
 def suggest_mapping(
@@ -688,8 +692,13 @@ def _controls(raw: RawLog, candidates: list[Candidate], out: _Writer, notes: lis
                      "map [[controls]] by hand to fit models")  # fmt: skip
         return
     cand = motors[0]
-    fields = cand.fields[:8]
+    stream = raw.streams[cand.stream]
+    # Unused slots (PX4's actuator_motors has 12, NaN beyond the vehicle's motors) are left out.
+    fields = tuple(f for f in cand.fields if np.isfinite(stream.fields[f]).any())[:8]
     values = _series(raw, Candidate(cand.stream, fields, cand.key, "indexed")).values
+    if len(fields) < 3 or len(values) == 0:
+        notes.append(f"commands {cand.key} hold no values: map [[controls]] by hand")
+        return
     lo_hi, unit, why = _command_range(values)
     out.table("controls", cand, fields, [f"{len(fields)} motor commands, in the vehicle file's "
               "motor order: check it"], kind=_q("motors"),

@@ -18,11 +18,12 @@ SETPOINT_TOKENS = {"sp", "ref", "des", "cmd", "pid", "ctrl", "out", "output", "u
 ESTIMATE_WORDS = ("estimate", "estimator", "filtered", "ekf")
 ESTIMATE_TOKENS = {"est", "kf", "fused"}
 ROLE_TOKENS = (
-    ("body_rates", {"gyro", "gyr", "omega", "rate", "rates", "w", "ang", "angular", "p_q_r"}),
-    ("specific_force", {"acc", "accel", "acceleration", "specific", "sf", "a", "imu_acc"}),
+    ("body_rates", {"gyro", "gyr", "omega", "rate", "rates", "w", "ang", "angular"}),
+    ("specific_force", {"acc", "accel", "accelerometer", "acceleration", "specific", "sf", "a"}),
     ("velocity", {"v", "vel", "velocity", "speed", "twist", "linear"}),
-    ("position", {"p", "pos", "position", "pose", "loc", "location", "xyz", ""}),
+    ("position", {"p", "pos", "position", "pose", "loc", "location"}),
 )
+NEUTRAL_TOKENS = {"imu", "vicon", "mocap", "mm", "cm", "m", "s", "s2", "deg", "rad", "xyz"}
 TIME_NAMES = ("t", "time", "timestamp", "stamp", "time_s", "t_s")
 TIME_UNIT_WORDS = {"s": "s", "sec": "s", "ms": "ms", "msec": "ms", "us": "us", "usec": "us",
                    "ns": "ns", "nsec": "ns"}  # fmt: skip
@@ -60,10 +61,15 @@ class Candidate:
 
     @property
     def role(self) -> str | None:
-        tokens = set(self.tokens) - {"imu", "vicon", "mocap", "mm", "cm", "m", "deg", "rad"}
-        joined = "_".join(self.tokens)
+        """The signal group the name suggests; a name without one (``x``, ``xyz[0]``) takes
+        its stream's (``vehicle_angular_velocity``), and is a position in a CSV."""
+        tokens = set(self.tokens) - NEUTRAL_TOKENS
+        if not tokens and self.stream != "csv":
+            tokens = set(re.split(r"[^a-z0-9]+", self.stream.lower())) - {""}
+        elif not tokens:
+            return "position"
         for role, words in ROLE_TOKENS:
-            if tokens & words or (not tokens and "" in words) or joined in words:
+            if tokens & words:
                 return role
         return None
 

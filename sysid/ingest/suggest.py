@@ -147,7 +147,7 @@ def _read(path: Path, ros_options: dict[str, Any] | None) -> tuple[RawLog, list[
     lines: list[str] = []
     if detect_format(path) == "csv":
         column, unit, why = guess_time_column(path)
-        lines += ["[time]", f"column = {_q(column)}", f"unit = {_q(unit)}  # {why}", ""]
+        lines += ["[time]", f"column = {_q(column)}", f"unit = {_q(unit)}  # {why}"]
         return read_log(path, time_column=column, time_unit=unit), lines
     return read_log(path, ros_options=ros_options), lines
 
@@ -654,8 +654,9 @@ def suggest_mapping(
     else:
         comments = [*att.evidence, *losers]
         keys: dict[str, str] = {}
-        if att.cand.kind == "euler":
-            keys = {"euler": "true", "unit": _q(att.euler_unit)}
+        if att.cand.kind == "euler":  # the evidence is the unit's
+            keys = {"euler": "true", "unit": f"{_q(att.euler_unit)}  # {'; '.join(att.evidence)}"}
+            comments = losers
         if any(s != 1.0 for s in att.scale):
             keys["scale"] = _num(att.scale)
         out.table("attitude", att.cand, att.fields, comments, **keys)

@@ -80,10 +80,10 @@ def other_lab_csv(frame: pd.DataFrame, world: str) -> pd.DataFrame:
 
 
 def euler_lab_csv(frame: pd.DataFrame) -> pd.DataFrame:
-    """Z-up world, FLU body, Euler angles in degrees only, us stamps, specific force in g,
-    velocity in cm/s, commands left normalised."""
+    """Z-up world, FLU body, Euler angles in degrees only, ns stamps in a column named `stamp`,
+    specific force in g, velocity in cm/s, commands left normalised."""
     c, d = _frames("zup", "flu")
-    out = pd.DataFrame({"time_us": np.round(frame["t"] * 1e6)})
+    out = pd.DataFrame({"stamp": np.round(frame["t"] * 1e9)})
     p = frame[["x", "y", "z"]].to_numpy() @ c.T
     v = frame[["vx", "vy", "vz"]].to_numpy() @ c.T * 100.0
     f = frame[["acc_x", "acc_y", "acc_z"]].to_numpy() @ d.T / 9.80665
@@ -158,7 +158,7 @@ def test_suggested_mapping_of_a_renamed_flight_ingests_as_the_canonical_one(
     assert_same_flight(result, canonical)
 
 
-def test_suggestion_reads_euler_degrees_and_us_stamps_from_their_consistency(flight, tmp_path):
+def test_suggestion_reads_euler_degrees_and_ns_stamps_from_consistency_and_step(flight, tmp_path):
     frame, canonical = flight
     log = tmp_path / "euler_lab.csv"
     euler_lab_csv(frame).to_csv(log, index=False)
@@ -168,7 +168,7 @@ def test_suggestion_reads_euler_degrees_and_us_stamps_from_their_consistency(fli
     profile = load_profile(path)
     attitude = profile.alternatives("attitude")[0]
     assert attitude.euler and attitude.unit == "deg"
-    assert profile.time_unit == "us"
+    assert (profile.time_column, profile.time_unit) == ("stamp", "ns")  # 1e7 per step: 100 Hz
     assert profile.alternatives("specific_force")[0].unit == "g"
     assert profile.alternatives("velocity")[0].unit == "cm/s"
     assert profile.alternatives("body_rates")[0].unit == "rad/s"

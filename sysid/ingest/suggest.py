@@ -23,6 +23,7 @@ from __future__ import annotations
 import math
 import os
 import re
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -212,10 +213,6 @@ def _is_unit_norm(values: np.ndarray) -> tuple[bool, float]:
     return share >= UNIT_NORM_FRACTION, float(np.median(norms)) if len(norms) else float("nan")
 
 
-def _d_dt(series: _Series) -> np.ndarray:
-    return np.gradient(series.values, series.t_s, axis=0)
-
-
 @dataclass
 class _Attitude:
     cand: Candidate
@@ -359,7 +356,11 @@ def choose_attitude(
 
     options.sort(key=rank)
     best = options[0]
-    others = [f"not {', '.join(o.cand.fields)}: {_why_not(o, best)}" for o in options[1:]]
+    others = [
+        f"not {'' if o.cand.stream == 'csv' else o.cand.stream + ' '}{', '.join(o.cand.fields)}: "
+        f"{_why_not(o, best)}"
+        for o in options[1:]
+    ]
     return best, others
 
 
@@ -506,26 +507,30 @@ def _num(values: tuple[float, ...] | list[float]) -> str:
 
 
 class _Writer:
-    """The profile's lines, one table at a time, with a stream line for multi-stream logs."""
+    """The profile's tables as they are drafted, with the notes and groups found on the way."""
 
     def __init__(self, multi_stream: bool) -> None:
         self.lines: list[str] = []
-        self.multi_stream = multi_stream
+        self.notes: list[str] = []
+        self.groups: dict[str, tuple[str, ...]] = {}
+        self.multi_stream = multi_stream  # only then does a table name its stream
 
     def table(
         self,
         group: str,
         cand: Candidate | None,
         fields: tuple[str, ...],
-        comments: list[str] = (),
+        comments: Sequence[str] = (),
         **keys: str,
-    ) -> None:  # type: ignore[assignment]
+    ) -> None:
+        """One ``[[group]]`` table; `cand` None marks placeholder fields, not a group found."""
         self.lines += [""] + [f"# {c}" for c in comments] + [f"[[{group}]]"]
         if self.multi_stream and cand is not None:
             self.lines.append(f"stream = {_q(cand.stream)}")
         self.lines.append(f"fields = {_list(fields)}")
-        for key, value in keys.items():
-            self.lines.append(f"{key} = {value}")
+        self.lines += [f"{key} = {value}" for key, value in keys.items()]
+        if cand is not None:
+            self.groups[group] = fields
 
 
 def _pick(
@@ -564,132 +569,151 @@ def suggest_mapping(
     candidates: list[Candidate] = []
     for stream in raw.streams.values():
         candidates += field_groups(stream.name, list(stream.fields), len(candidates) * 100)
-    multi = raw.format != "csv"
-    out = _Writer(multi)
-    notes: list[str] = []
-    groups: dict[str, tuple[str, ...]] = {}
-
+    out = _Writer(raw.format != "csv")
     rates_c = next(iter(_pick(candidates, "body_rates", {"gyro", "gyr", "imu"})), None)
     rates = _series(raw, rates_c) if rates_c else None
     accel_c = next(iter(_pick(candidates, "specific_force", {"imu", "acc", "accel"})), None)
-    accel = _series(raw, accel_c) if accel_c else None
-    accel_factor, accel_unit, accel_why = 1.0, "", ""
-    if accel is not None:
-        norm = float(np.median(np.linalg.norm(accel.values, axis=1)))
-        accel_unit = _unit(norm, {"g": 1.0, "m/s^2": GRAVITY_M_S2}) or ""
-        if not accel_unit:
-            notes.append(f"specific force {', '.join(accel_c.fields)} left out: median norm "
-                         f"{norm:.3g} is neither 1 g nor 9.81 m/s^2 (all zero?)")  # fmt: skip
-            accel = None
-        else:
-            accel_factor = GRAVITY_M_S2 if accel_unit == "g" else 1.0
-            accel_why = f"median norm {norm:.3g}"
-
+    accel, accel_unit, accel_why = _specific_force(raw, accel_c, out)
+    accel_factor = GRAVITY_M_S2 if accel_unit == "g" else 1.0
     attitude_c = [c for c in candidates if c.kind in ("quaternion", "quaternion_indexed", "euler")]
     att, losers = choose_attitude(raw, attitude_c, rates)
     pos_c = next(iter(_pick(candidates, "position")), None)
     pos = _series(raw, pos_c) if pos_c else None
-    world_up, body_up, vertical_why = _vertical(att, accel, accel_factor, pos)
-    named_world = pos_c.world if pos_c is not None else ""
-    if world_up:
-        world = "enu" if named_world == "enu" else "zup"
-        world_why = (
-            "the axis names say e n u"
-            if world == "enu"
-            else "ENU and z-up-with-x-kept differ by a yaw of 90 degrees that nothing in "
-            "the data fixes: zup assumed, as motion capture does; use enu if x is east"
-        )
-    else:
-        world, world_why = "ned", "z down"
-    body = "flu" if body_up else "frd"
-    header = [
-        f"# Suggested by `sysid inspect {path.name} --suggest-mapping`: a starting point. Check",
-        "# every guess (the comments give the evidence), then ingest with --mapping THIS_FILE.",
-        f"name = {_q('suggested_' + re.sub(r'[^A-Za-z0-9_]+', '_', path.stem))}",
-        f"formats = {_list([raw.format])}",
-        f"world = {_q(world)}  # {'; '.join(vertical_why[:1])}; {world_why}",
-        f"body = {_q(body)}  # {'; '.join(vertical_why[1:])}",
-        "",
-        *time_lines,
-    ]
-
-    if pos_c is None or pos is None:
-        notes.append("no position found: fill in the [[position]] fields")
-        out.table("position", None, ("FILL_IN_x", "FILL_IN_y", "FILL_IN_z"),
-                  ["NO POSITION FOUND: no x y z columns named like a position. Fill these in."],
-                  unit=_q("m"))  # fmt: skip
-        pos_scale = 1.0
-    else:
-        unit, why = _position_unit(pos, att, accel, accel_factor)
-        pos_scale = {"m": 1.0, "cm": 0.01, "mm": 0.001}[unit]
-        others = [", ".join(c.fields) for c in _pick(candidates, "position")[1:]]
-        comments = (
-            [f"also seen, named like estimates or setpoints: {'; '.join(others)}"] if others else []
-        )
-        out.table("position", pos_c, pos_c.fields, comments, unit=f"{_q(unit)}  # {why}")
-        groups["position"] = pos_c.fields
-
+    header = _header(path, raw.format, _vertical(att, accel, accel_factor, pos), pos_c)
+    pos_scale = _position_table(candidates, pos_c, pos, att, accel, accel_factor, out)
     vel_c = next(iter(_pick(candidates, "velocity")), None)
     if vel_c is not None and pos is not None:
-        found = _velocity(_series(raw, vel_c), pos, pos_scale, att)
-        if found is None:
-            notes.append(
-                f"velocity {', '.join(vel_c.fields)} left out: it agrees with no derivative of "
-                "the position (velocity is derived from position)"
-            )
-        else:
-            unit, frame, why = found
-            keys = {"unit": f"{_q(unit)}  # {why}"}
-            if frame == "body":
-                keys["frame"] = _q("body")
-            out.table("velocity", vel_c, vel_c.fields, **keys)
-            groups["velocity"] = vel_c.fields
-
-    if att is None:
-        notes.append("no attitude found: fill in the [[attitude]] fields")
-        out.table("attitude", None, ("FILL_IN_qw", "FILL_IN_qx", "FILL_IN_qy", "FILL_IN_qz"),
-                  ["NO ATTITUDE FOUND: no group of 4 columns has unit norm and no roll pitch yaw",
-                   "columns were found. Fill in a quaternion (w x y z) or, with euler = true,",
-                   "roll pitch yaw with their unit, before ingesting."])  # fmt: skip
-    else:
-        comments = [*att.evidence, *losers]
-        keys: dict[str, str] = {}
-        if att.cand.kind == "euler":  # the evidence is the unit's
-            keys = {"euler": "true", "unit": f"{_q(att.euler_unit)}  # {'; '.join(att.evidence)}"}
-            comments = losers
-        if any(s != 1.0 for s in att.scale):
-            keys["scale"] = _num(att.scale)
-        out.table("attitude", att.cand, att.fields, comments, **keys)
-        groups["attitude"] = att.fields
-
+        _velocity_table(_series(raw, vel_c), vel_c, pos, pos_scale, att, out)
+    _attitude_table(att, losers, out)
     if rates_c is not None and rates is not None:
         unit, scale, why = _rates_unit(rates, att)
         keys = {"unit": f"{_q(unit)}  # {why}"}
         if -1.0 in scale:
             keys["scale"] = _num(scale)
         out.table("body_rates", rates_c, rates_c.fields, **keys)
-        groups["body_rates"] = rates_c.fields
     if accel is not None and accel_c is not None:
-        out.table(
-            "specific_force", accel_c, accel_c.fields, unit=f"{_q(accel_unit)}  # {accel_why}"
+        unit_line = f"{_q(accel_unit)}  # {accel_why}"
+        out.table("specific_force", accel_c, accel_c.fields, unit=unit_line)
+    _controls(raw, candidates, out)
+    _battery(raw, out)
+    lines = [*header, "", *time_lines] if time_lines else header
+    if out.notes:
+        lines += ["", *(f"# NOTE: {n}" for n in out.notes)]
+    return Suggestion("\n".join(lines + out.lines) + "\n", out.notes, out.groups)
+
+
+def _specific_force(
+    raw: RawLog, cand: Candidate | None, out: _Writer
+) -> tuple[_Series | None, str, str]:
+    """The specific force, its unit (g or m/s^2, by its median norm) and why; None where the
+    norm is neither (an IMU message whose acceleration is left at zero)."""
+    if cand is None:
+        return None, "", ""
+    accel = _series(raw, cand)
+    norm = float(np.median(np.linalg.norm(accel.values, axis=1))) if len(accel.t_s) else 0.0
+    unit = _unit(norm, {"g": 1.0, "m/s^2": GRAVITY_M_S2})
+    if unit is None:
+        out.notes.append(f"specific force {', '.join(cand.fields)} left out: median norm "
+                         f"{norm:.3g} is neither 1 g nor 9.81 m/s^2")  # fmt: skip
+        return None, "", ""
+    return accel, unit, f"median norm {norm:.3g}"
+
+
+def _header(
+    path: Path, fmt: str, vertical: tuple[bool, bool, list[str]], pos_c: Candidate | None
+) -> list[str]:
+    world_up, body_up, why = vertical
+    if world_up and pos_c is not None and pos_c.world == "enu":
+        world, world_why = "enu", "the axis names say e n u"
+    elif world_up:
+        world, world_why = (
+            "zup",
+            (
+                "ENU and z-up-with-x-kept differ by a yaw of 90 degrees that nothing in the data "
+                "fixes: zup assumed, as motion capture does; use enu if x is east"
+            ),
         )
-        groups["specific_force"] = accel_c.fields
+    else:
+        world, world_why = "ned", "z down"
+    return [
+        f"# Suggested by `sysid inspect {path.name} --suggest-mapping`: a starting point. Check",
+        "# every guess (the comments give the evidence), then ingest with --mapping THIS_FILE.",
+        f"name = {_q('suggested_' + re.sub(r'[^A-Za-z0-9_]+', '_', path.stem))}",
+        f"formats = {_list([fmt])}",
+        f"world = {_q(world)}  # {'; '.join(why[:1])}; {world_why}",
+        f"body = {_q('flu' if body_up else 'frd')}  # {'; '.join(why[1:])}",
+    ]
 
-    _controls(raw, candidates, out, notes, groups)
-    _battery(raw, out, groups)
-    if notes:
-        header += ["", *(f"# NOTE: {n}" for n in notes)]
-    text = "\n".join(header + out.lines) + "\n"
-    return Suggestion(text, notes, groups)
+
+def _position_table(
+    candidates: list[Candidate],
+    pos_c: Candidate | None,
+    pos: _Series | None,
+    att: _Attitude | None,
+    accel: _Series | None,
+    accel_factor: float,
+    out: _Writer,
+) -> float:
+    """Write the position table (placeholders where none is found); its unit in m."""
+    if pos_c is None or pos is None:
+        out.notes.append("no position found: fill in the [[position]] fields")
+        out.table("position", None, ("FILL_IN_x", "FILL_IN_y", "FILL_IN_z"),
+                  ["NO POSITION FOUND: no x y z columns named like a position. Fill these in."],
+                  unit=_q("m"))  # fmt: skip
+        return 1.0
+    unit, why = _position_unit(pos, att, accel, accel_factor)
+    others = [", ".join(c.fields) for c in _pick(candidates, "position")[1:]]
+    comments = [f"also seen, ranked lower by name: {'; '.join(others)}"] if others else []
+    out.table("position", pos_c, pos_c.fields, comments, unit=f"{_q(unit)}  # {why}")
+    return {"m": 1.0, "cm": 0.01, "mm": 0.001}[unit]
 
 
-def _controls(raw: RawLog, candidates: list[Candidate], out: _Writer, notes: list[str],
-              groups: dict[str, tuple[str, ...]]) -> None:  # fmt: skip
+def _velocity_table(
+    vel: _Series,
+    vel_c: Candidate,
+    pos: _Series,
+    pos_scale: float,
+    att: _Attitude | None,
+    out: _Writer,
+) -> None:
+    found = _velocity(vel, pos, pos_scale, att)
+    if found is None:
+        out.notes.append(
+            f"velocity {', '.join(vel_c.fields)} left out: it agrees with no derivative of the "
+            "position (ingest derives the velocity from the position)"
+        )
+        return
+    unit, frame, why = found
+    keys = {"unit": f"{_q(unit)}  # {why}"}
+    if frame == "body":
+        keys["frame"] = _q("body")
+    out.table("velocity", vel_c, vel_c.fields, **keys)
+
+
+def _attitude_table(att: _Attitude | None, losers: list[str], out: _Writer) -> None:
+    if att is None:
+        out.notes.append("no attitude found: fill in the [[attitude]] fields")
+        out.table("attitude", None, ("FILL_IN_qw", "FILL_IN_qx", "FILL_IN_qy", "FILL_IN_qz"),
+                  ["NO ATTITUDE FOUND: no group of 4 columns has unit norm and no roll pitch yaw",
+                   "columns were found. Fill in a quaternion (w x y z) or, with euler = true,",
+                   "roll pitch yaw with their unit, before ingesting."])  # fmt: skip
+        return
+    comments = [*att.evidence, *losers]
+    keys: dict[str, str] = {}
+    if att.cand.kind == "euler":  # the evidence is the unit's
+        keys = {"euler": "true", "unit": f"{_q(att.euler_unit)}  # {'; '.join(att.evidence)}"}
+        comments = losers
+    if any(s != 1.0 for s in att.scale):
+        keys["scale"] = _num(att.scale)
+    out.table("attitude", att.cand, att.fields, comments, **keys)
+
+
+def _controls(raw: RawLog, candidates: list[Candidate], out: _Writer) -> None:
     motors = [c for c in candidates if c.kind == "indexed" and set(c.tokens) & MOTOR_TOKENS]
     motors = [c for c in motors if not _is_unit_norm(_series(raw, c).values)[0]]
     motors.sort(key=lambda c: (c.name_class == 2 and "motor" not in c.key.lower(), c.order))
     if not motors:
-        notes.append("no motor commands found (indexed columns named m/motor/esc/pwm ...): "
+        out.notes.append("no motor commands found (indexed columns named m/motor/esc/pwm ...): "
                      "map [[controls]] by hand to fit models")  # fmt: skip
         return
     cand = motors[0]
@@ -698,16 +722,15 @@ def _controls(raw: RawLog, candidates: list[Candidate], out: _Writer, notes: lis
     fields = tuple(f for f in cand.fields if np.isfinite(stream.fields[f]).any())[:8]
     values = _series(raw, Candidate(cand.stream, fields, cand.key, "indexed")).values
     if len(fields) < 3 or len(values) == 0:
-        notes.append(f"commands {cand.key} hold no values: map [[controls]] by hand")
+        out.notes.append(f"commands {cand.key} hold no values: map [[controls]] by hand")
         return
     lo_hi, unit, why = _command_range(values)
     out.table("controls", cand, fields, [f"{len(fields)} motor commands, in the vehicle file's "
               "motor order: check it"], kind=_q("motors"),
               range=f"{_num(lo_hi)}  # {why}", unit=_q(unit or "1"))  # fmt: skip
-    groups["controls"] = fields
 
 
-def _battery(raw: RawLog, out: _Writer, groups: dict[str, tuple[str, ...]]) -> None:
+def _battery(raw: RawLog, out: _Writer) -> None:
     for stream in raw.streams.values():
         for name, values in stream.fields.items():
             tokens = set(re.split(r"[^a-z0-9]+", re.sub(r"([a-z])([A-Z])", r"\1_\2", name).lower()))
@@ -718,7 +741,6 @@ def _battery(raw: RawLog, out: _Writer, groups: dict[str, tuple[str, ...]]) -> N
                 unit = "mV" if level > 100.0 else "V"
                 cand = Candidate(stream.name, (name,), name, "scalar")
                 out.table("extra.vbat", cand, (name,), unit=f"{_q(unit)}  # median {level:.4g}")
-                groups["extra.vbat"] = (name,)
                 return
 
 

@@ -236,3 +236,19 @@ def test_suggestion_for_nanobench_agrees_with_the_builtin_profile(shared_data, t
     builtin = ingest_log(log, IngestOptions(profile="nanobench", deriv="fd"))
     assert _problems(suggested) == _problems(builtin)
     assert_same_flight(suggested, builtin)
+
+
+def test_suggestion_for_a_mavros_bag_names_streams_and_ingests_like_the_profile(tmp_path):
+    from conftest import FIXTURES
+
+    log = FIXTURES / "sine_xy_mavros.bag"
+    mapping = tmp_path / "bag.toml"
+    suggestion = write_suggested_mapping(log, mapping)
+    profile = load_profile(mapping)
+    assert profile.formats == ("bag1",)
+    assert profile.alternatives("body_rates")[0].parts[0].stream == "/mavros/imu/data"
+    assert 'stream = "/mavros/local_position/pose"' in suggestion.text
+    suggested = ingest_log(log, IngestOptions(mapping=mapping, deriv="fd"))
+    builtin = ingest_log(log, IngestOptions(profile="mavros", deriv="fd"))
+    assert _problems(suggested) == []
+    assert_same_flight(suggested, builtin)

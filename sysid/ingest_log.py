@@ -41,7 +41,7 @@ from sysid.ingest.readers import detect_format, inspect_log, read_log
 from sysid.prep import consistency
 from sysid.prep.align import Alignment, Segment, align
 from sysid.prep.derivatives import differentiate
-from sysid.prep.trim import airborne_span, saturated
+from sysid.prep.trim import airborne_span, range_in_use, saturated
 from sysid.vehicles import Vehicle, load_vehicle
 
 
@@ -93,6 +93,7 @@ class IngestSummary:
     clock_offsets_applied: bool
     warnings: list[str]
     derivative: dict[str, Any]
+    repairs: list[dict[str, Any]] = field(default_factory=list)
 
     def to_dict(self) -> dict[str, Any]:
         d = dict(self.__dict__)
@@ -284,7 +285,14 @@ def _read_and_map(path: Path, options: IngestOptions, say: Callable[[str], None]
         ros_options=options.ros_options(),
         expected_types=profile.expected_types(options.namespace),
     )
-    mapped = map_log(raw, profile, controls=options.controls, namespace=options.namespace)
+    mapped = map_log(
+        raw,
+        profile,
+        controls=options.controls,
+        namespace=options.namespace,
+        start_s=options.start_s,
+        end_s=options.end_s,
+    )
     vehicle = _vehicle(options, profile, path)
     controls = dict(mapped.controls)
     if controls["kind"] == "motors" and not controls.get("range") and vehicle is not None:
@@ -292,7 +300,30 @@ def _read_and_map(path: Path, options: IngestOptions, say: Callable[[str], None]
         controls["range"] = [lo_hi] * len(controls["columns"])
         controls["unit"] = controls.get("unit") or vehicle.command_unit
     warnings = list(raw.warnings) + mapped.warnings
+    in_use_message = _range_in_use(mapped, controls)
+    if in_use_message:
+        warnings.append(in_use_message)
     return _Mapped(fmt, profile, reason, mapped, vehicle, controls, warnings)
+
+
+def _range_in_use(mapped: MappedLog, controls: dict[str, Any]) -> str:
+    """Record the command range in use beside the declared one; a warning if estimated.
+
+    The samples are the log's own inside ``--start``/``--end`` (before interpolation), so the
+    estimate is the span the stack really wrote. ``range`` itself is kept: models normalise
+    by the declared range (ARCHITECTURE.md, the model contract).
+    """
+    if not controls.get("range"):
+        return ""
+    commands: list[np.ndarray] = []
+    for s in mapped.group("controls"):
+        commands += [s.values[:, j] for j in range(s.values.shape[1])]
+    if len(commands) != len(controls["columns"]):
+        return ""  # a layout this rule does not know: keep the declared range alone
+    ranges, estimated, message = range_in_use(commands, controls)
+    controls["range_in_use"] = ranges
+    controls["range_estimated"] = estimated
+    return message
 
 
 def _align_and_check(
@@ -335,6 +366,8 @@ def _datasets(
     streams = [s.to_dict() for s in alignment.streams]
     gaps = [g for s in streams for g in s["gaps_s"]]
     problems = [f.to_dict() for f in consistency.problems(aligned.findings)]
+    problems += read.mapped.findings
+    repairs = [r.to_dict() for r in read.mapped.repairs]
     datasets, seg_reports, deriv_settings = [], [], {}
     for k, seg in enumerate(aligned.segments):
         columns, deriv_settings = _finish_segment(seg, controls, options)
@@ -357,6 +390,7 @@ def _datasets(
             "derived": alignment.derived,
             "derivative": deriv_settings,
             "warnings": read.warnings,
+            "repairs": repairs,
             "saturated_samples": n_saturated,
         }
         datasets.append(FlightDataset.from_columns(columns, meta))
@@ -393,11 +427,12 @@ def _summary(
         segments=seg_reports,
         dropped=aligned.dropped,
         derived=alignment.derived,
-        findings=[f.to_dict() for f in aligned.findings],
+        findings=[f.to_dict() for f in aligned.findings] + read.mapped.findings,
         clock_offsets_s=aligned.offsets,
         clock_offsets_applied=aligned.applied,
         warnings=read.warnings,
         derivative=deriv_settings,
+        repairs=[r.to_dict() for r in read.mapped.repairs],
     )
 
 

@@ -12,14 +12,25 @@ from sysid.errors import IngestError
 from sysid.frames import (
     attitude_to_ned_frd,
     euler_to_quat,
-    normalise_quaternions,
     vectors_to_frd,
     vectors_to_ned,
 )
 from sysid.ingest.profile import UNIT_SCALE, Alternative, Part, Profile, apply_namespace
 from sysid.ingest.streams import RawLog, Stream
+from sysid.ingest.validity import (
+    QUATERNION_INPUT_TOLERANCE,
+    Repair,
+    is_constant,
+    repair_warnings,
+    screen_samples,
+)
 
-QUATERNION_INPUT_TOLERANCE = 1e-3  # float32 storage keeps norms within ~1e-7
+__all__ = ["QUATERNION_INPUT_TOLERANCE", "MappedLog", "Signal", "map_log", "log_origin_ns"]
+
+# Optional measured vectors that a constant (dead) sensor may leave out: the dataset derives
+# velocity and body rates instead, and has no specific force. Position, attitude and the
+# controls are never left out: without them there is no dataset, or another one.
+DROPPABLE_WHEN_CONSTANT = ("velocity", "body_rates", "specific_force")
 
 
 @dataclass
@@ -50,6 +61,8 @@ class MappedLog:
     signals: list[Signal]
     controls: dict[str, Any]
     warnings: list[str] = field(default_factory=list)
+    repairs: list[Repair] = field(default_factory=list)
+    findings: list[dict[str, Any]] = field(default_factory=list)  # as consistency findings
 
     def group(self, name: str) -> list[Signal]:
         return [s for s in self.signals if s.group == name]
@@ -91,25 +104,50 @@ def map_log(
     *,
     controls: str | None = None,
     namespace: str | None = None,
+    start_s: float | None = None,
+    end_s: float | None = None,
 ) -> MappedLog:
-    """Pick each group's first available alternative and convert it to canonical form."""
+    """Pick each group's first available alternative and convert it to canonical form.
+
+    Parameters
+    ----------
+    raw
+        The log as read; never modified.
+    profile
+        The profile that says where each signal is.
+    controls
+        The control kind to use (``--controls``), or None for the preferred one.
+    namespace
+        A ROS namespace prefixed to the profile's topics, or None.
+    start_s, end_s
+        ``--start``/``--end``, s since the log's start: samples outside are cut before any
+        check (`sysid.ingest.validity`), so that a defect outside the window is never seen.
+
+    Returns
+    -------
+    MappedLog
+        The signals, the controls' record, and what was repaired, left out or guessed.
+    """
     if controls is not None and controls not in CONTROL_KINDS:
         raise IngestError(f"--controls {controls!r} unknown; use one of {', '.join(CONTROL_KINDS)}")
+    origin_ns = log_origin_ns(raw)
+    window_ns = tuple(
+        None if s is None else origin_ns + int(round(s * 1e9)) for s in (start_s, end_s)
+    )
+    screen = _Screen(origin_ns, window_ns)  # type: ignore[arg-type]
     signals: list[Signal] = []
     warnings: list[str] = []
     for group in ("position", "attitude"):
         alt = _first_available(raw, profile, group, namespace)
         if alt is None:
             raise IngestError(_missing_message(raw, profile, group, namespace))
-        signals += _signals(raw, alt, namespace)
+        signals += _signals(raw, alt, namespace, screen)
     for group in ("velocity", "body_rates", "specific_force", "euler_check"):
-        alt = _first_available(raw, profile, group, namespace)
-        if alt is not None:
-            signals += _signals(raw, alt, namespace)
+        signals += _optional_group(raw, profile, group, namespace, screen)
     for alts in profile.extras.values():
         alt = next((a for a in alts if alternative_available(raw, a, namespace)), None)
         if alt is not None:
-            signals += _signals(raw, alt, namespace)
+            signals += _signals(raw, alt, namespace, screen)
     control_meta: dict[str, Any] = {"kind": "none", "columns": []}
     available = [
         a for a in profile.alternatives("controls") if alternative_available(raw, a, namespace)
@@ -126,7 +164,7 @@ def map_log(
     if available and controls != "none":
         rank = {k: i for i, k in enumerate(CONTROL_PREFERENCE)}
         alt = min(available, key=lambda a: rank[a.kind])  # stable: profile order breaks ties
-        signals += _signals(raw, alt, namespace)
+        signals += _signals(raw, alt, namespace, screen)
         control_meta = {
             "kind": alt.kind,
             "columns": list(alt.columns),
@@ -140,7 +178,67 @@ def map_log(
                 f"controls: used {alt.kind}; the log also has {', '.join(others)} "
                 "(choose with --controls)"
             )
-    return MappedLog(raw, profile, signals, control_meta, warnings)
+    warnings += repair_warnings(screen.repairs)
+    warnings += [f["message"] for f in screen.findings]
+    return MappedLog(raw, profile, signals, control_meta, warnings, screen.repairs, screen.findings)
+
+
+def log_origin_ns(raw: RawLog) -> int:
+    """The log's time origin (``t = 0``), ns: the first stamp of its earliest stream.
+
+    Alignment (ARCHITECTURE.md, prep) measures ``t`` and ``--start``/``--end`` from it.
+    """
+    firsts = [int(s.t_ns[0]) for s in raw.streams.values() if len(s.t_ns)]
+    return min(firsts) if firsts else 0
+
+
+@dataclass
+class _Screen:
+    """The time window of the checks, and what they repaired or left out, across signals."""
+
+    origin_ns: int
+    window_ns: tuple[int | None, int | None]
+    repairs: list[Repair] = field(default_factory=list)
+    findings: list[dict[str, Any]] = field(default_factory=list)
+
+
+def _optional_group(
+    raw: RawLog, profile: Profile, group: str, namespace: str | None, screen: _Screen
+) -> list[Signal]:
+    """The signals of the first alternative of `group` that the log has and that moves.
+
+    An exactly constant vector (`is_constant`) is a dead sensor: it is left out with a
+    finding, and the next alternative, if any, is tried.
+    """
+    for alt in profile.alternatives(group):
+        if not alternative_available(raw, alt, namespace):
+            continue
+        signals = _signals(raw, alt, namespace, screen)
+        if group not in DROPPABLE_WHEN_CONSTANT:
+            return signals
+        dead = [s for s in signals if is_constant(s.values)]
+        if not dead:
+            return signals
+        for s in dead:
+            value = np.array2string(s.values[0], precision=4)
+            screen.findings.append(
+                {
+                    "check": "constant signal",
+                    "signal": group,
+                    "axis": "all",
+                    "factor": None,
+                    "offset_s": None,
+                    "correlation": None,
+                    "offset_std_s": None,
+                    "problem": "constant",
+                    "message": (
+                        f"{raw.path}: {s.stream} ({group}, {', '.join(s.columns)}) is exactly "
+                        f"{value} in all {len(s.t_ns)} samples: a sensor that never changes; "
+                        "left out"
+                    ),
+                }
+            )
+    return []
 
 
 def _first_available(
@@ -174,32 +272,37 @@ def _part_values(raw: RawLog, part: Part, namespace: str | None) -> tuple[Stream
     return stream, values
 
 
-def _signals(raw: RawLog, alt: Alternative, namespace: str | None) -> list[Signal]:
+def _is_quaternion(alt: Alternative, part: Part) -> bool:
+    if alt.group == "attitude":
+        return not alt.euler
+    return alt.group == "controls" and part.convert == "attitude"
+
+
+def _signals(raw: RawLog, alt: Alternative, namespace: str | None, screen: _Screen) -> list[Signal]:
     unit_scale = UNIT_SCALE.get(alt.unit, 1.0) if alt.group != "controls" else 1.0
     out = []
     offset = 0
     for part in alt.parts:
         stream, values = _part_values(raw, part, namespace)
-        t_ns = stream.t_ns
-        finite = np.isfinite(values)
-        if not finite.all():  # row by row only then: numpy reduces rows of 3 values slowly
-            keep = finite.all(axis=1)
-            partial = finite.any(axis=1) & ~keep
-            if partial.any():
-                row = int(np.argmax(partial))
-                bad = [f for f, ok in zip(part.fields, finite[row], strict=True) if not ok]
-                raise IngestError(
-                    f"{raw.path}: {_describe(raw, stream, part)}: {', '.join(bad)} empty or NaN "
-                    f"at sample {row} (t={(stream.t_ns[row] - stream.t_ns[0]) * 1e-9:.3f} s) "
-                    f"while the other fields are set, in {int(partial.sum())} samples; fill or "
-                    "drop those rows"
-                )
-            # A merged CSV leaves a sensor's cells empty where it did not report.
-            t_ns, values = t_ns[keep], values[keep]
+        where = f"{raw.path}: {_describe(raw, stream, part)}"
+        # The window first, then every check (sysid.ingest.validity); the quaternions come
+        # back normalised.
+        screened = screen_samples(
+            stream.t_ns,
+            values,
+            where=where,
+            signal=alt.group,
+            stream=stream.name,
+            fields=tuple(part.fields),
+            quaternion=_is_quaternion(alt, part),
+            csv_layout=raw.format == "csv",
+            origin_ns=screen.origin_ns,
+            window_ns=screen.window_ns,
+        )
+        screen.repairs += screened.repairs
+        t_ns, values = screened.t_ns, screened.values
         columns = alt.columns[offset : offset + len(part.fields)] if alt.columns else ()
         offset += len(part.fields)
-        where = f"{raw.path}: {_describe(raw, stream, part)}"
-        _check_time(t_ns, where)
         signal = _convert(alt, part, values * unit_scale if unit_scale != 1.0 else values, where)
         signal.t_ns = t_ns
         signal.stream = stream.name
@@ -216,17 +319,6 @@ def _describe(raw: RawLog, stream: Stream, part: Part) -> str:
     return f"{stream.name} field(s) {', '.join(part.fields)}"
 
 
-def _check_time(t_ns: np.ndarray, where: str) -> None:
-    steps = np.diff(t_ns)
-    if len(steps) and not (steps > 0).all():
-        row = int(np.argmax(steps <= 0)) + 1
-        what = "repeats" if steps[row - 1] == 0 else "goes backwards"
-        raise IngestError(
-            f"{where}: time {what} at sample {row} ({t_ns[row] * 1e-9:.6f} s after "
-            f"{t_ns[row - 1] * 1e-9:.6f} s); sort the log by time or drop the duplicated samples"
-        )
-
-
 def _convert(alt: Alternative, part: Part, values: np.ndarray, where: str) -> Signal:
     group = alt.group
     frames = (alt.world, alt.body)
@@ -234,7 +326,7 @@ def _convert(alt: Alternative, part: Part, values: np.ndarray, where: str) -> Si
         if alt.euler:
             q = euler_to_quat(values)
         else:
-            q = _unit_quaternions(values, where)
+            q = values  # unit: normalised by screen_samples
         q = attitude_to_ned_frd(q, alt.world, alt.body)
         return Signal(group, np.empty(0), q, ("qw", "qx", "qy", "qz"), "", "quaternion")
     if group == "position":
@@ -257,24 +349,10 @@ def _convert(alt: Alternative, part: Part, values: np.ndarray, where: str) -> Si
         )
     if group == "controls":
         if part.convert == "attitude":
-            q = attitude_to_ned_frd(_unit_quaternions(values, where), alt.world, alt.body)
+            q = attitude_to_ned_frd(values, alt.world, alt.body)
             return Signal(group, np.empty(0), q, (), "", "quaternion")
         if part.convert == "body_vector":
             return Signal(group, np.empty(0), vectors_to_frd(values, alt.body), (), "")
         return Signal(group, np.empty(0), values, (), "")
     # exogenous signals (extra.NAME)
     return Signal(group, np.empty(0), values, alt.columns, "")
-
-
-def _unit_quaternions(q: np.ndarray, where: str) -> np.ndarray:
-    norms = np.linalg.norm(q, axis=1)
-    bad = np.abs(norms - 1.0) > QUATERNION_INPUT_TOLERANCE
-    if bad.any():
-        row = int(np.argmax(bad))
-        raise IngestError(
-            f"{where}: quaternion is not unit at sample {row} (values "
-            f"{np.array2string(q[row], precision=4)}, norm {norms[row]:.4g}) in "
-            f"{int(bad.sum())} of {len(q)} samples; check the field order (w x y z) and that "
-            "the stream really holds an attitude"
-        )
-    return normalise_quaternions(q)

@@ -152,21 +152,19 @@ def test_unknown_profile_lists_the_built_in_ones(tmp_path):
         ingest_log(tmp_path / "f.csv", IngestOptions(profile="px5"))
 
 
-def test_time_going_backwards_is_refused_with_the_sample(tmp_path):
-    def swap(frame):
+def test_time_going_backwards_in_most_samples_is_refused_with_the_sample(tmp_path):
+    def rewind(frame):
         t = frame["t"].to_numpy().copy()
-        t[100], t[101] = t[101], t[100]
+        t[100:] -= 5.0  # a clock reset: most of the last 501 samples go back
         return frame.assign(t=t)
 
-    canonical_csv(tmp_path / "f.csv", mangle=swap)
-    with pytest.raises(IngestError, match="time goes backwards at sample 101"):
+    canonical_csv(tmp_path / "f.csv", mangle=rewind)
+    with pytest.raises(IngestError, match=r"time goes backwards at sample 100 .* in 4\d\d of 601"):
         ingest_log(tmp_path / "f.csv")
 
 
-def test_repeated_timestamps_are_refused(tmp_path):
-    canonical_csv(
-        tmp_path / "f.csv", mangle=lambda f: f.assign(t=f["t"].where(f.index != 50, 0.49))
-    )
+def test_time_repeating_in_most_samples_is_refused(tmp_path):
+    canonical_csv(tmp_path / "f.csv", mangle=lambda f: f.assign(t=(f["t"] // 0.02) * 0.02))
     with pytest.raises(IngestError, match="time repeats"):
         ingest_log(tmp_path / "f.csv")
 

@@ -4,7 +4,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from sysid.prep.trim import airborne_span, motors_running, saturated
+from sysid.prep.trim import airborne_span, motors_running, range_in_use, saturated
 from sysid.sim import NoiseConfig, simulate
 
 MOTORS = {"kind": "motors", "columns": ["m1", "m2", "m3", "m4"], "range": [[0.0, 1.0]] * 4}
@@ -53,8 +53,60 @@ def test_lifting_without_motors_is_not_flight():
     assert airborne_span(frame, MOTORS) is None
 
 
-def test_commands_at_either_edge_of_their_range_are_saturated():
-    frame = pd.DataFrame({"m1": [0.5, 1.0, 0.0, 0.9995], "m2": [0.5] * 4, "m3": [0.5] * 4,
-                          "m4": [0.5] * 4})  # fmt: skip
-    np.testing.assert_array_equal(saturated(frame, MOTORS), [False, True, True, True])
-    assert not saturated(frame, {**MOTORS, "range": None}).any()
+def _motors_frame(m1: np.ndarray, rate_hz: float = 100.0) -> pd.DataFrame:
+    n = len(m1)
+    return pd.DataFrame({"t": np.arange(n) / rate_hz, "m1": m1,
+                         **{f"m{i}": np.full(n, 0.5) for i in (2, 3, 4)}})  # fmt: skip
+
+
+def test_a_plateau_at_either_edge_of_the_range_is_saturated():
+    m1 = np.full(40, 0.5)
+    m1[5:12] = 1.0  # 70 ms at the top
+    m1[20:26] = 0.0  # 60 ms at the bottom
+    m1[30:36] = 0.998  # within 0.5 % of the top
+    flags = saturated(_motors_frame(m1), MOTORS)
+    np.testing.assert_array_equal(np.flatnonzero(flags), [*range(5, 12), *range(20, 26),
+                                                          *range(30, 36)])  # fmt: skip
+    assert not saturated(_motors_frame(m1), {**MOTORS, "range": None}).any()
+
+
+def test_a_single_touch_or_a_short_run_at_an_edge_is_not_saturated():
+    m1 = np.full(40, 0.5)
+    m1[5] = 1.0  # one touch
+    m1[20:24] = 0.0  # 40 ms: shorter than SATURATION_MIN_RUN_S
+    assert not saturated(_motors_frame(m1), MOTORS).any()
+    # At 10 Hz, three samples (0.3 s) at the top are a plateau.
+    slow = np.full(20, 0.5)
+    slow[5:8] = 1.0
+    assert saturated(_motors_frame(slow, rate_hz=10.0), MOTORS).sum() == 3
+
+
+def test_saturation_uses_the_range_in_use_where_ingest_estimated_it():
+    m1 = np.full(40, 0.5)
+    m1[10:20] = 0.8  # a plateau at the top of the range in use [0.2, 0.8]
+    controls = {**MOTORS, "range_in_use": [[0.2, 0.8]] * 4}
+    assert saturated(_motors_frame(m1), controls).sum() == 10
+    assert not saturated(_motors_frame(m1), MOTORS).any()
+
+
+def test_range_in_use_is_the_declared_range_while_the_commands_stay_inside_it():
+    commands = [np.linspace(0.1, 0.9, 50)] * 4
+    ranges, estimated, message = range_in_use(commands, MOTORS)
+    assert ranges == [[0.0, 1.0]] * 4 and not estimated and message == ""
+
+
+def test_range_in_use_is_the_span_of_all_motors_where_commands_leave_the_declared_range():
+    pwm = {"kind": "motors", "columns": ["m1", "m2", "m3", "m4"], "unit": "us",
+           "range": [[1000.0, 2000.0]] * 4}  # fmt: skip
+    commands = [np.linspace(780.0, 1390.0, 50), *[np.linspace(900.0, 1200.0, 50)] * 3]
+    ranges, estimated, message = range_in_use(commands, pwm)
+    assert estimated and ranges == [[780.0, 1390.0]] * 4
+    assert "m1..m4 span 780-1390 us, outside the declared 1000-2000" in message
+
+
+def test_range_in_use_of_attitude_thrust_estimates_the_thrust_only():
+    controls = {"kind": "attitude_thrust", "columns": ["u1", "qsp_w", "qsp_x", "qsp_y", "qsp_z"],
+                "range": [[0.0, 1.0]] + [[-1.0, 1.0]] * 4}  # fmt: skip
+    commands = [np.linspace(0.0, 1.3, 20)] + [np.full(20, 5.0)] * 4
+    ranges, estimated, _ = range_in_use(commands, controls)
+    assert estimated and ranges[0] == [0.0, 1.3] and ranges[1:] == [[-1.0, 1.0]] * 4

@@ -198,8 +198,21 @@ def simulate(
     takeoff_land: Annotated[bool, typer.Option(help="start and end on the ground")] = True,
     motor_lag: Annotated[bool, typer.Option(help="first-order motor lag")] = True,
     noise: Annotated[bool, typer.Option(help="sensor noise")] = True,
+    defects: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--defects",
+            help="write real-log junk on purpose (repeatable): junk-tail (non-unit "
+            "quaternions, a NaN, an inf and a repeated stamp at the end), zero-imu-acc",
+        ),
+    ] = None,
+    pwm_range: Annotated[
+        str | None,
+        typer.Option(help="mavros bags: PWM range LO,HI (us) of /mavros/rc/out, e.g. 780,1390"),
+    ] = None,
 ) -> None:
     """Simulate a flight with the reference simulator and write it as a log plus its truth."""
+    from sysid.sim.defects import Defects
     from sysid.sim.export import SimulateRequest, simulate_log
 
     path = simulate_log(
@@ -215,6 +228,7 @@ def simulate(
             takeoff_land=takeoff_land,
             motor_lag=motor_lag,
             noise=noise,
+            defects=Defects.parse(defects or [], pwm_range),
         )  # fmt: skip
     )
     out.print(f"wrote {escape(str(path))} and its ground truth {escape(str(path))}.sim.json")

@@ -13,7 +13,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
-__all__ = ["ControlsMeta", "DatasetMeta", "SourceMeta"]
+__all__ = ["ControlsMeta", "DatasetMeta", "RepairMeta", "SourceMeta"]
 
 SCHEMA_VERSION = 1
 
@@ -34,6 +34,12 @@ class ControlsMeta:
         The declared range: one ``[lo, hi]`` for all columns, one per column, or None.
     streams
         The log streams the commands came from.
+    range_in_use
+        The range the saturation flags are judged against, per column ``[lo, hi]``: the
+        declared range, or where the commands leave it, their span in the log (estimated);
+        None for a dataset written before it was recorded. Models normalise by `range`.
+    range_estimated
+        Whether `range_in_use` was estimated from the data.
     """
 
     kind: str = "none"
@@ -41,6 +47,8 @@ class ControlsMeta:
     unit: str | None = None
     range: Any = None
     streams: tuple[str, ...] = ()
+    range_in_use: Any = None
+    range_estimated: bool = False
 
     @classmethod
     def from_dict(cls, record: Mapping[str, Any] | None) -> ControlsMeta:
@@ -52,6 +60,8 @@ class ControlsMeta:
             unit=record.get("unit"),
             range=record.get("range"),
             streams=tuple(record.get("streams", ())),
+            range_in_use=record.get("range_in_use"),
+            range_estimated=bool(record.get("range_estimated", False)),
         )
 
 
@@ -78,6 +88,60 @@ class SourceMeta:
         """The typed view of a ``source`` record."""
         record = record or {}
         return cls(record.get("path"), record.get("sha256"), record.get("format"))
+
+
+@dataclass(frozen=True)
+class RepairMeta:
+    """Invalid samples of one signal that ingest dropped (a gap) or normalised.
+
+    Attributes
+    ----------
+    signal
+        The signal group (``attitude``, ``controls``, ``position``, ...).
+    stream
+        The log stream (topic, ULog message, ``csv``).
+    fields
+        The stream's fields of the signal.
+    problem
+        ``time repeats``, ``time goes backwards``, ``NaN or inf``, ``NaN in every field``,
+        ``quaternion not unit`` or ``quaternion norm off by less than 0.05``.
+    action
+        ``dropped`` or ``normalised``.
+    samples, of
+        How many samples, of how many of the signal inside the time window.
+    times_s
+        The first (at most ten) of their times, s since the log's start.
+    first_s, last_s
+        The first and the last of their times, s since the log's start.
+    """
+
+    signal: str = ""
+    stream: str = ""
+    fields: tuple[str, ...] = ()
+    problem: str = ""
+    action: str = ""
+    samples: int = 0
+    of: int = 0
+    times_s: tuple[float, ...] = ()
+    first_s: float | None = None
+    last_s: float | None = None
+
+    @classmethod
+    def from_dict(cls, record: Mapping[str, Any] | None) -> RepairMeta:
+        """The typed view of one ``repairs`` record (missing keys take their defaults)."""
+        record = record or {}
+        return cls(
+            signal=str(record.get("signal", "")),
+            stream=str(record.get("stream", "")),
+            fields=tuple(record.get("fields", ())),
+            problem=str(record.get("problem", "")),
+            action=str(record.get("action", "")),
+            samples=int(record.get("samples", 0)),
+            of=int(record.get("of", 0)),
+            times_s=tuple(float(x) for x in record.get("times_s", ())),
+            first_s=record.get("first_s"),
+            last_s=record.get("last_s"),
+        )
 
 
 class DatasetMeta(dict):
@@ -159,6 +223,11 @@ class DatasetMeta(dict):
     def warnings(self) -> list[str]:
         """What ingest repaired or guessed, in words."""
         return list(self.get("warnings", []))
+
+    @property
+    def repairs(self) -> list[RepairMeta]:
+        """Samples that ingest dropped or normalised, per signal and problem."""
+        return [RepairMeta.from_dict(r) for r in self.get("repairs", [])]
 
     @property
     def clock_offsets_s(self) -> dict[str, float]:

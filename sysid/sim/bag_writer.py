@@ -98,8 +98,11 @@ def _quat_enu_flu(q_ned_frd: np.ndarray) -> np.ndarray:
     """R_enu_flu = C^T R_ned_frd D, the inverse of `attitude_to_ned_frd(., "enu", "flu")`."""
     c = Rotation.from_matrix(_C_ENU)
     d = Rotation.from_matrix(_D_FLU)
-    r = Rotation.from_quat(np.asarray(q_ned_frd, dtype=float), scalar_first=True)
-    return (c.inv() * r * d).as_quat(scalar_first=True)
+    q = np.asarray(q_ned_frd, dtype=float)
+    r = Rotation.from_quat(q, scalar_first=True)
+    # Rotation normalises: keep the norm, so that a non-unit quaternion that a test wrote on
+    # purpose (sysid.sim.defects) reaches the bag; a unit one is unchanged.
+    return (c.inv() * r * d).as_quat(scalar_first=True) * np.linalg.norm(q, axis=1, keepdims=True)
 
 
 def _specific_force_frd(ds: FlightDataset) -> np.ndarray:
@@ -268,7 +271,11 @@ def _motor_commands(ds: FlightDataset) -> tuple[np.ndarray, float, float] | None
 
 
 def _mavros_messages(
-    ds: FlightDataset, store: Typestore, ros1: bool, rates: Mapping[str, float]
+    ds: FlightDataset,
+    store: Typestore,
+    ros1: bool,
+    rates: Mapping[str, float],
+    pwm_range_us: tuple[float, float] = (PWM_MIN_US, PWM_MAX_US),
 ) -> list[tuple[str, str, np.ndarray, list[bytes]]]:
     t_s = ds.t_s
     kind = ds.control_kind
@@ -359,7 +366,8 @@ def _mavros_messages(
     motors = _motor_commands(ds)
     if motors is not None:
         m, lo, hi = motors
-        pwm = PWM_MIN_US + (PWM_MAX_US - PWM_MIN_US) * (m - lo) / (hi - lo)
+        pwm_lo, pwm_hi = pwm_range_us
+        pwm = pwm_lo + (pwm_hi - pwm_lo) * (m - lo) / (hi - lo)
         pwm = np.clip(np.round(pwm), 0, 65535).astype(np.uint16)
         n_motors = pwm.shape[1]
         emit("rc_out", lambda i: {f"channels[{j}]": pwm[i, j] for j in range(n_motors)}, "")
@@ -431,6 +439,7 @@ def write_bag(
     topics: str = "mavros",
     rates_hz: Mapping[str, float] | None = None,
     overwrite: bool = False,
+    pwm_range_us: tuple[float, float] | None = None,
 ) -> Path:
     """Write `dataset` (canonical NED/FRD) as a bag of mavros or px4_ros2 topics.
 
@@ -453,6 +462,9 @@ def write_bag(
         tick; topics not named keep every dataset sample.
     overwrite
         Replace an existing file or folder (after the new one is complete).
+    pwm_range_us
+        mavros only: the PWM range, us, onto which ``/mavros/rc/out`` maps the command range;
+        None for the nominal 1000-2000 (`sysid.sim.defects`: a stack with another range).
 
     Returns
     -------
@@ -475,8 +487,13 @@ def write_bag(
         )
     ros1 = fmt == "bag1"
     store = writer_typestore(ros1)
-    build = _mavros_messages if topics == "mavros" else _px4_messages
-    messages = build(dataset, store, ros1, dict(rates_hz or {}))
+    if topics == "mavros":
+        pwm = pwm_range_us or (PWM_MIN_US, PWM_MAX_US)
+        messages = _mavros_messages(dataset, store, ros1, dict(rates_hz or {}), pwm)
+    else:
+        if pwm_range_us is not None:
+            raise SysidError("pwm_range_us is for mavros bags (/mavros/rc/out); px4_ros2 has none")
+        messages = _px4_messages(dataset, store, ros1, dict(rates_hz or {}))
     path.parent.mkdir(parents=True, exist_ok=True)
     staging = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent))
     try:

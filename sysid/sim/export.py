@@ -9,6 +9,7 @@ from typing import Any
 
 from sysid.dataset import FlightDataset
 from sysid.errors import SysidError
+from sysid.sim.defects import Defects, inject_defects, writer_pwm_range
 
 LOG_FORMATS = ("csv", "ulog", "bag", "db3", "mcap", "dataflash")
 # Realistic per-stream rates for logs written from a high-rate simulation (PX4 and mavros
@@ -38,11 +39,40 @@ def write_log(
     topics: str = "mavros",
     realistic_rates: bool = False,
     params: dict[str, Any] | None = None,
+    pwm_range_us: tuple[float, float] | None = None,
 ) -> Path:
-    """Write `dataset` as a CSV, ULog or bag at `path`, with the ground truth as a sidecar."""
+    """Write `dataset` as a CSV, ULog or bag at `path`, with the ground truth as a sidecar.
+
+    Parameters
+    ----------
+    dataset
+        The flight to write (canonical NED/FRD), possibly with defects (`inject_defects`).
+    path
+        The output file (or rosbag2 folder).
+    fmt
+        One of `LOG_FORMATS`.
+    topics
+        Bag topic set: ``mavros`` or ``px4_ros2``.
+    realistic_rates
+        Write each stream at its stack's usual rate instead of every dataset sample.
+    params
+        The ground truth, written as the ``.sim.json`` sidecar; None for none.
+    pwm_range_us
+        mavros bags only: the PWM range of ``/mavros/rc/out``, us (None: 1000-2000).
+
+    Returns
+    -------
+    Path
+        The path written.
+    """
     from sysid.sim.simulator import write_sidecar
 
     path = Path(path)
+    if pwm_range_us is not None and (fmt not in ("bag", "db3", "mcap") or topics != "mavros"):
+        raise SysidError(
+            f"a PWM range (--pwm-range) is written to mavros bags only, not to {fmt} "
+            f"({topics}); use --format bag, db3 or mcap with --topics mavros"
+        )
     if fmt == "csv":
         from sysid.sim.csv_writer import write_csv
 
@@ -87,6 +117,7 @@ def write_log(
             topics=topics,
             rates_hz=rates,
             overwrite=True,
+            pwm_range_us=pwm_range_us,
         )
         if params is not None:
             write_sidecar(params, written)
@@ -110,6 +141,7 @@ class SimulateRequest:
     motor_lag: bool = True
     noise: bool = True
     trajectory_params: dict[str, Any] = field(default_factory=dict)
+    defects: Defects = field(default_factory=Defects)  # sysid.sim.defects
 
 
 def simulate_log(request: SimulateRequest) -> Path:
@@ -134,11 +166,21 @@ def simulate_log(request: SimulateRequest) -> Path:
         flight=request.output.stem if request.output.suffix else request.output.name,
     )
     result = simulate(config)
+    defects = request.defects
+    dataset, params = result.dataset, result.params
+    pwm_range_us = None
+    if defects.pwm_range_us is not None:
+        pwm_range_us = writer_pwm_range(dataset, defects.pwm_range_us)
+    if defects.any:
+        dataset = inject_defects(dataset, defects)
+        params = {**params, "defects": defects.to_dict()}
     return write_log(
-        result.dataset,
+        dataset,
         request.output,
         fmt=request.fmt,
         topics=request.topics,
-        realistic_rates=request.fmt != "csv",
-        params=result.params,
+        # Junk at the tail must reach every stream: every sample, not ticks that may skip it.
+        realistic_rates=request.fmt != "csv" and not defects.junk_tail,
+        params=params,
+        pwm_range_us=pwm_range_us,
     )

@@ -224,6 +224,7 @@ def screen_samples(
             problems.append(("time repeats", "dropped", repeat & ~bad, True))
             problems.append(("time goes backwards", "dropped", late & ~repeat & ~bad, True))
             bad |= late
+    as_read = values  # the refusal quotes the norms as read
     if quaternion:
         values, bad = _screen_quaternions(values, bad, problems)
     inside = _inside(t_ns, window_ns)
@@ -233,7 +234,7 @@ def screen_samples(
     )
     if n_inside and counted > MAX_INVALID_FRACTION * n_inside:
         raise IngestError(
-            _refusal(where, fields, problems, rows, t_ns, values, inside, n_inside, origin_ns)
+            _refusal(where, fields, problems, rows, t_ns, as_read, inside, n_inside, origin_ns)
         )
     repairs = []
     for problem, action, mask, _ in problems:

@@ -86,3 +86,14 @@ def test_rts_derivative_of_vx_is_five_times_smoother_than_fd(circle):
 
     assert roughness(fd.datasets[0]) > 5 * roughness(rts.datasets[0])
     assert rts.datasets[0].meta["derivative"]["method"] == "rts"
+
+
+@pytest.mark.parametrize(
+    ("flight", "low", "high"),
+    [("B6_linear_ramp_rep1", 0.9, 1.0), ("B6_linear_ramp_rep2", 0.25, 0.35)],
+)
+def test_nanobench_motor_4_plateau_at_65535_is_flagged_saturated(shared_data, flight, low, high):
+    result = ingest_log(shared_data / "nanobench" / f"{flight}.csv", IngestOptions(deriv="fd"))
+    ds = result.datasets[0]
+    assert not ds.meta["controls"]["range_estimated"]  # inside the declared 0-65535
+    assert low <= ds.frame["saturated"].mean() <= high

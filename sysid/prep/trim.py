@@ -189,11 +189,11 @@ def _plateaus(edge: np.ndarray, min_run: int) -> np.ndarray:
     padded = np.r_[False, edge, False].astype(np.int8)
     bounds = np.flatnonzero(np.diff(padded))
     starts, ends = bounds[::2], bounds[1::2]
+    out = np.zeros(len(edge), dtype=bool)
     long = (ends - starts) >= min_run
-    out = np.zeros(len(edge) + 1, dtype=np.int32)
-    np.add.at(out, starts[long], 1)
-    np.add.at(out, ends[long], -1)
-    return np.cumsum(out[:-1]) > 0
+    for a, b in zip(starts[long].tolist(), ends[long].tolist(), strict=True):  # a few runs
+        out[a:b] = True
+    return out
 
 
 def saturation_min_run(frame: Segment | pd.DataFrame) -> int:
@@ -239,7 +239,8 @@ def saturated(frame: Segment | pd.DataFrame, controls: dict[str, Any]) -> np.nda
     margin = SATURATION_FRACTION * (hi - lo)
     min_run = saturation_min_run(frame)
     flags = np.zeros(len(u), dtype=bool)
-    for j in range(u.shape[1]):  # per column and edge: a plateau stays at one edge
-        flags |= _plateaus(u[:, j] <= lo[j] + margin[j], min_run)
-        flags |= _plateaus(u[:, j] >= hi[j] - margin[j], min_run)
+    for edge in (u <= lo + margin, u >= hi - margin):
+        # Per column and edge (a plateau stays at one edge), where any sample is there at all.
+        for j in np.flatnonzero(edge.any(axis=0)).tolist():
+            flags |= _plateaus(edge[:, j], min_run)
     return flags

@@ -140,7 +140,13 @@ class RepairMeta:
 
     @classmethod
     def from_dict(cls, record: Mapping[str, Any] | None) -> RepairMeta:
-        """The typed view of one ``repairs`` record (missing keys take their defaults)."""
+        """The typed view of one ``repairs`` record (missing keys take their defaults).
+
+        Parameters
+        ----------
+        record
+            One entry of the ``repairs`` list of a metadata record.
+        """
         record = record or {}
         return cls(
             signal=str(record.get("signal", "")),

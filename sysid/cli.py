@@ -6,6 +6,7 @@ Exit codes: 0 success, 1 a data or user error (a `SysidError`, message on stderr
 from __future__ import annotations
 
 import sys
+import time
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any
 
@@ -19,12 +20,14 @@ from rich.progress import (
     SpinnerColumn,
     TextColumn,
     TimeElapsedColumn,
+    TimeRemainingColumn,
 )
 from rich.table import Table
 
 from sysid.errors import SysidError
 
 if TYPE_CHECKING:
+    from sysid.progress import ProgressEvent
     from sysid.validate.results import Metrics
 
 app = typer.Typer(
@@ -47,6 +50,70 @@ Namespace = Annotated[
     str | None,
     typer.Option("--namespace", help="re-root topic names: /uav1 reads /uav1/mavros/..."),
 ]
+
+
+Quiet = Annotated[bool, typer.Option("--quiet", "-q", help="no progress output")]
+PLAIN_INTERVAL_S = 10.0  # off a terminal: at most one progress line per stage this often
+
+
+class ProgressView:
+    """Renders `sysid.progress.ProgressEvent` s on `err`: rich bars with counts and an ETA on
+    a terminal; off a terminal (CI logs) plain lines, at most one per stage every
+    `PLAIN_INTERVAL_S` and one when a stage's count completes; nothing when quiet.
+
+    Parameters
+    ----------
+    quiet
+        Show nothing.
+    interval_s
+        Least time between two plain lines of one stage.
+    """
+
+    def __init__(self, quiet: bool = False, interval_s: float = PLAIN_INTERVAL_S) -> None:
+        self.quiet, self.interval_s = quiet, interval_s
+        self.console = err
+        self.live = self.console.is_terminal and not quiet
+        self.bars = Progress(
+            SpinnerColumn(), TextColumn("{task.description}"), BarColumn(),
+            MofNCompleteColumn(), TimeElapsedColumn(), TextColumn("eta"),
+            TimeRemainingColumn(), TextColumn("{task.fields[info]}"),
+            console=self.console, disable=not self.live, transient=False,
+        )  # fmt: skip
+        self.tasks: dict[str, Any] = {}
+        self.last_line_s: dict[str, float] = {}
+
+    def __enter__(self) -> ProgressView:
+        self.bars.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.bars.stop()
+
+    def __call__(self, event: ProgressEvent) -> None:
+        if self.quiet:
+            return
+        info = "  ".join(f"{k} {v:.4g}" for k, v in (event.info or {}).items())
+        label = f"{event.stage} {event.item}".strip()
+        if self.live:
+            if event.stage not in self.tasks:
+                self.tasks[event.stage] = self.bars.add_task("", total=event.total, info="")
+            self.bars.update(
+                self.tasks[event.stage], completed=event.done, total=event.total,
+                description=escape(label), info=escape(info),
+            )  # fmt: skip
+            return
+        complete = event.total is not None and event.done >= event.total
+        now = time.monotonic()
+        last = self.last_line_s.get(event.stage)
+        if (
+            (complete and event.status != "start")
+            or last is None
+            or (now - last >= self.interval_s)
+        ):
+            total = "?" if event.total is None else str(event.total)
+            line = f"{label}: {event.done}/{total} {info}".rstrip()
+            self.console.print(escape(line), highlight=False)
+            self.last_line_s[event.stage] = now
 
 
 def _parse_options(pairs: list[str]) -> dict[str, Any]:
@@ -134,6 +201,7 @@ def ingest(
     ros_distro: RosDistro = None,
     msg_dir: MsgDir = None,
     namespace: Namespace = None,
+    quiet: Quiet = False,
 ) -> None:
     """Read logs, map them to the canonical dataset and write Parquet."""
     from sysid.dataset import write_datasets
@@ -158,19 +226,14 @@ def ingest(
         msg_dir=msg_dir,
         namespace=namespace,
     )
+    from sysid.progress import emit
+
     results = []
-    with Progress(
-        SpinnerColumn(), TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
-        TimeElapsedColumn(), console=err, transient=True,
-    ) as progress:  # fmt: skip
-        task = progress.add_task("ingesting", total=len(logs))
-        for log in logs:
-            results.append(
-                ingest_log(
-                    log, options, progress=lambda m: progress.update(task, description=escape(m))
-                )
-            )
-            progress.advance(task)
+    with ProgressView(quiet) as view:
+        for done, log in enumerate(logs):
+            emit(view, "ingest", log.name, "start", done, len(logs))
+            results.append(ingest_log(log, options))
+            emit(view, "ingest", log.name, "ran", done + 1, len(logs))
     datasets = [ds for r in results for ds in r.datasets]
     written = write_datasets(datasets, output)
     for result in results:
@@ -223,27 +286,12 @@ def simulate(
 REPO_DIR = Path(__file__).resolve().parents[1]
 
 
-def _run_pipeline_with_progress(path: Path, **options: Any) -> Any:
+def _run_pipeline_with_progress(path: Path, quiet: bool = False, **options: Any) -> Any:
     """Run a pipeline file with one progress bar per stage; print failures and warnings."""
     from sysid.batch import run_pipeline
 
-    with Progress(
-        SpinnerColumn(), TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
-        TimeElapsedColumn(), console=err, transient=False,
-    ) as bars:  # fmt: skip
-        tasks: dict[str, Any] = {}
-
-        def progress(event: Any) -> None:
-            if event.stage not in tasks:
-                tasks[event.stage] = bars.add_task(event.stage, total=event.total)
-            bars.update(
-                tasks[event.stage],
-                completed=event.done,
-                total=event.total,
-                description=f"{event.stage}: {escape(event.item)}",
-            )
-
-        result = run_pipeline(path, progress=progress, **options)
+    with ProgressView(quiet) as view:
+        result = run_pipeline(path, progress=view, **options)
     for step, error in result.failures.items():
         err.print(f"[red]failed[/red] {escape(step)}: {escape(str(error))}")
     for warning in result.warnings:
@@ -265,9 +313,10 @@ def batch(
         ),
     ] = None,
     workers: Annotated[int | None, typer.Option(help="local worker processes")] = None,
+    quiet: Quiet = False,
 ) -> None:
     """Run a batch pipeline: ingest, fit, validate and report many logs."""
-    _run_pipeline_with_progress(pipeline, scheduler=scheduler, workers=workers)
+    _run_pipeline_with_progress(pipeline, quiet, scheduler=scheduler, workers=workers)
 
 
 @app.command()
@@ -295,6 +344,7 @@ def fit(
         Path | None, typer.Option(help="split file (TOML) assigning DATA's flights to train/val")
     ] = None,
     threads: Annotated[int, typer.Option(help="torch threads for the networks")] = 1,
+    quiet: Quiet = False,
 ) -> None:
     """Fit model families and print their one-step RMSE on the validation flights."""
     from sysid.dataset import dataset_files, read_datasets
@@ -313,19 +363,9 @@ def fit(
         train_sets = datasets
     networks = {"nn-bansal", "nn-deep", "hybrid"}
     params = {name: {"n_threads": threads} for name in ALL_MODELS if name in networks}
-    names = list(ALL_MODELS) if model == "all" else [model]
-    with Progress(
-        SpinnerColumn(), TextColumn("fitting {task.description}"), BarColumn(),
-        MofNCompleteColumn(), TimeElapsedColumn(), console=err, transient=True,
-    ) as bar:  # fmt: skip
-        task = bar.add_task("", total=len(names))
-
-        def advance(name: str) -> None:
-            done = names.index(name) if name in names else 0
-            bar.update(task, description=name, completed=done)
-
+    with ProgressView(quiet) as view:
         report = fit_models(
-            train_sets, val_sets, model=model, out_dir=output, params=params, progress=advance
+            train_sets, val_sets, model=model, out_dir=output, params=params, events=view
         )
     print_fit_report(report)
 
@@ -360,23 +400,36 @@ def validate(
         int, typer.Option(help="SCP window length N_H in steps; 0 skips SCP")
     ] = 50,
     scp_every: Annotated[
-        int | None, typer.Option(help="start an SCP window every K steps (default: spread out)")
+        int | None,
+        typer.Option(help="start an SCP window every K steps (default: N_H, side by side)"),
     ] = None,
+    max_windows: Annotated[
+        int, typer.Option(help="at most N SCP windows per flight, spread along it; 0: all")
+    ] = 4,
+    workers: Annotated[int, typer.Option(help="validate N models at once in worker processes")] = 1,
+    quiet: Quiet = False,
 ) -> None:
     """Validate models on held-out flights: one-step RMSE, rollouts, SCP; write metrics.json."""
     import functools
 
+    import torch
+
     from sysid.validate import validate_metrics, write_metrics
 
+    if max_windows < 0 or workers < 1:
+        raise typer.BadParameter("--max-windows must be >= 0 and --workers >= 1")
+    torch.set_num_threads(1)  # small batched nets: threads cost more than they save
     scp = None
     if scp_steps > 0:
         from sysid.validate.scp import scp_across_log
 
-        scp = functools.partial(scp_across_log, steps=scp_steps, every=scp_every)
-    with err.status("validating"):
+        scp = functools.partial(
+            scp_across_log, steps=scp_steps, every=scp_every, max_windows=max_windows or None
+        )
+    with ProgressView(quiet) as view:
         metrics = validate_metrics(
             [str(p) for p in model_dirs], [str(p) for p in data], horizon_s=horizon,
-            integrator=integrator, scp=scp,
+            integrator=integrator, scp=scp, workers=workers, progress=view,
         )  # fmt: skip
     write_metrics(metrics, output)
     print_metrics(metrics)

@@ -32,6 +32,8 @@ from typing import Any
 from sysid.dataset import FlightDataset
 from sysid.errors import FitError, SysidError
 from sysid.models import ALL_MODELS
+from sysid.models.training import training_progress
+from sysid.progress import ProgressCallback, emit
 from sysid.tomlfile import read_toml
 from sysid.validate.scoring import one_step_rmse
 
@@ -104,6 +106,7 @@ def fit_models(
     *,
     params: Mapping[str, Mapping[str, Any]] | None = None,
     progress: Callable[[str], None] | None = None,
+    events: ProgressCallback | None = None,
 ) -> FitReport:
     """Fit model families, save each model folder and score it one step ahead.
 
@@ -121,7 +124,10 @@ def fit_models(
     params
         Hyperparameters per family name, passed to the constructor.
     progress
-        Called with each family's name before it is fitted (the CLI's progress bar).
+        Called with each family's name before it is fitted.
+    events
+        Called with `sysid.progress.ProgressEvent` s: stage ``fit`` per family, stage
+        ``epoch`` per training epoch of the networks (with the validation loss).
 
     Raises
     ------
@@ -157,12 +163,15 @@ def fit_models(
             continue
         if progress is not None:
             progress(name)
-        fitted = cls(**dict(params.get(name, {}))).fit(train, val=val)
+        emit(events, "fit", name, "start", len(models), len(names) - len(skipped))
+        with training_progress(events, name):
+            fitted = cls(**dict(params.get(name, {}))).fit(train, val=val)
         path = out / name if nested else out
         fitted.save(path)
         models[name] = ModelSummary(
             name, path, getattr(fitted, "fit_time_s_", None), one_step_rmse(fitted, evaluate)
         )
+        emit(events, "fit", name, "ran", len(models), len(names) - len(skipped))
     return FitReport(
         out_dir=out,
         models=models,

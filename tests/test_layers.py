@@ -19,7 +19,7 @@ PACKAGE = Path(__file__).resolve().parents[1] / "sysid"
 # siblings that do not know each other (an import between them still fails the cycle check).
 LAYERS: tuple[tuple[str, ...], ...] = (
     ("errors",),
-    ("atomic", "tomlfile"),
+    ("atomic", "tomlfile", "progress"),
     ("frames",),
     ("rigid_body", "input_lag", "vehicles"),
     ("dataset_meta",),

@@ -19,7 +19,8 @@ net can only approximate.
 
 Inputs and targets are standardised with the training statistics (kept in model.json); the
 weights are float32 in ``weights.safetensors`` and evaluated in float64. Jacobians come from
-torch autograd (`torch.func.jacrev` under `torch.func.vmap`) through the whole derivative.
+torch autograd through the whole derivative, for all rows at once (one forward pass, one
+batched backward pass per output); `network_jacobians_per_row` is the row-by-row reference.
 """
 
 from __future__ import annotations
@@ -286,9 +287,18 @@ class NetworkModel(DynamicsModel):
         return out if base is None else out + base
 
     def _net_jacobians(self, s: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        jac = torch.func.vmap(torch.func.jacrev(self._torch_derivative, argnums=(0, 1)))
-        a, b = jac(torch.as_tensor(s), torch.as_tensor(u))
-        return a.numpy(), b.numpy()
+        """The net part's ``A`` ``(n, 12, 12)`` and ``B`` ``(n, 12, m)``: one forward pass over
+        all rows and one batched backward pass per output (``is_grads_batched``), two to four
+        times faster than `torch.func.vmap` of `torch.func.jacrev` on these small nets."""
+        n_s = s.shape[1]
+        z = torch.cat([torch.as_tensor(s), torch.as_tensor(u)], dim=1).requires_grad_(True)
+        with torch.enable_grad():
+            out = self._torch_derivative(z[:, :n_s], z[:, n_s:])
+            n_out = out.shape[1]
+            seeds = torch.eye(n_out, dtype=z.dtype)[:, None, :].expand(n_out, len(z), n_out)
+            (grads,) = torch.autograd.grad(out, z, seeds, is_grads_batched=True)
+        jac = grads.permute(1, 0, 2).numpy()  # (n, outputs, states + inputs)
+        return np.ascontiguousarray(jac[:, :, :n_s]), np.ascontiguousarray(jac[:, :, n_s:])
 
     def jacobians(self, s: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``A`` ``(n, 12, 12)`` and ``B`` ``(n, 12, m)`` by torch autograd.
@@ -331,6 +341,27 @@ class NetworkModel(DynamicsModel):
         net.load_state_dict({k: torch.as_tensor(v) for k, v in weights.items()})
         net.eval()
         self._set_net(net)
+
+
+def network_jacobians_per_row(
+    model: NetworkModel, s: np.ndarray, u: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """The net part's Jacobians one row at a time with `torch.func.jacrev`: the unbatched
+    reference that the batched `NetworkModel._net_jacobians` is tested and timed against.
+
+    Parameters
+    ----------
+    model
+        A fitted network model.
+    s, u
+        States ``(n, 12)`` and lagged inputs ``(n, m)``, as for `NetworkModel.jacobians`.
+    """
+    jac = torch.func.jacrev(model._torch_derivative, argnums=(0, 1))
+    rows = [jac(torch.as_tensor(s[i]), torch.as_tensor(u[i])) for i in range(len(s))]
+    return (
+        np.stack([a.numpy() for a, _ in rows]),
+        np.stack([b.numpy() for _, b in rows]),
+    )
 
 
 class BansalNN(NetworkModel):

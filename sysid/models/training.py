@@ -14,6 +14,7 @@ weights; the Adam step shrinks by
 from __future__ import annotations
 
 import contextlib
+import contextvars
 import math
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
@@ -21,6 +22,34 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 from torch import nn
+
+from sysid.progress import ProgressCallback, emit
+
+# Where `train_network` reports each epoch (stage ``epoch``, with the validation loss): set by
+# `training_progress` around a fit, so the model contract (``fit(train, val=...)``) is kept.
+_EPOCH_PROGRESS: contextvars.ContextVar[tuple[ProgressCallback, str] | None] = (
+    contextvars.ContextVar("sysid_epoch_progress", default=None)
+)
+
+
+@contextlib.contextmanager
+def training_progress(progress: ProgressCallback | None, item: str = "") -> Iterator[None]:
+    """Report the epochs of every network trained inside the block to `progress`.
+
+    Parameters
+    ----------
+    progress
+        Called with a `sysid.progress.ProgressEvent` of stage ``epoch`` after each epoch
+        (``done`` the epoch, ``total`` the epoch limit, ``info`` the train and validation
+        losses); None reports nothing.
+    item
+        The events' ``item`` (the family being fitted).
+    """
+    token = _EPOCH_PROGRESS.set(None if progress is None else (progress, item))
+    try:
+        yield
+    finally:
+        _EPOCH_PROGRESS.reset(token)
 
 
 @dataclass(frozen=True)
@@ -189,6 +218,10 @@ def train_network(
             curve.epoch.append(epoch)
             curve.train_loss.append(train_loss)
             curve.val_loss.append(val_loss)
+            reporter = _EPOCH_PROGRESS.get()
+            if reporter is not None:
+                losses = {"train_loss": train_loss, "val_loss": val_loss}
+                emit(reporter[0], "epoch", reporter[1], "ran", epoch, config.max_epochs, losses)
             if config.lr_decay < 1.0:
                 scheduler.step(val_loss)
             if not math.isfinite(train_loss):

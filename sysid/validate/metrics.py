@@ -61,17 +61,17 @@ from sysid import __version__
 from sysid.atomic import atomic_write_text
 from sysid.dataset import FlightDataset, dataset_files
 from sysid.models import load_model
-from sysid.models.base import EXOGENOUS_COLUMNS, MODEL_FILE, _jsonable, dataset_hash
-from sysid.validate.results import Metrics, ModelScores, ScpSummary
+from sysid.models.base import EXOGENOUS_COLUMNS, MODEL_FILE, dataset_hash
+from sysid.progress import ProgressCallback
+from sysid.validate.results import Metrics
 from sysid.validate.rollout import (
     INTEGRATORS,
     NaiveCV,
     ValidationError,
     common_dt,
     naive_cv,
-    rollout_errors,
 )
-from sysid.validate.scoring import one_step_rmse
+from sysid.validate.workers import Settings, score_models
 
 METRICS_KEYS = (
     "format_version",
@@ -113,6 +113,8 @@ def validate(
     scp: ScpFunction | None = None,
     stride: int | None = None,
     max_starts: int | None = None,
+    workers: int = 1,
+    progress: ProgressCallback | None = None,
 ) -> dict[str, Any]:
     """`validate_metrics` as its JSON dict (the metrics file's content).
 
@@ -121,7 +123,8 @@ def validate(
 
     Parameters
     ----------
-    model_dirs_or_models, datasets, horizon_s, integrator, scp, stride, max_starts
+    model_dirs_or_models, datasets, horizon_s, integrator, scp, stride, max_starts, workers
+    progress
         As for `validate_metrics`.
     """
     return validate_metrics(
@@ -132,6 +135,8 @@ def validate(
         scp=scp,
         stride=stride,
         max_starts=max_starts,
+        workers=workers,
+        progress=progress,
     ).to_json()
 
 
@@ -144,6 +149,8 @@ def validate_metrics(
     scp: ScpFunction | None = None,
     stride: int | None = None,
     max_starts: int | None = None,
+    workers: int = 1,
+    progress: ProgressCallback | None = None,
 ) -> Metrics:
     """Score models on held-out flights: one-step RMSE, rollout curves, optional SCP.
 
@@ -162,7 +169,14 @@ def validate_metrics(
         Rollout settings, see `sysid.validate.rollout.rollout_errors`.
     scp
         ``scp(model, datasets) -> dict`` run for each model but ``naive-cv``; its dict goes
-        under the model's ``scp`` key. None leaves every ``scp`` null.
+        under the model's ``scp`` key. None leaves every ``scp`` null. One that takes a
+        ``progress`` keyword (`sysid.validate.scp.scp_across_log`) is given it.
+    workers
+        Score this many models at once in worker processes (one torch thread each); 1 scores
+        them here, one after the other.
+    progress
+        Called with `sysid.progress.ProgressEvent` s: stage ``validate`` per model, and the
+        events of `scp` (stage ``scp``, per window).
 
     Returns
     -------
@@ -189,27 +203,8 @@ def validate_metrics(
     for name, model, _ in models:
         _check_model_data(name, model, flights)
 
-    out_models: dict[str, ModelScores] = {}
-    for name, model, path in models:
-        rollout = rollout_errors(
-            model,
-            flights,
-            horizon_s=horizon_s,
-            integrator=integrator,
-            stride=stride,
-            max_starts=max_starts,
-        )
-        is_naive = isinstance(model, NaiveCV)
-        fit_time = None if is_naive else getattr(model, "fit_time_s_", None)
-        scp_result = None if (scp is None or is_naive) else _jsonable(scp(model, flights))
-        out_models[name] = ModelScores(
-            family=str(getattr(model, "name", type(model).__name__)),
-            path=None if path is None else str(path),
-            fit_time_s=None if fit_time is None else float(fit_time),
-            one_step_rmse=one_step_rmse(model, flights),
-            rollout=rollout.curve(),
-            scp=None if scp_result is None else ScpSummary.from_json(scp_result),
-        )
+    settings = Settings(horizon_s, integrator, scp, stride, max_starts)
+    out_models = score_models(models, flights, settings, workers=workers, progress=progress)
     return Metrics(
         models=out_models,
         data=[_data_entry(ds, p) for ds, p in zip(flights, paths, strict=True)],

@@ -28,6 +28,7 @@ ROLLOUT_GROUPS = ("pos_err_m", "vel_err_m_s", "att_err_rad", "rate_err_rad_s")
 SCP_KEYS = (
     "steps",
     "every",
+    "max_windows",
     "windows",
     "converged_frac",
     "pos_rmse_m",
@@ -200,6 +201,8 @@ class ScpSummary:
         Window length (samples).
     every
         Samples between the starts of consecutive windows.
+    max_windows
+        The budget of windows per flight (spread along it); None for no cap.
     series
         Per-window control traces, or None.
     extra, present
@@ -216,6 +219,7 @@ class ScpSummary:
     median_iterations: float | None = None
     steps: int | None = None
     every: int | None = None
+    max_windows: int | None = None
     series: list[dict[str, Any]] | None = None
     extra: dict[str, Any] = field(default_factory=dict)
     present: tuple[str, ...] | None = field(default=None, compare=False, repr=False)

@@ -16,8 +16,13 @@ import numpy as np
 
 from sysid.dataset import FlightDataset
 from sysid.models.base import DynamicsModel
+from sysid.progress import ProgressCallback, emit
 from sysid.validate.scp.problem import TrackingError, TrackingProblem, TrackingResult
-from sysid.validate.scp.solver import solve_tracking
+from sysid.validate.scp.solver import solve_tracking_many
+
+# Windows per flight by default: spread along it, enough for a median and a 95th percentile
+# over a few flights, few enough that `sysid validate` finishes within the flights' duration.
+DEFAULT_MAX_WINDOWS = 4
 
 # Options of `TrackingProblem.from_flight`; the others go to `solve_tracking`.
 _PROBLEM_KEYS = frozenset({"bounds", "widen", "state_scale", "rate_weight"})
@@ -29,7 +34,9 @@ def scp_across_log(
     *,
     steps: int = 50,
     every: int | None = None,
-    max_windows: int | None = None,
+    max_windows: int | None = DEFAULT_MAX_WINDOWS,
+    batched: bool = True,
+    progress: ProgressCallback | None = None,
     **options: Any,
 ) -> dict[str, Any]:
     """Solve eq. 11 on windows along held-out flights and summarise the results.
@@ -45,14 +52,21 @@ def scp_across_log(
     every
         Start a window every this many samples; default `steps` (windows side by side).
     max_windows
-        Use at most this many windows per flight, spread evenly over its windows.
+        Use at most this many windows per flight, spread evenly over its windows (default
+        `DEFAULT_MAX_WINDOWS`; None for all of them).
+    batched
+        Solve the windows in lock step with batched model evaluations (the default), or one by
+        one (the baseline of ``bench/validate.py``; the same results).
+    progress
+        Called with a `sysid.progress.ProgressEvent` of stage ``scp`` as each window is solved.
     **options
         Passed to `TrackingProblem.from_flight` (``widen``, ``state_scale``, ``rate_weight``,
         ``bounds``) and to `solve_tracking` (``max_iter``, ``ftol``, ...).
 
     Returns
     -------
-    JSON-serialisable dict: ``steps``, ``every``, ``windows`` (count), ``converged_frac``;
+    JSON-serialisable dict: ``steps``, ``every``, ``max_windows`` (the budget per flight, None
+    for none), ``windows`` (count), ``converged_frac``;
     ``pos_rmse_m`` and ``att_rmse_rad``, the RMS over all windows and steps 1..N of the 3-D
     position and Euler-angle error of the optimised trajectory against the log;
     ``control_rmse``, the RMS of the optimised minus logged commands divided by each
@@ -65,12 +79,26 @@ def scp_across_log(
         raise TrackingError(f"scp_across_log: steps ({steps}) and every ({every}) must be >= 1")
     problem_opts = {k: v for k, v in options.items() if k in _PROBLEM_KEYS}
     solve_opts = {k: v for k, v in options.items() if k not in _PROBLEM_KEYS}
+    if max_windows is not None and max_windows < 1:
+        raise TrackingError(f"scp_across_log: max_windows ({max_windows}) must be >= 1")
+    problems = [
+        TrackingProblem.from_flight(model, ds, int(start), steps, **problem_opts)
+        for ds in datasets
+        for start in _window_starts(ds.n_samples, steps, every, max_windows)
+    ]
+    name = str(getattr(model, "name", type(model).__name__))
+    finished = [0]
+
+    def done(_index: int, _result: TrackingResult) -> None:
+        finished[0] += 1
+        emit(progress, "scp", name, "ran", finished[0], len(problems))
+
+    emit(progress, "scp", name, "start", 0, len(problems))
+    results = solve_tracking_many(model, problems, batched=batched, on_done=done, **solve_opts)
     stats = _WindowStats()
-    for ds in datasets:
-        for start in _window_starts(ds.n_samples, steps, every, max_windows):
-            problem = TrackingProblem.from_flight(model, ds, int(start), steps, **problem_opts)
-            stats.add(problem, solve_tracking(model, problem, **solve_opts))
-    return stats.summary(steps, every)
+    for problem, result in zip(problems, results, strict=True):
+        stats.add(problem, result)
+    return stats.summary(steps, every, max_windows)
 
 
 def _window_starts(
@@ -110,13 +138,14 @@ class _WindowStats:
         self.att_sq.append(np.sum(att**2, axis=1))
         self.ctrl_sq.append(((res.controls - problem.logged_controls) / problem.span) ** 2)
 
-    def summary(self, steps: int, every: int) -> dict[str, Any]:
+    def summary(self, steps: int, every: int, max_windows: int | None = None) -> dict[str, Any]:
         """The dict `scp_across_log` returns (its docstring lists the keys)."""
         n = len(self.times)
         times, iterations = self.times, self.iterations
         return {
             "steps": int(steps),
             "every": int(every),
+            "max_windows": None if max_windows is None else int(max_windows),
             "windows": n,
             "converged_frac": float(np.mean(self.converged)) if n else None,
             "pos_rmse_m": _rms(self.pos_sq),

@@ -35,6 +35,7 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 import numpy as np
+from scipy.signal import lfilter
 
 from sysid.dataset import STATE_COLUMNS, FlightDataset
 from sysid.errors import SysidError
@@ -262,11 +263,15 @@ class TrackingProblem:
         if not self.lagged.any():
             model_u[:, self.control_index] = u
             return model_u
-        y = self.lag_state0.copy()
-        a, ci, lagged = self.poles, self.control_index, self.lagged
-        for n in range(self.steps):
-            model_u[n, ci] = np.where(lagged, y, u[n])
-            y = a * y + (1.0 - a) * u[n]
+        # y(n + 1) = a y(n) + (1 - a) u(n) from y(0) = lag_state0, the model seeing y(n): one
+        # lfilter call per lagged control instead of a Python loop over the steps.
+        for j in np.flatnonzero(self.lagged):
+            a, col = self.poles[j], self.control_index[j]
+            model_u[:, col], _ = lfilter(
+                [0.0, 1.0 - a], [1.0, -a], u[:, j], zi=[self.lag_state0[j]]
+            )
+        unlagged = self.control_index[~self.lagged]
+        model_u[:, unlagged] = u[:, ~self.lagged]
         return model_u
 
     def rollout(self, controls: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -355,7 +360,11 @@ class TrackingProblem:
 
     # -- the convex subproblem ---------------------------------------------------------------
     def linearisation(
-        self, nodes: np.ndarray, model_u: np.ndarray, defects: np.ndarray
+        self,
+        nodes: np.ndarray,
+        model_u: np.ndarray,
+        defects: np.ndarray,
+        jacobians: tuple[np.ndarray, np.ndarray] | None = None,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The states 1..N affine in the controls under the dynamics linearised at `nodes`.
 
@@ -373,9 +382,14 @@ class TrackingProblem:
             Model inputs ``(N, m)`` at each step (`model_inputs` of the current controls).
         defects
             ``(N, 12)`` `defects` of `nodes` under `model_u`.
+        jacobians
+            ``model.jacobians(nodes[:-1], model_u)`` where the caller has them (evaluated for
+            many windows in one call, `sysid.validate.scp.lockstep`); default computed here.
         """
         n_h, m_c, dt = self.steps, self.n_controls, self.dt_s
-        a_c, b_c = self.model.jacobians(nodes[:-1], model_u)
+        if jacobians is None:
+            jacobians = self.model.jacobians(nodes[:-1], model_u)
+        a_c, b_c = jacobians
         b_c = b_c[:, :, self.control_index]
         nz = N_STATES + m_c
         lagged = self.lagged.astype(float)

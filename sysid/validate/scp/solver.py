@@ -52,7 +52,7 @@ from the initial guess is not finite.
 
 from __future__ import annotations
 
-import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from enum import IntEnum
 from typing import Any
@@ -63,6 +63,7 @@ from scipy.optimize import minimize
 
 from sysid.dataset import FlightDataset
 from sysid.models.base import DynamicsModel
+from sysid.validate.scp.lockstep import Request, Solve, drive
 from sysid.validate.scp.problem import N_STATES, TrackingError, TrackingProblem, TrackingResult
 
 ACCEPT_RATIO = 0.1  # accept a step when actual / predicted decrease exceeds this
@@ -70,10 +71,15 @@ GOOD_RATIO = 0.75  # and grow the trust region above this ratio (if the step hit
 POOR_RATIO = 0.25  # shrink it below this ratio
 SHRINK = 0.5  # a rejected step shrinks the trust region to this fraction of its length
 RIDGE = 1e-10  # relative ridge on the subproblem Hessian, for a safe Cholesky factor
+# ReLU networks make the tracking cost piecewise quadratic and the Gauss-Newton model poor at
+# the trust region's scale: the merit then falls linearly (about a third of the excess per
+# step on NanoBench) and never meets MINPACK's test. Two steps running below 1e-3 leave it
+# within a few 0.1 % of where a longer solve ends (tests/validate/scp: reference solves).
+DEFAULT_STALL_TOL = 1e-3
 
 
 class TrackingStatus(IntEnum):
-    """Why `solve_tracking` stopped; the first four are convergence."""
+    """Why `solve_tracking` stopped; the first four and `CONVERGED_STALL` are convergence."""
 
     CONVERGED_COST = 0  # relative decrease of the merit function below ftol
     CONVERGED_STEP = 1  # step below xtol
@@ -82,10 +88,11 @@ class TrackingStatus(IntEnum):
     MAX_ITERATIONS = 4
     TRUST_REGION_COLLAPSED = 5
     NOT_FINITE = 6
+    CONVERGED_STALL = 7  # the merit stalled: below stall_tol relative decrease, twice running
 
     @property
     def converged(self) -> bool:
-        return self <= TrackingStatus.CONVERGED_ZERO
+        return self <= TrackingStatus.CONVERGED_ZERO or self is TrackingStatus.CONVERGED_STALL
 
 
 # -- the solver -------------------------------------------------------------------------------
@@ -103,6 +110,7 @@ def solve_tracking(
     radius: float = 0.1,
     max_radius: float = 1.0,
     min_radius: float = 1e-8,
+    stall_tol: float | None = DEFAULT_STALL_TOL,
     **problem_options: Any,
 ) -> TrackingResult:
     """Track a logged window with `model` by sequential convex programming (module docstring).
@@ -130,6 +138,10 @@ def solve_tracking(
     radius, max_radius, min_radius
         Initial, largest and smallest trust-region radius (fraction of the command span,
         infinity norm); below `min_radius` the solve stops unconverged.
+    stall_tol
+        Converged (`TrackingStatus.CONVERGED_STALL`) when two accepted steps running lower
+        the merit by less than this fraction each, the defects closed; None turns the test
+        off (the reference solves of the tests).
     **problem_options
         Keywords of `TrackingProblem.from_flight` (``bounds``, ``widen``, ``state_scale``,
         ``rate_weight``) when `window` is a `FlightDataset`.
@@ -143,11 +155,84 @@ def solve_tracking(
     TrackingError
         `window` is a problem for another model, or the data do not fit the model.
     """
-    started = time.perf_counter()
     problem = _problem_for(model, window, problem_options)
-    return _Solver(problem, ftol, xtol, atol, radius, max_radius, min_radius).run(
-        initial_controls, max_iter, started
+    options = SolveOptions(max_iter, ftol, xtol, atol, radius, max_radius, min_radius, stall_tol)
+    return drive([solve_steps(problem, options, initial_controls)], batched=False)[0]
+
+
+def solve_tracking_many(
+    model: DynamicsModel,
+    problems: Sequence[TrackingProblem],
+    *,
+    batched: bool = True,
+    on_done: Callable[[int, TrackingResult], None] | None = None,
+    **options: Any,
+) -> list[TrackingResult]:
+    """`solve_tracking` of many windows of one model in lock step, the model evaluated for all
+    of them at once (`sysid.validate.scp.lockstep`).
+
+    Parameters
+    ----------
+    model
+        Fitted model; every problem must be built for it.
+    problems
+        The windows, each from `TrackingProblem.from_flight(model, ...)`.
+    batched
+        Batch the model evaluations of the windows (True), or evaluate them window by
+        window and the rollouts step by step (False: the same results, the baseline of
+        ``bench/validate.py``).
+    on_done
+        Called with the index and result of each window as its solve finishes.
+    **options
+        Settings of `solve_tracking` (``max_iter``, ``ftol``, ``stall_tol``, ...).
+
+    Returns
+    -------
+    One `TrackingResult` per problem, in order.
+    """
+    settings = SolveOptions(**options)
+    for problem in problems:
+        _problem_for(model, problem, {})
+    solves = [solve_steps(p, settings) for p in problems]
+    return drive(solves, batched=batched, on_done=on_done)
+
+
+@dataclass(frozen=True)
+class SolveOptions:
+    """The settings of `solve_tracking` (its docstring), for `solve_steps`."""
+
+    max_iter: int = 30
+    ftol: float = 1e-5
+    xtol: float = 1e-7
+    atol: float = 1e-14
+    radius: float = 0.1
+    max_radius: float = 1.0
+    min_radius: float = 1e-8
+    stall_tol: float | None = DEFAULT_STALL_TOL
+
+
+def solve_steps(
+    problem: TrackingProblem,
+    options: SolveOptions,
+    initial_controls: np.ndarray | None = None,
+) -> Solve:
+    """The solve of `problem` as a generator of model evaluations (`sysid.validate.scp.lockstep`):
+    it yields each `Request` it needs and returns the `TrackingResult`.
+
+    Parameters
+    ----------
+    problem
+        The window to track.
+    options
+        Solver settings.
+    initial_controls
+        Initial guess ``(N, m_c)``; default the logged commands.
+    """
+    o = options
+    solver = _Solver(
+        problem, o.ftol, o.xtol, o.atol, o.radius, o.max_radius, o.min_radius, o.stall_tol
     )
+    return solver.run(initial_controls, o.max_iter)
 
 
 def _problem_for(
@@ -237,6 +322,7 @@ class _Progress:
     radius: float  # trust region, fraction of the command span
     iterations: int = 0
     rejected: int = 0
+    stalls: int = 0  # accepted steps running that lowered the merit by less than stall_tol
     status: TrackingStatus | None = None
 
 
@@ -266,8 +352,10 @@ class _Solver:
         radius: float,
         max_radius: float,
         min_radius: float,
+        stall_tol: float | None = DEFAULT_STALL_TOL,
     ) -> None:
         self.p = problem
+        self.stall_tol = stall_tol
         self.ftol, self.xtol, self.atol = ftol, xtol, atol
         self.radius, self.max_radius, self.min_radius = radius, max_radius, min_radius
         n_h, m_c = problem.steps, problem.n_controls
@@ -292,10 +380,11 @@ class _Solver:
         value = p.tracking_cost(it.nodes) + p.regulariser(it.controls)
         return value + self.penalty_weight * self.penalty(it)
 
-    def subproblem(self, it: _Iterate) -> _Subproblem:
+    def subproblem(self, it: _Iterate) -> Solve:
         p = self.p
         n_h = p.steps
-        g, h, transition = p.linearisation(it.nodes, it.model_u, it.defects)
+        jac = yield Request("jacobians", p, (it.nodes[:-1], it.model_u))
+        g, h, transition = p.linearisation(it.nodes, it.model_u, it.defects, jacobians=jac)
         gs = (g * self.weight[None, :, None] * self.span_flat[None, None, :]).reshape(
             n_h * N_STATES, -1
         )
@@ -345,7 +434,7 @@ class _Solver:
                 d0 = d
         return d0
 
-    def step_to(self, it: _Iterate, sub: _Subproblem, d: np.ndarray) -> _Iterate:
+    def step_to(self, it: _Iterate, sub: _Subproblem, d: np.ndarray) -> Solve:
         """The iterate after step `d`: the nodes move to their linearised prediction."""
         p = self.p
         du = d * self.span_flat
@@ -354,11 +443,12 @@ class _Solver:
         nodes[1:] += shift
         controls = p.clip(it.controls + du.reshape(p.steps, -1))
         model_u = p.model_inputs(controls)
-        return _Iterate(controls, nodes, model_u, p.defects(nodes, model_u))
+        defects = yield Request("defects", p, (nodes, model_u))
+        return _Iterate(controls, nodes, model_u, defects)
 
-    def simulated(self, controls: np.ndarray) -> _Iterate:
+    def simulated(self, controls: np.ndarray) -> Solve:
         """The iterate of `controls` with the nodes on their rollout (no defects)."""
-        nodes, model_u = self.p.rollout(controls)
+        nodes, model_u = yield Request("rollout", self.p, (controls,))
         return _Iterate(controls, nodes, model_u, np.zeros_like(nodes[1:]))
 
     def penalty_bound(self, sub: _Subproblem, predicted_states: np.ndarray) -> float:
@@ -373,9 +463,9 @@ class _Solver:
         return 2.0 * float(np.max(np.abs(adjoint) * p.state_scale))
 
     # -- the loop -------------------------------------------------------------------------
-    def run(self, initial: np.ndarray | None, max_iter: int, started: float) -> TrackingResult:
+    def run(self, initial: np.ndarray | None, max_iter: int) -> Solve:
         p = self.p
-        prog = self.start(initial)
+        prog = yield from self.start(initial)
         n_h = p.steps
         lo_x, hi_x = np.tile(p.lower / p.span, n_h), np.tile(p.upper / p.span, n_h)
         while prog.status is None:
@@ -383,10 +473,10 @@ class _Solver:
                 prog.status = TrackingStatus.MAX_ITERATIONS
                 break
             prog.iterations += 1
-            self.iteration(prog, lo_x, hi_x)
-        return self.result(prog, max_iter, started)
+            yield from self.iteration(prog, lo_x, hi_x)
+        return (yield from self.result(prog, max_iter))
 
-    def start(self, initial: np.ndarray | None) -> _Progress:
+    def start(self, initial: np.ndarray | None) -> Solve:
         """The rollout of the initial controls, a feasible start: its merit is ``J``."""
         p = self.p
         n_h, m_c = p.steps, p.n_controls
@@ -396,7 +486,7 @@ class _Solver:
                 f"solve_tracking: initial_controls must be ({n_h}, {m_c}) for columns "
                 f"{list(p.control_columns)}, got {u.shape}"
             )
-        it = self.simulated(p.clip(u))
+        it = yield from self.simulated(p.clip(u))
         cost = self.merit(it)
         prog = _Progress(it, _Best(cost, it), [cost], self.radius)
         if not np.isfinite(cost):
@@ -405,20 +495,20 @@ class _Solver:
             prog.status = TrackingStatus.CONVERGED_ZERO
         return prog
 
-    def iteration(self, prog: _Progress, lo_x: np.ndarray, hi_x: np.ndarray) -> None:
+    def iteration(self, prog: _Progress, lo_x: np.ndarray, hi_x: np.ndarray) -> Solve:
         """One linearisation: trial steps until one passes the ratio test or the solve stops.
 
         `lo_x`, `hi_x` are the control bounds in scaled controls, flattened.
         """
-        sub = self.subproblem(prog.it)
+        sub = yield from self.subproblem(prog.it)
         x = (prog.it.controls / self.p.span).ravel()
         box_lo, box_hi = lo_x - x, hi_x - x
         while True:
-            trial = self.trial(prog.it, sub, box_lo, box_hi, prog.radius)
+            trial = yield from self.trial(prog.it, sub, box_lo, box_hi, prog.radius)
             if self.stationary(trial):
                 prog.status = TrackingStatus.STATIONARY
                 break
-            self.evaluate(trial, prog.best)
+            yield from self.evaluate(trial, prog.best)
             if self.ratio_test(prog, trial) or prog.status is not None:
                 break
         if prog.status is not None:
@@ -428,6 +518,11 @@ class _Solver:
         prog.it, cost = trial.new, trial.new_cost
         prog.history.append(cost)
         prog.status = self.convergence(prog.it, cost, decrease, trial)
+        stalled = self.stall_tol is not None and decrease <= self.stall_tol * cost
+        prog.stalls = prog.stalls + 1 if stalled else 0
+        closed = self.penalty_weight * self.penalty(prog.it) <= self.ftol * cost
+        if prog.status is None and prog.stalls >= 2 and closed:
+            prog.status = TrackingStatus.CONVERGED_STALL
 
     def trial(
         self,
@@ -436,7 +531,7 @@ class _Solver:
         box_lo: np.ndarray,
         box_hi: np.ndarray,
         radius: float,
-    ) -> _Trial:
+    ) -> Solve:
         """The subproblem's step within the trust region `radius` and the box, and the merit
         of `it` at the penalty weight that makes the merit exact at that step."""
         lo = np.minimum(np.maximum(box_lo, -radius), 0.0)
@@ -444,7 +539,7 @@ class _Solver:
         d = self.solve_subproblem(sub, lo, hi)
         step = float(np.max(np.abs(d)))
         inside = step < 0.99 * radius or radius >= self.max_radius
-        new = self.step_to(it, sub, d)
+        new = yield from self.step_to(it, sub, d)
         self.penalty_weight = self.penalty_bound(sub, new.nodes[1:])
         cost = self.merit(it)
         # The linearised defects are zero after the step: the model predicts J alone.
@@ -456,13 +551,13 @@ class _Solver:
         and it predicts less than ftol: a stationary point of the linearised problem."""
         return trial.predicted <= self.ftol * max(trial.cost, self.atol) and trial.inside
 
-    def evaluate(self, trial: _Trial, best: _Best) -> None:
+    def evaluate(self, trial: _Trial, best: _Best) -> Solve:
         """The merit after the step and the ratio of actual to predicted decrease."""
         new_cost = self.merit(trial.new)
         if trial.predicted > 0 and not trial.cost - new_cost > GOOD_RATIO * trial.predicted:
             # Far from the dynamics the defects' penalty can condemn a step whose rollout is
             # good: try the rollout too, a feasible iterate.
-            resimulated = self.simulated(trial.new.controls)
+            resimulated = yield from self.simulated(trial.new.controls)
             resimulated_cost = self.merit(resimulated)
             best.offer(resimulated_cost, resimulated)
             if resimulated_cost < new_cost or not np.isfinite(new_cost):
@@ -503,12 +598,12 @@ class _Solver:
             return TrackingStatus.CONVERGED_STEP
         return None
 
-    def result(self, prog: _Progress, max_iter: int, started: float) -> TrackingResult:
+    def result(self, prog: _Progress, max_iter: int) -> Solve:
         """Report the model's own rollout, not the nodes: that of the last iterate unless an
         earlier rollout (the start, or a step's) was better, as it can be unconverged."""
         p, it, best, status = self.p, prog.it, prog.best, prog.status
         assert status is not None  # the loop ends with a status
-        last = self.simulated(it.controls) if self.penalty(it) else it
+        last = (yield from self.simulated(it.controls)) if self.penalty(it) else it
         best.offer(self.merit(last), last)
         return TrackingResult(
             status=status,
@@ -523,7 +618,7 @@ class _Solver:
             iterations=prog.iterations,
             rejected=prog.rejected,
             subproblem_iterations=self.sub_iterations,
-            wall_time_s=time.perf_counter() - started,
+            wall_time_s=0.0,  # set by `drive`, which knows the time of the evaluations
             trust_radius=float(prog.radius),
         )
 
@@ -542,6 +637,8 @@ def _message(
         TrackingStatus.STATIONARY: "converged (the convex subproblem predicts no further "
         "decrease: a stationary point within the bounds)",
         TrackingStatus.CONVERGED_ZERO: "converged (cost below atol)",
+        TrackingStatus.CONVERGED_STALL: "converged (the merit fell by less than stall_tol "
+        "in two steps running: the slow linear convergence of piecewise-linear dynamics)",
         TrackingStatus.MAX_ITERATIONS: f"not converged: the iteration limit ({max_iter}) was "
         "reached; raise max_iter, loosen ftol, or start from better controls "
         "(initial_controls)",

@@ -518,7 +518,7 @@ def validate(
     ] = None,
     max_windows: Annotated[
         int, typer.Option(help="at most N SCP windows per flight, spread along it; 0: all")
-    ] = 4,
+    ] = 2,  # scp.across_logs.DEFAULT_MAX_WINDOWS, written out to keep the CLI's import light
     workers: Annotated[int, typer.Option(help="validate N models at once in worker processes")] = 1,
     quiet: Quiet = False,
 ) -> None:

@@ -32,3 +32,12 @@ def test_a_tag_without_a_value_is_bad_usage(tmp_path: Path, capsys):
     assert code == 2
     assert "--tag" in capsys.readouterr().err
     assert not out.exists()
+
+
+def test_the_validate_window_budget_default_is_the_library_default():
+    import inspect
+
+    from sysid.cli import validate
+    from sysid.validate.scp.across_logs import DEFAULT_MAX_WINDOWS
+
+    assert inspect.signature(validate).parameters["max_windows"].default == DEFAULT_MAX_WINDOWS

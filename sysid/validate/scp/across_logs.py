@@ -22,7 +22,7 @@ from sysid.validate.scp.solver import solve_tracking_many
 
 # Windows per flight by default: spread along it, enough for a median and a 95th percentile
 # over a few flights, few enough that `sysid validate` finishes within the flights' duration.
-DEFAULT_MAX_WINDOWS = 4
+DEFAULT_MAX_WINDOWS = 2
 
 # Options of `TrackingProblem.from_flight`; the others go to `solve_tracking`.
 _PROBLEM_KEYS = frozenset({"bounds", "widen", "state_scale", "rate_weight"})

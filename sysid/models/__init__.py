@@ -18,12 +18,13 @@ from sysid.models.base import (
     read_model_folder,
 )
 from sysid.models.greybox import GreyBox
+from sysid.models.greybox_wind import GreyBoxWind
 from sysid.models.hybrid import HybridModel
 from sysid.models.linear import Linear
 from sysid.models.nn import BansalNN, DeepNN
 
 ALL_MODELS: dict[str, type[DynamicsModel]] = {
-    cls.name: cls for cls in (Linear, GreyBox, BansalNN, DeepNN, HybridModel)
+    cls.name: cls for cls in (Linear, GreyBox, BansalNN, DeepNN, HybridModel, GreyBoxWind)
 }
 
 
@@ -57,6 +58,7 @@ __all__ = [
     "DeepNN",
     "DynamicsModel",
     "GreyBox",
+    "GreyBoxWind",
     "HybridModel",
     "Linear",
     "ModelFileError",

@@ -504,6 +504,20 @@ class DynamicsModel(ABC):
             such as ``vbat`` in V), already through the model's input lag (`model_inputs`).
         """
 
+    def adapt(self, data: FlightDataset, *, until_s: float) -> Self:
+        """Adapt to one flight from its samples with ``t < until_s`` (never after); a no-op
+        here, for the families that do not adapt (wind-aware ones override it:
+        `sysid.models.adaptive`). Returns the model.
+
+        Parameters
+        ----------
+        data
+            One flight (the model's input columns, ``d_*`` targets).
+        until_s
+            Time (s, the flight's clock) before which samples may be used.
+        """
+        return self
+
     def derivative_one(self, s: np.ndarray, u: np.ndarray) -> np.ndarray:
         """`derivative` of one state ``(12,)`` and input ``(m,)``: the step of a sequential
         rollout. Families whose array code costs far more per call than its arithmetic

@@ -407,6 +407,10 @@ def validate(
     scp_every: Annotated[
         int | None, typer.Option(help="start an SCP window every K steps (default: spread out)")
     ] = None,
+    adapt_s: Annotated[
+        float | None, typer.Option(help="adapt on each flight's first S s, score the rest")
+    ] = None,
+    adapt_mode: Annotated[str, typer.Option(help="window or online")] = "window",
 ) -> None:
     """Validate models on held-out flights: one-step RMSE, rollouts, SCP; write metrics.json."""
     import functools
@@ -422,6 +426,7 @@ def validate(
         metrics = validate_metrics(
             [str(p) for p in model_dirs], [str(p) for p in data], horizon_s=horizon,
             integrator=integrator, scp=scp,
+            adapt_s=adapt_s, adapt_mode=adapt_mode,
         )  # fmt: skip
     write_metrics(metrics, output)
     print_metrics(metrics)

@@ -46,7 +46,7 @@ def test_validate_writes_the_metrics_file_with_rollouts_and_scp(fitted, capsys):
                  "--scp-every", "300"])  # fmt: skip
     assert code == 0
     metrics = json.loads(out.read_text())
-    assert set(metrics["models"]) == {"linear", "greybox", "naive-cv"}
+    assert set(metrics["models"]) == {"linear", "greybox", "naive-cv", "naive-ca"}
     greybox = metrics["models"]["greybox"]
     assert len(greybox["rollout"]["pos_err_m"]) == 50
     assert greybox["scp"]["windows"] >= 1

@@ -62,6 +62,7 @@ from sysid.atomic import atomic_write_text
 from sysid.dataset import FlightDataset, dataset_files
 from sysid.models import load_model
 from sysid.models.base import EXOGENOUS_COLUMNS, MODEL_FILE, _jsonable, dataset_hash
+from sysid.validate.adapt import NaiveCA, adapted_scores, check_adapt, naive_ca
 from sysid.validate.results import Metrics, ModelScores, ScpSummary
 from sysid.validate.rollout import (
     INTEGRATORS,
@@ -113,6 +114,8 @@ def validate(
     scp: ScpFunction | None = None,
     stride: int | None = None,
     max_starts: int | None = None,
+    adapt_s: float | None = None,
+    adapt_mode: str = "window",
 ) -> dict[str, Any]:
     """`validate_metrics` as its JSON dict (the metrics file's content).
 
@@ -123,6 +126,8 @@ def validate(
     ----------
     model_dirs_or_models, datasets, horizon_s, integrator, scp, stride, max_starts
         As for `validate_metrics`.
+    adapt_s, adapt_mode
+        As for `validate_metrics`.
     """
     return validate_metrics(
         model_dirs_or_models,
@@ -132,6 +137,8 @@ def validate(
         scp=scp,
         stride=stride,
         max_starts=max_starts,
+        adapt_s=adapt_s,
+        adapt_mode=adapt_mode,
     ).to_json()
 
 
@@ -144,6 +151,8 @@ def validate_metrics(
     scp: ScpFunction | None = None,
     stride: int | None = None,
     max_starts: int | None = None,
+    adapt_s: float | None = None,
+    adapt_mode: str = "window",
 ) -> Metrics:
     """Score models on held-out flights: one-step RMSE, rollout curves, optional SCP.
 
@@ -163,6 +172,9 @@ def validate_metrics(
     scp
         ``scp(model, datasets) -> dict`` run for each model but ``naive-cv``; its dict goes
         under the model's ``scp`` key. None leaves every ``scp`` null.
+    adapt_s, adapt_mode
+        Adapt on the first `adapt_s` seconds of each flight and score the rest, in
+        ``"window"`` or ``"online"`` mode (`sysid.validate.adapt`); None: no adaptation.
 
     Returns
     -------
@@ -180,17 +192,26 @@ def validate_metrics(
         raise ValidationError(
             f"unknown integrator {integrator!r}; use one of {', '.join(INTEGRATORS)}"
         )
+    check_adapt(adapt_s, adapt_mode)
     flights, paths = _resolve_datasets(datasets)
     _check_datasets(flights)
     dt = common_dt(flights)
     models = _resolve_models(model_dirs_or_models)
     if not any(isinstance(m, NaiveCV) for _, m, _ in models):
         models.append((NaiveCV.name, naive_cv, None))
+    models.append((NaiveCA.name, naive_ca, None))  # beside naive-cv (sysid.validate.adapt)
     for name, model, _ in models:
         _check_model_data(name, model, flights)
 
     out_models: dict[str, ModelScores] = {}
+    rollout_options = {"horizon_s": horizon_s, "integrator": integrator, "stride": stride}
+    rollout_options["max_starts"] = max_starts
     for name, model, path in models:
+        if adapt_s is not None or isinstance(model, NaiveCA):
+            out_models[name] = _adapted_entry(
+                model, path, flights, adapt_s, adapt_mode, rollout_options, scp
+            )
+            continue
         rollout = rollout_errors(
             model,
             flights,
@@ -218,6 +239,35 @@ def validate_metrics(
         horizon_s=float(horizon_s),
         integrator=integrator,
         dt_s=dt,
+        adapt_s=None if adapt_s is None else float(adapt_s),
+        adapt_mode=None if adapt_s is None else adapt_mode,
+    )
+
+
+def _adapted_entry(
+    model: Any,
+    path: Path | None,
+    flights: Sequence[FlightDataset],
+    adapt_s: float | None,
+    adapt_mode: str,
+    rollout_options: dict[str, Any],
+    scp: ScpFunction | None,
+) -> ModelScores:
+    """A model's scores with adaptation, or naive-ca's (`sysid.validate.adapt`)."""
+    scores = adapted_scores(
+        model, flights, adapt_s=adapt_s, mode=adapt_mode, rollout_options=rollout_options
+    )
+    is_naive = isinstance(model, (NaiveCV, NaiveCA))
+    fit_time = None if is_naive else getattr(model, "fit_time_s_", None)
+    scp_result = None if (scp is None or is_naive) else _jsonable(scp(model, flights))
+    return ModelScores(
+        family=str(getattr(model, "name", type(model).__name__)),
+        path=None if path is None else str(path),
+        fit_time_s=None if fit_time is None else float(fit_time),
+        one_step_rmse=scores.one_step_rmse,
+        rollout=None if scores.rollout is None else scores.rollout.curve(),
+        scp=None if scp_result is None else ScpSummary.from_json(scp_result),
+        wind_estimate=scores.wind_estimate,
     )
 
 

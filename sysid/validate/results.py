@@ -291,6 +291,9 @@ class ModelScores:
     scp: ScpSummary | None = None
     extra: dict[str, Any] = field(default_factory=dict)
     present: tuple[str, ...] | None = field(default=None, compare=False, repr=False)
+    # Per held-out flight: wind_m_s, stderr_m_s, until_s, n_samples, method, truth_m_s,
+    # error_m_s (sysid.validate.adapt); None for models that estimate no wind.
+    wind_estimate: list[dict[str, Any]] | None = None
 
     _KEYS = ("family", "path", "fit_time_s", "one_step_rmse", "rollout", "scp")
 
@@ -304,7 +307,10 @@ class ModelScores:
             "scp": None if self.scp is None else self.scp.to_json(),
         }
         out.update(self.extra)
-        return _only(out, self.present, self._KEYS)
+        out = _only(out, self.present, self._KEYS)
+        if self.wind_estimate is not None:
+            out["wind_estimate"] = [dict(w) for w in self.wind_estimate]
+        return out
 
     @classmethod
     def from_json(cls, record: Mapping[str, Any]) -> ModelScores:
@@ -323,8 +329,11 @@ class ModelScores:
             one_step_rmse=dict(one) if isinstance(one, Mapping) else None,
             rollout=RolloutCurve.from_json(roll) if isinstance(roll, Mapping) else None,
             scp=ScpSummary.from_json(scp) if isinstance(scp, Mapping) else None,
-            extra=_extra(record, cls._KEYS),
+            extra=_extra(record, (*cls._KEYS, "wind_estimate")),
             present=_present(record, cls._KEYS),
+            wind_estimate=[dict(w) for w in record["wind_estimate"]]
+            if isinstance(record.get("wind_estimate"), list)
+            else None,
         )
 
 
@@ -361,6 +370,9 @@ class Metrics(Mapping[str, Any]):
     dt_s: float | None = None
     format_version: int = FORMAT_VERSION
     extra: dict[str, Any] = field(default_factory=dict)
+    # --adapt-s and --adapt-mode (sysid.validate.adapt); written only when adapt_s is set.
+    adapt_s: float | None = None
+    adapt_mode: str | None = None
 
     _KEYS = (
         "format_version",
@@ -384,6 +396,8 @@ class Metrics(Mapping[str, Any]):
             "dt_s": self.dt_s,
             "models": {name: m.to_json() for name, m in self.models.items()},
         }
+        if self.adapt_s is not None:
+            out.update(adapt_s=self.adapt_s, adapt_mode=self.adapt_mode)
         out.update(self.extra)
         return out
 
@@ -406,7 +420,9 @@ class Metrics(Mapping[str, Any]):
             integrator=record.get("integrator"),
             dt_s=record.get("dt_s"),
             format_version=int(record.get("format_version", 1)),
-            extra=_extra(record, cls._KEYS),
+            extra=_extra(record, (*cls._KEYS, "adapt_s", "adapt_mode")),
+            adapt_s=record.get("adapt_s"),
+            adapt_mode=record.get("adapt_mode"),
         )
 
     @classmethod

@@ -58,7 +58,7 @@ def test_metrics_have_every_documented_key(metrics, sim):
     assert entry["samples"] == sim.truth.n_samples
     assert entry["duration_s"] == pytest.approx(5.0)
     assert len(entry["sha256"]) == 64
-    assert set(metrics["models"]) == {"greybox", "naive-cv"}
+    assert set(metrics["models"]) == {"greybox", "naive-cv", "naive-ca"}
     for name, model in metrics["models"].items():
         assert set(model) == set(MODEL_KEYS), name
         assert set(model["one_step_rmse"]) == {*DERIVATIVE_COLUMNS, "accel", "angular_accel"}
@@ -112,11 +112,11 @@ def test_model_folders_are_named_by_family_or_by_folder_when_shared(sim, true_mo
     data = tmp_path / "held-out.parquet"
     sim.truth.write_parquet(data)
     one = validate(tmp_path / "runs", data, horizon_s=0.1)  # a folder of model folders
-    assert set(one["models"]) == {"greybox", "naive-cv"}
+    assert set(one["models"]) == {"greybox", "naive-cv", "naive-ca"}
     assert one["models"]["greybox"]["path"] == str(tmp_path / "runs" / "greybox")
     assert one["data"][0]["path"] == str(data)
     two = validate([tmp_path / "runs" / "greybox", tmp_path / "tuned"], [data], horizon_s=0.1)
-    assert set(two["models"]) == {"greybox", "tuned", "naive-cv"}
+    assert set(two["models"]) == {"greybox", "tuned", "naive-cv", "naive-ca"}
     assert two["models"]["tuned"]["family"] == "greybox"
     assert two["models"]["tuned"]["rollout"] == two["models"]["greybox"]["rollout"]
     with pytest.raises(ValidationError, match="not a model folder"):

@@ -1,0 +1,84 @@
+"""Validation with adaptation, on simulated calm and windy flights (sidecars moved aside)."""
+
+from __future__ import annotations
+
+import copy
+import shutil
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from wind_flights import wind_flight  # noqa: E402
+
+from sysid.models import GreyBox, GreyBoxWind  # noqa: E402
+from sysid.validate import validate_metrics  # noqa: E402
+
+ADAPT_S = 4.0
+
+
+@pytest.fixture(scope="module")
+def flights(tmp_path_factory) -> dict:
+    folder = tmp_path_factory.mktemp("wind")
+    specs = {
+        "calm": {"seed": 1},
+        "w4": {"speed_m_s": 4.0, "from_deg": 90.0, "seed": 2},
+        "w8": {"speed_m_s": 8.0, "from_deg": 30.0, "seed": 3},
+        "calm_test": {"seed": 4},
+        "dryden": {"speed_m_s": 8.0, "from_deg": 30.0, "seed": 5, "profile": "dryden"},
+    }
+    return {name: wind_flight(folder, name, **kw) for name, kw in specs.items()}
+
+
+@pytest.fixture(scope="module")
+def models(flights) -> tuple[GreyBoxWind, GreyBox]:
+    train = [flights["calm"][0], flights["w4"][0]]
+    return GreyBoxWind().fit(train), GreyBox().fit(train)
+
+
+def restore_truth(flight: tuple) -> None:
+    """Put the sidecar back beside the log, for validation to compare (after the fit)."""
+    ds, aside = flight
+    shutil.copy(aside, Path(ds.meta["source"]["path"] + ".sim.json"))
+
+
+def test_adapt_uses_only_samples_before_until_s(flights, models) -> None:
+    ds = flights["w8"][0]
+    until = float(ds.frame["t"].iloc[0]) + ADAPT_S
+    frame = ds.frame.copy()
+    later = frame["t"] >= until
+    rng = np.random.default_rng(0)
+    for col in ("vx", "vy", "d_vx", "d_vy", "m1", "m2"):
+        frame.loc[later, col] = rng.normal(0, 50, int(later.sum()))
+    corrupt = type(ds)(frame, dict(ds.meta))
+    a = copy.deepcopy(models[0]).adapt(ds, until_s=until)
+    b = copy.deepcopy(models[0]).adapt(corrupt, until_s=until)
+    np.testing.assert_array_equal(a.wind_m_s_, b.wind_m_s_)
+
+
+def test_steady_8_m_s_wind_is_estimated_and_scored_near_calm_air(flights, models) -> None:
+    restore_truth(flights["w8"])
+    windy = validate_metrics(list(models), [flights["w8"][0]], adapt_s=ADAPT_S, horizon_s=0.5)
+    calm = validate_metrics(list(models), [flights["calm_test"][0]], adapt_s=ADAPT_S, horizon_s=0.5)
+    assert windy.adapt_s == ADAPT_S and windy.to_json()["adapt_mode"] == "window"
+    assert {"naive-cv", "naive-ca"} <= set(windy.models)
+    best = min(("greybox", "greybox-wind"), key=lambda n: windy.models[n].one_step_rmse["accel"])
+    assert best == "greybox-wind"
+    ratio = windy.models[best].one_step_rmse["accel"] / calm.models[best].one_step_rmse["accel"]
+    assert ratio <= 1.5
+    (est,) = windy.models["greybox-wind"].wind_estimate
+    truth = np.asarray(est["truth_m_s"])
+    error = np.linalg.norm(np.asarray(est["wind_m_s"]) - truth)
+    assert error <= max(0.5, 0.1 * np.linalg.norm(truth))
+    assert windy.models["greybox-wind"].rollout.diverged == 0
+
+
+def test_in_turbulence_online_adaptation_halves_the_grey_box_error(flights, models) -> None:
+    metrics = validate_metrics(
+        list(models), [flights["dryden"][0]], adapt_s=ADAPT_S, adapt_mode="online", horizon_s=0.5
+    )
+    wind = metrics.models["greybox-wind"].one_step_rmse["accel"]
+    assert wind <= 0.5 * metrics.models["greybox"].one_step_rmse["accel"]
+    assert metrics.models["greybox-wind"].rollout.diverged == 0

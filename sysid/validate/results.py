@@ -279,6 +279,8 @@ class ModelScores:
         ``d_x`` .. ``d_wz``, ``accel``, ``angular_accel``; None where not computed.
     rollout, scp
         None where not computed (``scp`` is always None for ``naive-cv``).
+    wind_estimate
+        Per held-out flight, the wind a model estimated (`sysid.validate.adapt`); None if none.
     extra, present
         As in `RolloutCurve`.
     """
@@ -356,6 +358,8 @@ class Metrics(Mapping[str, Any]):
         Settings of the run; None where not computed (a report without ``--json``).
     format_version
         Layout version of the file, `FORMAT_VERSION` when written.
+    adapt_s, adapt_mode
+        ``--adapt-s`` and ``--adapt-mode`` of the run; None without adaptation.
     extra
         Top-level keys not documented here (e.g. ``horizon_shortened_from_s`` from the batch
         pipeline, ``computed_by`` from the report), kept for the round trip.

@@ -62,6 +62,9 @@ def test_metrics_have_every_documented_key(metrics, sim):
     for name, model in metrics["models"].items():
         assert set(model) == set(MODEL_KEYS), name
         assert set(model["one_step_rmse"]) == {*DERIVATIVE_COLUMNS, "accel", "angular_accel"}
+        if name == "naive-ca":  # one-step only: it needs the targets' history
+            assert model["rollout"] is None
+            continue
         rollout = model["rollout"]
         assert set(rollout) == set(ROLLOUT_KEYS)
         n = round(HORIZON_S / metrics["dt_s"])

@@ -521,6 +521,10 @@ def validate(
     ] = 2,  # scp.across_logs.DEFAULT_MAX_WINDOWS, written out to keep the CLI's import light
     workers: Annotated[int, typer.Option(help="validate N models at once in worker processes")] = 1,
     quiet: Quiet = False,
+    adapt_s: Annotated[
+        float | None, typer.Option(help="adapt on each flight's first S s, score the rest")
+    ] = None,
+    adapt_mode: Annotated[str, typer.Option(help="window or online")] = "window",
 ) -> None:
     """Validate models on held-out flights: one-step RMSE, rollouts, SCP; write metrics.json."""
     import functools
@@ -543,6 +547,7 @@ def validate(
         metrics = validate_metrics(
             [str(p) for p in model_dirs], [str(p) for p in data], horizon_s=horizon,
             integrator=integrator, scp=scp, workers=workers, progress=view,
+            adapt_s=adapt_s, adapt_mode=adapt_mode,
         )  # fmt: skip
     write_metrics(metrics, output)
     print_metrics(metrics)

@@ -61,9 +61,10 @@ from sysid import __version__
 from sysid.atomic import atomic_write_text
 from sysid.dataset import FlightDataset, dataset_files
 from sysid.models import load_model
-from sysid.models.base import EXOGENOUS_COLUMNS, MODEL_FILE, dataset_hash
+from sysid.models.base import EXOGENOUS_COLUMNS, MODEL_FILE, _jsonable, dataset_hash
 from sysid.progress import ProgressCallback
-from sysid.validate.results import Metrics
+from sysid.validate.adapt import NaiveCA, adapted_scores, check_adapt, naive_ca
+from sysid.validate.results import Metrics, ModelScores, ScpSummary
 from sysid.validate.rollout import (
     INTEGRATORS,
     NaiveCV,
@@ -115,6 +116,8 @@ def validate(
     max_starts: int | None = None,
     workers: int = 1,
     progress: ProgressCallback | None = None,
+    adapt_s: float | None = None,
+    adapt_mode: str = "window",
 ) -> dict[str, Any]:
     """`validate_metrics` as its JSON dict (the metrics file's content).
 
@@ -125,6 +128,8 @@ def validate(
     ----------
     model_dirs_or_models, datasets, horizon_s, integrator, scp, stride, max_starts, workers
     progress
+        As for `validate_metrics`.
+    adapt_s, adapt_mode
         As for `validate_metrics`.
     """
     return validate_metrics(
@@ -137,6 +142,8 @@ def validate(
         max_starts=max_starts,
         workers=workers,
         progress=progress,
+        adapt_s=adapt_s,
+        adapt_mode=adapt_mode,
     ).to_json()
 
 
@@ -151,6 +158,8 @@ def validate_metrics(
     max_starts: int | None = None,
     workers: int = 1,
     progress: ProgressCallback | None = None,
+    adapt_s: float | None = None,
+    adapt_mode: str = "window",
 ) -> Metrics:
     """Score models on held-out flights: one-step RMSE, rollout curves, optional SCP.
 
@@ -177,6 +186,9 @@ def validate_metrics(
     progress
         Called with `sysid.progress.ProgressEvent` s: stage ``validate`` per model, and the
         events of `scp` (stage ``scp``, per window).
+    adapt_s, adapt_mode
+        Adapt on the first `adapt_s` seconds of each flight and score the rest, in
+        ``"window"`` or ``"online"`` mode (`sysid.validate.adapt`); None: no adaptation.
 
     Returns
     -------
@@ -194,17 +206,31 @@ def validate_metrics(
         raise ValidationError(
             f"unknown integrator {integrator!r}; use one of {', '.join(INTEGRATORS)}"
         )
+    check_adapt(adapt_s, adapt_mode)
     flights, paths = _resolve_datasets(datasets)
     _check_datasets(flights)
     dt = common_dt(flights)
     models = _resolve_models(model_dirs_or_models)
     if not any(isinstance(m, NaiveCV) for _, m, _ in models):
         models.append((NaiveCV.name, naive_cv, None))
+    models.append((NaiveCA.name, naive_ca, None))  # beside naive-cv (sysid.validate.adapt)
     for name, model, _ in models:
         _check_model_data(name, model, flights)
 
     settings = Settings(horizon_s, integrator, scp, stride, max_starts)
-    out_models = score_models(models, flights, settings, workers=workers, progress=progress)
+    # Adapted models and naive-ca are scored on each flight's rest (sysid.validate.adapt); the
+    # others by the workers, as without adaptation.
+    adapted = {n for n, m, _ in models if adapt_s is not None or isinstance(m, NaiveCA)}
+    plain = [entry for entry in models if entry[0] not in adapted]
+    scored = score_models(plain, flights, settings, workers=workers, progress=progress)
+    rollout_options = {"horizon_s": horizon_s, "integrator": integrator, "stride": stride}
+    rollout_options["max_starts"] = max_starts
+    for name, model, path in models:
+        if name in adapted:
+            scored[name] = _adapted_entry(
+                model, path, flights, adapt_s, adapt_mode, rollout_options, scp
+            )
+    out_models = {name: scored[name] for name, _, _ in models}
     return Metrics(
         models=out_models,
         data=[_data_entry(ds, p) for ds, p in zip(flights, paths, strict=True)],
@@ -213,6 +239,35 @@ def validate_metrics(
         horizon_s=float(horizon_s),
         integrator=integrator,
         dt_s=dt,
+        adapt_s=None if adapt_s is None else float(adapt_s),
+        adapt_mode=None if adapt_s is None else adapt_mode,
+    )
+
+
+def _adapted_entry(
+    model: Any,
+    path: Path | None,
+    flights: Sequence[FlightDataset],
+    adapt_s: float | None,
+    adapt_mode: str,
+    rollout_options: dict[str, Any],
+    scp: ScpFunction | None,
+) -> ModelScores:
+    """A model's scores with adaptation, or naive-ca's (`sysid.validate.adapt`)."""
+    scores = adapted_scores(
+        model, flights, adapt_s=adapt_s, mode=adapt_mode, rollout_options=rollout_options
+    )
+    is_naive = isinstance(model, (NaiveCV, NaiveCA))
+    fit_time = None if is_naive else getattr(model, "fit_time_s_", None)
+    scp_result = None if (scp is None or is_naive) else _jsonable(scp(model, flights))
+    return ModelScores(
+        family=str(getattr(model, "name", type(model).__name__)),
+        path=None if path is None else str(path),
+        fit_time_s=None if fit_time is None else float(fit_time),
+        one_step_rmse=scores.one_step_rmse,
+        rollout=None if scores.rollout is None else scores.rollout.curve(),
+        scp=None if scp_result is None else ScpSummary.from_json(scp_result),
+        wind_estimate=scores.wind_estimate,
     )
 
 

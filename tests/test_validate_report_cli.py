@@ -135,12 +135,12 @@ def test_validate_and_report_without_json_agree_on_every_number(fitted, tmp_path
                  "-o", str(page)]) == 0  # fmt: skip
 
     # The report's own one-step results, at full precision: the numbers of `sysid validate`,
-    # naive-cv included (one definition: attitude held, Euler rates 0).
+    # the baselines included (naive-cv: attitude held, Euler rates 0; naive-ca: the step before).
     entries = load_entries([fitted / "models"])
     datasets = read_datasets(fitted / "val")
     results = one_step_results(models_under_test(entries), datasets)
     assert set(results.metrics.models) == set(validated.models) == {"linear", "greybox",
-                                                                    "naive-cv"}  # fmt: skip
+                                                                    "naive-cv", "naive-ca"}  # fmt: skip
     for name, scores in results.metrics.models.items():
         assert scores.one_step_rmse == validated.models[name].one_step_rmse, name
         assert scores.fit_time_s == validated.models[name].fit_time_s, name

@@ -31,6 +31,7 @@ from sysid.validate.results import Metrics, ModelScores
 from sysid.validate.traces import DYNAMIC_TARGETS, FlightTraces
 
 NAIVE = "naive-cv"
+BASELINES = (NAIVE, "naive-ca")  # scored beside the models, fitted on nothing
 NOT_COMPUTED = "not computed (pass --json metrics.json from `sysid validate`)"
 ROLLOUT_TARGETS_S = (0.1, 0.5, 1.0)
 TABLE_DIGITS = 3  # significant digits in the comparison table
@@ -491,7 +492,7 @@ def comparison_context(metrics: Metrics) -> dict[str, Any]:
                     "group_start": i == 0 or col.group != columns[i - 1].group,
                 }
             )
-        rows.append({"name": name, "baseline": name == NAIVE, "cells": cells})
+        rows.append({"name": name, "baseline": name in BASELINES, "cells": cells})
     return {
         "groups": _column_groups(columns),
         "columns": [
@@ -518,14 +519,18 @@ def summary_cards(
 ) -> list[dict[str, str]]:
     """Flights, models, and the best one-step accel RMSE and 1 s rollout position error."""
     models = metrics.models
-    fitted = [n for n in models if n != NAIVE]
+    fitted = [n for n in models if n not in BASELINES]
     cards = [
         {
             "label": "Held-out flights",
             "value": str(len(datasets)),
             "detail": f"{fmt(sum(ds.duration_s for ds in datasets), 3)} s in total",
         },
-        {"label": "Models", "value": str(len(fitted)), "detail": f"plus the {NAIVE} baseline"},
+        {
+            "label": "Models",
+            "value": str(len(fitted)),
+            "detail": "plus the baselines " + ", ".join(b for b in BASELINES if b in models),
+        },
     ]
 
     def best_of(key: str, title: str, unit: str) -> dict[str, str]:

@@ -19,6 +19,7 @@ from sysid import __version__
 from sysid.dataset import DERIVATIVE_COLUMNS, FlightDataset
 from sysid.errors import SysidError
 from sysid.prep.derivatives import forward_difference
+from sysid.validate.adapt import NaiveCA, adapted_scores, naive_ca
 from sysid.validate.metrics import _data_entry, _derivative_method
 from sysid.validate.results import Metrics, ModelScores
 from sysid.validate.rollout import NaiveCV, naive_cv
@@ -193,6 +194,13 @@ def one_step_results(
         scores[NaiveCV.name] = ModelScores(
             family=NaiveCV.name, one_step_rmse=one_step_rmse(naive_cv, scored) if scored else None
         )
+    # naive-ca beside naive-cv, scored as validation scores it.
+    scores[NaiveCA.name] = ModelScores(
+        family=NaiveCA.name,
+        one_step_rmse=adapted_scores(naive_ca, scored, adapt_s=None).one_step_rmse
+        if scored
+        else None,
+    )
     metrics = Metrics(
         models=scores,
         data=[_data_entry(ds, ds.meta.get("path")) for ds in datasets],

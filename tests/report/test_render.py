@@ -368,7 +368,7 @@ def test_report_without_metrics_scores_one_step_and_marks_the_rest_not_computed(
 ):
     _, test = flights
     page = parse(report_without_metrics)
-    assert set(page.rows) == {*MODELS, "naive-cv"}
+    assert set(page.rows) == {*MODELS, "naive-cv", "naive-ca"}
     assert f"Rollouts: {NOT_COMPUTED}" in report_without_metrics.replace("&#96;", "`")
     assert f"SCP: {NOT_COMPUTED}" in report_without_metrics.replace("&#96;", "`")
     expected = one_step_rmse(load_model(model_dir / "linear-nodrag"), test)

@@ -39,7 +39,7 @@ def results(flights):
 def test_one_step_metrics_are_those_of_validation(results, flights):
     datasets, model = flights
     scores = results.metrics.models
-    assert list(scores) == ["truth", "broken", "naive-cv"]
+    assert list(scores) == ["truth", "broken", "naive-cv", "naive-ca"]
     assert scores["truth"].one_step_rmse == one_step_rmse(model, datasets)
     assert scores["naive-cv"].one_step_rmse == one_step_rmse(naive_cv, datasets)
     assert scores["truth"].fit_time_s == 0.5 and scores["truth"].path == "models/truth"

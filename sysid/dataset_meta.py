@@ -13,7 +13,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
-__all__ = ["ControlsMeta", "DatasetMeta", "SourceMeta"]
+__all__ = ["ControlsMeta", "DatasetMeta", "ExcitationMeta", "SourceMeta"]
 
 SCHEMA_VERSION = 1
 
@@ -78,6 +78,61 @@ class SourceMeta:
         """The typed view of a ``source`` record."""
         record = record or {}
         return cls(record.get("path"), record.get("sha256"), record.get("format"))
+
+
+@dataclass(frozen=True)
+class ExcitationMeta:
+    """The excitation timeline of a dataset's flight segment (`sysid.prep.excitation`).
+
+    Attributes
+    ----------
+    axes
+        Axis names (``thrust roll pitch yaw``, or ``m1 .. mN`` without a vehicle geometry).
+    regressor
+        What the regressor's columns are, in words.
+    window_s, step_s
+        Window length and step (s).
+    t_start_s
+        Start of each window (s, the dataset's ``t``), ``k`` values.
+    scores
+        Per axis, ``k`` scores (RMS fraction of full thrust or of the command range; None
+        where not finite).
+    thresholds
+        Per axis, the score at and above which a window is excited.
+    singular_values
+        Per window, the regressor's singular values over ``sqrt(L)``, largest first.
+    condition_number
+        Per window, the largest over the smallest singular value (None: infinite).
+    summary
+        Per axis: ``excited_fraction``, ``median_score``, ``best_start_s``, ``best_score``.
+    """
+
+    axes: tuple[str, ...] = ()
+    regressor: str = ""
+    window_s: float = 0.0
+    step_s: float = 0.0
+    t_start_s: tuple[float, ...] = ()
+    scores: Mapping[str, list[float | None]] | None = None
+    thresholds: Mapping[str, float] | None = None
+    singular_values: tuple[list[float | None], ...] = ()
+    condition_number: tuple[float | None, ...] = ()
+    summary: Mapping[str, Mapping[str, Any]] | None = None
+
+    @classmethod
+    def from_dict(cls, record: Mapping[str, Any]) -> ExcitationMeta:
+        """The typed view of an ``excitation`` record (missing keys take their defaults)."""
+        return cls(
+            axes=tuple(record.get("axes", ())),
+            regressor=str(record.get("regressor", "")),
+            window_s=float(record.get("window_s", 0.0)),
+            step_s=float(record.get("step_s", 0.0)),
+            t_start_s=tuple(record.get("t_start_s", ())),
+            scores=dict(record.get("scores") or {}),
+            thresholds=dict(record.get("thresholds") or {}),
+            singular_values=tuple(record.get("singular_values", ())),
+            condition_number=tuple(record.get("condition_number", ())),
+            summary=dict(record.get("summary") or {}),
+        )
 
 
 class DatasetMeta(dict):
@@ -181,6 +236,18 @@ class DatasetMeta(dict):
     def saturated_samples(self) -> int:
         """How many samples have a command at an edge of its range."""
         return int(self.get("saturated_samples", 0))
+
+    @property
+    def excitation(self) -> ExcitationMeta | None:
+        """The excitation timeline of the segment's flight; None without controls or record."""
+        record = self.get("excitation")
+        return ExcitationMeta.from_dict(record) if isinstance(record, Mapping) else None
+
+    @property
+    def selection(self) -> dict[str, Any]:
+        """What ``--select`` kept: ``mode`` (``all`` or ``excited``), ``kept_s`` spans of the
+        parent segment ``segment_s``, ``min_segment_s``; ``{"mode": "all"}`` when unrecorded."""
+        return dict(self.get("selection") or {"mode": "all"})
 
     @property
     def derivative(self) -> dict[str, Any]:

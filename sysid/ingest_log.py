@@ -38,7 +38,7 @@ from sysid.ingest.profile import (
     load_profile,
 )
 from sysid.ingest.readers import detect_format, inspect_log, read_log
-from sysid.prep import consistency
+from sysid.prep import consistency, excitation
 from sysid.prep.align import Alignment, Segment, align
 from sysid.prep.derivatives import differentiate
 from sysid.prep.trim import airborne_span, saturated
@@ -63,6 +63,7 @@ class IngestOptions:
     ros_distro: str | None = None
     msg_dir: str | os.PathLike[str] | None = None
     namespace: str | None = None
+    select: str = "all"
 
     def ros_options(self) -> dict[str, Any]:
         return {
@@ -266,8 +267,9 @@ def _ingest_log(
     aligned = _align_and_check(path, read, options, say)
     if not aligned.segments:
         raise IngestError(_nothing_kept_message(path, aligned.alignment, aligned.dropped, options))
+    selected = _select(aligned, read, options)
     say(f"differentiating ({options.deriv})")
-    datasets, seg_reports, deriv_settings = _datasets(path, read, aligned, options)
+    datasets, seg_reports, deriv_settings = _datasets(path, read, aligned, options, selected)
     return IngestResult(datasets, _summary(path, read, aligned, seg_reports, deriv_settings))
 
 
@@ -323,8 +325,63 @@ def _align_and_check(
     return _Aligned(alignment, segments, dropped, findings, offsets, applied)
 
 
+@dataclass
+class _Selected:
+    """The pieces of the kept segments that become datasets, with their excitation records."""
+
+    segments: list[Segment]
+    excitation: list[dict[str, Any] | None]
+    selection: list[dict[str, Any]]
+
+
+def _select(aligned: _Aligned, read: _Mapped, options: IngestOptions) -> _Selected:
+    """Score each segment's excitation; with ``select="excited"`` keep its excited stretches.
+
+    Every piece carries its parent segment's whole timeline and the record of what was kept.
+    """
+    if options.select not in excitation.SELECT_MODES:
+        raise IngestError(
+            f"--select {options.select!r}: use one of {', '.join(excitation.SELECT_MODES)}"
+        )
+    vehicle_params = read.vehicle.to_dict() if read.vehicle else None
+    out = _Selected([], [], [])
+    for seg in aligned.segments:
+        t = seg["t"]
+        reg = excitation.regressor(seg, read.controls, vehicle_params)
+        timeline = None if reg is None else excitation.excitation_timeline(t, *reg)
+        spans = [(0, len(t))]
+        if options.select == "excited" and timeline is not None:
+            dt = float((t[-1] - t[0]) / max(len(t) - 1, 1))
+            spans = excitation.excited_spans(timeline, len(t), dt)
+            aligned.dropped.extend(_unselected(t, spans))
+        record = {
+            "mode": options.select if timeline is not None else "all",
+            "min_segment_s": excitation.MIN_SELECTED_S,
+            "kept_s": [[round(float(t[lo]), 4), round(float(t[hi - 1]), 4)] for lo, hi in spans],
+            "segment_s": [round(float(t[0]), 4), round(float(t[-1]), 4)],
+        }
+        for lo, hi in spans:
+            out.segments.append({name: values[lo:hi] for name, values in seg.items()})
+            out.excitation.append(None if timeline is None else timeline.to_dict())
+            out.selection.append(record)
+    return out
+
+
+def _unselected(t: np.ndarray, spans: Sequence[tuple[int, int]]) -> list[str]:
+    """The summary's lines for the stretches of a segment that `--select excited` dropped."""
+    edges = [0, *(i for span in spans for i in span), len(t)]
+    lines = []
+    for lo, hi in zip(edges[::2], edges[1::2], strict=True):
+        if hi > lo:
+            lines.append(
+                f"{float(t[lo]):.2f}-{float(t[hi - 1]):.2f} s not excited on any axis "
+                f"(--select excited; runs under {excitation.MIN_SELECTED_S:g} s count as such)"
+            )
+    return lines
+
+
 def _datasets(
-    path: Path, read: _Mapped, aligned: _Aligned, options: IngestOptions
+    path: Path, read: _Mapped, aligned: _Aligned, options: IngestOptions, selected: _Selected
 ) -> tuple[list[FlightDataset], list[dict[str, Any]], dict[str, Any]]:
     """One dataset per kept segment, the segments' reports and the derivative's settings."""
     alignment, controls, vehicle = aligned.alignment, read.controls, read.vehicle
@@ -336,7 +393,7 @@ def _datasets(
     gaps = [g for s in streams for g in s["gaps_s"]]
     problems = [f.to_dict() for f in consistency.problems(aligned.findings)]
     datasets, seg_reports, deriv_settings = [], [], {}
-    for k, seg in enumerate(aligned.segments):
+    for k, seg in enumerate(selected.segments):
         columns, deriv_settings = _finish_segment(seg, controls, options)
         t, n_saturated = columns["t"], int(columns["saturated"].sum())
         meta = {
@@ -358,6 +415,8 @@ def _datasets(
             "derivative": deriv_settings,
             "warnings": read.warnings,
             "saturated_samples": n_saturated,
+            "excitation": selected.excitation[k],
+            "selection": selected.selection[k],
         }
         datasets.append(FlightDataset.from_columns(columns, meta))
         seg_reports.append(

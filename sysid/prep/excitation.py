@@ -400,9 +400,11 @@ def excited_spans(
         Shortest run kept (s); shorter runs are dropped.
     """
     keep = np.zeros(n_samples + 1, dtype=np.int64)
-    for start in timeline.start_index[timeline.excited.any(axis=1)]:
-        keep[start] += 1
-        keep[min(start + timeline.window_samples, n_samples)] -= 1
+    ends = np.minimum(timeline.start_index + timeline.window_samples, n_samples)
+    ends[-1:] = n_samples  # the last window also speaks for the tail shorter than a step
+    excited = timeline.excited.any(axis=1)
+    np.add.at(keep, timeline.start_index[excited], 1)
+    np.add.at(keep, ends[excited], -1)
     mask = np.cumsum(keep[:-1]) > 0
     edges = np.flatnonzero(np.diff(np.concatenate([[0], mask.astype(np.int8), [0]])))
     min_rows = int(round(min_s / dt_s)) if dt_s > 0 else 0

@@ -106,6 +106,47 @@ def inspect(
             )
     else:
         out.print("no built-in profile applies: write a --mapping file (see the README)")
+        return
+    print_excitation(log, options)
+
+
+def _number(value: float | None) -> str:
+    return "-" if value is None else f"{value:.4f}"
+
+
+def print_excitation(log: Path, options: Any) -> None:
+    """Per flight segment, the excitation per axis, from an in-memory ingest (nothing written)."""
+    from dataclasses import replace
+
+    from sysid.ingest_log import ingest_log
+
+    try:
+        # Forward differences: the cheapest derivative; the score does not use it.
+        result = ingest_log(log, replace(options, deriv="fd"))
+    except SysidError as error:
+        out.print(f"excitation: not available ({escape(str(error))})")
+        return
+    for ds in result.datasets:
+        exc = ds.meta.excitation
+        if exc is None or not exc.summary:
+            out.print(f"excitation of segment {ds.meta.segment}: no controls, no score")
+            continue
+        table = Table(
+            title=f"excitation, segment {ds.meta.segment} ({ds.t_s[0]:.1f}-{ds.t_s[-1]:.1f} s, "
+            f"{exc.window_s:g} s windows)",
+            title_justify="left",
+        )
+        for column in ("axis", "excited", "median score", "threshold", "best window"):
+            table.add_column(column, justify="left" if column == "axis" else "right")
+        thresholds = exc.thresholds or {}
+        for axis, row in exc.summary.items():
+            best = row.get("best_start_s")
+            table.add_row(
+                escape(axis), f"{100 * row['excited_fraction']:.0f} %",
+                _number(row.get("median_score")), _number(thresholds.get(axis)),
+                f"{_number(row.get('best_score'))} at {best:.1f} s" if best is not None else "-",
+            )  # fmt: skip
+        out.print(table)
 
 
 @app.command()
@@ -134,6 +175,9 @@ def ingest(
     ros_distro: RosDistro = None,
     msg_dir: MsgDir = None,
     namespace: Namespace = None,
+    select: Annotated[
+        str, typer.Option(help="all, or excited: keep the windows that carry information")
+    ] = "all",
 ) -> None:
     """Read logs, map them to the canonical dataset and write Parquet."""
     from sysid.dataset import write_datasets
@@ -157,6 +201,7 @@ def ingest(
         ros_distro=ros_distro,
         msg_dir=msg_dir,
         namespace=namespace,
+        select=select,
     )
     results = []
     with Progress(

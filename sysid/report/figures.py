@@ -26,6 +26,7 @@ import plotly.io as pio
 from plotly.subplots import make_subplots
 
 from sysid.dataset import DERIVATIVE_COLUMNS, FlightDataset
+from sysid.dataset_meta import ExcitationMeta
 from sysid.validate.results import RolloutCurve, ScpSummary
 from sysid.validate.traces import FlightTraces
 
@@ -497,3 +498,38 @@ __all__ = [
     "training_curves",
     "trajectory_3d",
 ]
+
+
+def excitation_timeline(
+    excitation: ExcitationMeta, *, kept_s: Sequence[Sequence[float]] = ()
+) -> go.Figure:
+    """Excitation score per axis against window start, each axis's threshold dashed.
+
+    Parameters
+    ----------
+    excitation
+        The segment's timeline as ingest recorded it (`FlightDataset.meta.excitation`).
+    kept_s
+        ``[start, end]`` spans (s) that ``--select excited`` kept, shaded.
+    """
+    fig = go.Figure()
+    t = _f32([np.nan if v is None else v for v in excitation.t_start_s])
+    scores, thresholds = excitation.scores or {}, excitation.thresholds or {}
+    for k, axis in enumerate(excitation.axes):
+        colour = PALETTE[k % len(PALETTE)]
+        y = _f32([np.nan if v is None else v for v in scores.get(axis, [])])
+        fig.add_trace(
+            go.Scatter(x=t, y=y, name=label(axis), legendgroup=label(axis),
+                       line={"color": colour, "width": 2}, mode="lines+markers")
+        )  # fmt: skip
+        if thresholds.get(axis) is not None and len(t):
+            fig.add_trace(
+                go.Scatter(x=_f32([t[0], t[-1]]), y=_f32([thresholds[axis]] * 2),
+                           name=f"{label(axis)} threshold", legendgroup=label(axis),
+                           showlegend=False, line={"color": colour, "dash": "dash", "width": 1})
+            )  # fmt: skip
+    for lo, hi in kept_s:
+        fig.add_vrect(x0=lo, x1=hi, fillcolor="#009E73", opacity=0.08, line_width=0)
+    fig.update_xaxes(title={"text": f"window start (s); windows of {excitation.window_s:g} s"})
+    fig.update_yaxes(title={"text": "score (RMS, fraction of range)"}, type="log")
+    return _layout(fig, height=320)

@@ -40,6 +40,7 @@ from sysid.report.sections import (
     fmt,
     models_context,
     provenance_context,
+    source_of,
     summary_cards,
     warnings_context,
 )
@@ -195,6 +196,28 @@ def _trajectories(datasets: Sequence[FlightDataset], figs: FigureSet) -> list[di
     return [figs.add(figures.trajectory_3d(datasets), caption=f"{len(datasets)} flights")]
 
 
+def _excitation(datasets: Sequence[FlightDataset], figs: FigureSet) -> list[dict[str, Any]]:
+    """One excitation figure per flight segment that ingest scored, from its metadata only.
+
+    The pieces that ``--select excited`` made of one segment share its timeline: drawn once.
+    """
+    items, seen = [], set()
+    for ds in datasets:
+        excitation = ds.meta.excitation
+        if excitation is None or not excitation.t_start_s:
+            continue
+        selection = ds.meta.selection
+        key = (ds.meta.flight, str(source_of(ds).get("sha256")), str(selection.get("segment_s")))
+        if key in seen:
+            continue
+        seen.add(key)
+        kept = selection.get("kept_s", []) if selection.get("mode") == "excited" else []
+        fig = figures.excitation_timeline(excitation, kept_s=kept)
+        item = figs.add(fig, caption=f"{ds.meta.flight}: {excitation.regressor}")
+        items.append({**item, "flight": ds.meta.flight, "mode": selection.get("mode", "all")})
+    return items
+
+
 def _with_targets(
     datasets: Sequence[FlightDataset], results: OneStepResults
 ) -> list[tuple[FlightDataset, FlightTraces]]:
@@ -288,6 +311,7 @@ def report_context(
     figs = FigureSet()
     data = data_context(datasets)
     data["trajectories"] = _trajectories(datasets, figs)
+    data["excitation"] = _excitation(datasets, figs)
     with_targets = _with_targets(datasets, results)
     derivative = None
     if with_targets:

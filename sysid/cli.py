@@ -120,12 +120,17 @@ def print_excitation(log: Path, options: Any) -> None:
 
     from sysid.ingest_log import ingest_log
 
+    # Forward differences: the cheapest derivative; the score does not use it.
+    fast = replace(options, deriv="fd")
     try:
-        # Forward differences: the cheapest derivative; the score does not use it.
-        result = ingest_log(log, replace(options, deriv="fd"))
+        result = ingest_log(log, fast)
     except SysidError as error:
-        out.print(f"excitation: not available ({escape(str(error))})")
-        return
+        try:  # a log the trim keeps nothing of: score it whole, and say so
+            result = ingest_log(log, replace(fast, keep_ground=True))
+            out.print(f"excitation of the whole log (ingest keeps nothing: {escape(str(error))})")
+        except SysidError as again:
+            out.print(f"excitation: not available ({escape(str(again))})")
+            return
     for ds in result.datasets:
         exc = ds.meta.excitation
         if exc is None or not exc.summary:

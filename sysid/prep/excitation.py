@@ -317,7 +317,7 @@ def _window_grams(phi: np.ndarray, starts: np.ndarray, window: int) -> np.ndarra
     x = np.where(np.isfinite(x), x, 0.0)
     zero = np.zeros((1, x.shape[1]))
     s1 = np.concatenate([zero, np.cumsum(x, axis=0)])
-    outer = np.einsum("ni,nj->nij", x, x)
+    outer = x[:, :, None] * x[:, None, :]
     s2 = np.concatenate([np.zeros((1,) + outer.shape[1:]), np.cumsum(outer, axis=0)])
     ends = starts + window
     w1 = s1[ends] - s1[starts]

@@ -213,6 +213,8 @@ def inspect(
         for note in suggestion.notes:
             out.print(f"[yellow]note[/yellow]: {escape(note)}")
         out.print("check its comments, then: sysid ingest LOG --mapping FILE -o OUT")
+    if usable:
+        print_excitation(log, options)
 
 
 def _csv_column_groups(infos: list[Any], time_unit: str) -> list[Any]:
@@ -237,6 +239,50 @@ def _csv_column_groups(infos: list[Any], time_unit: str) -> list[Any]:
         rows.append(StreamInfo(name, kind, first.count, first.rate_hz, cand.fields))
     rows += [info for info in infos if info.name not in used]
     return rows
+
+
+def _number(value: float | None) -> str:
+    return "-" if value is None else f"{value:.4f}"
+
+
+def print_excitation(log: Path, options: Any) -> None:
+    """Per flight segment, the excitation per axis, from an in-memory ingest (nothing written)."""
+    from dataclasses import replace
+
+    from sysid.ingest_log import ingest_log
+
+    # Forward differences: the cheapest derivative; the score does not use it.
+    fast = replace(options, deriv="fd")
+    try:
+        result = ingest_log(log, fast)
+    except SysidError as error:
+        try:  # a log the trim keeps nothing of: score it whole, and say so
+            result = ingest_log(log, replace(fast, keep_ground=True))
+            out.print(f"excitation of the whole log (ingest keeps nothing: {escape(str(error))})")
+        except SysidError as again:
+            out.print(f"excitation: not available ({escape(str(again))})")
+            return
+    for ds in result.datasets:
+        exc = ds.meta.excitation
+        if exc is None or not exc.summary:
+            out.print(f"excitation of segment {ds.meta.segment}: no controls, no score")
+            continue
+        table = Table(
+            title=f"excitation, segment {ds.meta.segment} ({ds.t_s[0]:.1f}-{ds.t_s[-1]:.1f} s, "
+            f"{exc.window_s:g} s windows)",
+            title_justify="left",
+        )
+        for column in ("axis", "excited", "median score", "threshold", "best window"):
+            table.add_column(column, justify="left" if column == "axis" else "right")
+        thresholds = exc.thresholds or {}
+        for axis, row in exc.summary.items():
+            best = row.get("best_start_s")
+            table.add_row(
+                escape(axis), f"{100 * row['excited_fraction']:.0f} %",
+                _number(row.get("median_score")), _number(thresholds.get(axis)),
+                f"{_number(row.get('best_score'))} at {best:.1f} s" if best is not None else "-",
+            )  # fmt: skip
+        out.print(table)
 
 
 @app.command()
@@ -270,6 +316,9 @@ def ingest(
     msg_dir: MsgDir = None,
     namespace: Namespace = None,
     quiet: Quiet = False,
+    select: Annotated[
+        str, typer.Option(help="all, or excited: keep the windows that carry information")
+    ] = "all",
 ) -> None:
     """Read logs, map them to the canonical dataset and write Parquet."""
     from sysid.dataset import write_datasets
@@ -294,6 +343,7 @@ def ingest(
         ros_distro=ros_distro,
         msg_dir=msg_dir,
         namespace=namespace,
+        select=select,
     )
     from sysid.progress import emit
 

@@ -139,8 +139,8 @@ def test_validate_and_report_without_json_agree_on_every_number(fitted, tmp_path
     entries = load_entries([fitted / "models"])
     datasets = read_datasets(fitted / "val")
     results = one_step_results(models_under_test(entries), datasets)
-    assert set(results.metrics.models) == set(validated.models) == {"linear", "greybox",
-                                                                    "naive-cv", "naive-ca"}  # fmt: skip
+    names = {"linear", "greybox", "naive-cv", "naive-ca"}
+    assert set(results.metrics.models) == set(validated.models) == names
     for name, scores in results.metrics.models.items():
         assert scores.one_step_rmse == validated.models[name].one_step_rmse, name
         assert scores.fit_time_s == validated.models[name].fit_time_s, name

@@ -202,7 +202,13 @@ class ExcitationMeta:
 
     @classmethod
     def from_dict(cls, record: Mapping[str, Any]) -> ExcitationMeta:
-        """The typed view of an ``excitation`` record (missing keys take their defaults)."""
+        """The typed view of an ``excitation`` record (missing keys take their defaults).
+
+        Parameters
+        ----------
+        record
+            The ``excitation`` entry of a metadata record.
+        """
         return cls(
             axes=tuple(record.get("axes", ())),
             regressor=str(record.get("regressor", "")),

@@ -21,6 +21,9 @@ A saved model is a folder holding ``model.json`` and, for networks, ``weights.sa
       "input_columns": ["m1", ..., "vbat"],
       "control_kind": "motors",
       "input_lag_s": [0.03, ..., 0.0] | null,
+      "control_normalisation": {"rule": "declared range", "kind": str,
+                                "normalised_columns": [...],
+                                "ranges": [{"range": [[lo, hi], ...], "flights": [...]}]},
       "coefficients": {NAME: {"value": float | list, "stderr": float | list | null,
                               "unit": str}},
       "stderr_method": str | null,
@@ -35,6 +38,11 @@ A saved model is a folder holding ``model.json`` and, for networks, ``weights.sa
 
 `load_model` dispatches on ``family`` and checks the SHA-256 of the weights before reading them;
 weights are never pickled.
+
+Commands reach a model normalised by each dataset's declared range
+(`sysid.models.controlspace`): `flight_arrays` and `model_inputs` apply it, and
+``control_normalisation`` records it. A model.json without that record (written before the rule)
+loads with a warning and is given raw commands, as it was trained.
 """
 
 from __future__ import annotations
@@ -43,6 +51,7 @@ import hashlib
 import inspect
 import json
 import os
+import warnings
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -56,6 +65,7 @@ from sysid.atomic import atomic_write_text
 from sysid.dataset import DERIVATIVE_COLUMNS, STATE_COLUMNS, FlightDataset, sha256_file
 from sysid.errors import FitError, ModelFileError, ModelInputError, NotFittedError
 from sysid.input_lag import apply_input_lag
+from sysid.models.controlspace import LEGACY_WARNING, normalisation_record, normalised_columns
 
 FORMAT_VERSION = 1
 MODEL_FILE = "model.json"
@@ -74,7 +84,13 @@ EXOGENOUS_COLUMNS = ("vbat",)
 
 
 def model_inputs(model: DynamicsModel, dataset: FlightDataset) -> np.ndarray:
-    """Inputs ``(n, m)`` of `dataset` in `model`'s column order, through its input lag.
+    """Inputs ``(n, m)`` of `dataset` in `model`'s column order and control space, through
+    its input lag.
+
+    The commands are normalised by `dataset`'s own declared range
+    (`sysid.models.controlspace`): motors to [0, 1], the collective thrust of
+    ``attitude_thrust`` to [0, 1], wrenches as logged. A model loaded from a folder written
+    before that rule (``control_normalisation_`` None) is given the raw commands.
 
     Parameters
     ----------
@@ -83,7 +99,10 @@ def model_inputs(model: DynamicsModel, dataset: FlightDataset) -> np.ndarray:
     dataset
         A flight holding every one of those columns.
     """
-    u = dataset.columns(model.input_columns)
+    if getattr(model, "control_normalisation_", None) is None:
+        u = dataset.columns(model.input_columns)
+    else:
+        u = normalised_columns(dataset, model.input_columns)
     return apply_input_lag(u, dataset.dt_s, getattr(model, "input_lag_s_", None))
 
 
@@ -97,6 +116,7 @@ class InputSpec:
     control_kind: str
     control_columns: tuple[str, ...]
     exogenous_columns: tuple[str, ...]
+    normalisation: dict[str, Any] | None = None  # `normalisation_record` of the flights
 
     @property
     def columns(self) -> tuple[str, ...]:
@@ -170,7 +190,8 @@ def resolve_inputs(
         )
     if use_vbat is not False and has_vbat:
         exogenous = ("vbat",)
-    return InputSpec(kind, tuple(columns), exogenous)
+    every = tuple(columns) + exogenous
+    return InputSpec(kind, tuple(columns), exogenous, normalisation_record(flights, every))
 
 
 @dataclass(frozen=True)
@@ -225,6 +246,8 @@ def flight_arrays(
 ) -> list[FlightArrays]:
     """Arrays of each flight, checked finite; ``keep`` drops ``saturated`` samples if asked,
     and rows of ground contact after the touch-down (`touchdown_row`) unless told not to.
+    The inputs are in the control space of `sysid.models.controlspace` (each flight's
+    commands normalised by its own declared range).
 
     Raises
     ------
@@ -239,7 +262,7 @@ def flight_arrays(
                 f"{family}: flight {ds.name} has no derivative targets d_*; ingest it with "
                 "--deriv METHOD"
             )
-        s, u, d = ds.states(), ds.columns(columns), ds.derivatives()
+        s, u, d = ds.states(), normalised_columns(ds, columns), ds.derivatives()
         for label, arr, names in (
             ("state", s, STATE_COLUMNS),
             ("input", u, tuple(columns)),
@@ -408,6 +431,8 @@ class DynamicsModel(ABC):
     input_columns_: tuple[str, ...]
     control_kind_: str
     input_lag_s_: np.ndarray | None = None
+    # `sysid.models.controlspace.normalisation_record`; None: a legacy model on raw commands
+    control_normalisation_: dict[str, Any] | None = None
 
     # -- hyperparameters --------------------------------------------------------------
     def get_params(self) -> dict[str, Any]:
@@ -550,6 +575,7 @@ class DynamicsModel(ABC):
             "input_lag_s": None
             if self.input_lag_s_ is None
             else list(map(float, self.input_lag_s_)),
+            "control_normalisation": self.control_normalisation_,
             "coefficients": {},
             "stderr_method": None,
             "normalisation": None,
@@ -585,6 +611,9 @@ class DynamicsModel(ABC):
         model.control_kind_ = record["control_kind"]
         lag = record.get("input_lag_s")
         model.input_lag_s_ = None if lag is None else np.asarray(lag, dtype=float)
+        model.control_normalisation_ = record.get("control_normalisation")
+        if model.control_normalisation_ is None and "control_normalisation" not in record:
+            warnings.warn(LEGACY_WARNING.format(path=Path(path) / MODEL_FILE), stacklevel=2)
         model.fit_time_s_ = record.get("fit_time_s")
         model.training_data_ = record.get("training_data", [])
         model._set_record(record, weights)

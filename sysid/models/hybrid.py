@@ -136,6 +136,7 @@ class HybridModel(NetworkModel):
         physics.input_columns_ = tuple(nested["input_columns"])
         physics.control_kind_ = nested["control_kind"]
         physics.input_lag_s_ = np.asarray(nested["input_lag_s"], dtype=float)
+        physics.control_normalisation_ = record.get("control_normalisation")
         physics._set_record(nested, None)
         self._set_physics(physics)
         super()._set_record(record, weights)

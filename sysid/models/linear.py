@@ -157,6 +157,7 @@ class Linear(DynamicsModel):
 
         self.control_kind_ = spec.control_kind
         self.input_columns_ = spec.columns
+        self.control_normalisation_ = spec.normalisation
         self.input_lag_s_ = lag if self.input_lag_s > 0 else None
         self.A_ = a
         self.B_ = b

@@ -212,6 +212,7 @@ class NetworkModel(DynamicsModel):
             flights, val_flights = split_flights(flights, self.val_fraction, self.seed)
         self.control_kind_ = spec.control_kind
         self.input_columns_ = spec.columns
+        self.control_normalisation_ = spec.normalisation
         self._prepare(train, val, spec)
         self.n_features_ = int(
             self.features(

@@ -81,9 +81,9 @@ class _Problem:
         powers = THRUST_MAPS[model.thrust_map] if self.motors else ()
         self.c_ref = 0.0
         if self.motors and self.n_rows and tuple(powers) == tuple(range(len(powers))):
-            span = self.vehicle.command_max - self.vehicle.command_min
+            # inputs arrive normalised to [0, 1] by each flight's declared range
             raw = cat([f.inputs[k, : self.n_controls] for f, k in zip(flights, kept, strict=True)])
-            self.c_ref = float(((raw - self.vehicle.command_min) / span).mean())
+            self.c_ref = float(raw.mean())
 
     # -- layout -------------------------------------------------------------------------
     def _layout(self) -> list[_Param]:
@@ -153,8 +153,7 @@ class _Problem:
     def predict(self, p: dict[str, np.ndarray], controls: np.ndarray) -> np.ndarray:
         """Dynamic derivatives (n, 6) for parameters `p` and lagged `controls` (n, n_controls)."""
         if self.motors:
-            span = self.vehicle.command_max - self.vehicle.command_min
-            c = (controls - self.vehicle.command_min) / span - self.c_ref
+            c = controls - self.c_ref
             a = np.zeros_like(c)
             for j in (0, 1, 2):
                 if f"thrust_k{j}" in p:
@@ -202,8 +201,7 @@ class _Problem:
         # specific thrust seen in the data (drag ignored): A = -(v_dot - g e3) . z_body
         observed = -np.einsum("ni,ni->n", self.targets[:, 0:3] - self.base[:, 0:3], z_body)
         if self.motors:
-            span = self.vehicle.command_max - self.vehicle.command_min
-            c = (controls - self.vehicle.command_min) / span - self.c_ref
+            c = controls - self.c_ref
             powers = THRUST_MAPS[self.model.thrust_map]
             basis = np.stack([(c**j).sum(axis=1) for j in powers], axis=1)
             if "vbat_offset" in p:

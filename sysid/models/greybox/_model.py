@@ -59,6 +59,7 @@ from sysid.models.base import (
     flight_arrays,
     resolve_inputs,
 )
+from sysid.models.controlspace import known_record
 from sysid.models.greybox._fit import _Problem
 from sysid.models.greybox._params import (
     DRAG_MODELS,
@@ -206,6 +207,8 @@ class GreyBox(DynamicsModel):
         model.vbat_scaling, model.motor_gains, model.thrust_tilt = False, False, False
         model.vehicle_ = veh
         model.control_kind_ = control_kind
+        # the truth's thrust map is in the command normalised to [0, 1] by its range
+        model.command_offset_, model.command_span_ = 0.0, 1.0
         model.inertia_kg_m2_ = np.asarray(
             veh.inertia_kg_m2 if inertia_kg_m2 is None else inertia_kg_m2, dtype=float
         )
@@ -237,6 +240,7 @@ class GreyBox(DynamicsModel):
         self.input_lag_s_ = np.array(
             [0.0 if c == "vbat" else float(lag_s) for c in self.input_columns_]
         )
+        self.control_normalisation_ = known_record(self.control_kind_, columns)
 
     # -- fitting ------------------------------------------------------------------------
     def _validate_hyperparameters(self) -> None:
@@ -299,7 +303,7 @@ class GreyBox(DynamicsModel):
             usable = "vbat" in spec.columns and spec.control_kind == "motors"
             mode = "offset" if usable else "none"
         if mode == "none" and spec.exogenous_columns:
-            spec = InputSpec(spec.control_kind, spec.control_columns, ())
+            spec = InputSpec(spec.control_kind, spec.control_columns, (), spec.normalisation)
         self.vbat_mode_ = mode
         vehicle = self._resolve_vehicle(train)
         if spec.control_kind == "motors" and len(spec.control_columns) != vehicle.n_motors:
@@ -313,6 +317,8 @@ class GreyBox(DynamicsModel):
         self.vehicle_ = vehicle
         self.control_kind_ = spec.control_kind
         self.input_columns_ = spec.columns
+        self.control_normalisation_ = spec.normalisation
+        self.command_offset_, self.command_span_ = 0.0, 1.0  # commands arrive in [0, 1]
         self.inertia_kg_m2_ = np.asarray(vehicle.inertia_kg_m2, dtype=float)
         problem = _Problem(self, flights)
         check_sample_count(self.name, problem.n_rows, problem.n_params, 6)
@@ -332,8 +338,8 @@ class GreyBox(DynamicsModel):
         if self.control_kind_ == "motors":
             vehicle = self.vehicle_
             n_mot = vehicle.n_motors
-            span = vehicle.command_max - vehicle.command_min
-            c = (u[:, :n_mot] - vehicle.command_min) / span
+            span = self.command_span_
+            c = (u[:, :n_mot] - self.command_offset_) / span
             k0, k1, k2 = self.thrust_coef_
             gain = self.motor_gain_
             base = gain * (k0 + k1 * c + k2 * c**2)
@@ -452,7 +458,7 @@ class GreyBox(DynamicsModel):
             thrust = self.collective_gain_ * u_row[0]
             return thrust, [g * x for g, x in zip(moment_gain, u_row[1:4], strict=True)]
         vehicle = self.vehicle_
-        span = vehicle.command_max - vehicle.command_min
+        span, lo = self.command_span_, self.command_offset_
         k0, k1, k2 = self.thrust_coef_.tolist()
         scale, offset = 1.0, 0.0
         if "vbat" in self.input_columns_:
@@ -463,7 +469,7 @@ class GreyBox(DynamicsModel):
                 offset = self.vbat_offset_ * (vbat - self.vbat_ref_v_)
         a = []
         for gain, command in zip(self.motor_gain_.tolist(), u_row[: vehicle.n_motors], strict=True):
-            c = (command - vehicle.command_min) / span
+            c = (command - lo) / span
             a.append(gain * (k0 + k1 * c + k2 * c * c) * scale + offset)
         arms = motor_geometry(vehicle).tolist()
         alpha = [g * sum(r * x for r, x in zip(row, a, strict=True))
@@ -508,7 +514,6 @@ class GreyBox(DynamicsModel):
             u[self.input_columns_.index("vbat")] = self.vbat_ref_v_
         vehicle = self.vehicle_
         n_mot = vehicle.n_motors
-        span = vehicle.command_max - vehicle.command_min
         # equal thrusts: zero moments; each motor's command from its own efficiency
         target = (GRAVITY_M_S2 - self.accel_ext_m_s2_[2]) / n_mot
         for i, g in enumerate(self.motor_gain_):
@@ -516,7 +521,7 @@ class GreyBox(DynamicsModel):
             roots = np.roots([k2, k1, k0 - target]) if k2 else np.array([(target - k0) / k1])
             real = roots[np.isreal(roots)].real
             c = real[real >= 0].min() if (real >= 0).any() else real.max()
-            u[i] = vehicle.command_min + c * span
+            u[i] = self.command_offset_ + c * self.command_span_
         return u
 
     # -- storage ------------------------------------------------------------------------
@@ -614,6 +619,12 @@ class GreyBox(DynamicsModel):
     def _set_record(self, record: dict[str, Any], weights: Any) -> None:
         st = record["state"]
         self.vehicle_ = vehicle_from_dict(st["vehicle"])
+        if self.control_normalisation_ is None:
+            # a legacy model: raw commands, normalised inside by the vehicle's range
+            lo, hi = self.vehicle_.command_min, self.vehicle_.command_max
+            self.command_offset_, self.command_span_ = lo, hi - lo
+        else:
+            self.command_offset_, self.command_span_ = 0.0, 1.0
         for key in (
             "inertia_kg_m2",
             "thrust_coef",

@@ -40,6 +40,7 @@ from sysid.dataset import STATE_COLUMNS, FlightDataset
 from sysid.errors import SysidError
 from sysid.input_lag import lag_discretisation
 from sysid.models.base import EXOGENOUS_COLUMNS, DynamicsModel, model_inputs
+from sysid.models.controlspace import command_scaling
 
 if TYPE_CHECKING:  # the status enum lives with the solver that sets it
     from sysid.validate.scp.solver import TrackingStatus
@@ -174,9 +175,10 @@ class TrackingProblem:
         start, steps
             First sample and number of steps ``N`` (the window has ``N + 1`` samples).
         bounds
-            ``(lower, upper)`` per control; default: the min and max of each control over the
-            flight, widened by `widen` times the command range on each side and clipped to
-            the command range of ``meta["controls"]["range"]`` (where given).
+            ``(lower, upper)`` per control in the log's command units; default: the min and
+            max of each control over the flight, widened by `widen` times the command range on
+            each side and clipped to the command range of ``meta["controls"]["range"]`` (where
+            given).
         widen
             Fraction of the command range added on each side of the logged range.
         state_scale
@@ -208,6 +210,12 @@ class TrackingProblem:
             lower, upper = _default_bounds(dataset, control_cols, raw, span, widen)
         else:
             lower, upper = (np.asarray(b, dtype=float) for b in bounds)
+        # The decisions live in the model's control space (commands normalised by the
+        # dataset's declared range, ARCHITECTURE.md); bounds and spans are mapped with them.
+        if getattr(model, "control_normalisation_", None) is not None:
+            offset, scale = command_scaling(dataset, control_cols)
+            raw, span = (raw - offset) / scale, span / scale
+            lower, upper = (lower - offset) / scale, (upper - offset) / scale
         if state_scale is None:
             state_scale = _default_state_scale(states)
         window = slice(start, start + steps + 1)

@@ -32,6 +32,7 @@ def simulated_flights(
     seed: int = 3,
     rate_hz: float = 100.0,
     vehicle_file: str | None = None,
+    deriv: str = "rts",
 ) -> dict[str, list]:
     """Simulate one flight, write it in each of `formats` under `folder`, ingest each.
 
@@ -51,6 +52,6 @@ def simulated_flights(
                 seed=seed,
             )
         )
-        options = IngestOptions(rate_hz=rate_hz, vehicle=vehicle_file)
+        options = IngestOptions(rate_hz=rate_hz, vehicle=vehicle_file, deriv=deriv)
         out[fmt] = ingest_log(path, options).datasets
     return out

@@ -21,6 +21,7 @@ from sysid.models.base import (
     apply_input_lag,
     autocorrelation_factor,
 )
+from sysid.models.greybox._geometry import AXES, GeometryCheck, check_geometry, free_mixer
 from sysid.models.greybox._params import (
     LAG_BOUNDS_S,
     THRUST_MAPS,
@@ -29,6 +30,9 @@ from sysid.models.greybox._params import (
     motor_geometry,
 )
 from sysid.rigid_body import rigid_body_derivative, rotation_partials
+
+# A moment gain whose standard error exceeds this fraction of its value is not identified.
+GAIN_RSE_MAX = 0.05
 
 if TYPE_CHECKING:
     from sysid.models.greybox._model import GreyBox
@@ -128,6 +132,24 @@ class _Problem:
             k = len(self.flights)
             out.append(_Param("accel_ext", 3 * k, np.zeros(3 * k), -np.inf, np.inf))
         return out
+
+    # -- geometry -------------------------------------------------------------------------
+    def identify_geometry(self, vehicle_known: bool) -> GeometryCheck:
+        """Regress the angular accelerations on each motor's specific thrust (free mixer),
+        match it to the vehicle file or build the geometry from it (`_geometry`), and lay
+        the parameters out again on the geometry the data show."""
+        theta = self.linear_start()
+        p = self.unpack(theta)
+        tau = p["input_lag"][0] if "input_lag" in p else self.fixed_lag()
+        c = self.lagged_controls(tau) - self.c_ref
+        a = sum(p[f"thrust_k{j}"][0] * c**j for j in (0, 1, 2) if f"thrust_k{j}" in p)
+        ang = self.targets[:, 3:6] - self.base[:, 3:6]
+        b, t = free_mixer(np.asarray(a), ang, self.flight_index)
+        check, vehicle = check_geometry(b, t, self.vehicle if vehicle_known else None)
+        self.vehicle = self.model.vehicle_ = vehicle
+        self.params = self._layout()
+        self.n_params = sum(q.size for q in self.params)
+        return check
 
     def unpack(self, theta: np.ndarray) -> dict[str, np.ndarray]:
         out, i = {}, 0
@@ -247,8 +269,39 @@ class _Problem:
             raise FitError(f"greybox: the least-squares fit did not converge: {result.message}")
         if not np.all(np.isfinite(result.x)):
             raise FitError("greybox: the fit produced non-finite coefficients; check the data")
+        self.at_bound = self._at_bound(result.x, lower, upper)
         shift = self.uncentre()
         return shift @ result.x, self.stderr(result.x, result.jac, result.fun, shift)
+
+    def _at_bound(self, x: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> list[str]:
+        """Names (``drag[2]``, ``thrust_k2``) of the coefficients that ended on a bound."""
+        out, i = [], 0
+        for p in self.params:
+            for k in range(p.size):
+                v, lo, hi = x[i + k], lower[i + k], upper[i + k]
+                tol = 1e-6 * max(1.0, abs(v))
+                side = "lower" if np.isfinite(lo) and v - lo <= tol else None
+                side = "upper" if np.isfinite(hi) and hi - v <= tol else side
+                if side:
+                    label = p.name if p.size == 1 else f"{p.name}[{k}]"
+                    out.append(f"{label} ({side} bound {lo if side == 'lower' else hi:g})")
+            i += p.size
+        return out
+
+    def not_identified(self, theta: np.ndarray, stderr: np.ndarray) -> list[str]:
+        """The moment gains the data do not determine: relative standard error over
+        `GAIN_RSE_MAX` (the flights hardly excite that axis)."""
+        p, se = self.unpack(theta), self.unpack(stderr)
+        out = []
+        for r, axis in enumerate(AXES):
+            g, e = float(p["moment_gain"][r]), float(se["moment_gain"][r])
+            rse = e / abs(g) if g else np.inf
+            if rse > GAIN_RSE_MAX:
+                out.append(
+                    f"moment_gain[{r}] ({axis}): not identified from these flights (relative "
+                    f"standard error {100 * rse:.0f} %, the {axis} moments are hardly excited)"
+                )
+        return out
 
     def uncentre(self) -> np.ndarray:
         """Linear map of the parameters from the polynomial in ``c - c_ref`` to one in ``c``."""

@@ -61,6 +61,7 @@ from sysid.models.base import (
 )
 from sysid.models.controlspace import known_record
 from sysid.models.greybox._fit import _Problem
+from sysid.models.greybox._geometry import placeholder_vehicle
 from sysid.models.greybox._params import (
     DRAG_MODELS,
     INPUT_LAGS,
@@ -260,9 +261,13 @@ class GreyBox(DynamicsModel):
                 f"greybox: input_lag {self.input_lag!r}; use one of {', '.join(INPUT_LAGS)}"
             )
 
-    def _resolve_vehicle(self, train: Sequence[FlightDataset]) -> Vehicle:
+    def _resolve_vehicle(self, train: Sequence[FlightDataset]) -> Vehicle | None:
+        """The vehicle file's vehicle, or None when the flights say ``vehicle unknown``."""
         if self.vehicle is not None:
             return load_vehicle(self.vehicle)
+        names = {str(ds.meta.get("vehicle", "unknown")) for ds in train}
+        if names == {"unknown"}:
+            return None
         names = {str(ds.meta.get("vehicle")) for ds in train}
         if len(names) != 1 or "None" in names:
             raise FitError(
@@ -305,7 +310,8 @@ class GreyBox(DynamicsModel):
         if mode == "none" and spec.exogenous_columns:
             spec = InputSpec(spec.control_kind, spec.control_columns, (), spec.normalisation)
         self.vbat_mode_ = mode
-        vehicle = self._resolve_vehicle(train)
+        known = self._resolve_vehicle(train)
+        vehicle = known or placeholder_vehicle(len(spec.control_columns), spec.control_kind)
         if spec.control_kind == "motors" and len(spec.control_columns) != vehicle.n_motors:
             raise FitError(
                 f"greybox: flights have {len(spec.control_columns)} motors, vehicle "
@@ -322,8 +328,20 @@ class GreyBox(DynamicsModel):
         self.inertia_kg_m2_ = np.asarray(vehicle.inertia_kg_m2, dtype=float)
         problem = _Problem(self, flights)
         check_sample_count(self.name, problem.n_rows, problem.n_params, 6)
+        geometry = problem.identify_geometry(known is not None) if problem.motors else None
         theta, stderr = problem.solve(self.max_nfev)
         problem.assign(theta, stderr)
+        self.identification_ = {
+            "geometry": geometry.to_dict() if geometry else None,
+            "vehicle": "unknown" if known is None else known.name,
+            "at_bound": problem.at_bound,
+            "not_identified": problem.not_identified(theta, stderr),
+            "findings": list(geometry.findings) if geometry else [],
+        }
+        if known is None and not problem.motors:
+            self.identification_["findings"].append(
+                "vehicle unknown: the inertia is unknown, so the gyroscopic term is left out"
+            )
         self.stderr_method_ = STDERR_METHOD
         self.training_data_ = [dataset_hash(ds) for ds in train]
         self.fit_time_s_ = time.perf_counter() - started
@@ -528,7 +546,11 @@ class GreyBox(DynamicsModel):
     def _to_record(self) -> tuple[dict[str, Any], None]:
         coeffs = self._input_map_coefficients()
         coeffs.update(self._body_coefficients())
-        record = {"coefficients": coeffs, "stderr_method": self.stderr_method_}
+        record = {
+            "coefficients": coeffs,
+            "stderr_method": self.stderr_method_,
+            "identification": getattr(self, "identification_", None),
+        }
         return {**record, "state": self._state_record()}, None
 
     def _input_map_coefficients(self) -> dict[str, Any]:
@@ -556,14 +578,18 @@ class GreyBox(DynamicsModel):
             coeffs["motor_gain"] = coefficient(
                 self.motor_gain_, se.get("motor_gain"), "1, per motor, mean 1"
             )
-            kyaw_scale = self.inertia_kg_m2_[2] / self.vehicle_.mass_kg
-            se_yaw = se.get("moment_gain")
-            coeffs["yaw_torque_per_thrust_m"] = coefficient(
-                self.moment_gain_[2] * kyaw_scale,
-                None if se_yaw is None else se_yaw[2] * kyaw_scale,
-                "m (derived from moment_gain[2] with the vehicle file's J_z / mass)",
-            )
             unit = "roll, pitch: m/J (1/m^2); yaw: m k_yaw / J_z (1/m)"
+            if self.vehicle_.source == "data":
+                # no mass or inertia: gains per unit of the data's arm, no k_yaw to derive
+                unit = "rad/s^2 per m/s^2 of one motor's specific thrust, per unit arm"
+            else:
+                kyaw_scale = self.inertia_kg_m2_[2] / self.vehicle_.mass_kg
+                se_yaw = se.get("moment_gain")
+                coeffs["yaw_torque_per_thrust_m"] = coefficient(
+                    self.moment_gain_[2] * kyaw_scale,
+                    None if se_yaw is None else se_yaw[2] * kyaw_scale,
+                    "m (derived from moment_gain[2] with the vehicle file's J_z / mass)",
+                )
         else:
             coeffs["collective_gain"] = coefficient(
                 self.collective_gain_, se.get("collective_gain"), "m/s^2 per unit of u1"
@@ -649,6 +675,7 @@ class GreyBox(DynamicsModel):
             k: (np.asarray(v) if isinstance(v, list) else v) for k, v in st["stderr"].items()
         }
         self.stderr_method_ = record.get("stderr_method")
+        self.identification_ = record.get("identification")
 
 
 def _as_vehicle(vehicle: str | Vehicle | Mapping[str, Any]) -> Vehicle:

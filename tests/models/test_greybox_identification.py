@@ -1,0 +1,146 @@
+"""`sysid.models.greybox`: what the data identify (issue 11, item 2).
+
+The thrust map, the per-axis moment gains, the mixer signs and the motor order come from the
+data; the vehicle file is a starting value. Wrong motor orders and flipped spins are detected
+and reported, coefficients on a bound are reported, unexcited quantities are named, and a
+flight without any vehicle file still fits.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import FIXTURES
+from sim_flights import simulated_flights
+
+from sysid.dataset import FlightDataset
+from sysid.ingest_log import IngestOptions, ingest_log
+from sysid.models import GreyBox, load_model, model_inputs
+from sysid.sim.synthetic import synthetic_flight
+from sysid.sim.truth import greybox_parameters
+from sysid.validate.scoring import one_step_rmse
+from sysid.vehicles import VEHICLE_DIR
+
+GENERIC_X = (VEHICLE_DIR / "generic_x.toml").read_text()
+NOISE = {"noise_accel_m_s2": 0.3, "noise_angular_rad_s2": 1.0}
+
+
+def _vehicle_file(folder: Path, *, order=(0, 1, 2, 3), flip=()) -> Path:
+    """generic_x with its [[motors]] tables reordered and the given spins flipped."""
+    head, *motors = GENERIC_X.split("[[motors]]")
+    tail = motors[-1].split("[thrust_map]")
+    motors[-1] = tail[0]
+    blocks = [motors[j].strip() for j in order]
+    for i in flip:
+        spin = "cw" if '"ccw"' in blocks[i] else "ccw"
+        blocks[i] = (
+            blocks[i].replace('"ccw"', '"x"').replace('"cw"', '"x"').replace('"x"', f'"{spin}"')
+        )
+    text = head + "".join(f"[[motors]]\n{b}\n" for b in blocks) + "[thrust_map]" + tail[1]
+    path = folder / "approximate.toml"
+    path.write_text(text.replace('name = "generic_x"', 'name = "approximate"'))
+    return path
+
+
+def _unknown(ds: FlightDataset) -> FlightDataset:
+    meta = ds.meta.copy()
+    meta["vehicle"], meta["vehicle_params"] = "unknown", None
+    return FlightDataset(ds.frame, meta)
+
+
+@pytest.fixture(scope="module")
+def figure8(tmp_path_factory) -> list[FlightDataset]:
+    return simulated_flights(tmp_path_factory.mktemp("ident"), ("csv",))["csv"]
+
+
+def test_a_wrong_motor_order_in_the_vehicle_file_is_detected_and_corrected(
+    figure8, tmp_path
+) -> None:
+    right = GreyBox().fit(figure8)
+    wrong = GreyBox(vehicle=str(_vehicle_file(tmp_path, order=(2, 3, 0, 1)))).fit(figure8)
+    geometry = wrong.identification_["geometry"]
+    assert geometry["order"] == [2, 3, 0, 1]
+    assert any("motor order" in f for f in wrong.identification_["findings"])
+    assert right.identification_["geometry"]["order"] == [0, 1, 2, 3]
+    assert not right.identification_["findings"] or "yaw" in right.identification_["findings"][0]
+    ratio = (
+        one_step_rmse(wrong, figure8)["angular_accel"]
+        / one_step_rmse(right, figure8)["angular_accel"]
+    )
+    assert ratio < 1.05
+
+
+def test_a_flipped_spin_in_the_vehicle_file_is_detected_where_yaw_is_excited(tmp_path) -> None:
+    flights = [synthetic_flight(n=6000, seed=s, **NOISE)[0] for s in (11, 12)]
+    model = GreyBox(vehicle=str(_vehicle_file(tmp_path, flip=(0, 1)))).fit(flights)
+    assert model.identification_["geometry"]["spin_flipped"] == [0, 1]
+    assert any("mixer sign" in f for f in model.identification_["findings"])
+
+
+def test_a_constant_yaw_flight_names_the_yaw_gain_as_not_identified(figure8, tmp_path) -> None:
+    model = GreyBox().fit(figure8)
+    (note,) = model.identification_["not_identified"]
+    assert note.startswith("moment_gain[2] (yaw): not identified")
+    assert any("do not excite the yaw" in f for f in model.identification_["findings"])
+    model.save(tmp_path / "gb")
+    record = json.loads((tmp_path / "gb" / "model.json").read_text())
+    assert record["identification"]["not_identified"] == [note]
+    assert load_model(tmp_path / "gb").identification_["not_identified"] == [note]
+
+
+def test_a_coefficient_on_its_bound_is_reported(figure8) -> None:
+    # the simulator has no quadratic drag: it ends on its lower bound of 0
+    model = GreyBox(drag="quadratic").fit(figure8)
+    assert any(b.startswith("drag_quadratic") for b in model.identification_["at_bound"])
+
+
+def test_without_a_vehicle_file_the_greybox_fits_and_says_so(figure8) -> None:
+    flights = [_unknown(ds) for ds in figure8]
+    model = GreyBox().fit(flights)
+    assert model.identification_["vehicle"] == "unknown"
+    assert "mass-normalised" in model.identification_["findings"][0]
+    known = GreyBox().fit(figure8)
+    ratio = one_step_rmse(model, flights)["accel"] / one_step_rmse(known, figure8)["accel"]
+    assert ratio < 1.1
+
+
+def test_the_demo_flights_fit_without_a_vehicle_file() -> None:
+    train = []
+    for name in ("circle.csv", "figure8.ulg", "sine_xy_mavros.bag"):
+        train += [
+            _unknown(ds)
+            for ds in ingest_log(FIXTURES / name, IngestOptions(rate_hz=100.0)).datasets
+        ]
+    model = GreyBox().fit(train)
+    assert model.identification_["geometry"]["source"].startswith("from the data")
+    held = [
+        _unknown(ds)
+        for ds in ingest_log(FIXTURES / "sine_yz_px4.db3", IngestOptions(rate_hz=100.0)).datasets
+    ]
+    assert one_step_rmse(model, held)["angular_accel"] < 1.0
+
+
+def _band_error(model: GreyBox, flights: list[FlightDataset], truth: dict) -> np.ndarray:
+    """Relative error of the thrust map over the flown band (5th, 50th, 95th percentile)."""
+    u = np.concatenate([model_inputs(model, ds)[:, :4] for ds in flights])
+    c = np.percentile(u, [5, 50, 95])
+    fitted = np.polynomial.polynomial.polyval(c, model.thrust_coef_)
+    vbat_scale = (model.vbat_ref_v_ / truth["vbat_ref_v"]) ** 2 if truth["vbat_ref_v"] else 1.0
+    true = np.polynomial.polynomial.polyval(c, truth["thrust_coef_m_s2"]) * vbat_scale
+    return np.abs(fitted / true - 1.0)
+
+
+@pytest.mark.parametrize("fmt", ["bag", "db3", "csv", "ulog", "mcap", "dataflash"])
+def test_greybox_recovers_the_simulators_thrust_map_and_moment_gains(fmt, tmp_path) -> None:
+    flights = simulated_flights(tmp_path, (fmt,), duration_s=30.0)[fmt]
+    sidecar = json.loads(Path(flights[0].meta.source.path + ".sim.json").read_text())
+    truth = greybox_parameters(sidecar)
+    model = GreyBox().fit(flights)
+    assert np.all(_band_error(model, flights, truth) < 0.03)
+    gain_err = np.abs(model.moment_gain_ / np.asarray(truth["moment_gain"]) - 1.0)
+    # roll and pitch are excited by a figure-eight; yaw is not, and the model says so
+    assert np.all(gain_err[:2] < 0.03), gain_err
+    assert any("yaw" in n for n in model.identification_["not_identified"])

@@ -342,6 +342,9 @@ def print_fit_report(report: Any) -> None:
         fit_s = f"{summary.fit_time_s:.1f}" if summary.fit_time_s is not None else "-"
         table.add_row(escape(name), *(f"{summary.rmse[c]:.4g}" for c in columns), fit_s)
     out.print(table)
+    for name, summary in report.models.items():
+        for note in getattr(summary, "notes", ()):
+            out.print(f"{escape(name)}: {escape(note)}")
     for name, reason in report.skipped.items():
         out.print(f"skipped {escape(name)}: {escape(reason)}")
     out.print(

@@ -188,6 +188,13 @@ class DatasetMeta(dict):
         return dict(self.get("derivative") or {})
 
     @property
+    def sim_truth(self) -> dict[str, Any] | None:
+        """A simulated log's ground truth (its sidecar), for validation and reports only: no
+        model reads it. None for a log that was not simulated."""
+        truth = self.get("sim_truth")
+        return dict(truth) if isinstance(truth, Mapping) else None
+
+    @property
     def derivative_method(self) -> str | None:
         """The name of the method that made the ``d_*`` targets, or None."""
         return self.derivative.get("method")

@@ -45,6 +45,23 @@ class SplitError(SysidError, ValueError):
 # -- fitting --------------------------------------------------------------------------------
 
 
+def identification_notes(model: Any) -> tuple[str, ...]:
+    """A grey-box's (or a hybrid's physics') identification record as sentences.
+
+    Parameters
+    ----------
+    model
+        A fitted model; families without an ``identification_`` record give none.
+    """
+    physics = getattr(model, "physics_", model)
+    record = getattr(physics, "identification_", None)
+    if not isinstance(record, Mapping):
+        return ()
+    notes = [*record.get("findings", []), *record.get("not_identified", [])]
+    notes += [f"on a bound: {b}" for b in record.get("at_bound", [])]
+    return tuple(str(n) for n in notes)
+
+
 @dataclass(frozen=True)
 class ModelSummary:
     """One fitted family: where it was saved, how long it took, its one-step RMSE."""
@@ -53,6 +70,8 @@ class ModelSummary:
     path: Path
     fit_time_s: float | None
     rmse: dict[str, float]
+    # what the fit could not identify, a wrong geometry, coefficients on a bound (grey-box)
+    notes: tuple[str, ...] = ()
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -60,6 +79,7 @@ class ModelSummary:
             "path": str(self.path),
             "fit_time_s": self.fit_time_s,
             "rmse": self.rmse,
+            "notes": list(self.notes),
         }
 
 
@@ -161,7 +181,11 @@ def fit_models(
         path = out / name if nested else out
         fitted.save(path)
         models[name] = ModelSummary(
-            name, path, getattr(fitted, "fit_time_s_", None), one_step_rmse(fitted, evaluate)
+            name,
+            path,
+            getattr(fitted, "fit_time_s_", None),
+            one_step_rmse(fitted, evaluate),
+            identification_notes(fitted),
         )
     return FitReport(
         out_dir=out,

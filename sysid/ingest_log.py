@@ -208,6 +208,21 @@ def sidecar_vehicle(path: Path) -> str | None:
         return None
 
 
+def sidecar_truth(path: Path) -> dict[str, Any] | None:
+    """A simulated log's ground-truth sidecar (``<log>.sim.json``) as a dict, or None.
+
+    Carried into the metadata as ``sim_truth`` for validation and reports; no model reads it.
+    """
+    sidecar = path.with_name(path.name + SIDECAR_SUFFIX)
+    if not sidecar.exists():
+        return None
+    try:
+        params = json.loads(sidecar.read_text())
+    except ValueError:
+        return None
+    return params if isinstance(params, dict) else None
+
+
 def _vehicle(options: IngestOptions, profile: Profile, path: Path) -> Vehicle | None:
     name = options.vehicle or sidecar_vehicle(path) or profile.vehicle
     return load_vehicle(name) if name else None
@@ -335,6 +350,7 @@ def _datasets(
     streams = [s.to_dict() for s in alignment.streams]
     gaps = [g for s in streams for g in s["gaps_s"]]
     problems = [f.to_dict() for f in consistency.problems(aligned.findings)]
+    truth = sidecar_truth(path)
     datasets, seg_reports, deriv_settings = [], [], {}
     for k, seg in enumerate(aligned.segments):
         columns, deriv_settings = _finish_segment(seg, controls, options)
@@ -359,6 +375,8 @@ def _datasets(
             "warnings": read.warnings,
             "saturated_samples": n_saturated,
         }
+        if truth is not None:
+            meta["sim_truth"] = truth
         datasets.append(FlightDataset.from_columns(columns, meta))
         seg_reports.append(
             {

@@ -41,6 +41,7 @@ from sysid.report.sections import (
     models_context,
     provenance_context,
     summary_cards,
+    truth_context,
     warnings_context,
 )
 from sysid.validate.results import Metrics
@@ -310,6 +311,7 @@ def report_context(
         "data": data,
         "derivative": derivative,
         "models": models,
+        "truth": truth_context(metrics),
         "training": training,
         "comparison": comparison,
         "plots": plots,

@@ -364,9 +364,55 @@ def models_context(entries: Sequence[ModelEntry]) -> list[dict[str, Any]]:
                 ],
                 "curve": r.get("training_curve"),
                 "error": entry.error,
+                "identification": identification_notes(r.get("identification")),
             }
         )
     return out
+
+
+def identification_notes(record: Mapping[str, Any] | None) -> list[str]:
+    """What a grey-box's model.json says the data did and did not identify, as sentences:
+    geometry findings, quantities not identified, coefficients on a bound.
+
+    Parameters
+    ----------
+    record
+        The ``identification`` record of a model.json (None for other families).
+    """
+    if not isinstance(record, Mapping):
+        return []
+    notes = [str(f) for f in record.get("findings") or []]
+    notes += [str(n) for n in record.get("not_identified") or []]
+    notes += [f"on a bound: {b}" for b in record.get("at_bound") or []]
+    return notes
+
+
+def truth_context(metrics: Metrics | None) -> list[dict[str, str]]:
+    """Rows of the fitted-against-truth table: the metrics' ``truth_comparison``, formatted.
+
+    Parameters
+    ----------
+    metrics
+        Validation results; None or one without simulated flights gives no rows.
+    """
+    if metrics is None:
+        return []
+    rows = []
+    for row in metrics.truth_comparison or []:
+        rel = row.rel_err
+        rows.append(
+            {
+                "model": row.model,
+                "flights": row.flights,
+                "quantity": row.quantity,
+                "unit": row.unit,
+                "fitted": fmt(row.fitted),
+                "truth": fmt(row.truth),
+                "rel_err": "—" if rel is None else f"{100 * rel:+.1f} %",
+                "note": "" if row.identified else "not identified from the training flights",
+            }
+        )
+    return rows
 
 
 # -- comparison -----------------------------------------------------------------------------

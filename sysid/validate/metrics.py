@@ -39,7 +39,11 @@ these keys (stable; a reader may rely on each of them)::
           },
           "scp": dict | null                      # from the scp callable; null for naive-cv
         }, ...
-      }
+      },
+      "truth_comparison": [                       # simulated held-out flights only, else []
+        {"model": str, "flights": str, "quantity": str, "unit": str, "fitted": float,
+         "truth": float, "rel_err": float | null, "identified": bool}, ...
+      ]                                           # see sysid.validate.truth
     }
 
 ``sha256`` is the source log's SHA-256 where the metadata records it (``hash_of: "source"``),
@@ -72,6 +76,7 @@ from sysid.validate.rollout import (
     rollout_errors,
 )
 from sysid.validate.scoring import one_step_rmse
+from sysid.validate.truth import truth_comparison
 
 METRICS_KEYS = (
     "format_version",
@@ -82,6 +87,7 @@ METRICS_KEYS = (
     "integrator",
     "dt_s",
     "models",
+    "truth_comparison",
 )
 MODEL_KEYS = ("family", "path", "fit_time_s", "one_step_rmse", "rollout", "scp")
 ROLLOUT_KEYS = (
@@ -96,7 +102,8 @@ ROLLOUT_KEYS = (
     "starts",
 )
 # What a file must have to be read: files written before format_version have all but it.
-REQUIRED_KEYS = tuple(k for k in METRICS_KEYS if k != "format_version")
+# truth_comparison came later still: a file without it has none.
+REQUIRED_KEYS = tuple(k for k in METRICS_KEYS if k not in ("format_version", "truth_comparison"))
 DATA_KEYS = ("flight", "segment", "path", "sha256", "hash_of", "samples", "duration_s")
 
 ScpFunction = Callable[[Any, Sequence[FlightDataset]], dict[str, Any]]
@@ -218,6 +225,7 @@ def validate_metrics(
         horizon_s=float(horizon_s),
         integrator=integrator,
         dt_s=dt,
+        truth_comparison=truth_comparison([(n, m) for n, m, _ in models], flights),
     )
 
 

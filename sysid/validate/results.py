@@ -307,6 +307,64 @@ class ModelScores:
 
 
 @dataclass(frozen=True)
+class TruthComparison:
+    """One fitted physical quantity beside the simulator's truth (`sysid.validate.truth`).
+
+    Attributes
+    ----------
+    model
+        Model name (as under ``models``).
+    flights
+        The held-out flights sharing this truth, comma separated.
+    quantity
+        ``thrust at c = 0.612 (p50)``, ``moment gain roll``, ...
+    unit
+        Unit of `fitted` and `truth`.
+    fitted, truth
+        The model's value and the simulator's.
+    identified
+        False where the model names the quantity as not identified from its training flights.
+    """
+
+    model: str
+    flights: str
+    quantity: str
+    unit: str
+    fitted: float
+    truth: float
+    identified: bool = True
+
+    @property
+    def rel_err(self) -> float | None:
+        """``fitted / truth - 1``; None for a zero truth."""
+        return self.fitted / self.truth - 1.0 if self.truth else None
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "model": self.model,
+            "flights": self.flights,
+            "quantity": self.quantity,
+            "unit": self.unit,
+            "fitted": self.fitted,
+            "truth": self.truth,
+            "rel_err": self.rel_err,
+            "identified": self.identified,
+        }
+
+    @classmethod
+    def from_json(cls, record: Mapping[str, Any]) -> TruthComparison:
+        return cls(
+            model=str(record.get("model", "?")),
+            flights=str(record.get("flights", "")),
+            quantity=str(record.get("quantity", "")),
+            unit=str(record.get("unit", "")),
+            fitted=float(record.get("fitted", math.nan)),
+            truth=float(record.get("truth", math.nan)),
+            identified=bool(record.get("identified", True)),
+        )
+
+
+@dataclass(frozen=True)
 class Metrics(Mapping[str, Any]):
     """The metrics file: settings of the run, the held-out flights, one `ModelScores` per model.
 
@@ -323,6 +381,10 @@ class Metrics(Mapping[str, Any]):
         ``hash_of``, ``samples``, ``duration_s``), as plain dicts.
     sysid_version, derivative_method, horizon_s, integrator, dt_s
         Settings of the run; None where not computed (a report without ``--json``).
+    truth_comparison
+        Fitted grey-box thrust maps and moment gains beside the simulator's truth, for
+        simulated held-out flights (`TruthComparison`); empty without any; None (and not
+        written) for a file read without the key.
     format_version
         Layout version of the file, `FORMAT_VERSION` when written.
     extra
@@ -337,6 +399,7 @@ class Metrics(Mapping[str, Any]):
     horizon_s: float | None = None
     integrator: str | None = None
     dt_s: float | None = None
+    truth_comparison: list[TruthComparison] | None = None
     format_version: int = FORMAT_VERSION
     extra: dict[str, Any] = field(default_factory=dict)
 
@@ -349,6 +412,7 @@ class Metrics(Mapping[str, Any]):
         "integrator",
         "dt_s",
         "models",
+        "truth_comparison",
     )
 
     def to_json(self) -> dict[str, Any]:
@@ -362,6 +426,8 @@ class Metrics(Mapping[str, Any]):
             "dt_s": self.dt_s,
             "models": {name: m.to_json() for name, m in self.models.items()},
         }
+        if self.truth_comparison is not None:
+            out["truth_comparison"] = [row.to_json() for row in self.truth_comparison]
         out.update(self.extra)
         return out
 
@@ -378,6 +444,9 @@ class Metrics(Mapping[str, Any]):
             horizon_s=record.get("horizon_s"),
             integrator=record.get("integrator"),
             dt_s=record.get("dt_s"),
+            truth_comparison=None
+            if record.get("truth_comparison") is None
+            else [TruthComparison.from_json(r) for r in record["truth_comparison"]],
             format_version=int(record.get("format_version", 1)),
             extra=_extra(record, cls._KEYS),
         )
@@ -421,4 +490,5 @@ __all__ = [
     "ModelScores",
     "RolloutCurve",
     "ScpSummary",
+    "TruthComparison",
 ]

@@ -1,0 +1,49 @@
+"""`sysid.validate.truth`: the fitted grey-box beside the simulator's sidecar truth."""
+
+from __future__ import annotations
+
+import pytest
+from conftest import FIXTURES
+
+from sysid.ingest_log import IngestOptions, ingest_log
+from sysid.models import BansalNN, GreyBox
+from sysid.validate.results import Metrics
+from sysid.validate.truth import truth_comparison
+
+
+@pytest.fixture(scope="module")
+def figure8():
+    return ingest_log(FIXTURES / "figure8.ulg", IngestOptions(rate_hz=100.0)).datasets
+
+
+def test_ingest_carries_the_sidecar_truth_into_the_metadata(figure8) -> None:
+    truth = figure8[0].meta.sim_truth
+    assert truth is not None and truth["vehicle"]["name"] == "generic_x"
+
+
+def test_truth_comparison_puts_the_fitted_thrust_map_and_gains_beside_the_truth(figure8) -> None:
+    model = GreyBox().fit(figure8)
+    rows = truth_comparison([("greybox", model), ("nn", BansalNN())], figure8)
+    assert {r.model for r in rows} == {"greybox"}  # networks have no physics to compare
+    thrust = [r for r in rows if r.quantity.startswith("thrust")]
+    assert len(thrust) == 3 and all(abs(r.rel_err) < 0.03 for r in thrust)
+    gains = {r.quantity: r for r in rows if r.quantity.startswith("moment gain")}
+    assert set(gains) == {"moment gain roll", "moment gain pitch", "moment gain yaw"}
+    assert not gains["moment gain yaw"].identified  # a figure-eight at constant yaw
+
+
+def test_truth_comparison_survives_the_metrics_json_round_trip(figure8) -> None:
+    rows = truth_comparison([("greybox", GreyBox().fit(figure8))], figure8)
+    metrics = Metrics(models={}, truth_comparison=rows)
+    again = Metrics.from_json(metrics.to_json())
+    assert again.truth_comparison == rows
+    assert again.to_json()["truth_comparison"][0]["rel_err"] == rows[0].rel_err
+
+
+def test_flights_without_a_sidecar_give_no_rows(figure8) -> None:
+    meta = figure8[0].meta.copy()
+    del meta["sim_truth"]
+    from sysid.dataset import FlightDataset
+
+    plain = FlightDataset(figure8[0].frame, meta)
+    assert truth_comparison([("greybox", GreyBox().fit(figure8))], [plain]) == []

@@ -62,6 +62,21 @@ def test_demo_runs_every_input_format_and_every_model_family(demo_report):
         assert flight in html
 
 
+def test_demo_models_beat_naive_cv_clearly_and_are_checked_against_the_truth(demo_report):
+    import json
+
+    batch = json.loads((REPO / "reports" / "demo" / "metrics.json").read_text())
+    comparison = batch["groups"]["generic_x"]["comparison"]
+    rmse = {n: m["one_step_rmse"]["angular_accel"] for n, m in comparison["models"].items()}
+    naive = rmse.pop("naive-cv")
+    assert min(rmse.values()) <= 0.3 * naive  # issue 11: was 0.90x
+    rows = comparison["truth_comparison"]
+    assert {r["model"] for r in rows} >= {"greybox", "hybrid"}
+    thrust = [r for r in rows if r["model"] == "greybox" and r["quantity"].startswith("thrust")]
+    assert thrust and all(abs(r["rel_err"]) < 0.03 for r in thrust)
+    assert "against the simulator" in demo_report.read_text()
+
+
 def test_demo_report_loads_without_errors_and_every_plot_draws(demo_report):
     driver = browser()
     try:

@@ -1,4 +1,5 @@
-"""`sysid.validate.truth`: the fitted grey-box beside the simulator's sidecar truth."""
+"""`sysid.validate.truth`: the fitted grey-box beside the simulator's sidecar truth (named apart
+from tests/sim/test_truth.py: test modules share one namespace)."""
 
 from __future__ import annotations
 

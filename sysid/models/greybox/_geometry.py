@@ -21,7 +21,7 @@ vote in the matching, and a spin cannot be checked on an unidentified yaw axis.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
@@ -171,8 +171,6 @@ def placeholder_vehicle(n_columns: int, kind: str) -> Vehicle:
 
 def _reordered(vehicle: Vehicle, order: list[int], spin: np.ndarray) -> Vehicle:
     """`vehicle` with motor ``i`` at the file's motor ``order[i]`` and the given spins."""
-    from dataclasses import replace
-
     return replace(vehicle, motor_positions_m=vehicle.motor_positions_m[order].copy(), spin=spin)
 
 

@@ -42,6 +42,7 @@ from sysid.report.sections import (
     provenance_context,
     source_of,
     summary_cards,
+    truth_context,
     warnings_context,
 )
 from sysid.validate.results import Metrics
@@ -334,6 +335,7 @@ def report_context(
         "data": data,
         "derivative": derivative,
         "models": models,
+        "truth": truth_context(metrics),
         "training": training,
         "comparison": comparison,
         "plots": plots,

@@ -344,6 +344,64 @@ class ModelScores:
 
 
 @dataclass(frozen=True)
+class TruthComparison:
+    """One fitted physical quantity beside the simulator's truth (`sysid.validate.truth`).
+
+    Attributes
+    ----------
+    model
+        Model name (as under ``models``).
+    flights
+        The held-out flights sharing this truth, comma separated.
+    quantity
+        ``thrust at c = 0.612 (p50)``, ``moment gain roll``, ...
+    unit
+        Unit of `fitted` and `truth`.
+    fitted, truth
+        The model's value and the simulator's.
+    identified
+        False where the model names the quantity as not identified from its training flights.
+    """
+
+    model: str
+    flights: str
+    quantity: str
+    unit: str
+    fitted: float
+    truth: float
+    identified: bool = True
+
+    @property
+    def rel_err(self) -> float | None:
+        """``fitted / truth - 1``; None for a zero truth."""
+        return self.fitted / self.truth - 1.0 if self.truth else None
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "model": self.model,
+            "flights": self.flights,
+            "quantity": self.quantity,
+            "unit": self.unit,
+            "fitted": self.fitted,
+            "truth": self.truth,
+            "rel_err": self.rel_err,
+            "identified": self.identified,
+        }
+
+    @classmethod
+    def from_json(cls, record: Mapping[str, Any]) -> TruthComparison:
+        return cls(
+            model=str(record.get("model", "?")),
+            flights=str(record.get("flights", "")),
+            quantity=str(record.get("quantity", "")),
+            unit=str(record.get("unit", "")),
+            fitted=float(record.get("fitted", math.nan)),
+            truth=float(record.get("truth", math.nan)),
+            identified=bool(record.get("identified", True)),
+        )
+
+
+@dataclass(frozen=True)
 class Metrics(Mapping[str, Any]):
     """The metrics file: settings of the run, the held-out flights, one `ModelScores` per model.
 
@@ -360,6 +418,10 @@ class Metrics(Mapping[str, Any]):
         ``hash_of``, ``samples``, ``duration_s``), as plain dicts.
     sysid_version, derivative_method, horizon_s, integrator, dt_s
         Settings of the run; None where not computed (a report without ``--json``).
+    truth_comparison
+        Fitted grey-box thrust maps and moment gains beside the simulator's truth, for
+        simulated held-out flights (`TruthComparison`); empty without any; None (and not
+        written) for a file read without the key.
     format_version
         Layout version of the file, `FORMAT_VERSION` when written.
     adapt_s, adapt_mode
@@ -376,6 +438,7 @@ class Metrics(Mapping[str, Any]):
     horizon_s: float | None = None
     integrator: str | None = None
     dt_s: float | None = None
+    truth_comparison: list[TruthComparison] | None = None
     format_version: int = FORMAT_VERSION
     extra: dict[str, Any] = field(default_factory=dict)
     # --adapt-s and --adapt-mode (sysid.validate.adapt); written only when adapt_s is set.
@@ -391,6 +454,7 @@ class Metrics(Mapping[str, Any]):
         "integrator",
         "dt_s",
         "models",
+        "truth_comparison",
     )
 
     def to_json(self) -> dict[str, Any]:
@@ -406,6 +470,8 @@ class Metrics(Mapping[str, Any]):
         }
         if self.adapt_s is not None:
             out.update(adapt_s=self.adapt_s, adapt_mode=self.adapt_mode)
+        if self.truth_comparison is not None:
+            out["truth_comparison"] = [row.to_json() for row in self.truth_comparison]
         out.update(self.extra)
         return out
 
@@ -427,6 +493,9 @@ class Metrics(Mapping[str, Any]):
             horizon_s=record.get("horizon_s"),
             integrator=record.get("integrator"),
             dt_s=record.get("dt_s"),
+            truth_comparison=None
+            if record.get("truth_comparison") is None
+            else [TruthComparison.from_json(r) for r in record["truth_comparison"]],
             format_version=int(record.get("format_version", 1)),
             extra=_extra(record, (*cls._KEYS, "adapt_s", "adapt_mode")),
             adapt_s=record.get("adapt_s"),
@@ -477,4 +546,5 @@ __all__ = [
     "ModelScores",
     "RolloutCurve",
     "ScpSummary",
+    "TruthComparison",
 ]

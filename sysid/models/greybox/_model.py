@@ -59,7 +59,9 @@ from sysid.models.base import (
     flight_arrays,
     resolve_inputs,
 )
+from sysid.models.controlspace import known_record
 from sysid.models.greybox._fit import _Problem
+from sysid.models.greybox._geometry import placeholder_vehicle
 from sysid.models.greybox._params import (
     DRAG_MODELS,
     INPUT_LAGS,
@@ -206,6 +208,8 @@ class GreyBox(DynamicsModel):
         model.vbat_scaling, model.motor_gains, model.thrust_tilt = False, False, False
         model.vehicle_ = veh
         model.control_kind_ = control_kind
+        # the truth's thrust map is in the command normalised to [0, 1] by its range
+        model.command_offset_, model.command_span_ = 0.0, 1.0
         model.inertia_kg_m2_ = np.asarray(
             veh.inertia_kg_m2 if inertia_kg_m2 is None else inertia_kg_m2, dtype=float
         )
@@ -237,6 +241,7 @@ class GreyBox(DynamicsModel):
         self.input_lag_s_ = np.array(
             [0.0 if c == "vbat" else float(lag_s) for c in self.input_columns_]
         )
+        self.control_normalisation_ = known_record(self.control_kind_, columns)
 
     # -- fitting ------------------------------------------------------------------------
     def _validate_hyperparameters(self) -> None:
@@ -256,9 +261,13 @@ class GreyBox(DynamicsModel):
                 f"greybox: input_lag {self.input_lag!r}; use one of {', '.join(INPUT_LAGS)}"
             )
 
-    def _resolve_vehicle(self, train: Sequence[FlightDataset]) -> Vehicle:
+    def _resolve_vehicle(self, train: Sequence[FlightDataset]) -> Vehicle | None:
+        """The vehicle file's vehicle, or None when the flights say ``vehicle unknown``."""
         if self.vehicle is not None:
             return load_vehicle(self.vehicle)
+        names = {str(ds.meta.get("vehicle", "unknown")) for ds in train}
+        if names == {"unknown"}:
+            return None
         names = {str(ds.meta.get("vehicle")) for ds in train}
         if len(names) != 1 or "None" in names:
             raise FitError(
@@ -299,9 +308,10 @@ class GreyBox(DynamicsModel):
             usable = "vbat" in spec.columns and spec.control_kind == "motors"
             mode = "offset" if usable else "none"
         if mode == "none" and spec.exogenous_columns:
-            spec = InputSpec(spec.control_kind, spec.control_columns, ())
+            spec = InputSpec(spec.control_kind, spec.control_columns, (), spec.normalisation)
         self.vbat_mode_ = mode
-        vehicle = self._resolve_vehicle(train)
+        known = self._resolve_vehicle(train)
+        vehicle = known or placeholder_vehicle(len(spec.control_columns), spec.control_kind)
         if spec.control_kind == "motors" and len(spec.control_columns) != vehicle.n_motors:
             raise FitError(
                 f"greybox: flights have {len(spec.control_columns)} motors, vehicle "
@@ -313,11 +323,25 @@ class GreyBox(DynamicsModel):
         self.vehicle_ = vehicle
         self.control_kind_ = spec.control_kind
         self.input_columns_ = spec.columns
+        self.control_normalisation_ = spec.normalisation
+        self.command_offset_, self.command_span_ = 0.0, 1.0  # commands arrive in [0, 1]
         self.inertia_kg_m2_ = np.asarray(vehicle.inertia_kg_m2, dtype=float)
         problem = _Problem(self, flights)
         check_sample_count(self.name, problem.n_rows, problem.n_params, 6)
+        geometry = problem.identify_geometry(known is not None) if problem.motors else None
         theta, stderr = problem.solve(self.max_nfev)
         problem.assign(theta, stderr)
+        self.identification_ = {
+            "geometry": geometry.to_dict() if geometry else None,
+            "vehicle": "unknown" if known is None else known.name,
+            "at_bound": problem.at_bound,
+            "not_identified": problem.not_identified(theta, stderr),
+            "findings": list(geometry.findings) if geometry else [],
+        }
+        if known is None and not problem.motors:
+            self.identification_["findings"].append(
+                "vehicle unknown: the inertia is unknown, so the gyroscopic term is left out"
+            )
         self.stderr_method_ = STDERR_METHOD
         self.training_data_ = [dataset_hash(ds) for ds in train]
         self.fit_time_s_ = time.perf_counter() - started
@@ -332,8 +356,8 @@ class GreyBox(DynamicsModel):
         if self.control_kind_ == "motors":
             vehicle = self.vehicle_
             n_mot = vehicle.n_motors
-            span = vehicle.command_max - vehicle.command_min
-            c = (u[:, :n_mot] - vehicle.command_min) / span
+            span = self.command_span_
+            c = (u[:, :n_mot] - self.command_offset_) / span
             k0, k1, k2 = self.thrust_coef_
             gain = self.motor_gain_
             base = gain * (k0 + k1 * c + k2 * c**2)
@@ -452,7 +476,7 @@ class GreyBox(DynamicsModel):
             thrust = self.collective_gain_ * u_row[0]
             return thrust, [g * x for g, x in zip(moment_gain, u_row[1:4], strict=True)]
         vehicle = self.vehicle_
-        span = vehicle.command_max - vehicle.command_min
+        span, lo = self.command_span_, self.command_offset_
         k0, k1, k2 = self.thrust_coef_.tolist()
         scale, offset = 1.0, 0.0
         if "vbat" in self.input_columns_:
@@ -463,7 +487,7 @@ class GreyBox(DynamicsModel):
                 offset = self.vbat_offset_ * (vbat - self.vbat_ref_v_)
         a = []
         for gain, command in zip(self.motor_gain_.tolist(), u_row[: vehicle.n_motors], strict=True):
-            c = (command - vehicle.command_min) / span
+            c = (command - lo) / span
             a.append(gain * (k0 + k1 * c + k2 * c * c) * scale + offset)
         arms = motor_geometry(vehicle).tolist()
         alpha = [g * sum(r * x for r, x in zip(row, a, strict=True))
@@ -508,7 +532,6 @@ class GreyBox(DynamicsModel):
             u[self.input_columns_.index("vbat")] = self.vbat_ref_v_
         vehicle = self.vehicle_
         n_mot = vehicle.n_motors
-        span = vehicle.command_max - vehicle.command_min
         # equal thrusts: zero moments; each motor's command from its own efficiency
         target = (GRAVITY_M_S2 - self.accel_ext_m_s2_[2]) / n_mot
         for i, g in enumerate(self.motor_gain_):
@@ -516,14 +539,18 @@ class GreyBox(DynamicsModel):
             roots = np.roots([k2, k1, k0 - target]) if k2 else np.array([(target - k0) / k1])
             real = roots[np.isreal(roots)].real
             c = real[real >= 0].min() if (real >= 0).any() else real.max()
-            u[i] = vehicle.command_min + c * span
+            u[i] = self.command_offset_ + c * self.command_span_
         return u
 
     # -- storage ------------------------------------------------------------------------
     def _to_record(self) -> tuple[dict[str, Any], None]:
         coeffs = self._input_map_coefficients()
         coeffs.update(self._body_coefficients())
-        record = {"coefficients": coeffs, "stderr_method": self.stderr_method_}
+        record = {
+            "coefficients": coeffs,
+            "stderr_method": self.stderr_method_,
+            "identification": getattr(self, "identification_", None),
+        }
         return {**record, "state": self._state_record()}, None
 
     def _input_map_coefficients(self) -> dict[str, Any]:
@@ -551,14 +578,18 @@ class GreyBox(DynamicsModel):
             coeffs["motor_gain"] = coefficient(
                 self.motor_gain_, se.get("motor_gain"), "1, per motor, mean 1"
             )
-            kyaw_scale = self.inertia_kg_m2_[2] / self.vehicle_.mass_kg
-            se_yaw = se.get("moment_gain")
-            coeffs["yaw_torque_per_thrust_m"] = coefficient(
-                self.moment_gain_[2] * kyaw_scale,
-                None if se_yaw is None else se_yaw[2] * kyaw_scale,
-                "m (derived from moment_gain[2] with the vehicle file's J_z / mass)",
-            )
             unit = "roll, pitch: m/J (1/m^2); yaw: m k_yaw / J_z (1/m)"
+            if self.vehicle_.source == "data":
+                # no mass or inertia: gains per unit of the data's arm, no k_yaw to derive
+                unit = "rad/s^2 per m/s^2 of one motor's specific thrust, per unit arm"
+            else:
+                kyaw_scale = self.inertia_kg_m2_[2] / self.vehicle_.mass_kg
+                se_yaw = se.get("moment_gain")
+                coeffs["yaw_torque_per_thrust_m"] = coefficient(
+                    self.moment_gain_[2] * kyaw_scale,
+                    None if se_yaw is None else se_yaw[2] * kyaw_scale,
+                    "m (derived from moment_gain[2] with the vehicle file's J_z / mass)",
+                )
         else:
             coeffs["collective_gain"] = coefficient(
                 self.collective_gain_, se.get("collective_gain"), "m/s^2 per unit of u1"
@@ -614,6 +645,12 @@ class GreyBox(DynamicsModel):
     def _set_record(self, record: dict[str, Any], weights: Any) -> None:
         st = record["state"]
         self.vehicle_ = vehicle_from_dict(st["vehicle"])
+        if self.control_normalisation_ is None:
+            # a legacy model: raw commands, normalised inside by the vehicle's range
+            lo, hi = self.vehicle_.command_min, self.vehicle_.command_max
+            self.command_offset_, self.command_span_ = lo, hi - lo
+        else:
+            self.command_offset_, self.command_span_ = 0.0, 1.0
         for key in (
             "inertia_kg_m2",
             "thrust_coef",
@@ -638,6 +675,7 @@ class GreyBox(DynamicsModel):
             k: (np.asarray(v) if isinstance(v, list) else v) for k, v in st["stderr"].items()
         }
         self.stderr_method_ = record.get("stderr_method")
+        self.identification_ = record.get("identification")
 
 
 def _as_vehicle(vehicle: str | Vehicle | Mapping[str, Any]) -> Vehicle:

@@ -40,7 +40,7 @@ def test_pipeline_runs_every_stage_and_writes_every_output(small_run):
 
     table = read_results(out / "results").to_pandas()
     assert len(table) == 3 * 4  # three logs x (linear, greybox, naive-cv, naive-ca)
-    assert set(table["model"]) == {"linear", "greybox", "naive-cv"}
+    assert set(table["model"]) == {"linear", "greybox", "naive-cv", "naive-ca"}
     assert (table["status"] == "ok").all()
     row = table[(table.flight == "waypoints_mavros") & (table.model == "greybox")].iloc[0]
     assert row["role"] == "val"

@@ -87,7 +87,8 @@ from sysid.batch.config import (
 )
 from sysid.batch.results import read_results, results_rows, write_results
 from sysid.batch.run import run_pipeline
-from sysid.batch.steps import PipelineResult, ProgressEvent, StepId, StepResult
+from sysid.batch.steps import PipelineResult, StepId, StepResult
+from sysid.progress import ProgressEvent
 
 __all__ = [
     "CACHE_FILE",

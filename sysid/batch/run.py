@@ -33,8 +33,9 @@ from sysid.batch.plan import (
     plan_validation,
 )
 from sysid.batch.results import results_rows, write_results
-from sysid.batch.steps import PipelineResult, ProgressEvent, StepId, StepResult
+from sysid.batch.steps import PipelineResult, StepId, StepResult
 from sysid.dataset import partition_path
+from sysid.progress import ProgressEvent
 
 
 class _Run:

@@ -11,7 +11,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import Any
 
 STEP_KINDS = ("ingest", "fit", "validate", "compare", "report")
 
@@ -106,21 +106,6 @@ class StepId:
 
     def __str__(self) -> str:
         return self.key
-
-
-class ProgressEvent(NamedTuple):
-    """One step of a stage started, finished, was cached or failed.
-
-    ``done`` of ``total`` steps of ``stage`` (``ingest``, ``fit``, ``validate``, ``report``)
-    are finished after this event; ``status`` is ``"start"``, ``"ran"``, ``"cached"`` or
-    ``"failed"``; ``item`` is the step's `StepId.key`.
-    """
-
-    stage: str
-    item: str
-    status: str
-    done: int
-    total: int
 
 
 @dataclass

@@ -158,6 +158,9 @@ class GreyBoxWind(DynamicsModel):
         self.input_columns_ = base.input_columns_
         self.control_kind_ = base.control_kind_
         self.input_lag_s_ = base.input_lag_s_
+        # The grey-box's control space is this model's: each dataset's commands normalised by
+        # its own declared range (ARCHITECTURE.md, "One control space").
+        self.control_normalisation_ = base.control_normalisation_
 
     def _rows(
         self, ds: FlightDataset, until_s: float | None = None
@@ -392,6 +395,7 @@ class GreyBoxWind(DynamicsModel):
         lag = rec.get("input_lag_s")
         base.input_lag_s_ = None if lag is None else np.asarray(lag, dtype=float)
         base._set_record(rec, None)
+        base.control_normalisation_ = record.get("control_normalisation")
         self._adopt_base(base)
         self.shared_ = np.asarray(st["shared"], dtype=float)
         self.shared_stderr_ = np.asarray(st["shared_stderr"], dtype=float)

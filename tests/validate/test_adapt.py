@@ -82,3 +82,28 @@ def test_in_turbulence_online_adaptation_halves_the_grey_box_error(flights, mode
     wind = metrics.models["greybox-wind"].one_step_rmse["accel"]
     assert wind <= 0.5 * metrics.models["greybox"].one_step_rmse["accel"]
     assert metrics.models["greybox-wind"].rollout.diverged == 0
+
+
+def test_greybox_wind_normalises_each_datasets_commands_as_the_grey_box_does(tmp_path):
+    # PWM and normalised logs of one vehicle pool: the wind model sees the grey-box's control
+    # space, after a save and load too.
+    from sysid.ingest_log import IngestOptions, ingest_log
+    from sysid.models import GreyBox, load_model
+    from sysid.models.greybox_wind import GreyBoxWind
+    from sysid.sim.fixtures import FIXTURES_DIR
+    from sysid.validate.scoring import one_step_rmse
+
+    options = IngestOptions(deriv="savgol")
+    train = [
+        ds
+        for name in ("circle.csv", "sine_xy_mavros.bag")
+        for ds in ingest_log(FIXTURES_DIR / name, options).datasets
+    ]
+    model = GreyBoxWind().fit(train)
+    model.save(tmp_path / "gw")
+    loaded = load_model(tmp_path / "gw")
+    grey = GreyBox().fit(train)
+    for ds in train:
+        limit = 3.0 * one_step_rmse(grey, [ds])["accel"]
+        assert one_step_rmse(model, [ds])["accel"] < limit, ds.name
+        assert one_step_rmse(loaded, [ds])["accel"] < limit, ds.name

@@ -110,6 +110,31 @@ class DatasetMeta(dict):
         return int(self.get("segment", 0))
 
     @property
+    def flight_index(self) -> int | None:
+        """Which flight of its log this segment is, from 0 in time order; None if not told."""
+        index = self.get("flight_index")
+        return None if index is None else int(index)
+
+    @property
+    def takeoff_index(self) -> int | None:
+        """Grid sample of lift-off, counted from the log's origin (``t = k / rate_hz``); None
+        when the flight was in the air from the segment's start (or not told)."""
+        index = self.get("takeoff_index")
+        return None if index is None else int(index)
+
+    @property
+    def takeoff_s(self) -> float | None:
+        """Time of lift-off (s since the log's start); None as for `takeoff_index`."""
+        value = self.get("takeoff_s")
+        return None if value is None else float(value)
+
+    @property
+    def airborne(self) -> dict[str, Any]:
+        """Which source decided the flights (``source``: ``landed_state``, ``estimate``,
+        ``landed_state+estimate`` or ``keep_ground``), why (``reason``) and the thresholds."""
+        return dict(self.get("airborne") or {})
+
+    @property
     def label(self) -> str:
         """How messages name the dataset: its flight, or ``dataset``."""
         return str(self.get("flight", "dataset"))

@@ -41,7 +41,8 @@ from sysid.ingest.readers import detect_format, inspect_log, read_log
 from sysid.prep import consistency
 from sysid.prep.align import Alignment, Segment, align
 from sysid.prep.derivatives import differentiate
-from sysid.prep.trim import airborne_span, saturated
+from sysid.prep.flights import detect_flights, landed_on_grid
+from sysid.prep.trim import saturated
 from sysid.vehicles import Vehicle, load_vehicle
 
 
@@ -93,6 +94,7 @@ class IngestSummary:
     clock_offsets_applied: bool
     warnings: list[str]
     derivative: dict[str, Any]
+    airborne: list[dict[str, Any]] = field(default_factory=list)
 
     def to_dict(self) -> dict[str, Any]:
         d = dict(self.__dict__)
@@ -255,6 +257,8 @@ class _Aligned:
     findings: list[consistency.Finding]
     offsets: dict[str, float]
     applied: bool
+    flights: list[dict[str, Any]] = field(default_factory=list)  # one per kept segment
+    airborne: list[dict[str, Any]] = field(default_factory=list)  # one per aligned segment
 
 
 def _ingest_log(
@@ -302,7 +306,7 @@ def _align_and_check(
     mapped, controls = read.mapped, read.controls
     measured = {s.group for s in mapped.signals}
     alignment = align(mapped, rate_hz=options.rate_hz, start_s=options.start_s, end_s=options.end_s)
-    segments, dropped = _trim(alignment, controls, options, path)
+    segments, dropped, flights, airborne = _trim(alignment, controls, options, mapped)
     source_frames = next(
         (s.source_frames for s in mapped.signals if s.group == "euler_check"), ("ned", "frd")
     )
@@ -318,9 +322,9 @@ def _align_and_check(
             end_s=options.end_s,
             time_offsets_s=offsets,
         )
-        segments, dropped = _trim(alignment, controls, options, path)
+        segments, dropped, flights, airborne = _trim(alignment, controls, options, mapped)
         applied = True
-    return _Aligned(alignment, segments, dropped, findings, offsets, applied)
+    return _Aligned(alignment, segments, dropped, findings, offsets, applied, flights, airborne)
 
 
 def _datasets(
@@ -358,6 +362,7 @@ def _datasets(
             "derivative": deriv_settings,
             "warnings": read.warnings,
             "saturated_samples": n_saturated,
+            **aligned.flights[k],
         }
         datasets.append(FlightDataset.from_columns(columns, meta))
         seg_reports.append(
@@ -367,6 +372,8 @@ def _datasets(
                 "end_s": round(float(t[-1]), 4),
                 "samples": len(t),
                 "saturated_samples": n_saturated,
+                "flight_index": aligned.flights[k]["flight_index"],
+                "takeoff_s": aligned.flights[k]["takeoff_s"],
             }
         )
     return datasets, seg_reports, deriv_settings
@@ -398,31 +405,68 @@ def _summary(
         clock_offsets_applied=aligned.applied,
         warnings=read.warnings,
         derivative=deriv_settings,
+        airborne=aligned.airborne,
     )
 
 
 def _trim(
-    alignment: Alignment, controls: dict[str, Any], options: IngestOptions, path: Path
-) -> tuple[list[Segment], list[str]]:
+    alignment: Alignment, controls: dict[str, Any], options: IngestOptions, mapped: MappedLog
+) -> tuple[list[Segment], list[str], list[dict[str, Any]], list[dict[str, Any]]]:
+    """Each flight of each aligned segment as its own segment (`sysid.prep.flights`).
+
+    Returns the kept segments, what was dropped, each kept segment's flight metadata
+    (``flight_index``, ``takeoff_index``, ``takeoff_s``, ``airborne``) and, per aligned
+    segment, which source decided and why.
+    """
     dropped = list(alignment.dropped)
     if options.keep_ground:
-        return list(alignment.segments), dropped
-    kept = []
+        kept = list(alignment.segments)
+        keep_all = {"source": "keep_ground", "reason": "--keep-ground: nothing trimmed"}
+        meta = [_flight_meta(k, None, alignment.rate_hz, keep_all) for k in range(len(kept))]
+        return kept, dropped, meta, [keep_all] * len(kept)
+    kept, meta, decided = [], [], []
     for seg in alignment.segments:
-        span = airborne_span(seg, controls)
         t = seg["t"]
+        on_ground, stream = None, ""
+        if mapped.landed is not None:
+            grid_ns = alignment.origin_ns + np.round(t * 1e9).astype(np.int64)
+            on_ground = landed_on_grid(mapped.landed, grid_ns)
+            stream = f"{mapped.landed.stream} {mapped.landed.field}"
+        detection = detect_flights(seg, controls, on_ground=on_ground, landed_stream=stream)
+        airborne = detection.to_dict()
+        decided.append({"start_s": round(float(t[0]), 4), **airborne})
         t0, t1 = float(t[0]), float(t[-1])
-        if span is None:
+        if not detection.flights:
             dropped.append(f"segment {t0:.2f}-{t1:.2f} s never leaves the ground")
             continue
-        lo, hi = span
-        if lo > 0:
-            dropped.append(f"{t0:.2f}-{float(t[lo]):.2f} s on the ground before lift-off")
-        if hi < len(t):
-            dropped.append(f"{float(t[hi - 1]):.2f}-{t1:.2f} s after touch-down")
-        if hi - lo >= 3:
+        previous_end = 0
+        for flight in detection.flights:
+            lo, hi = flight.start, flight.end
+            if lo > previous_end:
+                what = "before lift-off" if previous_end == 0 else "between flights"
+                dropped.append(f"{float(t[previous_end]):.2f}-{float(t[lo]):.2f} s {what}")
+            previous_end = hi
+            if hi - lo < 3:
+                continue
             kept.append({name: values[lo:hi] for name, values in seg.items()})
-    return kept, dropped
+            takeoff_s = float(t[flight.takeoff]) if flight.takeoff is not None else None
+            meta.append(_flight_meta(len(meta), takeoff_s, alignment.rate_hz, airborne))
+        if previous_end < len(t):
+            dropped.append(f"{float(t[previous_end - 1]):.2f}-{t1:.2f} s after touch-down")
+    return kept, dropped, meta, decided
+
+
+def _flight_meta(
+    index: int, takeoff_s: float | None, rate_hz: float, airborne: dict[str, Any]
+) -> dict[str, Any]:
+    """Metadata of one flight: its number, its lift-off (None: in the air from the start)."""
+    return {
+        "flight_index": index,
+        # Grid sample k is at k / rate_hz from the log's origin (`sysid.prep.align`).
+        "takeoff_index": None if takeoff_s is None else int(round(takeoff_s * rate_hz)),
+        "takeoff_s": None if takeoff_s is None else round(takeoff_s, 6),
+        "airborne": airborne,
+    }
 
 
 def _check(

@@ -42,6 +42,33 @@ class Signal:
 
 
 @dataclass
+class LandedState:
+    """The log's own landed state, as logged: one value per message, not yet interpreted.
+
+    Kept apart from the signals: a landed flag is a state held between messages (often sent
+    only when it changes), so it is neither interpolated nor judged for gaps.
+
+    Attributes
+    ----------
+    t_ns
+        ``(n,)`` int64 message times (ns, the log's clock).
+    values
+        ``(n,)`` float64 logged values (booleans as 0/1).
+    ground_values, air_values
+        Values meaning on the ground, and in the air (None: every value not on the ground).
+    stream, field
+        Where the state came from, for the summary.
+    """
+
+    t_ns: np.ndarray
+    values: np.ndarray
+    ground_values: tuple[float, ...]
+    air_values: tuple[float, ...] | None
+    stream: str
+    field: str
+
+
+@dataclass
 class MappedLog:
     """A log's signals after the profile, before alignment."""
 
@@ -50,6 +77,7 @@ class MappedLog:
     signals: list[Signal]
     controls: dict[str, Any]
     warnings: list[str] = field(default_factory=list)
+    landed: LandedState | None = None
 
     def group(self, name: str) -> list[Signal]:
         return [s for s in self.signals if s.group == name]
@@ -140,7 +168,27 @@ def map_log(
                 f"controls: used {alt.kind}; the log also has {', '.join(others)} "
                 "(choose with --controls)"
             )
-    return MappedLog(raw, profile, signals, control_meta, warnings)
+    landed = _landed_state(raw, profile, namespace)
+    return MappedLog(raw, profile, signals, control_meta, warnings, landed)
+
+
+def _landed_state(raw: RawLog, profile: Profile, namespace: str | None) -> LandedState | None:
+    """The first available ``landed`` alternative's messages, finite values only."""
+    alt = _first_available(raw, profile, "landed", namespace)
+    if alt is None:
+        return None
+    part = alt.parts[0]
+    stream, values = _part_values(raw, part, namespace)
+    values = values[:, 0]
+    keep = np.isfinite(values)
+    return LandedState(
+        t_ns=stream.t_ns[keep],
+        values=values[keep],
+        ground_values=alt.ground_values,
+        air_values=alt.air_values,
+        stream=stream.name,
+        field=part.fields[0],
+    )
 
 
 def _first_available(

@@ -40,6 +40,16 @@ alternative whose streams and fields all exist in the log is used::
     unit = "V"
     [[euler_check]]              # redundant Euler angles, used only by consistency checks
     fields = ["roll", "pitch", "yaw"]
+    [[landed]]                   # optional: the log's own landed state, one field
+    stream = "vehicle_land_detected"
+    fields = ["landed"]
+    ground_values = [1]          # values that mean on the ground (true is 1)
+    air_values = [0]             # values that mean in the air; others are unknown
+
+A ``landed`` alternative gives the values meaning on the ground (``ground_values``, required)
+and, optionally, those meaning in the air (``air_values``; default: every other value). A value
+in neither list (mavros' ``landed_state`` 0, an unrelated ArduPilot event id) says nothing: the
+state before it holds, and where no state is known the data decide (`sysid.prep.trim`).
 
 Every alternative may also give ``stream`` (topic or ULog message; a CSV has one stream),
 ``scale`` (one factor per field, e.g. -1 to flip a sign), ``world``/``body`` overriding the
@@ -70,7 +80,9 @@ from sysid.frames import BODY_TO_FRD, WORLD_TO_NED
 from sysid.tomlfile import read_toml
 
 PROFILE_DIR = Path(__file__).parent / "profiles"
-GROUPS = ("position", "velocity", "attitude", "body_rates", "specific_force", "controls")
+GROUPS = (
+    "position", "velocity", "attitude", "body_rates", "specific_force", "controls", "landed",
+)  # fmt: skip
 REQUIRED_GROUPS = ("position", "attitude")
 TOP_LEVEL_KEYS = {
     "name", "description", "formats", "world", "body", "vehicle", "time", "extra",
@@ -78,11 +90,12 @@ TOP_LEVEL_KEYS = {
 }  # fmt: skip
 ALTERNATIVE_KEYS = {
     "stream", "fields", "unit", "scale", "world", "body", "type", "frame", "euler", "kind",
-    "range", "parts", "convert", "columns",
+    "range", "parts", "convert", "columns", "ground_values", "air_values",
 }  # fmt: skip
 PART_KEYS = {"stream", "fields", "scale", "convert", "type"}
 FIELD_COUNT = {
     "position": 3, "velocity": 3, "body_rates": 3, "specific_force": 3, "euler_check": 3,
+    "landed": 1,
 }  # fmt: skip
 UNIT_SCALE = {
     "m": 1.0, "cm": 0.01, "mm": 0.001, "m/s": 1.0, "cm/s": 0.01, "mm/s": 0.001,
@@ -119,6 +132,8 @@ class Alternative:
     kind: str = ""  # controls only
     columns: tuple[str, ...] = ()  # output column names
     range: tuple[tuple[float, float], ...] = ()  # controls only, per column
+    ground_values: tuple[float, ...] = ()  # landed only: values meaning on the ground
+    air_values: tuple[float, ...] | None = None  # landed only: None = every other value
 
     @property
     def streams(self) -> tuple[str, ...]:
@@ -318,6 +333,7 @@ def _alternative(
         if len(out_columns) != n_fields:
             raise ProfileError(f"{where}: {n_fields} fields for columns {list(out_columns)}")
         ranges = _ranges(entry.get("range"), n_fields, where)
+    ground_values, air_values = _landed_values(entry, group, where)
     return Alternative(
         group=group,
         parts=parts,
@@ -329,7 +345,37 @@ def _alternative(
         kind=kind,
         columns=out_columns,
         range=ranges,
+        ground_values=ground_values,
+        air_values=air_values,
     )
+
+
+def _landed_values(
+    entry: Mapping[str, Any], group: str, where: str
+) -> tuple[tuple[float, ...], tuple[float, ...] | None]:
+    """``ground_values`` and ``air_values`` of a ``landed`` alternative (booleans as 0/1)."""
+    if group != "landed":
+        if "ground_values" in entry or "air_values" in entry:
+            raise ProfileError(f"{where}: ground_values/air_values belong in [[landed]] only")
+        return (), None
+
+    def numbers(key: str) -> tuple[float, ...] | None:
+        value = entry.get(key)
+        if value is None:
+            return None
+        if not isinstance(value, Sequence) or not all(
+            isinstance(v, (bool, int, float)) for v in value
+        ):
+            raise ProfileError(f"{where}: `{key}` must be a list of numbers or booleans")
+        return tuple(float(v) for v in value)
+
+    ground = numbers("ground_values")
+    if not ground:
+        raise ProfileError(
+            f"{where}: a [[landed]] table needs `ground_values`, the values that mean on the "
+            "ground (e.g. [1] or [true])"
+        )
+    return ground, numbers("air_values")
 
 
 def _part(entry: Mapping[str, Any], where: str) -> Part:

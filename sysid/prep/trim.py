@@ -1,9 +1,8 @@
 """The airborne part of a flight, and command saturation.
 
-Airborne means from lift-off (5 cm above the take-off point with the motors running) to
-touch-down: the first return to within 5 cm of the take-off height (or the motors stopping)
-after lift-off. A flight that bounces on landing thus ends before the impact; the last
-`TOUCHDOWN_MARGIN_S` before it go too, since smoothed derivatives smear the impact into them.
+Flight detection (lift-off, touch-down, several flights, logs that start or end in the air)
+lives in `sysid.prep.flights`; `airborne_span` here is its first flight, for callers that
+want one span.
 """
 
 from __future__ import annotations
@@ -14,13 +13,27 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import pandas as pd
 
+from sysid.prep.flights import (
+    LIFTOFF_HEIGHT_M,
+    RUNNING_FRACTION,
+    TOUCHDOWN_MARGIN_S,
+    detect_flights,
+    motors_running,
+)
+
 if TYPE_CHECKING:
     from sysid.prep.align import Segment
 
-LIFTOFF_HEIGHT_M = 0.05
-TAKEOFF_WINDOW_S = 0.5
-TOUCHDOWN_MARGIN_S = 0.1
-RUNNING_FRACTION = 0.05  # of the command range: below it a motor counts as stopped
+__all__ = [
+    "LIFTOFF_HEIGHT_M",
+    "RUNNING_FRACTION",
+    "TOUCHDOWN_MARGIN_S",
+    "airborne_span",
+    "control_ranges",
+    "motors_running",
+    "saturated",
+]
+
 SATURATION_FRACTION = 1e-3  # of the command range: this close to an edge counts as saturated
 
 
@@ -44,50 +57,13 @@ def _columns(frame: Segment | pd.DataFrame, names: Sequence[str]) -> np.ndarray:
     return np.column_stack([np.asarray(frame[name]) for name in names])
 
 
-def motors_running(frame: Segment | pd.DataFrame, controls: dict[str, Any]) -> np.ndarray:
-    """Per sample: do the controls ask for thrust? True throughout for a log without controls."""
-    kind = controls.get("kind", "none")
-    n = _n_rows(frame)
-    if kind == "none":
-        return np.ones(n, dtype=bool)
-    if kind == "motors":
-        u = _columns(frame, controls["columns"])
-        ranges = control_ranges(controls)
-        if ranges is None:
-            lo, hi = np.nanmin(u, axis=0), np.nanmax(u, axis=0)
-        else:
-            lo, hi = ranges[:, 0], ranges[:, 1]
-        return (u > lo + RUNNING_FRACTION * (hi - lo)).any(axis=1)
-    thrust = np.asarray(frame["u1"])
-    return thrust > (RUNNING_FRACTION if kind != "wrench_si" else 0.0)
-
-
 def airborne_span(
-    frame: Segment | pd.DataFrame,
-    controls: dict[str, Any],
-    *,
-    height_m: float = LIFTOFF_HEIGHT_M,
+    frame: Segment | pd.DataFrame, controls: dict[str, Any]
 ) -> tuple[int, int] | None:
-    """Half-open row range from lift-off to touch-down, or None if it never leaves the ground.
-
-    The take-off point is the median height over the first half second of the segment; a
-    segment that is still airborne at its end keeps its last sample.
-    """
-    t = np.asarray(frame["t"])
-    z = np.asarray(frame["z"])
-    first = t < t[0] + TAKEOFF_WINDOW_S
-    ground_z = float(np.median(z[first]))
-    up = (ground_z - z > height_m) & motors_running(frame, controls)  # NED: up is -z
-    if not up.any():
-        return None
-    lift_off = int(np.argmax(up))
-    down = np.flatnonzero(~up[lift_off:])
-    if len(down) == 0:
-        return lift_off, len(t)  # still in the air when the log ends
-    touch_down = lift_off + int(down[0])
-    dt = (t[-1] - t[0]) / max(len(t) - 1, 1)
-    end = max(lift_off + 1, touch_down - int(round(TOUCHDOWN_MARGIN_S / dt)))
-    return lift_off, end
+    """Half-open row range of the first flight (`sysid.prep.flights.detect_flights`), or None
+    if the segment never leaves the ground."""
+    flights = detect_flights(frame, controls).flights
+    return (flights[0].start, flights[0].end) if flights else None
 
 
 def saturated(frame: Segment | pd.DataFrame, controls: dict[str, Any]) -> np.ndarray:

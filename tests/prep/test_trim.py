@@ -38,9 +38,9 @@ def test_a_bounce_on_landing_ends_the_flight_at_the_first_touch_down():
     t = np.arange(1000) * 0.01
     height = np.clip(np.minimum(t - 1.0, 7.0 - t), 0.0, 1.0)  # up at 1 s, down at 7 s
     height[(t > 7.2) & (t < 7.5)] = 0.2  # bounces back up after the impact
-    frame = pd.DataFrame(
-        {"t": t, "z": -height, **{f"m{i}": np.full(1000, 0.6) for i in range(1, 5)}}
-    )
+    # Motors idle at rest before lift-off and after the bounce: a landing needs a rest.
+    motors = np.where((t > 0.9) & (t < 7.6), 0.6, 0.0)
+    frame = pd.DataFrame({"t": t, "z": -height, **{f"m{i}": motors for i in range(1, 5)}})
     lo, hi = airborne_span(frame, MOTORS)
     assert t[lo] == pytest.approx(1.05, abs=0.011)
     assert t[hi - 1] < 6.95 - 0.09

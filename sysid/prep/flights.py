@@ -1,0 +1,356 @@
+"""Flights in a segment: when the vehicle rests on the ground and when it flies.
+
+A log may start or end in the air, hold several flights, or fly low passes near the ground.
+Two sources say where the vehicle rests:
+
+- the log's own landed state (profile group ``landed``), held from message to message;
+- else an estimate from the data: a sample is *at rest* when its collective command is below
+  `REST_THRUST_FRACTION` of the hover command (estimated from the log) and its speed is below
+  a stillness threshold. Below half the hover command a convex thrust curve through zero
+  gives at most half the hover thrust, so an unsupported vehicle would fall at g/2 or more and
+  gain ~2.5 m/s in `REST_MIN_S`: a stretch that stays still that long at that thrust is held
+  by the ground. Where the landed state is unknown (before its first message, or values that
+  mean nothing), the estimate fills in.
+
+A rest shorter than `REST_MIN_S` is no landing. Each rest of at least that length gives a
+ground level (median height) and a height noise (robust standard deviation of the height's
+sample-to-sample changes); the vehicle is *up* when it is more than
+``max(LIFTOFF_HEIGHT_M, NOISE_FACTOR * noise)`` above it: the floor covers the few cm that
+landing gear and ground effect move while the motors spin up, the noise term a noisy height
+source (barometer, GPS). Between two rests:
+
+- lift-off is the first sample up (with the motors running, for the estimate);
+- touch-down is the end of the last stretch up of at least `MIN_AIRBORNE_S` before the next
+  rest: a shorter hop after it is a bounce. The last `TOUCHDOWN_MARGIN_S` before touch-down
+  go too (smoothed derivatives smear the impact into them).
+
+A low pass near the ground, with the motors at flight thrust, is no rest and so no landing. A
+segment with no rest at all is airborne throughout (for the estimate: wherever the motors run).
+Without controls (kind ``none``) the thrust says nothing: a rest is then a still stretch at the
+lowest level held still, and a still hover at the log's lowest height cannot be told from it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+import pandas as pd
+
+if TYPE_CHECKING:
+    from sysid.ingest.mapping import LandedState
+    from sysid.prep.align import Segment
+
+LIFTOFF_HEIGHT_M = 0.05  # floor of the up threshold: gear and ground-effect travel
+NOISE_FACTOR = 5.0  # noise multiples for the up and the stillness thresholds
+REST_MIN_S = 0.5  # a rest (and so a landing) lasts at least this long
+REST_THRUST_FRACTION = 0.5  # of the hover command: below it, only the ground holds the vehicle
+STILL_MIN_M_S = 0.25  # floor of the stillness threshold: 1/10 of a half-g fall over REST_MIN_S
+MIN_AIRBORNE_S = 0.5  # a stretch up shorter than this after touch-down is a bounce
+TOUCHDOWN_MARGIN_S = 0.1
+HOVER_PERCENTILE = 75.0  # of the running collective command: flight, not idle, dominates it
+RUNNING_FRACTION = 0.05  # of the command range: below it a motor counts as stopped
+
+
+@dataclass(frozen=True)
+class Flight:
+    """One flight of a segment: rows ``[start, end)`` kept, in the segment's rows.
+
+    ``takeoff`` is the row of lift-off (None: already in the air at the segment's start);
+    ``touchdown`` the row of touch-down (None: still in the air at its end).
+    """
+
+    start: int
+    end: int
+    takeoff: int | None
+    touchdown: int | None
+
+
+@dataclass
+class FlightDetection:
+    """The flights of one segment, which source decided and why, and the thresholds used."""
+
+    flights: list[Flight]
+    source: str  # "landed_state", "estimate" or "landed_state+estimate"
+    reason: str
+    thresholds: dict[str, float] = field(default_factory=dict)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "source": self.source,
+            "reason": self.reason,
+            "thresholds": {k: round(float(v), 6) for k, v in self.thresholds.items()},
+        }
+
+
+def landed_on_grid(landed: LandedState, grid_ns: np.ndarray) -> np.ndarray:
+    """The logged landed state on a grid: 1 on the ground, 0 in the air, NaN unknown.
+
+    Held from each message with a meaning to the next (zero-order hold): PX4 and ArduPilot
+    publish it when it changes. Before the first such message the state is unknown.
+
+    Parameters
+    ----------
+    landed
+        The log's landed messages (`sysid.ingest.mapping.LandedState`).
+    grid_ns
+        ``(n,)`` int64 grid times (ns, the log's clock).
+    """
+    ground = np.isin(landed.values, landed.ground_values)
+    if landed.air_values is None:
+        air = ~ground
+    else:
+        air = np.isin(landed.values, landed.air_values) & ~ground
+    known = ground | air
+    t_k, state = landed.t_ns[known], np.where(ground[known], 1.0, 0.0)
+    idx = np.searchsorted(t_k, grid_ns, side="right") - 1
+    out = np.full(len(grid_ns), np.nan)
+    have = idx >= 0
+    out[have] = state[idx[have]]
+    return out
+
+
+def _column(frame: Segment | pd.DataFrame, name: str) -> np.ndarray:
+    return np.asarray(frame[name], dtype=float)
+
+
+def _has(frame: Segment | pd.DataFrame, name: str) -> bool:
+    return name in frame.columns if isinstance(frame, pd.DataFrame) else name in frame
+
+
+def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
+    """Half-open index ranges of the runs of True in `mask`."""
+    padded = np.r_[False, mask, False].astype(np.int8)
+    edges = np.flatnonzero(np.diff(padded))
+    return list(zip(edges[::2].tolist(), edges[1::2].tolist(), strict=True))
+
+
+def _noise_std(values: np.ndarray) -> float:
+    """Robust white-noise standard deviation from sample-to-sample changes (MAD / sqrt 2)."""
+    steps = np.diff(values)
+    if len(steps) < 2:
+        return 0.0
+    mad = float(np.median(np.abs(steps - np.median(steps))))
+    return 1.4826 * mad / np.sqrt(2.0)
+
+
+def collective_command(frame: Segment | pd.DataFrame, controls: Mapping[str, Any]) -> np.ndarray:
+    """``(n,)`` collective command, 0 at the bottom of its range, or None-like NaN without one.
+
+    Motors: the mean of the commands normalised by their range (the data's span without one);
+    thrust kinds: ``u1`` normalised likewise.
+    """
+    kind = controls.get("kind", "none")
+    if kind == "none":
+        return np.full(len(_column(frame, "t")), np.nan)
+    columns = list(controls["columns"]) if kind == "motors" else ["u1"]
+    u = np.column_stack([_column(frame, c) for c in columns])
+    ranges = controls.get("range")
+    if ranges:
+        r = np.asarray(ranges, dtype=float).reshape(-1, 2)[: len(columns)]
+        lo, hi = r[:, 0], r[:, 1]
+    else:
+        lo, hi = np.nanmin(u, axis=0), np.nanmax(u, axis=0)
+    span = np.where(hi > lo, hi - lo, 1.0)
+    return np.mean((u - lo) / span, axis=1)
+
+
+def _speed(frame: Segment | pd.DataFrame, t: np.ndarray) -> np.ndarray:
+    """``(n, k)`` velocity components: the logged ones, else differences of position."""
+    if all(_has(frame, c) for c in ("vx", "vy", "vz")):
+        return np.column_stack([_column(frame, c) for c in ("vx", "vy", "vz")])
+    names = [c for c in ("x", "y", "z") if _has(frame, c)]
+    p = np.column_stack([_column(frame, c) for c in names])
+    return np.gradient(p, t, axis=0) if len(t) > 2 else np.zeros_like(p)
+
+
+def _estimated_rest(
+    frame: Segment | pd.DataFrame, controls: Mapping[str, Any], running: np.ndarray
+) -> tuple[np.ndarray, dict[str, float], str]:
+    """Per sample: at rest by the data; the thresholds; what the thrust test used."""
+    t = _column(frame, "t")
+    c = collective_command(frame, controls)
+    thresholds: dict[str, float] = {}
+    if np.isfinite(c).any() and running.any():
+        hover = float(np.percentile(c[running & np.isfinite(c)], HOVER_PERCENTILE))
+        low_thrust = c < REST_THRUST_FRACTION * hover
+        thresholds["hover_command"] = hover
+        thresholds["rest_command"] = REST_THRUST_FRACTION * hover
+        how = f"collective command below {REST_THRUST_FRACTION:g} x hover ({hover:.3g})"
+    elif np.isfinite(c).any():
+        low_thrust = np.ones(len(t), dtype=bool)  # the motors never run
+        how = "motors never running"
+    else:
+        low_thrust = np.ones(len(t), dtype=bool)
+        how = "no controls: stillness alone"
+    v = _speed(frame, t)
+    speed = np.linalg.norm(v, axis=1)
+    quiet = low_thrust if low_thrust.sum() > 2 else np.ones(len(t), dtype=bool)
+    noise = max((_noise_std(v[quiet, k]) for k in range(v.shape[1])), default=0.0)
+    still_m_s = max(NOISE_FACTOR * noise, STILL_MIN_M_S)
+    thresholds["still_m_s"] = still_m_s
+    return low_thrust & (speed < still_m_s), thresholds, how
+
+
+@dataclass(frozen=True)
+class _Rest:
+    start: int
+    end: int
+    level_z_m: float  # NED: larger is lower
+    up_m: float  # height above the level that counts as up
+
+
+def _rests(z: np.ndarray, rest: np.ndarray, min_rows: int, *, lowest_only: bool) -> list[_Rest]:
+    out = []
+    for a, b in _runs(rest):
+        if b - a < min_rows:
+            continue
+        level = float(np.median(z[a:b]))
+        out.append(_Rest(a, b, level, max(LIFTOFF_HEIGHT_M, NOISE_FACTOR * _noise_std(z[a:b]))))
+    if lowest_only and out:
+        # Without thrust, only the lowest still level is taken for the ground.
+        lowest = max(r.level_z_m for r in out)
+        out = [r for r in out if r.level_z_m >= lowest - r.up_m]
+    return out
+
+
+def _touchdown(z: np.ndarray, rest: _Rest, lo: int, min_rows: int) -> int | None:
+    """Row of touch-down before `rest`: the end of the last stretch up of `min_rows` or more
+    in ``[lo, rest.end)`` (later, shorter hops are bounces); None if there is none."""
+    up = (rest.level_z_m - z[lo : rest.end]) > rest.up_m
+    long_runs = [(a, b) for a, b in _runs(up) if b - a >= min_rows]
+    return lo + long_runs[-1][1] if long_runs else None
+
+
+def detect_flights(
+    frame: Segment | pd.DataFrame,
+    controls: Mapping[str, Any],
+    *,
+    on_ground: np.ndarray | None = None,
+    landed_stream: str = "",
+) -> FlightDetection:
+    """Split one segment into flights (module docstring for the rule).
+
+    Parameters
+    ----------
+    frame
+        The segment: ``t`` (s), ``z`` (m, NED), ``vx vy vz`` (m/s, NED; else differences of
+        position) and the control columns.
+    controls
+        The controls' metadata (``kind``, ``columns``, ``range``).
+    on_ground
+        ``(n,)`` the log's landed state on the segment's rows (1 on the ground, 0 in the
+        air, NaN unknown; `landed_on_grid`), or None where the log has none.
+    landed_stream
+        Where the landed state came from, for the reason.
+
+    Returns
+    -------
+    FlightDetection
+        Flights in order, the deciding source and why, and the thresholds used.
+    """
+    t, z = _column(frame, "t"), _column(frame, "z")
+    n = len(t)
+    dt = float((t[-1] - t[0]) / max(n - 1, 1)) or 1.0
+    rest_rows = max(2, int(round(REST_MIN_S / dt)))
+    airborne_rows = max(1, int(round(MIN_AIRBORNE_S / dt)))
+    margin_rows = int(round(TOUCHDOWN_MARGIN_S / dt))
+    # A multirotor flies only with every motor turning: one motor stopped means on the ground.
+    running = motors_running(frame, controls, every=True)
+    estimated, thresholds, how = _estimated_rest(frame, controls, running)
+    known = np.isfinite(on_ground) if on_ground is not None else np.zeros(n, dtype=bool)
+    if known.any():
+        rest = np.where(known, np.nan_to_num(on_ground) > 0.5, estimated)
+        source = "landed_state" if known.all() else "landed_state+estimate"
+        reason = f"the log's landed state ({landed_stream})"
+        if not known.all():
+            reason += f"; unknown in {int((~known).sum())} of {n} samples, estimated there ({how})"
+        gate = known | running  # the log's flag is trusted where it speaks
+    else:
+        rest, source, gate = estimated, "estimate", running
+        reason = "no landed state in the log; estimated from the data: rest = " + how
+        reason += f" and speed below {thresholds['still_m_s']:.3g} m/s"
+    rests = _rests(z, rest, rest_rows, lowest_only=controls.get("kind", "none") == "none")
+    if rests:
+        thresholds["up_m"] = min(r.up_m for r in rests)
+    flights = _flights(z, rests, gate, n, airborne_rows, margin_rows)
+    if not rests:
+        reason += "; no rest phase: airborne " + (
+            "throughout" if gate.all() else "wherever the motors run"
+        )
+    return FlightDetection(flights, source, reason, thresholds)
+
+
+def _flights(
+    z: np.ndarray,
+    rests: list[_Rest],
+    gate: np.ndarray,
+    n: int,
+    airborne_rows: int,
+    margin_rows: int,
+) -> list[Flight]:
+    """Flights between consecutive rests (and before the first, after the last)."""
+    if not rests:
+        idx = np.flatnonzero(gate)
+        return [Flight(int(idx[0]), int(idx[-1]) + 1, None, None)] if len(idx) else []
+    flights = []
+    bounds: list[tuple[_Rest | None, _Rest | None]] = [(None, rests[0])]
+    bounds += list(zip(rests[:-1], rests[1:], strict=True)) + [(rests[-1], None)]
+    for before, after in bounds:
+        if before is None:
+            if after.start == 0:
+                continue
+            takeoff = None
+            start = int(np.argmax(gate[: after.start])) if gate[: after.start].any() else None
+        else:
+            limit = after.end if after is not None else n
+            up = ((before.level_z_m - z[before.start : limit]) > before.up_m) & gate[
+                before.start : limit
+            ]
+            start = before.start + int(np.argmax(up)) if up.any() else None
+            takeoff = start
+        if start is None:
+            continue
+        if after is None:
+            flights.append(Flight(start, n, takeoff, None))
+            continue
+        touchdown = _touchdown(z, after, start, airborne_rows)
+        if touchdown is None:
+            continue  # only a hop shorter than MIN_AIRBORNE_S
+        end = max(start + 1, touchdown - margin_rows)
+        flights.append(Flight(start, end, takeoff, touchdown))
+    return flights
+
+
+def motors_running(
+    frame: Segment | pd.DataFrame, controls: Mapping[str, Any], *, every: bool = False
+) -> np.ndarray:
+    """Per sample: do the controls ask for thrust? True throughout for a log without controls.
+
+    Parameters
+    ----------
+    frame
+        The segment or a DataFrame with the control columns.
+    controls
+        The controls' metadata (``kind``, ``columns``, ``range``).
+    every
+        For motor commands: every motor must run (else any one).
+    """
+    kind = controls.get("kind", "none")
+    n = len(_column(frame, "t"))
+    if kind == "none":
+        return np.ones(n, dtype=bool)
+    if kind == "motors":
+        u = np.column_stack([_column(frame, c) for c in controls["columns"]])
+        ranges = controls.get("range")
+        if ranges:
+            r = np.asarray(ranges, dtype=float).reshape(-1, 2)
+            lo, hi = r[:, 0], r[:, 1]
+        else:
+            lo, hi = np.nanmin(u, axis=0), np.nanmax(u, axis=0)
+        running = u > lo + RUNNING_FRACTION * (hi - lo)
+        return running.all(axis=1) if every else running.any(axis=1)
+    thrust = _column(frame, "u1")
+    return thrust > (RUNNING_FRACTION if kind != "wrench_si" else 0.0)

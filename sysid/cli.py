@@ -198,9 +198,24 @@ def simulate(
     takeoff_land: Annotated[bool, typer.Option(help="start and end on the ground")] = True,
     motor_lag: Annotated[bool, typer.Option(help="first-order motor lag")] = True,
     noise: Annotated[bool, typer.Option(help="sensor noise")] = True,
+    start_airborne: Annotated[
+        bool, typer.Option(help="start hovering at the trajectory's start, never land")
+    ] = False,
+    altitude: Annotated[
+        float | None, typer.Option(help="flight altitude in m (default: the trajectory's)")
+    ] = None,
+    flights: Annotated[
+        int, typer.Option(help="take-offs and landings in the log, each its own flight")
+    ] = 1,
 ) -> None:
     """Simulate a flight with the reference simulator and write it as a log plus its truth."""
     from sysid.sim.export import SimulateRequest, simulate_log
+
+    trajectory_params: dict[str, Any] = {}
+    if altitude is not None:
+        trajectory_params["altitude_m"] = altitude
+    if flights != 1:
+        trajectory_params["flights"] = flights
 
     path = simulate_log(
         SimulateRequest(
@@ -212,9 +227,10 @@ def simulate(
             fmt=fmt,
             topics=topics,
             seed=seed,
-            takeoff_land=takeoff_land,
+            takeoff_land=takeoff_land and not start_airborne,
             motor_lag=motor_lag,
             noise=noise,
+            trajectory_params=trajectory_params,
         )  # fmt: skip
     )
     out.print(f"wrote {escape(str(path))} and its ground truth {escape(str(path))}.sim.json")
@@ -463,9 +479,19 @@ def print_summary(summary: Any) -> None:
         f"controls: {kind} {escape(' '.join(s.controls.get('columns', [])))}; grid "
         f"{s.rate_hz:g} Hz ({s.rate_source}); derivatives: {s.derivative.get('method', '?')}"
     )
+    for decided in getattr(s, "airborne", []):
+        out.print(f"airborne ({escape(decided['source'])}): {escape(decided['reason'])}")
     for seg in s.segments:
+        takeoff = seg.get("takeoff_s")
+        flight = (
+            f"flight {seg['flight_index']}, "
+            + ("in the air from the start" if takeoff is None else f"lift-off {takeoff:.2f} s")
+            + ", "
+            if "flight_index" in seg
+            else ""
+        )
         out.print(
-            f"segment {seg['segment']}: {seg['start_s']:.2f}-{seg['end_s']:.2f} s, "
+            f"segment {seg['segment']}: {seg['start_s']:.2f}-{seg['end_s']:.2f} s, {flight}"
             f"{seg['samples']} samples, {seg['saturated_samples']} saturated"
         )
     for line in s.dropped:

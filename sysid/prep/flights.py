@@ -216,10 +216,13 @@ def _rests(z: np.ndarray, rest: np.ndarray, min_rows: int, *, lowest_only: bool)
     return out
 
 
-def _touchdown(z: np.ndarray, rest: _Rest, lo: int, min_rows: int) -> int | None:
-    """Row of touch-down before `rest`: the end of the last stretch up of `min_rows` or more
-    in ``[lo, rest.end)`` (later, shorter hops are bounces); None if there is none."""
-    up = (rest.level_z_m - z[lo : rest.end]) > rest.up_m
+def _touchdown(
+    z: np.ndarray, rest: _Rest, lo: int, min_rows: int, running: np.ndarray
+) -> int | None:
+    """Row of touch-down before `rest`: the end of the last stretch up with every motor
+    running, of `min_rows` or more, in ``[lo, rest.end)`` (later, shorter hops are bounces;
+    a fall with the motors cut is not flight); None if there is none."""
+    up = ((rest.level_z_m - z[lo : rest.end]) > rest.up_m) & running[lo : rest.end]
     long_runs = [(a, b) for a, b in _runs(up) if b - a >= min_rows]
     return lo + long_runs[-1][1] if long_runs else None
 
@@ -275,7 +278,7 @@ def detect_flights(
     rests = _rests(z, rest, rest_rows, lowest_only=controls.get("kind", "none") == "none")
     if rests:
         thresholds["up_m"] = min(r.up_m for r in rests)
-    flights = _flights(z, rests, gate, n, airborne_rows, margin_rows)
+    flights = _flights(z, rests, gate, running, n, (airborne_rows, margin_rows))
     if not rests:
         reason += "; no rest phase: airborne " + (
             "throughout" if gate.all() else "wherever the motors run"
@@ -287,11 +290,15 @@ def _flights(
     z: np.ndarray,
     rests: list[_Rest],
     gate: np.ndarray,
+    running: np.ndarray,
     n: int,
-    airborne_rows: int,
-    margin_rows: int,
+    rows: tuple[int, int],
 ) -> list[Flight]:
-    """Flights between consecutive rests (and before the first, after the last)."""
+    """Flights between consecutive rests (and before the first, after the last).
+
+    ``rows`` is the shortest stretch up that is a flight and the touch-down margin, in rows.
+    """
+    airborne_rows, margin_rows = rows
     if not rests:
         idx = np.flatnonzero(gate)
         return [Flight(int(idx[0]), int(idx[-1]) + 1, None, None)] if len(idx) else []
@@ -316,7 +323,7 @@ def _flights(
         if after is None:
             flights.append(Flight(start, n, takeoff, None))
             continue
-        touchdown = _touchdown(z, after, start, airborne_rows)
+        touchdown = _touchdown(z, after, start, airborne_rows, running)
         if touchdown is None:
             continue  # only a hop shorter than MIN_AIRBORNE_S
         end = max(start + 1, touchdown - margin_rows)

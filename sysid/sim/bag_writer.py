@@ -10,12 +10,17 @@ Two topic sets, as real vehicles publish them:
     ActuatorControl for ``wrench_normalised`` (PX4 roll, pitch, yaw, thrust in ``controls[0..3]``,
     FRD, not converted), ``/mavros/rc/out`` RCOut for ``motors`` (the dataset's command range
     mapped to 1000..2000 PWM), ``/mavros/setpoint_raw/target_attitude`` AttitudeTarget for
-    ``attitude_thrust``.
+    ``attitude_thrust``; ``/mavros/extended_state`` ExtendedState (``landed_state`` 1 on the
+    ground, 2 in the air) where the caller gives the ground contact.
 ``px4_ros2`` (NED/FRD, PX4's uXRCE-DDS bridge, microsecond ``timestamp`` in each message)
     ``/fmu/out/vehicle_odometry``, ``/fmu/out/battery_status``, ``/fmu/out/actuator_motors``
     (``control[12]`` normalised to [0, 1], unused NaN) for ``motors``, and
     ``/fmu/out/vehicle_thrust_setpoint`` (``xyz[2] = -u1``) plus
-    ``/fmu/out/vehicle_torque_setpoint`` for ``wrench_normalised``.
+    ``/fmu/out/vehicle_torque_setpoint`` for ``wrench_normalised``;
+    ``/fmu/out/vehicle_land_detected`` (``landed``) where the caller gives the ground contact.
+
+The landed state is written at every change and, between changes, at the rate of
+`sysid.sim.flights.LANDED_RATES_HZ` when rates are given (else at every sample).
 
 Messages are serialised in bulk: one message of each topic goes through rosbags' serializer as a
 template, the byte offsets of its fields come from the same layout walk the reader uses, and
@@ -62,6 +67,7 @@ MAVROS_TOPICS = {
     "actuator_control": ("/mavros/target_actuator_control", "mavros_msgs/msg/ActuatorControl"),
     "rc_out": ("/mavros/rc/out", "mavros_msgs/msg/RCOut"),
     "attitude_target": ("/mavros/setpoint_raw/target_attitude", "mavros_msgs/msg/AttitudeTarget"),
+    "extended_state": ("/mavros/extended_state", "mavros_msgs/msg/ExtendedState"),
 }
 PX4_TOPICS = {
     "odometry": ("/fmu/out/vehicle_odometry", "px4_msgs/msg/VehicleOdometry"),
@@ -69,6 +75,7 @@ PX4_TOPICS = {
     "actuator_motors": ("/fmu/out/actuator_motors", "px4_msgs/msg/ActuatorMotors"),
     "thrust_setpoint": ("/fmu/out/vehicle_thrust_setpoint", "px4_msgs/msg/VehicleThrustSetpoint"),
     "torque_setpoint": ("/fmu/out/vehicle_torque_setpoint", "px4_msgs/msg/VehicleTorqueSetpoint"),
+    "land_detected": ("/fmu/out/vehicle_land_detected", "px4_msgs/msg/VehicleLandDetected"),
 }
 
 _C_ENU = WORLD_TO_NED["enu"]  # symmetric and its own inverse
@@ -267,18 +274,37 @@ def _motor_commands(ds: FlightDataset) -> tuple[np.ndarray, float, float] | None
     return ds.columns(names), lo, hi
 
 
+def _landed_rows(
+    ds: FlightDataset, landed: np.ndarray | None, rates: Mapping[str, float], topics: str
+) -> tuple[np.ndarray, np.ndarray] | None:
+    """The ground contact ``(n,)`` bool and the rows its messages are written at, or None."""
+    if landed is None:
+        return None
+    from sysid.sim.flights import LANDED_RATES_HZ, landed_rows
+
+    on_ground = np.asarray(landed, dtype=bool)
+    if on_ground.shape != (ds.n_samples,):
+        raise SysidError(f"landed has shape {on_ground.shape}; one value per sample is needed")
+    return on_ground, landed_rows(ds.t_s, on_ground, LANDED_RATES_HZ[topics] if rates else None)
+
+
 def _mavros_messages(
-    ds: FlightDataset, store: Typestore, ros1: bool, rates: Mapping[str, float]
+    ds: FlightDataset,
+    store: Typestore,
+    ros1: bool,
+    rates: Mapping[str, float],
+    landed: np.ndarray | None = None,
 ) -> list[tuple[str, str, np.ndarray, list[bytes]]]:
     t_s = ds.t_s
     kind = ds.control_kind
     out = []
     motors = _motor_commands(ds)
     n_channels = 0 if motors is None else motors[0].shape[1]
+    ground = _landed_rows(ds, landed, rates, "mavros")
 
     def emit(key: str, columns: Callable[[np.ndarray], dict[str, np.ndarray]], frame: str) -> None:
         topic, typename = MAVROS_TOPICS[key]
-        idx = _select(t_s, rates.get(key))
+        idx = ground[1] if key == "extended_state" and ground else _select(t_s, rates.get(key))
         t_ns = EPOCH_OFFSET_NS + np.round(t_s[idx] * 1e9).astype(np.int64)
         cols = {**_stamp_columns(t_ns, ros1=ros1), **columns(idx)}
 
@@ -363,18 +389,28 @@ def _mavros_messages(
         pwm = np.clip(np.round(pwm), 0, 65535).astype(np.uint16)
         n_motors = pwm.shape[1]
         emit("rc_out", lambda i: {f"channels[{j}]": pwm[i, j] for j in range(n_motors)}, "")
+    if ground is not None:
+        from sysid.sim.flights import MAV_LANDED_STATE_IN_AIR, MAV_LANDED_STATE_ON_GROUND
+
+        state = np.where(ground[0], MAV_LANDED_STATE_ON_GROUND, MAV_LANDED_STATE_IN_AIR)
+        emit("extended_state", lambda i: {"landed_state": state[i]}, "")
     return out
 
 
 def _px4_messages(
-    ds: FlightDataset, store: Typestore, ros1: bool, rates: Mapping[str, float]
+    ds: FlightDataset,
+    store: Typestore,
+    ros1: bool,
+    rates: Mapping[str, float],
+    landed: np.ndarray | None = None,
 ) -> list[tuple[str, str, np.ndarray, list[bytes]]]:
     t_s = ds.t_s
     out = []
+    ground = _landed_rows(ds, landed, rates, "px4_ros2")
 
     def emit(key: str, columns: Callable[[np.ndarray], dict[str, np.ndarray]]) -> None:
         topic, typename = PX4_TOPICS[key]
-        idx = _select(t_s, rates.get(key))
+        idx = ground[1] if key == "land_detected" and ground else _select(t_s, rates.get(key))
         t_ns = EPOCH_OFFSET_NS + np.round(t_s[idx] * 1e9).astype(np.int64)
         # PX4 stamps its own messages in microseconds since boot; boot is the dataset start
         stamp_us = np.round((t_s[idx] - t_s[0]) * 1e6).astype(np.int64)
@@ -417,6 +453,9 @@ def _px4_messages(
         thrust[:, 2] = -u[:, 0]
         emit("thrust_setpoint", lambda i: arr("xyz", thrust, i))
         emit("torque_setpoint", lambda i: arr("xyz", u[:, 1:4], i))
+    if ground is not None:
+        on_ground = ground[0].astype(np.uint8)
+        emit("land_detected", lambda i: {"landed": on_ground[i], "maybe_landed": on_ground[i]})
     return out
 
 
@@ -431,6 +470,7 @@ def write_bag(
     topics: str = "mavros",
     rates_hz: Mapping[str, float] | None = None,
     overwrite: bool = False,
+    landed: np.ndarray | None = None,
 ) -> Path:
     """Write `dataset` (canonical NED/FRD) as a bag of mavros or px4_ros2 topics.
 
@@ -453,6 +493,9 @@ def write_bag(
         tick; topics not named keep every dataset sample.
     overwrite
         Replace an existing file or folder (after the new one is complete).
+    landed
+        ``(n,)`` bool ground contact per sample (the simulator's ``~airborne``), written as
+        ``/mavros/extended_state`` or ``/fmu/out/vehicle_land_detected``; None writes none.
 
     Returns
     -------
@@ -476,7 +519,7 @@ def write_bag(
     ros1 = fmt == "bag1"
     store = writer_typestore(ros1)
     build = _mavros_messages if topics == "mavros" else _px4_messages
-    messages = build(dataset, store, ros1, dict(rates_hz or {}))
+    messages = build(dataset, store, ros1, dict(rates_hz or {}), landed)
     path.parent.mkdir(parents=True, exist_ok=True)
     staging = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent))
     try:

@@ -19,7 +19,12 @@ GPS     Lat Lng (deg x 1e7) Alt (m) about a fixed origin, I=0   x y z, vx vy vz
 BAT     Volt VoltR (V), Inst = 0                               vbat
 RCOU    C1..C14 (PWM us, 1000 + 1000 c; 0 where unused)        m1 .. mN (normalised c)
 CTUN    ThO ThI (0..1), Alt DAlt BAlt (m up), CRt (cm/s up)     u1 (or NaN), -z, -vz
+STAT    isFlying (0/1), isFlyProb, Armed, Still                ``landed`` argument
 ======  =====================================================  ==========================
+
+STAT (ArduPilot's vehicle status, with ``isFlying``) is written where the caller gives the
+ground contact (``landed``, the simulator's truth): at 10 Hz and at every change
+(`sysid.sim.flights`) with realistic rates, else at every sample.
 
 Values the simulator does not have (the controllers' demands ``DesRoll``, ``RDes``, ...) are
 NaN, which ArduPilot never logs, so that no profile takes them for a signal. IMU is written
@@ -82,6 +87,7 @@ LAYOUTS: dict[str, tuple[int, str, str, str | None]] = {
         8, "Qffffffefffhhf", "TimeUS,ThI,ABst,ThO,ThH,DAlt,Alt,BAlt,DSAlt,SAlt,TAlt,DCRt,CRt,N",
         None,
     ),
+    "STAT": (10, "QBfBBBBBB", "TimeUS,isFlying,isFlyProb,Armed,Safety,Crash,Still,Stage,Hit", None),
 }  # fmt: skip
 FMTU_ID = 9
 # Rates (Hz) of a copter logging for tuning (LOG_BITMASK with fast attitude and IMU); the
@@ -191,6 +197,22 @@ def _messages(ds: FlightDataset) -> list[_Message]:
     ctun |= {"DCRt": -100.0 * f["vz"].to_numpy(), "CRt": -100.0 * f["vz"].to_numpy()}
     messages.append(_Message("CTUN", rows, ctun))
     return messages
+
+
+def _status_message(ds: FlightDataset, landed: np.ndarray, realistic: bool) -> _Message:
+    """STAT from the ground contact ``landed`` ``(n,)`` bool: isFlying is its negation."""
+    from sysid.sim.flights import LANDED_RATES_HZ, landed_rows
+
+    on_ground = np.asarray(landed, dtype=bool)
+    if on_ground.shape != (ds.n_samples,):
+        raise SchemaError(f"landed has shape {on_ground.shape}; one value per sample is needed")
+    rows = landed_rows(ds.t_s, on_ground, LANDED_RATES_HZ["dataflash"] if realistic else None)
+    flying = (~on_ground).astype(float)
+    zeros = np.zeros(ds.n_samples)
+    values = {"isFlying": flying, "isFlyProb": flying, "Armed": np.ones(ds.n_samples)}
+    values |= {"Still": on_ground.astype(float)}
+    values |= {k: zeros for k in ("Safety", "Crash", "Stage", "Hit")}
+    return _Message("STAT", rows, values)
 
 
 def _gps(ds: FlightDataset) -> dict[str, np.ndarray]:
@@ -328,6 +350,7 @@ def write_dataflash(
     *,
     rates_hz: Mapping[str, float] | None = None,
     params: Mapping[str, Any] | None = None,
+    landed: np.ndarray | None = None,
 ) -> Path:
     """Write `dataset` as an ArduPilot-style DataFlash log (module docstring for the messages).
 
@@ -344,6 +367,9 @@ def write_dataflash(
         Messages not named keep every dataset sample.
     params
         Ground truth of a simulated flight, written as JSON to ``<path>.sim.json``.
+    landed
+        ``(n,)`` bool ground contact per sample (the simulator's ``~airborne``), written as
+        STAT ``isFlying``; None writes no STAT.
 
     Returns
     -------
@@ -374,6 +400,8 @@ def write_dataflash(
         if not rate > 0:
             raise SchemaError(f"rates_hz[{name!r}] = {rate!r}: a rate must be positive (Hz)")
         next(m for m in messages if m.name == name).index = _select(t_s, float(rate))
+    if landed is not None:
+        messages.append(_status_message(dataset, landed, realistic=bool(rates_hz)))
     time_us = np.round(t_s * 1e6).astype(np.uint64)
     encoded = encode_dataflash(
         {m.name: LAYOUTS[m.name] for m in messages},

@@ -7,6 +7,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from sysid.dataset import FlightDataset
 from sysid.errors import SysidError
 
@@ -38,8 +40,14 @@ def write_log(
     topics: str = "mavros",
     realistic_rates: bool = False,
     params: dict[str, Any] | None = None,
+    landed: np.ndarray | None = None,
 ) -> Path:
-    """Write `dataset` as a CSV, ULog or bag at `path`, with the ground truth as a sidecar."""
+    """Write `dataset` as a CSV, ULog or bag at `path`, with the ground truth as a sidecar.
+
+    ``landed`` (``(n,)`` bool ground contact, the simulator's ``~airborne``) becomes the log's
+    landed state in every format that has one (ULog, DataFlash, both bag topic sets); a CSV
+    export has none, as a motion-capture export has none.
+    """
     from sysid.sim.simulator import write_sidecar
 
     path = Path(path)
@@ -62,7 +70,7 @@ def write_log(
                 "attitude_thrust": {"vehicle_attitude_setpoint", "vehicle_rates_setpoint"},
             }.get(dataset.control_kind, set())
             rates = {k: v for k, v in PX4_DEFAULT_RATES_HZ.items() if k in written}
-        return write_ulog(dataset, path, rates_hz=rates, params=params)
+        return write_ulog(dataset, path, rates_hz=rates, params=params, landed=landed)
     if fmt == "dataflash":
         from sysid.sim.dataflash_writer import ARDUPILOT_DEFAULT_RATES_HZ, write_dataflash
 
@@ -73,7 +81,7 @@ def write_log(
             unwritten |= {"BAT"} if "vbat" not in columns else set()
             unwritten |= {"RCOU"} if dataset.control_kind != "motors" else set()
             rates = {k: v for k, v in rates.items() if k not in unwritten}
-        return write_dataflash(dataset, path, rates_hz=rates, params=params)
+        return write_dataflash(dataset, path, rates_hz=rates, params=params, landed=landed)
     if fmt in ("bag", "db3", "mcap"):
         from sysid.sim.bag_writer import write_bag
 
@@ -87,6 +95,7 @@ def write_log(
             topics=topics,
             rates_hz=rates,
             overwrite=True,
+            landed=landed,
         )
         if params is not None:
             write_sidecar(params, written)
@@ -141,4 +150,5 @@ def simulate_log(request: SimulateRequest) -> Path:
         topics=request.topics,
         realistic_rates=request.fmt != "csv",
         params=result.params,
+        landed=~result.truth.frame["airborne"].to_numpy(dtype=bool),
     )

@@ -674,7 +674,7 @@ def _fly(
         gain = (volt / battery.v_nominal_v) ** 2 if battery.enabled else 1.0
         if k % steps_per_ctrl == 0:
             j = k // steps_per_ctrl
-            landed = landed or (grounded and bool(pilot.ref.landing[j]))
+            landed = pilot.ref.flying[j] and (landed or (grounded and pilot.ref.landing[j]))
             commands, saturated, nominal_thrust = pilot.command(j, s, gain, landed)
         target = [gain * t for t in nominal_thrust]
         if plant.lag_s <= 0:

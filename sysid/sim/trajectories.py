@@ -15,7 +15,7 @@ from __future__ import annotations
 import inspect
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from typing import Any, Protocol
 
 import numpy as np
@@ -508,14 +508,66 @@ class TakeoffLand:
         }
 
 
+@dataclass(frozen=True)
+class Hops:
+    """Several flights in one log, one after the other: each a `TakeoffLand` of its own
+    (motors off, spin-up, climb, flight, descent, touch-down, motors off).
+
+    The simulator stops the motors at each touch-down and lets the next hop's spin-up start
+    them again (`Reference.flying` is False on the ground between hops).
+
+    Attributes
+    ----------
+    hops
+        The flights, in order; each lasts its own ``duration_s``.
+    """
+
+    hops: tuple[TakeoffLand, ...]
+
+    @property
+    def name(self) -> str:
+        return self.hops[0].name
+
+    @property
+    def duration_s(self) -> float:
+        return float(sum(h.duration_s for h in self.hops))
+
+    def sample(self, t_s: np.ndarray) -> Reference:
+        """The references at times ``t_s``: each hop's own, from its start.
+
+        Parameters
+        ----------
+        t_s
+            ``(n,)`` times (s) from the start of the log.
+        """
+        t = np.asarray(t_s, dtype=float)
+        starts = np.cumsum([0.0] + [h.duration_s for h in self.hops[:-1]])
+        which = np.clip(np.searchsorted(starts, t, side="right") - 1, 0, len(self.hops) - 1)
+        parts = [self.hops[k].sample(t - starts[k]) for k in range(len(self.hops))]
+        picked = {
+            f.name: np.choose(
+                which.reshape((-1,) + (1,) * (getattr(parts[0], f.name).ndim - 1)),
+                [getattr(p, f.name) for p in parts],
+            )
+            for f in fields(Reference)
+            if f.name != "t_s"
+        }
+        return Reference(t_s=t, **picked)
+
+    def describe(self) -> dict[str, Any]:
+        first = self.hops[0].describe()
+        return {**first, "duration_s": self.duration_s, "flights": len(self.hops)}
+
+
 def make_trajectory(
     name: str,
     duration_s: float,
     *,
     seed: int = 0,
     takeoff_land: bool = False,
+    flights: int = 1,
     **params: Any,
-) -> PathTrajectory | TakeoffLand:
+) -> PathTrajectory | TakeoffLand | Hops:
     """Build a registered trajectory whose whole log lasts ``duration_s``.
 
     With ``takeoff_land`` the ground phases, climb and descent (`TakeoffLand`, 10 s) come out
@@ -531,6 +583,9 @@ def make_trajectory(
         Seed of the random trajectories (``random_waypoints``); the others ignore it.
     takeoff_land
         Wrap the flight in `TakeoffLand` with its default phases.
+    flights
+        Flights in the log (`Hops`, with ``takeoff_land``): each takes off, flies the
+        trajectory for its share of ``duration_s`` and lands with the motors stopping.
     **params
         Keyword parameters of the trajectory's factory; an unknown one is an error.
     """
@@ -547,12 +602,25 @@ def make_trajectory(
             f"trajectory {name!r} has no parameter {', '.join(unknown)}; "
             f"it takes {', '.join(sorted(accepted))}"
         )
+    if flights < 1 or (flights > 1 and not takeoff_land):
+        raise TrajectoryError(
+            f"flights={flights}: several flights need takeoff_land (each one lands), and at "
+            "least 1 flight"
+        )
     if not takeoff_land:
         return factory(duration_s, seed=seed, **params)
     ground_s = TakeoffLand(factory(1.0, seed=seed, **params)).ground_s
-    if duration_s < ground_s + 2.0:
+    hop_s = duration_s / flights
+    if hop_s < ground_s + 2.0:
         raise TrajectoryError(
-            f"takeoff_land needs duration_s of at least {ground_s + 2.0:g} s "
-            f"({ground_s:g} s on the ground, climbing and descending); got {duration_s:g} s"
+            f"takeoff_land needs duration_s of at least {ground_s + 2.0:g} s per flight "
+            f"({ground_s:g} s on the ground, climbing and descending); got {hop_s:g} s"
         )
-    return TakeoffLand(factory(duration_s - ground_s, seed=seed, **params))
+    if flights == 1:
+        return TakeoffLand(factory(duration_s - ground_s, seed=seed, **params))
+    # Each hop its own seed, so that random trajectories differ from hop to hop.
+    return Hops(
+        tuple(
+            TakeoffLand(factory(hop_s - ground_s, seed=seed + k, **params)) for k in range(flights)
+        )
+    )

@@ -16,7 +16,12 @@ vehicle_thrust_setpoint        xyz[0..2] = (0, 0, -u1)                         u
 vehicle_torque_setpoint        xyz[0..2] = (u2, u3, u4)                        u2 u3 u4
 vehicle_attitude_setpoint      q_d[0..3], thrust_body[0..2] = (0, 0, -u1)      u1, qsp_*
 vehicle_rates_setpoint         roll pitch yaw                                  wsp_x wsp_y wsp_z
+vehicle_land_detected          landed (bool)                                   ``landed`` arg
 =============================  ==============================================  ==============
+
+vehicle_land_detected is written where the caller gives the ground contact (``landed``, the
+simulator's truth): at 1 Hz and at every change (`sysid.sim.flights`) with realistic rates,
+else at every sample.
 
 sensor_combined is written only where the dataset has ``acc_*``, battery_status where it has
 ``vbat``. Controls follow the dataset's kind: ``motors`` are normalised to 0..1 by the command
@@ -89,6 +94,17 @@ def _control_range(ds: FlightDataset) -> np.ndarray:
             f"(lo < hi) or one such pair per motor ({n}); fix the dataset metadata"
         )
     return rng
+
+
+def _landed_message(ds: FlightDataset, landed: np.ndarray, realistic: bool) -> _Message:
+    """vehicle_land_detected from the ground contact ``landed`` ``(n,)`` bool."""
+    from sysid.sim.flights import LANDED_RATES_HZ, landed_rows
+
+    on_ground = np.asarray(landed, dtype=bool)
+    if on_ground.shape != (ds.n_samples,):
+        raise SchemaError(f"landed has shape {on_ground.shape}; one value per sample is needed")
+    rows = landed_rows(ds.t_s, on_ground, LANDED_RATES_HZ["ulog"] if realistic else None)
+    return _Message("vehicle_land_detected", rows, [("landed", on_ground)])
 
 
 def _messages(ds: FlightDataset) -> list[_Message]:
@@ -174,11 +190,14 @@ def _ulog_data(msg: _Message, msg_id: int, timestamp_us: np.ndarray) -> ULog.Dat
     rows = msg.index
     flat: list[tuple[str, str, np.ndarray]] = [("timestamp", "uint64_t", timestamp_us[rows])]
     for name, values in msg.fields:
-        if values.ndim == 1:
+        if values.dtype == np.bool_:
+            flat.append((name, "bool", values[rows]))
+        elif values.ndim == 1:
             flat.append((name, "float", values[rows]))
         else:
             flat.extend((f"{name}[{k}]", "float", values[rows, k]) for k in range(values.shape[1]))
-    dtype = np.dtype([(name, "<u8" if kind == "uint64_t" else "<f4") for name, kind, _ in flat])
+    codes = {"uint64_t": "<u8", "bool": "?", "float": "<f4"}
+    dtype = np.dtype([(name, codes[kind]) for name, kind, _ in flat])
     packed = np.empty(len(rows), dtype=dtype)
     for name, _, values in flat:
         packed[name] = values
@@ -197,7 +216,12 @@ def _ulog_data(msg: _Message, msg_id: int, timestamp_us: np.ndarray) -> ULog.Dat
 def _format(msg: _Message) -> ULog.MessageFormat:
     parts = ["uint64_t timestamp;"]
     for name, values in msg.fields:
-        parts.append(f"float {name};" if values.ndim == 1 else f"float[{values.shape[1]}] {name};")
+        if values.dtype == np.bool_:
+            parts.append(f"bool {name};")
+        else:
+            parts.append(
+                f"float {name};" if values.ndim == 1 else f"float[{values.shape[1]}] {name};"
+            )
     return ULog.MessageFormat(f"{msg.name}:{''.join(parts)}".encode(), None)
 
 
@@ -211,6 +235,7 @@ def write_ulog(
     *,
     rates_hz: Mapping[str, float] | None = None,
     params: Mapping[str, Any] | None = None,
+    landed: np.ndarray | None = None,
 ) -> Path:
     """Write `dataset` as a PX4-style ULog (module docstring for the messages).
 
@@ -229,6 +254,9 @@ def write_ulog(
         sample, so that ingest reproduces the same samples.
     params
         Ground truth of a simulated flight, written as JSON to ``<path>.sim.json``.
+    landed
+        ``(n,)`` bool ground contact per sample (the simulator's ``~airborne``), written as
+        vehicle_land_detected; None writes no landed state.
 
     Returns
     -------
@@ -260,6 +288,8 @@ def write_ulog(
             raise SchemaError(f"rates_hz[{name!r}] = {rate!r}: a rate must be positive (Hz)")
         msg = next(m for m in messages if m.name == name)
         msg.index = _select(t_s, float(rate))
+    if landed is not None:
+        messages.append(_landed_message(dataset, landed, realistic=bool(rates_hz)))
 
     timestamp_us = np.round(t_s * 1e6).astype(np.uint64)
     ulog = ULog(None)

@@ -137,10 +137,17 @@ def _noise_std(values: np.ndarray) -> float:
 
 
 def collective_command(frame: Segment | pd.DataFrame, controls: Mapping[str, Any]) -> np.ndarray:
-    """``(n,)`` collective command, 0 at the bottom of its range, or None-like NaN without one.
+    """``(n,)`` collective command, 0 at the bottom of its range; NaN without controls.
 
     Motors: the mean of the commands normalised by their range (the data's span without one);
     thrust kinds: ``u1`` normalised likewise.
+
+    Parameters
+    ----------
+    frame
+        The segment or a DataFrame with ``t`` and the control columns.
+    controls
+        The controls' metadata (``kind``, ``columns``, ``range``).
     """
     kind = controls.get("kind", "none")
     if kind == "none":

@@ -25,7 +25,9 @@ source (barometer, GPS). Between two rests:
   go too (smoothed derivatives smear the impact into them).
 
 A low pass near the ground, with the motors at flight thrust, is no rest and so no landing. A
-segment with no rest at all is airborne throughout (for the estimate: wherever the motors run).
+segment with no rest at all is airborne throughout, wherever every motor runs: whatever the
+source, a sample with a motor stopped is not flight (the landed flag says where the vehicle
+rests, not that it can fly without thrust).
 Without controls (kind ``none``) the thrust says nothing: a rest is then a still stretch at the
 lowest level held still, and a still hover at the log's lowest height cannot be told from it.
 """
@@ -277,11 +279,12 @@ def detect_flights(
         reason = f"the log's landed state ({landed_stream})"
         if not known.all():
             reason += f"; unknown in {int((~known).sum())} of {n} samples, estimated there ({how})"
-        gate = known | running  # the log's flag is trusted where it speaks
     else:
-        rest, source, gate = estimated, "estimate", running
+        rest, source = estimated, "estimate"
         reason = "no landed state in the log; estimated from the data: rest = " + how
         reason += f" and speed below {thresholds['still_m_s']:.3g} m/s"
+    # The flag says where the vehicle rests; flying also needs thrust, whatever the source.
+    gate = running
     rests = _rests(z, rest, rest_rows, lowest_only=controls.get("kind", "none") == "none")
     if rests:
         thresholds["up_m"] = min(r.up_m for r in rests)

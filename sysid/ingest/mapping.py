@@ -53,6 +53,33 @@ class Signal:
 
 
 @dataclass
+class LandedState:
+    """The log's own landed state, as logged: one value per message, not yet interpreted.
+
+    Kept apart from the signals: a landed flag is a state held between messages (often sent
+    only when it changes), so it is neither interpolated nor judged for gaps.
+
+    Attributes
+    ----------
+    t_ns
+        ``(n,)`` int64 message times (ns, the log's clock).
+    values
+        ``(n,)`` float64 logged values (booleans as 0/1).
+    ground_values, air_values
+        Values meaning on the ground, and in the air (None: every value not on the ground).
+    stream, field
+        Where the state came from, for the summary.
+    """
+
+    t_ns: np.ndarray
+    values: np.ndarray
+    ground_values: tuple[float, ...]
+    air_values: tuple[float, ...] | None
+    stream: str
+    field: str
+
+
+@dataclass
 class MappedLog:
     """A log's signals after the profile, before alignment."""
 
@@ -63,6 +90,7 @@ class MappedLog:
     warnings: list[str] = field(default_factory=list)
     repairs: list[Repair] = field(default_factory=list)
     findings: list[dict[str, Any]] = field(default_factory=list)  # as consistency findings
+    landed: LandedState | None = None
 
     def group(self, name: str) -> list[Signal]:
         return [s for s in self.signals if s.group == name]
@@ -180,7 +208,10 @@ def map_log(
             )
     warnings += repair_warnings(screen.repairs)
     warnings += [f["message"] for f in screen.findings]
-    return MappedLog(raw, profile, signals, control_meta, warnings, screen.repairs, screen.findings)
+    landed = _landed_state(raw, profile, namespace)
+    return MappedLog(
+        raw, profile, signals, control_meta, warnings, screen.repairs, screen.findings, landed
+    )
 
 
 def log_origin_ns(raw: RawLog) -> int:
@@ -239,6 +270,25 @@ def _optional_group(
                 }
             )
     return []
+
+
+def _landed_state(raw: RawLog, profile: Profile, namespace: str | None) -> LandedState | None:
+    """The first available ``landed`` alternative's messages, finite values only."""
+    alt = _first_available(raw, profile, "landed", namespace)
+    if alt is None:
+        return None
+    part = alt.parts[0]
+    stream, values = _part_values(raw, part, namespace)
+    values = values[:, 0]
+    keep = np.isfinite(values)
+    return LandedState(
+        t_ns=stream.t_ns[keep],
+        values=values[keep],
+        ground_values=alt.ground_values,
+        air_values=alt.air_values,
+        stream=stream.name,
+        field=part.fields[0],
+    )
 
 
 def _first_available(

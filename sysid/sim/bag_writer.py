@@ -10,12 +10,17 @@ Two topic sets, as real vehicles publish them:
     ActuatorControl for ``wrench_normalised`` (PX4 roll, pitch, yaw, thrust in ``controls[0..3]``,
     FRD, not converted), ``/mavros/rc/out`` RCOut for ``motors`` (the dataset's command range
     mapped to 1000..2000 PWM), ``/mavros/setpoint_raw/target_attitude`` AttitudeTarget for
-    ``attitude_thrust``.
+    ``attitude_thrust``; ``/mavros/extended_state`` ExtendedState (``landed_state`` 1 on the
+    ground, 2 in the air) where the caller gives the ground contact.
 ``px4_ros2`` (NED/FRD, PX4's uXRCE-DDS bridge, microsecond ``timestamp`` in each message)
     ``/fmu/out/vehicle_odometry``, ``/fmu/out/battery_status``, ``/fmu/out/actuator_motors``
     (``control[12]`` normalised to [0, 1], unused NaN) for ``motors``, and
     ``/fmu/out/vehicle_thrust_setpoint`` (``xyz[2] = -u1``) plus
-    ``/fmu/out/vehicle_torque_setpoint`` for ``wrench_normalised``.
+    ``/fmu/out/vehicle_torque_setpoint`` for ``wrench_normalised``;
+    ``/fmu/out/vehicle_land_detected`` (``landed``) where the caller gives the ground contact.
+
+The landed state is written at every change and, between changes, at the rate of
+`sysid.sim.flights.LANDED_RATES_HZ` when rates are given (else at every sample).
 
 Messages are serialised in bulk: one message of each topic goes through rosbags' serializer as a
 template, the byte offsets of its fields come from the same layout walk the reader uses, and
@@ -60,6 +65,7 @@ MAVROS_TOPICS = {
     "actuator_control": ("/mavros/target_actuator_control", "mavros_msgs/msg/ActuatorControl"),
     "rc_out": ("/mavros/rc/out", "mavros_msgs/msg/RCOut"),
     "attitude_target": ("/mavros/setpoint_raw/target_attitude", "mavros_msgs/msg/AttitudeTarget"),
+    "extended_state": ("/mavros/extended_state", "mavros_msgs/msg/ExtendedState"),
 }
 PX4_TOPICS = {
     "odometry": ("/fmu/out/vehicle_odometry", "px4_msgs/msg/VehicleOdometry"),
@@ -67,6 +73,7 @@ PX4_TOPICS = {
     "actuator_motors": ("/fmu/out/actuator_motors", "px4_msgs/msg/ActuatorMotors"),
     "thrust_setpoint": ("/fmu/out/vehicle_thrust_setpoint", "px4_msgs/msg/VehicleThrustSetpoint"),
     "torque_setpoint": ("/fmu/out/vehicle_torque_setpoint", "px4_msgs/msg/VehicleTorqueSetpoint"),
+    "land_detected": ("/fmu/out/vehicle_land_detected", "px4_msgs/msg/VehicleLandDetected"),
 }
 
 _C_ENU = WORLD_TO_NED["enu"]  # symmetric and its own inverse
@@ -268,22 +275,38 @@ def _motor_commands(ds: FlightDataset) -> tuple[np.ndarray, float, float] | None
     return ds.columns(names), lo, hi
 
 
+def _landed_rows(
+    ds: FlightDataset, landed: np.ndarray | None, rates: Mapping[str, float], topics: str
+) -> tuple[np.ndarray, np.ndarray] | None:
+    """The ground contact ``(n,)`` bool and the rows its messages are written at, or None."""
+    if landed is None:
+        return None
+    from sysid.sim.flights import LANDED_RATES_HZ, landed_rows
+
+    on_ground = np.asarray(landed, dtype=bool)
+    if on_ground.shape != (ds.n_samples,):
+        raise SysidError(f"landed has shape {on_ground.shape}; one value per sample is needed")
+    return on_ground, landed_rows(ds.t_s, on_ground, LANDED_RATES_HZ[topics] if rates else None)
+
+
 def _mavros_messages(
     ds: FlightDataset,
     store: Typestore,
     ros1: bool,
     rates: Mapping[str, float],
     pwm_range_us: tuple[float, float] = (PWM_MIN_US, PWM_MAX_US),
+    landed: np.ndarray | None = None,
 ) -> list[tuple[str, str, np.ndarray, list[bytes]]]:
     t_s = ds.t_s
     kind = ds.control_kind
     out = []
     motors = _motor_commands(ds)
     n_channels = 0 if motors is None else motors[0].shape[1]
+    ground = _landed_rows(ds, landed, rates, "mavros")
 
     def emit(key: str, columns: Callable[[np.ndarray], dict[str, np.ndarray]], frame: str) -> None:
         topic, typename = MAVROS_TOPICS[key]
-        idx = _select(t_s, rates.get(key))
+        idx = ground[1] if key == "extended_state" and ground else _select(t_s, rates.get(key))
         t_ns = EPOCH_OFFSET_NS + np.round(t_s[idx] * 1e9).astype(np.int64)
         cols = {**_stamp_columns(t_ns, ros1=ros1), **columns(idx)}
 
@@ -369,18 +392,28 @@ def _mavros_messages(
         pwm = np.clip(np.round(pwm), 0, 65535).astype(np.uint16)
         n_motors = pwm.shape[1]
         emit("rc_out", lambda i: {f"channels[{j}]": pwm[i, j] for j in range(n_motors)}, "")
+    if ground is not None:
+        from sysid.sim.flights import MAV_LANDED_STATE_IN_AIR, MAV_LANDED_STATE_ON_GROUND
+
+        state = np.where(ground[0], MAV_LANDED_STATE_ON_GROUND, MAV_LANDED_STATE_IN_AIR)
+        emit("extended_state", lambda i: {"landed_state": state[i]}, "")
     return out
 
 
 def _px4_messages(
-    ds: FlightDataset, store: Typestore, ros1: bool, rates: Mapping[str, float]
+    ds: FlightDataset,
+    store: Typestore,
+    ros1: bool,
+    rates: Mapping[str, float],
+    landed: np.ndarray | None = None,
 ) -> list[tuple[str, str, np.ndarray, list[bytes]]]:
     t_s = ds.t_s
     out = []
+    ground = _landed_rows(ds, landed, rates, "px4_ros2")
 
     def emit(key: str, columns: Callable[[np.ndarray], dict[str, np.ndarray]]) -> None:
         topic, typename = PX4_TOPICS[key]
-        idx = _select(t_s, rates.get(key))
+        idx = ground[1] if key == "land_detected" and ground else _select(t_s, rates.get(key))
         t_ns = EPOCH_OFFSET_NS + np.round(t_s[idx] * 1e9).astype(np.int64)
         # PX4 stamps its own messages in microseconds since boot; boot is the dataset start
         stamp_us = np.round((t_s[idx] - t_s[0]) * 1e6).astype(np.int64)
@@ -423,6 +456,9 @@ def _px4_messages(
         thrust[:, 2] = -u[:, 0]
         emit("thrust_setpoint", lambda i: arr("xyz", thrust, i))
         emit("torque_setpoint", lambda i: arr("xyz", u[:, 1:4], i))
+    if ground is not None:
+        on_ground = ground[0].astype(np.uint8)
+        emit("land_detected", lambda i: {"landed": on_ground[i], "maybe_landed": on_ground[i]})
     return out
 
 
@@ -438,6 +474,7 @@ def write_bag(
     rates_hz: Mapping[str, float] | None = None,
     overwrite: bool = False,
     pwm_range_us: tuple[float, float] | None = None,
+    landed: np.ndarray | None = None,
 ) -> Path:
     """Write `dataset` (canonical NED/FRD) as a bag of mavros or px4_ros2 topics.
 
@@ -463,6 +500,9 @@ def write_bag(
     pwm_range_us
         mavros only: the PWM range, us, onto which ``/mavros/rc/out`` maps the command range;
         None for the nominal 1000-2000 (`sysid.sim.defects`: a stack with another range).
+    landed
+        ``(n,)`` bool ground contact per sample (the simulator's ``~airborne``), written as
+        ``/mavros/extended_state`` or ``/fmu/out/vehicle_land_detected``; None writes none.
 
     Returns
     -------
@@ -487,11 +527,11 @@ def write_bag(
     store = writer_typestore(ros1)
     if topics == "mavros":
         pwm = pwm_range_us or (PWM_MIN_US, PWM_MAX_US)
-        messages = _mavros_messages(dataset, store, ros1, dict(rates_hz or {}), pwm)
+        messages = _mavros_messages(dataset, store, ros1, dict(rates_hz or {}), pwm, landed)
     else:
         if pwm_range_us is not None:
             raise SysidError("pwm_range_us is for mavros bags (/mavros/rc/out); px4_ros2 has none")
-        messages = _px4_messages(dataset, store, ros1, dict(rates_hz or {}))
+        messages = _px4_messages(dataset, store, ros1, dict(rates_hz or {}), landed)
     with staging_dir(path) as staging:
         if ros1:
             built = staging / path.name

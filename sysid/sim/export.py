@@ -8,6 +8,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from sysid.dataset import FlightDataset
 from sysid.errors import SysidError
 from sysid.sim.defects import Defects, inject_defects, writer_pwm_range
@@ -41,6 +43,7 @@ def write_log(
     realistic_rates: bool = False,
     params: dict[str, Any] | None = None,
     pwm_range_us: tuple[float, float] | None = None,
+    landed: np.ndarray | None = None,
 ) -> Path:
     """Write `dataset` as a CSV, ULog or bag at `path`, with the ground truth as a sidecar.
 
@@ -60,6 +63,10 @@ def write_log(
         The ground truth, written as the ``.sim.json`` sidecar; None for none.
     pwm_range_us
         mavros bags only: the PWM range of ``/mavros/rc/out``, us (None: 1000-2000).
+    landed
+        ``(n,)`` bool ground contact (the simulator's ``~airborne``): the log's landed state in
+        every format that has one (ULog, DataFlash, both bag topic sets); a CSV export has none,
+        as a motion-capture export has none. None writes none.
 
     Returns
     -------
@@ -93,7 +100,7 @@ def write_log(
                 "attitude_thrust": {"vehicle_attitude_setpoint", "vehicle_rates_setpoint"},
             }.get(dataset.control_kind, set())
             rates = {k: v for k, v in PX4_DEFAULT_RATES_HZ.items() if k in written}
-        return write_ulog(dataset, path, rates_hz=rates, params=params)
+        return write_ulog(dataset, path, rates_hz=rates, params=params, landed=landed)
     if fmt == "dataflash":
         from sysid.sim.dataflash_writer import ARDUPILOT_DEFAULT_RATES_HZ, write_dataflash
 
@@ -104,7 +111,7 @@ def write_log(
             unwritten |= {"BAT"} if "vbat" not in columns else set()
             unwritten |= {"RCOU"} if dataset.control_kind != "motors" else set()
             rates = {k: v for k, v in rates.items() if k not in unwritten}
-        return write_dataflash(dataset, path, rates_hz=rates, params=params)
+        return write_dataflash(dataset, path, rates_hz=rates, params=params, landed=landed)
     if fmt in ("bag", "db3", "mcap"):
         from sysid.sim.bag_writer import write_bag
 
@@ -119,6 +126,7 @@ def write_log(
             rates_hz=rates,
             overwrite=True,
             pwm_range_us=pwm_range_us,
+            landed=landed,
         )
         if params is not None:
             write_sidecar(params, written)
@@ -195,4 +203,5 @@ def simulate_log(request: SimulateRequest) -> Path:
         realistic_rates=request.fmt != "csv" and not defects.junk_tail,
         params=params,
         pwm_range_us=pwm_range_us,
+        landed=~result.truth.frame["airborne"].to_numpy(dtype=bool),
     )

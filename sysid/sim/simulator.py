@@ -634,7 +634,7 @@ def _fly(
         gain = (volt / battery.v_nominal_v) ** 2 if battery.enabled else 1.0
         if k % steps_per_ctrl == 0:
             j = k // steps_per_ctrl
-            landed = landed or (grounded and bool(pilot.ref.landing[j]))
+            landed = pilot.ref.flying[j] and (landed or (grounded and pilot.ref.landing[j]))
             commands, saturated, nominal_thrust = pilot.command(j, s, gain, landed)
         w = wind[k].tolist()
         if airspeed_gains != (0.0, 0.0):

@@ -47,6 +47,15 @@ def test_greybox_recovers_generic_x_parameters_within_3_percent(generic_x) -> No
     np.testing.assert_array_equal(model.input_lag_s_, np.full(4, model.input_lag_s_[0]))
 
 
+def test_a_fit_that_runs_out_of_evaluations_keeps_its_iterate_and_says_so() -> None:
+    flight, _, _ = synthetic_flight(n=1500, seed=5, **NOISE)
+    model = GreyBox(max_nfev=3).fit([flight])
+    assert np.all(np.isfinite(model.moment_gain_))
+    findings = model.identification_["findings"]
+    assert any("stopped at its evaluation budget (3 evaluations)" in f for f in findings)
+    assert not any("budget" in f for f in GreyBox().fit([flight]).identification_["findings"])
+
+
 def test_greybox_standard_errors_cover_the_truth(generic_x) -> None:
     _, params, model = generic_x
     truth = GreyBox.from_params(**greybox_parameters(params))

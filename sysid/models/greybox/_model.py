@@ -338,6 +338,8 @@ class GreyBox(DynamicsModel):
             "not_identified": problem.not_identified(theta, stderr),
             "findings": list(geometry.findings) if geometry else [],
         }
+        if problem.stopped_at_budget:
+            self.identification_["findings"].append(problem.stopped_at_budget)
         if known is None and not problem.motors:
             self.identification_["findings"].append(
                 "vehicle unknown: the inertia is unknown, so the gyroscopic term is left out"

@@ -54,6 +54,7 @@ from sysid.atomic import atomic_path
 from sysid.dataset import FlightDataset
 from sysid.errors import SchemaError
 from sysid.ingest.dataflash import HEADER_BYTES, format_dtype
+from sysid.sim.rates import apply_rates
 from sysid.sim.simulator import write_sidecar
 
 HEAD = (0xA3, 0x95)
@@ -238,12 +239,6 @@ def _gps(ds: FlightDataset) -> dict[str, np.ndarray]:
     }
 
 
-def _select(t_s: np.ndarray, rate_hz: float) -> np.ndarray:
-    """Rows at `rate_hz`: the first sample at or after each tick (every row when slower)."""
-    ticks = np.arange(t_s[0], t_s[-1] + 1e-12, 1.0 / rate_hz)
-    return np.unique(np.clip(np.searchsorted(t_s, ticks - 1e-9), 0, len(t_s) - 1))
-
-
 def _stored(values: np.ndarray, char: str) -> np.ndarray:
     """`values` as stored for format character `char`: pymavlink's decode scale undone."""
     mult = FORMAT_TO_STRUCT[char][1]
@@ -390,16 +385,7 @@ def write_dataflash(
             "t to start at or after 0"
         )
     messages = _messages(dataset)
-    names = [m.name for m in messages]
-    for name, rate in (rates_hz or {}).items():
-        if name not in names:
-            raise SchemaError(
-                f"rates_hz names {name!r}, which is not written for this dataset; use one of "
-                f"{', '.join(names)}"
-            )
-        if not rate > 0:
-            raise SchemaError(f"rates_hz[{name!r}] = {rate!r}: a rate must be positive (Hz)")
-        next(m for m in messages if m.name == name).index = _select(t_s, float(rate))
+    apply_rates(messages, rates_hz, t_s)
     if landed is not None:
         messages.append(_status_message(dataset, landed, realistic=bool(rates_hz)))
     time_us = np.round(t_s * 1e6).astype(np.uint64)

@@ -49,6 +49,7 @@ import sysid
 from sysid.atomic import atomic_path
 from sysid.dataset import FlightDataset
 from sysid.errors import SchemaError
+from sysid.sim.rates import apply_rates
 from sysid.sim.simulator import write_sidecar
 
 # Realistic PX4 logger rates (Hz) for `rates_hz`; not applied unless asked for.
@@ -179,12 +180,6 @@ def _messages(ds: FlightDataset) -> list[_Message]:
     return out
 
 
-def _select(t_s: np.ndarray, rate_hz: float) -> np.ndarray:
-    """Rows at `rate_hz`: the first sample at or after each tick (every row when slower)."""
-    ticks = np.arange(t_s[0], t_s[-1] + 1e-12, 1.0 / rate_hz)
-    return np.unique(np.clip(np.searchsorted(t_s, ticks - 1e-9), 0, len(t_s) - 1))
-
-
 def _ulog_data(msg: _Message, msg_id: int, timestamp_us: np.ndarray) -> ULog.Data:
     """A pyulog ``Data`` built as its parser builds one (flattened fields, packed buffer)."""
     rows = msg.index
@@ -277,17 +272,7 @@ def write_ulog(
             "t to start at or after 0"
         )
     messages = _messages(dataset)
-    names = [m.name for m in messages]
-    for name, rate in (rates_hz or {}).items():
-        if name not in names:
-            raise SchemaError(
-                f"rates_hz names {name!r}, which is not written for this dataset; use one of "
-                f"{', '.join(names)}"
-            )
-        if not rate > 0:
-            raise SchemaError(f"rates_hz[{name!r}] = {rate!r}: a rate must be positive (Hz)")
-        msg = next(m for m in messages if m.name == name)
-        msg.index = _select(t_s, float(rate))
+    apply_rates(messages, rates_hz, t_s)
     if landed is not None:
         messages.append(_landed_message(dataset, landed, realistic=bool(rates_hz)))
 

@@ -127,8 +127,8 @@ def _source_record(ds: FlightDataset) -> dict[str, Any]:
     return {
         "path": source.get("path", "(not recorded)"),
         "sha256": source.get("sha256", "(not recorded)"),
-        "format": source.get("format") or meta.get("format", ""),
-        "profile": meta.get("profile") or "",
+        "format": source.get("format") or meta.format or "",
+        "profile": meta.profile or "",
         "vehicle": meta.get("vehicle") or "",
         "segments": 0,
         "duration_s": 0.0,
@@ -141,17 +141,18 @@ def _source_record(ds: FlightDataset) -> dict[str, Any]:
                 "time_source": s.get("time_source", ""),
                 "gaps": [f"{fmt(a)}–{fmt(b)} s" for a, b in s.get("gaps_s") or []],
             }
-            for s in meta.get("streams") or []
+            for s in meta.streams
         ],
-        "gaps": [f"{fmt(a)}–{fmt(b)} s" for a, b in meta.get("gaps") or []],
-        "warnings": list(meta.get("warnings") or []),
-        "clock_offsets": {k: fmt(v) for k, v in (meta.get("clock_offsets_s") or {}).items()},
+        "gaps": [f"{fmt(a)}–{fmt(b)} s" for a, b in meta.gaps],
+        "warnings": meta.warnings,
+        "clock_offsets": {k: fmt(v) for k, v in meta.clock_offsets_s.items()},
     }
 
 
 def _segment_record(ds: FlightDataset, source_path: str) -> dict[str, Any]:
     meta = ds.meta
-    controls = meta.get("controls") or {}
+    controls = meta.get("controls") or {}  # a dict: `_range_text` reads its range forms
+    typed = meta.controls
     t = ds.t_s
     return {
         "name": ds.name,
@@ -161,13 +162,13 @@ def _segment_record(ds: FlightDataset, source_path: str) -> dict[str, Any]:
         "end_s": fmt(t[-1]),
         "duration_s": fmt(ds.duration_s),
         "samples": ds.n_samples,
-        "rate_hz": fmt(meta.get("rate_hz") or (1 / ds.dt_s)),
-        "control_kind": controls.get("kind", "none"),
-        "control_columns": ", ".join(map(str, controls.get("columns") or [])),
-        "control_unit": controls.get("unit") or "",
+        "rate_hz": fmt(meta.rate_hz or (1 / ds.dt_s)),
+        "control_kind": typed.kind,
+        "control_columns": ", ".join(map(str, typed.columns)),
+        "control_unit": typed.unit or "",
         "control_range": _range_text(controls),
         "saturated": meta.get("saturated_samples", ""),
-        "derivative": (meta.get("derivative") or {}).get("method", "none"),
+        "derivative": meta.derivative_method or "none",
         "source": source_path,
     }
 
@@ -185,7 +186,7 @@ def _finding_records(ds: FlightDataset) -> list[dict[str, Any]]:
             "problem": f.get("problem", ""),
             "message": f.get("message", ""),
         }
-        for f in ds.meta.get("findings") or []
+        for f in ds.meta.findings
     ]
 
 
@@ -627,7 +628,7 @@ def _metrics_warnings(
             f"{', '.join(sorted(here)) or '(none)'}"
         )
     method = metrics.derivative_method
-    mine = {str((ds.meta.get("derivative") or {}).get("method")) for ds in datasets}
+    mine = {str(ds.meta.derivative_method) for ds in datasets}
     if method and mine and mine != {str(method)}:
         out.append(
             f"the metrics' derivative targets are {method}; the datasets here use "

@@ -265,7 +265,7 @@ class GreyBox(DynamicsModel):
         """The vehicle file's vehicle, or None when the flights say ``vehicle unknown``."""
         if self.vehicle is not None:
             return load_vehicle(self.vehicle)
-        names = {str(ds.meta.get("vehicle", "unknown")) for ds in train}
+        names = {ds.meta.vehicle for ds in train}
         if names == {"unknown"}:
             return None
         names = {str(ds.meta.get("vehicle")) for ds in train}

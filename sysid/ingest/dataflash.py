@@ -30,7 +30,7 @@ import numpy as np
 from pymavlink import DFReader
 
 from sysid.errors import IngestError
-from sysid.ingest.streams import RawLog, Stream, StreamInfo
+from sysid.ingest.streams import RawLog, Stream, StreamInfo, median_rate_hz
 
 FORMAT = "dataflash"
 MAGIC = b"\xa3\x95\x80"  # record header 0xA3 0x95, then message id 0x80: an FMT record
@@ -232,15 +232,6 @@ def _times_ns(path: Path, name: str, records: np.ndarray) -> np.ndarray | None:
     return stamps.astype(np.int64) * per_ns
 
 
-def _median_rate_hz(t_ns: np.ndarray | None) -> float:
-    """Median rate over the positive intervals (NaN with fewer than two distinct times)."""
-    if t_ns is None:
-        return float("nan")
-    steps = np.diff(t_ns)
-    steps = steps[steps > 0]
-    return float(1e9 / np.median(steps)) if len(steps) else float("nan")
-
-
 def _numeric(records: np.ndarray) -> list[str]:
     return [f for f in records.dtype.names or () if records.dtype[f].kind in "biuf"]
 
@@ -294,7 +285,7 @@ def inspect_dataflash(path: str | os.PathLike[str]) -> list[StreamInfo]:
                         name=stream,
                         type=FORMAT,
                         count=len(records),
-                        rate_hz=_median_rate_hz(_times_ns(log.path, name, records)),
+                        rate_hz=median_rate_hz(_times_ns(log.path, name, records)),
                         fields=tuple(log.columns(name)),
                     )
                 )

@@ -11,6 +11,28 @@ import numpy as np
 from sysid.errors import IngestError
 
 
+def median_rate_hz(times: np.ndarray | None, ticks_per_s: float = 1e9) -> float:
+    """Median rate over the positive intervals of `times` (some streams repeat a stamp).
+
+    Parameters
+    ----------
+    times
+        Integer time stamps (ns by default), increasing; None for none.
+    ticks_per_s
+        Stamps per second: 1e9 for ns, 1e6 for the us of ULog.
+
+    Returns
+    -------
+    float
+        Hz; NaN with fewer than two distinct stamps.
+    """
+    if times is None:
+        return float("nan")
+    steps = np.diff(np.asarray(times).astype(np.int64))
+    steps = steps[steps > 0]
+    return float(ticks_per_s / np.median(steps)) if len(steps) else float("nan")
+
+
 class StreamInfo(NamedTuple):
     """What `sysid inspect` shows of one topic, ULog message or CSV column group."""
 

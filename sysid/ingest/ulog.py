@@ -26,7 +26,7 @@ import numpy as np
 from pyulog.core import ULog
 
 from sysid.errors import IngestError
-from sysid.ingest.streams import RawLog, Stream, StreamInfo
+from sysid.ingest.streams import RawLog, Stream, StreamInfo, median_rate_hz
 
 FORMAT = "ulog"
 US_TO_NS = 1000
@@ -173,13 +173,6 @@ def _times_ns(path: Path, name: str, timestamp_us: np.ndarray) -> np.ndarray:
     return timestamp_us.astype(np.int64) * US_TO_NS
 
 
-def _median_rate_hz(t_us: np.ndarray) -> float:
-    """Median rate over the positive intervals (some topics repeat a timestamp)."""
-    steps = np.diff(t_us.astype(np.int64))
-    steps = steps[steps > 0]
-    return float(1e6 / np.median(steps)) if len(steps) else float("nan")
-
-
 def _release(ulog: ULog) -> str | None:
     """``v1.14.0``, ``v1.11.2 (dev)``, ... from ``ver_sw_release``; None where absent."""
     version = ulog.get_version_info()
@@ -258,7 +251,7 @@ def inspect_ulog(path: str | os.PathLike[str]) -> list[StreamInfo]:
             name=_stream_name(data),
             type=FORMAT,
             count=len(data.data["timestamp"]),
-            rate_hz=_median_rate_hz(data.data["timestamp"]),
+            rate_hz=median_rate_hz(data.data["timestamp"], 1e6),
             fields=tuple(f.field_name for f in data.field_data),
         )
         for data in ulog.data_list

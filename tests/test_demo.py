@@ -50,8 +50,8 @@ def test_demo_runs_every_input_format_and_every_model_family(demo_report):
     batch = json.loads((REPO / "reports" / "demo" / "metrics.json").read_text())
     comparison = batch["groups"]["generic_x"]["comparison"]
     assert set(comparison["models"]) == {
-        "linear", "greybox", "nn-bansal", "nn-deep", "hybrid", "greybox-wind", "naive-cv",
-        "naive-ca",
+        "linear", "greybox", "nn-bansal", "nn-deep", "hybrid", "greybox-wind", "nn-adaptive",
+        "naive-cv", "naive-ca",
     }  # fmt: skip
     assert batch["failures"] == {}
     results = read_results(REPO / "reports" / "demo" / "results")

@@ -35,7 +35,7 @@ def test_fit_all_writes_one_folder_per_family(data, tmp_path):
     code = main(["fit", str(data), "--model", "all", "-o", str(tmp_path / "m")])
     assert code == 0
     assert {p.name for p in (tmp_path / "m").iterdir()} == {
-        "linear", "greybox", "nn-bansal", "nn-deep", "hybrid", "greybox-wind"
+        "linear", "greybox", "nn-bansal", "nn-deep", "hybrid", "greybox-wind", "nn-adaptive"
     }  # fmt: skip
 
 

@@ -22,9 +22,19 @@ from sysid.models.greybox_wind import GreyBoxWind
 from sysid.models.hybrid import HybridModel
 from sysid.models.linear import Linear
 from sysid.models.nn import BansalNN, DeepNN
+from sysid.models.nn_adaptive import NNAdaptive
 
 ALL_MODELS: dict[str, type[DynamicsModel]] = {
-    cls.name: cls for cls in (Linear, GreyBox, BansalNN, DeepNN, HybridModel, GreyBoxWind)
+    cls.name: cls
+    for cls in (
+        Linear,
+        GreyBox,
+        BansalNN,
+        DeepNN,
+        HybridModel,
+        GreyBoxWind,
+        NNAdaptive,
+    )
 }
 
 
@@ -63,6 +73,7 @@ __all__ = [
     "Linear",
     "ModelFileError",
     "ModelInputError",
+    "NNAdaptive",
     "NotFittedError",
     "apply_input_lag",
     "lag_discretisation",

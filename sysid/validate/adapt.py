@@ -16,10 +16,8 @@ It needs the targets' history, not a state and an input, so it has one-step scor
 from __future__ import annotations
 
 import copy
-import json
 from collections.abc import Sequence
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any, ClassVar
 
 import numpy as np
@@ -30,7 +28,6 @@ from sysid.validate.scoring import predict_derivatives, rmse_of_errors
 
 ADAPT_MODES = ("window", "online")
 SCORE_DELAY_S = 0.5
-SIDECAR_SUFFIX = ".sim.json"
 
 
 class NaiveCA:
@@ -184,22 +181,20 @@ def _wind_entry(ds: FlightDataset, est: Any) -> dict[str, Any]:
 
 
 def wind_truth(ds: FlightDataset, until_s: float) -> list[float] | None:
-    """The simulator's mean wind (m/s, NED) over ``t < until_s``, from the sidecar beside the
-    dataset's source log (``<log>.sim.json``); None where there is none.
+    """The simulator's mean wind (m/s, NED) of a simulated flight, from the ground truth its
+    metadata carries (``sim_truth``, `sysid.dataset_meta.DatasetMeta.sim_truth`, as the
+    grey-box truth comparison reads it); None where there is none.
 
     Validation compares with it; no model reads it (ARCHITECTURE.md, "sim").
+
+    Parameters
+    ----------
+    ds
+        A held-out flight.
+    until_s
+        End of the adaptation window (s); the steady part of the wind does not depend on it.
     """
-    source = ds.meta.get("source")
-    path = source.get("path") if isinstance(source, dict) else None
-    if not path:
-        return None
-    sidecar = Path(str(path) + SIDECAR_SUFFIX)
-    if not sidecar.is_file():
-        return None
-    try:
-        truth = json.loads(sidecar.read_text())
-    except (OSError, json.JSONDecodeError):
-        return None
+    truth = ds.meta.sim_truth
     wind = truth.get("wind") if isinstance(truth, dict) else None
     if not isinstance(wind, dict) or "steady_m_s" not in wind:
         return None

@@ -20,6 +20,7 @@ FAST = {
     "nn-bansal": {"hidden": [8], "max_epochs": 3, "n_threads": 1},
     "nn-deep": {"hidden": [8, 8], "max_epochs": 3, "n_threads": 1},
     "hybrid": {"hidden": [8], "max_epochs": 3, "n_threads": 1},
+    "nn-adaptive": {"hidden": [8], "n_basis": 4, "max_epochs": 3, "n_threads": 1},
 }
 
 
@@ -69,7 +70,7 @@ def test_fit_all_skips_families_that_cannot_take_the_control_kind(
     attitude = FlightDataset(frame, {**ds.meta, "controls": controls})
     report = fit_models([attitude], model="all", out_dir=tmp_path, params=FAST)
     assert list(report.models) == ["nn-bansal", "nn-deep"]
-    assert set(report.skipped) == {"linear", "greybox", "hybrid", "greybox-wind"}
+    assert set(report.skipped) == {"linear", "greybox", "hybrid", "greybox-wind", "nn-adaptive"}
     assert "attitude_thrust" in report.skipped["greybox"]
     with pytest.raises(FitError, match="control kind 'attitude_thrust' is not supported"):
         fit_models([attitude], model="greybox", out_dir=tmp_path / "one")

@@ -31,6 +31,7 @@ FAST = {
     "nn-deep": {"hidden": [16, 16], "max_epochs": 5, "n_threads": 1},
     "hybrid": {"hidden": [8], "max_epochs": 5, "n_threads": 1},
     "greybox-wind": {},
+    "nn-adaptive": {"hidden": [8], "n_basis": 4, "max_epochs": 5, "n_threads": 1},
 }
 FAMILIES = list(ALL_MODELS)
 NETWORKS = [name for name in FAMILIES if name.startswith("nn-") or name == "hybrid"]
@@ -55,7 +56,9 @@ def with_frame(ds: FlightDataset, frame: pd.DataFrame, **meta: object) -> Flight
 
 
 def test_every_family_is_registered_under_its_own_name() -> None:
-    assert FAMILIES == ["linear", "greybox", "nn-bansal", "nn-deep", "hybrid", "greybox-wind"]
+    assert FAMILIES == [
+        "linear", "greybox", "nn-bansal", "nn-deep", "hybrid", "greybox-wind", "nn-adaptive"
+    ]  # fmt: skip
     for name, cls in ALL_MODELS.items():
         assert cls.name == name
         assert issubclass(cls, DynamicsModel)

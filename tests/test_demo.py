@@ -78,6 +78,20 @@ def test_demo_models_beat_naive_cv_clearly_and_are_checked_against_the_truth(dem
     assert "against the simulator" in demo_report.read_text()
 
 
+def test_demo_adapts_to_its_held_out_wind_flight_and_beats_naive_cv(demo_report):
+    import json
+
+    batch = json.loads((REPO / "reports" / "demo" / "metrics.json").read_text())
+    comparison = batch["groups"]["generic_x"]["comparison"]
+    assert comparison["adapt_s"] == 2.0 and comparison["adapt_mode"] == "online"
+    models = comparison["models"]
+    rmse = {n: m["one_step_rmse"]["accel"] for n, m in models.items() if not n.startswith("naive")}
+    assert min(rmse.values()) <= 0.45 * models["naive-cv"]["one_step_rmse"]["accel"]  # issue 12
+    for family in ("greybox-wind", "nn-adaptive"):
+        assert models[family]["rollout"]["diverged"] == 0
+        assert models[family]["scp"]["converged_frac"] >= 0.9
+
+
 def test_demo_report_loads_without_errors_and_every_plot_draws(demo_report):
     driver = browser()
     try:

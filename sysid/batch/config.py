@@ -22,6 +22,7 @@ from sysid.dataset import flight_name
 from sysid.errors import SysidError
 from sysid.ingest_log import SIDECAR_SUFFIX, IngestOptions
 from sysid.tomlfile import read_toml
+from sysid.validate.adapt import ADAPT_MODES
 
 SPLIT_GROUPS = ("train", "val", "test")
 INTEGRATORS = ("euler", "rk4")
@@ -33,7 +34,7 @@ _TABLE_KEYS: dict[str, tuple[str, ...]] = {
     "ingest": tuple(f.name for f in dataclasses.fields(IngestOptions)),
     "split": ("train", "val", "test", "by", "file"),
     "models": ("families", "params"),
-    "validate": ("horizon_s", "integrator", "scp_steps", "scp_every"),
+    "validate": ("horizon_s", "integrator", "scp_steps", "scp_every", "adapt_s", "adapt_mode"),
     "report": ("title", "path"),
 }
 _INGEST_PATH_KEYS = ("mapping", "msg_dir")
@@ -125,12 +126,18 @@ class ValidateSettings:
     scp_every
         Start an SCP window every this many samples; 0 means every `scp_steps` (windows side by
         side).
+    adapt_s, adapt_mode
+        ``sysid validate --adapt-s`` and ``--adapt-mode`` (`sysid.validate.adapt`): adapt on
+        the first `adapt_s` seconds of each held-out flight, ``"window"`` or ``"online"``;
+        None: no adaptation.
     """
 
     horizon_s: float = 1.0
     integrator: str = "rk4"
     scp_steps: int = 0
     scp_every: int = 0
+    adapt_s: float | None = None
+    adapt_mode: str = "window"
 
 
 @dataclass(frozen=True)
@@ -425,12 +432,22 @@ def _parse_validate(raw: Mapping[str, Any], path: Path) -> ValidateSettings:
     def value(key: str, default: Any, types: Any, what: str) -> Any:
         return _expect(val_raw.get(key, default), types, f"validate.{key}", what, path)
 
+    adapt = value("adapt_s", None, (int, float, type(None)), "a number of seconds")
     settings = ValidateSettings(
         horizon_s=float(value("horizon_s", 1.0, (int, float), "a number")),
         integrator=value("integrator", "rk4", str, "a string"),
         scp_steps=value("scp_steps", 0, int, "an integer"),
         scp_every=value("scp_every", 0, int, "an integer"),
+        adapt_s=None if adapt is None else float(adapt),
+        adapt_mode=value("adapt_mode", "window", str, "a string"),
     )
+    if settings.adapt_s is not None and settings.adapt_s <= 0:
+        raise PipelineError(f"{path}: validate.adapt_s must be a positive number of seconds")
+    if settings.adapt_mode not in ADAPT_MODES:
+        raise PipelineError(
+            f"{path}: validate.adapt_mode {settings.adapt_mode!r}; use one of "
+            f"{', '.join(ADAPT_MODES)}"
+        )
     if settings.horizon_s <= 0:
         raise PipelineError(f"{path}: validate.horizon_s must be positive")
     if settings.integrator not in INTEGRATORS:

@@ -136,6 +136,8 @@ def validate_task(
         horizon_s=horizon_s,
         integrator=settings["integrator"],
         scp=scp,
+        adapt_s=settings.get("adapt_s"),
+        adapt_mode=settings.get("adapt_mode", "window"),
     )
     if shortened:
         metrics.extra["horizon_shortened_from_s"] = settings["horizon_s"]

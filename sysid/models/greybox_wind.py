@@ -48,6 +48,7 @@ from sysid.models.base import (
     coefficient,
     dataset_hash,
     flight_arrays,
+    model_inputs,
 )
 from sysid.models.greybox import KINDS, GreyBox
 from sysid.rigid_body import rigid_body_derivative, rigid_body_partials, rotation_matrix
@@ -320,7 +321,7 @@ class GreyBoxWind(DynamicsModel):
         """
         self.check_fitted()
         s = data.states()
-        u = apply_input_lag(data.columns(self.input_columns_), data.dt_s, self.input_lag_s_)
+        u = model_inputs(self, data)  # the control space of `sysid.models.controlspace`
         thrust = self._thrust(u)
         dt = data.dt_s
         t = data.frame["t"].to_numpy()

@@ -53,6 +53,7 @@ from sysid.models.base import (
     check_sample_count,
     dataset_hash,
     flight_arrays,
+    model_inputs,
     resolve_inputs,
     split_flights,
 )
@@ -369,7 +370,7 @@ class NNAdaptive(HybridModel):
         """
         self.check_fitted()
         s = data.states()
-        u = apply_input_lag(data.columns(self.input_columns_), data.dt_s, self.input_lag_s_)
+        u = model_inputs(self, data)  # the control space of `sysid.models.controlspace`
         dt = data.dt_s
         t = data.frame["t"].to_numpy()
         n = len(s)

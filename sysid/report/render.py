@@ -45,6 +45,7 @@ from sysid.report.sections import (
     truth_context,
     warnings_context,
 )
+from sysid.report.wind import wind_context
 from sysid.validate.results import Metrics
 from sysid.validate.traces import (
     DYNAMIC_TARGETS,
@@ -336,6 +337,7 @@ def report_context(
         "derivative": derivative,
         "models": models,
         "truth": truth_context(metrics),
+        "wind": wind_context(metrics),
         "training": training,
         "comparison": comparison,
         "plots": plots,

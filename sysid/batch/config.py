@@ -28,7 +28,7 @@ SPLIT_GROUPS = ("train", "val", "test")
 INTEGRATORS = ("euler", "rk4")
 
 _TABLE_KEYS: dict[str, tuple[str, ...]] = {
-    "": ("pipeline", "logs", "ingest", "split", "models", "validate", "report"),
+    "": ("pipeline", "logs", "ingest", "split", "models", "validate", "report", "conditions"),
     "pipeline": ("name", "output"),
     "logs": ("glob", "profile", "mapping", "vehicle", "tags", "tag_pattern", "tags_from_meta"),
     "ingest": tuple(f.name for f in dataclasses.fields(IngestOptions)),
@@ -36,7 +36,10 @@ _TABLE_KEYS: dict[str, tuple[str, ...]] = {
     "models": ("families", "params"),
     "validate": ("horizon_s", "integrator", "scp_steps", "scp_every", "adapt_s", "adapt_mode"),
     "report": ("title", "path"),
+    "conditions": ("tag", "wind_speed_m_s"),
 }
+# The tag a ``[conditions] wind_speed_m_s`` table gives each flight of a listed condition.
+WIND_SPEED_TAG = "wind_speed_m_s"
 _INGEST_PATH_KEYS = ("mapping", "msg_dir")
 _INGEST_NUMBER_KEYS = ("rate_hz", "start_s", "end_s")
 
@@ -112,6 +115,28 @@ class SplitSpec:
 
 
 @dataclass(frozen=True)
+class ConditionSpec:
+    """``[conditions]``: which tag names a flight's condition, and each condition's wind speed.
+
+    Attributes
+    ----------
+    tag
+        The tag whose value is a flight's condition (default ``condition``); a flight without
+        it is its own condition.
+    wind_speed_m_s
+        Condition -> wind speed (m/s), given to the flights of that condition as the tag
+        ``wind_speed_m_s`` (before ingest, so that it reaches the datasets' metadata too).
+    given
+        The pipeline has a ``[conditions]`` table: the report then compares the models per
+        condition, and plots their errors against the wind speed.
+    """
+
+    tag: str = "condition"
+    wind_speed_m_s: dict[str, float] = field(default_factory=dict)
+    given: bool = False
+
+
+@dataclass(frozen=True)
 class ValidateSettings:
     """``[validate]``: rollout horizon (s), integrator, SCP window (samples) and spacing.
 
@@ -172,6 +197,8 @@ class Pipeline:
         The report page (HTML); default ``<output>/report.html``.
     raw
         The file's TOML as read, for the record.
+    conditions
+        ``[conditions]`` (`ConditionSpec`; `ConditionSpec.given` False without the table).
     """
 
     path: Path
@@ -186,6 +213,7 @@ class Pipeline:
     report_title: str
     report_path: Path
     raw: dict[str, Any]
+    conditions: ConditionSpec = field(default_factory=ConditionSpec)
 
     def log_paths(self) -> list[Path]:
         """Every matched log, in the order of the ``[[logs]]`` tables."""
@@ -358,10 +386,27 @@ def _parse_logs(raw: Mapping[str, Any], path: Path, base: Path) -> tuple[LogGrou
     return logs
 
 
+def _split_entries(value: Any, where: str, path: Path) -> tuple[str, ...]:
+    """Globs, or tag values compared as numbers: a number ``4.2`` (equal), or a string
+    ``"<5"``, ``"<=4.2"``, ``">8"``, ``">=8"`` (see `sysid.batch.plan.split_match`)."""
+    items = value if isinstance(value, list) else [value]
+    out = []
+    for item in items:
+        if isinstance(item, (int, float)) and not isinstance(item, bool):
+            out.append(f"={float(item):g}")
+        elif isinstance(item, str):
+            out.append(item)
+        else:
+            raise PipelineError(
+                f"{path}: {where} must be a string, a number or a list of them, not {item!r}"
+            )
+    return tuple(out)
+
+
 def _parse_split(raw: Mapping[str, Any], path: Path, base: Path) -> SplitSpec:
     """``[split]``: groups of flight globs, of tag values (``by``), or a split file."""
     split_raw = _table(raw, "split", path)
-    groups = {g: _strings(split_raw.get(g, []), f"split.{g}", path) for g in SPLIT_GROUPS}
+    groups = {g: _split_entries(split_raw.get(g, []), f"split.{g}", path) for g in SPLIT_GROUPS}
     by = split_raw.get("by")
     if by is not None:
         _expect(by, str, "split.by", "a tag name", path)
@@ -515,4 +560,23 @@ def load_pipeline(path: str | os.PathLike[str]) -> Pipeline:
         report_title=title,
         report_path=report_path,
         raw=raw,
+        conditions=_parse_conditions(raw, path),
     )
+
+
+def _parse_conditions(raw: Mapping[str, Any], path: Path) -> ConditionSpec:
+    """``[conditions]``: a tag name and a table of wind speeds (m/s, >= 0) per condition."""
+    if "conditions" not in raw:
+        return ConditionSpec()
+    table = _table(raw, "conditions", path)
+    tag = _expect(table.get("tag", "condition"), str, "conditions.tag", "a tag name", path)
+    speeds_raw = _expect(
+        table.get("wind_speed_m_s", {}), dict, "conditions.wind_speed_m_s", "a table", path
+    )
+    speeds = {}
+    for key, value in speeds_raw.items():
+        where = f"conditions.wind_speed_m_s.{key}"
+        speeds[str(key)] = float(_expect(value, (int, float), where, "a speed in m/s", path))
+        if speeds[str(key)] < 0:
+            raise PipelineError(f"{path}: {where} must be >= 0 m/s, not {value!r}")
+    return ConditionSpec(tag, speeds, True)

@@ -16,6 +16,7 @@ from typing import Any
 from sysid.atomic import atomic_write_text
 from sysid.batch.config import Pipeline
 from sysid.batch.results import ROLLOUT_HORIZONS_S, horizon_label
+from sysid.report.figures import error_against_wind_speed, figure_json, model_colours
 from sysid.report.render import environment, page_context
 
 TEMPLATE = "batch.html.j2"
@@ -85,6 +86,66 @@ def _by_tag_tables(rows: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
     return tables
 
 
+def _condition_table(comparison: Mapping[str, Any]) -> list[dict[str, str]]:
+    """A condition's rows: per model, its one-step RMSEs and diverged rollouts."""
+    rows = []
+    for name, scores in (comparison.get("models") or {}).items():
+        rmse = scores.get("one_step_rmse") or {}
+        roll = scores.get("rollout") or {}
+        diverged = roll.get("diverged")
+        rows.append(
+            {
+                "model": str(name),
+                "accel": _fmt(rmse.get("accel")),
+                "angular_accel": _fmt(rmse.get("angular_accel")),
+                "diverged": "" if diverged is None else f"{diverged} / {roll.get('starts')}",
+            }
+        )
+    return rows
+
+
+def conditions_context(metrics: Mapping[str, Any]) -> dict[str, Any]:
+    """Per fit group and condition (``[conditions]``), a comparison table; and the points of
+    the error-against-wind-speed plot (model -> (speed, accel RMSE)) with the training speeds.
+
+    Parameters
+    ----------
+    metrics
+        The batch's ``metrics.json`` content.
+    """
+    tables, points = [], {}
+    trained = [
+        float(log["tags"]["wind_speed_m_s"])
+        for log in (metrics.get("logs") or {}).values()
+        if log.get("role") == "train" and (log.get("tags") or {}).get("wind_speed_m_s") is not None
+    ]
+    for group_name, group in (metrics.get("groups") or {}).items():
+        for condition, entry in (group.get("conditions") or {}).items():
+            comparison = entry.get("comparison") or {}
+            speed = entry.get("wind_speed_m_s")
+            tables.append(
+                {
+                    "group": str(group_name),
+                    "name": str(condition),
+                    "speed": "" if speed is None else f"{float(speed):g}",
+                    "flights": ", ".join(entry.get("flights") or []),
+                    "adapt": comparison.get("adapt_s"),
+                    "rows": _condition_table(comparison),
+                }
+            )
+            if speed is None:
+                continue
+            for name, scores in (comparison.get("models") or {}).items():
+                accel = (scores.get("one_step_rmse") or {}).get("accel")
+                if accel is not None:
+                    points.setdefault(str(name), []).append((float(speed), float(accel)))
+    figure = None
+    if points:
+        fig = error_against_wind_speed(points, model_colours(list(points)), trained_m_s=trained)
+        figure = {"id": "fig-batch-wind", "json": figure_json(fig)}
+    return {"tables": tables, "figure": figure}
+
+
 def batch_context(
     pipeline: Pipeline, metrics: Mapping[str, Any], rows: Sequence[Mapping[str, Any]]
 ) -> dict[str, Any]:
@@ -99,6 +160,7 @@ def batch_context(
         "per_log": _per_log_table(rows),
         "by_tag": _by_tag_tables(rows),
         "by_tag_key": BY_TAG_KEY,
+        "conditions": conditions_context(metrics),
         "group": None,
     }
 

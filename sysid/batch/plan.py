@@ -17,13 +17,21 @@ from typing import Any, NamedTuple
 
 from sysid import __version__
 from sysid.batch.cache import Cache, digest, file_sha
-from sysid.batch.config import SPLIT_GROUPS, LogGroup, Pipeline, SplitSpec
+from sysid.batch.config import (
+    SPLIT_GROUPS,
+    WIND_SPEED_TAG,
+    ConditionSpec,
+    LogGroup,
+    Pipeline,
+    SplitSpec,
+)
 from sysid.batch.steps import StepId
 from sysid.batch.tasks import compare_task, fit_task, ingest_task, validate_task
 from sysid.dataset import flight_name
 from sysid.ingest_log import SIDECAR_SUFFIX
 
-NETWORK_FAMILIES = ("nn-bansal", "nn-deep", "hybrid")
+NETWORK_FAMILIES = ("nn-bansal", "nn-deep", "hybrid", "nn-adaptive")
+_COMPARISONS = ("<=", ">=", "<", ">", "=")
 
 
 class Job(NamedTuple):
@@ -125,7 +133,7 @@ def plan_ingest(
     for log in logs:
         # The tags known before ingest (fixed, and from the file name) go into the datasets'
         # metadata, as ``sysid ingest --tag`` puts them.
-        named = name_tags(log)
+        named = condition_tags(pipeline.conditions, name_tags(log), log.flight)
         if named:
             log.options = {**log.options, "tags": {k: str(v) for k, v in named.items()}}
         log.hash = ingest_hash(log)
@@ -148,8 +156,24 @@ def name_tags(log: PlannedLog) -> dict[str, Any]:
     return tags
 
 
-def log_tags(log: PlannedLog) -> dict[str, Any]:
-    """Fixed tags, then named groups of ``tag_pattern``, then ``tags_from_meta`` values."""
+def condition_of(spec: ConditionSpec, tags: Mapping[str, Any], flight: str) -> str:
+    """A flight's condition: its tag `spec.tag`, else the flight itself."""
+    value = tags.get(spec.tag)
+    return flight if value is None else str(value)
+
+
+def condition_tags(spec: ConditionSpec, tags: Mapping[str, Any], flight: str) -> dict[str, Any]:
+    """`tags` with the wind speed of the flight's condition (``[conditions]``) added."""
+    out = dict(tags)
+    speed = spec.wind_speed_m_s.get(condition_of(spec, tags, flight))
+    if speed is not None:
+        out.setdefault(WIND_SPEED_TAG, speed)
+    return out
+
+
+def log_tags(log: PlannedLog, conditions: ConditionSpec | None = None) -> dict[str, Any]:
+    """Fixed tags, then named groups of ``tag_pattern``, then ``tags_from_meta`` values, then
+    the condition's wind speed (`condition_tags`) when `conditions` are given."""
     tags = name_tags(log)
     meta = (log.info or {}).get("meta", {})
     for key in log.group.tags_from_meta:
@@ -158,7 +182,7 @@ def log_tags(log: PlannedLog) -> dict[str, Any]:
             value = value.get(part) if isinstance(value, dict) else None
         if value is not None and not isinstance(value, (dict, list)):
             tags[key] = value
-    return tags
+    return tags if conditions is None else condition_tags(conditions, tags, log.flight)
 
 
 # -- fit ------------------------------------------------------------------------------------
@@ -175,6 +199,40 @@ def _split_names(split: SplitSpec, log: PlannedLog, base: Path) -> list[str] | N
     except ValueError:
         pass
     return names
+
+
+def split_match(pattern: str, names: Sequence[str]) -> bool:
+    """Whether a split entry matches one of `names`: ``<``, ``<=``, ``>``, ``>=`` or ``=``
+    followed by a number compares a numeric tag value (a wind speed), else a glob.
+
+    Parameters
+    ----------
+    pattern
+        A ``[split]`` entry: a glob, or a comparison such as ``"<=4.2"``.
+    names
+        The flight's names, or the value of tag ``by`` (one string).
+    """
+    for op in _COMPARISONS:
+        if pattern.startswith(op):
+            try:
+                bound = float(pattern[len(op) :])
+            except ValueError:
+                break
+            for name in names:
+                try:
+                    value = float(name)
+                except ValueError:
+                    continue
+                if {
+                    "<=": value <= bound,
+                    ">=": value >= bound,
+                    "<": value < bound,
+                    ">": value > bound,
+                    "=": abs(value - bound) <= 1e-9 * max(1.0, abs(bound)),
+                }[op]:
+                    return True
+            return False
+    return any(fnmatch.fnmatchcase(n, pattern) for n in names)
 
 
 def assign_roles(split: SplitSpec, logs: Sequence[PlannedLog], base: Path) -> list[str]:
@@ -201,9 +259,7 @@ def assign_roles(split: SplitSpec, logs: Sequence[PlannedLog], base: Path) -> li
             continue
         hits = []
         for group in SPLIT_GROUPS:
-            matched = [
-                p for p in getattr(split, group) if any(fnmatch.fnmatchcase(n, p) for n in names)
-            ]
+            matched = [p for p in getattr(split, group) if split_match(p, names)]
             used.update(matched)
             if matched:
                 hits.append(group)
@@ -350,4 +406,45 @@ def plan_validation(
             files = [f for log in held_out for f in log.info["files"]]
             step = StepId.compare(group.name)
             jobs.append(Job(step, hashed, [], compare_task, (dirs, files, settings)))
+            if pipeline.conditions.given:
+                jobs += _condition_jobs(pipeline, group, models, dirs, settings)
     return jobs, skips
+
+
+def condition_step(group: str, condition: str) -> StepId:
+    """The comparison step of one condition's held-out flights in a fit group."""
+    return StepId.compare(f"{group}/condition={condition}")
+
+
+def held_out_conditions(pipeline: Pipeline, group: FitGroup) -> dict[str, list[PlannedLog]]:
+    """The group's held-out flights by condition (`condition_of`), in flight order."""
+    out: dict[str, list[PlannedLog]] = {}
+    for log in group.held_out():
+        out.setdefault(condition_of(pipeline.conditions, log.tags, log.flight), []).append(log)
+    return out
+
+
+def _condition_jobs(
+    pipeline: Pipeline,
+    group: FitGroup,
+    models: Mapping[str, str | None],
+    dirs: list[str],
+    settings: dict[str, Any],
+) -> list[Job]:
+    """One comparison per condition of the group's held-out flights (``[conditions]``)."""
+    jobs = []
+    for condition, logs in held_out_conditions(pipeline, group).items():
+        hashed = digest(
+            {
+                "step": "compare",
+                "condition": condition,
+                "logs": sorted(log.hash for log in logs),
+                "models": models,
+                "settings": settings,
+                "version": __version__,
+            }
+        )
+        files = [f for log in logs for f in log.info["files"]]
+        step = condition_step(group.name, condition)
+        jobs.append(Job(step, hashed, [], compare_task, (dirs, files, settings)))
+    return jobs

@@ -17,7 +17,7 @@ from typing import Any
 
 from sysid import __version__
 from sysid.batch.cache import CACHE_FILE, Cache, digest, write_json
-from sysid.batch.config import SPLIT_GROUPS, Pipeline, load_pipeline
+from sysid.batch.config import SPLIT_GROUPS, WIND_SPEED_TAG, Pipeline, load_pipeline
 from sysid.batch.executors import Executor, error_message, make_executor, result_of
 from sysid.batch.page import write_batch_report
 from sysid.batch.plan import (
@@ -26,7 +26,9 @@ from sysid.batch.plan import (
     PlannedLog,
     Skip,
     assign_roles,
+    condition_step,
     fit_groups,
+    held_out_conditions,
     log_tags,
     plan_fits,
     plan_ingest,
@@ -91,7 +93,7 @@ class _Run:
             step = StepId.ingest(log.flight)
             log.info = done.get(step)
             log.error = self.steps[step].error
-            log.tags = log_tags(log)
+            log.tags = log_tags(log, self.p.conditions)
         _prune_data(data_dir, {log.flight for log in logs if log.info is not None})
         return logs
 
@@ -189,6 +191,17 @@ class _Run:
                 "comparison table (another time step); set [ingest] rate_hz to resample every "
                 "log alike"
             )
+        conditions = {}
+        if self.p.conditions.given:
+            for condition, logs in held_out_conditions(self.p, group).items():
+                result = validated.get(condition_step(group.name, condition)) or {}
+                speeds = {log.tags.get(WIND_SPEED_TAG) for log in logs} - {None}
+                conditions[condition] = {
+                    "wind_speed_m_s": float(speeds.pop()) if len(speeds) == 1 else None,
+                    "flights": [log.flight for log in logs],
+                    "roles": sorted({str(log.role) for log in logs}),
+                    "comparison": result.get("metrics"),
+                }
         return {
             "models_dir": str(group.base),
             **{role: [log.flight for log in group.role(role)] for role in SPLIT_GROUPS},
@@ -197,6 +210,7 @@ class _Run:
             "comparison": compare.get("metrics"),
             "comparison_files": compare.get("files", []),
             "comparison_excluded": compare.get("excluded", []),
+            "conditions": conditions,
         }
 
     def _log_status(self, log: PlannedLog) -> tuple[str, str | None]:

@@ -533,3 +533,43 @@ def excitation_timeline(
     fig.update_xaxes(title={"text": f"window start (s); windows of {excitation.window_s:g} s"})
     fig.update_yaxes(title={"text": "score (RMS, fraction of range)"}, type="log")
     return _layout(fig, height=320)
+
+
+def error_against_wind_speed(
+    points: Mapping[str, Sequence[tuple[float, float]]],
+    colours: Mapping[str, str],
+    *,
+    trained_m_s: Sequence[float] = (),
+) -> go.Figure:
+    """One-step accel RMSE against the wind speed of each condition, one line per model.
+
+    Parameters
+    ----------
+    points
+        Model -> ``(wind speed (m/s), accel RMSE (m/s²))`` per condition.
+    colours
+        Model -> colour (`model_colours`).
+    trained_m_s
+        Wind speeds of the training conditions, marked by vertical dotted lines.
+    """
+    fig = go.Figure()
+    for name, pairs in points.items():
+        pairs = sorted(pairs)
+        fig.add_trace(
+            go.Scatter(
+                x=_f32([p[0] for p in pairs]),
+                y=_f32([p[1] for p in pairs]),
+                mode="lines+markers",
+                name=label(name),
+                line={
+                    "color": colours.get(name, PALETTE[0]),
+                    "dash": "dash" if name.startswith("naive") else "solid",
+                    "width": 2,
+                },
+            )
+        )
+    for speed in sorted(set(trained_m_s)):
+        fig.add_vline(x=float(speed), line={"color": "#999", "dash": "dot", "width": 1})
+    fig.update_xaxes(title={"text": "wind speed (m/s); dotted: trained on"})
+    fig.update_yaxes(title={"text": "one-step accel RMSE (m/s²)"}, rangemode="tozero")
+    return _layout(fig, height=380, hovermode="closest")

@@ -41,6 +41,15 @@ test = [">4"]
 [models]
 families = ["greybox", "greybox-wind"]
 
+# a short fit: the vehicle's motor lag, few evaluations
+[models.params.greybox]
+input_lag = "nominal"
+max_nfev = 30
+
+[models.params.greybox-wind]
+input_lag = "nominal"
+max_nfev = 30
+
 [validate]
 horizon_s = 0.5
 integrator = "euler"

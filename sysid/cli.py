@@ -515,7 +515,12 @@ def demo(
 def fit(
     data: Annotated[list[Path], typer.Argument(help="datasets: Parquet files or folders")],
     output: Annotated[Path, typer.Option("-o", "--output", help="model folder")],
-    model: Annotated[str, typer.Option(help="linear, greybox, nn-bansal, nn-deep, hybrid or all")],
+    model: Annotated[
+        str,
+        typer.Option(
+            help="linear, greybox, nn-bansal, nn-deep, hybrid, greybox-wind, nn-adaptive or all"
+        ),
+    ],
     val: Annotated[
         list[Path] | None, typer.Option("--val", help="validation datasets, repeatable")
     ] = None,
@@ -540,7 +545,7 @@ def fit(
             err.print(f"[yellow]warning[/yellow]: split entry {escape(pattern)} matched no flight")
     else:
         train_sets = datasets
-    networks = {"nn-bansal", "nn-deep", "hybrid"}
+    networks = {"nn-bansal", "nn-deep", "hybrid", "nn-adaptive"}
     params = {name: {"n_threads": threads} for name in ALL_MODELS if name in networks}
     with ProgressView(quiet) as view:
         report = fit_models(

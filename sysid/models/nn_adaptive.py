@@ -69,8 +69,8 @@ class NNAdaptive(HybridModel):
     Parameters
     ----------
     greybox
-        Keyword arguments of the `GreyBox` physics (None: a constant external acceleration
-        per training flight, so that a windy flight does not bias the thrust map).
+        Keyword arguments of the `GreyBox` physics (None: its defaults, as for the hybrid; a
+        windy training flight's offset goes to its condition's head).
     hidden
         Hidden layer sizes of ``phi`` (default ``(32, 32)``).
     n_basis
@@ -92,8 +92,8 @@ class NNAdaptive(HybridModel):
         greybox: Mapping[str, Any] | None = None,
         hidden: Sequence[int] | None = None,
         n_basis: int = 8,
-        ridge: float = 1.0,
-        head_walk: float = 1.0,
+        ridge: float = 0.1,
+        head_walk: float = 0.5,
         max_epochs: int = 300,
         batch_size: int | None = 256,
         learning_rate: float = 1e-3,
@@ -125,14 +125,6 @@ class NNAdaptive(HybridModel):
 
     def groups(self, spec: InputSpec) -> list[tuple[list[int], int, list[int]]]:
         return [(list(range(12 + len(spec.columns))), int(self.n_basis), self._hidden())]
-
-    def _prepare(
-        self, train: Sequence[FlightDataset], val: Sequence[FlightDataset], spec: InputSpec
-    ) -> None:
-        from sysid.models.greybox import GreyBox
-
-        options = {"external_force": True} if self.greybox is None else dict(self.greybox)
-        self._set_physics(GreyBox(**options).fit(train, val=val))
 
     # -- fitting ------------------------------------------------------------------------
     def fit(self, train: Sequence[FlightDataset], *, val: Sequence[FlightDataset] = ()) -> Self:

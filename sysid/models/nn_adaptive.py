@@ -24,9 +24,10 @@ Adaptation (from data before a time only):
 - `NNAdaptive.adapt`: the head of a new flight from its samples with ``t < until_s``, as the
   posterior mean of a Gaussian prior around the pooled head (ridge least squares on the
   ``d_*`` targets);
-- `NNAdaptive.predict_online`: a Kalman filter per output with a random-walk head, measured at
-  sample ``k`` by the forward difference ``(s[k+1] - s[k]) / dt`` of ``v`` and ``w`` against the
-  physics, so that the prediction at sample ``n`` uses only samples ``< n``.
+- `NNAdaptive.predict_online`: a Kalman filter per linear acceleration with a random-walk head,
+  measured at sample ``k`` by the forward difference ``(v[k+1] - v[k]) / dt`` against the
+  physics, so that the prediction at sample ``n`` uses only samples ``< n`` (the angular
+  accelerations keep the window's head).
 
 The model reports no wind (a head is not a wind); rollouts and SCP use the window-adapted
 head, Jacobians come from torch autograd through ``phi`` (batched, `NetworkModel`) plus the
@@ -347,11 +348,13 @@ class NNAdaptive(HybridModel):
     def predict_online(self, data: FlightDataset, *, from_s: float) -> OnlinePrediction:
         """One-step predictions with the head tracked by a Kalman filter from `from_s` on.
 
-        Rows before `from_s` use the current head (`adapt` first); from there each output's
-        head column is a random walk of intensity `head_walk`, measured at sample ``k`` by the
-        forward difference of ``v`` and ``w`` against the physics, so that the prediction at
-        sample ``n`` has seen only samples ``< n``. The noise of each output is the variance of
-        that measurement's residual before `from_s`. The model's own head is left unchanged.
+        Rows before `from_s` use the current head (`adapt` first); from there the head column
+        of each linear acceleration is a random walk of intensity `head_walk`, measured at
+        sample ``k`` by the forward difference of ``v`` against the physics, so that the
+        prediction at sample ``n`` has seen only samples ``< n``. The noise of each output is
+        the variance of that measurement's residual before `from_s`. The angular
+        accelerations keep the current head (a forward difference of the body rates is too
+        noisy to track them). The model's own head is left unchanged.
 
         Parameters
         ----------
@@ -366,36 +369,36 @@ class NNAdaptive(HybridModel):
         dt = data.dt_s
         t = data.frame["t"].to_numpy()
         n = len(s)
-        dyn = list(DYNAMIC_INDEX)
         meas = np.zeros((n, 6))
         meas[:-1] = np.diff(s[:, [3, 4, 5, 9, 10, 11]], axis=0) / dt
         basis, y = self._standard_rows(s, u, meas)
-        head = self.head_.copy()
+        y = y[:, :3]
+        head = self.head_[:, :3].copy()
         n_b = basis.shape[1]
         prior = self.head_cov_ if self.head_cov_ is not None else np.eye(n_b) / self.ridge
         first = int(np.searchsorted(t, from_s))
         m0 = max(first - 1, 0)
         resid = y[:m0] - basis[:m0] @ head
-        noise = np.var(resid, axis=0) if m0 > 10 else np.ones(6)
+        noise = np.var(resid, axis=0) if m0 > 10 else np.ones(3)
         noise = np.maximum(noise, 1e-4)
         # Each output's column: covariance in that output's noise units.
-        cov = np.repeat(prior[None], 6, axis=0) * noise[:, None, None]
+        cov = np.repeat(prior[None], 3, axis=0) * noise[:, None, None]
         walk = self.head_walk**2 * dt * np.eye(n_b)
-        dyn_out = np.zeros((n, 6))
+        tracked = np.zeros((n, 3))
         for i in range(n):
             j = i - 2  # meas[j] = (s[j + 1] - s[j]) / dt: samples up to i - 1 only
             if i >= first and j >= 0 and t[j + 1] >= from_s:
                 phi = basis[j]
                 cov = cov + walk
-                p_phi = cov @ phi  # (6, n_b)
+                p_phi = cov @ phi  # (3, n_b)
                 gain = p_phi / (p_phi @ phi + noise)[:, None]
                 head = head + gain.T * (y[j] - phi @ head)
                 cov = cov - gain[:, :, None] * p_phi[:, None, :]
-            dyn_out[i] = basis[i] @ head
+            tracked[i] = basis[i] @ head
         st = self.normalisation_
         out = self.derivative(s, u)
-        frozen = basis @ self.head_
-        out[:, dyn] += (dyn_out - frozen) * st["target_std"]
+        frozen = basis @ self.head_[:, :3]
+        out[:, 3:6] += (tracked - frozen) * st["target_std"][:3]
         return OnlinePrediction(out, np.full((n, 3), np.nan), np.full((n, 3), np.nan), from_s)
 
     # -- storage ------------------------------------------------------------------------

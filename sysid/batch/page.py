@@ -130,6 +130,7 @@ def conditions_context(metrics: Mapping[str, Any]) -> dict[str, Any]:
                     "speed": "" if speed is None else f"{float(speed):g}",
                     "flights": ", ".join(entry.get("flights") or []),
                     "adapt": comparison.get("adapt_s"),
+                    "unseen": bool(entry.get("unseen")),
                     "rows": _condition_table(comparison),
                 }
             )

@@ -26,6 +26,7 @@ from sysid.batch.plan import (
     PlannedLog,
     Skip,
     assign_roles,
+    condition_of,
     condition_step,
     fit_groups,
     held_out_conditions,
@@ -193,6 +194,9 @@ class _Run:
             )
         conditions = {}
         if self.p.conditions.given:
+            train = group.role("train")
+            trained = {condition_of(self.p.conditions, log.tags, log.flight) for log in train}
+            trained_speeds = {log.tags.get(WIND_SPEED_TAG) for log in train} - {None}
             for condition, logs in held_out_conditions(self.p, group).items():
                 result = validated.get(condition_step(group.name, condition)) or {}
                 speeds = {log.tags.get(WIND_SPEED_TAG) for log in logs} - {None}
@@ -200,6 +204,9 @@ class _Run:
                     "wind_speed_m_s": float(speeds.pop()) if len(speeds) == 1 else None,
                     "flights": [log.flight for log in logs],
                     "roles": sorted({str(log.role) for log in logs}),
+                    # neither the condition nor its wind speed is among the training flights'
+                    "unseen": condition not in trained
+                    and not any(log.tags.get(WIND_SPEED_TAG) in trained_speeds for log in logs),
                     "comparison": result.get("metrics"),
                 }
         return {

@@ -91,6 +91,7 @@ def test_training_takes_some_wind_speeds_and_testing_the_unseen_ones(run) -> Non
     for name in ("w6", "w8"):
         entry = conditions[name]
         assert entry["wind_speed_m_s"] == SPEEDS[name] and entry["flights"] == [name]
+        assert entry["unseen"] and entry["roles"] == ["test"]
         comparison = entry["comparison"]
         assert comparison["adapt_s"] == 4.0
         models = comparison["models"]
@@ -104,7 +105,8 @@ def test_training_takes_some_wind_speeds_and_testing_the_unseen_ones(run) -> Non
 
 def test_the_report_has_a_table_per_condition_and_the_error_against_wind_speed(run) -> None:
     html = run.report_path.read_text()
-    assert "Condition w6 (wind 6 m/s)" in html and "Condition w8 (wind 8 m/s)" in html
+    assert "Condition w6 (wind 6 m/s): group generic_x, unseen in training" in html
+    assert "Condition w8 (wind 8 m/s)" in html
     assert "Error against wind speed" in html and 'id="fig-batch-wind"' in html
     assert "Wind estimates" in html
 

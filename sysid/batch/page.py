@@ -104,7 +104,9 @@ def _condition_table(comparison: Mapping[str, Any]) -> list[dict[str, str]]:
     return rows
 
 
-def conditions_context(metrics: Mapping[str, Any]) -> dict[str, Any]:
+def conditions_context(
+    metrics: Mapping[str, Any], colours: Mapping[str, str] | None = None
+) -> dict[str, Any]:
     """Per fit group and condition (``[conditions]``), a comparison table; and the points of
     the error-against-wind-speed plot (model -> (speed, accel RMSE)) with the training speeds.
 
@@ -112,6 +114,8 @@ def conditions_context(metrics: Mapping[str, Any]) -> dict[str, Any]:
     ----------
     metrics
         The batch's ``metrics.json`` content.
+    colours
+        Model -> colour of the report's other plots (None: `model_colours` of the models).
     """
     tables, points = [], {}
     trained = [
@@ -142,7 +146,8 @@ def conditions_context(metrics: Mapping[str, Any]) -> dict[str, Any]:
                     points.setdefault(str(name), []).append((float(speed), float(accel)))
     figure = None
     if points:
-        fig = error_against_wind_speed(points, model_colours(list(points)), trained_m_s=trained)
+        palette = {**model_colours(list(points)), **(colours or {})}
+        fig = error_against_wind_speed(points, palette, trained_m_s=trained)
         figure = {"id": "fig-batch-wind", "json": figure_json(fig)}
     return {"tables": tables, "figure": figure}
 
@@ -203,6 +208,7 @@ def render_batch_page(
         config=pipeline.path.read_text(),
     )
     batch["standalone"] = False
+    batch["conditions"] = conditions_context(metrics, context.get("colours"))
     batch["group"] = {
         "name": name,
         "datasets": len(group["comparison_files"]),

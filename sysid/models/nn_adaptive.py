@@ -11,13 +11,14 @@ six accelerations ``d_vx .. d_wz``::
 condition is its ``condition`` tag (`sysid.dataset_meta.DatasetMeta.condition`), else the
 flight itself.
 
-Training (DAIML without its adversarial term, which is not implemented): at each step, for
-every training condition, a random half of a minibatch fits that condition's head by ridge
-least squares (differentiable, `torch.linalg.solve`) and the other half scores it; the loss,
-summed over conditions, trains ``phi``. Early stopping adapts on the first half (in time) of each
-validation flight and scores the second. After training, one head per condition and a pooled
-head (every training row; the head used before any adaptation) are fitted by ridge least
-squares.
+Training (DAIML): at each step, for every training condition, a random half of a minibatch
+fits that condition's head by ridge least squares (differentiable, `torch.linalg.solve`) and
+the other half scores it; the loss, averaged over conditions, trains ``phi``. With
+``adversarial > 0``, DAIML's adversarial term is added: a critic learns to tell the conditions
+apart from ``phi`` and ``phi`` is trained against it (off by default). Early stopping adapts
+on the first half (in time) of each validation flight and scores the second. After training,
+one head per condition and a pooled head (every training row; the head used before any
+adaptation) are fitted by ridge least squares.
 
 Adaptation (from data before a time only):
 
@@ -80,6 +81,9 @@ class NNAdaptive(HybridModel):
         Ridge weight of every head fit (prior precision around the pooled head, standardised).
     head_walk
         Random-walk intensity of the online head (standardised units per sqrt(s)).
+    adversarial
+        Weight of DAIML's adversarial term (a critic that tells the training conditions apart
+        from ``phi``); 0, the default, leaves it out.
     max_epochs, batch_size, learning_rate, weight_decay, patience, val_fraction, seed,
     skip_saturated, use_vbat, n_threads
         As for `sysid.models.nn.BansalNN`; ``batch_size`` is the minibatch of each condition.
@@ -95,6 +99,7 @@ class NNAdaptive(HybridModel):
         n_basis: int = 8,
         ridge: float = 0.1,
         head_walk: float = 0.5,
+        adversarial: float = 0.0,
         max_epochs: int = 300,
         batch_size: int | None = 256,
         learning_rate: float = 1e-3,
@@ -123,6 +128,7 @@ class NNAdaptive(HybridModel):
         self.n_basis = n_basis
         self.ridge = ridge
         self.head_walk = head_walk
+        self.adversarial = adversarial
 
     def groups(self, spec: InputSpec) -> list[tuple[list[int], int, list[int]]]:
         return [(list(range(12 + len(spec.columns))), int(self.n_basis), self._hidden())]
@@ -219,7 +225,9 @@ class NNAdaptive(HybridModel):
         train_sets: list[tuple[torch.Tensor, torch.Tensor]],
         val_sets: list[tuple[torch.Tensor, torch.Tensor]],
     ) -> tuple[GroupMLP, TrainingCurve]:
-        """DAIML's inner loop: per condition, fit a head on half a batch, score the other."""
+        """DAIML's inner loop: per condition, fit a head on half a batch, score the other;
+        with `adversarial`, minus that weight times the loss of a critic that tells the
+        conditions apart from ``phi`` (so that ``phi`` leaves the condition to the head)."""
         curve = TrainingCurve()
         curve.stopped = f"max_epochs ({self.max_epochs})"
         with seeded(self.seed, self.n_threads):
@@ -228,6 +236,9 @@ class NNAdaptive(HybridModel):
                 net.parameters(), lr=self.learning_rate, weight_decay=self.weight_decay
             )
             generator = torch.Generator().manual_seed(self.seed)
+            critic = None
+            if self.adversarial > 0 and len(train_sets) > 1:
+                critic = _Critic(int(self.n_basis), len(train_sets), self.learning_rate)
             longest = max(len(x) for x, _ in train_sets)
             batch = longest if self.batch_size is None else min(int(self.batch_size), longest)
             steps = max(1, -(-longest // batch))
@@ -239,14 +250,19 @@ class NNAdaptive(HybridModel):
                 for _ in range(steps):
                     optimiser.zero_grad(set_to_none=True)
                     loss = torch.zeros(())
-                    for x, y in train_sets:
+                    bases, labels = [], []
+                    for c, (x, y) in enumerate(train_sets):
                         idx = torch.randperm(len(x), generator=generator)[: max(batch, 8)]
                         half = len(idx) // 2
                         fit_i, score_i = idx[:half], idx[half:]
                         head = _ridge_torch(_with_one(net(x[fit_i])), y[fit_i], self.ridge)
-                        pred = _with_one(net(x[score_i])) @ head
-                        loss = loss + torch.mean((pred - y[score_i]) ** 2)
+                        phi = net(x[score_i])
+                        loss = loss + torch.mean((_with_one(phi) @ head - y[score_i]) ** 2)
+                        bases.append(phi)
+                        labels.append(torch.full((len(phi),), c, dtype=torch.long))
                     loss = loss / len(train_sets)
+                    if critic is not None:
+                        loss = loss - self.adversarial * critic.step(bases, labels)
                     loss.backward()
                     optimiser.step()
                     total += float(loss.detach())
@@ -426,6 +442,30 @@ class NNAdaptive(HybridModel):
         new = copy.copy(self)
         new.head_ = np.array(self.head_, dtype=float)
         return new
+
+
+class _Critic:
+    """DAIML's discriminator: a small net classifying ``phi`` by its training condition."""
+
+    def __init__(self, n_basis: int, n_conditions: int, learning_rate: float) -> None:
+        self.net = torch.nn.Sequential(
+            torch.nn.Linear(n_basis, 32), torch.nn.ReLU(), torch.nn.Linear(32, n_conditions)
+        )
+        self.optimiser = torch.optim.Adam(self.net.parameters(), lr=learning_rate)
+
+    def step(self, bases: list[torch.Tensor], labels: list[torch.Tensor]) -> torch.Tensor:
+        """Train the critic one step on detached ``phi``; return its loss on ``phi`` itself
+        (differentiable in the basis, for the representation's adversarial term)."""
+        phi, label = torch.cat(bases), torch.cat(labels)
+        self.optimiser.zero_grad(set_to_none=True)
+        torch.nn.functional.cross_entropy(self.net(phi.detach()), label).backward()
+        self.optimiser.step()
+        for p in self.net.parameters():
+            p.requires_grad_(False)
+        loss = torch.nn.functional.cross_entropy(self.net(phi), label)
+        for p in self.net.parameters():
+            p.requires_grad_(True)
+        return loss
 
 
 def _with_one(phi: torch.Tensor) -> torch.Tensor:

@@ -51,3 +51,16 @@ def test_save_and_load_keep_the_heads_and_adapt_a_copy(tmp_path) -> None:
         lo[:, j] -= step
         fd = (adapted.derivative(hi, u[:5]) - adapted.derivative(lo, u[:5])) / (2 * step)
         np.testing.assert_allclose(a_mat[:, :, j], fd, rtol=1e-4, atol=1e-4)
+
+
+def test_the_adversarial_term_changes_the_basis_and_is_off_by_default() -> None:
+    flights = [synthetic_flight(n=500, seed=s, flight=f"f{s}")[0] for s in (1, 2, 3)]
+    plain = NNAdaptive(**FAST).fit(flights)
+    again = NNAdaptive(**FAST, adversarial=0.0).fit(flights)
+    adversarial = NNAdaptive(**FAST, adversarial=0.5).fit(flights)
+    ds = flights[0]
+    s, u = ds.states(), model_inputs(plain, ds)
+    np.testing.assert_array_equal(plain.derivative(s, u), again.derivative(s, u))
+    assert not np.allclose(adversarial.derivative(s, u), plain.derivative(s, u))
+    assert np.isfinite(adversarial.derivative(s, u)).all()
+    assert all(np.isfinite(adversarial.training_curve_["train_loss"]))

@@ -462,7 +462,7 @@ def _two_floats(text: str, option: str) -> tuple[float, float]:
     return first, second
 
 
-REPO_DIR = Path(__file__).resolve().parents[1]
+REPO_DIR = Path(__file__).resolve().parents[2]
 
 
 def _run_pipeline_with_progress(path: Path, quiet: bool = False, **options: Any) -> Any:

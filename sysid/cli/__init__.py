@@ -758,3 +758,7 @@ def main(argv: list[str] | None = None) -> int:
 
 def run() -> None:
     sys.exit(main())
+
+
+# Commands in modules of their own register on `app` when imported (last: they import it).
+from sysid.cli import control as _control  # noqa: E402, F401

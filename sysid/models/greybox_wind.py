@@ -30,6 +30,7 @@ Without adaptation a flight is taken as calm (``w = 0``).
 from __future__ import annotations
 
 import copy
+import math
 import time
 from collections.abc import Sequence
 from typing import Any, Self
@@ -50,7 +51,12 @@ from sysid.models.base import (
     flight_arrays,
 )
 from sysid.models.greybox import KINDS, GreyBox
-from sysid.rigid_body import rigid_body_derivative, rigid_body_partials, rotation_matrix
+from sysid.rigid_body import (
+    rigid_body_derivative,
+    rigid_body_partials,
+    rigid_body_row,
+    rotation_matrix,
+)
 
 _EPS_M_S = 0.1  # smooths |v_air,xy| at 0 so the Jacobian exists
 # Prior standard deviation of each wind component (m/s, NED): weak horizontally; tight
@@ -207,6 +213,44 @@ class GreyBoxWind(DynamicsModel):
         out[:, 3:6] = _accel(s, self._thrust(u), self.shared_, wind)
         return out
 
+    def derivative_one(self, s: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """`derivative` of one state ``(12,)`` and input ``(m,)`` in Python floats (the hot
+        path of sequential rollouts: closed-loop MPC).
+
+        Parameters
+        ----------
+        s
+            One state ``(12,)``, as a row of the states of `derivative`.
+        u
+            One lagged input ``(m,)``, as a row of the inputs of `derivative`.
+        """
+        out = self.base_.derivative_one(s, u)
+        level = self.base_.derivative_one(np.zeros(12), u)
+        thrust = GRAVITY_M_S2 + float(self.base_.accel_ext_m_s2_[2]) - float(level[5])
+        d, gains, k_a, c = _unpack(self.shared_)
+        row = np.asarray(s, dtype=float).reshape(-1).tolist()
+        w = np.asarray(self.wind_m_s_, dtype=float).tolist()
+        cr, sr, cp, sp = math.cos(row[6]), math.sin(row[6]), math.cos(row[7]), math.sin(row[7])
+        cy, sy = math.cos(row[8]), math.sin(row[8])
+        dv = (row[3] - w[0], row[4] - w[1], row[5] - w[2])
+        # v_air = R^T (v - w), R = Rz Ry Rx: as `_kappa`, one row
+        bx = cp * cy * dv[0] + cp * sy * dv[1] - sp * dv[2]
+        by = (sr * sp * cy - cr * sy) * dv[0] + (sr * sp * sy + cr * cy) * dv[1] + sr * cp * dv[2]
+        bz = (cr * sp * cy + sr * sy) * dv[0] + (cr * sp * sy - sr * cy) * dv[1] + cr * cp * dv[2]
+        kappa = float(gains[0]) * math.sqrt(bx * bx + by * by + _EPS_M_S**2) + float(gains[1]) * bz
+        f = rigid_body_row(
+            row,
+            thrust * (1.0 + k_a + kappa),
+            (0.0, 0.0, 0.0),
+            inertia_kg_m2=(1.0, 1.0, 1.0),
+            drag_per_s=d.tolist(),
+            accel_ext_m_s2=c.tolist(),
+            wind_m_s=w,
+        )
+        out = np.array(out, dtype=float)
+        out[3:6] = f[3:6]
+        return out
+
     def jacobians(self, s: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``A`` ``(n, 12, 12)`` and ``B`` ``(n, 12, m)``: the rigid body's analytic partials;
         the small air-speed thrust factor ``kappa`` by central differences.
@@ -349,6 +393,48 @@ class GreyBoxWind(DynamicsModel):
             stds[i] = np.sqrt(np.clip(np.diag(cov), 0.0, None))
         out = self._derivative_at(s, u, winds)
         return OnlinePrediction(out, winds, stds, float(from_s))
+
+    def update_wind(
+        self,
+        state: np.ndarray,
+        inputs: np.ndarray,
+        accel_m_s2: np.ndarray,
+        *,
+        dt_s: float,
+        noise_m2_s4: np.ndarray,
+    ) -> np.ndarray:
+        """One step of `predict_online`'s filter on one measured acceleration, in flight.
+
+        The wind (`wind_m_s_`, with its covariance) walks for `dt_s`, then is corrected by
+        the acceleration measured over the last step against the model's at `state`.
+        Returns the innovation ``(3,)`` (m/s^2).
+
+        Parameters
+        ----------
+        state
+            The state ``(12,)`` at the start of the step (measured).
+        inputs
+            The lagged model inputs ``(m,)`` over the step.
+        accel_m_s2
+            The measured linear acceleration ``(3,)`` over the step (m/s^2, NED), e.g. the
+            forward difference of the measured velocity.
+        dt_s
+            The step (s): the random walk's time.
+        noise_m2_s4
+            Variance ``(3,)`` of the measured acceleration per axis.
+        """
+        self.check_fitted()
+        thrust = float(self._thrust(np.asarray(inputs, dtype=float)[None, :])[0])
+        w = np.asarray(self.wind_m_s_, dtype=float)
+        cov = getattr(self, "wind_cov_m2_s2_", None)
+        cov = np.diag(_PRIOR_WIND_M_S**2) if cov is None else cov
+        h_mat, pred = _wind_sensitivity(np.asarray(state, dtype=float), thrust, self.shared_, w)
+        cov = cov + self.wind_walk_m_s**2 * dt_s * np.eye(3)
+        innovation = np.asarray(accel_m_s2, dtype=float) - pred
+        gain = cov @ h_mat.T @ np.linalg.inv(h_mat @ cov @ h_mat.T + np.diag(noise_m2_s4))
+        self.wind_m_s_ = w + gain @ innovation
+        self.wind_cov_m2_s2_ = (np.eye(3) - gain @ h_mat) @ cov
+        return innovation
 
     # -- storage ------------------------------------------------------------------------
     def _to_record(self) -> tuple[dict[str, Any], None]:

@@ -17,6 +17,7 @@ PUBLIC_PACKAGES = (
     "sysid",
     "sysid.atomic",
     "sysid.batch",
+    "sysid.control",
     "sysid.dataset_meta",
     "sysid.ingest.rosbag",
     "sysid.models",

@@ -29,6 +29,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("ingest_log",),
     ("sim", "models"),
     ("validate",),
+    ("control",),
     ("fit",),
     ("report",),
     ("batch",),

@@ -36,6 +36,7 @@ from sysid.validate.scp import TrackingProblem, solve_tracking
 __all__ = ["MpcController", "MpcSettings"]
 
 NOISE_WINDOW_S = 1.0
+PRIOR_ACCEL_M_S2 = 5.0  # prior standard deviation of the external acceleration
 MAX_REFERENCE_TILT_RAD = 0.7  # the adaptive reference attitude's limit per axis
 DEFAULT_NOISE_M2_S4 = 1.0
 
@@ -52,15 +53,27 @@ class MpcSettings:
         Control periods per horizon step (``dt = stride x control period``).
     max_iter
         SCP iterations per control step (the real-time iteration).
+    radius
+        The solver's first trust region (fraction of the command range): a real-time
+        iteration takes the whole Gauss-Newton step within the bounds.
     wind_walk_m_s
         Random-walk intensity (m/s per sqrt(s)) of adaptive-mpc's wind; None keeps the
         model's own.
+    disturbance
+        What adaptive-mpc estimates: ``wind`` (the model's own, `update_wind`; a model
+        without one falls back to the next), or ``acceleration`` (an external acceleration
+        added to the model's, for any family).
+    accel_walk_m_s2
+        Random-walk intensity (m/s^2 per sqrt(s)) of the external acceleration.
     """
 
     horizon_steps: int = 10
     stride: int = 2
     max_iter: int = 1
-    wind_walk_m_s: float | None = 3.0
+    wind_walk_m_s: float | None = 1.0
+    radius: float = 1.0
+    disturbance: str = "acceleration"
+    accel_walk_m_s2: float = 3.0
 
 
 class MpcController:
@@ -101,12 +114,15 @@ class MpcController:
         self.name = "adaptive-mpc" if adaptive else "mpc"
         self.model = copy.deepcopy(model)
         self.adaptive = adaptive
-        if adaptive:
-            if not hasattr(self.model, "update_wind"):
-                raise ControlError(
-                    f"adaptive-mpc: the {getattr(model, 'name', 'model')} model has no online "
-                    "wind estimate; fit greybox-wind (sysid fit --model greybox-wind)"
-                )
+        self.planning = _Disturbed(self.model)
+        if self.settings.disturbance not in ("wind", "acceleration"):
+            raise ControlError(
+                f"adaptive-mpc: disturbance {self.settings.disturbance!r}; use wind or acceleration"
+            )
+        self.estimate_wind = adaptive and hasattr(self.model, "update_wind")
+        self.estimate_wind &= self.settings.disturbance == "wind"
+        self.accel_cov = np.eye(3) * PRIOR_ACCEL_M_S2**2
+        if self.estimate_wind:
             self.model.wind_m_s_ = np.zeros(3)
             self.model.wind_cov_m2_s2_ = None
             if self.settings.wind_walk_m_s is not None:
@@ -129,17 +145,55 @@ class MpcController:
 
     @property
     def wind_estimate_m_s(self) -> np.ndarray | None:
-        """The current wind estimate ``(3,)`` (m/s, NED), None for plain MPC."""
-        return np.array(self.model.wind_m_s_, dtype=float) if self.adaptive else None
+        """The current wind estimate ``(3,)`` (m/s, NED); None where none is estimated."""
+        return np.array(self.model.wind_m_s_, dtype=float) if self.estimate_wind else None
+
+    def implied_wind_m_s(self) -> np.ndarray | None:
+        """The horizontal wind ``(3,)`` (m/s, NED; z NaN) that would cause the estimated
+        external acceleration under the model's drag (for the record, outside the control
+        step), or the estimated wind itself; None where neither exists."""
+        if self.estimate_wind:
+            return self.wind_estimate_m_s
+        if not self.adaptive or self.last is None or not hasattr(self.model, "wind_m_s_"):
+            return None
+        s, u = self.last
+        base = np.array(self.model.wind_m_s_, dtype=float)
+        sens = np.zeros((3, 3))
+        f0 = self.model.derivative_one(s, u)[3:6]
+        for k in range(3):
+            self.model.wind_m_s_ = base + 0.1 * np.eye(3)[k]
+            sens[:, k] = (self.model.derivative_one(s, u)[3:6] - f0) / 0.1
+        self.model.wind_m_s_ = base
+        out = np.full(3, np.nan)
+        out[0:2] = base[0:2] + np.linalg.solve(sens[0:2, 0:2], self.planning.accel_m_s2[0:2])
+        return out
+
+    @property
+    def accel_estimate_m_s2(self) -> np.ndarray | None:
+        """The current external acceleration estimate ``(3,)`` (m/s^2, NED), or None."""
+        return self.planning.accel_m_s2.copy() if self.adaptive and not self.estimate_wind else None
+
+    def _update_accel(self, s: np.ndarray, u: np.ndarray, accel: np.ndarray) -> np.ndarray:
+        """Kalman update of the external acceleration (a random walk, measured directly)."""
+        d = self.planning.accel_m_s2
+        innovation = accel - self.planning.derivative_one(s, u)[3:6]
+        cov = self.accel_cov + self.settings.accel_walk_m_s2**2 * self.period_s * np.eye(3)
+        gain = cov @ np.linalg.inv(cov + np.diag(self.noise_m2_s4))
+        self.planning.accel_m_s2 = d + gain @ innovation
+        self.accel_cov = (np.eye(3) - gain) @ cov
+        return innovation
 
     def _update_wind(self, j: int, measurement: Measurement) -> None:
         if self.last is None:
             return
         s_prev, u_prev = self.last
         accel = (measurement.state[3:6] - s_prev[3:6]) / self.period_s
-        innovation = self.model.update_wind(
-            s_prev, u_prev, accel, dt_s=self.period_s, noise_m2_s4=self.noise_m2_s4
-        )
+        if self.estimate_wind:
+            innovation = self.model.update_wind(
+                s_prev, u_prev, accel, dt_s=self.period_s, noise_m2_s4=self.noise_m2_s4
+            )
+        else:
+            innovation = self._update_accel(s_prev, u_prev, accel)
         if j * self.period_s < NOISE_WINDOW_S:
             self.innovations.append(innovation)
         elif len(self.innovations) > 10:
@@ -156,7 +210,7 @@ class MpcController:
         level[:, 6:8] = 0.0
         level[:, 9:12] = 0.0
         row = self.commands.inputs(self.model, self.plan[0], vbat_v)
-        forces = self.model.derivative(level, np.tile(row, (len(level), 1)))[:, 3:6]
+        forces = self.planning.derivative(level, np.tile(row, (len(level), 1)))[:, 3:6]
         accel = np.gradient(reference[:, 3:6], self.dt_s, axis=0)
         t = np.column_stack([forces[:, 0:2] - accel[:, 0:2], GRAVITY_M_S2 - accel[:, 2]])
         t /= np.linalg.norm(t, axis=1, keepdims=True)
@@ -179,7 +233,7 @@ class MpcController:
         if self.adaptive:
             self._update_wind(j, measurement)
         s = self.settings
-        n_h, model, cmds = s.horizon_steps, self.model, self.commands
+        n_h, model, cmds = s.horizon_steps, self.planning, self.commands
         rows = j + s.stride * np.arange(n_h + 1)
         reference = self.reference[np.minimum(rows, len(self.reference) - 1)].copy()
         x0 = measurement.state.copy()
@@ -204,8 +258,9 @@ class MpcController:
             lag_state0=self.lag_state if self.lagged.any() else None,
         )
         result = solve_tracking(
-            model, problem, initial_controls=self.plan, max_iter=s.max_iter, stall_tol=None
-        )
+            model, problem, initial_controls=self.plan, max_iter=s.max_iter, stall_tol=None,
+            radius=s.radius,
+        )  # fmt: skip
         plan = result.controls if np.all(np.isfinite(result.controls)) else self.plan
         u = np.clip(plan[0], cmds.lower, cmds.upper)
         # warm start: the plan shifted by one control period, the last command held
@@ -220,3 +275,28 @@ class MpcController:
         self.last = (measurement.state.copy(), cmds.inputs(model, over_step, measurement.vbat_v))
         self.lag_state = new_lag
         return u
+
+
+class _Disturbed:
+    """The model with an external acceleration added to its own (what `TrackingProblem` and
+    `solve_tracking` ask of a model)."""
+
+    def __init__(self, model: DynamicsModel) -> None:
+        self.model = model
+        self.accel_m_s2 = np.zeros(3)
+        self.input_columns = model.input_columns
+        self.input_lag_s_ = getattr(model, "input_lag_s_", None)
+        self.control_normalisation_ = getattr(model, "control_normalisation_", None)
+
+    def derivative(self, s: np.ndarray, u: np.ndarray) -> np.ndarray:
+        out = np.array(self.model.derivative(s, u), dtype=float)
+        out[:, 3:6] += self.accel_m_s2
+        return out
+
+    def derivative_one(self, s: np.ndarray, u: np.ndarray) -> np.ndarray:
+        out = np.array(self.model.derivative_one(s, u), dtype=float)
+        out[3:6] += self.accel_m_s2
+        return out
+
+    def jacobians(self, s: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return self.model.jacobians(s, u)

@@ -7,13 +7,15 @@
      "wall_time_s": ..., "weights": {...}, "mpc": {...},
      "runs": [{"controller", "wind_m_s", "pos_rmse_m", "max_err_m", "crashed", "crash_reason",
                "control_period_s", "step_time_median_s", "step_time_p95_s",
-               "wind_est_rmse_m_s", "trajectory"}, ...]}
+               "wind_est_rmse_m_s", "accel_est_rmse_m_s2", "trajectory"}, ...]}
 
 Each run's ``trajectory`` is the path of its Parquet file (relative to control.json's folder):
 ``t``, the reference ``ref_x ref_y ref_z``, the true states (`sysid.dataset.STATE_COLUMNS`),
 the measured ones (``meas_<state>``), the raw commands ``m1..mN``, the position error
-``err_m``, the true wind ``wind_x wind_y wind_z`` and, for adaptive-mpc, its estimate
-``wind_est_x wind_est_y wind_est_z`` (m/s, NED).
+``err_m``, the true wind ``wind_x wind_y wind_z`` and, for adaptive-mpc, the wind estimate
+``wind_est_x wind_est_y wind_est_z`` (m/s, NED; NaN where none), the external-acceleration
+estimate ``accel_est_x ..`` and the acceleration the true wind adds ``wind_accel_x ..``
+(m/s^2, NED).
 """
 
 from __future__ import annotations
@@ -52,8 +54,12 @@ class ControlRun:
     step_time_median_s, step_time_p95_s
         Median and 95th percentile of the controller's wall time per step (s).
     wind_est_rmse_m_s
-        adaptive-mpc: RMS error of the wind estimate against the true wind after the
-        settling time (m/s, 3-D); None for the others.
+        adaptive-mpc: RMS error of the horizontal wind estimate (the model's own, or the
+        one its drag implies from the estimated external acceleration) against the true
+        wind after the settling time (m/s); None for the others or a model without a wind.
+    accel_est_rmse_m_s2
+        adaptive-mpc with an external-acceleration estimate: its RMS error against the
+        acceleration the true wind adds, ``R diag(d) R^T w`` (m/s^2, 3-D).
     trajectory
         The run's Parquet file, relative to control.json's folder.
     """
@@ -69,6 +75,7 @@ class ControlRun:
     trajectory: str
     crash_reason: str = ""
     wind_est_rmse_m_s: float | None = None
+    accel_est_rmse_m_s2: float | None = None
 
 
 @dataclass

@@ -38,6 +38,7 @@ from sysid.dataset import STATE_COLUMNS, motor_columns
 from sysid.models import load_model
 from sysid.models.base import DynamicsModel
 from sysid.progress import ProgressCallback, emit
+from sysid.rigid_body import rotation_matrix
 from sysid.sim.plant import StepPlant
 from sysid.sim.simulator import NoiseConfig
 from sysid.sim.trajectories import make_trajectory
@@ -254,7 +255,9 @@ def fly(
             model, commands, ref_states, u_hover, period_s,
             adaptive=controller == "adaptive-mpc", settings=settings,
         )  # fmt: skip
-    rows: dict[str, list[Any]] = {k: [] for k in ("t", "true", "meas", "cmd", "wind", "west")}
+    keys = ("t", "true", "meas", "cmd", "wind", "west", "aest", "awind")
+    rows: dict[str, list[Any]] = {k: [] for k in keys}
+    drag = np.asarray(plant.config.drag_per_s, dtype=float)
     step_times: list[float] = []
     reason = ""
     measurement = first
@@ -268,8 +271,11 @@ def fly(
         rows["meas"].append(measurement.state)
         rows["cmd"].append(raw)
         rows["wind"].append(plant.wind_now_m_s)
-        estimate = getattr(ctrl, "wind_estimate_m_s", None)
-        rows["west"].append(np.full(3, np.nan) if estimate is None else estimate)
+        rows["awind"].append(_wind_accel(plant.state, plant.wind_now_m_s, drag))
+        implied = getattr(ctrl, "implied_wind_m_s", lambda: None)()
+        rows["west"].append(np.full(3, np.nan) if implied is None else implied)
+        accel = getattr(ctrl, "accel_estimate_m_s2", None)
+        rows["aest"].append(np.full(3, np.nan) if accel is None else accel)
         reason = _crash(plant.state, ref.pos_m[j], j * period_s)
         if reason:
             break
@@ -279,12 +285,16 @@ def fly(
     late = frame["t"].to_numpy() >= SETTLING_S
     err = frame["err_m"].to_numpy()
     scored = err[late] if late.any() else err
-    wind_rmse = None
+    wind_rmse = accel_rmse = None
     if controller == "adaptive-mpc":
-        west = frame[["wind_est_x", "wind_est_y", "wind_est_z"]].to_numpy()[late]
-        true = frame[["wind_x", "wind_y", "wind_z"]].to_numpy()[late]
-        if len(west):
+        west = frame[["wind_est_x", "wind_est_y"]].to_numpy()[late]
+        true = frame[["wind_x", "wind_y"]].to_numpy()[late]
+        if len(west) and np.all(np.isfinite(west)):
             wind_rmse = float(np.sqrt(np.mean(np.sum((west - true) ** 2, axis=1))))
+        aest = frame[["accel_est_x", "accel_est_y", "accel_est_z"]].to_numpy()[late]
+        atrue = frame[["wind_accel_x", "wind_accel_y", "wind_accel_z"]].to_numpy()[late]
+        if len(aest) and np.all(np.isfinite(aest)):
+            accel_rmse = float(np.sqrt(np.mean(np.sum((aest - atrue) ** 2, axis=1))))
     times = np.asarray(step_times)
     run = ControlRun(
         controller=controller,
@@ -298,6 +308,7 @@ def fly(
         step_time_p95_s=float(np.percentile(times, 95)),
         trajectory="",
         wind_est_rmse_m_s=wind_rmse,
+        accel_est_rmse_m_s2=accel_rmse,
     )
     return run, frame
 
@@ -315,6 +326,12 @@ def _crash(state: list[float], ref_pos: np.ndarray, t_s: float) -> str:
     if tilt > CRASH_TILT_RAD:
         return f"tilt {math.degrees(tilt):.0f} deg above 90 deg at t = {t_s:.2f} s"
     return ""
+
+
+def _wind_accel(state: list[float], wind_m_s: np.ndarray, drag_per_s: np.ndarray) -> np.ndarray:
+    """The acceleration ``(3,)`` the true wind adds (m/s^2, NED): ``R diag(d) R^T w``."""
+    rot = rotation_matrix(np.asarray(state[6:9], dtype=float)[None, :])[0]
+    return rot @ (drag_per_s * (rot.T @ wind_m_s))
 
 
 def _frame(
@@ -339,7 +356,8 @@ def _frame(
     for k, axis in enumerate("xyz"):
         frame[f"wind_{axis}"] = wind[:, k]
     if adaptive:
-        west = np.asarray(rows["west"], dtype=float).reshape(n, 3)
-        for k, axis in enumerate("xyz"):
-            frame[f"wind_est_{axis}"] = west[:, k]
+        for key, prefix in (("west", "wind_est"), ("aest", "accel_est"), ("awind", "wind_accel")):
+            values = np.asarray(rows[key], dtype=float).reshape(n, 3)
+            for k, axis in enumerate("xyz"):
+                frame[f"{prefix}_{axis}"] = values[:, k]
     return frame

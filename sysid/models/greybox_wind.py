@@ -225,8 +225,11 @@ class GreyBoxWind(DynamicsModel):
             One lagged input ``(m,)``, as a row of the inputs of `derivative`.
         """
         out = self.base_.derivative_one(s, u)
-        level = self.base_.derivative_one(np.zeros(12), u)
-        thrust = GRAVITY_M_S2 + float(self.base_.accel_ext_m_s2_[2]) - float(level[5])
+        if np.any(self.base_.thrust_tilt_):
+            level = self.base_.derivative_one(np.zeros(12), u)
+            thrust = GRAVITY_M_S2 + float(self.base_.accel_ext_m_s2_[2]) - float(level[5])
+        else:  # `_thrust`: at a level state the collective thrust is all of d_vz's
+            thrust, _ = self.base_._input_map_one(np.asarray(u, dtype=float).reshape(-1).tolist())
         d, gains, k_a, c = _unpack(self.shared_)
         row = np.asarray(s, dtype=float).reshape(-1).tolist()
         w = np.asarray(self.wind_m_s_, dtype=float).tolist()

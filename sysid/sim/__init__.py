@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from sysid.sim.controller import CascadedController, ControllerGains, ThrustMap
 from sysid.sim.csv_writer import write_csv
+from sysid.sim.plant import Measurement, StepPlant
 from sysid.sim.simulator import (
     SIDECAR_SUFFIX,
     BatteryConfig,
@@ -31,11 +32,13 @@ __all__ = [
     "BatteryConfig",
     "CascadedController",
     "ControllerGains",
+    "Measurement",
     "NoiseConfig",
     "Reference",
     "SimConfig",
     "SimResult",
     "SimulationError",
+    "StepPlant",
     "TakeoffLand",
     "ThrustMap",
     "Trajectory",

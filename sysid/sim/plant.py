@@ -55,10 +55,18 @@ class StepPlant:
         The simulated vehicle (its command range is the raw command's).
     config
         The simulator settings in force (wind, noise, battery, drag, motor lag, seed).
-    t_s
-        Time since the start (s).
+    plant, thrust_map
+        The simulator's plant constants and the vehicle's thrust map.
+    wind_m_s
+        The wind ``(n + 1, 3)`` at each internal step (m/s, NED).
+    rng
+        The sensor noise's random generator.
     state
         The true 12 states (never shown to a controller).
+    thrust_n, soc, vbat_v
+        Motor thrusts (N), battery charge (0-1) and terminal voltage (V) now.
+    t_s, k
+        Time since the start (s) and internal steps done.
     """
 
     vehicle: Vehicle
@@ -72,7 +80,7 @@ class StepPlant:
     soc: float
     vbat_v: float
     t_s: float = 0.0
-    k: int = 0  # internal steps done
+    k: int = 0
     _airspeed_gains: tuple[float, float] = field(default=(0.0, 0.0))
 
     @classmethod

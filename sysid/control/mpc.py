@@ -234,29 +234,7 @@ class MpcController:
             self._update_wind(j, measurement)
         s = self.settings
         n_h, model, cmds = s.horizon_steps, self.planning, self.commands
-        rows = j + s.stride * np.arange(n_h + 1)
-        reference = self.reference[np.minimum(rows, len(self.reference) - 1)].copy()
-        x0 = measurement.state.copy()
-        # the measured yaw on the reference's branch
-        x0[8] = reference[0, 8] + (x0[8] - reference[0, 8] + np.pi) % (2 * np.pi) - np.pi
-        if self.adaptive:
-            reference[1:, 6:8] = self._attitude_under_disturbance(reference[1:], measurement.vbat_v)
-        reference[0] = x0
-        row = cmds.inputs(model, self.plan[0], measurement.vbat_v)
-        inputs = np.tile(row, (n_h, 1))
-        problem = TrackingProblem(
-            model=model,
-            reference=reference,
-            inputs=inputs,
-            logged_controls=self.plan,
-            dt_s=self.dt_s,
-            lower=cmds.lower,
-            upper=cmds.upper,
-            span=cmds.span,
-            state_scale=BRYSON_STATE_SCALE,
-            rate_weight=1.0 / BRYSON_COMMAND_SCALE**2,
-            lag_state0=self.lag_state if self.lagged.any() else None,
-        )
+        problem = self.problem(j, measurement)
         result = solve_tracking(
             model, problem, initial_controls=self.plan, max_iter=s.max_iter, stall_tol=None,
             radius=s.radius,
@@ -275,6 +253,43 @@ class MpcController:
         self.last = (measurement.state.copy(), cmds.inputs(model, over_step, measurement.vbat_v))
         self.lag_state = new_lag
         return u
+
+    def problem(self, j: int, measurement: Measurement) -> TrackingProblem:
+        """The tracking problem of control step `j`: from the measured state over the
+        horizon, warm-started by the current plan (what `step` solves).
+
+        Parameters
+        ----------
+        j
+            Control step (the reference's row).
+        measurement
+            The noisy state and battery voltage.
+        """
+        s = self.settings
+        n_h, model, cmds = s.horizon_steps, self.planning, self.commands
+        rows = j + s.stride * np.arange(n_h + 1)
+        reference = self.reference[np.minimum(rows, len(self.reference) - 1)].copy()
+        x0 = measurement.state.copy()
+        # the measured yaw on the reference's branch
+        x0[8] = reference[0, 8] + (x0[8] - reference[0, 8] + np.pi) % (2 * np.pi) - np.pi
+        if self.adaptive:
+            reference[1:, 6:8] = self._attitude_under_disturbance(reference[1:], measurement.vbat_v)
+        reference[0] = x0
+        row = cmds.inputs(model, self.plan[0], measurement.vbat_v)
+        inputs = np.tile(row, (n_h, 1))
+        return TrackingProblem(
+            model=model,
+            reference=reference,
+            inputs=inputs,
+            logged_controls=self.plan,
+            dt_s=self.dt_s,
+            lower=cmds.lower,
+            upper=cmds.upper,
+            span=cmds.span,
+            state_scale=BRYSON_STATE_SCALE,
+            rate_weight=1.0 / BRYSON_COMMAND_SCALE**2,
+            lag_state0=self.lag_state if self.lagged.any() else None,
+        )
 
 
 class _Disturbed:

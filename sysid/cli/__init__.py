@@ -655,6 +655,9 @@ def report(
     metrics_json: Annotated[
         Path | None, typer.Option("--json", help="metrics.json written by `sysid validate`")
     ] = None,
+    control: Annotated[
+        Path | None, typer.Option("--control", help="control.json written by `sysid control`")
+    ] = None,
 ) -> None:
     """Write one self-contained HTML report: data, derivatives, models, comparison, plots."""
     import json
@@ -677,7 +680,7 @@ def report(
     with err.status("rendering the report"):
         path = write_report(
             [str(p) for p in model_dirs], read_datasets(data), output, metrics=metrics,
-            command=["sysid", *sys.argv[1:]],
+            command=["sysid", *sys.argv[1:]], control=control,
         )  # fmt: skip
     out.print(f"wrote {escape(str(path))}")
 

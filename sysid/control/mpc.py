@@ -202,17 +202,18 @@ class MpcController:
 
     def _attitude_under_disturbance(self, reference: np.ndarray, vbat_v: float) -> np.ndarray:
         """Roll and pitch ``(n, 2)`` that point the thrust against the model's own forces
-        along `reference` (drag in the estimated wind) plus its acceleration: the flat
-        attitude of the reference under the model, not under calm air. At a level attitude
-        the thrust is vertical, so the model's horizontal acceleration there is the other
-        forces'; vertically, gravity."""
-        level = reference.copy()
-        level[:, 6:8] = 0.0
-        level[:, 9:12] = 0.0
+        (drag in the estimated wind, the external acceleration) plus the reference's
+        acceleration: the flat attitude under the model, not under calm air. At a level
+        attitude the thrust is vertical, so the model's horizontal acceleration there is the
+        other forces'; they are taken at the horizon's first state (one model call), and
+        vertically the thrust balances gravity."""
+        level = reference[0].copy()
+        level[6:8] = 0.0
+        level[9:12] = 0.0
         row = self.commands.inputs(self.model, self.plan[0], vbat_v)
-        forces = self.planning.derivative(level, np.tile(row, (len(level), 1)))[:, 3:6]
+        forces = self.planning.derivative_one(level, row)[3:5]
         accel = np.gradient(reference[:, 3:6], self.dt_s, axis=0)
-        t = np.column_stack([forces[:, 0:2] - accel[:, 0:2], GRAVITY_M_S2 - accel[:, 2]])
+        t = np.column_stack([forces[None, :] - accel[:, 0:2], GRAVITY_M_S2 - accel[:, 2]])
         t /= np.linalg.norm(t, axis=1, keepdims=True)
         cy, sy = np.cos(reference[:, 8]), np.sin(reference[:, 8])
         xh = cy * t[:, 0] + sy * t[:, 1]

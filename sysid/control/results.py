@@ -7,7 +7,8 @@
      "wall_time_s": ..., "weights": {...}, "mpc": {...},
      "runs": [{"controller", "wind_m_s", "pos_rmse_m", "max_err_m", "crashed", "crash_reason",
                "control_period_s", "step_time_median_s", "step_time_p95_s",
-               "wind_est_rmse_m_s", "accel_est_rmse_m_s2", "trajectory"}, ...]}
+               "step_cpu_median_s", "step_cpu_p95_s", "wind_est_rmse_m_s",
+               "accel_est_rmse_m_s2", "trajectory"}, ...]}
 
 Each run's ``trajectory`` is the path of its Parquet file (relative to control.json's folder):
 ``t``, the reference ``ref_x ref_y ref_z``, the true states (`sysid.dataset.STATE_COLUMNS`),
@@ -22,7 +23,7 @@ from __future__ import annotations
 
 import json
 import os
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
@@ -53,6 +54,9 @@ class ControlRun:
         Time between two commands (s).
     step_time_median_s, step_time_p95_s
         Median and 95th percentile of the controller's wall time per step (s).
+    step_cpu_median_s, step_cpu_p95_s
+        The same of the processor time of the controller's thread (s): what the step costs
+        whatever else the machine runs.
     wind_est_rmse_m_s
         adaptive-mpc: RMS error of the horizontal wind estimate (the model's own, or the
         one its drag implies from the estimated external acceleration) against the true
@@ -74,6 +78,8 @@ class ControlRun:
     step_time_p95_s: float
     trajectory: str
     crash_reason: str = ""
+    step_cpu_median_s: float | None = None
+    step_cpu_p95_s: float | None = None
     wind_est_rmse_m_s: float | None = None
     accel_est_rmse_m_s2: float | None = None
 
@@ -118,7 +124,10 @@ class ControlResults:
         settings = {
             k: v for k, v in record.items() if k not in ("runs", "wall_time_s", "format_version")
         }
-        runs = [ControlRun(**run) for run in record.get("runs", [])]
+        known = {f.name for f in fields(ControlRun)}
+        runs = [
+            ControlRun(**{k: v for k, v in run.items() if k in known}) for run in record["runs"]
+        ]
         return cls(runs, settings, float(record.get("wall_time_s", 0.0)))
 
     def write(self, path: str | os.PathLike[str]) -> Path:

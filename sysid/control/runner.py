@@ -259,12 +259,14 @@ def fly(
     rows: dict[str, list[Any]] = {k: [] for k in keys}
     drag = np.asarray(plant.config.drag_per_s, dtype=float)
     step_times: list[float] = []
+    cpu_times: list[float] = []
     reason = ""
     measurement = first
     for j in range(n_steps):
-        tic = time.perf_counter()
+        tic, cpu = time.perf_counter(), time.thread_time()
         u = ctrl.step(j, measurement)
         step_times.append(time.perf_counter() - tic)
+        cpu_times.append(time.thread_time() - cpu)
         raw = commands.raw(u)
         rows["t"].append(j * period_s)
         rows["true"].append(list(plant.state))
@@ -306,6 +308,8 @@ def fly(
         control_period_s=period_s,
         step_time_median_s=float(np.median(times)),
         step_time_p95_s=float(np.percentile(times, 95)),
+        step_cpu_median_s=float(np.median(cpu_times)),
+        step_cpu_p95_s=float(np.percentile(cpu_times, 95)),
         trajectory="",
         wind_est_rmse_m_s=wind_rmse,
         accel_est_rmse_m_s2=accel_rmse,

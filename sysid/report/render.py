@@ -29,6 +29,7 @@ from sysid.errors import SysidError
 from sysid.models import DynamicsModel, load_model
 from sysid.models.base import MODEL_FILE, read_model_folder
 from sysid.report import figures
+from sysid.report.control_section import control_context
 from sysid.report.sections import (
     NAIVE,
     NOT_COMPUTED,
@@ -305,8 +306,10 @@ def report_context(
     *,
     command: str | Sequence[str] | None = None,
     config: Mapping[str, Any] | str | None = None,
+    control: Any = None,
 ) -> dict[str, Any]:
-    """The template's context, section by section, from results computed by validation."""
+    """The template's context, section by section, from results computed by validation
+    (and, given `control`, a control.json of `sysid control` or its `ControlResults`)."""
     metrics = given if given is not None else results.metrics
     colours = _colours(entries, metrics)
     figs = FigureSet()
@@ -340,6 +343,7 @@ def report_context(
         "comparison": comparison,
         "plots": plots,
         "provenance": provenance_context(entries, datasets, given, command, config),
+        "control": None if control is None else control_context(control, figs.add),
         "colours": colours,
         "figures": figs.items,
     }
@@ -352,6 +356,7 @@ def build_report(
     metrics: Metrics | Mapping[str, Any] | None = None,
     command: str | Sequence[str] | None = None,
     config: Mapping[str, Any] | str | None = None,
+    control: Any = None,
 ) -> str:
     """One self-contained HTML report of data, derivatives, models and their comparison.
 
@@ -370,12 +375,17 @@ def build_report(
         The command line that made the report, for the provenance section.
     config
         Configuration to record (a mapping shown as JSON, or text such as a TOML file).
+    control
+        A control.json of ``sysid control`` (path) or its `ControlResults`: the closed-loop
+        section; None leaves it out.
 
     Returns
     -------
     The HTML document. It opens offline: plotly.js is embedded once, nothing is fetched.
     """
-    context = page_context(model_dirs, datasets, metrics=metrics, command=command, config=config)
+    context = page_context(
+        model_dirs, datasets, metrics=metrics, command=command, config=config, control=control
+    )
     return environment().get_template("report.html.j2").render(**context)
 
 
@@ -386,20 +396,22 @@ def page_context(
     metrics: Metrics | Mapping[str, Any] | None = None,
     command: str | Sequence[str] | None = None,
     config: Mapping[str, Any] | str | None = None,
+    control: Any = None,
 ) -> dict[str, Any]:
     """The template context of `build_report`, for pages that extend the report's template.
 
     Parameters
     ----------
-    model_dirs, datasets, metrics, command, config
+    model_dirs, datasets, metrics, command, config, control
         As for `build_report`.
     """
     entries = load_entries(model_dirs)
     datasets = _as_datasets(datasets)
     results = one_step_results(models_under_test(entries), datasets)
     context = report_context(
-        entries, datasets, results, _as_metrics(metrics), command=command, config=config
-    )
+        entries, datasets, results, _as_metrics(metrics), command=command, config=config,
+        control=control,
+    )  # fmt: skip
     context["plotly_js"] = _plotly_js()
     return context
 
@@ -412,6 +424,7 @@ def write_report(
     metrics: Metrics | Mapping[str, Any] | None = None,
     command: str | Sequence[str] | None = None,
     config: Mapping[str, Any] | str | None = None,
+    control: Any = None,
 ) -> Path:
     """`build_report` written to `path` atomically (temporary file beside it, then rename).
 
@@ -421,9 +434,11 @@ def write_report(
         As for `build_report`.
     path
         The HTML file to write; replaced if it exists, and left readable by all (mode 0644).
-    metrics, command, config
+    metrics, command, config, control
         As for `build_report`.
     """
-    text = build_report(model_dirs, datasets, metrics=metrics, command=command, config=config)
+    text = build_report(
+        model_dirs, datasets, metrics=metrics, command=command, config=config, control=control
+    )
     # A report is meant to be shared, so not the temporary file's private mode.
     return atomic_write_text(path, text, mode=0o644)

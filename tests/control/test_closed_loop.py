@@ -16,6 +16,8 @@ from sysid.cli import main
 from sysid.control import bryson_weights, fly, reference_states
 from sysid.control.weights import BRYSON_COMMAND_SCALE, BRYSON_STATE_SCALE
 from sysid.models import GreyBox
+from sysid.report.control_section import control_context
+from sysid.report.render import FigureSet
 from sysid.sim.simulator import NoiseConfig, simulate
 from sysid.sim.trajectories import make_trajectory
 from sysid.sim.truth import greybox_parameters
@@ -121,6 +123,14 @@ def test_sysid_control_writes_json_and_parquet_for_every_run(truth, tmp_path, ca
         assert run["pos_rmse_m"] == pytest.approx(
             np.sqrt(np.mean(frame.loc[frame["t"] >= 2.0, "err_m"] ** 2))
         )
+    # the report's section renders the same runs: the table, a 3-D path and an error plot per wind
+    figures = FigureSet()
+    section = control_context(out, figures.add)
+    assert [(r["controller"], r["wind"]) for r in section["rows"]] == [
+        (c, w) for w in ("0", "4.2") for c in ("lqr", "mpc", "adaptive-mpc")
+    ]
+    assert len(section["paths"]) == len(section["errors"]) == 2 and not section["missing"]
+    assert len(figures.items) == 4
 
 
 def test_sysid_control_rejects_an_unknown_controller(truth, tmp_path, capsys) -> None:

@@ -7,11 +7,19 @@ iteration scheme), warm-started from the last solution shifted by the time elaps
 command is applied. The model's input lag is carried as the problem's lag state, advanced
 with the commands applied.
 
-`adaptive-mpc` is the same MPC on a model whose wind is updated as it flies: before each
-solve, `GreyBoxWind.update_wind` corrects the wind by the acceleration measured over the last
-control step (the forward difference of the measured velocity) against the model's. The
-filter's measurement noise is the variance of those innovations over the first
-`NOISE_WINDOW_S` (before it, a default of 1 (m/s^2)^2).
+`adaptive-mpc` is the same MPC with a disturbance estimated in flight, before each solve:
+
+- ``acceleration`` (the default, any family): a Kalman filter on the velocity and an external
+  acceleration added to the model's (a random walk of `MpcSettings.accel_walk_m_s2`): the
+  velocity is predicted over the last control step by the model plus the estimate, and
+  corrected by the measured velocity;
+- ``wind`` (a model with `update_wind`, ``greybox-wind``): the model's own wind filter,
+  corrected by the forward difference of the measured velocity against the model's.
+
+Each filter's measurement noise is the variance of its innovations over the first
+`NOISE_WINDOW_S` (before it, a default). The reference attitude then points the thrust
+against the model's forces with the estimate (`MAX_REFERENCE_TILT_RAD` at most), so that the
+MPC does not trade position against a calm-air attitude.
 """
 
 from __future__ import annotations
@@ -37,6 +45,7 @@ __all__ = ["MpcController", "MpcSettings"]
 
 NOISE_WINDOW_S = 1.0
 PRIOR_ACCEL_M_S2 = 5.0  # prior standard deviation of the external acceleration
+MODEL_ACCEL_NOISE_M_S2 = 0.1  # the model's acceleration error beyond the estimate, per step
 MAX_REFERENCE_TILT_RAD = 0.7  # the adaptive reference attitude's limit per axis
 DEFAULT_NOISE_M2_S4 = 1.0
 
@@ -121,7 +130,7 @@ class MpcController:
             )
         self.estimate_wind = adaptive and hasattr(self.model, "update_wind")
         self.estimate_wind &= self.settings.disturbance == "wind"
-        self.accel_cov = np.eye(3) * PRIOR_ACCEL_M_S2**2
+        self.accel_cov = np.diag([0.1**2] * 3 + [PRIOR_ACCEL_M_S2**2] * 3)  # velocity, accel
         if self.estimate_wind:
             self.model.wind_m_s_ = np.zeros(3)
             self.model.wind_cov_m2_s2_ = None
@@ -141,7 +150,10 @@ class MpcController:
         self.lag_state = np.asarray(u_start, dtype=float).copy()
         self.last: tuple[np.ndarray, np.ndarray] | None = None  # measured state, lagged inputs
         self.innovations: list[np.ndarray] = []
-        self.noise_m2_s4 = np.full(3, DEFAULT_NOISE_M2_S4)
+        # measurement noise: of the acceleration ((m/s^2)^2) for the wind filter, of the
+        # velocity ((m/s)^2) for the external acceleration's
+        self.noise_var = np.full(3, DEFAULT_NOISE_M2_S4 if self.estimate_wind else 0.02**2)
+        self.v_hat: np.ndarray | None = None
 
     @property
     def wind_estimate_m_s(self) -> np.ndarray | None:
@@ -173,31 +185,45 @@ class MpcController:
         """The current external acceleration estimate ``(3,)`` (m/s^2, NED), or None."""
         return self.planning.accel_m_s2.copy() if self.adaptive and not self.estimate_wind else None
 
-    def _update_accel(self, s: np.ndarray, u: np.ndarray, accel: np.ndarray) -> np.ndarray:
-        """Kalman update of the external acceleration (a random walk, measured directly)."""
-        d = self.planning.accel_m_s2
-        innovation = accel - self.planning.derivative_one(s, u)[3:6]
-        cov = self.accel_cov + self.settings.accel_walk_m_s2**2 * self.period_s * np.eye(3)
-        gain = cov @ np.linalg.inv(cov + np.diag(self.noise_m2_s4))
-        self.planning.accel_m_s2 = d + gain @ innovation
-        self.accel_cov = (np.eye(3) - gain) @ cov
+    def _update_accel(self, s: np.ndarray, u: np.ndarray, v_meas: np.ndarray) -> np.ndarray:
+        """One step of the Kalman filter on velocity and external acceleration: the velocity
+        predicted by the model plus the estimate over the last step, corrected by the measured
+        velocity. Returns the innovation (m/s)."""
+        T = self.period_s
+        if self.v_hat is None:
+            self.v_hat = s[3:6].copy()
+        state = s.copy()
+        state[3:6] = self.v_hat
+        v_pred = self.v_hat + T * self.planning.derivative_one(state, u)[3:6]
+        eye = np.eye(3)
+        f_mat = np.block([[eye, T * eye], [np.zeros((3, 3)), eye]])
+        q = np.diag(
+            [(MODEL_ACCEL_NOISE_M_S2 * T) ** 2] * 3 + [self.settings.accel_walk_m_s2**2 * T] * 3
+        )
+        cov = f_mat @ self.accel_cov @ f_mat.T + q
+        innovation = v_meas - v_pred
+        gain = cov[:, :3] @ np.linalg.inv(cov[:3, :3] + np.diag(self.noise_var))
+        x = np.concatenate([v_pred, self.planning.accel_m_s2]) + gain @ innovation
+        self.v_hat, self.planning.accel_m_s2 = x[:3], x[3:]
+        self.accel_cov = cov - gain @ cov[:3, :]
         return innovation
 
     def _update_wind(self, j: int, measurement: Measurement) -> None:
         if self.last is None:
             return
         s_prev, u_prev = self.last
-        accel = (measurement.state[3:6] - s_prev[3:6]) / self.period_s
         if self.estimate_wind:
+            accel = (measurement.state[3:6] - s_prev[3:6]) / self.period_s
             innovation = self.model.update_wind(
-                s_prev, u_prev, accel, dt_s=self.period_s, noise_m2_s4=self.noise_m2_s4
+                s_prev, u_prev, accel, dt_s=self.period_s, noise_m2_s4=self.noise_var
             )
         else:
-            innovation = self._update_accel(s_prev, u_prev, accel)
+            innovation = self._update_accel(s_prev, u_prev, measurement.state[3:6])
         if j * self.period_s < NOISE_WINDOW_S:
             self.innovations.append(innovation)
         elif len(self.innovations) > 10:
-            self.noise_m2_s4 = np.maximum(np.var(self.innovations, axis=0), 1e-4)
+            floor = 1e-4 if self.estimate_wind else 1e-8
+            self.noise_var = np.maximum(np.var(self.innovations, axis=0), floor)
             self.innovations = []
 
     def _attitude_under_disturbance(self, reference: np.ndarray, vbat_v: float) -> np.ndarray:

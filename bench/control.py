@@ -2,9 +2,10 @@
 
 The problem: the simulator's true grey-box model of generic_x without motor lag
 (`GreyBox.from_params`, so CasADi can write the same dynamics symbolically), flown by
-sysid's MPC (`sysid.control.MpcController`: horizon N = 10 steps of 40 ms, Bryson's weights)
-along a figure eight in an 8.5 m/s wind for `FLY_S`; the tracking problem of the next step
-(from the measured state, the reference ahead, the controller's warm start) is then solved:
+sysid's MPC (`sysid.control.MpcController` with its default `MpcSettings`: 15 steps of 40 ms,
+Bryson's weights) along a figure eight in an 8.5 m/s wind for `FLY_S`; the tracking problem
+of the next step (from the measured state, the reference ahead, the controller's warm start)
+is then solved:
 
 (a) by sysid's SCP (`solve_tracking`) to convergence, from the warm start;
 (b) by do-mpc (CasADi + IPOPT) on the same discrete (forward-Euler) model, horizon, bounds

@@ -46,7 +46,7 @@ def control(
     ] = None,
     seed: Annotated[int, typer.Option(help="seed of the wind and the sensor noise")] = 0,
     rate_hz: Annotated[float, typer.Option("--rate-hz", help="control rate, Hz")] = 50.0,
-    horizon: Annotated[int, typer.Option(help="MPC horizon, steps")] = 10,
+    horizon: Annotated[int, typer.Option(help="MPC horizon, steps")] = 15,
     stride: Annotated[int, typer.Option(help="control periods per MPC step")] = 2,
     mpc_iter: Annotated[int, typer.Option(help="SCP iterations per MPC step")] = 1,
     quiet: Quiet = False,

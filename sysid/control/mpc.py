@@ -76,7 +76,7 @@ class MpcSettings:
         Random-walk intensity (m/s^2 per sqrt(s)) of the external acceleration.
     """
 
-    horizon_steps: int = 10
+    horizon_steps: int = 15
     stride: int = 2
     max_iter: int = 1
     wind_walk_m_s: float | None = 1.0

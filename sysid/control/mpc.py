@@ -66,8 +66,8 @@ class MpcSettings:
         The solver's first trust region (fraction of the command range): a real-time
         iteration takes the whole Gauss-Newton step within the bounds.
     wind_walk_m_s
-        Random-walk intensity (m/s per sqrt(s)) of adaptive-mpc's wind; None keeps the
-        model's own.
+        Random-walk intensity (m/s per sqrt(s)) of adaptive-mpc's wind, one or per axis
+        (NED); None keeps the model's own.
     disturbance
         What adaptive-mpc estimates: ``wind`` (the model's own, `update_wind`; a model
         without one falls back to the next), or ``acceleration`` (an external acceleration
@@ -79,7 +79,7 @@ class MpcSettings:
     horizon_steps: int = 15
     stride: int = 2
     max_iter: int = 1
-    wind_walk_m_s: float | None = 1.0
+    wind_walk_m_s: float | tuple[float, float, float] | None = 1.0
     radius: float = 1.0
     disturbance: str = "acceleration"
     accel_walk_m_s2: float = 3.0
@@ -135,7 +135,7 @@ class MpcController:
             self.model.wind_m_s_ = np.zeros(3)
             self.model.wind_cov_m2_s2_ = None
             if self.settings.wind_walk_m_s is not None:
-                self.model.wind_walk_m_s = self.settings.wind_walk_m_s
+                self.model.wind_walk_m_s = np.asarray(self.settings.wind_walk_m_s, dtype=float)
         self.commands = commands
         self.reference = reference
         self.period_s = control_period_s

@@ -165,7 +165,12 @@ def run_control(
                 "horizon_steps": settings.horizon_steps,
                 "dt_s": settings.stride / rate_hz,
                 "max_iter": settings.max_iter,
-                "wind_walk_m_s": settings.wind_walk_m_s,
+                "stride": settings.stride,
+                "disturbance": settings.disturbance,
+                "accel_walk_m_s2": settings.accel_walk_m_s2,
+                "wind_walk_m_s": None
+                if settings.wind_walk_m_s is None
+                else np.asarray(settings.wind_walk_m_s, dtype=float).tolist(),
             },
         }
     )

@@ -45,6 +45,7 @@ __all__ = ["MpcController", "MpcSettings"]
 
 NOISE_WINDOW_S = 1.0
 PRIOR_ACCEL_M_S2 = 5.0  # prior standard deviation of the external acceleration
+SCALAR_ROWS = 32  # up to this many rows, the model is evaluated row by row
 MODEL_ACCEL_NOISE_M_S2 = 0.1  # the model's acceleration error beyond the estimate, per step
 MAX_REFERENCE_TILT_RAD = 0.7  # the adaptive reference attitude's limit per axis
 DEFAULT_NOISE_M2_S4 = 1.0
@@ -331,7 +332,11 @@ class _Disturbed:
         self.control_normalisation_ = getattr(model, "control_normalisation_", None)
 
     def derivative(self, s: np.ndarray, u: np.ndarray) -> np.ndarray:
-        out = np.array(self.model.derivative(s, u), dtype=float)
+        if len(s) <= SCALAR_ROWS:
+            # a horizon's rows: the scalar path costs less than the array code's overhead
+            out = np.array([self.model.derivative_one(a, b) for a, b in zip(s, u, strict=True)])
+        else:
+            out = np.array(self.model.derivative(s, u), dtype=float)
         out[:, 3:6] += self.accel_m_s2
         return out
 

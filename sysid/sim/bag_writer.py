@@ -10,8 +10,10 @@ Two topic sets, as real vehicles publish them:
     ActuatorControl for ``wrench_normalised`` (PX4 roll, pitch, yaw, thrust in ``controls[0..3]``,
     FRD, not converted), ``/mavros/rc/out`` RCOut for ``motors`` (the dataset's command range
     mapped to 1000..2000 PWM), ``/mavros/setpoint_raw/target_attitude`` AttitudeTarget for
-    ``attitude_thrust``; ``/mavros/extended_state`` ExtendedState (``landed_state`` 1 on the
-    ground, 2 in the air) where the caller gives the ground contact.
+    ``attitude_thrust`` and wherever the dataset holds the simulator's setpoint columns
+    (``thrust_sp``, ``qsp_*``, ``wsp_*``: a bag then carries both); ``/mavros/extended_state``
+    ExtendedState (``landed_state`` 1 on the ground, 2 in the air) where the caller gives the
+    ground contact.
 ``px4_ros2`` (NED/FRD, PX4's uXRCE-DDS bridge, microsecond ``timestamp`` in each message)
     ``/fmu/out/vehicle_odometry``, ``/fmu/out/battery_status``, ``/fmu/out/actuator_motors``
     (``control[12]`` normalised to [0, 1], unused NaN) for ``motors``, and
@@ -275,6 +277,25 @@ def _motor_commands(ds: FlightDataset) -> tuple[np.ndarray, float, float] | None
     return ds.columns(names), lo, hi
 
 
+def _attitude_setpoint(ds: FlightDataset) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """Thrust ``(n,)``, attitude ``(n, 4)`` and body-rate ``(n, 3)`` setpoints (NED/FRD), or None.
+
+    The controls of an ``attitude_thrust`` dataset, else the simulator's logged setpoint
+    (``thrust_sp``, ``qsp_*``, ``wsp_*``, `sysid.sim.setpoints`) beside other controls.
+    """
+    columns = set(ds.frame.columns)
+    quat = ["qsp_w", "qsp_x", "qsp_y", "qsp_z"]
+    if ds.control_kind == "attitude_thrust":
+        thrust = ds.columns(["u1"])[:, 0]
+    elif {"thrust_sp", *quat} <= columns:
+        thrust = ds.columns(["thrust_sp"])[:, 0]
+    else:
+        return None
+    rates = ["wsp_x", "wsp_y", "wsp_z"]
+    wsp = ds.columns(rates) if set(rates) <= columns else np.zeros((ds.n_samples, 3))
+    return thrust, ds.columns(quat), wsp
+
+
 def _landed_rows(
     ds: FlightDataset, landed: np.ndarray | None, rates: Mapping[str, float], topics: str
 ) -> tuple[np.ndarray, np.ndarray] | None:
@@ -367,20 +388,15 @@ def _mavros_messages(
             lambda i: {f"controls[{j}]": u[i, c] for j, c in enumerate(order)},
             "",
         )
-    elif kind == "attitude_thrust":
-        qsp = _quat_enu_flu(ds.columns(["qsp_w", "qsp_x", "qsp_y", "qsp_z"]))
-        cols = list(ds.control_columns)
-        wsp = (
-            _flu(ds.columns(["wsp_x", "wsp_y", "wsp_z"]))
-            if "wsp_x" in cols
-            else np.zeros((len(t_s), 3))
-        )
+    setpoint = _attitude_setpoint(ds)
+    if setpoint is not None:
+        thrust, qsp, wsp = setpoint
         emit(
             "attitude_target",
             lambda i: {
-                **quat("orientation", qsp, i),
-                **xyz("body_rate", wsp, i),
-                "thrust": u[i, 0],
+                **quat("orientation", _quat_enu_flu(qsp), i),
+                **xyz("body_rate", _flu(wsp), i),
+                "thrust": thrust[i],
             },
             "",
         )

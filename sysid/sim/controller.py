@@ -201,6 +201,8 @@ class CascadedController:
         """Clear the integrators (on the ground, before the controller takes over)."""
         self._pos_int = [0.0, 0.0, 0.0]
         self._rate_int = [0.0, 0.0, 0.0]
+        # (thrust N, desired body axes d1 d2 d3 in NED, body-rate feedforward FRD), or None
+        self.last_setpoint: tuple[Any, ...] | None = None
 
     def hover_command(self, gain: float = 1.0) -> float:
         """Command holding the weight shared equally by every motor.
@@ -283,6 +285,8 @@ class CascadedController:
         )
         # Yaw-rate feedforward: the world z rate expressed in body axes, R^T (0, 0, r).
         ff = (bx[2] * yaw_rate_ref_rad_s, by[2] * yaw_rate_ref_rad_s, bz[2] * yaw_rate_ref_rad_s)
+        # What an autopilot echoes as its attitude target (sysid.sim.setpoints logs it).
+        self.last_setpoint = (thrust_n, d1, d2, d3, ff)
 
         # Body-rate PI, scaled by the inertia, plus the gyroscopic term w x J w.
         w = (state[9], state[10], state[11])

@@ -23,6 +23,7 @@ MAVROS_RATES_HZ = {
     "imu": 250.0,
     "actuator_control": 250.0,
     "rc_out": 100.0,
+    "attitude_target": 50.0,
     "battery": 10.0,
 }
 PX4_ROS2_RATES_HZ = {

@@ -52,6 +52,7 @@ from sysid.frames import (
 )
 from sysid.rigid_body import rigid_body_row
 from sysid.sim.controller import CascadedController, ControllerGains, ThrustMap
+from sysid.sim.setpoints import SETPOINT_COLUMNS, setpoint_sidecar
 from sysid.sim.trajectories import Reference, Trajectory, make_trajectory
 from sysid.sim.truth import truth_frame_of_run
 from sysid.sim.wind import WIND_MODELS, WindConfig, airspeed_thrust_factor, wind_series
@@ -581,10 +582,12 @@ class _Records:
     grounded: list[bool] = field(default_factory=list)
     saturated: list[bool] = field(default_factory=list)
     wind_m_s: list[list[float]] = field(default_factory=list)
+    setpoints: list[Any] = field(default_factory=list)  # controller.last_setpoint
 
-    def arrays(self) -> dict[str, np.ndarray]:
+    def arrays(self) -> dict[str, Any]:
         """The records as arrays, keyed as `sysid.sim.truth.truth_frame_of_run` takes them."""
-        out = {f.name: np.array(getattr(self, f.name)) for f in fields(self)}
+        out: dict[str, Any] = {f.name: np.array(getattr(self, f.name)) for f in fields(self)[:-1]}
+        out["setpoints"] = list(self.setpoints)
         out["grounded"] = np.array(self.grounded, dtype=bool)
         out["saturated"] = np.array(self.saturated, dtype=bool)
         return out
@@ -651,6 +654,7 @@ def _fly(
             rec.grounded.append(grounded)
             rec.saturated.append(saturated)
             rec.wind_m_s.append(w)
+            rec.setpoints.append(pilot.controller.last_setpoint)
         if k == n_steps:
             break
         s, thrust, grounded = plant.step(s, thrust, target, w, grounded)
@@ -681,6 +685,7 @@ def _measure(
         "vbat",
         *SPECIFIC_FORCE_COLUMNS,
         "saturated",
+        *SETPOINT_COLUMNS,  # commands: no noise
     ]
     frame = truth.loc[:, columns].copy()
     # One draw per signal in a fixed order, so a zero std leaves the others' noise unchanged.
@@ -756,6 +761,7 @@ def _params(
             "gains": gains.to_dict(),
             "idle_thrust_fraction": IDLE_THRUST_FRACTION,
         },
+        "attitude_setpoint": setpoint_sidecar(vehicle, gains),
         "trajectory": {
             **trajectory,
             "takeoff_land": trajectory.get("takeoff_land", False),

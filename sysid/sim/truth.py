@@ -57,6 +57,7 @@ def truth_frame_of_run(
     grounded: np.ndarray,
     saturated: np.ndarray,
     wind_m_s: np.ndarray,
+    setpoints: Sequence[Any] | None = None,
 ) -> pd.DataFrame:
     """The true signals of a run at its output samples (`SimResult.truth`'s frame).
 
@@ -70,13 +71,17 @@ def truth_frame_of_run(
         Per output sample: time ``(n,)`` (s), states ``(n, 12)``, motor commands ``(n, N)``,
         motor thrusts ``(n, N)`` (N), battery voltage ``(n,)`` (V), on the ground ``(n,)``,
         saturated ``(n,)`` and wind ``(n, 3)`` (m/s, NED).
+    setpoints
+        Per sample, the controller's last setpoint or None (`sysid.sim.setpoints`); None for
+        no setpoint columns.
 
     Returns
     -------
     DataFrame
         ``t``, the states (yaw wrapped), ``qw..qz``, ``m1..mN``, ``vbat``, the IMU specific
         force, ``saturated``, the derivatives ``d_<state>`` of `sysid.rigid_body` (zero on the
-        ground), the wrench ``u1..u4``, ``thrust_m1..``, the wind and ``airborne``.
+        ground), the wrench ``u1..u4``, ``thrust_m1..``, the wind, ``airborne`` and the
+        controller's setpoint (`sysid.sim.setpoints.SETPOINT_COLUMNS`) where given.
     """
     wrench = thrust_n @ vehicle.mixer().T
     rot = euler_to_matrix(states[:, 6:9])
@@ -119,6 +124,11 @@ def truth_frame_of_run(
     for i, name in enumerate(WIND_COLUMNS):
         frame[name] = wind_m_s[:, i]
     frame["airborne"] = ~grounded
+    if setpoints is not None:
+        from sysid.sim.setpoints import setpoint_columns
+
+        for name, values in setpoint_columns(setpoints, states, vehicle).items():
+            frame[name] = values
     return frame
 
 

@@ -60,6 +60,7 @@ from sysid.models.base import (
     resolve_inputs,
 )
 from sysid.models.controlspace import known_record
+from sysid.models.greybox._attitude import ATTITUDE_KIND, AttitudeLoop, fit_loop, loop_lags
 from sysid.models.greybox._fit import _Problem
 from sysid.models.greybox._geometry import placeholder_vehicle
 from sysid.models.greybox._params import (
@@ -67,6 +68,7 @@ from sysid.models.greybox._params import (
     INPUT_LAGS,
     KINDS,
     STDERR_METHOD,
+    STDERR_METHOD_LOOP,
     THRUST_MAPS,
     VBAT_MODES,
     motor_geometry,
@@ -116,7 +118,7 @@ class GreyBox(DynamicsModel):
     """
 
     name = "greybox"
-    kinds = KINDS
+    kinds = (*KINDS, ATTITUDE_KIND)  # attitude setpoints: `sysid.models.greybox._attitude`
 
     def __init__(
         self,
@@ -299,7 +301,7 @@ class GreyBox(DynamicsModel):
         spec = resolve_inputs(
             train,
             family=self.name,
-            kinds=KINDS,
+            kinds=self.kinds,
             use_vbat=None if mode == "auto" else mode != "none",
         )
         if mode in ("power", "offset") and spec.control_kind != "motors":
@@ -326,6 +328,8 @@ class GreyBox(DynamicsModel):
         self.control_normalisation_ = spec.normalisation
         self.command_offset_, self.command_span_ = 0.0, 1.0  # commands arrive in [0, 1]
         self.inertia_kg_m2_ = np.asarray(vehicle.inertia_kg_m2, dtype=float)
+        if spec.control_kind == ATTITUDE_KIND:
+            return self._fit_loop(train, flights, known, started)
         problem = _Problem(self, flights)
         check_sample_count(self.name, problem.n_rows, problem.n_params, 6)
         geometry = problem.identify_geometry(known is not None) if problem.motors else None
@@ -345,6 +349,31 @@ class GreyBox(DynamicsModel):
                 "vehicle unknown: the inertia is unknown, so the gyroscopic term is left out"
             )
         self.stderr_method_ = STDERR_METHOD
+        self.training_data_ = [dataset_hash(ds) for ds in train]
+        self.fit_time_s_ = time.perf_counter() - started
+        return self
+
+    def _fit_loop(
+        self,
+        train: Sequence[FlightDataset],
+        flights: list[Any],
+        known: Vehicle | None,
+        started: float,
+    ) -> Self:
+        """The attitude-thrust fit (`sysid.models.greybox._attitude`)."""
+        n_rows = sum(int(f.keep.sum()) for f in flights)
+        check_sample_count(self.name, n_rows, 26, 6)
+        self.inertia_kg_m2_ = np.ones(3)
+        self.thrust_tilt_, self.motor_gain_ = np.zeros(2), np.zeros(0)
+        self.collective_gain_ = self.vbat_exponent_ = self.vbat_offset_ = 0.0
+        self.vbat_ref_v_ = 1.0
+        record = fit_loop(self, flights)
+        self.identification_ = {
+            "geometry": None,
+            "vehicle": "unknown" if known is None else known.name,
+            **record,
+        }
+        self.stderr_method_ = STDERR_METHOD_LOOP
         self.training_data_ = [dataset_hash(ds) for ds in train]
         self.fit_time_s_ = time.perf_counter() - started
         return self
@@ -433,6 +462,8 @@ class GreyBox(DynamicsModel):
             such as ``vbat`` in V), already through the model's input lag (`model_inputs`).
         """
         s, u = self._check_arrays(s, u)
+        if self.control_kind_ == ATTITUDE_KIND:
+            return self.loop_.derivative(s, u)
         thrust, alpha, _, _ = self._input_map(u, partials=False)
         return rigid_body_derivative(s, thrust, alpha, **self._rigid_body_kwargs())
 
@@ -451,6 +482,8 @@ class GreyBox(DynamicsModel):
         u_row = np.asarray(u, dtype=float).reshape(-1).tolist()
         if len(s_row) != 12 or len(u_row) != len(self.input_columns_):
             self._check_arrays(np.reshape(s, (1, -1)), np.reshape(u, (1, -1)))  # raises
+        if self.control_kind_ == ATTITUDE_KIND:
+            return self.derivative(np.reshape(s, (1, -1)), np.reshape(u, (1, -1)))[0]
         try:
             thrust, alpha = self._input_map_one(u_row)
             tx, ty = self.thrust_tilt_.tolist()
@@ -509,6 +542,8 @@ class GreyBox(DynamicsModel):
             such as ``vbat`` in V), already through the model's input lag (`model_inputs`).
         """
         s, u = self._check_arrays(s, u)
+        if self.control_kind_ == ATTITUDE_KIND:
+            return self.loop_.jacobians(s, u)
         thrust, alpha, d_thrust, d_alpha = self._input_map(u, partials=True)
         terms: RigidBodyPartials = rigid_body_partials(
             s, thrust, alpha, **self._rigid_body_kwargs()
@@ -526,6 +561,8 @@ class GreyBox(DynamicsModel):
         """
         self.check_fitted()
         m = len(self.input_columns_)
+        if self.control_kind_ == ATTITUDE_KIND:
+            return self.loop_.hover_input(m)
         u = np.zeros(m)
         if self.control_kind_ != "motors":
             u[0] = (GRAVITY_M_S2 - self.accel_ext_m_s2_[2]) / self.collective_gain_
@@ -546,8 +583,11 @@ class GreyBox(DynamicsModel):
 
     # -- storage ------------------------------------------------------------------------
     def _to_record(self) -> tuple[dict[str, Any], None]:
-        coeffs = self._input_map_coefficients()
-        coeffs.update(self._body_coefficients())
+        if self.control_kind_ == ATTITUDE_KIND:
+            coeffs = self.loop_.coefficients(loop_lags(self))
+        else:
+            coeffs = self._input_map_coefficients()
+            coeffs.update(self._body_coefficients())
         record = {
             "coefficients": coeffs,
             "stderr_method": self.stderr_method_,
@@ -642,6 +682,7 @@ class GreyBox(DynamicsModel):
             "accel_ext_m_s2": self.accel_ext_m_s2_,
             "accel_ext_per_flight": self.accel_ext_per_flight_,
             "stderr": self.stderr_,
+            "attitude_loop": self.loop_.to_state() if self.control_kind_ == ATTITUDE_KIND else None,
         }
 
     def _set_record(self, record: dict[str, Any], weights: Any) -> None:
@@ -678,6 +719,8 @@ class GreyBox(DynamicsModel):
         }
         self.stderr_method_ = record.get("stderr_method")
         self.identification_ = record.get("identification")
+        if st.get("attitude_loop") is not None:
+            self.loop_ = AttitudeLoop.from_state(st["attitude_loop"])
 
 
 def _as_vehicle(vehicle: str | Vehicle | Mapping[str, Any]) -> Vehicle:

@@ -25,6 +25,11 @@ STDERR_METHOD = (
     "n_eff_c = n / (1 + 2 sum_k rho_c,k) per residual channel c, rho the residual "
     "autocorrelation within each flight summed up to its first negative lag"
 )
+STDERR_METHOD_LOOP = (
+    "effective sample size: least-squares standard errors at the fitted lags with the residual "
+    "variance inflated by n/n_eff = 1 + 2 sum_k rho_k (residual autocorrelation within each "
+    "flight up to its first negative lag); the lags themselves have none"
+)
 LAG_BOUNDS_S = (1e-3, 0.5)
 
 

@@ -460,6 +460,32 @@ def fit_loop_axes(flights: list[Any], has_rates: bool, lag_s: float | None = Non
     return LoopFit(axes, lag_s, tuple(identified(a) for a in axes))  # type: ignore[arg-type]
 
 
+def step_response(kp: float, kd: float, lag_s: float, t_s: np.ndarray) -> np.ndarray:
+    """The angle's response ``(n,)`` of a fitted axis to a unit setpoint step (small angles):
+    ``x'' = kp (r_lag - x) - kd x'``, ``r_lag`` the step through the lag.
+
+    Parameters
+    ----------
+    kp, kd
+        The axis's gains (1/s^2, 1/s).
+    lag_s
+        The setpoint lag (s).
+    t_s
+        Times (s) from the step, uniform, starting at 0.
+    """
+    from scipy.signal import lsim
+
+    if lag_s > 0:
+        a = np.array([[0.0, 1.0, 0.0], [-kp, -kd, kp], [0.0, 0.0, -1.0 / lag_s]])
+        b = np.array([[0.0], [0.0], [1.0 / lag_s]])
+    else:
+        a = np.array([[0.0, 1.0], [-kp, -kd]])
+        b = np.array([[0.0], [kp]])
+    c = np.zeros((1, len(a)))
+    c[0, 0] = 1.0
+    return lsim((a, b, c, np.zeros((1, 1))), np.ones(len(t_s)), t_s)[1]
+
+
 __all__ = [
     "LAG_SEARCH_S",
     "LOOP_RSE_MAX",
@@ -474,4 +500,5 @@ __all__ = [
     "euler_quaternion",
     "fit_axis_response",
     "fit_loop_axes",
+    "step_response",
 ]

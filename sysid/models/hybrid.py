@@ -18,7 +18,7 @@ import torch
 
 from sysid.dataset import FlightDataset
 from sysid.models.base import InputSpec
-from sysid.models.greybox import KINDS, GreyBox
+from sysid.models.greybox import GreyBox
 from sysid.models.nn import NetworkModel
 
 
@@ -38,7 +38,7 @@ class HybridModel(NetworkModel):
 
     name = "hybrid"
     hidden_default = (32, 32)
-    kinds = KINDS
+    kinds = GreyBox.kinds  # the grey-box part decides (attitude setpoints included)
 
     def __init__(
         self,

@@ -28,8 +28,15 @@ import numpy as np
 
 from sysid.dataset import FlightDataset
 from sysid.frames import GRAVITY_M_S2
+from sysid.models.attitude_loop import (
+    attitude_error,
+    best_lag,
+    euler_quaternion,
+    fit_loop_axes,
+)
 from sysid.models.base import (
     DynamicsModel,
+    InputSpec,
     autocorrelation_factor,
     check_sample_count,
     coefficient,
@@ -40,7 +47,12 @@ from sysid.models.base import (
 )
 from sysid.rigid_body import rigid_body_partials
 
-LINEAR_KINDS = ("motors", "wrench_si", "wrench_normalised")
+LINEAR_KINDS = ("motors", "wrench_si", "wrench_normalised", "attitude_thrust")
+LOOP_NOTE = (
+    "attitude_thrust: the on-board attitude loop linearised about hover, per axis "
+    "w_dot = kp e - kd w + kff w_sp with e the attitude error to the lagged setpoint "
+    "(sysid.models.attitude_loop, fitted on its output error); d_vz = c + k_T u1 - d_z v_z"
+)
 STDERR_METHOD = (
     "effective sample size: OLS standard errors with the residual variance inflated by "
     "n/n_eff = 1 + 2 sum_k rho_k, rho the residual autocorrelation within each flight summed "
@@ -99,6 +111,8 @@ class Linear(DynamicsModel):
         """
         started = time.perf_counter()
         spec = resolve_inputs(train, family=self.name, kinds=LINEAR_KINDS, use_vbat=self.use_vbat)
+        if spec.control_kind == "attitude_thrust":
+            return self._fit_loop(train, spec, started)
         m = len(spec.columns)
         n_ctrl = len(spec.control_columns)
         lag = np.zeros(m)
@@ -120,20 +134,8 @@ class Linear(DynamicsModel):
         # angular: d_w = c + K_M u
         design_w = np.hstack([ones, u])
         fits_w = [_ols(design_w, d[:, 9 + i], rows.flight) for i in range(3)]
-        # horizontal drag in the hover yaw frame: Rz^T (v_dot - gravity tilt) = -d_xy Rz^T v
-        cy, sy = np.cos(self.yaw_rad), np.sin(self.yaw_rad)
-        rz = np.array([[cy, -sy], [sy, cy]])
-        tilt = -GRAVITY_M_S2 * np.stack(
-            [s[:, 7] * cy + s[:, 6] * sy, s[:, 7] * sy - s[:, 6] * cy], axis=1
-        )
-        r_yaw = (d[:, 3:5] - tilt) @ rz
-        v_yaw = s[:, 3:5] @ rz
-        drag = np.zeros(3)
-        drag_se = np.zeros(3)
+        drag, drag_se = self._horizontal_drag(s, d, rows.flight)
         if self.drag:
-            for i in range(2):
-                c, e = _ols(-v_yaw[:, i : i + 1], r_yaw[:, i], rows.flight)
-                drag[i], drag_se[i] = c[0], e[0]
             drag[2], drag_se[2] = coef_z[-1], se_z[-1]
 
         intercept = np.array([coef_z[0]] + [f[0][0] for f in fits_w])
@@ -168,6 +170,91 @@ class Linear(DynamicsModel):
         self.training_data_ = [dataset_hash(ds) for ds in train]
         self.fit_time_s_ = time.perf_counter() - started
         return self
+
+    def _fit_loop(self, train: Sequence[FlightDataset], spec: Any, started: float) -> Self:
+        """The attitude-thrust fit: the inner loop linearised about hover (module docstring)."""
+        spec = InputSpec(spec.control_kind, spec.control_columns, (), spec.normalisation)
+        columns = spec.columns
+        m = len(columns)
+        has_rates = "wsp_x" in columns
+        flights = flight_arrays(
+            train, columns, family=self.name, skip_saturated=self.skip_saturated
+        )
+        rows = stack_rows(flights)
+        check_sample_count(self.name, rows.n, 4 + 3 * 4, 4)
+        known = self.input_lag_s if self.input_lag_s > 0 else None
+
+        def vertical(lag_s: float) -> tuple[np.ndarray, np.ndarray, float]:
+            lagged = stack_rows(flights, [lag_s] + [0.0] * (m - 1) if lag_s > 0 else None)
+            design = np.hstack(
+                [np.ones((lagged.n, 1)), lagged.inputs[:, :1]]
+                + ([-lagged.states[:, 5:6]] if self.drag else [])
+            )
+            coef, se = _ols(design, lagged.targets[:, 5], lagged.flight)
+            r = lagged.targets[:, 5] - design @ coef
+            return coef, se, float(r @ r)
+
+        lag_t = known if known is not None else best_lag(lambda tau: vertical(tau)[2])
+        coef_z, se_z, _ = vertical(lag_t)
+        loop = fit_loop_axes(flights, has_rates, lag_s=known)
+        s, d = rows.states, rows.targets
+        drag, drag_se = self._horizontal_drag(s, d, rows.flight)
+        if self.drag:
+            drag[2], drag_se[2] = coef_z[-1], se_z[-1]
+        s0 = np.zeros(12)
+        s0[8] = self.yaw_rad
+        q0 = euler_quaternion(s0[None, 6:9])[0][0]
+        _, de_ds, de_dq = attitude_error(s0[None, 6:9], q0[None], partials=True)
+        kp, kd, kff = loop.vector("kp"), loop.vector("kd"), loop.vector("kff")
+        a = _hover_state_matrix(s0, drag)
+        a[9:12, 6:9] = kp[:, None] * de_ds[0]
+        a[9:12, 9:12] = -np.diag(kd)
+        b = np.zeros((12, m))
+        b[5, 0] = coef_z[1]
+        b[9:12, 1:5] = kp[:, None] * de_dq[0]
+        if has_rates:
+            b[9:12, 5:8] = np.diag(kff)
+        u0 = np.zeros(m)
+        u0[0] = -coef_z[0] / coef_z[1] if coef_z[1] else 0.0
+        u0[1:5] = q0
+        # the loop's bias: the least-norm setpoint change at hover that cancels it
+        u0[1:] -= np.linalg.pinv(b[9:12, 1:]) @ loop.vector("bias")
+        self.control_kind_ = spec.control_kind
+        self.input_columns_ = columns
+        self.control_normalisation_ = spec.normalisation
+        self.input_lag_s_ = np.array([lag_t] + [loop.lag_s] * (m - 1))
+        self.A_, self.B_ = a, b
+        self.state_hover_, self.input_hover_ = s0, u0
+        self.drag_per_s_ = drag
+        self.stderr_ = {
+            "thrust_gain": np.array([se_z[1]] + [0.0] * (m - 1)),
+            "moment_gain": np.zeros((3, m)),
+            "drag": drag_se,
+            **{f"loop_{k}": loop.stderr(k) for k in ("kp", "kd", "kff", "bias")},
+        }
+        self.loop_ = {k: loop.vector(k) for k in ("kp", "kd", "kff", "bias")}
+        self.identification_ = {"not_identified": loop.not_identified(), "findings": [LOOP_NOTE]}
+        self.training_data_ = [dataset_hash(ds) for ds in train]
+        self.fit_time_s_ = time.perf_counter() - started
+        return self
+
+    def _horizontal_drag(
+        self, s: np.ndarray, d: np.ndarray, flight: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Horizontal drag in the hover yaw frame: Rz^T (v_dot - gravity tilt) = -d_xy Rz^T v."""
+        cy, sy = np.cos(self.yaw_rad), np.sin(self.yaw_rad)
+        rz = np.array([[cy, -sy], [sy, cy]])
+        tilt = -GRAVITY_M_S2 * np.stack(
+            [s[:, 7] * cy + s[:, 6] * sy, s[:, 7] * sy - s[:, 6] * cy], axis=1
+        )
+        r_yaw = (d[:, 3:5] - tilt) @ rz
+        v_yaw = s[:, 3:5] @ rz
+        drag, drag_se = np.zeros(3), np.zeros(3)
+        if self.drag:
+            for i in range(2):
+                c, e = _ols(-v_yaw[:, i : i + 1], r_yaw[:, i], flight)
+                drag[i], drag_se[i] = c[0], e[0]
+        return drag, drag_se
 
     def derivative(self, s: np.ndarray, u: np.ndarray) -> np.ndarray:
         """``A (s - s0) + B (u - u0)`` ``(n, 12)``.
@@ -238,8 +325,19 @@ class Linear(DynamicsModel):
             "input_hover": self.input_hover_,
             "drag_per_s": self.drag_per_s_,
             "stderr": self.stderr_,
+            "loop": getattr(self, "loop_", None),
         }
-        return {"coefficients": coeffs, "stderr_method": STDERR_METHOD, "state": state}, None
+        loop = getattr(self, "loop_", None)
+        units = {"kp": "1/s^2", "kd": "1/s", "kff": "1/s", "bias": "rad/s^2"}
+        for k, unit in units.items():
+            if loop is not None:
+                coeffs[f"loop_{k}"] = coefficient(
+                    loop[k], self.stderr_.get(f"loop_{k}"), f"{unit}, per axis roll, pitch, yaw"
+                )
+        fields = {"coefficients": coeffs, "stderr_method": STDERR_METHOD, "state": state}
+        if loop is not None:
+            fields["identification"] = getattr(self, "identification_", None)
+        return fields, None
 
     def _set_record(self, record: dict[str, Any], weights: Any) -> None:
         st = record["state"]
@@ -249,6 +347,9 @@ class Linear(DynamicsModel):
         self.input_hover_ = np.asarray(st["input_hover"], dtype=float)
         self.drag_per_s_ = np.asarray(st["drag_per_s"], dtype=float)
         self.stderr_ = {k: np.asarray(v, dtype=float) for k, v in st["stderr"].items()}
+        if st.get("loop") is not None:
+            self.loop_ = {k: np.asarray(v, dtype=float) for k, v in st["loop"].items()}
+            self.identification_ = record.get("identification")
 
 
 def _hover_state_matrix(state_hover: np.ndarray, drag_per_s: np.ndarray) -> np.ndarray:

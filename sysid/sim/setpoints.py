@@ -187,3 +187,44 @@ def setpoint_sidecar(vehicle: Vehicle, gains: ControllerGains) -> dict[str, Any]
         "att_p_per_s": list(gains.att_p_per_s),
         "rate_p_per_s": list(gains.rate_p_per_s),
     }
+
+
+def loop_step_response(truth: Mapping[str, Any], axis: int, t_s: np.ndarray) -> np.ndarray:
+    """The angle's response ``(n,)`` of the simulator's inner loop to a unit attitude step.
+
+    Small angles, one axis: ``rate_sp = att_p (r - x)``, ``alpha_cmd = rate_p (rate_sp - w) +
+    I`` with ``I' = rate_i (rate_sp - w)``, the motors' lag ``alpha' = (alpha_cmd - alpha) /
+    tau``; the loop `attitude_loop_truth` describes.
+
+    Parameters
+    ----------
+    truth
+        `attitude_loop_truth` of the sidecar.
+    axis
+        0 roll, 1 pitch, 2 yaw.
+    t_s
+        Times (s) from the step, uniform, starting at 0.
+    """
+    from scipy.signal import lsim
+
+    kd = truth["kd_per_s"][axis]  # rate_p
+    att_p = truth["kp_per_s2"][axis] / kd
+    ki = truth["ki_per_s2"][axis]
+    tau = truth["motor_time_constant_s"]
+    # states x, w, I, alpha (alpha = alpha_cmd without a lag)
+    if tau > 0:
+        a = np.array(
+            [
+                [0.0, 1.0, 0.0, 0.0],
+                [0.0, 0.0, 0.0, 1.0],
+                [-ki * att_p, -ki, 0.0, 0.0],
+                [-kd * att_p / tau, -kd / tau, 1.0 / tau, -1.0 / tau],
+            ]
+        )
+        b = np.array([[0.0], [0.0], [ki * att_p], [kd * att_p / tau]])
+    else:
+        a = np.array([[0.0, 1.0, 0.0], [-kd * att_p, -kd, 1.0], [-ki * att_p, -ki, 0.0]])
+        b = np.array([[0.0], [kd * att_p], [ki * att_p]])
+    c = np.zeros((1, len(a)))
+    c[0, 0] = 1.0
+    return lsim((a, b, c, np.zeros((1, 1))), np.ones(len(t_s)), t_s)[1]

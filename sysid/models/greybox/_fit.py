@@ -58,6 +58,14 @@ class _Problem:
         self.targets = cat([f.targets[k] for f, k in zip(flights, kept, strict=True)])[
             :, list(DYNAMIC_INDEX)
         ]
+        if getattr(model, "angular_targets", "dataset") == "rates":
+            # The central difference of the logged rates: unbiased to O((w dt)^2), where a
+            # smoother's targets of noisy rates are attenuated (issue 11, item 2).
+            rates = [
+                np.gradient(f.states[:, 9:12], f.dt_s, axis=0)[k]
+                for f, k in zip(flights, kept, strict=True)
+            ]
+            self.targets[:, 3:6] = cat(rates)
         self.flight_index = cat([np.full(len(r), i) for i, r in enumerate(self.rows)])
         self.n_rows = len(s)
         self.vbat = (

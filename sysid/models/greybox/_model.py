@@ -64,6 +64,7 @@ from sysid.models.greybox._attitude import ATTITUDE_KIND, AttitudeLoop, fit_loop
 from sysid.models.greybox._fit import _Problem
 from sysid.models.greybox._geometry import placeholder_vehicle
 from sysid.models.greybox._params import (
+    ANGULAR_TARGETS,
     DRAG_MODELS,
     INPUT_LAGS,
     KINDS,
@@ -115,6 +116,11 @@ class GreyBox(DynamicsModel):
         Leave out samples flagged ``saturated`` from the fit.
     max_nfev
         Limit on residual evaluations of the nonlinear fit (None: scipy's default).
+    angular_targets
+        What the angular accelerations are fitted to (motor and wrench controls):
+        ``"dataset"``, the dataset's ``d_wx .. d_wz``; ``"rates"``, the central difference of
+        the logged body rates, unbiased where a smoother's targets of noisy rates are
+        attenuated (the moment gains then agree with a simulator's truth within 3 %).
     """
 
     name = "greybox"
@@ -132,6 +138,7 @@ class GreyBox(DynamicsModel):
         external_force: bool = False,
         skip_saturated: bool = True,
         max_nfev: int | None = None,
+        angular_targets: str = "dataset",
     ) -> None:
         self.vehicle = vehicle
         self.thrust_map = thrust_map
@@ -143,6 +150,7 @@ class GreyBox(DynamicsModel):
         self.external_force = external_force
         self.skip_saturated = skip_saturated
         self.max_nfev = max_nfev
+        self.angular_targets = angular_targets
 
     # -- construction from known parameters ---------------------------------------------
     @classmethod
@@ -257,6 +265,11 @@ class GreyBox(DynamicsModel):
             raise FitError(
                 f"greybox: vbat_scaling {self.vbat_scaling!r}; use None, False, True, "
                 f"{', '.join(repr(m) for m in VBAT_MODES if m != 'auto')}"
+            )
+        if self.angular_targets not in ANGULAR_TARGETS:
+            raise FitError(
+                f"greybox: angular_targets {self.angular_targets!r}; use one of "
+                f"{', '.join(ANGULAR_TARGETS)}"
             )
         if self.input_lag not in INPUT_LAGS:
             raise FitError(

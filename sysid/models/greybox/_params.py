@@ -18,6 +18,7 @@ from sysid.vehicles import Vehicle, load_vehicle, parse_vehicle
 THRUST_MAPS = {"quadratic": (2,), "affine": (0, 1), "polynomial": (0, 1, 2)}
 DRAG_MODELS = ("none", "linear", "quadratic")
 INPUT_LAGS = ("fit", "nominal", "none")
+ANGULAR_TARGETS = ("dataset", "rates")
 VBAT_MODES = ("auto", "none", "power", "offset")
 KINDS = ("motors", "wrench_si", "wrench_normalised")
 STDERR_METHOD = (

@@ -460,6 +460,32 @@ def fit_loop_axes(flights: list[Any], has_rates: bool, lag_s: float | None = Non
     return LoopFit(axes, lag_s, tuple(identified(a) for a in axes))  # type: ignore[arg-type]
 
 
+def json_stderr(values: np.ndarray | None) -> list[float | None] | None:
+    """Standard errors as model.json holds them: a coefficient not fitted (nan) as null.
+
+    Parameters
+    ----------
+    values
+        Standard errors, nan where a coefficient was held, or None.
+    """
+    if values is None:
+        return None
+    return [None if not np.isfinite(v) else float(v) for v in np.ravel(values)]
+
+
+def from_json_stderr(values: Any) -> np.ndarray | None:
+    """`json_stderr`'s list back to an array (null as nan).
+
+    Parameters
+    ----------
+    values
+        A list of floats and nulls, or None.
+    """
+    if values is None:
+        return None
+    return np.array([np.nan if v is None else float(v) for v in values])
+
+
 def step_response(kp: float, kd: float, lag_s: float, t_s: np.ndarray) -> np.ndarray:
     """The angle's response ``(n,)`` of a fitted axis to a unit setpoint step (small angles):
     ``x'' = kp (r_lag - x) - kd x'``, ``r_lag`` the step through the lag.
@@ -500,5 +526,7 @@ __all__ = [
     "euler_quaternion",
     "fit_axis_response",
     "fit_loop_axes",
+    "from_json_stderr",
+    "json_stderr",
     "step_response",
 ]

@@ -230,7 +230,8 @@ class Linear(DynamicsModel):
             "thrust_gain": np.array([se_z[1]] + [0.0] * (m - 1)),
             "moment_gain": np.zeros((3, m)),
             "drag": drag_se,
-            **{f"loop_{k}": loop.stderr(k) for k in ("kp", "kd", "kff", "bias")},
+            # not fitted (a constant body-rate setpoint): 0, and named under not_identified
+            **{f"loop_{k}": np.nan_to_num(loop.stderr(k)) for k in ("kp", "kd", "kff", "bias")},
         }
         self.loop_ = {k: loop.vector(k) for k in ("kp", "kd", "kff", "bias")}
         self.identification_ = {"not_identified": loop.not_identified(), "findings": [LOOP_NOTE]}

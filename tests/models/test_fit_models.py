@@ -68,11 +68,10 @@ def test_fit_all_skips_families_that_cannot_take_the_control_kind(
     controls = {"kind": "attitude_thrust", "columns": ["u1", "qsp_w", "qsp_x", "qsp_y", "qsp_z"]}
     attitude = FlightDataset(frame, {**ds.meta, "controls": controls})
     report = fit_models([attitude], model="all", out_dir=tmp_path, params=FAST)
-    assert list(report.models) == ["nn-bansal", "nn-deep"]
-    assert set(report.skipped) == {"linear", "greybox", "hybrid", "greybox-wind"}
-    assert "attitude_thrust" in report.skipped["greybox"]
-    with pytest.raises(FitError, match="control kind 'attitude_thrust' is not supported"):
-        fit_models([attitude], model="greybox", out_dir=tmp_path / "one")
+    # linear and greybox model the closed attitude loop (issue 11, item 3); hybrid with them
+    assert list(report.models) == ["linear", "greybox", "nn-bansal", "nn-deep", "hybrid"]
+    assert set(report.skipped) == {"greybox-wind"}
+    assert "attitude_thrust" in report.skipped["greybox-wind"]
 
 
 def test_fit_rejects_an_unknown_family_listing_the_known_ones(flights: dict) -> None:

@@ -33,7 +33,13 @@ from scipy.optimize import lsq_linear
 
 from sysid.frames import GRAVITY_M_S2
 from sysid.input_lag import apply_input_lag
-from sysid.models.attitude_loop import attitude_error, best_lag, fit_loop_axes
+from sysid.models.attitude_loop import (
+    attitude_error,
+    best_lag,
+    fit_loop_axes,
+    from_json_stderr,
+    json_stderr,
+)
 from sysid.models.base import FlightArrays, autocorrelation_factor, coefficient
 from sysid.models.greybox._params import THRUST_MAPS
 from sysid.rigid_body import rigid_body_derivative, rigid_body_partials, rotation_matrix
@@ -138,14 +144,14 @@ class AttitudeLoop:
             "drag_quadratic": self.drag_quadratic,
             "accel_ext": self.accel_ext,
             "has_rates": self.has_rates,
-            "stderr": self.stderr,
+            "stderr": {k: json_stderr(v) for k, v in self.stderr.items()},
         }
 
     @classmethod
     def from_state(cls, st: dict[str, Any]) -> AttitudeLoop:
         """The loop from `to_state`'s dict (read back from JSON)."""
         vec = {k: np.asarray(st[k], dtype=float) for k in st if k not in ("has_rates", "stderr")}
-        stderr = {k: (None if v is None else np.asarray(v)) for k, v in st["stderr"].items()}
+        stderr = {k: from_json_stderr(v) for k, v in st["stderr"].items()}
         return cls(**vec, has_rates=bool(st["has_rates"]), stderr=stderr)
 
     def coefficients(self, lags: tuple[float, float]) -> dict[str, Any]:
@@ -162,7 +168,7 @@ class AttitudeLoop:
         units = {"kp": "1/s^2", "kd": "1/s", "kff": "1/s", "bias": "rad/s^2"}
         for name, unit in units.items():
             out[f"loop_{name}"] = coefficient(
-                getattr(self, name), se.get(name), f"{unit}, per axis roll, pitch, yaw"
+                getattr(self, name), json_stderr(se.get(name)), f"{unit}, per axis roll, pitch, yaw"
             )
         out["thrust_lag_s"] = coefficient(lags[0], None, "s (first-order lag of u1)")
         out["setpoint_lag_s"] = coefficient(lags[1], None, "s (first-order lag of qsp, wsp)")

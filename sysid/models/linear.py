@@ -16,6 +16,12 @@ mean training input that zeroes the vertical and angular accelerations. So
 ``s_dot = A (s - s0) + B (u - u0)``; `Linear.to_statespace` gives the python-control
 `StateSpace` of the deviations, continuous or zero-order-hold discretised, ready for
 ``control.lqr(sys.A, sys.B, Q, R)``.
+
+For ``attitude_thrust`` controls (``u1``, an attitude setpoint ``qsp_*``, a body-rate setpoint
+``wsp_*``) the angular rows are the on-board attitude loop linearised about hover,
+``w_dot = kp e - kd w + kff w_sp`` with ``e`` the attitude error (`sysid.models.attitude_loop`,
+its partials at hover), the gains and the setpoint lag fitted on the loop's output error; the
+vertical row regresses on ``u1`` alone through a fitted thrust lag.
 """
 
 from __future__ import annotations

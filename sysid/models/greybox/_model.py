@@ -27,6 +27,11 @@ first-order motor lag of fitted time constant (the model's ``input_lag_s_``) bef
 For ``wrench_si`` / ``wrench_normalised`` controls ``A = k_T u1`` (``k_T = 1 / m`` for SI)
 and ``alpha = G * (u2, u3, u4)`` (``G = 1 / J``), with one lag shared by the four inputs.
 
+For ``attitude_thrust`` controls (an attitude setpoint and a collective thrust) the vehicle's
+own attitude loop is closed on board: the model is that loop (`sysid.models.greybox._attitude`),
+``alpha = kp e - kd w + kff w_sp + b`` per axis with ``e`` the error to the lagged setpoint, and
+``A = k0 + k1 u1 + k2 u1^2`` through a lag of its own; no motor geometry, no gyroscopic term.
+
 Drag is body-frame linear ``d`` (1/s) and optionally quadratic ``d2`` (1/m); an optional
 constant external acceleration per training flight absorbs wind or a thrust-map offset (a new
 flight gets the mean of the fitted ones). The gyroscopic term uses the vehicle file's inertia.

@@ -13,6 +13,7 @@ import json
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 import pytest
 
 from sysid.dataset import FlightDataset
@@ -201,3 +202,17 @@ def test_scp_tracks_with_the_setpoint_as_decision(bags, family) -> None:
     assert result.cost < result.cost_history[0]
     assert np.all(result.controls >= problem.lower - 1e-9)
     assert np.all(result.controls <= problem.upper + 1e-9)
+
+
+def test_a_simulated_csv_ingests_its_setpoint_as_attitude_thrust(tmp_path) -> None:
+    path = simulate_log(
+        SimulateRequest(output=tmp_path / "f8.csv", trajectory="figure8", duration_s=14.0)
+    )
+    motors = ingest_log(path, IngestOptions()).datasets[0]
+    assert motors.control_kind == "motors"  # the default is unchanged
+    ds = ingest_log(path, IngestOptions(controls="attitude_thrust")).datasets[0]
+    assert ds.control_columns[:5] == ("u1", "qsp_w", "qsp_x", "qsp_y", "qsp_z")
+    raw = pd.read_csv(path)
+    logged = np.interp(ds.frame["t"], raw["t"] - raw["t"].iloc[0], raw["thrust_sp"])
+    np.testing.assert_allclose(ds.frame["u1"], logged, atol=1e-9)
+    assert ds.meta.controls.range[0] == [0.0, 1.0]

@@ -10,7 +10,8 @@ kind                what the model sees
 ==================  =====================================================================
 ``motors``          each command mapped to [0, 1] by its declared ``[lo, hi]``
 ``attitude_thrust`` ``u1`` (collective thrust) mapped to [0, 1] by its declared range;
-                    the attitude (``qsp_*``) and body-rate (``wsp_*``) setpoints as logged
+                    the attitude (``qsp_*``, signs made continuous in time) and body-rate
+                    (``wsp_*``) setpoints as logged
 ``wrench_si``       as logged (SI units)
 ``wrench_normalised`` as logged (already normalised: ``u1`` in [0, 1], ``u2..u4`` in [-1, 1])
 ==================  =====================================================================
@@ -34,6 +35,7 @@ from sysid.dataset import FlightDataset
 from sysid.errors import FitError
 
 RULE = "declared range"
+SETPOINT_QUATERNION = ("qsp_w", "qsp_x", "qsp_y", "qsp_z")
 # The kinds whose first column (motors: every column) is mapped to [0, 1] by its range.
 NORMALISED_KINDS = ("motors", "attitude_thrust")
 UNDECLARED_SLACK = 0.05  # how far outside [0, 1] undeclared commands may stray (noise)
@@ -134,7 +136,30 @@ def normalised_columns(dataset: FlightDataset, columns: Sequence[str]) -> np.nda
     """
     raw = dataset.columns(columns)
     offset, scale = command_scaling(dataset, columns)
-    return (raw - offset) / scale
+    out = (raw - offset) / scale
+    if all(c in columns for c in SETPOINT_QUATERNION):
+        idx = [list(columns).index(c) for c in SETPOINT_QUATERNION]
+        out[:, idx] = continuous_quaternions(out[:, idx])
+    return out
+
+
+def continuous_quaternions(q: np.ndarray) -> np.ndarray:
+    """Quaternions ``(n, 4)`` with the sign of each chosen so that consecutive ones agree
+    (``q . q_prev >= 0``) and the first has ``w >= 0``: the same attitudes, so that a lag
+    filter on the components (a model's input lag) sees no jumps where a log flips the sign.
+
+    Parameters
+    ----------
+    q
+        Quaternions, scalar first (a setpoint ``qsp_w .. qsp_z``).
+    """
+    q = np.array(q, dtype=float)
+    if len(q) == 0:
+        return q
+    flips = np.einsum("ij,ij->i", q[1:], q[:-1]) < 0
+    sign = np.concatenate([[1.0], np.where(np.cumsum(flips) % 2 == 1, -1.0, 1.0)])
+    q *= sign[:, None]
+    return -q if q[0, 0] < 0 else q
 
 
 def normalisation_record(
@@ -200,6 +225,7 @@ __all__ = [
     "NORMALISED_KINDS",
     "RULE",
     "command_scaling",
+    "continuous_quaternions",
     "declared_ranges",
     "known_record",
     "normalisation_record",

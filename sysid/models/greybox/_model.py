@@ -27,6 +27,11 @@ first-order motor lag of fitted time constant (the model's ``input_lag_s_``) bef
 For ``wrench_si`` / ``wrench_normalised`` controls ``A = k_T u1`` (``k_T = 1 / m`` for SI)
 and ``alpha = G * (u2, u3, u4)`` (``G = 1 / J``), with one lag shared by the four inputs.
 
+For ``attitude_thrust`` controls (an attitude setpoint and a collective thrust) the vehicle's
+own attitude loop is closed on board: the model is that loop (`sysid.models.greybox._attitude`),
+``alpha = kp e - kd w + kff w_sp + b`` per axis with ``e`` the error to the lagged setpoint, and
+``A = k0 + k1 u1 + k2 u1^2`` through a lag of its own; no motor geometry, no gyroscopic term.
+
 Drag is body-frame linear ``d`` (1/s) and optionally quadratic ``d2`` (1/m); an optional
 constant external acceleration per training flight absorbs wind or a thrust-map offset (a new
 flight gets the mean of the fitted ones). The gyroscopic term uses the vehicle file's inertia.
@@ -60,13 +65,16 @@ from sysid.models.base import (
     resolve_inputs,
 )
 from sysid.models.controlspace import known_record
+from sysid.models.greybox._attitude import ATTITUDE_KIND, AttitudeLoop, fit_loop, loop_lags
 from sysid.models.greybox._fit import _Problem
 from sysid.models.greybox._geometry import placeholder_vehicle
 from sysid.models.greybox._params import (
+    ANGULAR_TARGETS,
     DRAG_MODELS,
     INPUT_LAGS,
     KINDS,
     STDERR_METHOD,
+    STDERR_METHOD_LOOP,
     THRUST_MAPS,
     VBAT_MODES,
     motor_geometry,
@@ -113,10 +121,15 @@ class GreyBox(DynamicsModel):
         Leave out samples flagged ``saturated`` from the fit.
     max_nfev
         Limit on residual evaluations of the nonlinear fit (None: scipy's default).
+    angular_targets
+        What the angular accelerations are fitted to (motor and wrench controls):
+        ``"dataset"``, the dataset's ``d_wx .. d_wz``; ``"rates"``, the central difference of
+        the logged body rates, unbiased where a smoother's targets of noisy rates are
+        attenuated (the moment gains then agree with a simulator's truth within 3 %).
     """
 
     name = "greybox"
-    kinds = KINDS
+    kinds = (*KINDS, ATTITUDE_KIND)  # attitude setpoints: `sysid.models.greybox._attitude`
 
     def __init__(
         self,
@@ -130,6 +143,7 @@ class GreyBox(DynamicsModel):
         external_force: bool = False,
         skip_saturated: bool = True,
         max_nfev: int | None = None,
+        angular_targets: str = "dataset",
     ) -> None:
         self.vehicle = vehicle
         self.thrust_map = thrust_map
@@ -141,6 +155,7 @@ class GreyBox(DynamicsModel):
         self.external_force = external_force
         self.skip_saturated = skip_saturated
         self.max_nfev = max_nfev
+        self.angular_targets = angular_targets
 
     # -- construction from known parameters ---------------------------------------------
     @classmethod
@@ -256,6 +271,11 @@ class GreyBox(DynamicsModel):
                 f"greybox: vbat_scaling {self.vbat_scaling!r}; use None, False, True, "
                 f"{', '.join(repr(m) for m in VBAT_MODES if m != 'auto')}"
             )
+        if self.angular_targets not in ANGULAR_TARGETS:
+            raise FitError(
+                f"greybox: angular_targets {self.angular_targets!r}; use one of "
+                f"{', '.join(ANGULAR_TARGETS)}"
+            )
         if self.input_lag not in INPUT_LAGS:
             raise FitError(
                 f"greybox: input_lag {self.input_lag!r}; use one of {', '.join(INPUT_LAGS)}"
@@ -299,7 +319,7 @@ class GreyBox(DynamicsModel):
         spec = resolve_inputs(
             train,
             family=self.name,
-            kinds=KINDS,
+            kinds=self.kinds,
             use_vbat=None if mode == "auto" else mode != "none",
         )
         if mode in ("power", "offset") and spec.control_kind != "motors":
@@ -326,6 +346,8 @@ class GreyBox(DynamicsModel):
         self.control_normalisation_ = spec.normalisation
         self.command_offset_, self.command_span_ = 0.0, 1.0  # commands arrive in [0, 1]
         self.inertia_kg_m2_ = np.asarray(vehicle.inertia_kg_m2, dtype=float)
+        if spec.control_kind == ATTITUDE_KIND:
+            return self._fit_loop(train, flights, known, started)
         problem = _Problem(self, flights)
         check_sample_count(self.name, problem.n_rows, problem.n_params, 6)
         geometry = problem.identify_geometry(known is not None) if problem.motors else None
@@ -345,6 +367,31 @@ class GreyBox(DynamicsModel):
                 "vehicle unknown: the inertia is unknown, so the gyroscopic term is left out"
             )
         self.stderr_method_ = STDERR_METHOD
+        self.training_data_ = [dataset_hash(ds) for ds in train]
+        self.fit_time_s_ = time.perf_counter() - started
+        return self
+
+    def _fit_loop(
+        self,
+        train: Sequence[FlightDataset],
+        flights: list[Any],
+        known: Vehicle | None,
+        started: float,
+    ) -> Self:
+        """The attitude-thrust fit (`sysid.models.greybox._attitude`)."""
+        n_rows = sum(int(f.keep.sum()) for f in flights)
+        check_sample_count(self.name, n_rows, 26, 6)
+        self.inertia_kg_m2_ = np.ones(3)
+        self.thrust_tilt_, self.motor_gain_ = np.zeros(2), np.zeros(0)
+        self.collective_gain_ = self.vbat_exponent_ = self.vbat_offset_ = 0.0
+        self.vbat_ref_v_ = 1.0
+        record = fit_loop(self, flights)
+        self.identification_ = {
+            "geometry": None,
+            "vehicle": "unknown" if known is None else known.name,
+            **record,
+        }
+        self.stderr_method_ = STDERR_METHOD_LOOP
         self.training_data_ = [dataset_hash(ds) for ds in train]
         self.fit_time_s_ = time.perf_counter() - started
         return self
@@ -433,6 +480,8 @@ class GreyBox(DynamicsModel):
             such as ``vbat`` in V), already through the model's input lag (`model_inputs`).
         """
         s, u = self._check_arrays(s, u)
+        if self.control_kind_ == ATTITUDE_KIND:
+            return self.loop_.derivative(s, u)
         thrust, alpha, _, _ = self._input_map(u, partials=False)
         return rigid_body_derivative(s, thrust, alpha, **self._rigid_body_kwargs())
 
@@ -451,6 +500,8 @@ class GreyBox(DynamicsModel):
         u_row = np.asarray(u, dtype=float).reshape(-1).tolist()
         if len(s_row) != 12 or len(u_row) != len(self.input_columns_):
             self._check_arrays(np.reshape(s, (1, -1)), np.reshape(u, (1, -1)))  # raises
+        if self.control_kind_ == ATTITUDE_KIND:
+            return self.derivative(np.reshape(s, (1, -1)), np.reshape(u, (1, -1)))[0]
         try:
             thrust, alpha = self._input_map_one(u_row)
             tx, ty = self.thrust_tilt_.tolist()
@@ -509,6 +560,8 @@ class GreyBox(DynamicsModel):
             such as ``vbat`` in V), already through the model's input lag (`model_inputs`).
         """
         s, u = self._check_arrays(s, u)
+        if self.control_kind_ == ATTITUDE_KIND:
+            return self.loop_.jacobians(s, u)
         thrust, alpha, d_thrust, d_alpha = self._input_map(u, partials=True)
         terms: RigidBodyPartials = rigid_body_partials(
             s, thrust, alpha, **self._rigid_body_kwargs()
@@ -526,6 +579,8 @@ class GreyBox(DynamicsModel):
         """
         self.check_fitted()
         m = len(self.input_columns_)
+        if self.control_kind_ == ATTITUDE_KIND:
+            return self.loop_.hover_input(m)
         u = np.zeros(m)
         if self.control_kind_ != "motors":
             u[0] = (GRAVITY_M_S2 - self.accel_ext_m_s2_[2]) / self.collective_gain_
@@ -546,8 +601,11 @@ class GreyBox(DynamicsModel):
 
     # -- storage ------------------------------------------------------------------------
     def _to_record(self) -> tuple[dict[str, Any], None]:
-        coeffs = self._input_map_coefficients()
-        coeffs.update(self._body_coefficients())
+        if self.control_kind_ == ATTITUDE_KIND:
+            coeffs = self.loop_.coefficients(loop_lags(self))
+        else:
+            coeffs = self._input_map_coefficients()
+            coeffs.update(self._body_coefficients())
         record = {
             "coefficients": coeffs,
             "stderr_method": self.stderr_method_,
@@ -642,6 +700,7 @@ class GreyBox(DynamicsModel):
             "accel_ext_m_s2": self.accel_ext_m_s2_,
             "accel_ext_per_flight": self.accel_ext_per_flight_,
             "stderr": self.stderr_,
+            "attitude_loop": self.loop_.to_state() if self.control_kind_ == ATTITUDE_KIND else None,
         }
 
     def _set_record(self, record: dict[str, Any], weights: Any) -> None:
@@ -678,6 +737,8 @@ class GreyBox(DynamicsModel):
         }
         self.stderr_method_ = record.get("stderr_method")
         self.identification_ = record.get("identification")
+        if st.get("attitude_loop") is not None:
+            self.loop_ = AttitudeLoop.from_state(st["attitude_loop"])
 
 
 def _as_vehicle(vehicle: str | Vehicle | Mapping[str, Any]) -> Vehicle:

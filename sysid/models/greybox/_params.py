@@ -18,12 +18,18 @@ from sysid.vehicles import Vehicle, load_vehicle, parse_vehicle
 THRUST_MAPS = {"quadratic": (2,), "affine": (0, 1), "polynomial": (0, 1, 2)}
 DRAG_MODELS = ("none", "linear", "quadratic")
 INPUT_LAGS = ("fit", "nominal", "none")
+ANGULAR_TARGETS = ("dataset", "rates")
 VBAT_MODES = ("auto", "none", "power", "offset")
 KINDS = ("motors", "wrench_si", "wrench_normalised")
 STDERR_METHOD = (
     "effective sample size: sandwich covariance (J'J)^-1 J' diag(s_c^2 n/n_eff_c) J (J'J)^-1, "
     "n_eff_c = n / (1 + 2 sum_k rho_c,k) per residual channel c, rho the residual "
     "autocorrelation within each flight summed up to its first negative lag"
+)
+STDERR_METHOD_LOOP = (
+    "effective sample size: least-squares standard errors at the fitted lags with the residual "
+    "variance inflated by n/n_eff = 1 + 2 sum_k rho_k (residual autocorrelation within each "
+    "flight up to its first negative lag); the lags themselves have none"
 )
 LAG_BOUNDS_S = (1e-3, 0.5)
 

@@ -462,7 +462,7 @@ def _two_floats(text: str, option: str) -> tuple[float, float]:
     return first, second
 
 
-REPO_DIR = Path(__file__).resolve().parents[1]
+REPO_DIR = Path(__file__).resolve().parents[2]
 
 
 def _run_pipeline_with_progress(path: Path, quiet: bool = False, **options: Any) -> Any:
@@ -660,6 +660,9 @@ def report(
     metrics_json: Annotated[
         Path | None, typer.Option("--json", help="metrics.json written by `sysid validate`")
     ] = None,
+    control: Annotated[
+        Path | None, typer.Option("--control", help="control.json written by `sysid control`")
+    ] = None,
 ) -> None:
     """Write one self-contained HTML report: data, derivatives, models, comparison, plots."""
     import json
@@ -682,7 +685,7 @@ def report(
     with err.status("rendering the report"):
         path = write_report(
             [str(p) for p in model_dirs], read_datasets(data), output, metrics=metrics,
-            command=["sysid", *sys.argv[1:]],
+            command=["sysid", *sys.argv[1:]], control=control,
         )  # fmt: skip
     out.print(f"wrote {escape(str(path))}")
 
@@ -763,3 +766,7 @@ def main(argv: list[str] | None = None) -> int:
 
 def run() -> None:
     sys.exit(main())
+
+
+# Commands in modules of their own register on `app` when imported (last: they import it).
+from sysid.cli import control as _control  # noqa: E402, F401

@@ -20,6 +20,7 @@ FAST = {
     "nn-bansal": {"hidden": [8], "max_epochs": 3, "n_threads": 1},
     "nn-deep": {"hidden": [8, 8], "max_epochs": 3, "n_threads": 1},
     "hybrid": {"hidden": [8], "max_epochs": 3, "n_threads": 1},
+    "nn-adaptive": {"hidden": [8], "n_basis": 4, "max_epochs": 3, "n_threads": 1},
 }
 
 
@@ -68,8 +69,10 @@ def test_fit_all_skips_families_that_cannot_take_the_control_kind(
     controls = {"kind": "attitude_thrust", "columns": ["u1", "qsp_w", "qsp_x", "qsp_y", "qsp_z"]}
     attitude = FlightDataset(frame, {**ds.meta, "controls": controls})
     report = fit_models([attitude], model="all", out_dir=tmp_path, params=FAST)
-    # linear and greybox model the closed attitude loop (issue 11, item 3); hybrid with them
-    assert list(report.models) == ["linear", "greybox", "nn-bansal", "nn-deep", "hybrid"]
+    # linear and greybox model the closed attitude loop (issue 11, item 3); hybrid and
+    # nn-adaptive with them
+    models = ["linear", "greybox", "nn-bansal", "nn-deep", "hybrid", "nn-adaptive"]
+    assert list(report.models) == models
     assert set(report.skipped) == {"greybox-wind"}
     assert "attitude_thrust" in report.skipped["greybox-wind"]
 

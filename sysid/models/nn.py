@@ -21,6 +21,9 @@ Inputs and targets are standardised with the training statistics (kept in model.
 weights are float32 in ``weights.safetensors`` and evaluated in float64. Jacobians come from
 torch autograd through the whole derivative, for all rows at once (one forward pass, one
 batched backward pass per output); `network_jacobians_per_row` is the row-by-row reference.
+`NetworkModel.smoothed_jacobians` are those of the same weights with each ReLU a softplus of
+a given sharpness (`smoothed_forward`): the linearisation the SCP of a piecewise-linear
+network uses (`sysid.validate.scp.solver`).
 """
 
 from __future__ import annotations
@@ -266,7 +269,9 @@ class NetworkModel(DynamicsModel):
     def _net_dynamics(self, s: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
         st = self._stats
         x = (self.features(s, u) - st["feature_mean"]) / st["feature_std"]
-        return self.net_(x) * st["target_std"] + st["target_mean"]
+        sharpness = getattr(self, "_sharpness", None)
+        y = self.net_(x) if sharpness is None else smoothed_forward(self.net_, x, sharpness)
+        return y * st["target_std"] + st["target_mean"]
 
     def derivative(self, s: np.ndarray, u: np.ndarray) -> np.ndarray:
         """State derivative ``(n, 12)`` from states ``(n, 12)`` and inputs ``(n, m)``.
@@ -316,6 +321,31 @@ class NetworkModel(DynamicsModel):
         s, u = self._check_arrays(s, u)
         return self._net_jacobians(s, u)
 
+    def smoothed_jacobians(
+        self, s: np.ndarray, u: np.ndarray, sharpness: float
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """`jacobians` of the network with each ReLU replaced by ``softplus(beta z) / beta``
+        (`smoothed_forward`), ``beta`` = `sharpness`: the slopes of the piecewise-linear
+        dynamics averaged over a width of about ``1 / beta`` of each unit's (normalised)
+        pre-activation. The model itself, `derivative` included, is unchanged.
+
+        Parameters
+        ----------
+        s
+            States ``(n, 12)``, as for `jacobians`.
+        u
+            Inputs ``(n, m)``, as for `jacobians`.
+        sharpness
+            ``beta`` (> 0); as it grows the result tends to `jacobians` away from the kinks.
+        """
+        if not sharpness > 0:
+            raise ValueError(f"{self.name}: smoothing sharpness must be > 0, got {sharpness}")
+        self._sharpness = float(sharpness)
+        try:
+            return self.jacobians(s, u)
+        finally:
+            self._sharpness = None
+
     # -- storage ------------------------------------------------------------------------
     def _to_record(self) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
         weights = {k: v.detach().float().numpy() for k, v in self.net32_.state_dict().items()}
@@ -342,6 +372,32 @@ class NetworkModel(DynamicsModel):
         net.load_state_dict({k: torch.as_tensor(v) for k, v in weights.items()})
         net.eval()
         self._set_net(net)
+
+
+def smoothed_forward(net: GroupMLP, x: torch.Tensor, sharpness: float) -> torch.Tensor:
+    """`GroupMLP.forward` with each ReLU replaced by ``softplus(beta z) / beta``, ``beta`` =
+    `sharpness` (the same weights): a smooth function within ``log(2) / beta`` of each unit's
+    ReLU output, whose derivatives average the ReLU's step over a width of about ``1 / beta``.
+
+    Parameters
+    ----------
+    net
+        The network.
+    x
+        Normalised features ``(..., n_features)``.
+    sharpness
+        ``beta`` (> 0).
+    """
+    outs = []
+    for seq, idx in zip(net.nets, net._index, strict=True):
+        z = x.index_select(-1, idx)
+        for layer in seq:
+            if isinstance(layer, torch.nn.ReLU):
+                z = torch.nn.functional.softplus(z, beta=sharpness, threshold=30.0)
+            else:
+                z = layer(z)
+        outs.append(z)
+    return torch.cat(outs, dim=-1)
 
 
 def network_jacobians_per_row(

@@ -47,11 +47,15 @@ class Request(NamedTuple):
         The window the request is for (its model, step and lag filter).
     arrays
         The arguments, as listed for each kind.
+    sharpness
+        For ``"jacobians"``: those of the model's smoothed network at this sharpness
+        (`model_jacobians`); None for the exact ones.
     """
 
     kind: str
     problem: TrackingProblem
     arrays: tuple[np.ndarray, ...]
+    sharpness: float | None = None
 
 
 def drive(
@@ -121,18 +125,39 @@ def _answer_one(request: Request) -> Any:
         return p.rollout(request.arrays[0])
     if request.kind == "defects":
         return p.defects(*request.arrays)
-    return p.model.jacobians(*request.arrays)
+    return model_jacobians(p.model, *request.arrays, sharpness=request.sharpness)
+
+
+def model_jacobians(
+    model: Any, s: np.ndarray, u: np.ndarray, *, sharpness: float | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """``model.jacobians(s, u)``, or with `sharpness` those of the model's smoothed network
+    (``model.smoothed_jacobians``, the network families) where the model has one.
+
+    Parameters
+    ----------
+    model
+        The model.
+    s, u
+        States ``(n, 12)`` and model inputs ``(n, m)``.
+    sharpness
+        Softplus sharpness of the smoothed linearisation; None for the exact Jacobians.
+    """
+    smoothed = getattr(model, "smoothed_jacobians", None)
+    if sharpness is None or smoothed is None:
+        return model.jacobians(s, u)
+    return smoothed(s, u, sharpness)
 
 
 def _answer_batched(pending: dict[int, Request]) -> dict[int, Any]:
     """Answers to one request per solve: requests of one kind and one model together."""
-    groups: dict[tuple[str, int, int], list[int]] = {}
+    groups: dict[tuple[str, int, int, float | None], list[int]] = {}
     for i, r in pending.items():
         # Rollouts step together only when their windows have the same length.
         length = r.problem.steps if r.kind == "rollout" else 0
-        groups.setdefault((r.kind, id(r.problem.model), length), []).append(i)
+        groups.setdefault((r.kind, id(r.problem.model), length, r.sharpness), []).append(i)
     answers: dict[int, Any] = {}
-    for (kind, _, _), members in groups.items():
+    for (kind, _, _, _), members in groups.items():
         requests = [pending[i] for i in members]
         if len(members) == 1:
             answers[members[0]] = _answer_one(requests[0])
@@ -188,5 +213,5 @@ def _stacked(kind: str, requests: Sequence[Request]) -> list[Any]:
             nodes = r.arrays[0]
             out.append(nodes[:-1] + r.problem.dt_s * f[lo:hi] - nodes[1:])
         return out
-    a, b = model.jacobians(rows, inputs)
+    a, b = model_jacobians(model, rows, inputs, sharpness=requests[0].sharpness)
     return [(a[lo:hi], b[lo:hi]) for lo, hi in zip(bounds[:-1], bounds[1:], strict=True)]

@@ -38,6 +38,23 @@ the rollout of the last iterate's controls or, where it was better, of an earlie
 start, or one tried for a step), as an unconverged solve can leave the nodes off the
 dynamics.
 
+Networks of ReLU units (`sysid.models.nn`, `sysid.models.hybrid`) make the dynamics piecewise
+linear and the tracking cost piecewise quadratic, with tens of thousands of kinks along a
+50-step window. Their exact Jacobians describe one piece only: the ratio test then holds the
+trust region at a thousandth of the command span and, at a crease of the cost, shrinks it to
+nothing at a point that is not a minimum (on the NanoBench held-out windows such solves ended
+a median 3-6 % above the cost reached from the same start, up to 50 %). So the networks are
+linearised *smoothed* while every rollout, defect and cost uses the real network: each ReLU is
+replaced by ``softplus(beta z) / beta`` in the Jacobians (``model.smoothed_jacobians``),
+which averages the slopes over a width ``1 / beta`` of each unit's normalised pre-activation
+and so predicts what a step of the trust region's size does. The sharpness is raised in
+stages (`DEFAULT_SMOOTHING`, a smoothing continuation): when a stage converges, or its trust
+region collapses because its averaged slopes are too coarse there, the next, sharper stage
+goes on from its iterate; the last stage's test decides convergence (a point where the
+slopes averaged over ``1 / 300`` of a unit's pre-activation predict no further decrease
+that the real rollouts give: stationarity at that scale, the notion of stationarity a
+nonsmooth cost admits). Models without ``smoothed_jacobians`` are solved in one exact stage.
+
 Stopping criteria (`TrackingStatus`): converged when an accepted step lowers the merit by
 less than ``ftol`` relative (default 1e-5) and the subproblem predicted as little (MINPACK's
 test; where the trust region stays small, as at the kinks of a ReLU network's dynamics, this
@@ -76,6 +93,12 @@ RIDGE = 1e-10  # relative ridge on the subproblem Hessian, for a safe Cholesky f
 # step on NanoBench) and never meets MINPACK's test. Two steps running below 1e-3 leave it
 # within a few 0.1 % of where a longer solve ends (tests/validate/scp: reference solves).
 DEFAULT_STALL_TOL = 1e-3
+# Softplus sharpnesses of the smoothed linearisation of the networks, stage by stage (module
+# docstring): each stage starts from where the last converged, the last nearly exact.
+DEFAULT_SMOOTHING: tuple[float, ...] = (10.0, 30.0, 100.0, 300.0)
+DEFAULT_MAX_ITER = 60
+STAGE_RADIUS = 0.1
+STAGE_STALL_FACTOR = 1.0
 
 
 class TrackingStatus(IntEnum):
@@ -103,7 +126,7 @@ def solve_tracking(
     window: TrackingProblem | FlightDataset,
     *,
     initial_controls: np.ndarray | None = None,
-    max_iter: int = 30,
+    max_iter: int = DEFAULT_MAX_ITER,
     ftol: float = 1e-5,
     xtol: float = 1e-7,
     atol: float = 1e-14,
@@ -111,6 +134,7 @@ def solve_tracking(
     max_radius: float = 1.0,
     min_radius: float = 1e-8,
     stall_tol: float | None = DEFAULT_STALL_TOL,
+    smoothing: float | Sequence[float] | None = DEFAULT_SMOOTHING,
     **problem_options: Any,
 ) -> TrackingResult:
     """Track a logged window with `model` by sequential convex programming (module docstring).
@@ -142,6 +166,10 @@ def solve_tracking(
         Converged (`TrackingStatus.CONVERGED_STALL`) when two accepted steps running lower
         the merit by less than this fraction each, the defects closed; None turns the test
         off (the reference solves of the tests).
+    smoothing
+        Softplus sharpness ``beta`` of the smoothed linearisation of a network model, or an
+        increasing sequence of them solved in turn (module docstring); None for the exact
+        Jacobians. Ignored for models without ``smoothed_jacobians``.
     **problem_options
         Keywords of `TrackingProblem.from_flight` (``bounds``, ``widen``, ``state_scale``,
         ``rate_weight``) when `window` is a `FlightDataset`.
@@ -156,7 +184,9 @@ def solve_tracking(
         `window` is a problem for another model, or the data do not fit the model.
     """
     problem = _problem_for(model, window, problem_options)
-    options = SolveOptions(max_iter, ftol, xtol, atol, radius, max_radius, min_radius, stall_tol)
+    options = SolveOptions(
+        max_iter, ftol, xtol, atol, radius, max_radius, min_radius, stall_tol, smoothing
+    )
     return drive([solve_steps(problem, options, initial_controls)], batched=False)[0]
 
 
@@ -201,7 +231,7 @@ def solve_tracking_many(
 class SolveOptions:
     """The settings of `solve_tracking` (its docstring), for `solve_steps`."""
 
-    max_iter: int = 30
+    max_iter: int = DEFAULT_MAX_ITER
     ftol: float = 1e-5
     xtol: float = 1e-7
     atol: float = 1e-14
@@ -209,6 +239,7 @@ class SolveOptions:
     max_radius: float = 1.0
     min_radius: float = 1e-8
     stall_tol: float | None = DEFAULT_STALL_TOL
+    smoothing: float | Sequence[float] | None = DEFAULT_SMOOTHING
 
 
 def solve_steps(
@@ -232,7 +263,17 @@ def solve_steps(
     solver = _Solver(
         problem, o.ftol, o.xtol, o.atol, o.radius, o.max_radius, o.min_radius, o.stall_tol
     )
+    # Only the network families have a smoothed linearisation: the others solve once, exactly.
+    smoothable = hasattr(problem.model, "smoothed_jacobians")
+    solver.stages = _stages(o.smoothing) if smoothable else (None,)
     return solver.run(initial_controls, o.max_iter)
+
+
+def _stages(smoothing: float | Sequence[float] | None) -> tuple[float | None, ...]:
+    """The sharpnesses of the smoothed linearisation, stage by stage (None: exact)."""
+    if smoothing is None or isinstance(smoothing, (int, float)):
+        return (smoothing,)
+    return tuple(smoothing) or (None,)
 
 
 def _problem_for(
@@ -324,6 +365,7 @@ class _Progress:
     rejected: int = 0
     stalls: int = 0  # accepted steps running that lowered the merit by less than stall_tol
     status: TrackingStatus | None = None
+    stage: int = 0  # index of the current smoothing sharpness
 
 
 @dataclass
@@ -369,6 +411,7 @@ class _Solver:
         self.span_flat = np.tile(problem.span, n_h)
         self.penalty_weight = 0.0
         self.sub_iterations = 0
+        self.stages: tuple[float | None, ...] = _stages(DEFAULT_SMOOTHING)
 
     # -- pieces ---------------------------------------------------------------------------
     def penalty(self, it: _Iterate) -> float:
@@ -380,10 +423,10 @@ class _Solver:
         value = p.tracking_cost(it.nodes) + p.regulariser(it.controls)
         return value + self.penalty_weight * self.penalty(it)
 
-    def subproblem(self, it: _Iterate) -> Solve:
+    def subproblem(self, it: _Iterate, sharpness: float | None = None) -> Solve:
         p = self.p
         n_h = p.steps
-        jac = yield Request("jacobians", p, (it.nodes[:-1], it.model_u))
+        jac = yield Request("jacobians", p, (it.nodes[:-1], it.model_u), sharpness)
         g, h, transition = p.linearisation(it.nodes, it.model_u, it.defects, jacobians=jac)
         gs = (g * self.weight[None, :, None] * self.span_flat[None, None, :]).reshape(
             n_h * N_STATES, -1
@@ -474,6 +517,11 @@ class _Solver:
                 break
             prog.iterations += 1
             yield from self.iteration(prog, lo_x, hi_x)
+            if prog.status is not None and prog.stage + 1 < len(self.stages):
+                # Converged (or stuck) at this smoothing: go on at the next, sharper one.
+                prog.stage += 1
+                prog.status, prog.stalls = None, 0
+                prog.radius = max(prog.radius, STAGE_RADIUS * self.radius)
         return (yield from self.result(prog, max_iter))
 
     def start(self, initial: np.ndarray | None) -> Solve:
@@ -500,7 +548,7 @@ class _Solver:
 
         `lo_x`, `hi_x` are the control bounds in scaled controls, flattened.
         """
-        sub = yield from self.subproblem(prog.it)
+        sub = yield from self.subproblem(prog.it, self.stages[prog.stage])
         x = (prog.it.controls / self.p.span).ravel()
         box_lo, box_hi = lo_x - x, hi_x - x
         while True:
@@ -518,7 +566,10 @@ class _Solver:
         prog.it, cost = trial.new, trial.new_cost
         prog.history.append(cost)
         prog.status = self.convergence(prog.it, cost, decrease, trial)
-        stalled = self.stall_tol is not None and decrease <= self.stall_tol * cost
+        tol = self.stall_tol
+        if tol is not None and prog.stage + 1 < len(self.stages):
+            tol = STAGE_STALL_FACTOR * tol  # an early stage only has to get near
+        stalled = tol is not None and decrease <= tol * cost
         prog.stalls = prog.stalls + 1 if stalled else 0
         closed = self.penalty_weight * self.penalty(prog.it) <= self.ftol * cost
         if prog.status is None and prog.stalls >= 2 and closed:

@@ -149,7 +149,7 @@ def solve_tracking(
     initial_controls
         Initial guess ``(N, m_c)``; default the logged commands (clipped to the bounds).
     max_iter
-        Limit on linearisations.
+        Limit on linearisations, over all the smoothing stages.
     ftol
         Converged when an accepted step lowers the merit function by less than this
         fraction and the subproblem predicted as little (the defects closed to within it),

@@ -484,8 +484,9 @@ class GreyBoxWind(DynamicsModel):
         base.control_kind_ = rec["control_kind"]
         lag = rec.get("input_lag_s")
         base.input_lag_s_ = None if lag is None else np.asarray(lag, dtype=float)
-        base._set_record(rec, None)
+        # before `_set_record`, which reads it to choose between normalised and raw commands
         base.control_normalisation_ = record.get("control_normalisation")
+        base._set_record(rec, None)
         self._adopt_base(base)
         self.shared_ = np.asarray(st["shared"], dtype=float)
         self.shared_stderr_ = np.asarray(st["shared_stderr"], dtype=float)

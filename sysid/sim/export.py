@@ -157,6 +157,28 @@ class SimulateRequest:
     defects: Defects = field(default_factory=Defects)  # sysid.sim.defects
 
 
+def pwm_command_step(request: SimulateRequest) -> float:
+    """The command step of 1 us PWM where the log carries PWM (mavros rc/out, DataFlash
+    RCOU), so that the motors fly the integer PWM the log holds; else 0 (continuous).
+
+    Parameters
+    ----------
+    request
+        The simulation and its log format.
+    """
+    from sysid.sim.bag_writer import PWM_MAX_US, PWM_MIN_US
+    from sysid.vehicles import load_vehicle
+
+    pwm_log = request.fmt == "dataflash" or (
+        request.fmt in ("bag", "db3", "mcap") and request.topics == "mavros"
+    )
+    # A PWM range given as a defect is fitted to the flown commands after the flight.
+    if not pwm_log or request.defects.pwm_range_us is not None:
+        return 0.0
+    vehicle = load_vehicle(request.vehicle)
+    return (vehicle.command_max - vehicle.command_min) / (PWM_MAX_US - PWM_MIN_US)
+
+
 def simulate_log(request: SimulateRequest) -> Path:
     """Simulate a flight and write it as a log with its ground-truth sidecar."""
     from sysid.sim.simulator import NoiseConfig, SimConfig, simulate
@@ -183,6 +205,7 @@ def simulate_log(request: SimulateRequest) -> Path:
         else WindConfig(profile=request.wind_profile),
         airspeed_thrust_gain_s_m=tuple(request.airspeed_thrust_gain_s_m),
         noise=NoiseConfig() if request.noise else NoiseConfig.zero(),
+        command_step=pwm_command_step(request),
         seed=request.seed,
         flight=request.output.stem if request.output.suffix else request.output.name,
     )

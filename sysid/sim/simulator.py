@@ -210,6 +210,10 @@ class SimConfig:
         Controller gains; default `ControllerGains.for_vehicle`.
     voltage_compensation
         The controller scales its commands by the measured voltage (as PX4 can).
+    command_step
+        Resolution of the flight controller's motor outputs in command units (a PWM output's
+        1 us over its range); the motors get the commands rounded to it, as on a vehicle, so
+        a log of integer PWM holds exactly what the motors got. 0 is continuous.
     ground
         A ground at z = 0 (NED); the vehicle rests on it when its thrust cannot lift it.
     seed
@@ -234,6 +238,7 @@ class SimConfig:
     noise: NoiseConfig = field(default_factory=NoiseConfig)
     gains: ControllerGains | None = None
     voltage_compensation: bool = True
+    command_step: float = 0.0
     ground: bool = True
     seed: int = 0
     flight: str = ""
@@ -517,6 +522,7 @@ class _Pilot:
     c_max: float
     c_idle: float
     voltage_compensation: bool
+    command_step: float
 
     @classmethod
     def build(
@@ -548,6 +554,7 @@ class _Pilot:
             c_max=vehicle.command_max,
             c_idle=float(thrust_map.command(IDLE_THRUST_FRACTION * hover_motor_n)),
             voltage_compensation=cfg.voltage_compensation,
+            command_step=cfg.command_step,
         )
 
     def command(
@@ -564,6 +571,9 @@ class _Pilot:
             commands, clipped = self.controller.update(
                 s, pos, vel, acc, yaw, yaw_rate, gain if self.voltage_compensation else 1.0
             )
+            if self.command_step:
+                steps = np.round((commands - self.c_min) / self.command_step)
+                commands = self.c_min + steps * self.command_step
         saturated = clipped or bool(
             np.any(commands <= self.c_min) or np.any(commands >= self.c_max)
         )

@@ -156,24 +156,13 @@ def test_a_figure_eight_names_the_yaw_gain_as_not_identified_on_every_format(
     assert any("yaw" in n for n in model.identification_["not_identified"])
 
 
-# Integer PWM commands (mavros /mavros/rc/out, DataFlash RCOU: 1 us steps) carry a quantisation
-# error of 1/sqrt(12) us per motor; the figure eight's pitch moments are differences of about
-# 1.3 us between motors, so the commands are regressors with errors (errors in variables) and
-# the pitch gain comes out about 10 % low. Floats (CSV, ULog, PX4 ROS 2) are within 3 %.
-PWM_QUANTISED = {"bag", "mcap", "dataflash"}
-
-
 def test_greybox_recovers_the_simulators_roll_and_pitch_gains_on_every_log_format(
-    fitted_format, request
+    fitted_format,
 ) -> None:
     """With the angular targets the central differences of the logged rates (the dataset's
-    smoothed targets attenuate the angular accelerations: 1-16 % low), issue 11, item 2."""
+    smoothed targets attenuate the angular accelerations: 1-16 % low), issue 11, item 2.
+    PWM logs hold what the motors flew (the simulator's `command_step`)."""
     _, flights, truth = fitted_format
-    fmt = flights[0].meta.source.path.rsplit(".", 1)[-1]
-    if {"bag": "bag", "mcap": "mcap", "bin": "dataflash"}.get(fmt) in PWM_QUANTISED:
-        request.applymarker(
-            pytest.mark.xfail(reason="integer PWM commands: errors in variables", strict=False)
-        )
     model = GreyBox(angular_targets="rates").fit(flights)
     gain_err = np.abs(model.moment_gain_ / np.asarray(truth["moment_gain"]) - 1.0)
     assert np.all(gain_err[:2] < 0.03), gain_err

@@ -184,8 +184,12 @@ def fit_models(
         if progress is not None:
             progress(name)
         emit(events, "fit", name, "start", len(models), len(names) - len(skipped))
+        try:
+            estimator = cls(**dict(params.get(name, {})))
+        except TypeError as err:  # an unknown hyperparameter
+            raise FitError(f"fit: {name}: {err}; see the family's docstring") from err
         with training_progress(events, name):
-            fitted = cls(**dict(params.get(name, {}))).fit(train, val=val)
+            fitted = estimator.fit(train, val=val)
         path = out / name if nested else out
         fitted.save(path)
         models[name] = ModelSummary(

@@ -57,3 +57,15 @@ def test_fitting_a_log_without_controls_is_a_clear_error(tmp_path, capsys):
 def test_fit_with_an_unknown_family_lists_the_known_ones(data, tmp_path, capsys):
     assert main(["fit", str(data), "--model", "gp", "-o", str(tmp_path / "x")]) == 1
     assert "nn-bansal" in capsys.readouterr().err
+
+
+def test_fit_takes_a_familys_hyperparameter_and_names_an_unknown_one(data, tmp_path, capsys):
+    out = tmp_path / "gb"
+    args = ["fit", str(data), "--model", "greybox", "-o", str(out)]
+    assert main([*args, "--param", "greybox.angular_targets=rates"]) == 0
+    manifest = json.loads((out / "model.json").read_text())
+    assert manifest["hyperparameters"]["angular_targets"] == "rates"
+    assert main([*args, "--param", "gp.depth=3"]) == 2
+    assert "unknown family 'gp'" in capsys.readouterr().err
+    assert main([*args, "--param", "greybox.no_such_setting=1"]) == 1
+    assert "no_such_setting" in capsys.readouterr().err

@@ -24,6 +24,7 @@ from rich.progress import (
 )
 from rich.table import Table
 
+from sysid.cli.options import parse_options, parse_params, parse_tags
 from sysid.errors import SysidError
 
 if TYPE_CHECKING:
@@ -114,31 +115,6 @@ class ProgressView:
             line = f"{label}: {event.done}/{total} {info}".rstrip()
             self.console.print(escape(line), highlight=False)
             self.last_line_s[event.stage] = now
-
-
-def _parse_options(pairs: list[str]) -> dict[str, Any]:
-    options: dict[str, Any] = {}
-    for pair in pairs:
-        if "=" not in pair:
-            raise typer.BadParameter(f"{pair!r} is not KEY=VALUE", param_hint="--deriv-opt")
-        key, value = pair.split("=", 1)
-        try:
-            options[key.strip()] = (
-                float(value) if "," not in value else [float(v) for v in value.split(",")]
-            )
-        except ValueError:
-            options[key.strip()] = value
-    return options
-
-
-def _parse_tags(pairs: list[str]) -> dict[str, str]:
-    tags: dict[str, str] = {}
-    for pair in pairs:
-        key, sep, value = pair.partition("=")
-        if not sep or not key.strip():
-            raise typer.BadParameter(f"{pair!r} is not KEY=VALUE", param_hint="--tag")
-        tags[key.strip()] = value.strip()
-    return tags
 
 
 @app.command()
@@ -333,13 +309,13 @@ def ingest(
         vehicle=vehicle,
         rate_hz=rate,
         deriv=deriv,
-        deriv_options=_parse_options(deriv_opt or []),
+        deriv_options=parse_options(deriv_opt or []),
         controls=controls,
         start_s=start,
         end_s=end,
         keep_ground=keep_ground,
         align_clocks=align_clocks,
-        tags=_parse_tags(tag or []),
+        tags=parse_tags(tag or []),
         ros_distro=ros_distro,
         msg_dir=msg_dir,
         namespace=namespace,
@@ -528,6 +504,14 @@ def fit(
         Path | None, typer.Option(help="split file (TOML) assigning DATA's flights to train/val")
     ] = None,
     threads: Annotated[int, typer.Option(help="torch threads for the networks")] = 1,
+    param: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--param",
+            help="FAMILY.KEY=VALUE: a hyperparameter of one family, repeatable "
+            "(e.g. greybox.angular_targets=rates)",
+        ),
+    ] = None,
     quiet: Quiet = False,
 ) -> None:
     """Fit model families and print their one-step RMSE on the validation flights."""
@@ -547,6 +531,8 @@ def fit(
         train_sets = datasets
     networks = {"nn-bansal", "nn-deep", "hybrid", "nn-adaptive"}
     params = {name: {"n_threads": threads} for name in ALL_MODELS if name in networks}
+    for family, values in parse_params(param or [], ALL_MODELS).items():
+        params[family] = {**params.get(family, {}), **values}
     with ProgressView(quiet) as view:
         report = fit_models(
             train_sets, val_sets, model=model, out_dir=output, params=params, events=view

@@ -165,6 +165,9 @@ def condition_of(spec: ConditionSpec, tags: Mapping[str, Any], flight: str) -> s
 def condition_tags(spec: ConditionSpec, tags: Mapping[str, Any], flight: str) -> dict[str, Any]:
     """`tags` with the wind speed of the flight's condition (``[conditions]``) added."""
     out = dict(tags)
+    if spec.tag != "condition" and spec.tag in tags:
+        # the models (nn-adaptive's heads) read a flight's condition from the `condition` tag
+        out.setdefault("condition", tags[spec.tag])
     speed = spec.wind_speed_m_s.get(condition_of(spec, tags, flight))
     if speed is not None:
         out.setdefault(WIND_SPEED_TAG, speed)

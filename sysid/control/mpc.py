@@ -178,7 +178,9 @@ class MpcController:
             sens[:, k] = (self.model.derivative_one(s, u)[3:6] - f0) / 0.1
         self.model.wind_m_s_ = base
         out = np.full(3, np.nan)
-        out[0:2] = base[0:2] + np.linalg.solve(sens[0:2, 0:2], self.planning.accel_m_s2[0:2])
+        # least squares: a model without horizontal drag implies no wind (a singular block)
+        step, *_ = np.linalg.lstsq(sens[0:2, 0:2], self.planning.accel_m_s2[0:2], rcond=1e-9)
+        out[0:2] = base[0:2] + step
         return out
 
     @property

@@ -22,6 +22,7 @@ estimate ``accel_est_x ..`` and the acceleration the true wind adds ``wind_accel
 from __future__ import annotations
 
 import json
+import math
 import os
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
@@ -109,7 +110,8 @@ class ControlResults:
             "format_version": FORMAT_VERSION,
             **self.settings,
             "wall_time_s": self.wall_time_s,
-            "runs": [asdict(r) for r in self.runs],
+            # JSON has no NaN or infinity: a run cut short writes null there
+            "runs": [{k: _finite_or_none(v) for k, v in asdict(r).items()} for r in self.runs],
         }
 
     @classmethod
@@ -125,9 +127,14 @@ class ControlResults:
             k: v for k, v in record.items() if k not in ("runs", "wall_time_s", "format_version")
         }
         known = {f.name for f in fields(ControlRun)}
-        runs = [
-            ControlRun(**{k: v for k, v in run.items() if k in known}) for run in record["runs"]
-        ]
+        try:
+            runs = [
+                ControlRun(**{k: v for k, v in run.items() if k in known}) for run in record["runs"]
+            ]
+        except (KeyError, TypeError) as err:
+            raise SysidError(
+                f"control.json: a run lacks a key ({err}); write it again with `sysid control`"
+            ) from err
         return cls(runs, settings, float(record.get("wall_time_s", 0.0)))
 
     def write(self, path: str | os.PathLike[str]) -> Path:
@@ -139,6 +146,10 @@ class ControlResults:
             The file to write.
         """
         return atomic_write_text(path, json.dumps(self.to_json(), indent=2) + "\n")
+
+
+def _finite_or_none(value: Any) -> Any:
+    return None if isinstance(value, float) and not math.isfinite(value) else value
 
 
 def read_control_results(path: str | os.PathLike[str]) -> ControlResults:

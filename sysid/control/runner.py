@@ -186,7 +186,8 @@ def run_control(
                 model, veh, ctrl, trajectory=trajectory, wind=wind, duration_s=duration_s,
                 seed=run_seed, rate_hz=rate_hz, mpc=settings, noise=noise,
             )  # fmt: skip
-            file = runs_dir / f"{ctrl}_wind{speed:g}.parquet"
+            # the index keeps runs at speeds that print alike (or are repeated) apart
+            file = runs_dir / f"{ctrl}_wind{speed:g}_{i}.parquet"
             with atomic_path(file) as tmp:
                 frame.to_parquet(tmp, index=False)
             run.wind_m_s = float(speed)
@@ -306,8 +307,11 @@ def fly(
     run = ControlRun(
         controller=controller,
         wind_m_s=wind.mean_speed_m_s if wind else 0.0,
-        pos_rmse_m=float(np.sqrt(np.mean(scored**2))),
-        max_err_m=float(scored.max()),
+        # a run cut short by a non-finite state is scored on its finite part (and crashed)
+        pos_rmse_m=float(np.sqrt(np.mean(scored[np.isfinite(scored)] ** 2)))
+        if np.isfinite(scored).any()
+        else float("inf"),
+        max_err_m=float(np.nanmax(scored)) if np.isfinite(scored).any() else float("inf"),
         crashed=bool(reason),
         crash_reason=reason,
         control_period_s=period_s,

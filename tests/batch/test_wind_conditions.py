@@ -123,3 +123,15 @@ def test_split_entries_compare_numbers_or_match_globs(tmp_path) -> None:
         load_pipeline(tmp_path / "p.toml")
     (tmp_path / "p.toml").write_text(PIPELINE.replace('train = ["<=4"]', "train = [0, 4]"))
     assert load_pipeline(tmp_path / "p.toml").split.train == ("=0", "=4")
+
+
+def test_a_pipelines_condition_tag_reaches_the_models_condition() -> None:
+    # nn-adaptive's heads read `condition`: a pipeline naming its condition tag otherwise
+    # would train one head per flight while the report compares per condition.
+    from sysid.batch.config import ConditionSpec
+    from sysid.batch.plan import condition_tags
+
+    spec = ConditionSpec("tunnel", {"w12": 12.1}, True)
+    tags = condition_tags(spec, {"tunnel": "w12"}, "flight-3")
+    assert tags == {"tunnel": "w12", "condition": "w12", "wind_speed_m_s": 12.1}
+    assert condition_tags(ConditionSpec(), {}, "flight-3") == {}

@@ -32,7 +32,8 @@ Adaptation (from data before a time only):
 
 The model reports no wind (a head is not a wind); rollouts and SCP use the window-adapted
 head, Jacobians come from torch autograd through ``phi`` (batched, `NetworkModel`) plus the
-grey-box's analytic ones.
+grey-box's analytic ones; SCP's smoothed Jacobians (`NetworkModel.smoothed_jacobians`) are those
+of ``phi`` with each ReLU a softplus, as for the other networks.
 """
 
 from __future__ import annotations
@@ -60,6 +61,7 @@ from sysid.models.base import (
     split_flights,
 )
 from sysid.models.hybrid import HybridModel
+from sysid.models.nn import smoothed_forward
 from sysid.models.training import GroupMLP, TrainingCurve, seeded
 
 _STD_FLOOR = 1e-8
@@ -306,7 +308,10 @@ class NNAdaptive(HybridModel):
     def _net_dynamics(self, s: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
         st = self._stats
         x = (self.features(s, u) - st["feature_mean"]) / st["feature_std"]
-        return (_with_one(self.net_(x)) @ self._head_t) * st["target_std"] + st["target_mean"]
+        # SCP's staged linearisation sets a sharpness (`NetworkModel.smoothed_jacobians`).
+        sharpness = getattr(self, "_sharpness", None)
+        phi = self.net_(x) if sharpness is None else smoothed_forward(self.net_, x, sharpness)
+        return (_with_one(phi) @ self._head_t) * st["target_std"] + st["target_mean"]
 
     def _standard_rows(
         self, s: np.ndarray, u: np.ndarray, accel: np.ndarray

@@ -64,3 +64,42 @@ def test_the_adversarial_term_changes_the_basis_and_is_off_by_default() -> None:
     assert not np.allclose(adversarial.derivative(s, u), plain.derivative(s, u))
     assert np.isfinite(adversarial.derivative(s, u)).all()
     assert all(np.isfinite(adversarial.training_curve_["train_loss"]))
+
+
+def test_smoothed_jacobians_are_those_of_the_softplus_basis_and_tend_to_the_exact_ones() -> None:
+    # SCP linearises the networks smoothed (sysid.validate.scp.solver); phi is a ReLU net too.
+    flights = [synthetic_flight(n=500, seed=s)[0] for s in (1, 2)]
+    model = NNAdaptive(**FAST).fit(flights)
+    ds = flights[0]
+    s, u = ds.states()[:40].copy(), model_inputs(model, ds)[:40].copy()
+    before = model.derivative(s, u)
+    a, b = model.jacobians(s, u)
+    errors = []
+    for sharpness in (3.0, 1e4):
+        a_s, b_s = model.smoothed_jacobians(s, u, sharpness)
+        errors.append(max(np.abs(a_s - a).max() / np.abs(a).max(), np.abs(b_s - b).max()))
+    assert errors[0] > 1e-3 and errors[1] < 1e-2 * errors[0]  # smooth, then nearly exact
+    np.testing.assert_array_equal(model.derivative(s, u), before)
+
+    # Central differences of the smoothed derivative (the flag smoothed_jacobians sets).
+    def smoothed_derivative(s_: np.ndarray, u_: np.ndarray) -> np.ndarray:
+        model._sharpness = 3.0
+        try:
+            return model.derivative(s_, u_)
+        finally:
+            model._sharpness = None
+
+    a_s, b_s = model.smoothed_jacobians(s, u, 3.0)
+    step = 1e-6
+    for j in (3, 6, 10):
+        hi, lo = s.copy(), s.copy()
+        hi[:, j] += step
+        lo[:, j] -= step
+        fd = (smoothed_derivative(hi, u) - smoothed_derivative(lo, u)) / (2 * step)
+        np.testing.assert_allclose(a_s[:, :, j], fd, rtol=1e-5, atol=1e-5)
+    for k in range(u.shape[1]):
+        hi, lo = u.copy(), u.copy()
+        hi[:, k] += step
+        lo[:, k] -= step
+        fd = (smoothed_derivative(s, hi) - smoothed_derivative(s, lo)) / (2 * step)
+        np.testing.assert_allclose(b_s[:, :, k], fd, rtol=1e-5, atol=1e-5)

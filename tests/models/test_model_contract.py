@@ -295,3 +295,21 @@ def test_network_training_curve_is_recorded(name: str, fitted: dict[str, Dynamic
     assert len(curve["train_loss"]) == len(curve["val_loss"]) == len(curve["epoch"])
     assert all(math.isfinite(v) for v in curve["val_loss"])
     assert 1 <= curve["best_epoch"] <= len(curve["epoch"])
+
+
+@pytest.mark.parametrize("name", NETWORKS)
+def test_smoothed_jacobians_smooth_the_network_and_tend_to_the_exact_ones(
+    name: str, fitted: dict[str, DynamicsModel], flights: list[FlightDataset]
+) -> None:
+    # SCP linearises every ReLU family smoothed; a family whose forward ignores the sharpness
+    # would hand it the exact slopes (and "converged" windows that stall at creases).
+    model, ds = fitted[name], flights[1]
+    s, u = ds.states()[:40], model_inputs(model, ds)[:40]
+    a, b = model.jacobians(s, u)
+    gaps = []  # median over rows: a row within 1 / sharpness of a kink keeps a gap
+    for sharpness in (3.0, 1e6):
+        a_s, b_s = model.smoothed_jacobians(s, u, sharpness)
+        per_row = np.maximum(np.abs(a_s - a).max(axis=(1, 2)), np.abs(b_s - b).max(axis=(1, 2)))
+        gaps.append(float(np.median(per_row)))
+    assert gaps[0] > 1e-6 * (np.abs(a).max() + np.abs(b).max())
+    assert gaps[1] < 1e-2 * gaps[0]

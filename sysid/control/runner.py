@@ -59,14 +59,21 @@ def training_vehicle(model: DynamicsModel) -> str | None:
     Parameters
     ----------
     model
-        A fitted model (grey-box families keep their vehicle).
+        A fitted model: grey-box families keep their vehicle; any family names the vehicle
+        of its training flights (`training_data` in model.json).
     """
     for holder in (model, getattr(model, "base_", None)):
         vehicle = getattr(holder, "vehicle_", None)
         if vehicle is not None and getattr(vehicle, "name", "unknown") != "unknown":
             return str(vehicle.name)
     name = getattr(model, "vehicle", None)
-    return name if isinstance(name, str) else None
+    if isinstance(name, str):
+        return name
+    # any family: the vehicle of its training flights, where they name one and only one
+    trained = {d.get("vehicle") for d in getattr(model, "training_data_", None) or []}
+    trained.discard(None)
+    trained.discard("unknown")
+    return trained.pop() if len(trained) == 1 else None
 
 
 def run_control(

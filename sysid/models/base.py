@@ -31,7 +31,7 @@ A saved model is a folder holding ``model.json`` and, for networks, ``weights.sa
       "training_curve": {"epoch": [...], "train_loss": [...], "val_loss": [...]} | null,
       "fit_time_s": float | null,
       "training_data": [{"name": str, "sha256": str, "hash_of": "source" | "data",
-                         "n_rows": int}, ...],
+                         "n_rows": int, "vehicle": str}, ...],
       "weights": {"file": "weights.safetensors", "sha256": str} | null,
       "state": {...}                          # family-specific values needed to rebuild it
     }
@@ -402,8 +402,16 @@ def dataset_hash(ds: FlightDataset) -> dict[str, Any]:
     """Identity of a training flight: its source file's SHA-256 where known, else the data's."""
     source = ds.meta.get("source")
     sha = source.get("sha256") if isinstance(source, dict) else None
+    # the vehicle, so that a model knows what it was fitted on (`sysid control`'s default plant)
+    vehicle = ds.meta.vehicle
     if sha:
-        return {"name": ds.name, "sha256": str(sha), "hash_of": "source", "n_rows": ds.n_samples}
+        return {
+            "name": ds.name,
+            "sha256": str(sha),
+            "hash_of": "source",
+            "n_rows": ds.n_samples,
+            "vehicle": vehicle,
+        }
     values = pd.util.hash_pandas_object(ds.frame, index=False).to_numpy()
     digest = hashlib.sha256(values.tobytes())
     digest.update(json.dumps(list(map(str, ds.frame.columns))).encode())
@@ -412,6 +420,7 @@ def dataset_hash(ds: FlightDataset) -> dict[str, Any]:
         "sha256": digest.hexdigest(),
         "hash_of": "data",
         "n_rows": ds.n_samples,
+        "vehicle": vehicle,
     }
 
 

@@ -139,3 +139,15 @@ def test_sysid_control_rejects_an_unknown_controller(truth, tmp_path, capsys) ->
     code = main(["control", str(model_dir), "--controller", "pid", "-o", str(tmp_path / "c.json")])
     assert code == 1
     assert "unknown controller" in capsys.readouterr().err
+
+
+def test_every_family_knows_the_vehicle_it_was_trained_on(tmp_path) -> None:
+    # `sysid control`'s default plant is the training vehicle: a linear model keeps no vehicle
+    # of its own, so it is read from its training flights, through a save and a load.
+    from sysid.control import training_vehicle
+    from sysid.models import Linear, load_model
+    from sysid.sim.synthetic import synthetic_flight
+
+    model = Linear().fit([synthetic_flight(n=600, seed=1)[0]])
+    model.save(tmp_path / "lin")
+    assert training_vehicle(load_model(tmp_path / "lin")) == "generic_x"

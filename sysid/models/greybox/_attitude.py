@@ -31,6 +31,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from scipy.optimize import lsq_linear
 
+from sysid.errors import FitError
 from sysid.frames import GRAVITY_M_S2
 from sysid.input_lag import apply_input_lag
 from sysid.models.attitude_loop import (
@@ -125,6 +126,11 @@ class AttitudeLoop:
         u = np.zeros(m)
         k0, k1, k2 = self.thrust_coef
         target = GRAVITY_M_S2 - self.accel_ext[2]
+        if not (k1 or k2):
+            raise FitError(
+                "greybox: the fitted thrust map of the setpoint's thrust is flat (k1 = k2 = 0), "
+                "so no thrust holds a hover; fit on flights whose thrust setpoint varies"
+            )
         roots = np.roots([k2, k1, k0 - target]) if k2 else np.array([(target - k0) / k1])
         real = roots[np.isreal(roots)].real
         u[0] = real[real >= 0].min() if (real >= 0).any() else real.max()

@@ -58,6 +58,9 @@ class _Problem:
         self.targets = cat([f.targets[k] for f, k in zip(flights, kept, strict=True)])[
             :, list(DYNAMIC_INDEX)
         ]
+        # the geometry is read from the dataset's targets: a mixer's signs need their low
+        # noise more than the rates' unbiased scale
+        self.geometry_angular = self.targets[:, 3:6].copy()
         if getattr(model, "angular_targets", "dataset") == "rates":
             # The central difference of the logged rates: unbiased to O((w dt)^2), where a
             # smoother's targets of noisy rates are attenuated (issue 11, item 2).
@@ -153,7 +156,7 @@ class _Problem:
         tau = p["input_lag"][0] if "input_lag" in p else self.fixed_lag()
         c = self.lagged_controls(tau) - self.c_ref
         a = sum(p[f"thrust_k{j}"][0] * c**j for j in (0, 1, 2) if f"thrust_k{j}" in p)
-        ang = self.targets[:, 3:6] - self.base[:, 3:6]
+        ang = self.geometry_angular - self.base[:, 3:6]
         b, t = free_mixer(np.asarray(a), ang, self.flight_index)
         check, vehicle = check_geometry(b, t, self.vehicle if vehicle_known else None)
         self.vehicle = self.model.vehicle_ = vehicle
@@ -249,7 +252,7 @@ class _Problem:
             gain = observed @ controls[:, 0] / max(controls[:, 0] @ controls[:, 0], 1e-12)
             p["collective_gain"][0] = max(gain, 1e-9)
             drive = controls[:, 1:4]
-        ang = self.targets[:, 3:6] - self.base[:, 3:6]
+        ang = self.geometry_angular - self.base[:, 3:6]
         denom = (drive**2).sum(axis=0)
         p["moment_gain"][:] = np.where(
             denom > 1e-12,

@@ -43,11 +43,10 @@ import time  # noqa: E402
 import numpy as np  # noqa: E402
 from scipy.optimize import minimize  # noqa: E402
 
-from sysid.dataset import DERIVATIVE_COLUMNS, FlightDataset  # noqa: E402
 from sysid.frames import GRAVITY_M_S2  # noqa: E402
 from sysid.models import GreyBox  # noqa: E402
 from sysid.models.greybox import motor_geometry as _geometry  # noqa: E402
-from sysid.prep.derivatives import differentiate  # noqa: E402
+from sysid.prep.derivatives import with_derivative_targets  # noqa: E402
 from sysid.sim import NoiseConfig, simulate  # noqa: E402
 from sysid.validate.scp import TrackingProblem, solve_tracking  # noqa: E402
 
@@ -60,18 +59,9 @@ TARGET_VS_IPOPT = 3.0
 COST_TOLERANCE = 0.01
 
 
-def with_derivatives(ds: FlightDataset) -> FlightDataset:
-    """`ds` plus ``d_<state>`` targets by the default ``rts`` smoother, as ingest adds them."""
-    frame = ds.frame.copy()
-    result = differentiate(ds.states(), ds.dt_s, "rts")
-    for i, name in enumerate(DERIVATIVE_COLUMNS):
-        frame[name] = result.derivative[:, i]
-    return FlightDataset(frame, {**ds.meta, "derivative": dict(result.settings)})
-
-
 def make_problem() -> tuple[GreyBox, TrackingProblem]:
     train = simulate(trajectory="random_waypoints", duration_s=30.0, motor_lag=False, seed=11)
-    model = GreyBox(input_lag="none", drag="linear").fit([with_derivatives(train.dataset)])
+    model = GreyBox(input_lag="none", drag="linear").fit([with_derivative_targets(train.dataset)])
     test = simulate(
         trajectory="figure8", duration_s=6.0, noise=NoiseConfig.zero(), motor_lag=False, seed=5
     )

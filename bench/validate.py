@@ -28,10 +28,10 @@ import time  # noqa: E402
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
-from sysid.dataset import DERIVATIVE_COLUMNS, FlightDataset  # noqa: E402
+from sysid.dataset import FlightDataset  # noqa: E402
 from sysid.fit import fit_models  # noqa: E402
 from sysid.models import load_model  # noqa: E402
-from sysid.prep.derivatives import differentiate  # noqa: E402
+from sysid.prep.derivatives import with_derivative_targets  # noqa: E402
 from sysid.sim import simulate  # noqa: E402
 from sysid.validate.scp import TrackingProblem  # noqa: E402
 from sysid.validate.scp.across_logs import _window_starts  # noqa: E402
@@ -42,22 +42,13 @@ WINDOWS = 12  # as many as the default sysid validate of six flights solves per 
 EPOCHS = 40
 
 
-def with_derivatives(ds: FlightDataset) -> FlightDataset:
-    """`ds` plus ``d_<state>`` targets by the default ``rts`` smoother, as ingest adds them."""
-    frame = ds.frame.copy()
-    result = differentiate(ds.states(), ds.dt_s, "rts")
-    for i, name in enumerate(DERIVATIVE_COLUMNS):
-        frame[name] = result.derivative[:, i]
-    return FlightDataset(frame, {**ds.meta, "derivative": dict(result.settings)})
-
-
 def flights() -> tuple[list[FlightDataset], FlightDataset]:
     """Two training flights and a held-out one, simulated."""
     train = [
-        with_derivatives(simulate(trajectory=t, duration_s=20.0, seed=s).dataset)
+        with_derivative_targets(simulate(trajectory=t, duration_s=20.0, seed=s).dataset)
         for s, t in ((1, "random_waypoints"), (2, "figure8"))
     ]
-    held = with_derivatives(simulate(trajectory="circle", duration_s=10.0, seed=7).dataset)
+    held = with_derivative_targets(simulate(trajectory="circle", duration_s=10.0, seed=7).dataset)
     return train, held
 
 

@@ -62,7 +62,13 @@ from sysid.models.base import (
 )
 from sysid.models.hybrid import HybridModel
 from sysid.models.nn import smoothed_forward
-from sysid.models.training import GroupMLP, TrainingCurve, seeded
+from sysid.models.training import (
+    EarlyStopping,
+    GroupMLP,
+    TrainConfig,
+    TrainingCurve,
+    seeded,
+)
 
 _STD_FLOOR = 1e-8
 
@@ -231,7 +237,6 @@ class NNAdaptive(HybridModel):
         with `adversarial`, minus that weight times the loss of a critic that tells the
         conditions apart from ``phi`` (so that ``phi`` leaves the condition to the head)."""
         curve = TrainingCurve()
-        curve.stopped = f"max_epochs ({self.max_epochs})"
         with seeded(self.seed, self.n_threads):
             net = GroupMLP(self.n_features_, groups).float()
             optimiser = torch.optim.Adam(
@@ -244,8 +249,13 @@ class NNAdaptive(HybridModel):
             longest = max(len(x) for x, _ in train_sets)
             batch = longest if self.batch_size is None else min(int(self.batch_size), longest)
             steps = max(1, -(-longest // batch))
-            best, since_best = float("inf"), 0
-            best_state = {k: v.detach().clone() for k, v in net.state_dict().items()}
+            stopping = EarlyStopping(
+                net,
+                curve,
+                max_epochs=self.max_epochs,
+                patience=self.patience,
+                min_improvement=TrainConfig.min_improvement,  # the other networks' default
+            )
             for epoch in range(1, self.max_epochs + 1):
                 net.train()
                 total = 0.0
@@ -271,22 +281,9 @@ class NNAdaptive(HybridModel):
                 net.eval()
                 train_loss = total / steps
                 val_loss = _sequential_loss(net, val_sets, self.ridge) if val_sets else train_loss
-                curve.epoch.append(epoch)
-                curve.train_loss.append(train_loss)
-                curve.val_loss.append(val_loss)
-                if not np.isfinite(train_loss):
-                    curve.stopped = f"non-finite loss at epoch {epoch}"
+                if stopping.should_stop(epoch, train_loss, val_loss):
                     break
-                if val_loss < best * (1.0 - 1e-3):
-                    best, since_best, curve.best_epoch = val_loss, 0, epoch
-                    best_state = {k: v.detach().clone() for k, v in net.state_dict().items()}
-                else:
-                    since_best += 1
-                    if since_best >= self.patience:
-                        curve.stopped = f"early stopping: no improvement for {self.patience} epochs"
-                        break
-            net.load_state_dict(best_state)
-            net.eval()
+            stopping.restore()
         return net, curve
 
     # -- evaluation ---------------------------------------------------------------------

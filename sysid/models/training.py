@@ -196,10 +196,13 @@ def train_network(
         n = len(xt)
         batch = n if config.batch_size is None else min(int(config.batch_size), n)
         n_batches = math.ceil(n / batch)
-        best = math.inf
-        best_state = {k: v.detach().clone() for k, v in net.state_dict().items()}
-        since_best = 0
-        curve.stopped = f"max_epochs ({config.max_epochs})"
+        stopping = EarlyStopping(
+            net,
+            curve,
+            max_epochs=config.max_epochs,
+            patience=config.patience,
+            min_improvement=config.min_improvement,
+        )
         for epoch in range(1, config.max_epochs + 1):
             net.train()
             order = torch.randperm(n, generator=generator)
@@ -215,26 +218,84 @@ def train_network(
             with torch.no_grad():
                 train_loss = total / n
                 val_loss = float(torch.mean((net(xv) - yv) ** 2)) if has_val else train_loss
-            curve.epoch.append(epoch)
-            curve.train_loss.append(train_loss)
-            curve.val_loss.append(val_loss)
-            reporter = _EPOCH_PROGRESS.get()
-            if reporter is not None:
-                losses = {"train_loss": train_loss, "val_loss": val_loss}
-                emit(reporter[0], "epoch", reporter[1], "ran", epoch, config.max_epochs, losses)
             if config.lr_decay < 1.0:
                 scheduler.step(val_loss)
-            if not math.isfinite(train_loss):
-                curve.stopped = f"non-finite loss at epoch {epoch}"
+            if stopping.should_stop(epoch, train_loss, val_loss):
                 break
-            if val_loss < best * (1.0 - config.min_improvement):
-                best, since_best, curve.best_epoch = val_loss, 0, epoch
-                best_state = {k: v.detach().clone() for k, v in net.state_dict().items()}
-            else:
-                since_best += 1
-                if since_best >= config.patience:
-                    curve.stopped = f"early stopping: no improvement for {config.patience} epochs"
-                    break
-        net.load_state_dict(best_state)
-        net.eval()
+        stopping.restore()
     return net, curve
+
+
+class EarlyStopping:
+    """The bookkeeping of a training loop's epochs, shared by every network family: the
+    loss curve, the per-epoch progress (`training_progress`), the best weights so far, and
+    the stop on a non-finite loss or after `patience` epochs without improvement.
+
+    Parameters
+    ----------
+    net
+        The network being trained; its best weights are kept and restored.
+    curve
+        The curve to fill (epochs, losses, best epoch, why it stopped).
+    max_epochs
+        The epoch budget, for the progress and the curve's default stop reason.
+    patience
+        Epochs without a relative improvement of `min_improvement` before stopping.
+    min_improvement
+        Relative decrease of the validation loss that counts as an improvement.
+    """
+
+    def __init__(
+        self,
+        net: nn.Module,
+        curve: TrainingCurve,
+        *,
+        max_epochs: int,
+        patience: int,
+        min_improvement: float,
+    ) -> None:
+        self.net, self.curve = net, curve
+        self.max_epochs, self.patience, self.min_improvement = max_epochs, patience, min_improvement
+        self.best, self.since_best = math.inf, 0
+        self.best_state = self._state()
+        curve.stopped = f"max_epochs ({max_epochs})"
+
+    def _state(self) -> dict[str, torch.Tensor]:
+        return {k: v.detach().clone() for k, v in self.net.state_dict().items()}
+
+    def should_stop(self, epoch: int, train_loss: float, val_loss: float) -> bool:
+        """Record an epoch's losses; whether training stops here.
+
+        Parameters
+        ----------
+        epoch
+            The epoch just finished, from 1.
+        train_loss, val_loss
+            Its mean training loss and its validation loss (the training loss without
+            validation data).
+        """
+        curve = self.curve
+        curve.epoch.append(epoch)
+        curve.train_loss.append(train_loss)
+        curve.val_loss.append(val_loss)
+        reporter = _EPOCH_PROGRESS.get()
+        if reporter is not None:
+            losses = {"train_loss": train_loss, "val_loss": val_loss}
+            emit(reporter[0], "epoch", reporter[1], "ran", epoch, self.max_epochs, losses)
+        if not math.isfinite(train_loss):
+            curve.stopped = f"non-finite loss at epoch {epoch}"
+            return True
+        if val_loss < self.best * (1.0 - self.min_improvement):
+            self.best, self.since_best, curve.best_epoch = val_loss, 0, epoch
+            self.best_state = self._state()
+            return False
+        self.since_best += 1
+        if self.since_best >= self.patience:
+            curve.stopped = f"early stopping: no improvement for {self.patience} epochs"
+            return True
+        return False
+
+    def restore(self) -> None:
+        """Load the best weights into the network and put it in evaluation mode."""
+        self.net.load_state_dict(self.best_state)
+        self.net.eval()

@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from sysid.dataset import DERIVATIVE_COLUMNS, FlightDataset
 from sysid.errors import SchemaError
 from sysid.prep.derivatives.base import DerivativeMethod, DerivativeResult, SmoothedStates
 from sysid.prep.derivatives.central import CentralDifference
@@ -41,6 +42,7 @@ from sysid.prep.derivatives.savgol import SavitzkyGolay
 
 __all__ = [
     "DERIVATIVE_METHODS",
+    "with_derivative_targets",
     "CentralDifference",
     "DerivativeMethod",
     "DerivativeResult",
@@ -106,3 +108,24 @@ def differentiate(
             f"valid options: {listing}"
         )
     return cls(**options).differentiate(values, dt_s)
+
+
+def with_derivative_targets(
+    ds: FlightDataset, method: str = "rts", **options: Any
+) -> FlightDataset:
+    """`ds` with its ``d_<state>`` targets made by `method`, the settings in
+    ``meta["derivative"]`` (as ingest adds them; a simulated flight's exact derivatives are
+    replaced by what a log's would be).
+
+    Parameters
+    ----------
+    ds
+        A flight on a uniform grid.
+    method, **options
+        As `differentiate`.
+    """
+    frame = ds.frame.copy()
+    result = differentiate(ds.states(), ds.dt_s, method, **options)
+    for i, name in enumerate(DERIVATIVE_COLUMNS):
+        frame[name] = result.derivative[:, i]
+    return FlightDataset(frame, {**ds.meta, "derivative": dict(result.settings)})

@@ -204,6 +204,9 @@ class FlightArrays:
     inputs: np.ndarray  # (n, m), as logged
     targets: np.ndarray  # (n, 12)
     keep: np.ndarray  # (n,) bool
+    # how the targets were made (the dataset's ``meta["derivative"]``), for models that
+    # replay it on their predictions (`sysid.prep.derivatives.target_response`)
+    derivative: Any = None
 
 
 # A segment that climbs this far above its first sample is a flight from the ground up.
@@ -281,7 +284,8 @@ def flight_arrays(
         contact = touchdown_row(-s[:, 2]) if skip_touchdown else None
         if contact is not None:
             keep[contact:] = False
-        out.append(FlightArrays(ds.name, ds.dt_s, s, u, d, keep))
+        derivative = ds.meta.get("derivative")
+        out.append(FlightArrays(ds.name, ds.dt_s, s, u, d, keep, derivative))
     return out
 
 
@@ -370,7 +374,9 @@ def split_flights(
 
 def _slice_flight(f: FlightArrays, sl: slice, suffix: str = "") -> FlightArrays:
     name = f"{f.name}[{suffix}]" if suffix else f.name
-    return FlightArrays(name, f.dt_s, f.states[sl], f.inputs[sl], f.targets[sl], f.keep[sl])
+    return FlightArrays(
+        name, f.dt_s, f.states[sl], f.inputs[sl], f.targets[sl], f.keep[sl], f.derivative
+    )
 
 
 def autocorrelation_factor(r: np.ndarray, flight: np.ndarray) -> float:

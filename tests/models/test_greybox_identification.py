@@ -159,9 +159,17 @@ def test_a_figure_eight_names_the_yaw_gain_as_not_identified_on_every_format(
 def test_greybox_recovers_the_simulators_roll_and_pitch_gains_on_every_log_format(
     fitted_format,
 ) -> None:
-    """With the angular targets the central differences of the logged rates (the dataset's
-    smoothed targets attenuate the angular accelerations: 1-16 % low), issue 11, item 2.
-    PWM logs hold what the motors flew (the simulator's `command_step`)."""
+    """The default fit compares its angular accelerations with the dataset's smoothed
+    targets as the smoother sees them (unmatched, the gains came out 1-16 % low), issue 11,
+    item 2. PWM logs hold what the motors flew (the simulator's `command_step`)."""
+    model, _, truth = fitted_format
+    gain_err = np.abs(model.moment_gain_ / np.asarray(truth["moment_gain"]) - 1.0)
+    assert np.all(gain_err[:2] < 0.03), gain_err
+    assert not any("roll" in n or "pitch" in n for n in model.identification_["not_identified"])
+
+
+def test_the_rates_targets_recover_the_roll_and_pitch_gains_too(fitted_format) -> None:
+    """`angular_targets="rates"`: the central differences of the logged rates, unbiased."""
     _, flights, truth = fitted_format
     model = GreyBox(angular_targets="rates").fit(flights)
     gain_err = np.abs(model.moment_gain_ / np.asarray(truth["moment_gain"]) - 1.0)

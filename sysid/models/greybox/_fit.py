@@ -9,13 +9,14 @@ standard deviations, and `assign` writes the coefficients and their standard err
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 from scipy.optimize import least_squares
 
 from sysid.errors import FitError
 from sysid.models.base import (
+    ANGULAR_ACCEL_INDEX,
     DYNAMIC_INDEX,
     FlightArrays,
     apply_input_lag,
@@ -29,6 +30,7 @@ from sysid.models.greybox._params import (
     motor_gains,
     motor_geometry,
 )
+from sysid.prep.derivatives import TargetResponse, target_response
 from sysid.rigid_body import rigid_body_derivative, rotation_partials
 
 # A moment gain whose standard error exceeds this fraction of its value is not identified.
@@ -36,6 +38,16 @@ GAIN_RSE_MAX = 0.05
 
 if TYPE_CHECKING:
     from sysid.models.greybox._model import GreyBox
+
+
+class _Rows(NamedTuple):
+    """The rows a prediction is made on: what the parameters act on besides the controls."""
+
+    base: np.ndarray  # (n, 6) gravity and the gyroscopic term
+    rot: np.ndarray  # (n, 3, 3) body to NED
+    v_body: np.ndarray  # (n, 3) FRD velocity, m/s
+    vbat: np.ndarray | None  # (n,) V
+    flight: np.ndarray  # (n,) index of each row's flight
 
 
 class _Problem:
@@ -78,18 +90,14 @@ class _Problem:
         )
         self.vbat_ref = float(self.vbat.mean()) if self.vbat is not None and len(s) else 1.0
         if self.n_rows:
-            # Thrust-free, drag-free part: gravity and the gyroscopic term.
-            base = rigid_body_derivative(
-                s,
-                np.zeros(self.n_rows),
-                np.zeros((self.n_rows, 3)),
-                inertia_kg_m2=model.inertia_kg_m2_,
-            )
-            self.base = base[:, list(DYNAMIC_INDEX)]
-            self.rot = rotation_partials(s[:, 6:9])[0]
-            self.v_body = np.einsum("nji,nj->ni", self.rot, s[:, 3:6])
+            kept_rows = self.context(s, self.vbat, self.flight_index)
+            self.base, self.rot, self.v_body = kept_rows.base, kept_rows.rot, kept_rows.v_body
             scale = self.targets.std(axis=0)
             self.weight = 1.0 / np.where(scale > 1e-9, scale, 1.0)
+        self.row_weight = np.broadcast_to(getattr(self, "weight", np.ones(6)), (self.n_rows, 6))
+        self.responses: list[TargetResponse | None] | None = None
+        if self.n_rows and getattr(model, "angular_targets", "dataset") == "dataset":
+            self._match_differentiator()
         self.params = self._layout()
         self.n_params = sum(p.size for p in self.params)
         # The thrust polynomial is fitted about the mean command: over the narrow band a motor
@@ -101,6 +109,52 @@ class _Problem:
             # inputs arrive normalised to [0, 1] by each flight's declared range
             raw = cat([f.inputs[k, : self.n_controls] for f, k in zip(flights, kept, strict=True)])
             self.c_ref = float(raw.mean())
+
+    def context(self, states: np.ndarray, vbat: np.ndarray | None, flight: np.ndarray) -> _Rows:
+        """What `predict` needs of the rows `states` besides the parameters and controls."""
+        # thrust-free, drag-free part: gravity and the gyroscopic term
+        base = rigid_body_derivative(
+            states,
+            np.zeros(len(states)),
+            np.zeros((len(states), 3)),
+            inertia_kg_m2=self.model.inertia_kg_m2_,
+        )[:, list(DYNAMIC_INDEX)]
+        rot = rotation_partials(states[:, 6:9])[0]
+        v_body = np.einsum("nji,nj->ni", rot, states[:, 3:6])
+        return _Rows(base, rot, v_body, vbat, flight)
+
+    def _match_differentiator(self) -> None:
+        """The angular accelerations are compared with the targets as the flights'
+        differentiators see them (`sysid.prep.derivatives.target_response`): a smoother's
+        targets are low-passed, and a moment gain fitted to them unmatched comes out low by
+        as much (ARCHITECTURE.md, "Grey-box"). Rows where a smoother has not settled are
+        left out of the angular fit. The linear accelerations stay unmatched: on a flight at
+        constant height the thrust map's slope then rests on fast collective changes the
+        smoother removes, and cannot be told from the moment gains."""
+        responses = [
+            target_response(f.derivative, ANGULAR_ACCEL_INDEX, len(f.states), f.dt_s)
+            for f in self.flights
+        ]
+        if all(r is None for r in responses):
+            return
+        self.responses = responses
+        columns = self.model.input_columns_
+        self.full_rows = [
+            self.context(
+                f.states,
+                f.inputs[:, columns.index("vbat")] if self.vbat is not None else None,
+                np.full(len(f.states), i),
+            )
+            for i, f in enumerate(self.flights)
+        ]
+        weight = np.array(self.row_weight)
+        start = 0
+        for rows, response in zip(self.rows, responses, strict=True):
+            stop = start + len(rows)
+            if response is not None:
+                weight[start:stop, 3:6] *= response.settled[rows]
+            start = stop
+        self.row_weight = weight
 
     # -- layout -------------------------------------------------------------------------
     def _layout(self) -> list[_Param]:
@@ -177,53 +231,76 @@ class _Problem:
         return 0.0
 
     # -- model ----------------------------------------------------------------------------
-    def lagged_controls(self, tau: float) -> np.ndarray:
+    def lagged_full(self, tau: float) -> list[np.ndarray]:
+        """Each flight's controls through the lag `tau`, every row."""
         lag = np.full(self.n_controls, tau)
-        parts = [
-            apply_input_lag(f.inputs[:, : self.n_controls], f.dt_s, lag)[r]
-            for f, r in zip(self.flights, self.rows, strict=True)
-        ]
-        return np.concatenate(parts)
+        return [apply_input_lag(f.inputs[:, : self.n_controls], f.dt_s, lag) for f in self.flights]
 
-    def predict(self, p: dict[str, np.ndarray], controls: np.ndarray) -> np.ndarray:
-        """Dynamic derivatives (n, 6) for parameters `p` and lagged `controls` (n, n_controls)."""
-        if self.motors:
-            c = controls - self.c_ref
-            a = np.zeros_like(c)
-            for j in (0, 1, 2):
-                if f"thrust_k{j}" in p:
-                    a = a + p[f"thrust_k{j}"][0] * c**j
-            if "motor_gain" in p:
-                a = a * motor_gains(p["motor_gain"])
-            if "vbat_exponent" in p:
-                a = a * ((self.vbat / self.vbat_ref) ** p["vbat_exponent"][0])[:, None]
-            if "vbat_offset" in p:
-                a = a + (p["vbat_offset"][0] * (self.vbat - self.vbat_ref))[:, None]
-            thrust = a.sum(axis=1)
-            alpha = p["moment_gain"] * (a @ motor_geometry(self.vehicle).T)
-        else:
-            thrust = p["collective_gain"][0] * controls[:, 0]
-            alpha = p["moment_gain"] * controls[:, 1:4]
-        q = np.zeros_like(self.v_body)
+    def lagged_controls(self, tau: float, full: list[np.ndarray] | None = None) -> np.ndarray:
+        full = self.lagged_full(tau) if full is None else full
+        return np.concatenate([c[r] for c, r in zip(full, self.rows, strict=True)])
+
+    def predict(
+        self, p: dict[str, np.ndarray], controls: np.ndarray, rows: _Rows | None = None
+    ) -> np.ndarray:
+        """Dynamic derivatives (n, 6) for parameters `p` and lagged `controls` (n, n_controls)
+        on `rows` (default: the kept rows of every flight)."""
+        if rows is None:
+            rows = _Rows(self.base, self.rot, self.v_body, self.vbat, self.flight_index)
+        thrust, alpha = self.drive(p, controls, rows.vbat)
+        q = np.zeros_like(rows.v_body)
         if "drag" in p:
-            q = q + p["drag"] * self.v_body
+            q = q + p["drag"] * rows.v_body
         if "drag_quadratic" in p:
-            q = q + p["drag_quadratic"] * np.abs(self.v_body) * self.v_body
-        out = self.base.copy()
-        axis = self.rot[:, :, 2]
+            q = q + p["drag_quadratic"] * np.abs(rows.v_body) * rows.v_body
+        out = rows.base.copy()
+        axis = rows.rot[:, :, 2]
         if "thrust_tilt" in p:
-            axis = axis + self.rot[:, :, :2] @ p["thrust_tilt"]
-        out[:, 0:3] -= thrust[:, None] * axis + np.einsum("nij,nj->ni", self.rot, q)
+            axis = axis + rows.rot[:, :, :2] @ p["thrust_tilt"]
+        out[:, 0:3] -= thrust[:, None] * axis + np.einsum("nij,nj->ni", rows.rot, q)
         if "accel_ext" in p:
-            out[:, 0:3] += p["accel_ext"].reshape(-1, 3)[self.flight_index]
+            out[:, 0:3] += p["accel_ext"].reshape(-1, 3)[rows.flight]
         out[:, 3:6] += alpha
         return out
+
+    def drive(
+        self, p: dict[str, np.ndarray], controls: np.ndarray, vbat: np.ndarray | None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Specific thrust (n,) and the angular acceleration of the controls (n, 3)."""
+        if not self.motors:
+            return p["collective_gain"][0] * controls[:, 0], p["moment_gain"] * controls[:, 1:4]
+        c = controls - self.c_ref
+        a = np.zeros_like(c)
+        for j in (0, 1, 2):
+            if f"thrust_k{j}" in p:
+                a = a + p[f"thrust_k{j}"][0] * c**j
+        if "motor_gain" in p:
+            a = a * motor_gains(p["motor_gain"])
+        if "vbat_exponent" in p:
+            a = a * ((vbat / self.vbat_ref) ** p["vbat_exponent"][0])[:, None]
+        if "vbat_offset" in p:
+            a = a + (p["vbat_offset"][0] * (vbat - self.vbat_ref))[:, None]
+        return a.sum(axis=1), p["moment_gain"] * (a @ motor_geometry(self.vehicle).T)
+
+    def seen(self, p: dict[str, np.ndarray], full: list[np.ndarray]) -> np.ndarray:
+        """The predictions on the kept rows as the flights' differentiators see them."""
+        parts = []
+        for i, (rows, response) in enumerate(zip(self.rows, self.responses, strict=True)):
+            predicted = self.predict(p, full[i], self.full_rows[i])
+            if response is not None:
+                predicted[:, 3:6] = response(predicted[:, 3:6])
+            parts.append(predicted[rows])
+        return np.concatenate(parts)
 
     def residuals(self, theta: np.ndarray) -> np.ndarray:
         p = self.unpack(theta)
         tau = p["input_lag"][0] if "input_lag" in p else self.fixed_lag()
-        controls = self.lagged_controls(tau)
-        return ((self.predict(p, controls) - self.targets) * self.weight).ravel()
+        full = self.lagged_full(tau)
+        if self.responses is None:
+            predicted = self.predict(p, self.lagged_controls(tau, full))
+        else:
+            predicted = self.seen(p, full)
+        return ((predicted - self.targets) * self.row_weight).ravel()
 
     # -- solving --------------------------------------------------------------------------
     def linear_start(self) -> np.ndarray:
@@ -351,12 +428,13 @@ class _Problem:
         n, n_ch, n_p = self.n_rows, 6, len(theta)
         j = np.asarray(jac).reshape(n, n_ch, n_p)
         r = fun.reshape(n, n_ch)
-        dof = max(n * n_ch - n_p, 1)
+        # rows left out of a channel (weight 0) are no residuals of it
+        used = (self.row_weight != 0).sum(axis=0)
         hessian = np.einsum("nci,ncj->ij", j, j)
         h_inv = np.linalg.pinv(hessian)
         meat = np.zeros((n_p, n_p))
         for c in range(n_ch):
-            var = float(r[:, c] @ r[:, c]) / dof * n_ch
+            var = float(r[:, c] @ r[:, c]) / max(used[c] - n_p / n_ch, 1.0)
             kappa = autocorrelation_factor(r[:, c], self.flight_index)
             meat += var * kappa * (j[:, c].T @ j[:, c])
         cov = shift @ h_inv @ meat @ h_inv @ shift.T

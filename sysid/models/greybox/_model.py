@@ -123,9 +123,11 @@ class GreyBox(DynamicsModel):
         Limit on residual evaluations of the nonlinear fit (None: scipy's default).
     angular_targets
         What the angular accelerations are fitted to (motor and wrench controls):
-        ``"dataset"``, the dataset's ``d_wx .. d_wz``; ``"rates"``, the central difference of
-        the logged body rates, unbiased where a smoother's targets of noisy rates are
-        attenuated (the moment gains then agree with a simulator's truth within 3 %).
+        ``"dataset"``, the dataset's ``d_wx .. d_wz``, against the predictions passed through
+        the flight's own differentiator (`sysid.prep.derivatives.target_response`: a
+        smoother's targets are attenuated, and unmatched the gains came out 1-16 % low);
+        ``"rates"``, the central difference of the logged body rates, unbiased too, with
+        standard errors several times too large (ARCHITECTURE.md, "Grey-box").
     """
 
     name = "greybox"

@@ -10,7 +10,8 @@ including noise levels estimated from the data, for the dataset metadata.
 One module per method, after pysindy's ``differentiation/``: `base` (the contract and the
 input checks, done once for every method), `fd` (with `forward_difference`, the one forward
 difference of sysid), `central`, `savgol`, `rts` (with its noise estimators in `noise` and
-the filterpy baseline in `reference`).
+the filterpy baseline in `reference`), and `matched`: a dataset's differentiator replayed
+on a model's predicted derivative.
 
 ``DERIVATIVE_METHODS`` maps the names used on the command line (``fd``, ``central``,
 ``savgol``, ``rts``) to the classes; ``differentiate(values, dt_s, method, **options)`` is
@@ -30,6 +31,11 @@ from sysid.errors import SchemaError
 from sysid.prep.derivatives.base import DerivativeMethod, DerivativeResult, SmoothedStates
 from sysid.prep.derivatives.central import CentralDifference
 from sysid.prep.derivatives.fd import ForwardDifference, forward_difference
+from sysid.prep.derivatives.matched import (
+    TargetResponse,
+    replay_differentiator,
+    target_response,
+)
 from sysid.prep.derivatives.noise import (
     SpectralNoise,
     estimate_jerk_psd,
@@ -43,6 +49,9 @@ from sysid.prep.derivatives.savgol import SavitzkyGolay
 __all__ = [
     "DERIVATIVE_METHODS",
     "with_derivative_targets",
+    "TargetResponse",
+    "replay_differentiator",
+    "target_response",
     "CentralDifference",
     "DerivativeMethod",
     "DerivativeResult",

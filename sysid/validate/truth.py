@@ -11,6 +11,11 @@ of a hybrid) is compared with it:
   ``m k_yaw / J_z``; with a geometry taken from the data (vehicle unknown), per unit arm,
   against the truth's gain times its mean arm on that axis.
 
+- the thrust map's slope at the median command, and the moment per unit command per axis (the
+  gain times that slope): the angular accelerations determine only that product, so a flight
+  that holds its collective too steadily to fix the slope shows its error in the gains, in
+  opposite directions, while the product stays right.
+
 A quantity the model names as not identified is compared but marked so (a constant-yaw flight
 does not excite the yaw gain). The rows go to ``metrics.json`` as ``truth_comparison``; the
 report only renders them.
@@ -79,8 +84,60 @@ def truth_comparison(
                 continue
             flights_label = ", ".join(ds.name for ds in group)
             rows += _thrust_rows(name, physics, group, truth, flights_label)
-            rows += _gain_rows(name, physics, truth, flights_label)
+            gains = _gain_rows(name, physics, truth, flights_label)
+            rows += gains + _slope_rows(name, physics, group, truth, gains, flights_label)
     return rows
+
+
+def _slope(coef: Sequence[float], c: float) -> float:
+    """d/dc of the thrust polynomial with coefficients `coef` (k0, k1, k2) at `c`."""
+    return float(coef[1] + 2.0 * coef[2] * c)
+
+
+def _slope_rows(
+    name: str,
+    model: GreyBox,
+    group: list[FlightDataset],
+    truth: dict[str, Any],
+    gains: list[TruthComparison],
+    label: str,
+) -> list[TruthComparison]:
+    n_mot = model.vehicle_.n_motors
+    u = np.concatenate([model_inputs(model, ds)[:, :n_mot] for ds in group])
+    c = float(np.median(u))
+    scale = _battery_scale(model, truth)
+    fitted = _slope(model.thrust_coef_, c)
+    true = _slope(truth["thrust_coef_m_s2"], c) * scale
+    out = [
+        TruthComparison(
+            model=name,
+            flights=label,
+            quantity=f"thrust slope at c = {c:.3f} (p50)",
+            unit="m/s^2 per motor per unit command",
+            fitted=fitted,
+            truth=true,
+            identified=True,
+        )
+    ]
+    for row, axis in zip(gains, AXES, strict=True):
+        out.append(
+            TruthComparison(
+                model=name,
+                flights=label,
+                quantity=f"moment per unit command {axis} (gain x slope)",
+                unit=f"({row.unit}) x m/s^2",
+                fitted=row.fitted * fitted,
+                truth=row.truth * true,
+                identified=row.identified,
+            )
+        )
+    return out
+
+
+def _battery_scale(model: GreyBox, truth: dict[str, Any]) -> float:
+    """The truth's thrust at the model's reference battery voltage, relative to its own."""
+    vref = truth.get("vbat_ref_v")
+    return (model.vbat_ref_v_ / vref) ** 2 if vref and model.vbat_mode_ != "none" else 1.0
 
 
 def _thrust_rows(
@@ -88,8 +145,7 @@ def _thrust_rows(
 ) -> list[TruthComparison]:
     n_mot = model.vehicle_.n_motors
     u = np.concatenate([model_inputs(model, ds)[:, :n_mot] for ds in group])
-    vref = truth.get("vbat_ref_v")
-    scale = (model.vbat_ref_v_ / vref) ** 2 if vref and model.vbat_mode_ != "none" else 1.0
+    scale = _battery_scale(model, truth)
     out = []
     for p, c in zip(PERCENTILES, np.percentile(u, PERCENTILES), strict=True):
         fitted = float(np.polynomial.polynomial.polyval(c, model.thrust_coef_))

@@ -26,11 +26,24 @@ def test_truth_comparison_puts_the_fitted_thrust_map_and_gains_beside_the_truth(
     model = GreyBox().fit(figure8)
     rows = truth_comparison([("greybox", model), ("nn", BansalNN())], figure8)
     assert {r.model for r in rows} == {"greybox"}  # networks have no physics to compare
-    thrust = [r for r in rows if r.quantity.startswith("thrust")]
+    thrust = [r for r in rows if r.quantity.startswith("thrust at")]
     assert len(thrust) == 3 and all(abs(r.rel_err) < 0.03 for r in thrust)
     gains = {r.quantity: r for r in rows if r.quantity.startswith("moment gain")}
     assert set(gains) == {"moment gain roll", "moment gain pitch", "moment gain yaw"}
     assert not gains["moment gain yaw"].identified  # a figure-eight at constant yaw
+
+
+def test_truth_comparison_shows_the_slope_and_the_moment_per_unit_command(figure8) -> None:
+    """The angular data fix the gain times the thrust map's slope; the rows show both."""
+    rows = truth_comparison([("greybox", GreyBox().fit(figure8))], figure8)
+    by_name = {r.quantity.split(" (")[0]: r for r in rows}
+    slope = next(r for q, r in by_name.items() if q.startswith("thrust slope"))
+    for axis in ("roll", "pitch"):
+        product = by_name[f"moment per unit command {axis}"]
+        gain = by_name[f"moment gain {axis}"]
+        assert product.fitted == pytest.approx(gain.fitted * slope.fitted)
+        assert product.truth == pytest.approx(gain.truth * slope.truth)
+        assert abs(product.rel_err) < 0.05
 
 
 def test_truth_comparison_survives_the_metrics_json_round_trip(figure8) -> None:

@@ -43,7 +43,7 @@ from sysid.prep.align import Alignment, Segment, align
 from sysid.prep.derivatives import differentiate
 from sysid.prep.flights import detect_flights, landed_on_grid
 from sysid.prep.trim import range_in_use, saturated
-from sysid.vehicles import Vehicle, load_vehicle
+from sysid.vehicles import Vehicle, builtin_vehicles, load_vehicle, vehicle_from_dict
 
 
 @dataclass
@@ -203,14 +203,14 @@ SIDECAR_SUFFIX = ".sim.json"
 
 def sidecar_vehicle(path: Path) -> str | None:
     """The vehicle named by a simulated log's ground-truth sidecar (``<log>.sim.json``)."""
-    sidecar = path.with_name(path.name + SIDECAR_SUFFIX)
-    if not sidecar.exists():
-        return None
-    try:
-        params = json.loads(sidecar.read_text())
-        return str(params["vehicle"]["name"])
-    except (ValueError, KeyError, TypeError):
-        return None
+    vehicle = _sidecar_vehicle_dict(path)
+    return str(vehicle["name"]) if vehicle and "name" in vehicle else None
+
+
+def _sidecar_vehicle_dict(path: Path) -> dict[str, Any] | None:
+    truth = sidecar_truth(path)
+    vehicle = truth.get("vehicle") if truth else None
+    return vehicle if isinstance(vehicle, dict) else None
 
 
 def sidecar_truth(path: Path) -> dict[str, Any] | None:
@@ -229,8 +229,15 @@ def sidecar_truth(path: Path) -> dict[str, Any] | None:
 
 
 def _vehicle(options: IngestOptions, profile: Profile, path: Path) -> Vehicle | None:
-    name = options.vehicle or sidecar_vehicle(path) or profile.vehicle
-    return load_vehicle(name) if name else None
+    if options.vehicle:
+        return load_vehicle(options.vehicle)
+    simulated = _sidecar_vehicle_dict(path)
+    if simulated and simulated.get("name") in builtin_vehicles():
+        return load_vehicle(str(simulated["name"]))
+    if simulated and "motor_positions_m" in simulated:
+        # simulated with a vehicle file: the sidecar holds the whole vehicle
+        return vehicle_from_dict(simulated)
+    return load_vehicle(profile.vehicle) if profile.vehicle else None
 
 
 @functools.cache

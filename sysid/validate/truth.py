@@ -30,10 +30,10 @@ import numpy as np
 
 from sysid.dataset import FlightDataset
 from sysid.models.base import model_inputs
-from sysid.models.greybox import GreyBox, motor_geometry, vehicle_from_dict
+from sysid.models.greybox import GreyBox, motor_geometry
 from sysid.sim.truth import SidecarError, greybox_parameters
 from sysid.validate.results import TruthComparison
-from sysid.vehicles import load_vehicle
+from sysid.vehicles import load_vehicle, vehicle_from_dict
 
 PERCENTILES = (5, 50, 95)
 AXES = ("roll", "pitch", "yaw")

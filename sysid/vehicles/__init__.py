@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -134,3 +135,32 @@ def parse_vehicle(raw: dict[str, Any], *, source: str = "") -> Vehicle:
     if vehicle.command_max <= vehicle.command_min:
         raise VehicleError(f"{where}: [command] max must exceed min")
     return vehicle
+
+
+def vehicle_from_dict(raw: Mapping[str, Any]) -> Vehicle:
+    """A vehicle from `Vehicle.to_dict` output (or a bare name under ``name``)."""
+    if "motor_positions_m" not in raw:
+        if "name" in raw:
+            return load_vehicle(str(raw["name"]))
+        raise VehicleError("a vehicle dict needs motor_positions_m and spin, or a name")
+    motors = [
+        {"position_m": list(p), "spin": "cw" if s > 0 else "ccw"}
+        for p, s in zip(raw["motor_positions_m"], raw["spin"], strict=True)
+    ]
+    toml_like = {
+        "name": raw.get("name", "vehicle"),
+        "mass_kg": raw["mass_kg"],
+        "inertia_kg_m2": raw["inertia_kg_m2"],
+        "motors": motors,
+        "command": {
+            "unit": raw.get("command_unit", "normalised"),
+            "min": raw.get("command_min", 0.0),
+            "max": raw.get("command_max", 1.0),
+        },
+        "thrust_map": {
+            "coefficients": raw.get("thrust_coefficients", []),
+            "yaw_torque_per_thrust_m": raw.get("yaw_torque_per_thrust_m", 0.0),
+            "motor_time_constant_s": raw.get("motor_time_constant_s", 0.0),
+        },
+    }
+    return parse_vehicle(toml_like, source=str(raw.get("source", "")))

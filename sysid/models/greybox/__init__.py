@@ -22,8 +22,8 @@ from sysid.models.greybox._params import (
     VBAT_MODES,
     motor_gains,
     motor_geometry,
-    vehicle_from_dict,
 )
+from sysid.vehicles import vehicle_from_dict
 
 __all__ = [
     "DRAG_MODELS",

@@ -79,7 +79,6 @@ from sysid.models.greybox._params import (
     VBAT_MODES,
     motor_geometry,
     vbat_mode,
-    vehicle_from_dict,
 )
 from sysid.rigid_body import (
     RigidBodyPartials,
@@ -87,7 +86,7 @@ from sysid.rigid_body import (
     rigid_body_partials,
     rigid_body_row,
 )
-from sysid.vehicles import Vehicle, load_vehicle
+from sysid.vehicles import Vehicle, load_vehicle, vehicle_from_dict
 
 
 class GreyBox(DynamicsModel):

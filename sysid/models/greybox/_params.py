@@ -6,14 +6,11 @@ Shared by the model class (`sysid.models.greybox._model`) and its least-squares 
 
 from __future__ import annotations
 
-from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 
-from sysid.models.base import ModelInputError
-from sysid.vehicles import Vehicle, load_vehicle, parse_vehicle
+from sysid.vehicles import Vehicle
 
 THRUST_MAPS = {"quadratic": (2,), "affine": (0, 1), "polynomial": (0, 1, 2)}
 DRAG_MODELS = ("none", "linear", "quadratic")
@@ -49,35 +46,6 @@ def motor_geometry(vehicle: Vehicle) -> np.ndarray:
     """(3, N) rows -y, x, -spin: per unit thrust, roll and pitch moment arms, yaw sign."""
     x, y = vehicle.motor_positions_m[:, 0], vehicle.motor_positions_m[:, 1]
     return np.vstack([-y, x, -vehicle.spin])
-
-
-def vehicle_from_dict(raw: Mapping[str, Any]) -> Vehicle:
-    """A vehicle from `Vehicle.to_dict` output (or a bare name under ``name``)."""
-    if "motor_positions_m" not in raw:
-        if "name" in raw:
-            return load_vehicle(str(raw["name"]))
-        raise ModelInputError("a vehicle dict needs motor_positions_m and spin, or a name")
-    motors = [
-        {"position_m": list(p), "spin": "cw" if s > 0 else "ccw"}
-        for p, s in zip(raw["motor_positions_m"], raw["spin"], strict=True)
-    ]
-    toml_like = {
-        "name": raw.get("name", "vehicle"),
-        "mass_kg": raw["mass_kg"],
-        "inertia_kg_m2": raw["inertia_kg_m2"],
-        "motors": motors,
-        "command": {
-            "unit": raw.get("command_unit", "normalised"),
-            "min": raw.get("command_min", 0.0),
-            "max": raw.get("command_max", 1.0),
-        },
-        "thrust_map": {
-            "coefficients": raw.get("thrust_coefficients", []),
-            "yaw_torque_per_thrust_m": raw.get("yaw_torque_per_thrust_m", 0.0),
-            "motor_time_constant_s": raw.get("motor_time_constant_s", 0.0),
-        },
-    }
-    return parse_vehicle(toml_like, source=str(raw.get("source", "")))
 
 
 def vbat_mode(value: bool | str | None) -> str:

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from sysid.dataset import FlightDataset
 from sysid.ingest_log import IngestOptions, ingest_log
 from sysid.sim.export import SimulateRequest, simulate_log
 
@@ -55,3 +56,10 @@ def simulated_flights(
         options = IngestOptions(rate_hz=rate_hz, vehicle=vehicle_file, deriv=deriv)
         out[fmt] = ingest_log(path, options).datasets
     return out
+
+
+def unknown_vehicle(ds: FlightDataset) -> FlightDataset:
+    """`ds` marked ``vehicle unknown``, as a log from elsewhere with no vehicle file."""
+    meta = ds.meta.copy()
+    meta["vehicle"], meta["vehicle_params"] = "unknown", None
+    return FlightDataset(ds.frame, meta)

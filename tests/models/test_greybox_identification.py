@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from conftest import FIXTURES
-from sim_flights import simulated_flights
+from sim_flights import simulated_flights, unknown_vehicle
 
 from sysid.dataset import FlightDataset
 from sysid.ingest_log import IngestOptions, ingest_log
@@ -43,12 +43,6 @@ def _vehicle_file(folder: Path, *, order=(0, 1, 2, 3), flip=()) -> Path:
     path = folder / "approximate.toml"
     path.write_text(text.replace('name = "generic_x"', 'name = "approximate"'))
     return path
-
-
-def _unknown(ds: FlightDataset) -> FlightDataset:
-    meta = ds.meta.copy()
-    meta["vehicle"], meta["vehicle_params"] = "unknown", None
-    return FlightDataset(ds.frame, meta)
 
 
 @pytest.fixture(scope="module")
@@ -98,7 +92,7 @@ def test_a_coefficient_on_its_bound_is_reported(figure8) -> None:
 
 
 def test_without_a_vehicle_file_the_greybox_fits_and_says_so(figure8) -> None:
-    flights = [_unknown(ds) for ds in figure8]
+    flights = [unknown_vehicle(ds) for ds in figure8]
     model = GreyBox().fit(flights)
     assert model.identification_["vehicle"] == "unknown"
     assert "mass-normalised" in model.identification_["findings"][0]
@@ -111,13 +105,13 @@ def test_the_demo_flights_fit_without_a_vehicle_file() -> None:
     train = []
     for name in ("circle.csv", "figure8.ulg", "sine_xy_mavros.bag"):
         train += [
-            _unknown(ds)
+            unknown_vehicle(ds)
             for ds in ingest_log(FIXTURES / name, IngestOptions(rate_hz=100.0)).datasets
         ]
     model = GreyBox().fit(train)
     assert model.identification_["geometry"]["source"].startswith("from the data")
     held = [
-        _unknown(ds)
+        unknown_vehicle(ds)
         for ds in ingest_log(FIXTURES / "sine_yz_px4.db3", IngestOptions(rate_hz=100.0)).datasets
     ]
     assert one_step_rmse(model, held)["angular_accel"] < 1.0

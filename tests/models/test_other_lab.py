@@ -12,8 +12,8 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+from sim_flights import unknown_vehicle
 
-from sysid.dataset import FlightDataset
 from sysid.ingest_log import IngestOptions, ingest_log
 from sysid.models import BansalNN, GreyBox
 from sysid.sim.export import SimulateRequest, simulate_log
@@ -51,12 +51,6 @@ motor_time_constant_s = 0.045
 TRAJECTORIES = ("circle", "figure8", "sine_xy", "random_waypoints")
 
 
-def _unknown(ds: FlightDataset) -> FlightDataset:
-    meta = ds.meta.copy()
-    meta["vehicle"], meta["vehicle_params"] = "unknown", None
-    return FlightDataset(ds.frame, meta)
-
-
 @pytest.fixture(scope="module")
 def other_lab_logs(tmp_path_factory) -> list[Path]:
     folder = tmp_path_factory.mktemp("other_lab")
@@ -90,7 +84,7 @@ def test_the_greybox_without_a_vehicle_file_is_within_1_5x_of_the_network(
 ) -> None:
     flights = [
         [
-            _unknown(ds)
+            unknown_vehicle(ds)
             for ds in ingest_log(p, IngestOptions(rate_hz=100.0, controls=controls)).datasets
         ]
         for p in other_lab_logs

@@ -12,9 +12,9 @@ of a hybrid) is compared with it:
   against the truth's gain times its mean arm on that axis.
 
 - the thrust map's slope at the median command, and the moment per unit command per axis (the
-  gain times that slope): the angular accelerations determine only that product, so a flight
-  that holds its collective too steadily to fix the slope shows its error in the gains, in
-  opposite directions, while the product stays right.
+  gain times that slope): the angular accelerations determine only that product, so where
+  the flights do not fix the slope its error shows in the gains, in the opposite direction,
+  while the product stays right.
 
 A quantity the model names as not identified is compared but marked so (a constant-yaw flight
 does not excite the yaw gain). The rows go to ``metrics.json`` as ``truth_comparison``; the

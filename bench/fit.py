@@ -194,10 +194,11 @@ class TrainCall:
 
 def recorded_fit(
     family: str, train: list[FlightDataset], val: list[FlightDataset], params: dict[str, Any]
-) -> tuple[TrainCall, float]:
+) -> tuple[TrainCall | None, float]:
     """Fit `family` with `train_network` wrapped to record and time its call.
 
-    Returns the recorded call and the model's ``fit_time_s_``.
+    Returns the recorded call (None for a family with its own training loop) and the
+    model's ``fit_time_s_``.
     """
     calls: list[TrainCall] = []
     original = nn_module.train_network
@@ -216,9 +217,9 @@ def recorded_fit(
         model = ALL_MODELS[family](**params).fit(train, val=val)
     finally:
         nn_module.train_network = original
-    if len(calls) != 1:
+    if len(calls) > 1:
         raise RuntimeError(f"{family}: expected one train_network call, saw {len(calls)}")
-    return calls[0], float(model.fit_time_s_)
+    return (calls[0] if calls else None), float(model.fit_time_s_)
 
 
 def plain_loop(call: TrainCall, epochs: int, n_threads: int) -> float:
@@ -393,6 +394,11 @@ def main(argv: list[str] | None = None) -> int:
                 "patience": args.epochs + 1,
             }
             call, fit_s = recorded_fit(family, train, val, params)
+            if call is None:
+                # nn-adaptive fits its per-condition heads inside each step: no plain
+                # loop trains the same thing
+                print(f"  {family}: its own training loop, not compared ({fit_s:.2f} s)")
+                continue
             if call.epochs != args.epochs:
                 failures.append(f"{family}: trained {call.epochs} epochs, not {args.epochs}")
             # Alternate the two loops and keep each one's best, so a burst of load from

@@ -139,14 +139,18 @@ class _Problem:
             return
         self.responses = responses
         columns = self.model.input_columns_
-        self.full_rows = [
-            self.context(
-                f.states,
-                f.inputs[:, columns.index("vbat")] if self.vbat is not None else None,
-                np.full(len(f.states), i),
-            )
-            for i, f in enumerate(self.flights)
+        self.vbat_full = [
+            f.inputs[:, columns.index("vbat")] if self.vbat is not None else None
+            for f in self.flights
         ]
+        # the gyroscopic term does not depend on the parameters: seen once
+        gyro = []
+        for i, (f, rows, response) in enumerate(
+            zip(self.flights, self.rows, responses, strict=True)
+        ):
+            whole = self.context(f.states, None, np.full(len(f.states), i)).base[:, 3:6]
+            gyro.append((whole if response is None else response(whole))[rows])
+        self.gyro_seen = np.concatenate(gyro)
         weight = np.array(self.row_weight)
         start = 0
         for rows, response in zip(self.rows, responses, strict=True):
@@ -241,13 +245,18 @@ class _Problem:
         return np.concatenate([c[r] for c, r in zip(full, self.rows, strict=True)])
 
     def predict(
-        self, p: dict[str, np.ndarray], controls: np.ndarray, rows: _Rows | None = None
+        self,
+        p: dict[str, np.ndarray],
+        controls: np.ndarray,
+        rows: _Rows | None = None,
+        drive: tuple[np.ndarray, np.ndarray] | None = None,
     ) -> np.ndarray:
         """Dynamic derivatives (n, 6) for parameters `p` and lagged `controls` (n, n_controls)
-        on `rows` (default: the kept rows of every flight)."""
+        on `rows` (default: the kept rows of every flight); `drive` is `drive`'s result on
+        them where it is known."""
         if rows is None:
             rows = _Rows(self.base, self.rot, self.v_body, self.vbat, self.flight_index)
-        thrust, alpha = self.drive(p, controls, rows.vbat)
+        thrust, alpha = self.drive(p, controls, rows.vbat) if drive is None else drive
         q = np.zeros_like(rows.v_body)
         if "drag" in p:
             q = q + p["drag"] * rows.v_body
@@ -282,24 +291,25 @@ class _Problem:
             a = a + (p["vbat_offset"][0] * (vbat - self.vbat_ref))[:, None]
         return a.sum(axis=1), p["moment_gain"] * (a @ motor_geometry(self.vehicle).T)
 
-    def seen(self, p: dict[str, np.ndarray], full: list[np.ndarray]) -> np.ndarray:
-        """The predictions on the kept rows as the flights' differentiators see them."""
-        parts = []
-        for i, (rows, response) in enumerate(zip(self.rows, self.responses, strict=True)):
-            predicted = self.predict(p, full[i], self.full_rows[i])
-            if response is not None:
-                predicted[:, 3:6] = response(predicted[:, 3:6])
-            parts.append(predicted[rows])
-        return np.concatenate(parts)
-
     def residuals(self, theta: np.ndarray) -> np.ndarray:
         p = self.unpack(theta)
         tau = p["input_lag"][0] if "input_lag" in p else self.fixed_lag()
         full = self.lagged_full(tau)
+        controls = self.lagged_controls(tau, full)
         if self.responses is None:
-            predicted = self.predict(p, self.lagged_controls(tau, full))
+            predicted = self.predict(p, controls)
         else:
-            predicted = self.seen(p, full)
+            # every row's drive, for the differentiators; the kept rows' for the rest
+            thrust, seen = [], []
+            for rows, response, c, vbat in zip(
+                self.rows, self.responses, full, self.vbat_full, strict=True
+            ):
+                a, alpha = self.drive(p, c, vbat)
+                thrust.append(a[rows])
+                seen.append((alpha if response is None else response(alpha))[rows])
+            alpha_seen = np.concatenate(seen)
+            predicted = self.predict(p, controls, drive=(np.concatenate(thrust), alpha_seen))
+            predicted[:, 3:6] += self.gyro_seen - self.base[:, 3:6]
         return ((predicted - self.targets) * self.row_weight).ravel()
 
     # -- solving --------------------------------------------------------------------------

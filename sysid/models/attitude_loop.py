@@ -414,7 +414,8 @@ class LoopFit:
                 rse = a.stderr[0] / abs(a.kp) if a.kp else np.inf
                 out.append(
                     f"loop_kp[{i}] ({axis}): not identified from these flights (relative "
-                    f"standard error {100 * rse:.0f} %, the {axis} setpoint is hardly excited)"
+                    f"standard error {100 * rse:.0f} %: the {axis} setpoint is too weakly "
+                    "excited for the noise in these flights)"
                 )
         return out
 

@@ -409,7 +409,8 @@ class _Problem:
             if rse > GAIN_RSE_MAX:
                 out.append(
                     f"moment_gain[{r}] ({axis}): not identified from these flights (relative "
-                    f"standard error {100 * rse:.0f} %, the {axis} moments are hardly excited)"
+                    f"standard error {100 * rse:.0f} %: the {axis} moments are too weakly "
+                    "excited for the noise in these flights)"
                 )
         return out
 

@@ -128,9 +128,9 @@ class _Problem:
         differentiators see them (`sysid.prep.derivatives.target_response`): a smoother's
         targets are low-passed, and a moment gain fitted to them unmatched comes out low by
         as much (ARCHITECTURE.md, "Grey-box"). Rows where a smoother has not settled are
-        left out of the angular fit. The linear accelerations stay unmatched: on a flight at
-        constant height the thrust map's slope then rests on fast collective changes the
-        smoother removes, and cannot be told from the moment gains."""
+        left out of the angular fit. The linear accelerations stay unmatched: matched too, a
+        flight at constant height leaves the thrust map's slope to its slow collective
+        changes alone, and the slope can no longer be told from the moment gains."""
         responses = [
             target_response(f.derivative, ANGULAR_ACCEL_INDEX, len(f.states), f.dt_s)
             for f in self.flights
@@ -248,14 +248,11 @@ class _Problem:
         self,
         p: dict[str, np.ndarray],
         controls: np.ndarray,
-        rows: _Rows | None = None,
         drive: tuple[np.ndarray, np.ndarray] | None = None,
     ) -> np.ndarray:
-        """Dynamic derivatives (n, 6) for parameters `p` and lagged `controls` (n, n_controls)
-        on `rows` (default: the kept rows of every flight); `drive` is `drive`'s result on
-        them where it is known."""
-        if rows is None:
-            rows = _Rows(self.base, self.rot, self.v_body, self.vbat, self.flight_index)
+        """Dynamic derivatives (n, 6) on the kept rows for parameters `p` and lagged
+        `controls` (n, n_controls); `drive` is `drive`'s result where it is known."""
+        rows = _Rows(self.base, self.rot, self.v_body, self.vbat, self.flight_index)
         thrust, alpha = self.drive(p, controls, rows.vbat) if drive is None else drive
         q = np.zeros_like(rows.v_body)
         if "drag" in p:

@@ -70,6 +70,9 @@ RATE_HZ = 100.0
 DERIV_METHOD = "savgol"
 N_THREADS = 2
 FIT_BUDGET_S = 120.0
+# Network families that train with their own loop (nn-adaptive fits its per-condition heads
+# inside each step): no plain loop trains the same thing, so their throughput is not compared.
+OWN_TRAINING_LOOP = ("nn-adaptive",)
 THROUGHPUT_EPOCHS = 5
 THROUGHPUT_REPEATS = 3
 PROFILE_EPOCHS = 2
@@ -217,9 +220,11 @@ def recorded_fit(
         model = ALL_MODELS[family](**params).fit(train, val=val)
     finally:
         nn_module.train_network = original
-    if len(calls) > 1:
+    if family in OWN_TRAINING_LOOP and not calls:
+        return None, float(model.fit_time_s_)
+    if len(calls) != 1:
         raise RuntimeError(f"{family}: expected one train_network call, saw {len(calls)}")
-    return (calls[0] if calls else None), float(model.fit_time_s_)
+    return calls[0], float(model.fit_time_s_)
 
 
 def plain_loop(call: TrainCall, epochs: int, n_threads: int) -> float:
@@ -395,8 +400,6 @@ def main(argv: list[str] | None = None) -> int:
             }
             call, fit_s = recorded_fit(family, train, val, params)
             if call is None:
-                # nn-adaptive fits its per-condition heads inside each step: no plain
-                # loop trains the same thing
                 print(f"  {family}: its own training loop, not compared ({fit_s:.2f} s)")
                 continue
             if call.epochs != args.epochs:

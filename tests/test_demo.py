@@ -78,6 +78,7 @@ def test_demo_models_beat_naive_cv_clearly_and_are_checked_against_the_truth(dem
     assert thrust and all(abs(r["rel_err"]) < 0.03 for r in thrust)
     # the angular data fix the moment per unit command, the gain times the thrust slope
     per_command = [r for r in greybox if r["quantity"].startswith("moment per unit command")]
+    assert len(per_command) == 3
     assert all(abs(r["rel_err"]) < 0.05 for r in per_command[:2])  # the gains alone: 10 %
     assert "against the simulator" in demo_report.read_text()
 

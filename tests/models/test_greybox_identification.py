@@ -19,6 +19,7 @@ from sim_flights import simulated_flights, unknown_vehicle
 from sysid.dataset import FlightDataset
 from sysid.ingest_log import IngestOptions, ingest_log
 from sysid.models import GreyBox, load_model, model_inputs
+from sysid.prep.derivatives import with_derivative_targets
 from sysid.sim.synthetic import synthetic_flight
 from sysid.sim.truth import greybox_parameters
 from sysid.validate.scoring import one_step_rmse
@@ -168,3 +169,13 @@ def test_the_rates_targets_recover_the_roll_and_pitch_gains_too(fitted_format) -
     model = GreyBox(angular_targets="rates").fit(flights)
     gain_err = np.abs(model.moment_gain_ / np.asarray(truth["moment_gain"]) - 1.0)
     assert np.all(gain_err[:2] < 0.03), gain_err
+
+
+def test_flights_shorter_than_their_smoothing_leave_the_moment_gains_undetermined() -> None:
+    """No angular row is far enough from the ends for the differentiator's response: the
+    gains are named, not reported with a standard error of 0."""
+    (ds,) = [with_derivative_targets(synthetic_flight(n=120, seed=1)[0], "savgol", window_s=1.19)]
+    model = GreyBox().fit([ds])
+    assert np.all(np.isinf(model.stderr_["moment_gain"]))
+    notes = model.identification_["not_identified"]
+    assert len(notes) == 3 and all("not determined" in n for n in notes)

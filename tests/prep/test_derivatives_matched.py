@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from conftest import FIXTURES
 from scipy.integrate import cumulative_trapezoid
 
+from sysid.ingest_log import IngestOptions, ingest_log
 from sysid.prep.derivatives import differentiate, replay_differentiator, target_response
 
 DT_S = 0.01
@@ -52,3 +54,20 @@ def test_a_smoother_attenuates_fast_content_and_passes_slow_content() -> None:
 )
 def test_exact_or_unknown_targets_have_no_response(settings) -> None:
     assert target_response(settings, [0, 1, 2], 1000, DT_S) is None
+
+
+def test_the_replay_remakes_an_ingested_flights_body_rate_targets() -> None:
+    """The settings ingest records, replayed on the rate channels (9-11 of the 12 states),
+    give the dataset's own angular-acceleration targets."""
+    (ds,) = ingest_log(FIXTURES / "circle.csv", IngestOptions(rate_hz=100.0)).datasets
+    replayed = replay_differentiator(ds.meta["derivative"], [9, 10, 11])
+    remade = replayed.differentiate(ds.states()[:, 9:12], ds.dt_s).derivative
+    np.testing.assert_allclose(remade, ds.derivatives()[:, 9:12], rtol=1e-9, atol=1e-9)
+
+
+def test_a_flight_shorter_than_its_kernel_has_no_settled_row() -> None:
+    settings = differentiate(_noisy_rates(), DT_S, "rts").settings
+    long = target_response(settings, [2], 3000, DT_S)
+    short_rows = 2 * (len(long.kernel) - 1) // 2
+    short = target_response(settings, [2], short_rows, DT_S)
+    assert not short.settled.any()

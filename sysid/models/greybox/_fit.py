@@ -3,7 +3,8 @@
 `GreyBox.fit` builds a `_Problem` from the training flights, `solve` runs a linear start then
 `scipy.optimize.least_squares` (dogbox, bounds) on the six dynamic targets scaled by their
 standard deviations, and `assign` writes the coefficients and their standard errors (see
-`STDERR_METHOD`) onto the model.
+`STDERR_METHOD`) onto the model. The predicted angular accelerations are compared with the
+targets as each flight's differentiator saw them (`_Problem._match_differentiator`).
 """
 
 from __future__ import annotations
@@ -251,7 +252,8 @@ class _Problem:
         drive: tuple[np.ndarray, np.ndarray] | None = None,
     ) -> np.ndarray:
         """Dynamic derivatives (n, 6) on the kept rows for parameters `p` and lagged
-        `controls` (n, n_controls); `drive` is `drive`'s result where it is known."""
+        `controls` (n, n_controls). `drive`: the specific thrust and angular acceleration
+        where they are known (the latter as the differentiators see it, in `residuals`)."""
         rows = _Rows(self.base, self.rot, self.v_body, self.vbat, self.flight_index)
         thrust, alpha = self.drive(p, controls, rows.vbat) if drive is None else drive
         q = np.zeros_like(rows.v_body)
@@ -403,7 +405,12 @@ class _Problem:
         for r, axis in enumerate(AXES):
             g, e = float(p["moment_gain"][r]), float(se["moment_gain"][r])
             rse = e / abs(g) if g else np.inf
-            if rse > GAIN_RSE_MAX:
+            if np.isinf(e):
+                out.append(
+                    f"moment_gain[{r}] ({axis}): not determined: no {axis} residual depends on "
+                    "it (every row is within the differentiator's response of a flight's end)"
+                )
+            elif rse > GAIN_RSE_MAX:
                 out.append(
                     f"moment_gain[{r}] ({axis}): not identified from these flights (relative "
                     f"standard error {100 * rse:.0f} %: the {axis} moments are too weakly "
@@ -447,6 +454,10 @@ class _Problem:
             meat += var * kappa * (j[:, c].T @ j[:, c])
         cov = shift @ h_inv @ meat @ h_inv @ shift.T
         out = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+        # a coefficient no residual depends on (a channel with no settled row) is not
+        # determined at all, where pinv would give it a standard error of 0
+        undetermined = ~np.any(j != 0.0, axis=(0, 1))
+        out[np.any(shift[:, undetermined] != 0.0, axis=1)] = np.inf
         if any(p.name == "motor_gain" for p in self.params):
             # the last gain is minus the sum of the free ones: variance 1' C 1, appended
             i = 0

@@ -21,7 +21,9 @@ KINDS = ("motors", "wrench_si", "wrench_normalised")
 STDERR_METHOD = (
     "effective sample size: sandwich covariance (J'J)^-1 J' diag(s_c^2 n/n_eff_c) J (J'J)^-1, "
     "n_eff_c = n / (1 + 2 sum_k rho_c,k) per residual channel c, rho the residual "
-    "autocorrelation within each flight summed up to its first negative lag"
+    "autocorrelation within each flight summed up to its first negative lag; with "
+    "angular_targets='dataset' the angular residuals are those of the prediction passed "
+    "through each flight's differentiator, on the rows where it has settled"
 )
 STDERR_METHOD_LOOP = (
     "effective sample size: least-squares standard errors at the fitted lags with the residual "

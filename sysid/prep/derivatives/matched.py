@@ -23,8 +23,8 @@ from sysid.prep.derivatives.fd import ForwardDifference
 from sysid.prep.derivatives.rts import RtsSmoother
 from sysid.prep.derivatives.savgol import SavitzkyGolay
 
-# Longest record the impulse response is measured on: a smoother's has long decayed within
-# it (its half-width is a few hundred samples at the lowest crossover the noise estimator
+# The record the impulse response is measured on: a smoother's has long decayed within it
+# (its half-width is a few hundred samples at the lowest crossover the noise estimator
 # gives).
 KERNEL_MAX_SAMPLES = 8193
 # The kernel's half-width: its tails beyond it hold this fraction of its mass. Farther than
@@ -117,7 +117,9 @@ def target_response(
     if method is None:
         return None
     n = int(n_samples)
-    length = max(min(n, KERNEL_MAX_SAMPLES), method.min_samples(dt_s), 3)
+    # measured on a record long enough for any kernel, not the flight's: on a flight shorter
+    # than its support the kernel would be cut by the flight's ends
+    length = max(KERNEL_MAX_SAMPLES, method.min_samples(dt_s))
     length += 1 - length % 2
     centre = (length - 1) // 2
     # the cumulative trapezoid of a unit impulse at the centre, in every channel

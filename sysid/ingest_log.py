@@ -203,12 +203,11 @@ SIDECAR_SUFFIX = ".sim.json"
 
 def sidecar_vehicle(path: Path) -> str | None:
     """The vehicle named by a simulated log's ground-truth sidecar (``<log>.sim.json``)."""
-    vehicle = _sidecar_vehicle_dict(path)
+    vehicle = _truth_vehicle(sidecar_truth(path))
     return str(vehicle["name"]) if vehicle and "name" in vehicle else None
 
 
-def _sidecar_vehicle_dict(path: Path) -> dict[str, Any] | None:
-    truth = sidecar_truth(path)
+def _truth_vehicle(truth: dict[str, Any] | None) -> dict[str, Any] | None:
     vehicle = truth.get("vehicle") if truth else None
     return vehicle if isinstance(vehicle, dict) else None
 
@@ -228,10 +227,12 @@ def sidecar_truth(path: Path) -> dict[str, Any] | None:
     return params if isinstance(params, dict) else None
 
 
-def _vehicle(options: IngestOptions, profile: Profile, path: Path) -> Vehicle | None:
+def _vehicle(
+    options: IngestOptions, profile: Profile, truth: dict[str, Any] | None
+) -> Vehicle | None:
     if options.vehicle:
         return load_vehicle(options.vehicle)
-    simulated = _sidecar_vehicle_dict(path)
+    simulated = _truth_vehicle(truth)
     if simulated and simulated.get("name") in builtin_vehicles():
         return load_vehicle(str(simulated["name"]))
     if simulated and "motor_positions_m" in simulated:
@@ -270,6 +271,7 @@ class _Mapped:
     vehicle: Vehicle | None
     controls: dict[str, Any]
     warnings: list[str]
+    truth: dict[str, Any] | None  # a simulated log's sidecar (`sidecar_truth`)
 
 
 @dataclass
@@ -322,7 +324,8 @@ def _read_and_map(path: Path, options: IngestOptions, say: Callable[[str], None]
         start_s=options.start_s,
         end_s=options.end_s,
     )
-    vehicle = _vehicle(options, profile, path)
+    truth = sidecar_truth(path)
+    vehicle = _vehicle(options, profile, truth)
     controls = dict(mapped.controls)
     if controls["kind"] == "motors" and not controls.get("range") and vehicle is not None:
         lo_hi = [vehicle.command_min, vehicle.command_max]
@@ -332,7 +335,7 @@ def _read_and_map(path: Path, options: IngestOptions, say: Callable[[str], None]
     in_use_message = _range_in_use(mapped, controls)
     if in_use_message:
         warnings.append(in_use_message)
-    return _Mapped(fmt, profile, reason, mapped, vehicle, controls, warnings)
+    return _Mapped(fmt, profile, reason, mapped, vehicle, controls, warnings, truth)
 
 
 def _range_in_use(mapped: MappedLog, controls: dict[str, Any]) -> str:
@@ -452,7 +455,7 @@ def _datasets(
     problems = [f.to_dict() for f in consistency.problems(aligned.findings)]
     problems += read.mapped.findings
     repairs = [r.to_dict() for r in read.mapped.repairs]
-    truth = sidecar_truth(path)
+    truth = read.truth
     datasets, seg_reports, deriv_settings = [], [], {}
     for k, seg in enumerate(selected.segments):
         columns, deriv_settings = _finish_segment(seg, controls, options)

@@ -83,9 +83,11 @@ def truth_comparison(
             except (SidecarError, KeyError, TypeError, ValueError):
                 continue
             flights_label = ", ".join(ds.name for ds in group)
-            rows += _thrust_rows(name, physics, group, truth, flights_label)
+            n_mot = physics.vehicle_.n_motors
+            u = np.concatenate([model_inputs(physics, ds)[:, :n_mot] for ds in group])
+            rows += _thrust_rows(name, physics, u, truth, flights_label)
             gains = _gain_rows(name, physics, truth, flights_label)
-            rows += gains + _slope_rows(name, physics, group, truth, gains, flights_label)
+            rows += gains + _slope_rows(name, physics, u, truth, gains, flights_label)
     return rows
 
 
@@ -97,13 +99,11 @@ def _slope(coef: Sequence[float], c: float) -> float:
 def _slope_rows(
     name: str,
     model: GreyBox,
-    group: list[FlightDataset],
+    u: np.ndarray,
     truth: dict[str, Any],
     gains: list[TruthComparison],
     label: str,
 ) -> list[TruthComparison]:
-    n_mot = model.vehicle_.n_motors
-    u = np.concatenate([model_inputs(model, ds)[:, :n_mot] for ds in group])
     c = float(np.median(u))
     scale = _battery_scale(model, truth)
     fitted = _slope(model.thrust_coef_, c)
@@ -141,10 +141,9 @@ def _battery_scale(model: GreyBox, truth: dict[str, Any]) -> float:
 
 
 def _thrust_rows(
-    name: str, model: GreyBox, group: list[FlightDataset], truth: dict[str, Any], label: str
+    name: str, model: GreyBox, u: np.ndarray, truth: dict[str, Any], label: str
 ) -> list[TruthComparison]:
-    n_mot = model.vehicle_.n_motors
-    u = np.concatenate([model_inputs(model, ds)[:, :n_mot] for ds in group])
+    """The thrust map at percentiles of the motor commands flown, `u` ``(n, n_motors)``."""
     scale = _battery_scale(model, truth)
     out = []
     for p, c in zip(PERCENTILES, np.percentile(u, PERCENTILES), strict=True):

@@ -10,7 +10,7 @@ targets as each flight's differentiator saw them (`_Problem._match_differentiato
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING, NamedTuple
+from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy.optimize import least_squares
@@ -39,16 +39,6 @@ GAIN_RSE_MAX = 0.05
 
 if TYPE_CHECKING:
     from sysid.models.greybox._model import GreyBox
-
-
-class _Rows(NamedTuple):
-    """The rows a prediction is made on: what the parameters act on besides the controls."""
-
-    base: np.ndarray  # (n, 6) gravity and the gyroscopic term
-    rot: np.ndarray  # (n, 3, 3) body to NED
-    v_body: np.ndarray  # (n, 3) FRD velocity, m/s
-    vbat: np.ndarray | None  # (n,) V
-    flight: np.ndarray  # (n,) index of each row's flight
 
 
 class _Problem:
@@ -91,8 +81,9 @@ class _Problem:
         )
         self.vbat_ref = float(self.vbat.mean()) if self.vbat is not None and len(s) else 1.0
         if self.n_rows:
-            kept_rows = self.context(s, self.vbat, self.flight_index)
-            self.base, self.rot, self.v_body = kept_rows.base, kept_rows.rot, kept_rows.v_body
+            self.base = self.base_terms(s)
+            self.rot = rotation_partials(s[:, 6:9])[0]
+            self.v_body = np.einsum("nji,nj->ni", self.rot, s[:, 3:6])
             scale = self.targets.std(axis=0)
             self.weight = 1.0 / np.where(scale > 1e-9, scale, 1.0)
         self.row_weight = np.broadcast_to(getattr(self, "weight", np.ones(6)), (self.n_rows, 6))
@@ -111,18 +102,15 @@ class _Problem:
             raw = cat([f.inputs[k, : self.n_controls] for f, k in zip(flights, kept, strict=True)])
             self.c_ref = float(raw.mean())
 
-    def context(self, states: np.ndarray, vbat: np.ndarray | None, flight: np.ndarray) -> _Rows:
-        """What `predict` needs of the rows `states` besides the parameters and controls."""
-        # thrust-free, drag-free part: gravity and the gyroscopic term
-        base = rigid_body_derivative(
+    def base_terms(self, states: np.ndarray) -> np.ndarray:
+        """The thrust-free, drag-free part (n, 6) of `states`' derivatives: gravity and the
+        gyroscopic term."""
+        return rigid_body_derivative(
             states,
             np.zeros(len(states)),
             np.zeros((len(states), 3)),
             inertia_kg_m2=self.model.inertia_kg_m2_,
         )[:, list(DYNAMIC_INDEX)]
-        rot = rotation_partials(states[:, 6:9])[0]
-        v_body = np.einsum("nji,nj->ni", rot, states[:, 3:6])
-        return _Rows(base, rot, v_body, vbat, flight)
 
     def _match_differentiator(self) -> None:
         """The angular accelerations are compared with the targets as the flights'
@@ -146,10 +134,8 @@ class _Problem:
         ]
         # the gyroscopic term does not depend on the parameters: seen once
         gyro = []
-        for i, (f, rows, response) in enumerate(
-            zip(self.flights, self.rows, responses, strict=True)
-        ):
-            whole = self.context(f.states, None, np.full(len(f.states), i)).base[:, 3:6]
+        for f, rows, response in zip(self.flights, self.rows, responses, strict=True):
+            whole = self.base_terms(f.states)[:, 3:6]
             gyro.append((whole if response is None else response(whole))[rows])
         self.gyro_seen = np.concatenate(gyro)
         weight = np.array(self.row_weight)
@@ -254,20 +240,19 @@ class _Problem:
         """Dynamic derivatives (n, 6) on the kept rows for parameters `p` and lagged
         `controls` (n, n_controls). `drive`: the specific thrust and angular acceleration
         where they are known (the latter as the differentiators see it, in `residuals`)."""
-        rows = _Rows(self.base, self.rot, self.v_body, self.vbat, self.flight_index)
-        thrust, alpha = self.drive(p, controls, rows.vbat) if drive is None else drive
-        q = np.zeros_like(rows.v_body)
+        thrust, alpha = self.drive(p, controls, self.vbat) if drive is None else drive
+        q = np.zeros_like(self.v_body)
         if "drag" in p:
-            q = q + p["drag"] * rows.v_body
+            q = q + p["drag"] * self.v_body
         if "drag_quadratic" in p:
-            q = q + p["drag_quadratic"] * np.abs(rows.v_body) * rows.v_body
-        out = rows.base.copy()
-        axis = rows.rot[:, :, 2]
+            q = q + p["drag_quadratic"] * np.abs(self.v_body) * self.v_body
+        out = self.base.copy()
+        axis = self.rot[:, :, 2]
         if "thrust_tilt" in p:
-            axis = axis + rows.rot[:, :, :2] @ p["thrust_tilt"]
-        out[:, 0:3] -= thrust[:, None] * axis + np.einsum("nij,nj->ni", rows.rot, q)
+            axis = axis + self.rot[:, :, :2] @ p["thrust_tilt"]
+        out[:, 0:3] -= thrust[:, None] * axis + np.einsum("nij,nj->ni", self.rot, q)
         if "accel_ext" in p:
-            out[:, 0:3] += p["accel_ext"].reshape(-1, 3)[rows.flight]
+            out[:, 0:3] += p["accel_ext"].reshape(-1, 3)[self.flight_index]
         out[:, 3:6] += alpha
         return out
 

@@ -31,7 +31,7 @@ from rosbags.highlevel import AnyReader
 
 from sysid.dataset import FlightDataset
 from sysid.frames import euler_to_quat
-from sysid.ingest.rosbag import read_bag
+from sysid.readers.rosbag import read_bag
 from sysid.sim.bag_writer import write_bag
 
 RATES_HZ = {

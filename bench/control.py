@@ -44,7 +44,7 @@ from sysid.sim import StepPlant, simulate  # noqa: E402
 from sysid.sim.trajectories import make_trajectory  # noqa: E402
 from sysid.sim.truth import greybox_parameters  # noqa: E402
 from sysid.sim.wind import WindConfig  # noqa: E402
-from sysid.validate.scp import TrackingProblem, solve_tracking  # noqa: E402
+from sysid.trajopt import TrackingProblem, solve_tracking  # noqa: E402
 from sysid.vehicles import load_vehicle  # noqa: E402
 
 RATE_HZ = 50.0

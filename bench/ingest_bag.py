@@ -42,7 +42,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import bag_read  # noqa: E402 - the sibling benchmark, for its flight and baseline
 from bag_read import RATES_HZ, WANTED, baseline_read, synthetic_flight  # noqa: E402
 
-from sysid.ingest_log import IngestOptions, ingest_log  # noqa: E402
+from sysid.ingest import IngestOptions, ingest_log  # noqa: E402
 from sysid.sim.bag_writer import write_bag  # noqa: E402
 
 REPEATS = 3
@@ -60,7 +60,7 @@ with open("/proc/self/statm") as f:
 peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
 print(after_imports, peak)
 """
-INGEST_IMPORTS = "from sysid.ingest_log import IngestOptions, ingest_log"
+INGEST_IMPORTS = "from sysid.ingest import IngestOptions, ingest_log"
 INGEST_CALL = 'ingest_log(sys.argv[1], IngestOptions(deriv="central", keep_ground=True))'
 
 

@@ -26,7 +26,7 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-from sysid.ingest.profile import load_profile
+from sysid.readers.profile import load_profile
 from sysid.sim.export import SimulateRequest, simulate_log
 
 TARGET_RATIO = 2.0

@@ -35,8 +35,8 @@ import numpy as np
 from pyulog.core import ULog
 
 from sysid.dataset import STATE_COLUMNS
-from sysid.ingest.profile import load_profile
-from sysid.ingest_log import IngestOptions, ingest_log
+from sysid.readers.profile import load_profile
+from sysid.ingest import IngestOptions, ingest_log
 from sysid.prep.derivatives import differentiate, rts_reference
 
 DEFAULT_LOG = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "px4" / "sample.ulg"

@@ -7,9 +7,9 @@ variables (``vbat`` at its logged values), the bounds and weights of
 `TrackingProblem.from_flight`, and every method starting from the logged commands (the
 default of `solve_tracking`, as `scp_across_log` runs it; states: their rollout). The same
 cost ``J`` (squared weighted tracking error plus the control-rate term, see
-`sysid.validate.scp`) is minimised three ways:
+`sysid.trajopt`) is minimised three ways:
 
-(a) `sysid.validate.scp.solve_tracking` (median wall time of `REPEATS`);
+(a) `sysid.trajopt.solve_tracking` (median wall time of `REPEATS`);
 (b) SLSQP on the full nonlinear transcription (states and controls as variables, the Euler
     dynamics as equality constraints) with scipy's finite-difference constraint Jacobians and
     the exact gradient of the quadratic objective (once: it takes about a minute);
@@ -48,7 +48,7 @@ from sysid.models import GreyBox  # noqa: E402
 from sysid.models.greybox import motor_geometry as _geometry  # noqa: E402
 from sysid.prep.derivatives import with_derivative_targets  # noqa: E402
 from sysid.sim import NoiseConfig, simulate  # noqa: E402
-from sysid.validate.scp import TrackingProblem, solve_tracking  # noqa: E402
+from sysid.trajopt import TrackingProblem, solve_tracking  # noqa: E402
 
 STEPS = 50
 START = 150

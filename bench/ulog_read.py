@@ -22,8 +22,8 @@ from pathlib import Path
 
 from pyulog.core import ULog
 
-from sysid.ingest.profile import load_profile
-from sysid.ingest.ulog import read_ulog
+from sysid.readers.profile import load_profile
+from sysid.readers.ulog import read_ulog
 
 DEFAULT_LOG = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "px4" / "sample.ulg"
 REPEATS = 5

@@ -2,7 +2,7 @@
 
 Every family of ``fit --model all`` is fitted (networks for `EPOCHS` epochs) on two simulated
 flights and tracks `WINDOWS` windows of N_H = 50 steps spread along a third, as
-``sysid validate`` solves them (`sysid.validate.scp.solver.solve_tracking_many`, all windows of a
+``sysid validate`` solves them (`sysid.trajopt.solver.solve_tracking_many`, all windows of a
 model in lock step): once with the model evaluations batched over the windows (the default: one
 ``derivative`` call per rollout step for all windows, one call for all defects and one
 ``jacobians`` call), once with ``batched=False``, the same code answering each window's
@@ -33,9 +33,9 @@ from sysid.fit import fit_models  # noqa: E402
 from sysid.models import load_model  # noqa: E402
 from sysid.prep.derivatives import with_derivative_targets  # noqa: E402
 from sysid.sim import simulate  # noqa: E402
-from sysid.validate.scp import TrackingProblem  # noqa: E402
-from sysid.validate.scp.across_logs import _window_starts  # noqa: E402
-from sysid.validate.scp.solver import solve_tracking_many  # noqa: E402
+from sysid.trajopt import TrackingProblem  # noqa: E402
+from sysid.validate.scp import _window_starts  # noqa: E402
+from sysid.trajopt.solver import solve_tracking_many  # noqa: E402
 
 STEPS = 50
 WINDOWS = 12  # as many as the default sysid validate of six flights solves per model

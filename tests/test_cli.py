@@ -38,6 +38,6 @@ def test_the_validate_window_budget_default_is_the_library_default():
     import inspect
 
     from sysid.cli import validate
-    from sysid.validate.scp.across_logs import DEFAULT_MAX_WINDOWS
+    from sysid.validate.scp import DEFAULT_MAX_WINDOWS
 
     assert inspect.signature(validate).parameters["max_windows"].default == DEFAULT_MAX_WINDOWS

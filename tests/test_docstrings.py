@@ -19,13 +19,14 @@ PUBLIC_PACKAGES = (
     "sysid.batch",
     "sysid.control",
     "sysid.dataset_meta",
-    "sysid.ingest.rosbag",
+    "sysid.readers.rosbag",
     "sysid.models",
     "sysid.prep.derivatives",
     "sysid.report",
     "sysid.sim",
     "sysid.validate",
     "sysid.validate.scp",
+    "sysid.trajopt",
 )
 # A section header in numpydoc: a name, then a line of dashes.
 SECTION = re.compile(r"^\s*([A-Z][A-Za-z ]+)\n\s*-{3,}\s*$", re.MULTILINE)

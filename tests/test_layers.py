@@ -24,10 +24,11 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("rigid_body", "input_lag", "vehicles"),
     ("dataset_meta",),
     ("dataset",),
-    ("ingest",),
+    ("readers",),
     ("prep",),
-    ("ingest_log",),
+    ("ingest",),
     ("sim", "models"),
+    ("trajopt",),
     ("validate",),
     ("control",),
     ("fit",),
@@ -142,7 +143,7 @@ def test_units_import_only_lower_layers():
 
 def test_readers_know_nothing_of_preparation_or_models():
     graph = _unit_graph()
-    assert not graph["ingest"] & {"prep", "ingest_log", "models", "fit", "validate", "report"}
+    assert not graph["readers"] & {"prep", "ingest", "models", "fit", "validate", "report"}
 
 
 def test_the_report_does_not_import_fitting():
@@ -159,4 +160,4 @@ def test_the_import_scan_resolves_relative_and_deferred_imports(tmp_path: Path):
     # A self-check of the scanner on the package's own files: the deferred import of the
     # orchestrator in the simulator's fixtures module must be seen.
     imported = _imported_modules(PACKAGE / "sim" / "fixtures.py")
-    assert any(m.startswith("sysid.ingest_log") for m in imported)
+    assert any(m.startswith("sysid.ingest") for m in imported)

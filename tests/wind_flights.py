@@ -7,7 +7,7 @@ import shutil
 from pathlib import Path
 
 from sysid.dataset import FlightDataset
-from sysid.ingest_log import IngestOptions, ingest_log
+from sysid.ingest import IngestOptions, ingest_log
 from sysid.sim.export import write_log
 from sysid.sim.simulator import SimConfig, simulate
 from sysid.sim.wind import WindConfig

@@ -13,7 +13,7 @@ A pipeline file (TOML) names the logs and the settings of every stage; `run_pipe
     tag_pattern = "^B\\d+_(?P<trajectory>[a-z0-9_]+?)(?:_(?P<speed>slow|medium|fast))?_rep\\d+$"
     tags_from_meta = ["vehicle"]           # dataset metadata keys ("source.format" for nesting)
 
-    [ingest]                               # any field of sysid.ingest_log.IngestOptions
+    [ingest]                               # any field of sysid.ingest.IngestOptions
     deriv = "savgol"                       # rate_hz, deriv_options, keep_ground, controls, ...
 
     [split]                                # as a split file of sysid/fit.py: globs over flights

@@ -20,7 +20,7 @@ from typing import Any
 
 from sysid.dataset import flight_name
 from sysid.errors import SysidError
-from sysid.ingest_log import SIDECAR_SUFFIX, IngestOptions
+from sysid.ingest import SIDECAR_SUFFIX, IngestOptions
 from sysid.tomlfile import read_toml
 from sysid.validate.adapt import ADAPT_MODES
 
@@ -181,7 +181,7 @@ class Pipeline:
     logs
         The ``[[logs]]`` tables, in file order.
     ingest
-        ``[ingest]``: keyword arguments of `sysid.ingest_log.IngestOptions`, path values
+        ``[ingest]``: keyword arguments of `sysid.ingest.IngestOptions`, path values
         resolved.
     split
         ``[split]``, possibly empty (`SplitSpec.given` False: every flight trains).

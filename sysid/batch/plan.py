@@ -28,7 +28,7 @@ from sysid.batch.config import (
 from sysid.batch.steps import StepId
 from sysid.batch.tasks import compare_task, fit_task, ingest_task, validate_task
 from sysid.dataset import flight_name
-from sysid.ingest_log import SIDECAR_SUFFIX
+from sysid.ingest import SIDECAR_SUFFIX
 
 NETWORK_FAMILIES = ("nn-bansal", "nn-deep", "hybrid", "nn-adaptive")
 _COMPARISONS = ("<=", ">=", "<", ">", "=")

@@ -12,7 +12,7 @@ from typing import Any
 
 from sysid.batch.cache import jsonable
 from sysid.dataset import flight_name, partition_path
-from sysid.ingest_log import IngestOptions
+from sysid.ingest import IngestOptions
 
 
 def ingest_task(log: str, options: dict[str, Any], data_dir: str) -> dict[str, Any]:
@@ -26,7 +26,7 @@ def ingest_task(log: str, options: dict[str, Any], data_dir: str) -> dict[str, A
         the flight ``conditions`` (`conditions`).
     """
     from sysid.dataset import write_datasets
-    from sysid.ingest_log import ingest_log
+    from sysid.ingest import ingest_log
 
     path = Path(log)
     result = ingest_log(path, IngestOptions(**options))

@@ -131,14 +131,14 @@ def inspect(
     ] = None,
 ) -> None:
     """List a log's topics or columns with their rates, and which profiles match."""
-    from sysid.ingest.readers import detect_format, inspect_log
-    from sysid.ingest_log import IngestOptions, profile_matches
+    from sysid.readers.dispatch import detect_format, inspect_log
+    from sysid.ingest import IngestOptions, profile_matches
 
     options = IngestOptions(ros_distro=ros_distro, msg_dir=msg_dir, namespace=namespace)
     fmt = detect_format(log)
     time_column = "t"
     if fmt == "csv":
-        from sysid.ingest.suggest import guess_time_column
+        from sysid.readers.suggest import guess_time_column
 
         try:
             time_column, time_unit, _ = guess_time_column(log)
@@ -179,7 +179,7 @@ def inspect(
             "writes a starting mapping to check and pass with --mapping FILE (see the README)"
         )
     if suggest_mapping is not None:
-        from sysid.ingest.suggest import write_suggested_mapping
+        from sysid.readers.suggest import write_suggested_mapping
 
         suggestion = write_suggested_mapping(
             log, suggest_mapping, ros_options=options.ros_options()
@@ -196,9 +196,9 @@ def inspect(
 def _csv_column_groups(infos: list[Any], time_unit: str) -> list[Any]:
     """A CSV's columns as one row per candidate group (``q*``: qw qx qy qz), then the rest;
     rates in Hz of the time column's guessed unit (`inspect_log` reads it as seconds)."""
-    from sysid.ingest.profile import TIME_UNIT_NS
-    from sysid.ingest.streams import StreamInfo
-    from sysid.ingest.suggest_names import field_groups
+    from sysid.readers.profile import TIME_UNIT_NS
+    from sysid.readers.streams import StreamInfo
+    from sysid.readers.suggest_names import field_groups
 
     per_s = TIME_UNIT_NS["s"] / TIME_UNIT_NS[time_unit]
     infos = [info._replace(rate_hz=info.rate_hz * per_s) for info in infos]
@@ -225,7 +225,7 @@ def print_excitation(log: Path, options: Any) -> None:
     """Per flight segment, the excitation per axis, from an in-memory ingest (nothing written)."""
     from dataclasses import replace
 
-    from sysid.ingest_log import ingest_log
+    from sysid.ingest import ingest_log
 
     # Forward differences: the cheapest derivative; the score does not use it.
     fast = replace(options, deriv="fd")
@@ -298,7 +298,7 @@ def ingest(
 ) -> None:
     """Read logs, map them to the canonical dataset and write Parquet."""
     from sysid.dataset import write_datasets
-    from sysid.ingest_log import IngestOptions, ingest_log
+    from sysid.ingest import IngestOptions, ingest_log
 
     resolved = {p.resolve() for p in logs}
     if output.resolve() in resolved:

@@ -1,6 +1,6 @@
 """Receding-horizon nonlinear MPC on the fitted model, by real-time iterations of validate's SCP.
 
-Each control step builds a `TrackingProblem` (`sysid.validate.scp.problem`) of ``N`` steps of
+Each control step builds a `TrackingProblem` (`sysid.trajopt.problem`) of ``N`` steps of
 ``dt`` from the measured state to the flat reference states ahead, with Bryson's weights
 (`sysid.control.weights`), and runs `solve_tracking` for a few iterations only (a real-time
 iteration scheme), warm-started from the last solution shifted by the time elapsed. The first
@@ -39,7 +39,7 @@ from sysid.frames import GRAVITY_M_S2
 from sysid.input_lag import lag_discretisation
 from sysid.models.base import DynamicsModel
 from sysid.sim.plant import Measurement
-from sysid.validate.scp import TrackingProblem, solve_tracking
+from sysid.trajopt import TrackingProblem, solve_tracking
 
 __all__ = ["MpcController", "MpcSettings"]
 

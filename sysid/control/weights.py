@@ -7,7 +7,7 @@ one would accept, and its weight is one over the scale squared: ``Q = diag(1 / s
 `BRYSON_INTEGRAL_SCALE`) are set once here, in the units of the states (m, m/s, rad, rad/s)
 and of the model's commands (`sysid.models.controlspace`: motors in [0, 1], so a fraction of
 the command range). LQR uses ``Q`` (with the position integrals) and ``R`` on the command's
-deviation from hover; the MPC's cost (`sysid.validate.scp.problem`, ``1/N sum |W e|^2 +
+deviation from hover; the MPC's cost (`sysid.trajopt.problem`, ``1/N sum |W e|^2 +
 rho/N sum |du / span|^2``) uses the same ``Q`` (``W = 1 / state scale``) and the same command
 scale on the step-to-step change of the command (``rho = 1 / u^2``, its only command term).
 Neither controller's weights are tuned against the other's.

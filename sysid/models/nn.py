@@ -23,7 +23,7 @@ torch autograd through the whole derivative, for all rows at once (one forward p
 batched backward pass per output); `network_jacobians_per_row` is the row-by-row reference.
 `NetworkModel.smoothed_jacobians` are those of the same weights with each ReLU a softplus of
 a given sharpness (`smoothed_forward`): the linearisation the SCP of a piecewise-linear
-network uses (`sysid.validate.scp.solver`).
+network uses (`sysid.trajopt.solver`).
 """
 
 from __future__ import annotations

@@ -20,7 +20,7 @@ from sysid.frames import (
     quat_to_matrix,
     slerp,
 )
-from sysid.ingest.mapping import MappedLog, Signal
+from sysid.readers.mapping import MappedLog, Signal
 
 DEFAULT_GAP_FACTOR = 5.0
 DEFAULT_MIN_SEGMENT_S = 1.0

@@ -42,7 +42,7 @@ import numpy as np
 import pandas as pd
 
 if TYPE_CHECKING:
-    from sysid.ingest.mapping import LandedState
+    from sysid.readers.mapping import LandedState
     from sysid.prep.align import Segment
 
 LIFTOFF_HEIGHT_M = 0.05  # floor of the up threshold: gear and ground-effect travel
@@ -96,7 +96,7 @@ def landed_on_grid(landed: LandedState, grid_ns: np.ndarray) -> np.ndarray:
     Parameters
     ----------
     landed
-        The log's landed messages (`sysid.ingest.mapping.LandedState`).
+        The log's landed messages (`sysid.readers.mapping.LandedState`).
     grid_ns
         ``(n,)`` int64 grid times (ns, the log's clock).
     """

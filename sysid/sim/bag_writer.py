@@ -50,7 +50,7 @@ from sysid.atomic import replace_tree, staging_dir
 from sysid.dataset import FlightDataset
 from sysid.errors import SysidError
 from sysid.frames import BODY_TO_FRD, GRAVITY_M_S2, WORLD_TO_NED, quat_to_matrix
-from sysid.ingest import rosbag as _rb
+from sysid.readers import rosbag as _rb
 
 BAG_FORMATS = ("bag1", "db3", "mcap")
 TOPIC_SETS = ("mavros", "px4_ros2")

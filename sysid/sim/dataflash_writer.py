@@ -53,7 +53,7 @@ from pymavlink.DFReader import FORMAT_TO_STRUCT
 from sysid.atomic import atomic_path
 from sysid.dataset import FlightDataset
 from sysid.errors import SchemaError
-from sysid.ingest.dataflash import HEADER_BYTES, format_dtype
+from sysid.readers.dataflash import HEADER_BYTES, format_dtype
 from sysid.sim.rates import apply_rates
 from sysid.sim.simulator import write_sidecar
 

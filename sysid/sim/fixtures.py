@@ -84,7 +84,7 @@ def golden_path(fixture: Path) -> Path:
 
 def ingest_fixture(path: Path) -> list[FlightDataset]:
     """Ingest a fixture the way the golden summaries were made (fixed, fast settings)."""
-    from sysid.ingest_log import IngestOptions, ingest_log
+    from sysid.ingest import IngestOptions, ingest_log
 
     return ingest_log(path, IngestOptions(deriv="central", rate_hz=100.0)).datasets
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from sysid.dataset import FlightDataset
-from sysid.ingest_log import IngestOptions, ingest_log
+from sysid.ingest import IngestOptions, ingest_log
 from sysid.sim.export import SimulateRequest, simulate_log
 
 # format -> (suffix, bag topics): the four of issue 11's check first

@@ -18,7 +18,7 @@ import pytest
 
 from sysid.dataset import FlightDataset
 from sysid.frames import GRAVITY_M_S2
-from sysid.ingest_log import IngestOptions, ingest_log
+from sysid.ingest import IngestOptions, ingest_log
 from sysid.models import GreyBox, Linear, load_model, model_inputs
 from sysid.models.attitude_loop import attitude_error, step_response
 from sysid.sim import simulate
@@ -26,7 +26,7 @@ from sysid.sim.export import SimulateRequest, simulate_log
 from sysid.sim.setpoints import attitude_loop_truth, attitude_thrust_dataset, loop_step_response
 from sysid.validate.rollout import naive_cv, rollout_errors
 from sysid.validate.scoring import one_step_rmse
-from sysid.validate.scp import TrackingProblem, solve_tracking
+from sysid.trajopt import TrackingProblem, solve_tracking
 
 # Flights that move the attitude: a yawing figure eight and brisk waypoints to train on, other
 # brisk waypoints held out (the simulator's default noise).

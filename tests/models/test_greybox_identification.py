@@ -17,7 +17,7 @@ from conftest import FIXTURES
 from sim_flights import simulated_flights, unknown_vehicle
 
 from sysid.dataset import FlightDataset
-from sysid.ingest_log import IngestOptions, ingest_log
+from sysid.ingest import IngestOptions, ingest_log
 from sysid.models import GreyBox, load_model, model_inputs
 from sysid.prep.derivatives import with_derivative_targets
 from sysid.sim.synthetic import synthetic_flight

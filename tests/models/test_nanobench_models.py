@@ -19,7 +19,7 @@ import pytest
 
 from sysid.dataset import FlightDataset
 from sysid.fit import read_split
-from sysid.ingest_log import IngestOptions, ingest_log
+from sysid.ingest import IngestOptions, ingest_log
 from sysid.models import ALL_MODELS
 from sysid.models.base import touchdown_row
 from sysid.validate.scoring import one_step_rmse

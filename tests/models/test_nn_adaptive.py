@@ -67,7 +67,7 @@ def test_the_adversarial_term_changes_the_basis_and_is_off_by_default() -> None:
 
 
 def test_smoothed_jacobians_are_those_of_the_softplus_basis_and_tend_to_the_exact_ones() -> None:
-    # SCP linearises the networks smoothed (sysid.validate.scp.solver); phi is a ReLU net too.
+    # SCP linearises the networks smoothed (sysid.trajopt.solver); phi is a ReLU net too.
     flights = [synthetic_flight(n=500, seed=s)[0] for s in (1, 2)]
     model = NNAdaptive(**FAST).fit(flights)
     ds = flights[0]

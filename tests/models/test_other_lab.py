@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 from sim_flights import unknown_vehicle
 
-from sysid.ingest_log import IngestOptions, ingest_log
+from sysid.ingest import IngestOptions, ingest_log
 from sysid.models import BansalNN, GreyBox
 from sysid.sim.export import SimulateRequest, simulate_log
 from sysid.validate.scoring import one_step_rmse

@@ -10,9 +10,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from sysid.frames import WORLD_TO_NED
-from sysid.ingest.mapping import map_log
-from sysid.ingest.profile import parse_profile
-from sysid.ingest.streams import RawLog, Stream
+from sysid.readers.mapping import map_log
+from sysid.readers.profile import parse_profile
+from sysid.readers.streams import RawLog, Stream
 from sysid.prep import consistency
 from sysid.prep.align import align, find_gaps
 

@@ -7,7 +7,7 @@ import pytest
 from conftest import FIXTURES
 from scipy.integrate import cumulative_trapezoid
 
-from sysid.ingest_log import IngestOptions, ingest_log
+from sysid.ingest import IngestOptions, ingest_log
 from sysid.prep.derivatives import differentiate, replay_differentiator, target_response
 
 DT_S = 0.01

@@ -4,7 +4,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from sysid.ingest.mapping import LandedState
+from sysid.readers.mapping import LandedState
 from sysid.prep.flights import (
     LIFTOFF_HEIGHT_M,
     TOUCHDOWN_MARGIN_S,

@@ -12,7 +12,7 @@ import pytest
 
 from sysid.dataset import DERIVATIVE_COLUMNS, FlightDataset
 from sysid.fit import fit_models
-from sysid.ingest_log import ingest_log
+from sysid.ingest import ingest_log
 from sysid.models import load_model
 from sysid.prep.derivatives import differentiate
 from sysid.report import NOT_COMPUTED, build_report, write_report

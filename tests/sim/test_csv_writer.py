@@ -60,7 +60,7 @@ def test_csv_writer_replaces_atomically_and_leaves_no_temporary_file_on_failure(
 def test_simulated_csv_with_take_off_and_landing_ingests_with_no_mapping_to_the_airborne_part(
     tmp_path,
 ):
-    ingest = pytest.importorskip("sysid.ingest_log")
+    ingest = pytest.importorskip("sysid.ingest")
     result = simulate(SimConfig(trajectory="hover", duration_s=13.0, takeoff_land=True,
                                 noise=NoiseConfig.zero()))  # fmt: skip
     path = write_csv(result.dataset, tmp_path / "flight.csv", params=result.params)

@@ -13,7 +13,7 @@ from pymavlink import DFReader
 from sysid.dataset import FlightDataset
 from sysid.errors import SchemaError
 from sysid.frames import euler_to_quat
-from sysid.ingest.dataflash import read_dataflash
+from sysid.readers.dataflash import read_dataflash
 from sysid.sim.dataflash_writer import ARDUPILOT_DEFAULT_RATES_HZ, write_dataflash
 from sysid.sim.export import SimulateRequest, simulate_log
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from sysid.ingest_log import IngestOptions, ingest_log
+from sysid.ingest import IngestOptions, ingest_log
 from sysid.sim import simulate
 from sysid.sim.export import write_log
 from sysid.sim.trajectories import Hops, TrajectoryError, make_trajectory

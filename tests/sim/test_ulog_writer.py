@@ -13,7 +13,7 @@ from pyulog.core import ULog
 from sysid.dataset import FlightDataset
 from sysid.errors import SchemaError
 from sysid.frames import euler_to_quat
-from sysid.ingest.ulog import read_ulog
+from sysid.readers.ulog import read_ulog
 from sysid.sim.ulog_writer import write_ulog
 
 
@@ -226,8 +226,8 @@ def test_ulog_writer_rejects_negative_times(tmp_path: Path) -> None:
 
 @pytest.mark.parametrize("kind", ["motors", "wrench_normalised"])
 def test_ulog_writer_output_maps_with_the_px4_ulog_profile(tmp_path: Path, kind: str) -> None:
-    from sysid.ingest.mapping import map_log
-    from sysid.ingest.profile import load_profile
+    from sysid.readers.mapping import map_log
+    from sysid.readers.profile import load_profile
 
     profile = load_profile("px4_ulog")
     path = write_ulog(_hover(kind), tmp_path / f"{kind}.ulg")

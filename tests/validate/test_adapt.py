@@ -124,7 +124,7 @@ def test_nn_adaptive_online_prediction_uses_only_samples_strictly_before(flights
 def test_greybox_wind_normalises_each_datasets_commands_as_the_grey_box_does(tmp_path):
     # PWM and normalised logs of one vehicle pool: the wind model sees the grey-box's control
     # space, after a save and load too.
-    from sysid.ingest_log import IngestOptions, ingest_log
+    from sysid.ingest import IngestOptions, ingest_log
     from sysid.models import GreyBox, load_model
     from sysid.models.greybox_wind import GreyBoxWind
     from sysid.sim.fixtures import FIXTURES_DIR

@@ -6,7 +6,7 @@ from __future__ import annotations
 import pytest
 from conftest import FIXTURES
 
-from sysid.ingest_log import IngestOptions, ingest_log
+from sysid.ingest import IngestOptions, ingest_log
 from sysid.models import BansalNN, GreyBox
 from sysid.validate.results import Metrics
 from sysid.validate.truth import truth_comparison

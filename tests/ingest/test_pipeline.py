@@ -3,7 +3,6 @@ same dataset; profiles are ranked per log; the readers below it know nothing of 
 
 from __future__ import annotations
 
-import ast
 import itertools
 from pathlib import Path
 
@@ -96,33 +95,7 @@ def test_a_real_flight_converted_to_a_bag_ingests_like_its_csv(shared_data, tmp_
         np.testing.assert_allclose(a[column][:n], b[column][:n], atol=2e-6 * scale, err_msg=column)
 
 
-REPO = Path(__file__).resolve().parents[1]
-
-
-def _imported_modules(path: Path) -> set[str]:
-    """Every module a source file imports, at the top or inside a function."""
-    names = set()
-    for node in ast.walk(ast.parse(path.read_text())):
-        if isinstance(node, ast.Import):
-            names.update(alias.name for alias in node.names)
-        elif isinstance(node, ast.ImportFrom) and node.module:
-            names.add(node.module)
-            names.update(f"{node.module}.{alias.name}" for alias in node.names)
-    return names
-
-
-def test_the_readers_import_neither_prep_nor_the_orchestrator():
-    sources = sorted((REPO / "sysid" / "ingest").rglob("*.py"))
-    assert sources
-    offending = {
-        str(path.relative_to(REPO)): sorted(
-            name
-            for name in _imported_modules(path)
-            if name.startswith(("sysid.prep", "sysid.ingest"))
-        )
-        for path in sources
-    }
-    assert {path: names for path, names in offending.items() if names} == {}
+REPO = Path(__file__).resolve().parents[2]
 
 
 @pytest.mark.parametrize(

@@ -13,7 +13,7 @@ from sysid.errors import IngestError
 from sysid.readers.streams import RawLog
 from sysid.readers.ulog import inspect_ulog, read_ulog
 
-PROFILE = Path(__file__).resolve().parents[2] / "sysid" / "ingest" / "profiles" / "px4_ulog.toml"
+PROFILE = Path(__file__).resolve().parents[2] / "sysid" / "readers" / "profiles" / "px4_ulog.toml"
 SHARED_ULOGS = (
     "sample.ulg",
     "sample_log_small.ulg",

@@ -8,8 +8,8 @@ from pathlib import Path
 
 from sysid.dataset import FlightDataset
 from sysid.ingest import IngestOptions, ingest_log
+from sysid.sim import SimConfig, simulate
 from sysid.sim.export import write_log
-from sysid.sim.simulator import SimConfig, simulate
 from sysid.sim.wind import WindConfig
 
 SIDECAR = ".sim.json"

@@ -131,8 +131,8 @@ def inspect(
     ] = None,
 ) -> None:
     """List a log's topics or columns with their rates, and which profiles match."""
-    from sysid.readers.dispatch import detect_format, inspect_log
     from sysid.ingest import IngestOptions, profile_matches
+    from sysid.readers.dispatch import detect_format, inspect_log
 
     options = IngestOptions(ros_distro=ros_distro, msg_dir=msg_dir, namespace=namespace)
     fmt = detect_format(log)

@@ -39,8 +39,8 @@ from sysid.models import load_model
 from sysid.models.base import DynamicsModel
 from sysid.progress import ProgressCallback, emit
 from sysid.rigid_body import rotation_matrix
+from sysid.sim.config import NoiseConfig
 from sysid.sim.plant import StepPlant
-from sysid.sim.simulator import NoiseConfig
 from sysid.sim.trajectories import make_trajectory
 from sysid.sim.wind import WindConfig
 from sysid.vehicles import Vehicle, load_vehicle

@@ -29,6 +29,12 @@ from sysid.dataset import (
     sha256_path,
 )
 from sysid.errors import IngestError
+from sysid.prep import consistency, excitation
+from sysid.prep.align import Alignment, Segment, align
+from sysid.prep.derivatives import differentiate
+from sysid.prep.flights import detect_flights, landed_on_grid
+from sysid.prep.trim import range_in_use, saturated
+from sysid.readers.dispatch import detect_format, inspect_log, read_log
 from sysid.readers.mapping import MappedLog, map_log
 from sysid.readers.profile import (
     REQUIRED_GROUPS,
@@ -37,12 +43,6 @@ from sysid.readers.profile import (
     builtin_profiles,
     load_profile,
 )
-from sysid.readers.dispatch import detect_format, inspect_log, read_log
-from sysid.prep import consistency, excitation
-from sysid.prep.align import Alignment, Segment, align
-from sysid.prep.derivatives import differentiate
-from sysid.prep.flights import detect_flights, landed_on_grid
-from sysid.prep.trim import range_in_use, saturated
 from sysid.vehicles import Vehicle, builtin_vehicles, load_vehicle, vehicle_from_dict
 
 

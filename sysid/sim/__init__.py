@@ -2,20 +2,12 @@
 
 from __future__ import annotations
 
+from sysid.sim.config import BatteryConfig, NoiseConfig, SimConfig, SimulationError
 from sysid.sim.controller import CascadedController, ControllerGains, ThrustMap
 from sysid.sim.csv_writer import write_csv
 from sysid.sim.plant import Measurement, StepPlant
-from sysid.sim.simulator import (
-    SIDECAR_SUFFIX,
-    BatteryConfig,
-    NoiseConfig,
-    SimConfig,
-    SimResult,
-    SimulationError,
-    sidecar_path,
-    simulate,
-    write_sidecar,
-)
+from sysid.sim.sidecar import SIDECAR_SUFFIX, sidecar_path, write_sidecar
+from sysid.sim.simulator import SimResult, simulate
 from sysid.sim.trajectories import (
     TRAJECTORIES,
     Reference,

@@ -14,7 +14,7 @@ from typing import Any
 
 from sysid.atomic import atomic_path
 from sysid.dataset import FlightDataset
-from sysid.sim.simulator import write_sidecar
+from sysid.sim.sidecar import write_sidecar
 
 
 def write_csv(

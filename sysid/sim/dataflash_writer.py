@@ -55,7 +55,7 @@ from sysid.dataset import FlightDataset
 from sysid.errors import SchemaError
 from sysid.readers.dataflash import HEADER_BYTES, format_dtype
 from sysid.sim.rates import apply_rates
-from sysid.sim.simulator import write_sidecar
+from sysid.sim.sidecar import write_sidecar
 
 HEAD = (0xA3, 0x95)
 FMT_ID = 0x80

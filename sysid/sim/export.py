@@ -74,7 +74,7 @@ def write_log(
     Path
         The path written.
     """
-    from sysid.sim.simulator import write_sidecar
+    from sysid.sim.sidecar import write_sidecar
 
     path = Path(path)
     if pwm_range_us is not None and (fmt not in ("bag", "db3", "mcap") or topics != "mavros"):
@@ -181,7 +181,7 @@ def pwm_command_step(request: SimulateRequest) -> float:
 
 def simulate_log(request: SimulateRequest) -> Path:
     """Simulate a flight and write it as a log with its ground-truth sidecar."""
-    from sysid.sim.simulator import NoiseConfig, SimConfig, simulate
+    from sysid.sim import NoiseConfig, SimConfig, simulate
     from sysid.sim.wind import WindConfig
 
     if request.fmt not in LOG_FORMATS:

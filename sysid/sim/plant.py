@@ -4,7 +4,7 @@
 outside controller: the rigid body with the vehicle's thrust map, motor lag, battery, linear
 drag on the air-relative velocity and the wind profiles of `sysid.sim.wind`, integrated by
 RK4 at ``internal_rate_hz`` with each command held for the time asked (the pieces of
-`sysid.sim.simulator`: `_Plant` for the step, the battery and the thrust). `measure` returns
+`sysid.sim.dynamics`: `Plant` for the step, the battery and the thrust). `measure` returns
 what the sensors give, the states with the simulator's white noise (`NoiseConfig`); the true
 state, the wind and the parameters stay inside.
 """
@@ -19,8 +19,9 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from sysid.frames import GRAVITY_M_S2, canonical_sign, euler_to_quat, quat_to_euler
+from sysid.sim.config import NoiseConfig, SimConfig, SimulationError, steps_per
 from sysid.sim.controller import ThrustMap
-from sysid.sim.simulator import NoiseConfig, SimConfig, SimulationError, _Plant, _steps_per
+from sysid.sim.dynamics import Plant
 from sysid.sim.wind import WindConfig, airspeed_thrust_factor, wind_series
 from sysid.vehicles import Vehicle, load_vehicle
 
@@ -71,7 +72,7 @@ class StepPlant:
 
     vehicle: Vehicle
     config: SimConfig
-    plant: _Plant
+    plant: Plant
     thrust_map: ThrustMap
     wind_m_s: np.ndarray  # (n + 1, 3) at the internal steps
     rng: np.random.Generator
@@ -135,7 +136,7 @@ class StepPlant:
         wind_seq, _, noise_seq = np.random.SeedSequence(seed).spawn(3)
         n = math.ceil(duration_s * cfg.internal_rate_hz) + 1
         winds = wind_series(cfg.wind, n + 1, h, np.random.default_rng(wind_seq))
-        plant = _Plant.build(cfg, veh, h)
+        plant = Plant.build(cfg, veh, h)
         s = [0.0] * 12
         s[0:3] = [float(v) for v in np.asarray(position_m, dtype=float).reshape(3)]
         s[8] = float(yaw_rad)
@@ -190,7 +191,7 @@ class StepPlant:
             How long to hold them (s).
         """
         plant, battery = self.plant, self.plant.battery
-        steps = _steps_per(self.config.internal_rate_hz, 1.0 / duration_s, "the control rate")
+        steps = steps_per(self.config.internal_rate_hz, 1.0 / duration_s, "the control rate")
         c = np.clip(np.asarray(commands, dtype=float), self.vehicle.command_min,
                     self.vehicle.command_max)  # fmt: skip
         nominal = self.thrust_map.thrust_n(c).tolist()

@@ -14,17 +14,16 @@ as `sysid.dataset.STATE_COLUMNS`) with, on top of it:
 
 One loop integrates the 12 states by RK4 at ``internal_rate_hz`` with the commands held over
 each step and the motor lag solved exactly within it (`_fly`, with the plant's constants in
-`_Plant` and the controller with its reference in `_Pilot`). The loop evaluates the model's
-float-by-float form `sysid.rigid_body.rigid_body_row` for speed; the derivatives reported in
-``truth`` come from its vectorised form `sysid.rigid_body.rigid_body_derivative`, so a test
-comparing them with differences of the integrated states checks that the two agree.
+`sysid.sim.dynamics.Plant` and the controller with its reference in `_Pilot`). The loop
+evaluates the model's float-by-float form `sysid.rigid_body.rigid_body_row` for speed; the
+derivatives reported in ``truth`` come from its vectorised form
+`sysid.rigid_body.rigid_body_derivative`, so a test comparing them with differences of the
+integrated states checks that the two agree.
 """
 
 from __future__ import annotations
 
 import json
-import math
-import operator
 import os
 from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
@@ -34,8 +33,6 @@ import numpy as np
 import pandas as pd
 from scipy.spatial.transform import Rotation
 
-import sysid
-from sysid.atomic import atomic_write_text
 from sysid.dataset import (
     EULER_COLUMNS,
     QUATERNION_COLUMNS,
@@ -44,207 +41,26 @@ from sysid.dataset import (
     FlightDataset,
     motor_columns,
 )
-from sysid.errors import SysidError
 from sysid.frames import (
     GRAVITY_M_S2,
     canonical_sign,
     quat_to_euler,
 )
-from sysid.rigid_body import rigid_body_row
-from sysid.sim.controller import CascadedController, ControllerGains, ThrustMap
-from sysid.sim.setpoints import SETPOINT_COLUMNS, setpoint_sidecar
+from sysid.sim.config import (
+    IDLE_THRUST_FRACTION,
+    NoiseConfig,
+    SimConfig,
+    SimulationError,
+    steps_per,
+)
+from sysid.sim.controller import CascadedController, ThrustMap
+from sysid.sim.dynamics import Plant
+from sysid.sim.setpoints import SETPOINT_COLUMNS
+from sysid.sim.sidecar import controls_meta, sidecar_params, write_sidecar
 from sysid.sim.trajectories import Reference, Trajectory, make_trajectory
 from sysid.sim.truth import truth_frame_of_run
-from sysid.sim.wind import WIND_MODELS, WindConfig, airspeed_thrust_factor, wind_series
+from sysid.sim.wind import airspeed_thrust_factor, wind_series
 from sysid.vehicles import Vehicle, load_vehicle
-
-SIDECAR_SUFFIX = ".sim.json"
-IDLE_THRUST_FRACTION = 0.15  # of the hover thrust, per motor, while spun up on the ground
-
-
-class SimulationError(SysidError, ValueError):
-    """A simulator setting is out of range."""
-
-
-# -- settings ------------------------------------------------------------------------------
-
-
-# Packs of the built-in vehicles; any other vehicle gets a 4S pack sized by its mass.
-_BATTERY_DEFAULTS = {
-    "crazyflie21": {
-        "cells": 1,
-        "capacity_ah": 0.25,
-        "internal_resistance_ohm": 0.15,
-        "hover_current_a": 2.0,
-    },
-}
-
-
-@dataclass(frozen=True)
-class BatteryConfig:
-    """A LiPo pack: open-circuit voltage linear in the charge left, sag R I under load.
-
-    V = cells (v_empty + (v_full - v_empty) soc) - R I, with the current drawn
-    I = hover_current (sum_i T_i^1.5) / (sum_i T_hover^1.5) (momentum theory: power ~ T^1.5).
-    Thrust per command scales as (V / (cells v_nominal))^2. Fields left as None come from the
-    vehicle (`resolve`). With ``enabled=False`` the voltage stays at nominal.
-
-    Attributes
-    ----------
-    enabled, initial_soc
-        Simulate the pack (False keeps the voltage at nominal); its charge at the start, 0-1.
-    cells, capacity_ah, internal_resistance_ohm, hover_current_a
-        Cells in series, capacity (A h), internal resistance R (ohm), current drawn at hover
-        thrust (A); None for the vehicle's defaults.
-    v_full_per_cell, v_empty_per_cell, v_nominal_per_cell
-        Cell voltage (V) full (soc 1), empty (soc 0), and where the thrust map holds as given.
-    """
-
-    enabled: bool = True
-    cells: int | None = None
-    capacity_ah: float | None = None
-    internal_resistance_ohm: float | None = None
-    hover_current_a: float | None = None
-    v_full_per_cell: float = 4.2
-    v_empty_per_cell: float = 3.5
-    v_nominal_per_cell: float = 3.9
-    initial_soc: float = 1.0
-
-    def resolve(self, vehicle: Vehicle) -> BatteryConfig:
-        """This pack with the fields left as None filled from the vehicle's defaults.
-
-        Parameters
-        ----------
-        vehicle
-            The vehicle: ``crazyflie21`` has its own pack, any other a 4S pack sized by mass.
-        """
-        defaults = _BATTERY_DEFAULTS.get(
-            vehicle.name,
-            {
-                "cells": 4,
-                "capacity_ah": 2.0 * vehicle.mass_kg,
-                "internal_resistance_ohm": 0.04,
-                "hover_current_a": 10.0 * vehicle.mass_kg,
-            },
-        )
-        filled = {
-            k: v if getattr(self, k) is None else getattr(self, k) for k, v in defaults.items()
-        }
-        return replace(self, **filled)
-
-    @property
-    def v_nominal_v(self) -> float:
-        return float(self.cells or 0) * self.v_nominal_per_cell
-
-    def open_circuit_v(self, soc: float) -> float:
-        """Open-circuit voltage of the pack (V) at state of charge ``soc``, without sag.
-
-        Parameters
-        ----------
-        soc
-            State of charge, 0 (empty) to 1 (full).
-        """
-        per_cell = self.v_empty_per_cell + (self.v_full_per_cell - self.v_empty_per_cell) * soc
-        return float(self.cells or 0) * per_cell
-
-
-@dataclass(frozen=True)
-class NoiseConfig:
-    """Standard deviations of white noise on each logged signal; 0 for none.
-
-    ``attitude_rad`` is a random body-frame rotation per axis applied to the quaternion (the
-    Euler angles follow from the noisy quaternion); the others add per axis.
-
-    Attributes
-    ----------
-    position_m, velocity_m_s, attitude_rad
-        Position (m) and velocity (m/s) noise, world NED; attitude (rad) per body FRD axis.
-    gyro_rad_s, accel_m_s2, vbat_v
-        Body-rate (rad/s) and specific-force (m/s^2) noise, body FRD; battery voltage (V).
-    """
-
-    position_m: float = 0.002
-    velocity_m_s: float = 0.01
-    attitude_rad: float = 0.003
-    gyro_rad_s: float = 0.01
-    accel_m_s2: float = 0.05
-    vbat_v: float = 0.01
-
-    @classmethod
-    def zero(cls) -> NoiseConfig:
-        return cls(0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-
-
-@dataclass(frozen=True)
-class SimConfig:
-    """Settings of one simulated flight; every field has a usable default.
-
-    Parameters
-    ----------
-    vehicle
-        Built-in name, TOML path or a `Vehicle`.
-    trajectory, trajectory_params
-        A name in `sysid.sim.trajectories.TRAJECTORIES` and its keyword parameters.
-    takeoff_land
-        Start and end on the ground (motors off, spin-up, climb ... landing, idle); the ground
-        phases come out of ``duration_s``.
-    duration_s
-        Length of the log (s).
-    rate_hz
-        Output rate of ``dataset`` and ``truth``; must divide ``internal_rate_hz``.
-    internal_rate_hz, controller_rate_hz
-        RK4 step rate and controller rate (the latter must divide the former).
-    motor_lag
-        First-order lag on rotor thrust with the vehicle's time constant; off makes the plant
-        exactly the 12-state model.
-    drag_per_s
-        Linear drag coefficients per body axis (FRD), 1/s, on the air-relative velocity.
-    airspeed_thrust_gain_s_m
-        ``(horizontal, axial)`` fractional change of every rotor's thrust per m/s of the
-        air-relative velocity in the body frame: translational lift grows with the horizontal
-        air speed; along the thrust axis (FRD z), air from below raises the thrust and air from
-        above lowers it. The factor is clipped to [0.5, 1.5]; ``(0, 0)`` is off.
-    wind, battery, noise
-        See `WindConfig`, `BatteryConfig`, `NoiseConfig`.
-    gains
-        Controller gains; default `ControllerGains.for_vehicle`.
-    voltage_compensation
-        The controller scales its commands by the measured voltage (as PX4 can).
-    command_step
-        Resolution of the flight controller's motor outputs in command units (a PWM output's
-        1 us over its range); the motors get the commands rounded to it, as on a vehicle, so
-        a log of integer PWM holds exactly what the motors got. 0 is continuous.
-    ground
-        A ground at z = 0 (NED); the vehicle rests on it when its thrust cannot lift it.
-    seed
-        Seeds wind, random trajectories and sensor noise (independent streams).
-    flight
-        Flight name in the metadata; default ``sim-<trajectory>-<seed>``.
-    """
-
-    vehicle: str | Vehicle = "generic_x"
-    trajectory: str = "circle"
-    trajectory_params: dict[str, Any] = field(default_factory=dict)
-    takeoff_land: bool = False
-    duration_s: float = 20.0
-    rate_hz: float = 100.0
-    internal_rate_hz: float = 1000.0
-    controller_rate_hz: float = 500.0
-    motor_lag: bool = True
-    drag_per_s: tuple[float, float, float] = (0.3, 0.3, 0.15)
-    airspeed_thrust_gain_s_m: tuple[float, float] = (0.0, 0.0)
-    wind: WindConfig = field(default_factory=WindConfig)
-    battery: BatteryConfig = field(default_factory=BatteryConfig)
-    noise: NoiseConfig = field(default_factory=NoiseConfig)
-    gains: ControllerGains | None = None
-    voltage_compensation: bool = True
-    command_step: float = 0.0
-    ground: bool = True
-    seed: int = 0
-    flight: str = ""
-
-
-# -- result --------------------------------------------------------------------------------
 
 
 @dataclass
@@ -281,43 +97,7 @@ class SimResult:
         return write_sidecar(self.params, path)
 
 
-def sidecar_path(path: str | os.PathLike[str]) -> Path:
-    """``<path>.sim.json``: where the ground truth of a simulated log ``path`` is kept.
-
-    Parameters
-    ----------
-    path
-        The simulated log's output file.
-    """
-    path = Path(path)
-    return path.with_name(path.name + SIDECAR_SUFFIX)
-
-
-def write_sidecar(params: dict[str, Any], path: str | os.PathLike[str]) -> Path:
-    """Write ``params`` as JSON beside the output file ``path``, atomically; returns its path.
-
-    Parameters
-    ----------
-    params, path
-        JSON-serialisable ground truth (`SimResult.params`); the simulated log's output file.
-    """
-    return atomic_write_text(
-        sidecar_path(path), json.dumps(params, indent=2, sort_keys=True) + "\n"
-    )
-
-
 # -- simulation ----------------------------------------------------------------------------
-
-
-def _steps_per(internal_rate_hz: float, rate_hz: float, name: str) -> int:
-    ratio = internal_rate_hz / rate_hz if rate_hz > 0 else 0.0
-    steps = round(ratio)
-    if steps < 1 or abs(ratio - steps) > 1e-9:
-        raise SimulationError(
-            f"{name} {rate_hz:g} Hz must divide internal_rate_hz {internal_rate_hz:g} Hz; "
-            "pick a divisor or change internal_rate_hz"
-        )
-    return steps
 
 
 def simulate(config: SimConfig | None = None, **overrides: Any) -> SimResult:
@@ -341,8 +121,8 @@ def simulate(config: SimConfig | None = None, **overrides: Any) -> SimResult:
         raise SimulationError(f"duration_s must be positive, got {cfg.duration_s}")
     if cfg.takeoff_land and not cfg.ground:
         raise SimulationError("takeoff_land needs the ground: set ground=True")
-    steps_per_out = _steps_per(cfg.internal_rate_hz, cfg.rate_hz, "rate_hz")
-    steps_per_ctrl = _steps_per(cfg.internal_rate_hz, cfg.controller_rate_hz, "controller_rate_hz")
+    steps_per_out = steps_per(cfg.internal_rate_hz, cfg.rate_hz, "rate_hz")
+    steps_per_ctrl = steps_per(cfg.internal_rate_hz, cfg.controller_rate_hz, "controller_rate_hz")
     h = 1.0 / cfg.internal_rate_hz
     n_steps = round(cfg.duration_s * cfg.internal_rate_hz)
     n_steps -= n_steps % steps_per_out
@@ -357,13 +137,15 @@ def simulate(config: SimConfig | None = None, **overrides: Any) -> SimResult:
         **cfg.trajectory_params,
     )
     wind = wind_series(cfg.wind, n_steps + 1, h, np.random.default_rng(wind_seq))
-    plant = _Plant.build(cfg, vehicle, h)
+    plant = Plant.build(cfg, vehicle, h)
     pilot = _Pilot.build(cfg, vehicle, trajectory, h, n_steps, steps_per_ctrl)
     records = _fly(cfg, plant, pilot, trajectory, wind, n_steps, (steps_per_ctrl, steps_per_out))
 
     truth_frame = truth_frame_of_run(vehicle, cfg.drag_per_s, **records.arrays())
     measured = _measure(truth_frame, vehicle, cfg.noise, np.random.default_rng(noise_seq))
-    params = _params(cfg, vehicle, plant.battery, trajectory.describe(), traj_seed, plant.lag_s)
+    params = sidecar_params(
+        cfg, vehicle, plant.battery, trajectory.describe(), traj_seed, plant.lag_s
+    )
     return _result(cfg, vehicle, trajectory.name, truth_frame, measured, params)
 
 
@@ -384,7 +166,7 @@ def _result(
         "vehicle": vehicle.name,
         "flight": flight,
         "segment": 0,
-        "controls": _controls_meta(vehicle),
+        "controls": controls_meta(vehicle),
         "rate_hz": cfg.rate_hz,
         "sim": {"seed": cfg.seed, "trajectory": trajectory_name, "noise": asdict(cfg.noise)},
     }
@@ -398,114 +180,6 @@ def _result(
         truth=FlightDataset(truth_frame, truth_meta),
         params=params,
     )
-
-
-@dataclass(frozen=True)
-class _Plant:
-    """The constants of one run's plant: rigid body, mixer, motor lag, battery, ground."""
-
-    h: float  # internal step (s)
-    mass_kg: float
-    inertia: tuple[float, float, float]
-    drag: tuple[float, float, float]
-    mix_rows: list[tuple[float, ...]]
-    lag_s: float
-    e_half: float  # motor-lag decay over half a step and a full step
-    e_full: float
-    ground: bool
-    battery: BatteryConfig
-    hover_current_a: float
-    resistance_ohm: float
-    capacity_as: float
-    hover_power: float  # n T_hover^1.5, momentum-theory power at hover
-
-    @classmethod
-    def build(cls, cfg: SimConfig, vehicle: Vehicle, h: float) -> _Plant:
-        battery = cfg.battery.resolve(vehicle)
-        lag_s = vehicle.motor_time_constant_s if cfg.motor_lag else 0.0
-        e_half = math.exp(-0.5 * h / lag_s) if lag_s > 0 else 0.0
-        hover_motor_n = vehicle.mass_kg * GRAVITY_M_S2 / vehicle.n_motors
-        jx, jy, jz = (float(v) for v in vehicle.inertia_kg_m2)
-        dx, dy, dz = (float(v) for v in cfg.drag_per_s)
-        return cls(
-            h=h,
-            mass_kg=vehicle.mass_kg,
-            inertia=(jx, jy, jz),
-            drag=(dx, dy, dz),
-            mix_rows=[tuple(float(v) for v in row) for row in vehicle.mixer()],
-            lag_s=lag_s,
-            e_half=e_half,
-            e_full=e_half * e_half,
-            ground=cfg.ground,
-            battery=battery,
-            hover_current_a=float(battery.hover_current_a or 0.0),
-            resistance_ohm=float(battery.internal_resistance_ohm or 0.0),
-            capacity_as=3600.0 * float(battery.capacity_ah or 0.0),
-            hover_power=vehicle.n_motors * hover_motor_n**1.5,
-        )
-
-    def derivative(self, s: list[float], u: list[float], w: list[float]) -> list[float]:
-        """`sysid.rigid_body.rigid_body_row` of wrench ``u`` (N, N m), drag on ``v - w``."""
-        jx, jy, jz = self.inertia
-        return rigid_body_row(
-            s,
-            u[0] / self.mass_kg,
-            (u[1] / jx, u[2] / jy, u[3] / jz),
-            inertia_kg_m2=self.inertia,
-            drag_per_s=self.drag,
-            wind_m_s=w,
-        )
-
-    def wrench(self, thrust: list[float]) -> list[float]:
-        return [sum(map(operator.mul, row, thrust)) for row in self.mix_rows]
-
-    def step(
-        self,
-        s: list[float],
-        thrust: list[float],
-        target: list[float],
-        w: list[float],
-        grounded: bool,
-    ) -> tuple[list[float], list[float], bool]:
-        """One RK4 step: the new state, the motor thrusts at its end and whether grounded."""
-        h = self.h
-        # Thrust over the step: exact solution of the lag with the target held (the wrench
-        # is linear in the thrusts, so it follows the same exponential).
-        u0 = self.wrench(thrust)
-        if self.lag_s > 0:
-            u_target = self.wrench(target)
-            u_mid = [b + (a - b) * self.e_half for a, b in zip(u0, u_target, strict=True)]
-            u_end = [b + (a - b) * self.e_full for a, b in zip(u0, u_target, strict=True)]
-            end = [b + (a - b) * self.e_full for a, b in zip(thrust, target, strict=True)]
-        else:
-            u_mid = u_end = u0
-            end = thrust
-        k1 = self.derivative(s, u0, w)
-        if grounded and k1[5] < 0:
-            grounded = False  # the thrust lifts the vehicle off
-        if not grounded:
-            k2 = self.derivative([a + 0.5 * h * b for a, b in zip(s, k1, strict=True)], u_mid, w)
-            k3 = self.derivative([a + 0.5 * h * b for a, b in zip(s, k2, strict=True)], u_mid, w)
-            k4 = self.derivative([a + h * b for a, b in zip(s, k3, strict=True)], u_end, w)
-            s = [
-                a + h / 6 * (b1 + 2 * b2 + 2 * b3 + b4)
-                for a, b1, b2, b3, b4 in zip(s, k1, k2, k3, k4, strict=True)
-            ]
-            if self.ground and s[2] > 0:
-                # Touch-down: the ground stops the vehicle and levels it.
-                s = [s[0], s[1], 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, s[8], 0.0, 0.0, 0.0]
-                grounded = True
-        return s, end, grounded
-
-    def voltage(self, soc: float, current_a: float) -> float:
-        """Terminal voltage (V): open circuit at charge ``soc`` less the sag R I."""
-        return self.battery.open_circuit_v(soc) - self.resistance_ohm * current_a
-
-    def drain(self, soc: float, thrust: list[float]) -> tuple[float, float]:
-        """Charge left and terminal voltage after one step drawing the current of ``thrust``."""
-        current_a = self.hover_current_a * sum(t**1.5 for t in thrust) / self.hover_power
-        soc -= current_a * self.h / self.capacity_as
-        return soc, self.voltage(soc, current_a)
 
 
 @dataclass
@@ -617,7 +291,7 @@ def _start(cfg: SimConfig, trajectory: Trajectory) -> tuple[list[float], bool]:
 
 def _fly(
     cfg: SimConfig,
-    plant: _Plant,
+    plant: Plant,
     pilot: _Pilot,
     trajectory: Trajectory,
     wind: np.ndarray,
@@ -673,15 +347,6 @@ def _fly(
     return rec
 
 
-def _controls_meta(vehicle: Vehicle) -> dict[str, Any]:
-    return {
-        "kind": "motors",
-        "columns": list(motor_columns(vehicle.n_motors)),
-        "unit": vehicle.command_unit,
-        "range": [vehicle.command_min, vehicle.command_max],
-    }
-
-
 def _measure(
     truth: pd.DataFrame, vehicle: Vehicle, noise: NoiseConfig, rng: np.random.Generator
 ) -> pd.DataFrame:
@@ -718,64 +383,3 @@ def _measure(
         frame.loc[:, list(QUATERNION_COLUMNS)] = q_noisy
         frame.loc[:, list(EULER_COLUMNS)] = quat_to_euler(q_noisy)
     return frame
-
-
-def _params(
-    cfg: SimConfig,
-    vehicle: Vehicle,
-    battery: BatteryConfig,
-    trajectory: dict[str, Any],
-    trajectory_seed: int,
-    lag_s: float,
-) -> dict[str, Any]:
-    """The ground truth of a run as plain JSON types (the sidecar)."""
-    gains = cfg.gains or ControllerGains.for_vehicle(vehicle)
-    params = {
-        "simulator": "sysid.sim",
-        "sysid_version": sysid.__version__,
-        "seed": cfg.seed,
-        "duration_s": cfg.duration_s,
-        "rate_hz": cfg.rate_hz,
-        "internal_rate_hz": cfg.internal_rate_hz,
-        "integrator": "rk4",
-        "gravity_m_s2": GRAVITY_M_S2,
-        "vehicle": vehicle.to_dict(),
-        "mass_kg": vehicle.mass_kg,
-        "inertia_kg_m2": list(vehicle.inertia_kg_m2),
-        "thrust_map": {
-            "coefficients": list(vehicle.thrust_coefficients),
-            "form": "per-motor thrust N = (V / v_nominal_v)^2 * max(sum_k c_k command^k, 0); "
-            "0 at command_min (motor stopped)",
-            "command_unit": vehicle.command_unit,
-            "command_min": vehicle.command_min,
-            "command_max": vehicle.command_max,
-            "yaw_torque_per_thrust_m": vehicle.yaw_torque_per_thrust_m,
-            "v_nominal_v": battery.v_nominal_v if battery.enabled else None,
-        },
-        "controls": _controls_meta(vehicle),
-        "mixer": vehicle.mixer().tolist(),
-        "motor_lag": cfg.motor_lag,
-        "motor_time_constant_s": lag_s,
-        "drag_per_s": list(cfg.drag_per_s),
-        "drag_form": "a_drag = -R diag(drag_per_s) R^T (v - wind), body FRD",
-        "wind": {**asdict(cfg.wind), "model": WIND_MODELS[cfg.wind.profile]},
-        "airspeed_thrust_gain_s_m": list(cfg.airspeed_thrust_gain_s_m),
-        "airspeed_thrust_form": "thrust x clip(1 + g_h |v_air,xy| + g_a v_air,z, 0.5, 1.5); "
-        "v_air = R^T (v - wind), body FRD",
-        "battery": {**asdict(battery), "v_nominal_v": battery.v_nominal_v},
-        "noise": asdict(cfg.noise),
-        "ground": {"enabled": cfg.ground, "z_m": 0.0},
-        "controller": {
-            "rate_hz": cfg.controller_rate_hz,
-            "voltage_compensation": cfg.voltage_compensation,
-            "gains": gains.to_dict(),
-            "idle_thrust_fraction": IDLE_THRUST_FRACTION,
-        },
-        "attitude_setpoint": setpoint_sidecar(vehicle, gains),
-        "trajectory": {
-            **trajectory,
-            "takeoff_land": trajectory.get("takeoff_land", False),
-            "seed": trajectory_seed,
-        },
-    }
-    return json.loads(json.dumps(params))  # tuples to lists, and proof it serialises

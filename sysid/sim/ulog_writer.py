@@ -50,7 +50,7 @@ from sysid.atomic import atomic_path
 from sysid.dataset import FlightDataset
 from sysid.errors import SchemaError
 from sysid.sim.rates import apply_rates
-from sysid.sim.simulator import write_sidecar
+from sysid.sim.sidecar import write_sidecar
 
 # Realistic PX4 logger rates (Hz) for `rates_hz`; not applied unless asked for.
 PX4_DEFAULT_RATES_HZ = {

@@ -12,8 +12,8 @@ import pytest
 from sysid.batch import run_pipeline
 from sysid.batch.config import PipelineError, load_pipeline
 from sysid.batch.plan import split_match
+from sysid.sim import SimConfig, simulate
 from sysid.sim.export import write_log
-from sysid.sim.simulator import SimConfig, simulate
 from sysid.sim.wind import WindConfig
 
 SPEEDS = {"calm": 0.0, "w4": 4.0, "w6": 6.0, "w8": 8.0}

@@ -18,7 +18,7 @@ from sysid.control.weights import BRYSON_COMMAND_SCALE, BRYSON_STATE_SCALE
 from sysid.models import GreyBox
 from sysid.report.control_section import control_context
 from sysid.report.render import FigureSet
-from sysid.sim.simulator import NoiseConfig, simulate
+from sysid.sim import NoiseConfig, simulate
 from sysid.sim.trajectories import make_trajectory
 from sysid.sim.truth import greybox_parameters
 from sysid.sim.wind import WindConfig

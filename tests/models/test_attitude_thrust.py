@@ -24,9 +24,9 @@ from sysid.models.attitude_loop import attitude_error, step_response
 from sysid.sim import simulate
 from sysid.sim.export import SimulateRequest, simulate_log
 from sysid.sim.setpoints import attitude_loop_truth, attitude_thrust_dataset, loop_step_response
+from sysid.trajopt import TrackingProblem, solve_tracking
 from sysid.validate.rollout import naive_cv, rollout_errors
 from sysid.validate.scoring import one_step_rmse
-from sysid.trajopt import TrackingProblem, solve_tracking
 
 # Flights that move the attitude: a yawing figure eight and brisk waypoints to train on, other
 # brisk waypoints held out (the simulator's default noise).

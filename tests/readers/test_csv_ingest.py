@@ -12,8 +12,8 @@ from sysid.cli import main
 from sysid.dataset import read_datasets
 from sysid.errors import IngestError, ProfileError, SysidError
 from sysid.frames import BODY_TO_FRD, WORLD_TO_NED
-from sysid.readers.csv import read_csv_log
 from sysid.ingest import IngestOptions, ingest_log
+from sysid.readers.csv import read_csv_log
 
 CANONICAL = ["t", "x", "y", "z", "vx", "vy", "vz", "qw", "qx", "qy", "qz", "wx", "wy", "wz",
              "m1", "m2", "m3", "m4", "vbat"]  # fmt: skip

@@ -12,10 +12,10 @@ from scipy.spatial.transform import Rotation
 from sysid.cli import main
 from sysid.errors import IngestError
 from sysid.frames import BODY_TO_FRD, WORLD_TO_NED, quat_to_matrix
+from sysid.ingest import IngestOptions, ingest_log
 from sysid.readers.profile import load_profile
 from sysid.readers.suggest import suggest_mapping, write_suggested_mapping
 from sysid.readers.suggest_names import field_groups
-from sysid.ingest import IngestOptions, ingest_log
 
 TOLERANCE = 0.01  # m, m/s, rad, rad/s
 
@@ -23,8 +23,8 @@ TOLERANCE = 0.01  # m, m/s, rad, rad/s
 @pytest.fixture(scope="module")
 def flight(tmp_path_factory):
     """A simulated figure eight with take-off, landing and a turning yaw, as a canonical CSV."""
+    from sysid.sim import SimConfig, simulate
     from sysid.sim.csv_writer import write_csv
-    from sysid.sim.simulator import SimConfig, simulate
 
     config = SimConfig(
         trajectory="figure8", duration_s=16.0, rate_hz=100.0, seed=3, takeoff_land=True,

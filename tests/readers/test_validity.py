@@ -13,8 +13,8 @@ import pytest
 
 from sysid.dataset_meta import DatasetMeta
 from sysid.errors import IngestError
-from sysid.readers.validity import screen_samples
 from sysid.ingest import IngestOptions, ingest_log
+from sysid.readers.validity import screen_samples
 from sysid.sim.defects import Defects
 from sysid.sim.export import SimulateRequest, simulate_log
 

@@ -45,8 +45,8 @@ def test_motors_fly_the_integer_pwm_a_pwm_log_holds():
     # A flight controller's PWM output has 1 us steps and its motors get exactly that: a PWM
     # log then holds what the motors flew, where rounding only the log would leave the fit
     # regressors with errors (the pitch gain ~10 % low, issue 11).
+    from sysid.sim import SimConfig, simulate
     from sysid.sim.export import SimulateRequest, pwm_command_step
-    from sysid.sim.simulator import SimConfig, simulate
 
     flown = simulate(SimConfig(duration_s=2.0, command_step=1e-3)).dataset.controls()
     assert np.allclose(flown, np.round(flown / 1e-3) * 1e-3, rtol=0, atol=1e-12)

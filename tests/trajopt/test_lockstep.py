@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from tests.trajopt.scp_fixtures import simulated_flight, true_model_of
 
 from sysid.models import BansalNN
 from sysid.models.nn import network_jacobians_per_row
 from sysid.sim.synthetic import synthetic_flight
 from sysid.trajopt import TrackingProblem
 from sysid.trajopt.solver import DEFAULT_SMOOTHING, solve_tracking_many
+from tests.trajopt.scp_fixtures import simulated_flight, true_model_of
 
 
 @pytest.fixture(scope="module")

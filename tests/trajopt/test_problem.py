@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from tests.trajopt.scp_fixtures import simulated_flight, true_model_of
 
 from sysid.models import GreyBox
 from sysid.sim.truth import greybox_parameters
 from sysid.trajopt import TrackingError, TrackingProblem, solve_tracking
+from tests.trajopt.scp_fixtures import simulated_flight, true_model_of
 
 STEPS = 50
 

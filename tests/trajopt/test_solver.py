@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from tests.trajopt.scp_fixtures import heavy_model_of, simulated_flight, true_model_of
 
 from sysid.models import GreyBox
 from sysid.trajopt import (
@@ -14,6 +13,7 @@ from sysid.trajopt import (
     TrackingStatus,
     solve_tracking,
 )
+from tests.trajopt.scp_fixtures import heavy_model_of, simulated_flight, true_model_of
 
 STEPS = 50
 

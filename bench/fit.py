@@ -94,7 +94,7 @@ def sim_source_hash() -> str:
 
 def with_derivatives(ds: FlightDataset) -> FlightDataset:
     """`ds` plus ``d_<state>`` targets by `DERIV_METHOD`, as ingest's ``_finish_frame`` adds
-    them (rows with a non-finite derivative dropped, settings in ``meta["derivative"]``)."""
+    them (rows with a non-finite derivative dropped, settings in ``meta.derivative``)."""
     frame = ds.frame.copy()
     t_s = frame["t"].to_numpy(dtype=float)
     dt_s = float((t_s[-1] - t_s[0]) / (len(t_s) - 1))
@@ -102,9 +102,7 @@ def with_derivatives(ds: FlightDataset) -> FlightDataset:
     for i, name in enumerate(DERIVATIVE_COLUMNS):
         frame[name] = result.derivative[:, i]
     frame = frame.loc[np.isfinite(result.derivative).all(axis=1)].reset_index(drop=True)
-    meta = dict(ds.meta)
-    meta["derivative"] = dict(result.settings)
-    return FlightDataset(frame, meta)
+    return FlightDataset(frame, ds.meta.replace(derivative=dict(result.settings)))
 
 
 def make_flight(trajectory: str, seed: int, path: Path) -> float:
@@ -331,8 +329,8 @@ def main(argv: list[str] | None = None) -> int:
     failures: list[str] = []
 
     flights, generation_s, n_made = load_flights(CACHE_DIR)
-    train = [ds for ds in flights if ds.meta["sim"]["trajectory"] != VAL_TRAJECTORY]
-    val = [ds for ds in flights if ds.meta["sim"]["trajectory"] == VAL_TRAJECTORY]
+    train = [ds for ds in flights if ds.meta.sim["trajectory"] != VAL_TRAJECTORY]
+    val = [ds for ds in flights if ds.meta.sim["trajectory"] == VAL_TRAJECTORY]
     n_rows = sum(ds.n_samples for ds in flights)
     print(
         f"data: {len(flights)} flights x {DURATION_S:g} s at {RATE_HZ:g} Hz = {n_rows} rows "

@@ -35,9 +35,9 @@ import numpy as np
 from pyulog.core import ULog
 
 from sysid.dataset import STATE_COLUMNS
-from sysid.readers.profile import load_profile
 from sysid.ingest import IngestOptions, ingest_log
 from sysid.prep.derivatives import differentiate, rts_reference
+from sysid.readers.profile import load_profile
 
 DEFAULT_LOG = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "px4" / "sample.ulg"
 REPEATS = 5

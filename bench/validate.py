@@ -34,8 +34,8 @@ from sysid.models import load_model  # noqa: E402
 from sysid.prep.derivatives import with_derivative_targets  # noqa: E402
 from sysid.sim import simulate  # noqa: E402
 from sysid.trajopt import TrackingProblem  # noqa: E402
-from sysid.validate.scp import _window_starts  # noqa: E402
 from sysid.trajopt.solver import solve_tracking_many  # noqa: E402
+from sysid.validate.scp import _window_starts  # noqa: E402
 
 STEPS = 50
 WINDOWS = 12  # as many as the default sysid validate of six flights solves per model

@@ -24,7 +24,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from sysid.atomic import atomic_path, staging_dir
-from sysid.dataset_meta import SCHEMA_VERSION, DatasetMeta
+from sysid.dataset_meta import DatasetMeta
 from sysid.errors import SchemaError
 
 METADATA_KEY = b"sysid"
@@ -84,11 +84,12 @@ class FlightDataset:
     ----------
     frame
         Columns ``t`` (s), the 12 states, ``qw qx qy qz``, the control columns of the kind named
-        in ``meta["controls"]["kind"]``, and optionally exogenous signals, ``acc_*``,
-        ``saturated`` and the ``d_<state>`` derivative targets. World NED, body FRD.
+        in ``meta.controls.kind``, and optionally exogenous signals, ``acc_*``, ``saturated``
+        and the ``d_<state>`` derivative targets. World NED, body FRD.
     meta
-        JSON-serialisable record: source, profile, vehicle, controls (kind, columns, unit,
-        range), streams, gaps, findings, rate, derivative method and settings.
+        The metadata record (`DatasetMeta`): source, profile, vehicle, controls (kind,
+        columns, unit, range), streams, gaps, findings, rate, derivative method and settings.
+        A plain mapping (the stored JSON form) is read through `DatasetMeta.from_json`.
     """
 
     frame: pd.DataFrame
@@ -100,7 +101,9 @@ class FlightDataset:
 
     @classmethod
     def from_columns(
-        cls, columns: Mapping[str, np.ndarray], meta: dict[str, Any] | None = None
+        cls,
+        columns: Mapping[str, np.ndarray],
+        meta: DatasetMeta | Mapping[str, Any] | None = None,
     ) -> FlightDataset:
         """A dataset from ``(n,)`` numpy columns, in frame order, and its metadata.
 
@@ -112,9 +115,9 @@ class FlightDataset:
         columns
             Column name -> ``(n,)`` array, in frame order (``t`` first).
         meta
-            The metadata record; a plain dict becomes a `DatasetMeta`.
+            The metadata record; a plain mapping is read through `DatasetMeta.from_json`.
         """
-        meta = _typed_meta({} if meta is None else meta)
+        meta = _typed_meta(meta)
         frame = pd.DataFrame(columns)  # unequal lengths raise here, as they would before
         validate_columns(columns, meta, where=meta.label)
         dataset = cls.__new__(cls)  # not the constructor: it would check the frame again
@@ -191,7 +194,7 @@ class FlightDataset:
     def to_table(self) -> pa.Table:
         table = pa.Table.from_pandas(self.frame, preserve_index=False)
         schema_meta = dict(table.schema.metadata or {})
-        schema_meta[METADATA_KEY] = json.dumps(self.meta, sort_keys=True).encode()
+        schema_meta[METADATA_KEY] = json.dumps(self.meta.to_json(), sort_keys=True).encode()
         return table.replace_schema_metadata(schema_meta)
 
     def write_parquet(self, path: str | os.PathLike[str]) -> Path:
@@ -224,8 +227,7 @@ class FlightDataset:
                 f"{where} has no sysid metadata: it was not written by `sysid ingest`; "
                 "ingest the original log instead"
             )
-        meta = json.loads(raw)
-        return cls(table.to_pandas(), meta)
+        return cls(table.to_pandas(), DatasetMeta.from_json(json.loads(raw)))
 
     @classmethod
     def read_parquet(cls, path: str | os.PathLike[str]) -> FlightDataset:
@@ -244,15 +246,14 @@ class FlightDataset:
         return cls.from_table(table, where=str(path))
 
 
-def _typed_meta(meta: Mapping[str, Any]) -> DatasetMeta:
-    # A plain dict (older callers, JSON from Parquet) becomes the typed record, keeping its keys.
-    typed = meta if isinstance(meta, DatasetMeta) else DatasetMeta(meta)
-    typed.setdefault("schema_version", SCHEMA_VERSION)
-    typed.setdefault("controls", {"kind": "none", "columns": []})
-    return typed
+def _typed_meta(meta: DatasetMeta | Mapping[str, Any] | None) -> DatasetMeta:
+    # A plain mapping (a test's literal, stored JSON) becomes the typed record, keeping its keys.
+    return meta if isinstance(meta, DatasetMeta) else DatasetMeta.from_json(meta)
 
 
-def validate_frame(frame: pd.DataFrame, meta: dict[str, Any], *, where: str) -> None:
+def validate_frame(
+    frame: pd.DataFrame, meta: DatasetMeta | Mapping[str, Any], *, where: str
+) -> None:
     """Check the canonical schema; raise `SchemaError` naming the column and the fix."""
     kinds = {name: dtype.kind for name, dtype in frame.dtypes.items()}
 
@@ -263,7 +264,7 @@ def validate_frame(frame: pd.DataFrame, meta: dict[str, Any], *, where: str) -> 
 
 
 def validate_columns(
-    columns: Mapping[str, np.ndarray], meta: dict[str, Any], *, where: str
+    columns: Mapping[str, np.ndarray], meta: DatasetMeta | Mapping[str, Any], *, where: str
 ) -> None:
     """`validate_frame` of the DataFrame that ``(n,)`` arrays `columns` would make."""
     arrays = {name: np.asarray(values) for name, values in columns.items()}
@@ -279,15 +280,15 @@ def _validate(
     column: Callable[..., np.ndarray],
     kinds: Mapping[str, str],
     n_rows: int,
-    meta: dict[str, Any],
+    meta: DatasetMeta | Mapping[str, Any],
     where: str,
 ) -> None:
     """The checks of `validate_frame`; `column(name, dtype=None)` gives a column's values and
     `kinds` every column's dtype kind, in order."""
-    controls = meta.get("controls", {})
-    kind = controls.get("kind", "none")
+    controls = _typed_meta(meta).controls
+    kind = controls.kind
     required = ("t", *STATE_COLUMNS, *QUATERNION_COLUMNS)
-    required += control_columns_for(kind, controls.get("columns", ()))
+    required += control_columns_for(kind, controls.columns)
     missing = [c for c in required if c not in kinds]
     if missing:
         raise SchemaError(
@@ -341,7 +342,7 @@ def flight_name(path: str | os.PathLike[str]) -> str:
     return path.name if path.is_dir() else path.stem
 
 
-def partition_path(meta: Mapping[str, Any]) -> Path:
+def partition_path(meta: DatasetMeta | Mapping[str, Any]) -> Path:
     """Relative path of a segment in a dataset folder."""
     meta = _typed_meta(meta)
     return (

@@ -1,25 +1,172 @@
 """The typed metadata record of a `FlightDataset`.
 
-The record is stored as JSON in the Parquet key-value metadata, so it stays a ``dict`` (a
-subclass): it serialises as it always did, keeps keys it does not know (datasets written by an
-earlier or later sysid still load), and older code that indexes it keeps working. Every read of
-a documented key goes through one typed property here, with its default, instead of
-``meta.get("key", default)`` spread over the code base. ARCHITECTURE.md lists the keys.
+The record is stored as JSON in the Parquet key-value metadata (under ``sysid``). In memory it
+is a `DatasetMeta`: a frozen dataclass with one typed field per documented key (ARCHITECTURE.md
+lists them), a typed sub-record where a key holds one (`SourceMeta`, `ControlsMeta`,
+`RepairMeta`, `ExcitationMeta`), and the keys it does not know in ``extra``.
+
+`DatasetMeta.from_json` builds it from the stored dict and `DatasetMeta.to_json` gives that dict
+back. A record remembers which keys it was given, so that a dataset read and written again
+keeps exactly its keys and values: an older file's missing keys read as their defaults and
+stay missing, and a record built in code writes the keys it was built with. Make a changed copy
+with `DatasetMeta.replace` (or `dataclasses.replace`).
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping
-from dataclasses import dataclass
-from typing import Any
+import dataclasses
+import functools
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from typing import Any, Self
 
 __all__ = ["ControlsMeta", "DatasetMeta", "ExcitationMeta", "RepairMeta", "SourceMeta"]
 
 SCHEMA_VERSION = 1
 
 
-@dataclass(frozen=True)
-class ControlsMeta:
+class _Absent:
+    """The value of a field its record was not given, until `_Record` puts the default in."""
+
+    __slots__ = ()
+
+    def __repr__(self) -> str:
+        return "<absent>"
+
+
+# Typed Any: it stands in, as the dataclass default, for a value of any field's type.
+_ABSENT: Any = _Absent()
+
+
+def _plain(value: Any) -> Any:
+    """`value` in its JSON form: records as their stored form, tuples as lists, a fresh copy."""
+    if isinstance(value, _Record):
+        return value._stored()
+    if isinstance(value, Mapping):
+        return {k: _plain(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_plain(v) for v in value]
+    return value
+
+
+def _tuple(value: Any) -> tuple[Any, ...]:
+    return () if value is None else tuple(_plain(v) for v in value)
+
+
+def _key(
+    default: Any = None,
+    *,
+    factory: Callable[[], Any] | None = None,
+    load: Callable[[Any], Any] = _plain,
+    always: bool = False,
+) -> Any:
+    """A field that is one key of the stored record.
+
+    `default` (or `factory`, for a mutable one) is what the field reads when the record does
+    not hold the key; `load` turns a given value (JSON, or already typed) into the field's
+    type; an `always` key is written even when not given (as a dataset always wrote it).
+    """
+    metadata = {"default": factory or (lambda: default), "load": load, "always": always}
+    return field(default=_ABSENT, metadata=metadata)
+
+
+@functools.cache
+def _key_fields(cls: type) -> tuple[dataclasses.Field[Any], ...]:
+    return tuple(f for f in dataclasses.fields(cls) if "load" in f.metadata)
+
+
+def _differs(value: Any, default: Any) -> bool:
+    try:
+        return bool(value != default)
+    except (TypeError, ValueError):  # an array compared elementwise: not the default
+        return True
+
+
+@dataclass(frozen=True, kw_only=True)
+class _Record:
+    """A frozen record of JSON keys: typed fields, the unknown keys in `extra`.
+
+    ``_present`` names the keys the record holds; `to_json` writes those. Built with keyword
+    arguments, the record holds the ones given; `from_json`, the stored ones; a copy made by
+    `replace`, the original's and the changed ones (by `dataclasses.replace`, the original's
+    and those that differ from their default).
+    """
+
+    extra: Mapping[str, Any] = field(default_factory=dict)
+    _present: frozenset[str] | None = field(default=None, repr=False)
+
+    def __post_init__(self) -> None:
+        present = set(self._present or ())
+        for f in _key_fields(type(self)):
+            value, default = getattr(self, f.name), f.metadata["default"]()
+            if value is _ABSENT:
+                object.__setattr__(self, f.name, default)
+                if f.metadata["always"]:
+                    present.add(f.name)
+                continue
+            value = f.metadata["load"](value)
+            object.__setattr__(self, f.name, value)
+            if self._present is None or f.metadata["always"] or _differs(value, default):
+                present.add(f.name)
+        object.__setattr__(self, "extra", _plain(dict(self.extra)))
+        object.__setattr__(self, "_present", frozenset(present))
+
+    @classmethod
+    def from_json(cls, record: Mapping[str, Any] | None) -> Self:
+        """The record of a stored JSON object; keys it does not know go to ``extra``.
+
+        Parameters
+        ----------
+        record
+            The stored object (a dict of JSON values), or None for an empty record.
+        """
+        record = dict(record or {})
+        names = {f.name for f in _key_fields(cls)}
+        known = {k: v for k, v in record.items() if k in names}
+        return cls(**known, extra={k: v for k, v in record.items() if k not in names})
+
+    def to_json(self) -> dict[str, Any]:
+        """The stored JSON object: the keys the record holds and its ``extra`` ones (a copy)."""
+        present = self._present or frozenset()
+        record = {
+            f.name: _plain(getattr(self, f.name))
+            for f in _key_fields(type(self))
+            if f.name in present
+        }
+        record.update(_plain(self.extra))
+        return record
+
+    def replace(self, **changes: Any) -> Self:
+        """A copy with the given fields changed; the record then holds those keys.
+
+        Parameters
+        ----------
+        **changes
+            Field name -> new value (JSON, or the field's type); ``extra`` replaces the
+            unknown keys.
+        """
+        names = {f.name for f in _key_fields(type(self))}
+        unknown = sorted(set(changes) - names - {"extra"})
+        if unknown:
+            raise TypeError(
+                f"{type(self).__name__} has no field {', '.join(unknown)}; "
+                "put keys it does not know in extra"
+            )
+        present = (self._present or frozenset()) | (changes.keys() & names)
+        return dataclasses.replace(self, _present=present, **changes)
+
+    def _stored(self) -> Any:
+        """The value the record stores as, inside its parent record."""
+        return self.to_json()
+
+    @classmethod
+    def _load(cls, value: Any) -> Self:
+        """A field's `load`: a record as it is, a JSON object through `from_json`."""
+        return value if isinstance(value, cls) else cls.from_json(value)
+
+
+@dataclass(frozen=True, kw_only=True)
+class ControlsMeta(_Record):
     """The controls of a dataset: kind, columns, unit and the declared range per column.
 
     Attributes
@@ -31,7 +178,8 @@ class ControlsMeta:
     unit
         The unit of the commands (``us`` PWM, ``1`` normalised, ``N``...), or None.
     range
-        The declared range: one ``[lo, hi]`` for all columns, one per column, or None.
+        The declared range, as stored: one ``[lo, hi]`` for all columns, one per column, or
+        None.
     streams
         The log streams the commands came from.
     range_in_use
@@ -40,39 +188,26 @@ class ControlsMeta:
         None for a dataset written before it was recorded. Models normalise by `range`.
     range_estimated
         Whether `range_in_use` was estimated from the data.
+    extra
+        Keys of the stored record that this class does not know.
     """
 
-    kind: str = "none"
-    columns: tuple[str, ...] = ()
-    unit: str | None = None
-    range: Any = None
-    streams: tuple[str, ...] = ()
-    range_in_use: Any = None
-    range_estimated: bool = False
-
-    @classmethod
-    def from_dict(cls, record: Mapping[str, Any] | None) -> ControlsMeta:
-        """The typed view of a ``controls`` record (missing keys take their defaults).
-
-        Parameters
-        ----------
-        record
-            The ``controls`` entry of a metadata record, or None.
-        """
-        record = record or {}
-        return cls(
-            kind=str(record.get("kind", "none")),
-            columns=tuple(record.get("columns", ())),
-            unit=record.get("unit"),
-            range=record.get("range"),
-            streams=tuple(record.get("streams", ())),
-            range_in_use=record.get("range_in_use"),
-            range_estimated=bool(record.get("range_estimated", False)),
-        )
+    kind: str = _key("none")
+    columns: tuple[str, ...] = _key((), load=_tuple)
+    unit: str | None = _key()
+    range: Any = _key()
+    streams: tuple[str, ...] = _key((), load=_tuple)
+    range_in_use: Any = _key()
+    range_estimated: bool = _key(False)
 
 
-@dataclass(frozen=True)
-class SourceMeta:
+def _no_controls() -> ControlsMeta:
+    # What a dataset without controls has always stored.
+    return ControlsMeta(kind="none", columns=())
+
+
+@dataclass(frozen=True, kw_only=True)
+class SourceMeta(_Record):
     """Where a dataset came from: the log's path, its SHA-256 and its format.
 
     Attributes
@@ -83,27 +218,40 @@ class SourceMeta:
         SHA-256 hex of the log file (of every file, for a folder such as a ROS 2 bag), or None.
     format
         The log's format: ``csv``, ``ulog``, ``bag1``, ``db3`` or ``mcap``; None if unknown.
+    extra
+        Keys of the stored record that this class does not know.
     """
 
-    path: str | None = None
-    sha256: str | None = None
-    format: str | None = None
+    path: str | None = _key()
+    sha256: str | None = _key()
+    format: str | None = _key()
 
     @classmethod
-    def from_dict(cls, record: Mapping[str, Any] | None) -> SourceMeta:
-        """The typed view of a ``source`` record.
+    def from_json(cls, record: Mapping[str, Any] | str | None) -> SourceMeta:
+        """The record of a stored ``source``: an object, or a name (``"sysid.sim"``).
 
         Parameters
         ----------
         record
-            The ``source`` entry of a metadata record, or None.
+            The ``source`` entry of a metadata record; a string becomes the `path`.
         """
-        record = record or {}
-        return cls(record.get("path"), record.get("sha256"), record.get("format"))
+        if isinstance(record, str):
+            return _SourceName(path=record)
+        return super().from_json(record)
 
 
-@dataclass(frozen=True)
-class RepairMeta:
+class _SourceName(SourceMeta):
+    """A source stored as a plain string (a simulated dataset's ``"sysid.sim"``)."""
+
+    def _stored(self) -> Any:
+        # Written back as the string it was, unless a copy has added to it.
+        if self._present == {"path"} and not self.extra:
+            return self.path
+        return self.to_json()
+
+
+@dataclass(frozen=True, kw_only=True)
+class RepairMeta(_Record):
     """Invalid samples of one signal that ingest dropped (a gap) or normalised.
 
     Attributes
@@ -125,269 +273,216 @@ class RepairMeta:
         The first (at most ten) of their times, s since the log's start.
     first_s, last_s
         The first and the last of their times, s since the log's start.
+    extra
+        Keys of the stored record that this class does not know.
     """
 
-    signal: str = ""
-    stream: str = ""
-    fields: tuple[str, ...] = ()
-    problem: str = ""
-    action: str = ""
-    samples: int = 0
-    of: int = 0
-    times_s: tuple[float, ...] = ()
-    first_s: float | None = None
-    last_s: float | None = None
-
-    @classmethod
-    def from_dict(cls, record: Mapping[str, Any] | None) -> RepairMeta:
-        """The typed view of one ``repairs`` record (missing keys take their defaults).
-
-        Parameters
-        ----------
-        record
-            One entry of the ``repairs`` list of a metadata record.
-        """
-        record = record or {}
-        return cls(
-            signal=str(record.get("signal", "")),
-            stream=str(record.get("stream", "")),
-            fields=tuple(record.get("fields", ())),
-            problem=str(record.get("problem", "")),
-            action=str(record.get("action", "")),
-            samples=int(record.get("samples", 0)),
-            of=int(record.get("of", 0)),
-            times_s=tuple(float(x) for x in record.get("times_s", ())),
-            first_s=record.get("first_s"),
-            last_s=record.get("last_s"),
-        )
+    signal: str = _key("")
+    stream: str = _key("")
+    fields: tuple[str, ...] = _key((), load=_tuple)
+    problem: str = _key("")
+    action: str = _key("")
+    samples: int = _key(0)
+    of: int = _key(0)
+    times_s: tuple[float, ...] = _key((), load=_tuple)
+    first_s: float | None = _key()
+    last_s: float | None = _key()
 
 
-@dataclass(frozen=True)
-class ExcitationMeta:
+@dataclass(frozen=True, kw_only=True)
+class ExcitationMeta(_Record):
     """The excitation timeline of a dataset's flight segment (`sysid.prep.excitation`).
 
     Attributes
     ----------
-    axes
-        Axis names (``thrust roll pitch yaw``, or ``m1 .. mN`` without a vehicle geometry).
+    method
+        The scoring method's name.
     regressor
         What the regressor's columns are, in words.
+    axes
+        Axis names (``thrust roll pitch yaw``, or ``m1 .. mN`` without a vehicle geometry).
     window_s, step_s
         Window length and step (s).
+    floor, fraction_of_best
+        The threshold rule: a window is excited at a score of at least `floor` and
+        `fraction_of_best` of the axis' best.
+    thresholds
+        Per axis, the score at and above which a window is excited.
     t_start_s
         Start of each window (s, the dataset's ``t``), ``k`` values.
     scores
         Per axis, ``k`` scores (RMS fraction of full thrust or of the command range; None
         where not finite).
-    thresholds
-        Per axis, the score at and above which a window is excited.
     singular_values
         Per window, the regressor's singular values over ``sqrt(L)``, largest first.
     condition_number
         Per window, the largest over the smallest singular value (None: infinite).
     summary
         Per axis: ``excited_fraction``, ``median_score``, ``best_start_s``, ``best_score``.
+    extra
+        Keys of the stored record that this class does not know.
     """
 
-    axes: tuple[str, ...] = ()
-    regressor: str = ""
-    window_s: float = 0.0
-    step_s: float = 0.0
-    t_start_s: tuple[float, ...] = ()
-    scores: Mapping[str, list[float | None]] | None = None
-    thresholds: Mapping[str, float] | None = None
-    singular_values: tuple[list[float | None], ...] = ()
-    condition_number: tuple[float | None, ...] = ()
-    summary: Mapping[str, Mapping[str, Any]] | None = None
-
-    @classmethod
-    def from_dict(cls, record: Mapping[str, Any]) -> ExcitationMeta:
-        """The typed view of an ``excitation`` record (missing keys take their defaults).
-
-        Parameters
-        ----------
-        record
-            The ``excitation`` entry of a metadata record.
-        """
-        return cls(
-            axes=tuple(record.get("axes", ())),
-            regressor=str(record.get("regressor", "")),
-            window_s=float(record.get("window_s", 0.0)),
-            step_s=float(record.get("step_s", 0.0)),
-            t_start_s=tuple(record.get("t_start_s", ())),
-            scores=dict(record.get("scores") or {}),
-            thresholds=dict(record.get("thresholds") or {}),
-            singular_values=tuple(record.get("singular_values", ())),
-            condition_number=tuple(record.get("condition_number", ())),
-            summary=dict(record.get("summary") or {}),
-        )
+    method: str = _key("")
+    regressor: str = _key("")
+    axes: tuple[str, ...] = _key((), load=_tuple)
+    window_s: float = _key(0.0)
+    step_s: float = _key(0.0)
+    floor: float | None = _key()
+    fraction_of_best: float | None = _key()
+    thresholds: dict[str, float] = _key(factory=dict)
+    t_start_s: tuple[float | None, ...] = _key((), load=_tuple)
+    scores: dict[str, list[float | None]] = _key(factory=dict)
+    singular_values: tuple[list[float | None], ...] = _key((), load=_tuple)
+    condition_number: tuple[float | None, ...] = _key((), load=_tuple)
+    summary: dict[str, dict[str, Any]] = _key(factory=dict)
 
 
-class DatasetMeta(dict):
-    """A dataset's metadata record with typed, documented accessors.
+def _repairs(value: Any) -> tuple[RepairMeta, ...]:
+    return tuple(RepairMeta._load(r) for r in value or ())
 
-    A ``dict`` of JSON values, as written to Parquet. The properties below are the documented
-    keys; any other key is kept as it is.
+
+def _excitation(value: Any) -> ExcitationMeta | None:
+    return None if value is None else ExcitationMeta._load(value)
+
+
+@dataclass(frozen=True, kw_only=True)
+class DatasetMeta(_Record):
+    """A dataset's metadata record: one typed field per documented key (ARCHITECTURE.md).
+
+    Frozen: make a changed copy with `replace`. Fields that hold JSON objects or lists are
+    plain values in their stored form; treat them as read-only.
+
+    Attributes
+    ----------
+    schema_version
+        Version of the dataset schema the record was written with.
+    source
+        The source log.
+    format
+        The log format (``csv``, ``ulog``, ``dataflash``, ``bag1``, ``db3``, ``mcap``,
+        ``sim``), or None.
+    profile
+        The profile that mapped the log, or None.
+    vehicle
+        The vehicle name, ``unknown`` when the log did not tell.
+    vehicle_params
+        The vehicle file's parameters as ingest read them, or None.
+    flight
+        The flight name (the log's file stem); ``flight`` when unnamed.
+    segment
+        Index of this segment within its log, from 0.
+    controls
+        The control kind, columns, unit and declared range.
+    rate_hz
+        The grid rate (Hz), or None.
+    streams
+        Per stream: group, name, rate, sample count, time source and gaps.
+    gaps
+        The gaps of every stream, in seconds since the log's start.
+    clock_offsets_s
+        Estimated clock offset per stream, seconds.
+    clock_offsets_applied
+        Whether ingest re-aligned the streams by `clock_offsets_s`.
+    findings
+        The consistency findings that flag a problem.
+    warnings
+        What ingest repaired or guessed, in words.
+    derived
+        The signals ingest derived (velocity from positions...), in words.
+    derivative
+        The derivative method (``method``) and its settings.
+    saturated_samples
+        How many samples have a command at an edge of its range in use.
+    repairs
+        Samples that ingest dropped or normalised, per signal and problem.
+    sim_truth
+        A simulated log's ground truth (its sidecar), for validation and reports only: no
+        model reads it. None for a log that was not simulated.
+    excitation
+        The excitation timeline of the segment's flight; None without controls or record.
+    selection
+        What ``--select`` kept: ``mode`` (``all`` or ``excited``), ``kept_s`` spans of the
+        parent segment ``segment_s``, ``min_segment_s``; ``{"mode": "all"}`` when unrecorded.
+    flight_index
+        Which flight of its log this segment is, from 0 in time order; None if not told.
+    takeoff_index
+        Grid sample of lift-off, counted from the log's origin (``t = k / rate_hz``); None
+        when the flight was in the air from the segment's start (or not told).
+    takeoff_s
+        Time of lift-off (s since the log's start); None as for `takeoff_index`.
+    airborne
+        Which source decided the flights (``source``: ``landed_state``, ``estimate``,
+        ``landed_state+estimate`` or ``keep_ground``), why (``reason``) and the thresholds.
+    tags
+        Condition tags (``sysid ingest --tag KEY=VALUE``, a pipeline's tags).
+    defects
+        The defects `sysid.sim.defects` injected into the flight, or None.
+    motor_range
+        A bag writer's ``[lo, hi]`` range of the motor outputs, or None (``[0, 1]``).
+    sim
+        A simulated flight's seed, trajectory and noise (`sysid.sim.simulate`), or None.
+    path
+        The file the dataset came from, where a caller recorded it; None otherwise.
+    extra
+        Keys of the stored record that this class does not know (a later sysid's), kept.
 
     Examples
     --------
-    >>> meta = DatasetMeta({"flight": "f1", "controls": {"kind": "motors", "columns": ["m1"]}})
+    >>> meta = DatasetMeta.from_json({"flight": "f1", "controls": {"kind": "motors"}})
     >>> meta.flight, meta.segment, meta.controls.kind
     ('f1', 0, 'motors')
+    >>> meta.replace(segment=2).to_json()["segment"]
+    2
     """
 
     # -- identity ----------------------------------------------------------------------------
-    @property
-    def schema_version(self) -> int:
-        """Version of the dataset schema the record was written with."""
-        return int(self.get("schema_version", SCHEMA_VERSION))
-
-    @property
-    def flight(self) -> str:
-        """The flight name (the log's file stem); ``flight`` when unnamed."""
-        return str(self.get("flight", "flight"))
-
-    @property
-    def segment(self) -> int:
-        """Index of this segment within its log, from 0."""
-        return int(self.get("segment", 0))
-
-    @property
-    def flight_index(self) -> int | None:
-        """Which flight of its log this segment is, from 0 in time order; None if not told."""
-        index = self.get("flight_index")
-        return None if index is None else int(index)
-
-    @property
-    def takeoff_index(self) -> int | None:
-        """Grid sample of lift-off, counted from the log's origin (``t = k / rate_hz``); None
-        when the flight was in the air from the segment's start (or not told)."""
-        index = self.get("takeoff_index")
-        return None if index is None else int(index)
-
-    @property
-    def takeoff_s(self) -> float | None:
-        """Time of lift-off (s since the log's start); None as for `takeoff_index`."""
-        value = self.get("takeoff_s")
-        return None if value is None else float(value)
-
-    @property
-    def airborne(self) -> dict[str, Any]:
-        """Which source decided the flights (``source``: ``landed_state``, ``estimate``,
-        ``landed_state+estimate`` or ``keep_ground``), why (``reason``) and the thresholds."""
-        return dict(self.get("airborne") or {})
+    schema_version: int = _key(SCHEMA_VERSION, always=True)
+    source: SourceMeta = _key(factory=SourceMeta, load=SourceMeta._load)
+    format: str | None = _key()
+    profile: str | None = _key()
+    vehicle: str = _key("unknown")
+    vehicle_params: dict[str, Any] | None = _key()
+    flight: str = _key("flight")
+    segment: int = _key(0)
+    # -- signals -----------------------------------------------------------------------------
+    controls: ControlsMeta = _key(factory=_no_controls, load=ControlsMeta._load, always=True)
+    rate_hz: float | None = _key()
+    streams: tuple[dict[str, Any], ...] = _key((), load=_tuple)
+    gaps: tuple[Any, ...] = _key((), load=_tuple)
+    clock_offsets_s: dict[str, float] = _key(factory=dict)
+    clock_offsets_applied: bool = _key(False)
+    # -- what ingest found and did -----------------------------------------------------------
+    findings: tuple[dict[str, Any], ...] = _key((), load=_tuple)
+    warnings: tuple[str, ...] = _key((), load=_tuple)
+    derived: tuple[str, ...] = _key((), load=_tuple)
+    derivative: dict[str, Any] = _key(factory=dict)
+    saturated_samples: int = _key(0)
+    repairs: tuple[RepairMeta, ...] = _key((), load=_repairs)
+    sim_truth: dict[str, Any] | None = _key()
+    excitation: ExcitationMeta | None = _key(load=_excitation)
+    selection: dict[str, Any] = _key(factory=lambda: {"mode": "all"})
+    # -- the flight within its log -----------------------------------------------------------
+    flight_index: int | None = _key()
+    takeoff_index: int | None = _key()
+    takeoff_s: float | None = _key()
+    airborne: dict[str, Any] = _key(factory=dict)
+    tags: dict[str, str] = _key(factory=dict)
+    # -- written by the simulator and its writers --------------------------------------------
+    defects: dict[str, Any] | None = _key()
+    motor_range: list[float] | None = _key()
+    sim: dict[str, Any] | None = _key()
+    path: str | None = _key()
 
     @property
     def label(self) -> str:
-        """How messages name the dataset: its flight, or ``dataset``."""
-        return str(self.get("flight", "dataset"))
-
-    @property
-    def vehicle(self) -> str:
-        """The vehicle name, ``unknown`` when the log did not tell."""
-        return str(self.get("vehicle", "unknown"))
-
-    @property
-    def vehicle_params(self) -> dict[str, Any] | None:
-        """The vehicle file's parameters as ingest read them, or None."""
-        return self.get("vehicle_params")
-
-    @property
-    def tags(self) -> dict[str, str]:
-        """Condition tags (``sysid ingest --tag KEY=VALUE``, a pipeline's tags)."""
-        return {str(k): str(v) for k, v in (self.get("tags") or {}).items()}
+        """How messages name the dataset: its flight, or ``dataset`` when it has none."""
+        return str(self.flight) if "flight" in (self._present or ()) else "dataset"
 
     @property
     def condition(self) -> str:
         """The flight's condition: its ``condition`` tag, else the flight itself."""
-        return self.tags.get("condition", self.flight)
-
-    # -- provenance --------------------------------------------------------------------------
-    @property
-    def source(self) -> SourceMeta:
-        """The source log."""
-        return SourceMeta.from_dict(self.get("source"))
-
-    @property
-    def format(self) -> str | None:
-        """The log format (``csv``, ``ulog``, ``bag1``, ``db3``, ``mcap``...)."""
-        return self.get("format")
-
-    @property
-    def profile(self) -> str | None:
-        """The profile that mapped the log."""
-        return self.get("profile")
-
-    @property
-    def streams(self) -> list[dict[str, Any]]:
-        """Per stream: group, name, rate, sample count, time source and gaps."""
-        return list(self.get("streams", []))
-
-    @property
-    def gaps(self) -> list[Any]:
-        """The gaps of every stream, in seconds since the log's start."""
-        return list(self.get("gaps", []))
-
-    @property
-    def findings(self) -> list[dict[str, Any]]:
-        """The consistency findings that flag a problem."""
-        return list(self.get("findings", []))
-
-    @property
-    def warnings(self) -> list[str]:
-        """What ingest repaired or guessed, in words."""
-        return list(self.get("warnings", []))
-
-    @property
-    def repairs(self) -> list[RepairMeta]:
-        """Samples that ingest dropped or normalised, per signal and problem."""
-        return [RepairMeta.from_dict(r) for r in self.get("repairs", [])]
-
-    @property
-    def clock_offsets_s(self) -> dict[str, float]:
-        """Estimated clock offset per stream, seconds."""
-        return dict(self.get("clock_offsets_s", {}))
-
-    # -- signals -----------------------------------------------------------------------------
-    @property
-    def controls(self) -> ControlsMeta:
-        """The control kind, columns, unit and declared range."""
-        return ControlsMeta.from_dict(self.get("controls"))
-
-    @property
-    def rate_hz(self) -> float | None:
-        """The grid rate, Hz."""
-        rate = self.get("rate_hz")
-        return None if rate is None else float(rate)
-
-    @property
-    def saturated_samples(self) -> int:
-        """How many samples have a command at an edge of its range."""
-        return int(self.get("saturated_samples", 0))
-
-    @property
-    def excitation(self) -> ExcitationMeta | None:
-        """The excitation timeline of the segment's flight; None without controls or record."""
-        record = self.get("excitation")
-        return ExcitationMeta.from_dict(record) if isinstance(record, Mapping) else None
-
-    @property
-    def selection(self) -> dict[str, Any]:
-        """What ``--select`` kept: ``mode`` (``all`` or ``excited``), ``kept_s`` spans of the
-        parent segment ``segment_s``, ``min_segment_s``; ``{"mode": "all"}`` when unrecorded."""
-        return dict(self.get("selection") or {"mode": "all"})
-
-    @property
-    def derivative(self) -> dict[str, Any]:
-        """The derivative method (``method``) and its settings."""
-        return dict(self.get("derivative") or {})
-
-    @property
-    def sim_truth(self) -> dict[str, Any] | None:
-        """A simulated log's ground truth (its sidecar), for validation and reports only: no
-        model reads it. None for a log that was not simulated."""
-        truth = self.get("sim_truth")
-        return dict(truth) if isinstance(truth, Mapping) else None
+        return str(self.tags.get("condition", self.flight))
 
     @property
     def derivative_method(self) -> str | None:

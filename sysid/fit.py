@@ -12,7 +12,7 @@ A split file assigns flights to training, validation and test::
     val = ["hover-07"]
     test = ["figure8-*"]
 
-Each entry is a glob (`fnmatch`) matched against a dataset's flight name (``meta["flight"]``),
+Each entry is a glob (`fnmatch`) matched against a dataset's flight name (``meta.flight``),
 its name with the segment (``flight#segment``), and its file path, both as given and relative to
 the split file's folder. A flight matched by no group is left out; one matched by two groups is
 an error. `Split.files` expands the path globs, relative to the split file's folder, for a call
@@ -289,7 +289,7 @@ class Split:
     def _matches(
         self, pattern: str, ds: FlightDataset, path: str | os.PathLike[str] | None
     ) -> bool:
-        names = [str(ds.meta.get("flight", "")), ds.name]
+        names = [ds.meta.flight, ds.name]
         if path is not None:
             p = Path(path)
             names.append(str(path))

@@ -69,22 +69,22 @@ def test_writing_into_an_existing_folder_adds_partitions(tmp_path):
 def test_dataset_validation_names_the_column_and_the_fix(mangle, message, build):
     good = flight_dataset()
     with pytest.raises(SchemaError, match=message):
-        build(mangle(good.frame), dict(good.meta))
+        build(mangle(good.frame), good.meta)
 
 
 def test_a_dataset_from_numpy_columns_equals_one_from_their_dataframe():
     good = flight_dataset()
     frame = good.frame.assign(saturated=np.arange(len(good.frame)) % 5 == 0)
     columns = {c: frame[c].to_numpy() for c in frame.columns}
-    built = FlightDataset.from_columns(columns, {"controls": good.meta["controls"]})
-    expected = FlightDataset(frame, {"controls": good.meta["controls"]})
+    built = FlightDataset.from_columns(columns, {"controls": good.meta.controls})
+    expected = FlightDataset(frame, {"controls": good.meta.controls})
     pd.testing.assert_frame_equal(built.frame, expected.frame, check_exact=True)
     assert built.meta == expected.meta
 
 
 def test_motor_columns_must_follow_the_m1_to_mn_convention():
     good = flight_dataset()
-    meta = dict(good.meta, controls={"kind": "motors", "columns": ["m2", "m1"]})
+    meta = good.meta.replace(controls={"kind": "motors", "columns": ["m2", "m1"]})
     with pytest.raises(SchemaError, match="m1 .. mN"):
         FlightDataset(good.frame, meta)
 

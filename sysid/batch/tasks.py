@@ -43,7 +43,7 @@ def ingest_task(log: str, options: dict[str, Any], data_dir: str) -> dict[str, A
         "format": s.format,
         "profile": s.profile,
         "warnings": list(s.warnings),
-        "meta": jsonable({k: v for k, v in first.meta.items() if k not in ("streams",)}),
+        "meta": jsonable({k: v for k, v in first.meta.to_json().items() if k != "streams"}),
         "conditions": conditions(result.datasets),
     }
 

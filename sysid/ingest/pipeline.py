@@ -28,7 +28,14 @@ from sysid.dataset import (
     flight_name,
     sha256_path,
 )
+from sysid.dataset_meta import ControlsMeta, DatasetMeta, ExcitationMeta, RepairMeta, SourceMeta
 from sysid.errors import IngestError
+from sysid.prep import consistency, excitation
+from sysid.prep.align import Alignment, Segment, align
+from sysid.prep.derivatives import differentiate
+from sysid.prep.flights import detect_flights, landed_on_grid
+from sysid.prep.trim import range_in_use, saturated
+from sysid.readers.dispatch import detect_format, inspect_log, read_log
 from sysid.readers.mapping import MappedLog, map_log
 from sysid.readers.profile import (
     REQUIRED_GROUPS,
@@ -37,12 +44,6 @@ from sysid.readers.profile import (
     builtin_profiles,
     load_profile,
 )
-from sysid.readers.dispatch import detect_format, inspect_log, read_log
-from sysid.prep import consistency, excitation
-from sysid.prep.align import Alignment, Segment, align
-from sysid.prep.derivatives import differentiate
-from sysid.prep.flights import detect_flights, landed_on_grid
-from sysid.prep.trim import range_in_use, saturated
 from sysid.vehicles import Vehicle, builtin_vehicles, load_vehicle, vehicle_from_dict
 
 
@@ -445,48 +446,52 @@ def _datasets(
     path: Path, read: _Mapped, aligned: _Aligned, options: IngestOptions, selected: _Selected
 ) -> tuple[list[FlightDataset], list[dict[str, Any]], dict[str, Any]]:
     """One dataset per kept segment, the segments' reports and the derivative's settings."""
-    alignment, controls, vehicle = aligned.alignment, read.controls, read.vehicle
-    source = {"path": str(path), "sha256": sha256_path(path), "format": read.fmt}
-    vehicle_name = vehicle.name if vehicle else "unknown"
-    # The same for every segment of the log: computed once and shared, as `source` is.
+    alignment, vehicle = aligned.alignment, read.vehicle
+    # The same for every segment of the log: built once and shared (the records are frozen).
+    source = SourceMeta(path=str(path), sha256=sha256_path(path), format=read.fmt)
+    controls = ControlsMeta.from_json(read.controls)
     vehicle_params = vehicle.to_dict() if vehicle else None
     streams = [s.to_dict() for s in alignment.streams]
     gaps = [g for s in streams for g in s["gaps_s"]]
     problems = [f.to_dict() for f in consistency.problems(aligned.findings)]
     problems += read.mapped.findings
-    repairs = [r.to_dict() for r in read.mapped.repairs]
+    repairs = tuple(RepairMeta.from_json(r.to_dict()) for r in read.mapped.repairs)
     truth = read.truth
     datasets, seg_reports, deriv_settings = [], [], {}
     for k, seg in enumerate(selected.segments):
-        columns, deriv_settings = _finish_segment(seg, controls, options)
+        columns, deriv_settings = _finish_segment(seg, read.controls, options)
         t, n_saturated = columns["t"], int(columns["saturated"].sum())
-        meta = {
-            "source": source,
-            "format": read.fmt,
-            "profile": read.profile.name,
-            "vehicle": vehicle_name,
-            "vehicle_params": vehicle_params,
-            "flight": flight_name(path),
-            "segment": k,
-            "controls": controls,
-            "rate_hz": alignment.rate_hz,
-            "streams": streams,
-            "gaps": gaps,
-            "clock_offsets_s": aligned.offsets,
-            "clock_offsets_applied": aligned.applied,
-            "findings": problems,
-            "derived": alignment.derived,
-            "derivative": deriv_settings,
-            "warnings": read.warnings,
-            "repairs": repairs,
-            "saturated_samples": n_saturated,
-            "tags": dict(options.tags),
-            "excitation": selected.excitation[k],
-            "selection": selected.selection[k],
-            **aligned.flights[k],
-        }
-        if truth is not None:
-            meta["sim_truth"] = truth
+        flight, timeline = aligned.flights[k], selected.excitation[k]
+        meta = DatasetMeta(
+            source=source,
+            format=read.fmt,
+            profile=read.profile.name,
+            vehicle=vehicle.name if vehicle else "unknown",
+            vehicle_params=vehicle_params,
+            flight=flight_name(path),
+            segment=k,
+            controls=controls,
+            rate_hz=alignment.rate_hz,
+            streams=streams,
+            gaps=gaps,
+            clock_offsets_s=aligned.offsets,
+            clock_offsets_applied=aligned.applied,
+            findings=problems,
+            derived=alignment.derived,
+            derivative=deriv_settings,
+            warnings=read.warnings,
+            repairs=repairs,
+            saturated_samples=n_saturated,
+            tags=dict(options.tags),
+            excitation=None if timeline is None else ExcitationMeta.from_json(timeline),
+            selection=selected.selection[k],
+            flight_index=flight["flight_index"],
+            takeoff_index=flight["takeoff_index"],
+            takeoff_s=flight["takeoff_s"],
+            airborne=flight["airborne"],
+        )
+        if truth is not None:  # only a simulated log's datasets hold the key
+            meta = meta.replace(sim_truth=truth)
         datasets.append(FlightDataset.from_columns(columns, meta))
         seg_reports.append(
             {
@@ -495,8 +500,8 @@ def _datasets(
                 "end_s": round(float(t[-1]), 4),
                 "samples": len(t),
                 "saturated_samples": n_saturated,
-                "flight_index": aligned.flights[k]["flight_index"],
-                "takeoff_s": aligned.flights[k]["takeoff_s"],
+                "flight_index": flight["flight_index"],
+                "takeoff_s": flight["takeoff_s"],
             }
         )
     return datasets, seg_reports, deriv_settings

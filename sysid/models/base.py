@@ -204,7 +204,7 @@ class FlightArrays:
     inputs: np.ndarray  # (n, m), as logged
     targets: np.ndarray  # (n, 12)
     keep: np.ndarray  # (n,) bool
-    # how the targets were made (the dataset's ``meta["derivative"]``), for models that
+    # how the targets were made (the dataset's ``meta.derivative``), for models that
     # replay it on their predictions (`sysid.prep.derivatives.target_response`)
     derivative: Any = None
 
@@ -284,7 +284,7 @@ def flight_arrays(
         contact = touchdown_row(-s[:, 2]) if skip_touchdown else None
         if contact is not None:
             keep[contact:] = False
-        derivative = ds.meta.get("derivative")
+        derivative = ds.meta.derivative or None
         out.append(FlightArrays(ds.name, ds.dt_s, s, u, d, keep, derivative))
     return out
 
@@ -406,8 +406,7 @@ def autocorrelation_factor(r: np.ndarray, flight: np.ndarray) -> float:
 
 def dataset_hash(ds: FlightDataset) -> dict[str, Any]:
     """Identity of a training flight: its source file's SHA-256 where known, else the data's."""
-    source = ds.meta.get("source")
-    sha = source.get("sha256") if isinstance(source, dict) else None
+    sha = ds.meta.source.sha256
     # the vehicle, so that a model knows what it was fitted on (`sysid control`'s default plant)
     vehicle = ds.meta.vehicle
     if sha:

@@ -557,7 +557,7 @@ def _before(ds: FlightDataset, until_s: float) -> FlightDataset:
     """The rows of `ds` with ``t < until_s``, as a dataset (the metadata kept)."""
     frame = ds.frame
     keep = frame["t"].to_numpy() < until_s
-    return FlightDataset(frame.loc[keep].reset_index(drop=True), dict(ds.meta))
+    return FlightDataset(frame.loc[keep].reset_index(drop=True), ds.meta)
 
 
 __all__ = ["GreyBoxWind"]

@@ -343,7 +343,7 @@ class NNAdaptive(HybridModel):
         self.check_fitted()
         frame = data.frame
         early = FlightDataset(
-            frame.loc[frame["t"].to_numpy() < until_s].reset_index(drop=True), dict(data.meta)
+            frame.loc[frame["t"].to_numpy() < until_s].reset_index(drop=True), data.meta
         )
         if early.n_samples < 20:
             raise FitError(

@@ -42,8 +42,8 @@ import numpy as np
 import pandas as pd
 
 if TYPE_CHECKING:
-    from sysid.readers.mapping import LandedState
     from sysid.prep.align import Segment
+    from sysid.readers.mapping import LandedState
 
 LIFTOFF_HEIGHT_M = 0.05  # floor of the up threshold: gear and ground-effect travel
 NOISE_FACTOR = 5.0  # noise multiples for the up and the stillness thresholds

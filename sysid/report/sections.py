@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from sysid.dataset import FlightDataset, sha256_file
+from sysid.dataset_meta import DatasetMeta
 from sysid.models import ALL_MODELS, DynamicsModel
 from sysid.models.base import MODEL_FILE
 from sysid.report import figures
@@ -58,12 +59,10 @@ class ModelEntry:
 def source_of(ds: FlightDataset) -> dict[str, Any]:
     """The ``source`` record of a dataset's metadata ({path, sha256, format}), whatever its form.
 
-    Simulated datasets name their source as a plain string (``"sysid.sim"``).
+    Simulated datasets name their source as a plain string (``"sysid.sim"``): its ``path``.
+    Keys the record does not hold are left out.
     """
-    source = ds.meta.get("source")
-    if isinstance(source, Mapping):
-        return dict(source)
-    return {"path": str(source)} if source else {}
+    return ds.meta.source.to_json()
 
 
 # -- formatting -----------------------------------------------------------------------------
@@ -106,9 +105,10 @@ def _version(dist: str) -> str:
 # -- data section ---------------------------------------------------------------------------
 
 
-def _range_text(controls: Mapping[str, Any]) -> str:
-    """``lo … hi`` of the control range: one pair for all columns, or one per column."""
-    ranges = controls.get("range") or []
+def _range_text(declared: Any) -> str:
+    """``lo … hi`` of a control range (`ControlsMeta.range`): one pair for all columns, or
+    one per column."""
+    ranges = declared or []
     if not isinstance(ranges, list) or not ranges:
         return ""
     if len(ranges) == 2 and all(isinstance(v, (int, float)) for v in ranges):
@@ -129,7 +129,7 @@ def _source_record(ds: FlightDataset) -> dict[str, Any]:
         "sha256": source.get("sha256", "(not recorded)"),
         "format": source.get("format") or meta.format or "",
         "profile": meta.profile or "",
-        "vehicle": meta.get("vehicle") or "",
+        "vehicle": meta.vehicle,
         "segments": 0,
         "duration_s": 0.0,
         "streams": [
@@ -151,23 +151,22 @@ def _source_record(ds: FlightDataset) -> dict[str, Any]:
 
 def _segment_record(ds: FlightDataset, source_path: str) -> dict[str, Any]:
     meta = ds.meta
-    controls = meta.get("controls") or {}  # a dict: `_range_text` reads its range forms
-    typed = meta.controls
+    controls = meta.controls
     t = ds.t_s
     return {
         "name": ds.name,
-        "flight": meta.get("flight", ""),
-        "segment": meta.get("segment", ""),
+        "flight": meta.flight,
+        "segment": meta.segment,
         "start_s": fmt(t[0]),
         "end_s": fmt(t[-1]),
         "duration_s": fmt(ds.duration_s),
         "samples": ds.n_samples,
         "rate_hz": fmt(meta.rate_hz or (1 / ds.dt_s)),
-        "control_kind": typed.kind,
-        "control_columns": ", ".join(map(str, typed.columns)),
-        "control_unit": typed.unit or "",
-        "control_range": _range_text(controls),
-        "saturated": meta.get("saturated_samples", ""),
+        "control_kind": controls.kind,
+        "control_columns": ", ".join(map(str, controls.columns)),
+        "control_unit": controls.unit or "",
+        "control_range": _range_text(controls.range),
+        "saturated": meta.saturated_samples,
         "derivative": meta.derivative_method or "none",
         "source": source_path,
     }
@@ -210,8 +209,8 @@ def data_context(datasets: Sequence[FlightDataset]) -> dict[str, Any]:
 # -- derivatives section --------------------------------------------------------------------
 
 
-def _short_settings(ds_meta: Mapping[str, Any]) -> list[tuple[str, str]]:
-    info = ds_meta.get("derivative") or {}
+def _short_settings(meta: DatasetMeta) -> list[tuple[str, str]]:
+    info = meta.derivative
     return [(k, _short_json(v)) for k, v in sorted(info.items()) if k != "method"]
 
 

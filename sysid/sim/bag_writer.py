@@ -251,12 +251,12 @@ def _select(t_s: np.ndarray, rate_hz: float | None) -> np.ndarray:
 
 
 def _control_range(ds: FlightDataset) -> tuple[float, float]:
-    rng = ds.meta["controls"].get("range", [0.0, 1.0])
+    rng = ds.meta.controls.range or [0.0, 1.0]
     if rng and isinstance(rng[0], (list, tuple)):
         rng = rng[0]
     lo, hi = float(rng[0]), float(rng[1])
     if not hi > lo:
-        raise SysidError(f"controls range {rng} is empty; set meta['controls']['range']")
+        raise SysidError(f"controls range {rng} is empty; set meta.controls.range")
     return lo, hi
 
 
@@ -264,7 +264,7 @@ def _motor_commands(ds: FlightDataset) -> tuple[np.ndarray, float, float] | None
     """Motor commands and their range: the controls of a ``motors`` dataset, or extra columns.
 
     A dataset of another control kind may also hold ``m1 .. mN`` (range from
-    ``meta["motor_range"]``, default [0, 1]); both its controls and its motors are written.
+    ``meta.motor_range``, default [0, 1]); both its controls and its motors are written.
     """
     if ds.control_kind == "motors":
         return (ds.controls(), *_control_range(ds))
@@ -273,7 +273,7 @@ def _motor_commands(ds: FlightDataset) -> tuple[np.ndarray, float, float] | None
         names.append(f"m{len(names) + 1}")
     if not names:
         return None
-    lo, hi = (float(v) for v in ds.meta.get("motor_range", [0.0, 1.0]))
+    lo, hi = (float(v) for v in ds.meta.motor_range or [0.0, 1.0])
     return ds.columns(names), lo, hi
 
 

@@ -29,7 +29,7 @@ ground contact (``landed``, the simulator's truth): at 10 Hz and at every change
 Values the simulator does not have (the controllers' demands ``DesRoll``, ``RDes``, ...) are
 NaN, which ArduPilot never logs, so that no profile takes them for a signal. IMU is written
 only where the dataset has ``acc_*``, BAT where it has ``vbat``, RCOU for ``motors`` datasets
-(normalised by ``meta["controls"]["range"]``); ``ROut POut YOut`` and ``ThO`` hold the
+(normalised by ``meta.controls.range``); ``ROut POut YOut`` and ``ThO`` hold the
 controls of a ``wrench_normalised`` dataset (ArduPilot's mixer input) and are NaN otherwise.
 
 GPS is written as ArduPilot logs it whenever a GPS is fitted (position at a fixed origin,
@@ -127,14 +127,14 @@ def _deg(values: np.ndarray) -> np.ndarray:
 
 def _control_range(ds: FlightDataset) -> np.ndarray:
     """Per-column ``(lo, hi)`` of the motor commands, ``(N, 2)``; [0, 1] where unrecorded."""
-    controls = ds.meta["controls"]
+    declared = ds.meta.controls.range
     n = len(ds.control_columns)
-    rng = np.asarray(controls.get("range") or [0.0, 1.0], dtype=float)
+    rng = np.asarray(declared or [0.0, 1.0], dtype=float)
     if rng.shape == (2,):
         rng = np.tile(rng, (n, 1))
     if rng.shape != (n, 2) or not np.all(rng[:, 1] > rng[:, 0]):
         raise SchemaError(
-            f"{ds.name}: meta['controls']['range'] {controls.get('range')!r} is not [lo, hi] "
+            f"{ds.name}: meta.controls.range {declared!r} is not [lo, hi] "
             f"(lo < hi) or one such pair per motor ({n}); fix the dataset metadata"
         )
     return rng

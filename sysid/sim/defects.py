@@ -27,7 +27,6 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from sysid.dataset import FlightDataset
-from sysid.dataset_meta import DatasetMeta
 from sysid.errors import SysidError
 
 __all__ = ["DEFECT_NAMES", "Defects", "inject_defects", "parse_pwm_range", "writer_pwm_range"]
@@ -147,7 +146,7 @@ def inject_defects(dataset: FlightDataset, defects: Defects) -> FlightDataset:
             frame[column] = 0.0
     out = FlightDataset.__new__(FlightDataset)  # not the constructor: it refuses the defects
     out.frame = frame
-    out.meta = DatasetMeta({**dataset.meta, "defects": defects.to_dict()})
+    out.meta = dataset.meta.replace(defects=defects.to_dict())
     return out
 
 
@@ -160,7 +159,7 @@ def writer_pwm_range(dataset: FlightDataset, span_us: tuple[float, float]) -> tu
     Parameters
     ----------
     dataset
-        A ``motors`` flight with ``meta["controls"]["range"]``.
+        A ``motors`` flight with ``meta.controls.range``.
     span_us
         ``(lowest, highest)`` PWM, us, that the written commands should span.
 
@@ -171,7 +170,7 @@ def writer_pwm_range(dataset: FlightDataset, span_us: tuple[float, float]) -> tu
     """
     if dataset.control_kind != "motors":
         raise SysidError(f"--pwm-range needs a motors flight, not {dataset.control_kind}")
-    rng = np.asarray(dataset.meta["controls"]["range"], dtype=float).reshape(-1, 2)[0]
+    rng = np.asarray(dataset.meta.controls.range, dtype=float).reshape(-1, 2)[0]
     u = dataset.controls()
     u_lo, u_hi = float(np.nanmin(u)), float(np.nanmax(u))
     if not u_hi > u_lo:

@@ -71,7 +71,7 @@ def golden_summary(datasets: Sequence[FlightDataset]) -> dict[str, Any]:
                 "t_first_s": round(float(frame["t"].iloc[0]), 3),
                 "t_last_s": round(float(frame["t"].iloc[-1]), 3),
                 "control_kind": ds.control_kind,
-                "profile": ds.meta["profile"],
+                "profile": ds.meta.profile,
                 "mean_std": stats,
             }
         )

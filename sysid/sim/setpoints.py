@@ -29,6 +29,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from sysid.dataset import ATTITUDE_THRUST_COLUMNS, BODY_RATE_SETPOINT_COLUMNS, FlightDataset
+from sysid.dataset_meta import ControlsMeta
 from sysid.frames import euler_to_quat
 from sysid.sim.controller import ControllerGains, ThrustMap
 from sysid.vehicles import Vehicle
@@ -125,14 +126,13 @@ def attitude_thrust_dataset(dataset: FlightDataset, *, rates: bool = True) -> Fl
         raise KeyError(f"{dataset.name}: no setpoint column(s) {missing}; simulate it again")
     frame = dataset.frame.drop(columns=["u1"], errors="ignore").rename(columns={"thrust_sp": "u1"})
     columns = list(ATTITUDE_THRUST_COLUMNS) + (list(BODY_RATE_SETPOINT_COLUMNS) if rates else [])
-    meta = dataset.meta.copy()
-    meta["controls"] = {
-        "kind": "attitude_thrust",
-        "columns": columns,
-        "unit": "1",
-        "range": ATTITUDE_THRUST_RANGE[: len(columns)],
-    }
-    return FlightDataset(frame, meta)
+    controls = ControlsMeta(
+        kind="attitude_thrust",
+        columns=tuple(columns),
+        unit="1",
+        range=ATTITUDE_THRUST_RANGE[: len(columns)],
+    )
+    return FlightDataset(frame, dataset.meta.replace(controls=controls))
 
 
 def attitude_loop_truth(sidecar: Mapping[str, Any]) -> dict[str, Any]:

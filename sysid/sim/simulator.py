@@ -44,6 +44,7 @@ from sysid.dataset import (
     FlightDataset,
     motor_columns,
 )
+from sysid.dataset_meta import DatasetMeta, SourceMeta
 from sysid.errors import SysidError
 from sysid.frames import (
     GRAVITY_M_S2,
@@ -377,22 +378,21 @@ def _result(
 ) -> SimResult:
     """The `SimResult` of one run: the frames with their metadata."""
     flight = cfg.flight or f"sim-{trajectory_name}-{cfg.seed}"
-    meta = {
-        "source": "sysid.sim",
-        "format": "sim",
-        "profile": None,
-        "vehicle": vehicle.name,
-        "flight": flight,
-        "segment": 0,
-        "controls": _controls_meta(vehicle),
-        "rate_hz": cfg.rate_hz,
-        "sim": {"seed": cfg.seed, "trajectory": trajectory_name, "noise": asdict(cfg.noise)},
-    }
-    truth_meta = {
-        **json.loads(json.dumps(meta)),
-        "flight": f"{flight}-truth",
-        "derivative": {"method": "truth", "settings": {"source": "sysid.rigid_body"}},
-    }
+    meta = DatasetMeta(
+        source=SourceMeta.from_json("sysid.sim"),  # a name, not a file: stored as the string
+        format="sim",
+        profile=None,
+        vehicle=vehicle.name,
+        flight=flight,
+        segment=0,
+        controls=_controls_meta(vehicle),
+        rate_hz=cfg.rate_hz,
+        sim={"seed": cfg.seed, "trajectory": trajectory_name, "noise": asdict(cfg.noise)},
+    )
+    truth_meta = meta.replace(
+        flight=f"{flight}-truth",
+        derivative={"method": "truth", "settings": {"source": "sysid.rigid_body"}},
+    )
     return SimResult(
         dataset=FlightDataset(measured, meta),
         truth=FlightDataset(truth_frame, truth_meta),

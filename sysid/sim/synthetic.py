@@ -20,6 +20,7 @@ import pandas as pd
 from scipy.signal import butter, sosfiltfilt
 
 from sysid.dataset import DERIVATIVE_COLUMNS, QUATERNION_COLUMNS, STATE_COLUMNS, FlightDataset
+from sysid.dataset_meta import ControlsMeta, DatasetMeta
 from sysid.frames import GRAVITY_M_S2, euler_rate_matrix, euler_to_quat
 from sysid.input_lag import apply_input_lag
 from sysid.rigid_body import rigid_body_derivative, wrench_accelerations
@@ -139,20 +140,17 @@ def _frame(
     return frame
 
 
-def _meta(flight: str, veh: Vehicle, kind: str, controls: _Controls, dt_s: float) -> dict[str, Any]:
+def _meta(flight: str, veh: Vehicle, kind: str, controls: _Controls, dt_s: float) -> DatasetMeta:
     """The dataset metadata of a synthetic flight, without its ``derivative`` entry."""
-    return {
-        "flight": flight,
-        "segment": 0,
-        "vehicle": veh.name,
-        "controls": {
-            "kind": kind,
-            "columns": controls.columns,
-            "unit": controls.unit,
-            "range": controls.limits,
-        },
-        "rate_hz": 1.0 / dt_s,
-    }
+    return DatasetMeta(
+        flight=flight,
+        segment=0,
+        vehicle=veh.name,
+        controls=ControlsMeta(
+            kind=kind, columns=controls.columns, unit=controls.unit, range=controls.limits
+        ),
+        rate_hz=1.0 / dt_s,
+    )
 
 
 def synthetic_flight(
@@ -221,11 +219,13 @@ def synthetic_flight(
     noisy[:, 6:9] = np.einsum("nij,nj->ni", euler_rate_matrix(s[:, 6], s[:, 7]), s[:, 9:12])
     frame = _frame(np.arange(n) * dt_s, s, controls, volts, noisy)
     meta = _meta(flight or f"synthetic-{kind}-{seed}", veh, kind, controls, dt_s)
-    meta["derivative"] = {
-        "method": "exact",
-        "noise_accel_m_s2": noise_accel_m_s2,
-        "noise_angular_rad_s2": noise_angular_rad_s2,
-    }
+    meta = meta.replace(
+        derivative={
+            "method": "exact",
+            "noise_accel_m_s2": noise_accel_m_s2,
+            "noise_angular_rad_s2": noise_angular_rad_s2,
+        }
+    )
     params: dict[str, Any] = {
         "vehicle": veh.name,
         "vbat_nominal_v": VBAT_NOMINAL_V if volts is not None and kind == "motors" else None,

@@ -25,7 +25,7 @@ else at every sample.
 
 sensor_combined is written only where the dataset has ``acc_*``, battery_status where it has
 ``vbat``. Controls follow the dataset's kind: ``motors`` are normalised to 0..1 by the command
-range in ``meta["controls"]["range"]`` (PX4's actuator_motors is normalised); a
+range in ``meta.controls.range`` (PX4's actuator_motors is normalised); a
 ``wrench_normalised`` dataset gives the thrust and torque setpoints; ``attitude_thrust`` the
 attitude (and rates) setpoint. PX4 logs no SI wrench, so a ``wrench_si`` dataset is refused.
 
@@ -83,15 +83,14 @@ def _array(name: str, values: np.ndarray) -> tuple[str, np.ndarray]:
 
 def _control_range(ds: FlightDataset) -> np.ndarray:
     """Per-column ``(lo, hi)`` of the motor commands, ``(N, 2)``; [0, 1] where unrecorded."""
-    controls = ds.meta["controls"]
+    declared = ds.meta.controls.range
     n = len(ds.control_columns)
-    rng = controls.get("range") or [0.0, 1.0]
-    rng = np.asarray(rng, dtype=float)
+    rng = np.asarray(declared or [0.0, 1.0], dtype=float)
     if rng.shape == (2,):
         rng = np.tile(rng, (n, 1))
     if rng.shape != (n, 2) or not np.all(rng[:, 1] > rng[:, 0]):
         raise SchemaError(
-            f"{ds.name}: meta['controls']['range'] {controls.get('range')!r} is not [lo, hi] "
+            f"{ds.name}: meta.controls.range {declared!r} is not [lo, hi] "
             f"(lo < hi) or one such pair per motor ({n}); fix the dataset metadata"
         )
     return rng

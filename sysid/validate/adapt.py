@@ -132,7 +132,7 @@ def adapted_scores(
         est = getattr(m, "wind_estimate_", None)
         if est is not None:
             winds.append(_wind_entry(ds, est))
-        part = FlightDataset(ds.frame.loc[rows].reset_index(drop=True), dict(ds.meta))
+        part = FlightDataset(ds.frame.loc[rows].reset_index(drop=True), ds.meta)
         rollouts.append(rollout_errors(m, [part], **(rollout_options or {})))
     return AdaptedScores(
         one_step_rmse=rmse_of_errors(errors),
@@ -166,8 +166,8 @@ def _wind_entry(ds: FlightDataset, est: Any) -> dict[str, Any]:
     """The metrics entry of one flight's wind estimate, with the simulator's truth if found."""
     truth = wind_truth(ds, est.until_s)
     return {
-        "flight": str(ds.meta.get("flight", ds.name)),
-        "segment": int(ds.meta.get("segment", 0)),
+        "flight": str(ds.meta.flight),
+        "segment": int(ds.meta.segment),
         "wind_m_s": [float(v) for v in est.wind_m_s],
         "stderr_m_s": [float(v) for v in est.stderr_m_s],
         "until_s": float(est.until_s),

@@ -347,7 +347,7 @@ def _resolve_datasets(
     for item in datasets:
         if isinstance(item, FlightDataset):
             flights.append(item)
-            paths.append(item.meta.get("path"))
+            paths.append(item.meta.path)
         else:
             for file in dataset_files(item):
                 flights.append(FlightDataset.read_parquet(file))
@@ -449,8 +449,8 @@ def _check_model_data(name: str, model: Any, flights: Sequence[FlightDataset]) -
 def _data_entry(ds: FlightDataset, path: str | None) -> dict[str, Any]:
     ident = dataset_hash(ds)
     return {
-        "flight": str(ds.meta.get("flight", "flight")),
-        "segment": int(ds.meta.get("segment", 0)),
+        "flight": str(ds.meta.flight),
+        "segment": int(ds.meta.segment),
         "path": path,
         "sha256": ident["sha256"],
         "hash_of": ident["hash_of"],
@@ -462,8 +462,7 @@ def _data_entry(ds: FlightDataset, path: str | None) -> dict[str, Any]:
 def _derivative_method(flights: Sequence[FlightDataset]) -> str | None:
     methods = set()
     for ds in flights:
-        info = ds.meta.get("derivative")
-        method = info.get("method") if isinstance(info, dict) else None
+        method = ds.meta.derivative_method
         if method is not None:
             methods.add(str(method))
     return ", ".join(sorted(methods)) if methods else None

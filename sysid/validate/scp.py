@@ -70,7 +70,7 @@ def scp_across_log(
     ``pos_rmse_m`` and ``att_rmse_rad``, the RMS over all windows and steps 1..N of the 3-D
     position and Euler-angle error of the optimised trajectory against the log;
     ``control_rmse``, the RMS of the optimised minus logged commands divided by each
-    command's range (``meta["controls"]["range"]``, else the range seen), over windows, steps
+    command's range (``meta.controls.range``, else the range seen), over windows, steps
     and controls; ``median_solve_s`` and ``p95_solve_s``; ``median_iterations``. Statistics
     are None without windows.
     """

@@ -119,7 +119,7 @@ def _target_minus_fd_rms(ds: FlightDataset, fd: np.ndarray) -> dict[str, float]:
 
 
 def _method(ds: FlightDataset) -> str | None:
-    method = (ds.meta.get("derivative") or {}).get("method")
+    method = ds.meta.derivative_method
     return None if method is None else str(method)
 
 
@@ -203,7 +203,7 @@ def one_step_results(
     )
     metrics = Metrics(
         models=scores,
-        data=[_data_entry(ds, ds.meta.get("path")) for ds in datasets],
+        data=[_data_entry(ds, ds.meta.path) for ds in datasets],
         sysid_version=__version__,
         derivative_method=_derivative_method(scored),
         dt_s=datasets[0].dt_s if datasets else None,

@@ -60,6 +60,4 @@ def simulated_flights(
 
 def unknown_vehicle(ds: FlightDataset) -> FlightDataset:
     """`ds` marked ``vehicle unknown``, as a log from elsewhere with no vehicle file."""
-    meta = ds.meta.copy()
-    meta["vehicle"], meta["vehicle_params"] = "unknown", None
-    return FlightDataset(ds.frame, meta)
+    return FlightDataset(ds.frame, ds.meta.replace(vehicle="unknown", vehicle_params=None))

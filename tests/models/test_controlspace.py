@@ -16,6 +16,7 @@ import pytest
 from sim_flights import simulated_flights
 
 from sysid.dataset import FlightDataset
+from sysid.dataset_meta import DatasetMeta
 from sysid.errors import FitError
 from sysid.models import GreyBox, Linear, load_model, model_inputs
 from sysid.models.controlspace import command_scaling, normalised_columns
@@ -91,16 +92,19 @@ def test_wrench_commands_stay_as_logged_and_collective_thrust_is_normalised(
     four_formats,
 ) -> None:
     ds = four_formats["db3"][0]
-    meta = ds.meta.copy()
-    meta["controls"] = {"kind": "wrench_si", "columns": ["u1", "u2", "u3", "u4"], "range": None}
+    meta = ds.meta.replace(
+        controls={"kind": "wrench_si", "columns": ["u1", "u2", "u3", "u4"], "range": None}
+    )
     columns = ("u1", "u2", "u3", "u4", "vbat")
     offset, scale = command_scaling(_with_meta(ds, meta), columns)
     assert offset.tolist() == [0.0] * 5 and scale.tolist() == [1.0] * 5
-    meta["controls"] = {
-        "kind": "attitude_thrust",
-        "columns": ["u1", "qsp_w", "qsp_x", "qsp_y", "qsp_z"],
-        "range": [[0.2, 0.8], [-1, 1], [-1, 1], [-1, 1], [-1, 1]],
-    }
+    meta = ds.meta.replace(
+        controls={
+            "kind": "attitude_thrust",
+            "columns": ["u1", "qsp_w", "qsp_x", "qsp_y", "qsp_z"],
+            "range": [[0.2, 0.8], [-1, 1], [-1, 1], [-1, 1], [-1, 1]],
+        }
+    )
     offset, scale = command_scaling(_with_meta(ds, meta), ("u1", "qsp_w", "qsp_x", "vbat"))
     assert offset.tolist() == [0.2, 0.0, 0.0, 0.0]
     assert np.allclose(scale, [0.6, 1.0, 1.0, 1.0])
@@ -110,9 +114,10 @@ def test_mixing_control_kinds_in_one_fit_is_an_error_naming_flights_and_kinds(
     four_formats,
 ) -> None:
     ds = four_formats["db3"][0]
-    meta = ds.meta.copy()
-    meta["flight"] = "wrenchy"
-    meta["controls"] = {"kind": "wrench_si", "columns": ["u1", "u2", "u3", "u4"], "range": None}
+    meta = ds.meta.replace(
+        flight="wrenchy",
+        controls={"kind": "wrench_si", "columns": ["u1", "u2", "u3", "u4"], "range": None},
+    )
     other = _with_meta(ds, meta)
     with pytest.raises(FitError, match=r"motors: .*figure8_db3.*wrench_si: wrenchy"):
         GreyBox().fit([ds, other])
@@ -139,8 +144,8 @@ def test_a_model_folder_without_the_record_loads_as_raw_commands_with_a_warning(
     assert np.allclose(got, want)
 
 
-def _with_meta(ds: FlightDataset, meta: dict) -> FlightDataset:
+def _with_meta(ds: FlightDataset, meta: DatasetMeta) -> FlightDataset:
     frame = ds.frame.copy()
-    for i, name in enumerate(meta["controls"]["columns"]):
+    for i, name in enumerate(meta.controls.columns):
         frame[name] = frame[f"m{i % 4 + 1}"]
     return FlightDataset(frame, meta)

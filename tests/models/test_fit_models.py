@@ -67,7 +67,7 @@ def test_fit_all_skips_families_that_cannot_take_the_control_kind(
     frame["u1"] = 0.6
     frame["qsp_w"], frame["qsp_x"], frame["qsp_y"], frame["qsp_z"] = 1.0, 0.0, 0.0, 0.0
     controls = {"kind": "attitude_thrust", "columns": ["u1", "qsp_w", "qsp_x", "qsp_y", "qsp_z"]}
-    attitude = FlightDataset(frame, {**ds.meta, "controls": controls})
+    attitude = FlightDataset(frame, ds.meta.replace(controls=controls))
     report = fit_models([attitude], model="all", out_dir=tmp_path, params=FAST)
     # linear and greybox model the closed attitude loop (issue 11, item 3); hybrid and
     # nn-adaptive with them

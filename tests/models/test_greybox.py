@@ -177,7 +177,7 @@ def simulated(seed: int, **config: object) -> tuple[FlightDataset, dict]:
     d[:, 9:12] += NOISE["noise_angular_rad_s2"] * rng.normal(size=(len(d), 3))
     for j, name in enumerate(DERIVATIVE_COLUMNS):
         frame[name] = d[:, j]
-    return FlightDataset(frame, dict(result.dataset.meta)), result.params
+    return FlightDataset(frame, result.dataset.meta), result.params
 
 
 def test_greybox_recovers_simulated_parameters_within_3_percent() -> None:

@@ -52,7 +52,7 @@ def fitted(flights: list[FlightDataset]) -> dict[str, DynamicsModel]:
 
 
 def with_frame(ds: FlightDataset, frame: pd.DataFrame, **meta: object) -> FlightDataset:
-    return FlightDataset(frame, {**ds.meta, **meta})
+    return FlightDataset(frame, ds.meta.replace(**meta))
 
 
 def test_every_family_is_registered_under_its_own_name() -> None:
@@ -224,7 +224,7 @@ def test_fit_rejects_too_few_samples(name: str, flights: list[FlightDataset]) ->
 @pytest.mark.parametrize("name", FAMILIES)
 def test_fit_rejects_non_finite_values(name: str, flights: list[FlightDataset]) -> None:
     ds = flights[0]
-    broken = FlightDataset(ds.frame.copy(), dict(ds.meta))
+    broken = FlightDataset(ds.frame.copy(), ds.meta)
     broken.frame.loc[40, "d_vz"] = np.nan  # after validation, as a later edit would
     with pytest.raises(FitError, match="non-finite target in column 'd_vz' at row 40"):
         make(name).fit([broken])

@@ -35,7 +35,7 @@ def until_touchdown(ds: FlightDataset) -> FlightDataset:
     row = touchdown_row(-ds.frame["z"].to_numpy())
     if row is None:
         return ds
-    return FlightDataset(ds.frame.iloc[:row].reset_index(drop=True), dict(ds.meta))
+    return FlightDataset(ds.frame.iloc[:row].reset_index(drop=True), ds.meta)
 
 
 @pytest.fixture(scope="module")

@@ -15,7 +15,7 @@ FAST = {"hidden": [8], "n_basis": 4, "max_epochs": 5, "n_threads": 1}
 
 def tagged(ds: FlightDataset, condition: str | None) -> FlightDataset:
     tags = {} if condition is None else {"condition": condition}
-    return FlightDataset(ds.frame, {**ds.meta, "tags": tags})
+    return FlightDataset(ds.frame, ds.meta.replace(tags=tags))
 
 
 def test_flights_of_one_condition_share_a_head_and_untagged_flights_have_their_own() -> None:

@@ -75,7 +75,7 @@ def other_lab_logs(tmp_path_factory) -> list[Path]:
 def test_a_log_simulated_with_a_vehicle_file_ingests_with_that_vehicle(other_lab_logs) -> None:
     (ds,) = ingest_log(other_lab_logs[0], IngestOptions(rate_hz=100.0)).datasets
     assert ds.meta.vehicle == "other_lab"
-    assert ds.meta["vehicle_params"]["mass_kg"] == 0.9
+    assert ds.meta.vehicle_params["mass_kg"] == 0.9
 
 
 @pytest.mark.parametrize("controls", [None, "attitude_thrust"])

@@ -10,11 +10,11 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from sysid.frames import WORLD_TO_NED
+from sysid.prep import consistency
+from sysid.prep.align import align, find_gaps
 from sysid.readers.mapping import map_log
 from sysid.readers.profile import parse_profile
 from sysid.readers.streams import RawLog, Stream
-from sysid.prep import consistency
-from sysid.prep.align import align, find_gaps
 
 PROFILE = {
     "name": "test",

@@ -60,7 +60,7 @@ def test_the_replay_remakes_an_ingested_flights_body_rate_targets() -> None:
     """The settings ingest records, replayed on the rate channels (9-11 of the 12 states),
     give the dataset's own angular-acceleration targets."""
     (ds,) = ingest_log(FIXTURES / "circle.csv", IngestOptions(rate_hz=100.0)).datasets
-    replayed = replay_differentiator(ds.meta["derivative"], [9, 10, 11])
+    replayed = replay_differentiator(ds.meta.derivative, [9, 10, 11])
     remade = replayed.differentiate(ds.states()[:, 9:12], ds.dt_s).derivative
     np.testing.assert_allclose(remade, ds.derivatives()[:, 9:12], rtol=1e-9, atol=1e-9)
 

@@ -30,12 +30,12 @@ def hover_then_figure8(rate_hz: float = 100.0) -> FlightDataset:
     ).dataset  # fmt: skip
     a, b = hover.frame, eight.frame.copy()
     b["t"] += a["t"].iloc[-1] + 1.0 / rate_hz
-    return FlightDataset(pd.concat([a, b], ignore_index=True), dict(hover.meta))
+    return FlightDataset(pd.concat([a, b], ignore_index=True), hover.meta)
 
 
 def _timeline(ds: FlightDataset):
     columns = {c: ds.frame[c].to_numpy() for c in ds.frame.columns}
-    phi, axes, description = regressor(columns, ds.meta["controls"], GENERIC_X)
+    phi, axes, description = regressor(columns, ds.meta.controls.to_json(), GENERIC_X)
     return excitation_timeline(ds.frame["t"].to_numpy(), phi, axes, description)
 
 
@@ -78,7 +78,7 @@ def test_a_roll_doublet_excites_roll_and_leaves_yaw_and_thrust_unexcited():
 def test_window_scores_match_a_direct_least_squares_computation(flight):
     tl = _timeline(flight)
     columns = {c: flight.frame[c].to_numpy() for c in flight.frame.columns}
-    phi, _, _ = regressor(columns, flight.meta["controls"], GENERIC_X)
+    phi, _, _ = regressor(columns, flight.meta.controls.to_json(), GENERIC_X)
     for k in (0, 7, len(tl.start_index) - 1):
         lo = tl.start_index[k]
         x = phi[lo : lo + tl.window_samples]

@@ -4,13 +4,13 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from sysid.readers.mapping import LandedState
 from sysid.prep.flights import (
     LIFTOFF_HEIGHT_M,
     TOUCHDOWN_MARGIN_S,
     detect_flights,
     landed_on_grid,
 )
+from sysid.readers.mapping import LandedState
 
 MOTORS = {"kind": "motors", "columns": ["m1", "m2", "m3", "m4"], "range": [[0.0, 1.0]] * 4}
 DT_S = 0.01

@@ -12,8 +12,8 @@ from sysid.cli import main
 from sysid.dataset import read_datasets
 from sysid.errors import IngestError, ProfileError, SysidError
 from sysid.frames import BODY_TO_FRD, WORLD_TO_NED
-from sysid.readers.csv import read_csv_log
 from sysid.ingest import IngestOptions, ingest_log
+from sysid.readers.csv import read_csv_log
 
 CANONICAL = ["t", "x", "y", "z", "vx", "vy", "vz", "qw", "qx", "qy", "qz", "wx", "wy", "wz",
              "m1", "m2", "m3", "m4", "vbat"]  # fmt: skip
@@ -37,8 +37,8 @@ def test_canonical_csv_needs_no_profile_and_round_trips_states(tmp_path):
     assert ds.n_samples == len(truth)
     for column in ("x", "vy", "qz", "wx", "m3", "vbat"):
         np.testing.assert_allclose(ds.frame[column], truth[column], atol=1e-9)
-    assert ds.meta["source"]["sha256"]
-    assert ds.meta["derivative"]["method"] == "central"
+    assert ds.meta.source.sha256
+    assert ds.meta.derivative_method == "central"
 
 
 LAB_MAPPING = """
@@ -118,8 +118,8 @@ def test_a_csv_from_another_lab_ingests_with_a_readme_style_mapping(tmp_path):
         np.testing.assert_allclose(ds.frame[column], truth[column][:n], atol=1e-6, err_msg=column)
     # Velocity was not logged: it comes from differences of position, and the summary says so.
     np.testing.assert_allclose(ds.frame["vx"][5:-5], truth["vx"][5 : n - 5], atol=2e-3)
-    assert any("velocity from central differences" in d for d in ds.meta["derived"])
-    assert ds.meta["controls"]["range"] == [[1000.0, 2000.0]] * 4
+    assert any("velocity from central differences" in d for d in ds.meta.derived)
+    assert ds.meta.controls.range == [[1000.0, 2000.0]] * 4
 
 
 @pytest.mark.parametrize(
@@ -183,7 +183,7 @@ def test_a_sensor_that_stops_reporting_splits_the_log_into_segments(tmp_path):
 
     canonical_csv(tmp_path / "f.csv", mangle=drop)
     result = ingest_log(tmp_path / "f.csv", IngestOptions(deriv="central", keep_ground=True))
-    assert [d.meta["segment"] for d in result.datasets] == [0, 1]
+    assert [d.meta.segment for d in result.datasets] == [0, 1]
     assert result.datasets[0].frame["t"].iloc[-1] <= 2.0 + 1e-9
     assert result.datasets[1].frame["t"].iloc[0] >= 3.0 - 1e-9
     assert any(s["gaps_s"] for s in result.summary.streams)

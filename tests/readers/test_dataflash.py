@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 from sysid.errors import IngestError
+from sysid.ingest import IngestOptions, ingest_log
 from sysid.readers.dataflash import inspect_dataflash, read_dataflash
 from sysid.readers.dispatch import detect_format, inspect_log, read_log
-from sysid.ingest import IngestOptions, ingest_log
 from sysid.sim import NoiseConfig, simulate
 from sysid.sim.dataflash_writer import ARDUPILOT_DEFAULT_RATES_HZ, encode_dataflash
 from sysid.sim.export import write_log

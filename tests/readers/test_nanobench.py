@@ -30,7 +30,7 @@ def test_nanobench_profile_is_detected_and_keeps_motors_and_battery(circle):
     assert ds.control_kind == "motors"
     assert ds.control_columns == ("m1", "m2", "m3", "m4")
     assert {"vbat", "acc_x", "acc_y", "acc_z"} <= set(ds.frame.columns)
-    assert ds.meta["controls"]["range"] == [[0.0, 65535.0]] * 4
+    assert ds.meta.controls.range == [[0.0, 65535.0]] * 4
 
 
 def test_nanobench_flight_starts_at_lift_off_and_ends_at_touch_down(circle):
@@ -63,7 +63,7 @@ def test_nanobench_flight_is_at_one_metre_in_ned_with_attitude_in_radians(circle
     q = ds.frame[["qw", "qx", "qy", "qz"]].to_numpy()
     np.testing.assert_allclose(quat_to_euler(q)[:, :2], euler, atol=1e-9)
     # The Vicon Euler columns are radians, as the quaternion says: no unit finding.
-    assert not [f for f in ds.meta["findings"] if f["signal"] == "euler"]
+    assert not [f for f in ds.meta.findings if f["signal"] == "euler"]
 
 
 def test_nanobench_gyro_to_vicon_offset_is_estimated_with_its_uncertainty(circle):
@@ -85,7 +85,7 @@ def test_rts_derivative_of_vx_is_five_times_smoother_than_fd(circle):
         return np.sqrt(np.mean(np.diff(ds.frame["d_vx"].to_numpy()) ** 2))
 
     assert roughness(fd.datasets[0]) > 5 * roughness(rts.datasets[0])
-    assert rts.datasets[0].meta["derivative"]["method"] == "rts"
+    assert rts.datasets[0].meta.derivative_method == "rts"
 
 
 @pytest.mark.parametrize(
@@ -95,5 +95,5 @@ def test_rts_derivative_of_vx_is_five_times_smoother_than_fd(circle):
 def test_nanobench_motor_4_plateau_at_65535_is_flagged_saturated(shared_data, flight, low, high):
     result = ingest_log(shared_data / "nanobench" / f"{flight}.csv", IngestOptions(deriv="fd"))
     ds = result.datasets[0]
-    assert not ds.meta["controls"]["range_estimated"]  # inside the declared 0-65535
+    assert not ds.meta.controls.range_estimated  # inside the declared 0-65535
     assert low <= ds.frame["saturated"].mean() <= high

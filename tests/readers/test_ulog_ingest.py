@@ -36,7 +36,7 @@ def test_px4_sitl_flight_ingests_its_airborne_part_with_motor_commands(shared_da
     result = ingest_log(shared_data / "px4" / "sample_px4_events.ulg")
     ds = result.datasets[0]
     assert ds.control_kind == "motors"
-    assert ds.meta["controls"]["streams"] == ["actuator_motors"]
+    assert ds.meta.controls.streams == ("actuator_motors",)
     assert np.min(ds.frame["z"]) < -1.5  # climbs to about 2 m
     wrench = ingest_log(shared_data / "px4" / "sample_px4_events.ulg",
                         IngestOptions(controls="wrench_normalised"))  # fmt: skip

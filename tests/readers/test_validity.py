@@ -11,10 +11,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sysid.dataset_meta import DatasetMeta
 from sysid.errors import IngestError
-from sysid.readers.validity import screen_samples
 from sysid.ingest import IngestOptions, ingest_log
+from sysid.readers.validity import screen_samples
 from sysid.sim.defects import Defects
 from sysid.sim.export import SimulateRequest, simulate_log
 
@@ -43,7 +42,7 @@ def test_quaternions_slightly_off_unit_at_the_tail_are_normalised_and_reported(j
     assert repair["action"] == "normalised" and repair["samples"] == 2
     assert repair["times_s"] == [11.99, 12.0]
     assert any("quaternion norm off" in w and "normalised" in w for w in result.summary.warnings)
-    meta = DatasetMeta(result.datasets[0].meta)
+    meta = result.datasets[0].meta
     assert [(r.signal, r.samples) for r in meta.repairs if r.action == "normalised"] == [
         ("attitude", 2)
     ]
@@ -76,7 +75,7 @@ def test_nan_inf_and_a_repeated_stamp_are_dropped_as_gaps_of_their_signal(junk_c
 def test_a_defect_outside_the_time_window_is_never_reported(junk_csv):
     result = ingest_log(junk_csv, IngestOptions(end_s=11.0, **FAST))
     assert result.summary.repairs == []
-    assert result.datasets[0].meta["repairs"] == []
+    assert result.datasets[0].meta.repairs == ()
     assert not any("samples at" in w for w in result.summary.warnings)
 
 
@@ -158,18 +157,18 @@ def pwm_bag(tmp_path_factory) -> Path:
 def test_pwm_outside_the_nominal_range_is_estimated_warned_and_barely_saturated(pwm_bag):
     result = ingest_log(pwm_bag, IngestOptions(**FAST))
     ds = result.datasets[0]
-    controls = DatasetMeta(ds.meta).controls
+    controls = ds.meta.controls
     assert controls.range == [[1000.0, 2000.0]] * 4  # models keep the declared range
     assert controls.range_estimated and controls.range_in_use == [[780.0, 1390.0]] * 4
     assert any("span 780-1390" in w and "range in use" in w for w in result.summary.warnings)
-    assert ds.meta["saturated_samples"] <= 0.05 * ds.n_samples  # all of them before
+    assert ds.meta.saturated_samples <= 0.05 * ds.n_samples  # all of them before
 
 
 def test_an_all_zero_imu_specific_force_is_left_out_with_a_finding(pwm_bag):
     result = ingest_log(pwm_bag, IngestOptions(**FAST))
     ds = result.datasets[0]
     assert not {"acc_x", "acc_y", "acc_z"} & set(ds.frame.columns)
-    (finding,) = [f for f in ds.meta["findings"] if f["problem"] == "constant"]
+    (finding,) = [f for f in ds.meta.findings if f["problem"] == "constant"]
     assert finding["signal"] == "specific_force" and "/mavros/imu/data" in finding["message"]
     assert any("never changes; left out" in w for w in result.summary.warnings)
 
@@ -178,4 +177,4 @@ def test_a_constant_scalar_or_a_moving_vector_is_kept(tmp_path):
     path = _simulate(tmp_path / "plain.csv", Defects())
     ds = ingest_log(path, IngestOptions(**FAST)).datasets[0]
     assert {"acc_x", "acc_y", "acc_z"} <= set(ds.frame.columns)
-    assert not [f for f in ds.meta["findings"] if f["problem"] == "constant"]
+    assert not [f for f in ds.meta.findings if f["problem"] == "constant"]

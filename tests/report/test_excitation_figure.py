@@ -16,17 +16,17 @@ from sysid.vehicles import load_vehicle
 
 def _with_excitation(ds: FlightDataset, segment_s: list[float]) -> FlightDataset:
     columns = {c: ds.frame[c].to_numpy() for c in ds.frame.columns}
-    reg = regressor(columns, ds.meta["controls"], load_vehicle("generic_x").to_dict())
+    reg = regressor(columns, ds.meta.controls.to_json(), load_vehicle("generic_x").to_dict())
     timeline = excitation_timeline(ds.frame["t"].to_numpy(), *reg)
     selection = {"mode": "excited", "kept_s": [segment_s], "segment_s": segment_s}
-    meta = {**ds.meta, "excitation": timeline.to_dict(), "selection": selection}
+    meta = ds.meta.replace(excitation=timeline.to_dict(), selection=selection)
     return FlightDataset(ds.frame, meta)
 
 
 def test_the_data_section_has_one_excitation_figure_per_scored_flight():
     ds, _, _ = synthetic_flight(n=1000, seed=3)
     scored = _with_excitation(ds, [0.0, 9.99])
-    piece = FlightDataset(scored.frame.iloc[:500].reset_index(drop=True), dict(scored.meta))
+    piece = FlightDataset(scored.frame.iloc[:500].reset_index(drop=True), scored.meta)
     figs = FigureSet()
     items = _excitation([scored, piece, ds], figs)  # a piece of the same segment, one unscored
     assert len(items) == 1 and items[0]["mode"] == "excited"

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import copy
 import json
 import re
 from html.parser import HTMLParser
@@ -109,9 +108,7 @@ def held_out_flight() -> FlightDataset:
     frame = sim.frame.copy()
     for j, name in enumerate(DERIVATIVE_COLUMNS):
         frame[name] = result.derivative[:, j]
-    meta = copy.deepcopy(sim.meta)
-    meta["source"] = {"path": "sim/figure8-5.csv", "sha256": "cd" * 32, "format": "csv"}
-    meta["streams"] = [
+    streams = [
         {
             "stream": "csv",
             "group": g,
@@ -122,7 +119,13 @@ def held_out_flight() -> FlightDataset:
         }
         for g in ("position", "attitude", "velocity", "body_rates", "controls")
     ]
-    meta.update(gaps=[], findings=[], derivative=dict(result.settings))
+    meta = sim.meta.replace(
+        source={"path": "sim/figure8-5.csv", "sha256": "cd" * 32, "format": "csv"},
+        streams=streams,
+        gaps=[],
+        findings=[],
+        derivative=dict(result.settings),
+    )
     return FlightDataset(frame, meta)
 
 
@@ -191,9 +194,9 @@ def fake_metrics(datasets: list[FlightDataset]) -> dict:
     position error, and linear the highest converged fraction."""
     data = [
         {
-            "flight": ds.meta["flight"],
-            "segment": ds.meta["segment"],
-            "path": f"data/{ds.meta['flight']}.parquet",
+            "flight": ds.meta.flight,
+            "segment": ds.meta.segment,
+            "path": f"data/{ds.meta.flight}.parquet",
             "sha256": "ab" * 32,
             "samples": ds.n_samples,
             "duration_s": ds.duration_s,
@@ -263,10 +266,8 @@ def hostile_report(model_dir, flights) -> str:
     """A held-out dataset whose flight name, a finding's message and a stream name are HTML."""
     _, test = flights
     ds = test[0]
-    meta = copy.deepcopy(ds.meta)
-    meta["flight"] = PAYLOAD
-    meta["streams"][0]["stream"] = PAYLOAD
-    meta["findings"] = [
+    streams = [{**ds.meta.streams[0], "stream": PAYLOAD}, *ds.meta.streams[1:]]
+    findings = [
         {
             "check": "velocity_vs_position",
             "signal": "velocity",
@@ -278,6 +279,7 @@ def hostile_report(model_dir, flights) -> str:
             "message": PAYLOAD,
         }
     ]
+    meta = ds.meta.replace(flight=PAYLOAD, streams=streams, findings=findings)
     return build_report([model_dir], [FlightDataset(ds.frame, meta)])
 
 

@@ -36,7 +36,7 @@ def test_zero_imu_acc_leaves_the_specific_force_at_zero(flight):
 
 def test_the_writer_pwm_range_makes_the_commands_span_the_requested_range(flight):
     lo, hi = writer_pwm_range(flight, (780.0, 1390.0))
-    rng = np.asarray(flight.meta["controls"]["range"], dtype=float).reshape(-1, 2)[0]
+    rng = np.asarray(flight.meta.controls.range, dtype=float).reshape(-1, 2)[0]
     u = flight.controls()
     pwm = lo + (hi - lo) * (u - rng[0]) / (rng[1] - rng[0])
     assert pwm.min() == pytest.approx(780.0) and pwm.max() == pytest.approx(1390.0)

@@ -31,8 +31,8 @@ def test_simulate_writes_each_format_with_a_truth_sidecar_that_ingest_reads(
     assert params["vehicle"]["name"] == "generic_x"
     assert main(["ingest", str(log), "--deriv", "central", "-o", str(tmp_path / "out")]) == 0
     ds = read_datasets(tmp_path / "out")[0]
-    assert ds.meta["profile"] == profile
-    assert ds.meta["vehicle"] == "generic_x"  # from the sidecar where the profile names none
+    assert ds.meta.profile == profile
+    assert ds.meta.vehicle == "generic_x"  # from the sidecar where the profile names none
 
 
 def test_simulate_refuses_an_unknown_format(tmp_path, capsys):

@@ -53,7 +53,7 @@ def test_crazyflie_follows_a_figure_eight_as_well_as_the_generic_quad():
                                 noise=QUIET))  # fmt: skip
     error_m = np.linalg.norm(result.truth.columns(POSITION) - reference_positions(result), axis=1)
     assert error_m.max() < 0.05
-    assert result.dataset.meta["controls"]["range"] == [0.0, 65535.0]
+    assert result.dataset.meta.controls.range == [0.0, 65535.0]
 
 
 def test_hover_motor_thrusts_sum_to_the_weight():
@@ -203,13 +203,13 @@ def test_steady_wind_from_the_north_tilts_the_hovering_vehicle_nose_down_into_it
 def test_dataset_holds_the_measured_signals_with_motor_controls_and_truth_adds_targets():
     result = simulate(SimConfig(trajectory="circle", duration_s=3.0))
     ds, truth = result.dataset, result.truth
-    assert ds.meta["controls"] == {"kind": "motors", "columns": MOTORS, "unit": "normalised",
-                                   "range": [0.0, 1.0]}  # fmt: skip
+    assert ds.meta.controls.to_json() == {"kind": "motors", "columns": MOTORS,
+                                          "unit": "normalised", "range": [0.0, 1.0]}  # fmt: skip
     assert ds.dt_s == pytest.approx(0.01) and ds.n_samples == 301
     for column in ("vbat", "acc_x", "acc_y", "acc_z", "saturated", *STATE_COLUMNS):
         assert column in ds.frame.columns
     assert not ds.has_derivatives and truth.has_derivatives
-    assert truth.meta["derivative"]["method"] == "truth"
+    assert truth.meta.derivative_method == "truth"
     for column in ("u1", "u2", "u3", "u4", "thrust_m1", "wind_x", "airborne"):
         assert column in truth.frame.columns
     assert ds.frame["saturated"].dtype == bool

@@ -76,6 +76,12 @@ def _hover(
     return FlightDataset(frame, {"controls": controls, "flight": "hover"})
 
 
+def _with_range(ds: FlightDataset, declared: list) -> FlightDataset:
+    """`ds` with another declared command range."""
+    controls = ds.meta.controls.replace(range=declared)
+    return FlightDataset(ds.frame, ds.meta.replace(controls=controls))
+
+
 def _f32(values: np.ndarray) -> np.ndarray:
     return np.asarray(values, dtype=np.float32).astype(np.float64)
 
@@ -123,8 +129,7 @@ def test_ulog_writer_normalises_motor_commands_by_the_recorded_range(tmp_path: P
 
 
 def test_ulog_writer_normalises_motors_by_per_motor_ranges(tmp_path: Path) -> None:
-    ds = _hover("motors")
-    ds.meta["controls"]["range"] = [[1000.0, 2000.0]] * 3 + [[0.0, 3000.0]]
+    ds = _with_range(_hover("motors"), [[1000.0, 2000.0]] * 3 + [[0.0, 3000.0]])
     raw = read_ulog(write_ulog(ds, tmp_path / "hover.ulg"), {"actuator_motors": ["control[3]"]})
     expected = ds.frame["m4"].to_numpy() / 3000.0
     assert np.allclose(raw.streams["actuator_motors"].fields["control[3]"], expected, atol=1e-6)
@@ -211,9 +216,8 @@ def test_ulog_writer_rejects_a_rate_that_is_not_positive(tmp_path: Path) -> None
 
 
 def test_ulog_writer_rejects_an_empty_motor_range(tmp_path: Path) -> None:
-    ds = _hover("motors")
-    ds.meta["controls"]["range"] = [2000.0, 1000.0]
-    with pytest.raises(SchemaError, match=r"meta\['controls'\]\['range'\].*lo < hi"):
+    ds = _with_range(_hover("motors"), [2000.0, 1000.0])
+    with pytest.raises(SchemaError, match=r"meta\.controls\.range.*lo < hi"):
         write_ulog(ds, tmp_path / "x.ulg")
 
 

@@ -43,7 +43,7 @@ def restore_truth(flight: tuple) -> None:
     """Give the held-out flight its truth (after the fit), in its metadata as ingest would
     have carried it: validation compares with it, no model reads it."""
     ds, aside = flight
-    ds.meta["sim_truth"] = json.loads(Path(aside).read_text())
+    ds.meta = ds.meta.replace(sim_truth=json.loads(Path(aside).read_text()))
 
 
 def test_adapt_uses_only_samples_before_until_s(flights, models) -> None:
@@ -54,7 +54,7 @@ def test_adapt_uses_only_samples_before_until_s(flights, models) -> None:
     rng = np.random.default_rng(0)
     for col in ("vx", "vy", "d_vx", "d_vy", "m1", "m2"):
         frame.loc[later, col] = rng.normal(0, 50, int(later.sum()))
-    corrupt = type(ds)(frame, dict(ds.meta))
+    corrupt = type(ds)(frame, ds.meta)
     a = copy.deepcopy(models[0]).adapt(ds, until_s=until)
     b = copy.deepcopy(models[0]).adapt(corrupt, until_s=until)
     np.testing.assert_array_equal(a.wind_m_s_, b.wind_m_s_)
@@ -96,7 +96,7 @@ def test_nn_adaptive_adapts_its_head_from_samples_before_until_s_only(flights, m
     frame = ds.frame.copy()
     later = frame["t"] >= until
     frame.loc[later, ["vx", "d_vx", "m1"]] = 50.0
-    corrupt = type(ds)(frame, dict(ds.meta))
+    corrupt = type(ds)(frame, ds.meta)
     model = models[2]
     a = copy.deepcopy(model).adapt(ds, until_s=until)
     b = copy.deepcopy(model).adapt(corrupt, until_s=until)
@@ -113,7 +113,7 @@ def test_nn_adaptive_online_prediction_uses_only_samples_strictly_before(flights
     n = int(np.searchsorted(t, from_s)) + 150
     frame = ds.frame.copy()
     frame.loc[n:, ["vx", "vz", "wx", "d_vz"]] += 3.0
-    corrupt = type(ds)(frame, dict(ds.meta))
+    corrupt = type(ds)(frame, ds.meta)
     clean = model.predict_online(ds, from_s=from_s).derivatives
     dirty = model.predict_online(corrupt, from_s=from_s).derivatives
     # Row n's prediction reads its own state, but its head has seen samples < n only.

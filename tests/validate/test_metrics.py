@@ -151,8 +151,7 @@ def test_diverging_model_is_reported_with_finite_numbers(sim, tmp_path):
 
 
 def _without_controls(ds: FlightDataset) -> FlightDataset:
-    meta = json.loads(json.dumps(ds.meta))
-    meta["controls"] = {"kind": "none", "columns": []}
+    meta = ds.meta.replace(controls={"kind": "none", "columns": []})
     return FlightDataset(ds.frame.drop(columns=list(ds.control_columns)), meta)
 
 

@@ -5,9 +5,9 @@ from __future__ import annotations
 import json
 
 import pytest
-from tests.trajopt.scp_fixtures import heavy_model_of, simulated_flight, true_model_of
 
 from sysid.validate.scp import scp_across_log
+from tests.trajopt.scp_fixtures import heavy_model_of, simulated_flight, true_model_of
 
 STEPS = 50
 WINDOWS = 3

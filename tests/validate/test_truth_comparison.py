@@ -55,8 +55,7 @@ def test_truth_comparison_survives_the_metrics_json_round_trip(figure8) -> None:
 
 
 def test_flights_without_a_sidecar_give_no_rows(figure8) -> None:
-    meta = figure8[0].meta.copy()
-    del meta["sim_truth"]
+    meta = figure8[0].meta.replace(sim_truth=None)
     from sysid.dataset import FlightDataset
 
     plain = FlightDataset(figure8[0].frame, meta)

@@ -123,7 +123,7 @@ def with_derivative_targets(
     ds: FlightDataset, method: str = "rts", **options: Any
 ) -> FlightDataset:
     """`ds` with its ``d_<state>`` targets made by `method`, the settings in
-    ``meta["derivative"]`` (as ingest adds them; a simulated flight's exact derivatives are
+    ``meta.derivative`` (as ingest adds them; a simulated flight's exact derivatives are
     replaced by what a log's would be).
 
     Parameters
@@ -137,4 +137,4 @@ def with_derivative_targets(
     result = differentiate(ds.states(), ds.dt_s, method, **options)
     for i, name in enumerate(DERIVATIVE_COLUMNS):
         frame[name] = result.derivative[:, i]
-    return FlightDataset(frame, {**ds.meta, "derivative": dict(result.settings)})
+    return FlightDataset(frame, ds.meta.replace(derivative=dict(result.settings)))

@@ -40,7 +40,7 @@ def replay_differentiator(settings: Any, channels: Sequence[int]) -> DerivativeM
     Parameters
     ----------
     settings
-        The dataset's ``meta["derivative"]``.
+        The dataset's ``meta.derivative``.
     channels
         State channels (indices into the 12 states), one column each of the operator's input.
 
@@ -101,7 +101,7 @@ def target_response(
     Parameters
     ----------
     settings
-        The flight's ``meta["derivative"]``.
+        The flight's ``meta.derivative``.
     channels
         State channels whose derivatives are the targets.
     n_samples

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import fnmatch
 import glob
+import inspect
 import os
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -45,6 +46,24 @@ class SplitError(SysidError, ValueError):
 
 
 # -- fitting --------------------------------------------------------------------------------
+
+
+def thread_params(n_threads: int) -> dict[str, dict[str, Any]]:
+    """``{family: {"n_threads": n_threads}}`` for each family that trains a network.
+
+    Those are the families whose constructor takes ``n_threads`` (torch's thread count while
+    training); ``sysid fit --threads`` sets it for them all.
+
+    Parameters
+    ----------
+    n_threads
+        Torch threads for the networks.
+    """
+    return {
+        name: {"n_threads": n_threads}
+        for name, family in ALL_MODELS.items()
+        if "n_threads" in inspect.signature(family).parameters
+    }
 
 
 def identification_notes(model: Any) -> tuple[str, ...]:

@@ -8,8 +8,8 @@ import json
 import pytest
 from rich.console import Console
 
-from sysid import cli
-from sysid.cli import main
+from sysid.cli import main, progress_view
+from sysid.cli.progress_view import ProgressView
 from sysid.progress import ProgressEvent
 from sysid.sim.fixtures import FIXTURES_DIR
 
@@ -27,7 +27,7 @@ def fitted(tmp_path_factory):
 def _validate(fitted, monkeypatch, *extra, terminal=True):
     buffer = io.StringIO()
     console = Console(file=buffer, force_terminal=terminal, width=120)
-    monkeypatch.setattr(cli, "err", console)
+    monkeypatch.setattr(progress_view, "err", console)
     out = fitted / "metrics.json"
     args = ["validate", str(fitted / "linear"), "--data", str(fitted / "train"), "-o", str(out),
             "--horizon", "0.2", "--scp-steps", "10", "--scp-every", "100", *extra]  # fmt: skip
@@ -64,8 +64,8 @@ def test_the_window_budget_is_recorded_in_the_metrics(fitted, monkeypatch):
 
 def test_plain_lines_are_throttled_per_stage(monkeypatch):
     buffer = io.StringIO()
-    monkeypatch.setattr(cli, "err", Console(file=buffer, force_terminal=False, width=120))
-    view = cli.ProgressView(interval_s=3600.0)
+    monkeypatch.setattr(progress_view, "err", Console(file=buffer, force_terminal=False, width=120))
+    view = ProgressView(interval_s=3600.0)
     with view:
         for done in range(1, 101):
             view(ProgressEvent("epoch", "nn-bansal", "ran", done, 100, {"val_loss": 0.5}))
@@ -78,10 +78,10 @@ def test_fit_reports_epochs_with_the_validation_loss(fitted, monkeypatch):
     from sysid.fit import fit_models
 
     buffer = io.StringIO()
-    monkeypatch.setattr(cli, "err", Console(file=buffer, force_terminal=True, width=160))
+    monkeypatch.setattr(progress_view, "err", Console(file=buffer, force_terminal=True, width=160))
     train = read_datasets(dataset_files(fitted / "train"))
     params = {"nn-bansal": {"max_epochs": 3, "hidden": (8,), "n_threads": 1}}
-    with cli.ProgressView() as view:
+    with ProgressView() as view:
         fit_models(train, model="nn-bansal", out_dir=fitted / "nn", params=params, events=view)
     text = buffer.getvalue()
     assert "epoch nn-bansal" in text and "3/3" in text and "val_loss" in text

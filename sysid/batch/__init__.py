@@ -70,8 +70,10 @@ Failures
 
 Modules
     `config` (the file), `steps` (step identities and results), `plan` (jobs, hashes, skips),
-    `cache`, `executors`, `tasks` (what the workers run), `run` (the stages), `results` (the
-    results table) and `page` (the report page).
+    `cache`, `demo` (`run_demo`, the bundled demo pipeline), `executors` (and `TaskOutcome`,
+    what a task came to), `tasks` (what the workers run; `IngestedLog`, the ingest task's
+    result), `run` (the stages), `metrics` (the typed ``metrics.json``: `BatchMetrics`),
+    `results` (the results table) and `page` (the report page).
 """
 
 from __future__ import annotations
@@ -85,14 +87,23 @@ from sysid.batch.config import (
     ValidateSettings,
     load_pipeline,
 )
+from sysid.batch.demo import run_demo
+from sysid.batch.executors import TaskOutcome
+from sysid.batch.metrics import BatchMetrics, ConditionMetrics, GroupMetrics, LogMetrics
 from sysid.batch.results import read_results, results_rows, write_results
 from sysid.batch.run import run_pipeline
 from sysid.batch.steps import PipelineResult, StepId, StepResult
+from sysid.batch.tasks import IngestedLog
 from sysid.progress import ProgressEvent
 
 __all__ = [
     "CACHE_FILE",
+    "BatchMetrics",
+    "ConditionMetrics",
+    "GroupMetrics",
+    "IngestedLog",
     "LogGroup",
+    "LogMetrics",
     "Pipeline",
     "PipelineError",
     "PipelineResult",
@@ -100,10 +111,12 @@ __all__ = [
     "SplitSpec",
     "StepId",
     "StepResult",
+    "TaskOutcome",
     "ValidateSettings",
     "load_pipeline",
     "read_results",
     "results_rows",
+    "run_demo",
     "run_pipeline",
     "write_results",
 ]

@@ -1,7 +1,8 @@
 """Where tasks run: a pool of local processes, or an existing dask.distributed cluster.
 
-Both take a task function and plain-data arguments and return futures of plain data: a task's
-failure becomes a value (`guarded`), so one bad log never stops the batch. The workers are the
+Both take a task function and plain-data arguments and return futures of a `TaskOutcome` (a
+picklable record of plain data): a task's failure becomes a value (`guarded`), so one bad log
+never stops the batch. The workers are the
 parallelism, so each one runs torch and the BLAS libraries on one thread.
 """
 
@@ -10,9 +11,10 @@ from __future__ import annotations
 import os
 import time
 import traceback
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from concurrent.futures import Future, ProcessPoolExecutor
 from concurrent.futures import as_completed as _futures_as_completed
+from dataclasses import dataclass
 from typing import Any, Protocol
 
 from sysid.batch.config import PipelineError
@@ -66,27 +68,87 @@ def error_message(err: BaseException) -> str:
     return f"{err}" if isinstance(err, SysidError) else f"{type(err).__name__}: {err}"
 
 
-def guarded(fn: Callable[..., Any], *args: Any) -> dict[str, Any]:
+@dataclass(frozen=True)
+class TaskOutcome:
+    """What one task came to: its value, or its error. Module-level and of plain data, so
+    that it pickles from a spawned process or a Dask worker.
+
+    Attributes
+    ----------
+    ok
+        Whether the task returned.
+    value
+        Its return value (plain data) when ok, else None.
+    error
+        Its error message (`error_message`) when not ok, else None.
+    traceback
+        The last frames of the failure, where there was one.
+    seconds
+        The task's wall time (s); 0 for a lost task.
+    """
+
+    ok: bool
+    value: Any = None
+    error: str | None = None
+    traceback: str | None = None
+    seconds: float = 0.0
+
+    def to_json(self) -> dict[str, Any]:
+        """``{"ok": True, "value", "seconds"}`` or ``{"ok": False, "error", "traceback",
+        "seconds"}`` (no traceback where none was recorded)."""
+        if self.ok:
+            return {"ok": True, "value": self.value, "seconds": self.seconds}
+        out: dict[str, Any] = {"ok": False, "error": self.error}
+        if self.traceback is not None:
+            out["traceback"] = self.traceback
+        out["seconds"] = self.seconds
+        return out
+
+    @classmethod
+    def from_json(cls, record: Mapping[str, Any]) -> TaskOutcome:
+        """An outcome from what `to_json` wrote.
+
+        Parameters
+        ----------
+        record
+            The outcome's JSON.
+        """
+        return cls(
+            ok=bool(record["ok"]),
+            value=record.get("value"),
+            error=record.get("error"),
+            traceback=record.get("traceback"),
+            seconds=float(record.get("seconds", 0.0)),
+        )
+
+
+def guarded(fn: Callable[..., Any], *args: Any) -> TaskOutcome:
     """Run a task; its failure becomes a value, so one bad log never stops the batch.
+
+    Parameters
+    ----------
+    fn
+        The task (a module-level function of `sysid.batch.tasks`).
+    *args
+        Its arguments, plain data.
 
     Returns
     -------
-    dict
-        ``{"ok": True, "value", "seconds"}`` or ``{"ok": False, "error", "traceback",
-        "seconds"}``; ``seconds`` is the task's wall time (s).
+    TaskOutcome
+        The value, or the error and its traceback; and the task's wall time (s).
     """
     limit_threads()
     start = time.perf_counter()
     try:
         value = fn(*args)
     except Exception as err:  # noqa: BLE001 - recorded per task, the batch goes on
-        return {
-            "ok": False,
-            "error": error_message(err),
-            "traceback": traceback.format_exc(limit=8),
-            "seconds": time.perf_counter() - start,
-        }
-    return {"ok": True, "value": value, "seconds": time.perf_counter() - start}
+        return TaskOutcome(
+            ok=False,
+            error=error_message(err),
+            traceback=traceback.format_exc(limit=8),
+            seconds=time.perf_counter() - start,
+        )
+    return TaskOutcome(ok=True, value=value, seconds=time.perf_counter() - start)
 
 
 class LocalExecutor:
@@ -159,12 +221,18 @@ class DaskExecutor:
         self.client.close()
 
 
-def result_of(future: Any) -> dict[str, Any]:
-    """A finished future's `guarded` outcome; a lost task or dead worker is a failure too."""
+def result_of(future: Any) -> TaskOutcome:
+    """A finished future's `guarded` outcome; a lost task or dead worker is a failure too.
+
+    Parameters
+    ----------
+    future
+        A future of `Executor.submit`.
+    """
     try:
         return future.result()
     except Exception as err:  # noqa: BLE001 - a worker that died, a lost task
-        return {"ok": False, "error": f"task lost: {type(err).__name__}: {err}", "seconds": 0.0}
+        return TaskOutcome(ok=False, error=f"task lost: {type(err).__name__}: {err}")
 
 
 def default_workers() -> int:

@@ -26,7 +26,7 @@ from sysid.batch.config import (
     SplitSpec,
 )
 from sysid.batch.steps import StepId
-from sysid.batch.tasks import compare_task, fit_task, ingest_task, validate_task
+from sysid.batch.tasks import IngestedLog, compare_task, fit_task, ingest_task, validate_task
 from sysid.dataset import flight_name
 from sysid.ingest import SIDECAR_SUFFIX
 
@@ -61,7 +61,7 @@ class PlannedLog:
     flight: str
     options: dict[str, Any]
     hash: str = ""
-    info: dict[str, Any] | None = None  # the ingest task's result
+    info: IngestedLog | None = None  # the ingest task's result
     error: str | None = None
     tags: dict[str, Any] = field(default_factory=dict)
     role: str | None = None
@@ -178,7 +178,7 @@ def log_tags(log: PlannedLog, conditions: ConditionSpec | None = None) -> dict[s
     """Fixed tags, then named groups of ``tag_pattern``, then ``tags_from_meta`` values, then
     the condition's wind speed (`condition_tags`) when `conditions` are given."""
     tags = name_tags(log)
-    meta = (log.info or {}).get("meta", {})
+    meta = log.info.meta if log.info is not None else {}
     for key in log.group.tags_from_meta:
         value: Any = meta
         for part in key.split("."):  # "source.format" reaches into nested metadata
@@ -279,9 +279,16 @@ def assign_roles(split: SplitSpec, logs: Sequence[PlannedLog], base: Path) -> li
     return warnings
 
 
-def group_key(info: Mapping[str, Any], multi: bool) -> str:
+def _info(log: PlannedLog) -> IngestedLog:
+    """An ingested log's record: only logs whose ingest succeeded reach the fit groups."""
+    if log.info is None:
+        raise ValueError(f"{log.flight}: planned for fitting but not ingested")
+    return log.info
+
+
+def group_key(info: IngestedLog, multi: bool) -> str:
     """A fit group's name: the vehicle, or ``<vehicle>-<control kind>`` when kinds differ."""
-    return f"{info['vehicle']}-{info['control_kind']}" if multi else str(info["vehicle"])
+    return f"{info.vehicle}-{info.control_kind}" if multi else info.vehicle
 
 
 def fit_groups(logs: Sequence[PlannedLog], models_dir: Path) -> dict[str, FitGroup]:
@@ -289,10 +296,10 @@ def fit_groups(logs: Sequence[PlannedLog], models_dir: Path) -> dict[str, FitGro
 
     One group's models go to `models_dir`; several groups' to ``models_dir/<group>``.
     """
-    pairs = {(log.info["vehicle"], log.info["control_kind"]) for log in logs}
+    pairs = {(_info(log).vehicle, _info(log).control_kind) for log in logs}
     several_kinds = len(pairs) != len({vehicle for vehicle, _ in pairs})
     for log in logs:
-        log.fit_group = group_key(log.info, several_kinds)
+        log.fit_group = group_key(_info(log), several_kinds)
     names = sorted({log.fit_group for log in logs})
     nested = len(names) > 1
     return {
@@ -329,8 +336,8 @@ def _fit_job(pipeline: Pipeline, group: FitGroup, family: str) -> Job:
     args = (
         family,
         params,
-        [f for log in train for f in log.info["files"]],
-        [f for log in val for f in log.info["files"]],
+        [f for log in train for f in _info(log).files],
+        [f for log in val for f in _info(log).files],
         str(folder),
     )
     return Job(StepId.fit(group.name, family), hashed, [folder / "model.json"], fit_task, args)
@@ -343,7 +350,7 @@ def plan_fits(pipeline: Pipeline, groups: Mapping[str, FitGroup]) -> tuple[list[
 
     jobs, skips = [], []
     for group in groups.values():
-        kind = group.members[0].info["control_kind"]
+        kind = _info(group.members[0]).control_kind
         for family in pipeline.families:
             step = StepId.fit(group.name, family)
             kinds = ALL_MODELS[family].kinds
@@ -394,7 +401,7 @@ def plan_validation(
                     "version": __version__,
                 }
             )
-            jobs.append(Job(step, hashed, [], validate_task, (dirs, log.info["files"], settings)))
+            jobs.append(Job(step, hashed, [], validate_task, (dirs, _info(log).files, settings)))
         if fitted:
             held_out = group.held_out()
             hashed = digest(
@@ -406,7 +413,7 @@ def plan_validation(
                     "version": __version__,
                 }
             )
-            files = [f for log in held_out for f in log.info["files"]]
+            files = [f for log in held_out for f in _info(log).files]
             step = StepId.compare(group.name)
             jobs.append(Job(step, hashed, [], compare_task, (dirs, files, settings)))
             if pipeline.conditions.given:
@@ -447,7 +454,7 @@ def _condition_jobs(
                 "version": __version__,
             }
         )
-        files = [f for log in logs for f in log.info["files"]]
+        files = [f for log in logs for f in _info(log).files]
         step = condition_step(group.name, condition)
         jobs.append(Job(step, hashed, [], compare_task, (dirs, files, settings)))
     return jobs

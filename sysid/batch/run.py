@@ -18,7 +18,14 @@ from typing import Any
 from sysid import __version__
 from sysid.batch.cache import CACHE_FILE, Cache, digest, write_json
 from sysid.batch.config import SPLIT_GROUPS, WIND_SPEED_TAG, Pipeline, load_pipeline
-from sysid.batch.executors import Executor, error_message, make_executor, result_of
+from sysid.batch.executors import (
+    Executor,
+    TaskOutcome,
+    error_message,
+    make_executor,
+    result_of,
+)
+from sysid.batch.metrics import BatchMetrics, ConditionMetrics, GroupMetrics, LogMetrics
 from sysid.batch.page import write_batch_report
 from sysid.batch.plan import (
     FitGroup,
@@ -37,6 +44,7 @@ from sysid.batch.plan import (
 )
 from sysid.batch.results import results_rows, write_results
 from sysid.batch.steps import PipelineResult, StepId, StepResult
+from sysid.batch.tasks import IngestedLog
 from sysid.dataset import partition_path
 from sysid.progress import ProgressEvent
 
@@ -65,7 +73,7 @@ class _Run:
         logs = self._ingest()
         groups = self._fit([log for log in logs if log.info is not None])
         validated = self._validate(groups)
-        metrics = self._metrics(logs, groups, validated)
+        metrics = self._metrics(logs, groups, validated).to_json()
         metrics_path = self.out / "metrics.json"
         write_json(metrics, metrics_path)
         rows = results_rows(metrics)
@@ -92,7 +100,9 @@ class _Run:
         done = self._stage("ingest", jobs)
         for log in logs:
             step = StepId.ingest(log.flight)
-            log.info = done.get(step)
+            # What crossed the process boundary, or the cache's copy of it: plain JSON.
+            info = done.get(step)
+            log.info = None if info is None else IngestedLog.from_json(info)
             log.error = self.steps[step].error
             log.tags = log_tags(log, self.p.conditions)
         _prune_data(data_dir, {log.flight for log in logs if log.info is not None})
@@ -133,21 +143,21 @@ class _Run:
             outcome = result_of(future)
             done += 1
             self.steps[job.step] = self._finished(stage, job, outcome)
-            if outcome["ok"]:
-                results[job.step] = outcome["value"]
+            if outcome.ok:
+                results[job.step] = outcome.value
             self.progress(
                 ProgressEvent(stage, job.step.key, self.steps[job.step].status, done, total)
             )
         return results
 
-    def _finished(self, stage: str, job: Job, outcome: Mapping[str, Any]) -> StepResult:
+    def _finished(self, stage: str, job: Job, outcome: TaskOutcome) -> StepResult:
         """The step result of a task's outcome, stored in the cache (a failure too)."""
-        key, seconds = job.step.key, outcome["seconds"]
-        if outcome["ok"]:
-            self.cache.store(job.step, job.hash, outcome["value"])
+        key, seconds = job.step.key, outcome.seconds
+        if outcome.ok:
+            self.cache.store(job.step, job.hash, outcome.value)
             return StepResult(key, stage, "ran", job.hash, None, seconds)
-        self.cache.store(job.step, job.hash, {"error": outcome["error"]}, ok=False)
-        return StepResult(key, stage, "failed", job.hash, outcome["error"], seconds)
+        self.cache.store(job.step, job.hash, {"error": outcome.error}, ok=False)
+        return StepResult(key, stage, "failed", job.hash, outcome.error, seconds)
 
     def _skip(self, skips: Iterable[Skip]) -> None:
         for skip in skips:
@@ -162,20 +172,21 @@ class _Run:
         logs: Sequence[PlannedLog],
         groups: Mapping[str, FitGroup],
         validated: Mapping[StepId, Any],
-    ) -> dict[str, Any]:
+    ) -> BatchMetrics:
         """``metrics.json``: the fits and comparison of each group, the metrics of each log."""
-        return {
-            "pipeline": self.p.name,
-            "file": str(self.p.path),
-            "sysid_version": __version__,
-            "validate": dataclasses.asdict(self.p.validate),
-            "groups": {name: self._group_metrics(g, validated) for name, g in groups.items()},
-            "logs": {log.flight: self._log_metrics(log, validated) for log in logs},
-            "failures": {s.name: s.error for s in self.steps.values() if s.status == "failed"},
-            "warnings": self.warnings,
-        }
+        group_metrics = {name: self._group_metrics(g, validated) for name, g in groups.items()}
+        return BatchMetrics(
+            pipeline=self.p.name,
+            file=str(self.p.path),
+            sysid_version=__version__,
+            validate=dataclasses.asdict(self.p.validate),
+            groups=group_metrics,
+            logs={log.flight: self._log_metrics(log, validated) for log in logs},
+            failures={s.name: s.error for s in self.steps.values() if s.status == "failed"},
+            warnings=list(self.warnings),  # after the groups: they add to them
+        )
 
-    def _group_metrics(self, group: FitGroup, validated: Mapping[StepId, Any]) -> dict[str, Any]:
+    def _group_metrics(self, group: FitGroup, validated: Mapping[StepId, Any]) -> GroupMetrics:
         fit = {}
         for family in self.p.families:
             step_id = StepId.fit(group.name, family)
@@ -200,25 +211,25 @@ class _Run:
             for condition, logs in held_out_conditions(self.p, group).items():
                 result = validated.get(condition_step(group.name, condition)) or {}
                 speeds = {log.tags.get(WIND_SPEED_TAG) for log in logs} - {None}
-                conditions[condition] = {
-                    "wind_speed_m_s": float(speeds.pop()) if len(speeds) == 1 else None,
-                    "flights": [log.flight for log in logs],
-                    "roles": sorted({str(log.role) for log in logs}),
+                conditions[condition] = ConditionMetrics(
+                    wind_speed_m_s=float(speeds.pop()) if len(speeds) == 1 else None,
+                    flights=[log.flight for log in logs],
+                    roles=sorted({str(log.role) for log in logs}),
                     # neither the condition nor its wind speed is among the training flights'
-                    "unseen": condition not in trained
+                    unseen=condition not in trained
                     and not any(log.tags.get(WIND_SPEED_TAG) in trained_speeds for log in logs),
-                    "comparison": result.get("metrics"),
-                }
-        return {
-            "models_dir": str(group.base),
-            **{role: [log.flight for log in group.role(role)] for role in SPLIT_GROUPS},
-            "evaluated_on": "held-out" if held_out else "train",
-            "fit": fit,
-            "comparison": compare.get("metrics"),
-            "comparison_files": compare.get("files", []),
-            "comparison_excluded": compare.get("excluded", []),
-            "conditions": conditions,
-        }
+                    comparison=result.get("metrics"),
+                )
+        return GroupMetrics(
+            models_dir=str(group.base),
+            roles={role: [log.flight for log in group.role(role)] for role in SPLIT_GROUPS},
+            evaluated_on="held-out" if held_out else "train",
+            fit=fit,
+            comparison=compare.get("metrics"),
+            comparison_files=compare.get("files", []),
+            comparison_excluded=compare.get("excluded", []),
+            conditions=conditions,
+        )
 
     def _log_status(self, log: PlannedLog) -> tuple[str, str | None]:
         """A log's status and error: its ingest's failure first, then its validation's."""
@@ -232,22 +243,22 @@ class _Run:
             return "failed", f"validate: {step.error}"
         return "ok", None
 
-    def _log_metrics(self, log: PlannedLog, validated: Mapping[StepId, Any]) -> dict[str, Any]:
+    def _log_metrics(self, log: PlannedLog, validated: Mapping[StepId, Any]) -> LogMetrics:
         status, error = self._log_status(log)
-        info = log.info or {}
-        return {
-            "path": str(log.path),
-            "files": info.get("files", []),
-            "group": log.fit_group,
-            "role": log.role,
-            "tags": log.tags,
-            "format": info.get("format"),
-            "profile": info.get("profile"),
-            "conditions": info.get("conditions", {}),
-            "status": status,
-            "error": error,
-            "metrics": validated.get(StepId.validate(log.flight)),
-        }
+        info = log.info
+        return LogMetrics(
+            path=str(log.path),
+            files=info.files if info else [],
+            group=log.fit_group,
+            role=log.role,
+            tags=log.tags,
+            format=info.format if info else None,
+            profile=info.profile if info else None,
+            conditions=info.conditions if info else {},
+            status=status,
+            error=error,
+            metrics=validated.get(StepId.validate(log.flight)),
+        )
 
     def _report_hash(self) -> str:
         return digest(

@@ -1,12 +1,15 @@
 """The tasks the workers run; their arguments and results are plain data (paths as str).
 
 Each task is a module-level function so that spawned processes and Dask workers can import it.
+A result crosses the process boundary and the cache as JSON; `IngestedLog` is the typed view of
+the ingest task's.
 """
 
 from __future__ import annotations
 
 import shutil
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -15,15 +18,69 @@ from sysid.dataset import flight_name, partition_path
 from sysid.ingest import IngestOptions
 
 
+@dataclass(frozen=True)
+class IngestedLog:
+    """What the ingest task made of one log (`ingest_task`).
+
+    Attributes
+    ----------
+    files
+        The Parquet files written, one per segment.
+    flight, vehicle, control_kind, format, profile
+        The log's flight name, its vehicle, control kind, format and the profile that mapped it.
+    warnings
+        Ingest's warnings.
+    meta
+        The first dataset's metadata record, without ``streams`` (for ``tags_from_meta``).
+    conditions
+        The flight conditions of the results table (`conditions`).
+    """
+
+    files: list[str]
+    flight: str
+    vehicle: str
+    control_kind: str
+    format: str | None = None
+    profile: str | None = None
+    warnings: list[str] = field(default_factory=list)
+    meta: dict[str, Any] = field(default_factory=dict)
+    conditions: dict[str, float | None] = field(default_factory=dict)
+
+    def to_json(self) -> dict[str, Any]:
+        """The record as the task returns it (the keys are the attribute names)."""
+        return dict(self.__dict__)
+
+    @classmethod
+    def from_json(cls, record: Mapping[str, Any]) -> IngestedLog:
+        """The record from the task's result (or the cache's copy of it).
+
+        Parameters
+        ----------
+        record
+            What `ingest_task` returned.
+        """
+        return cls(
+            files=list(record["files"]),
+            flight=str(record["flight"]),
+            vehicle=str(record["vehicle"]),
+            control_kind=str(record["control_kind"]),
+            format=record.get("format"),
+            profile=record.get("profile"),
+            warnings=list(record.get("warnings", [])),
+            meta=dict(record.get("meta") or {}),
+            conditions=dict(record.get("conditions") or {}),
+        )
+
+
 def ingest_task(log: str, options: dict[str, Any], data_dir: str) -> dict[str, Any]:
     """Ingest one log into `data_dir` (partitioned Parquet), replacing its earlier datasets.
 
     Returns
     -------
     dict
-        The written ``files``, the ``flight``, ``vehicle``, ``control_kind``, ``format``,
-        ``profile``, ingest ``warnings``, the first dataset's ``meta`` (without streams) and
-        the flight ``conditions`` (`conditions`).
+        `IngestedLog.to_json`: the written ``files``, the ``flight``, ``vehicle``,
+        ``control_kind``, ``format``, ``profile``, ingest ``warnings``, the first dataset's
+        ``meta`` (without streams) and the flight ``conditions`` (`conditions`).
     """
     from sysid.dataset import write_datasets
     from sysid.ingest import ingest_log

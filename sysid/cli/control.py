@@ -9,7 +9,9 @@ import typer
 from rich.markup import escape
 from rich.table import Table
 
-from sysid.cli import ProgressView, Quiet, app, out
+from sysid.cli.console import out
+from sysid.cli.options import Quiet
+from sysid.cli.progress_view import ProgressView
 
 
 def _numbers(text: str, option: str) -> list[float]:
@@ -24,7 +26,6 @@ def _numbers(text: str, option: str) -> list[float]:
     return values
 
 
-@app.command()
 def control(
     model_dir: Annotated[Path, typer.Argument(help="a fitted model folder")],
     output: Annotated[Path, typer.Option("-o", "--output", help="control.json")],

@@ -1,10 +1,24 @@
-"""Parsing of the command line's KEY=VALUE options."""
+"""The options several commands share, and the parsing of the KEY=VALUE options."""
 
 from __future__ import annotations
 
-from typing import Any
+from pathlib import Path
+from typing import Annotated, Any
 
 import typer
+
+RosDistro = Annotated[
+    str | None, typer.Option("--ros-distro", help="ROS distribution of the bag's message types")
+]
+MsgDir = Annotated[
+    Path | None, typer.Option("--msg-dir", help="folder of custom .msg files (pkg/msg/Name.msg)")
+]
+Namespace = Annotated[
+    str | None,
+    typer.Option("--namespace", help="re-root topic names: /uav1 reads /uav1/mavros/..."),
+]
+Quiet = Annotated[bool, typer.Option("--quiet", "-q", help="no progress output")]
+Workers = Annotated[int | None, typer.Option(help="local worker processes")]
 
 
 def parse_options(pairs: list[str]) -> dict[str, Any]:

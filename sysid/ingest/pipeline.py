@@ -10,7 +10,7 @@ from __future__ import annotations
 import functools
 import json
 import os
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -28,7 +28,23 @@ from sysid.dataset import (
     flight_name,
     sha256_path,
 )
+from sysid.dataset_meta import ControlsMeta
 from sysid.errors import IngestError
+from sysid.ingest.summary import (
+    AirborneDecision,
+    FindingReport,
+    IngestOptions,
+    IngestResult,
+    IngestSummary,
+    SegmentReport,
+    stream_report,
+)
+from sysid.prep import consistency, excitation
+from sysid.prep.align import Alignment, Segment, align
+from sysid.prep.derivatives import differentiate
+from sysid.prep.flights import detect_flights, landed_on_grid
+from sysid.prep.trim import range_in_use, saturated
+from sysid.readers.dispatch import detect_format, inspect_log, read_log
 from sysid.readers.mapping import MappedLog, map_log
 from sysid.readers.profile import (
     REQUIRED_GROUPS,
@@ -37,78 +53,7 @@ from sysid.readers.profile import (
     builtin_profiles,
     load_profile,
 )
-from sysid.readers.dispatch import detect_format, inspect_log, read_log
-from sysid.prep import consistency, excitation
-from sysid.prep.align import Alignment, Segment, align
-from sysid.prep.derivatives import differentiate
-from sysid.prep.flights import detect_flights, landed_on_grid
-from sysid.prep.trim import range_in_use, saturated
 from sysid.vehicles import Vehicle, builtin_vehicles, load_vehicle, vehicle_from_dict
-
-
-@dataclass
-class IngestOptions:
-    """Every setting of `sysid ingest`; the defaults are the command's."""
-
-    profile: str = "auto"
-    mapping: str | os.PathLike[str] | None = None
-    vehicle: str | os.PathLike[str] | None = None
-    rate_hz: float | None = None
-    deriv: str = "rts"
-    deriv_options: dict[str, Any] = field(default_factory=dict)
-    controls: str | None = None
-    start_s: float | None = None
-    end_s: float | None = None
-    keep_ground: bool = False
-    align_clocks: bool = False
-    tags: dict[str, str] = field(default_factory=dict)
-    ros_distro: str | None = None
-    msg_dir: str | os.PathLike[str] | None = None
-    namespace: str | None = None
-    select: str = "all"
-
-    def ros_options(self) -> dict[str, Any]:
-        return {
-            "ros_distro": self.ros_distro,
-            "msg_dir": self.msg_dir,
-            "namespace": self.namespace,
-        }
-
-
-@dataclass
-class IngestSummary:
-    """What ingest read, kept, dropped and found, for one log."""
-
-    path: Path
-    format: str
-    profile: str
-    profile_reason: str
-    vehicle: str
-    controls: dict[str, Any]
-    rate_hz: float
-    rate_source: str
-    streams: list[dict[str, Any]]
-    segments: list[dict[str, Any]]
-    dropped: list[str]
-    derived: list[str]
-    findings: list[dict[str, Any]]
-    clock_offsets_s: dict[str, float]
-    clock_offsets_applied: bool
-    warnings: list[str]
-    derivative: dict[str, Any]
-    repairs: list[dict[str, Any]] = field(default_factory=list)
-    airborne: list[dict[str, Any]] = field(default_factory=list)
-
-    def to_dict(self) -> dict[str, Any]:
-        d = dict(self.__dict__)
-        d["path"] = str(self.path)
-        return d
-
-
-@dataclass
-class IngestResult:
-    datasets: list[FlightDataset]
-    summary: IngestSummary
 
 
 def available_fields(path: Path, fmt: str, options: IngestOptions) -> dict[str, set[str]]:
@@ -248,16 +193,19 @@ def _blas_controller() -> ThreadpoolController:
     return ThreadpoolController()
 
 
-def ingest_log(
-    path: str | os.PathLike[str],
-    options: IngestOptions | None = None,
-    *,
-    progress: Callable[[str], None] | None = None,
-) -> IngestResult:
-    """Ingest one log into datasets (one per kept segment) and a summary."""
+def ingest_log(path: str | os.PathLike[str], options: IngestOptions | None = None) -> IngestResult:
+    """Ingest one log into datasets (one per kept segment) and a summary.
+
+    Parameters
+    ----------
+    path
+        A log file or a ROS2 bag folder.
+    options
+        The settings of `sysid ingest` (default: its defaults).
+    """
     # The arrays here are long but the matrices small: BLAS threads only add contention.
     with _blas_controller().limit(limits=1, user_api="blas"):
-        return _ingest_log(Path(path), options or IngestOptions(), progress)
+        return _ingest_log(Path(path), options or IngestOptions())
 
 
 @dataclass
@@ -288,26 +236,20 @@ class _Aligned:
     airborne: list[dict[str, Any]] = field(default_factory=list)  # one per aligned segment
 
 
-def _ingest_log(
-    path: Path, options: IngestOptions, progress: Callable[[str], None] | None
-) -> IngestResult:
-    say = progress or (lambda _msg: None)
-    read = _read_and_map(path, options, say)
-    say("aligning streams")
-    aligned = _align_and_check(path, read, options, say)
+def _ingest_log(path: Path, options: IngestOptions) -> IngestResult:
+    read = _read_and_map(path, options)
+    aligned = _align_and_check(path, read, options)
     if not aligned.segments:
         raise IngestError(_nothing_kept_message(path, aligned.alignment, aligned.dropped, options))
     selected = _select(aligned, read, options)
-    say(f"differentiating ({options.deriv})")
     datasets, seg_reports, deriv_settings = _datasets(path, read, aligned, options, selected)
     return IngestResult(datasets, _summary(path, read, aligned, seg_reports, deriv_settings))
 
 
-def _read_and_map(path: Path, options: IngestOptions, say: Callable[[str], None]) -> _Mapped:
+def _read_and_map(path: Path, options: IngestOptions) -> _Mapped:
     """Read the log with the chosen profile and map it; fill a motor range from the vehicle."""
     fmt = detect_format(path)
     profile, reason = choose_profile(path, fmt, options)
-    say(f"reading {path.name} ({fmt}, profile {profile.name})")
     raw = read_log(
         path,
         wanted=profile.wanted_fields(options.namespace),
@@ -358,9 +300,7 @@ def _range_in_use(mapped: MappedLog, controls: dict[str, Any]) -> str:
     return message
 
 
-def _align_and_check(
-    path: Path, read: _Mapped, options: IngestOptions, say: Callable[[str], None]
-) -> _Aligned:
+def _align_and_check(path: Path, read: _Mapped, options: IngestOptions) -> _Aligned:
     """Align, trim and check; once more with the estimated clock offsets if asked to."""
     mapped, controls = read.mapped, read.controls
     measured = {s.group for s in mapped.signals}
@@ -373,7 +313,6 @@ def _align_and_check(
     offsets = consistency.clock_offsets(findings)
     applied = False
     if options.align_clocks and offsets:
-        say("re-aligning with estimated clock offsets")
         alignment = align(
             mapped,
             rate_hz=alignment.rate_hz,
@@ -443,7 +382,7 @@ def _unselected(t: np.ndarray, spans: Sequence[tuple[int, int]]) -> list[str]:
 
 def _datasets(
     path: Path, read: _Mapped, aligned: _Aligned, options: IngestOptions, selected: _Selected
-) -> tuple[list[FlightDataset], list[dict[str, Any]], dict[str, Any]]:
+) -> tuple[list[FlightDataset], list[SegmentReport], dict[str, Any]]:
     """One dataset per kept segment, the segments' reports and the derivative's settings."""
     alignment, controls, vehicle = aligned.alignment, read.controls, read.vehicle
     source = {"path": str(path), "sha256": sha256_path(path), "format": read.fmt}
@@ -489,15 +428,15 @@ def _datasets(
             meta["sim_truth"] = truth
         datasets.append(FlightDataset.from_columns(columns, meta))
         seg_reports.append(
-            {
-                "segment": k,
-                "start_s": round(float(t[0]), 4),
-                "end_s": round(float(t[-1]), 4),
-                "samples": len(t),
-                "saturated_samples": n_saturated,
-                "flight_index": aligned.flights[k]["flight_index"],
-                "takeoff_s": aligned.flights[k]["takeoff_s"],
-            }
+            SegmentReport(
+                segment=k,
+                start_s=round(float(t[0]), 4),
+                end_s=round(float(t[-1]), 4),
+                samples=len(t),
+                saturated_samples=n_saturated,
+                flight_index=aligned.flights[k]["flight_index"],
+                takeoff_s=aligned.flights[k]["takeoff_s"],
+            )
         )
     return datasets, seg_reports, deriv_settings
 
@@ -506,30 +445,32 @@ def _summary(
     path: Path,
     read: _Mapped,
     aligned: _Aligned,
-    seg_reports: list[dict[str, Any]],
+    seg_reports: list[SegmentReport],
     deriv_settings: dict[str, Any],
 ) -> IngestSummary:
     alignment = aligned.alignment
+    findings = [f.to_dict() for f in aligned.findings] + read.mapped.findings
     return IngestSummary(
         path=path,
         format=read.fmt,
         profile=read.profile.name,
         profile_reason=read.reason,
         vehicle=read.vehicle.name if read.vehicle else "unknown",
-        controls=read.controls,
+        controls=ControlsMeta.from_dict(read.controls),
         rate_hz=alignment.rate_hz,
         rate_source=alignment.rate_source,
-        streams=[s.to_dict() for s in alignment.streams],
+        # Through their JSON: the summary shows what the metadata holds (rounded rates, gaps).
+        streams=[stream_report(s.to_dict()) for s in alignment.streams],
         segments=seg_reports,
         dropped=aligned.dropped,
         derived=alignment.derived,
-        findings=[f.to_dict() for f in aligned.findings] + read.mapped.findings,
+        findings=[FindingReport.from_json(f) for f in findings],
         clock_offsets_s=aligned.offsets,
         clock_offsets_applied=aligned.applied,
         warnings=read.warnings,
         derivative=deriv_settings,
-        repairs=[r.to_dict() for r in read.mapped.repairs],
-        airborne=aligned.airborne,
+        repairs=list(read.mapped.repairs),
+        airborne=[AirborneDecision.from_json(a) for a in aligned.airborne],
     )
 
 

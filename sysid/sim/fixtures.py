@@ -51,10 +51,6 @@ FIXTURES: dict[str, SimulateRequest] = {
 }
 
 
-def fixture_paths(folder: Path = FIXTURES_DIR) -> list[Path]:
-    return [folder / name for name in FIXTURES]
-
-
 def golden_summary(datasets: Sequence[FlightDataset]) -> dict[str, Any]:
     """Channels, lengths, first and last time, rounded statistics of each state."""
     segments = []

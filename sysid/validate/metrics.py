@@ -65,7 +65,7 @@ from sysid import __version__
 from sysid.atomic import atomic_write_text
 from sysid.dataset import FlightDataset, dataset_files
 from sysid.models import load_model
-from sysid.models.base import EXOGENOUS_COLUMNS, MODEL_FILE, _jsonable, dataset_hash
+from sysid.models.base import EXOGENOUS_COLUMNS, MODEL_FILE, dataset_hash
 from sysid.progress import ProgressCallback
 from sysid.validate.adapt import NaiveCA, adapted_scores, check_adapt, naive_ca
 from sysid.validate.results import Metrics, ModelScores, ScpSummary
@@ -107,7 +107,7 @@ ROLLOUT_KEYS = (
 REQUIRED_KEYS = tuple(k for k in METRICS_KEYS if k not in ("format_version", "truth_comparison"))
 DATA_KEYS = ("flight", "segment", "path", "sha256", "hash_of", "samples", "duration_s")
 
-ScpFunction = Callable[[Any, Sequence[FlightDataset]], dict[str, Any]]
+ScpFunction = Callable[[Any, Sequence[FlightDataset]], ScpSummary]
 ModelSpec = str | os.PathLike[str] | Any
 DataSpec = FlightDataset | str | os.PathLike[str]
 
@@ -184,9 +184,9 @@ def validate_metrics(
     horizon_s, integrator, stride, max_starts
         Rollout settings, see `sysid.validate.rollout.rollout_errors`.
     scp
-        ``scp(model, datasets) -> dict`` run for each model but ``naive-cv``; its dict goes
-        under the model's ``scp`` key. None leaves every ``scp`` null. One that takes a
-        ``progress`` keyword (`sysid.validate.scp.scp_across_log`) is given it.
+        ``scp(model, datasets) -> ScpSummary`` run for each model but ``naive-cv``; its
+        summary goes under the model's ``scp`` key. None leaves every ``scp`` null. One that
+        takes a ``progress`` keyword (`sysid.validate.scp.scp_across_log`) is given it.
     workers
         Score this many models at once in worker processes (one torch thread each); 1 scores
         them here, one after the other.
@@ -267,14 +267,14 @@ def _adapted_entry(
     )
     is_naive = isinstance(model, (NaiveCV, NaiveCA))
     fit_time = None if is_naive else getattr(model, "fit_time_s_", None)
-    scp_result = None if (scp is None or is_naive) else _jsonable(scp(model, flights))
+    scp_result = None if (scp is None or is_naive) else scp(model, flights)
     return ModelScores(
         family=str(getattr(model, "name", type(model).__name__)),
         path=None if path is None else str(path),
         fit_time_s=None if fit_time is None else float(fit_time),
         one_step_rmse=scores.one_step_rmse,
         rollout=None if scores.rollout is None else scores.rollout.curve(),
-        scp=None if scp_result is None else ScpSummary.from_json(scp_result),
+        scp=scp_result,
         wind_estimate=scores.wind_estimate,
     )
 
@@ -303,20 +303,32 @@ def write_metrics(metrics: Metrics | Mapping[str, Any], path: str | os.PathLike[
     return atomic_write_text(path, text + "\n")
 
 
-def read_metrics(path: str | os.PathLike[str]) -> Metrics:
+def read_metrics(path: str | os.PathLike[str], *, strict: bool = True) -> Metrics:
     """Read a metrics file written by `write_metrics` (any ``format_version``).
 
     Parameters
     ----------
     path
         A ``metrics.json`` file.
+    strict
+        Insist on every top-level key (`REQUIRED_KEYS`). False reads any JSON object that
+        `Metrics.from_json` takes (older files, a hand-made or batch comparison file), for
+        ``sysid report --json``.
 
     Raises
     ------
     ValidationError
-        No such file, not JSON, or a JSON value without the top-level keys.
+        No such file, not JSON, or a JSON value without the top-level keys (strict); a file
+        that cannot be read or is no metrics record (not strict).
     """
     path = Path(path)
+    if not strict:
+        try:
+            return Metrics.from_json(json.loads(path.read_text()))
+        except (OSError, ValueError, AttributeError, TypeError) as err:
+            raise ValidationError(
+                f"{path}: not a readable metrics file ({err}); write one with `sysid validate`"
+            ) from err
     try:
         record = json.loads(path.read_text())
     except FileNotFoundError as err:

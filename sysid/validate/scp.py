@@ -3,7 +3,7 @@
 `scp_across_log` builds a `TrackingProblem` for each window
 (`sysid.trajopt.problem`), solves it with `solve_tracking`
 (`sysid.trajopt.solver`) and summarises the tracking and control errors of all windows
-in one JSON-serialisable dict (`_WindowStats.summary`).
+in one `ScpSummary` (`_WindowStats.summary`), the ``scp`` entry of a model's scores.
 """
 
 from __future__ import annotations
@@ -19,10 +19,10 @@ from sysid.models.base import DynamicsModel
 from sysid.progress import ProgressCallback, emit
 from sysid.trajopt.problem import TrackingError, TrackingProblem, TrackingResult
 from sysid.trajopt.solver import solve_tracking_many
+from sysid.validate.results import ScpSummary
+from sysid.validate.settings import DEFAULT_MAX_WINDOWS
 
-# Windows per flight by default: spread along it, enough for a median and a 95th percentile
-# over a few flights, few enough that `sysid validate` finishes within the flights' duration.
-DEFAULT_MAX_WINDOWS = 2
+__all__ = ["DEFAULT_MAX_WINDOWS", "scp_across_log"]
 
 # Options of `TrackingProblem.from_flight`; the others go to `solve_tracking`.
 _PROBLEM_KEYS = frozenset({"bounds", "widen", "state_scale", "rate_weight"})
@@ -38,7 +38,7 @@ def scp_across_log(
     batched: bool = True,
     progress: ProgressCallback | None = None,
     **options: Any,
-) -> dict[str, Any]:
+) -> ScpSummary:
     """Solve eq. 11 on windows along held-out flights and summarise the results.
 
     Parameters
@@ -65,14 +65,14 @@ def scp_across_log(
 
     Returns
     -------
-    JSON-serialisable dict: ``steps``, ``every``, ``max_windows`` (the budget per flight, None
-    for none), ``windows`` (count), ``converged_frac``;
-    ``pos_rmse_m`` and ``att_rmse_rad``, the RMS over all windows and steps 1..N of the 3-D
-    position and Euler-angle error of the optimised trajectory against the log;
-    ``control_rmse``, the RMS of the optimised minus logged commands divided by each
-    command's range (``meta["controls"]["range"]``, else the range seen), over windows, steps
-    and controls; ``median_solve_s`` and ``p95_solve_s``; ``median_iterations``. Statistics
-    are None without windows.
+    ScpSummary
+        ``steps``, ``every``, ``max_windows`` (the budget per flight, None for none),
+        ``windows`` (count), ``converged_frac``; ``pos_rmse_m`` and ``att_rmse_rad``, the RMS
+        over all windows and steps 1..N of the 3-D position and Euler-angle error of the
+        optimised trajectory against the log; ``control_rmse``, the RMS of the optimised minus
+        logged commands divided by each command's range (``meta["controls"]["range"]``, else
+        the range seen), over windows, steps and controls; ``median_solve_s`` and
+        ``p95_solve_s``; ``median_iterations``. Statistics are None without windows.
     """
     every = steps if every is None else int(every)
     if steps < 1 or every < 1:
@@ -138,23 +138,23 @@ class _WindowStats:
         self.att_sq.append(np.sum(att**2, axis=1))
         self.ctrl_sq.append(((res.controls - problem.logged_controls) / problem.span) ** 2)
 
-    def summary(self, steps: int, every: int, max_windows: int | None = None) -> dict[str, Any]:
-        """The dict `scp_across_log` returns (its docstring lists the keys)."""
+    def summary(self, steps: int, every: int, max_windows: int | None = None) -> ScpSummary:
+        """What `scp_across_log` returns (its docstring lists the fields)."""
         n = len(self.times)
         times, iterations = self.times, self.iterations
-        return {
-            "steps": int(steps),
-            "every": int(every),
-            "max_windows": None if max_windows is None else int(max_windows),
-            "windows": n,
-            "converged_frac": float(np.mean(self.converged)) if n else None,
-            "pos_rmse_m": _rms(self.pos_sq),
-            "att_rmse_rad": _rms(self.att_sq),
-            "control_rmse": _rms(self.ctrl_sq),
-            "median_solve_s": float(np.median(times)) if n else None,
-            "p95_solve_s": float(np.percentile(times, 95)) if n else None,
-            "median_iterations": float(np.median(iterations)) if n else None,
-        }
+        return ScpSummary(
+            steps=int(steps),
+            every=int(every),
+            max_windows=None if max_windows is None else int(max_windows),
+            windows=n,
+            converged_frac=float(np.mean(self.converged)) if n else None,
+            pos_rmse_m=_rms(self.pos_sq),
+            att_rmse_rad=_rms(self.att_sq),
+            control_rmse=_rms(self.ctrl_sq),
+            median_solve_s=float(np.median(times)) if n else None,
+            p95_solve_s=float(np.percentile(times, 95)) if n else None,
+            median_iterations=float(np.median(iterations)) if n else None,
+        )
 
 
 def _rms(parts: list[np.ndarray]) -> float | None:

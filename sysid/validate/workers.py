@@ -18,13 +18,12 @@ from pathlib import Path
 from typing import Any
 
 from sysid.dataset import FlightDataset
-from sysid.models.base import _jsonable
 from sysid.progress import ProgressCallback, ProgressEvent, emit
 from sysid.validate.results import ModelScores, ScpSummary
 from sysid.validate.rollout import NaiveCV, rollout_errors
 from sysid.validate.scoring import one_step_rmse
 
-ScpFunction = Callable[..., dict[str, Any]]
+ScpFunction = Callable[..., ScpSummary]
 
 
 @dataclass(frozen=True)
@@ -73,16 +72,16 @@ def score_model(
     scp_result = None
     if s.scp is not None and not is_naive:
         if _takes_progress(s.scp):
-            scp_result = _jsonable(s.scp(model, flights, progress=progress))
+            scp_result = s.scp(model, flights, progress=progress)
         else:
-            scp_result = _jsonable(s.scp(model, flights))
+            scp_result = s.scp(model, flights)
     return ModelScores(
         family=str(getattr(model, "name", type(model).__name__)),
         path=None if path is None else str(path),
         fit_time_s=None if fit_time is None else float(fit_time),
         one_step_rmse=one_step_rmse(model, flights),
         rollout=rollout.curve(),
-        scp=None if scp_result is None else ScpSummary.from_json(scp_result),
+        scp=scp_result,
     )
 
 

@@ -12,8 +12,8 @@ from sysid.cli import main
 from sysid.dataset import read_datasets
 from sysid.errors import IngestError, ProfileError, SysidError
 from sysid.frames import BODY_TO_FRD, WORLD_TO_NED
-from sysid.readers.csv import read_csv_log
 from sysid.ingest import IngestOptions, ingest_log
+from sysid.readers.csv import read_csv_log
 
 CANONICAL = ["t", "x", "y", "z", "vx", "vy", "vz", "qw", "qx", "qy", "qz", "wx", "wy", "wz",
              "m1", "m2", "m3", "m4", "vbat"]  # fmt: skip
@@ -186,7 +186,7 @@ def test_a_sensor_that_stops_reporting_splits_the_log_into_segments(tmp_path):
     assert [d.meta["segment"] for d in result.datasets] == [0, 1]
     assert result.datasets[0].frame["t"].iloc[-1] <= 2.0 + 1e-9
     assert result.datasets[1].frame["t"].iloc[0] >= 3.0 - 1e-9
-    assert any(s["gaps_s"] for s in result.summary.streams)
+    assert any(s.gaps_s for s in result.summary.streams)
 
 
 def test_non_unit_quaternion_in_the_log_is_refused(tmp_path):

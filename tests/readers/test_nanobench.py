@@ -70,12 +70,12 @@ def test_nanobench_gyro_to_vicon_offset_is_estimated_with_its_uncertainty(circle
     # The gyro leads the Vicon-derived rates by 10-25 ms over the whole flight, but the estimate
     # wanders by tens of ms from one part of the flight to the next: it is reported with its
     # spread and not flagged as a clock error.
-    rates = [f for f in circle[1].summary.findings if f["signal"] == "body_rates"]
+    rates = [f for f in circle[1].summary.findings if f.signal == "body_rates"]
     assert len(rates) == 3
     for finding in rates:
-        assert 0.005 < finding["offset_s"] < 0.03
-        assert finding["offset_std_s"] > 0.005
-        assert "+-" in finding["message"]
+        assert 0.005 < finding.offset_s < 0.03
+        assert finding.offset_std_s > 0.005
+        assert "+-" in finding.message
 
 
 def test_rts_derivative_of_vx_is_five_times_smoother_than_fd(circle):

@@ -12,10 +12,10 @@ from scipy.spatial.transform import Rotation
 from sysid.cli import main
 from sysid.errors import IngestError
 from sysid.frames import BODY_TO_FRD, WORLD_TO_NED, quat_to_matrix
+from sysid.ingest import IngestOptions, ingest_log
 from sysid.readers.profile import load_profile
 from sysid.readers.suggest import suggest_mapping, write_suggested_mapping
 from sysid.readers.suggest_names import field_groups
-from sysid.ingest import IngestOptions, ingest_log
 
 TOLERANCE = 0.01  # m, m/s, rad, rad/s
 
@@ -124,7 +124,7 @@ def assert_same_flight(result, reference) -> None:
 
 
 def _problems(result) -> list[str]:
-    return [f["message"] for f in result.summary.findings if f["problem"] not in ("", "weak")]
+    return [f.message for f in result.summary.findings if f.problem not in ("", "weak")]
 
 
 @pytest.mark.parametrize("world", ["enu", "zup"])

@@ -29,7 +29,7 @@ def test_sample_ulg_gaps_split_it_into_segments_and_its_dropouts_are_warnings(sh
                         keep_ground=True))  # fmt: skip
     assert len(result.datasets) > 1
     assert any("dropout" in w for w in result.summary.warnings)
-    assert any(s["gaps_s"] for s in result.summary.streams)
+    assert any(s.gaps_s for s in result.summary.streams)
 
 
 def test_px4_sitl_flight_ingests_its_airborne_part_with_motor_commands(shared_data):

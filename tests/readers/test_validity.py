@@ -13,8 +13,8 @@ import pytest
 
 from sysid.dataset_meta import DatasetMeta
 from sysid.errors import IngestError
-from sysid.readers.validity import screen_samples
 from sysid.ingest import IngestOptions, ingest_log
+from sysid.readers.validity import Repair, screen_samples
 from sysid.sim.defects import Defects
 from sysid.sim.export import SimulateRequest, simulate_log
 
@@ -32,16 +32,16 @@ def junk_csv(tmp_path_factory) -> Path:
     return _simulate(tmp_path_factory.mktemp("junk") / "junk.csv", Defects(junk_tail=True))
 
 
-def _repairs(result, problem: str) -> list[dict]:
-    return [r for r in result.summary.repairs if r["problem"] == problem]
+def _repairs(result, problem: str) -> list[Repair]:
+    return [r for r in result.summary.repairs if r.problem == problem]
 
 
 def test_quaternions_slightly_off_unit_at_the_tail_are_normalised_and_reported(junk_csv):
     result = ingest_log(junk_csv, IngestOptions(**FAST))
-    (repair,) = [r for r in result.summary.repairs if r["signal"] == "attitude"
-                 and r["problem"].startswith("quaternion")]  # fmt: skip
-    assert repair["action"] == "normalised" and repair["samples"] == 2
-    assert repair["times_s"] == [11.99, 12.0]
+    (repair,) = [r for r in result.summary.repairs if r.signal == "attitude"
+                 and r.problem.startswith("quaternion")]  # fmt: skip
+    assert repair.action == "normalised" and repair.samples == 2
+    assert repair.times_s == (11.99, 12.0)
     assert any("quaternion norm off" in w and "normalised" in w for w in result.summary.warnings)
     meta = DatasetMeta(result.datasets[0].meta)
     assert [(r.signal, r.samples) for r in meta.repairs if r.action == "normalised"] == [
@@ -53,21 +53,21 @@ def test_quaternions_far_from_unit_at_the_tail_become_a_gap_and_are_reported(tmp
     path = _simulate(tmp_path / "half.csv", Defects(junk_tail=True, tail_norm=0.5))
     result = ingest_log(path, IngestOptions(**FAST))
     (repair,) = _repairs(result, "quaternion not unit")
-    assert (repair["signal"], repair["action"], repair["samples"]) == ("attitude", "dropped", 2)
+    assert (repair.signal, repair.action, repair.samples) == ("attitude", "dropped", 2)
     assert any("quaternion not unit in 2 of" in w for w in result.summary.warnings)
     # Dropped, not kept: the attitude stream ends before them.
-    kept = [s for s in result.summary.streams if s["group"] == "attitude"][0]
-    assert kept["count"] == 1201 - 2 - 1  # and the repeated stamp
+    kept = [s for s in result.summary.streams if s.group == "attitude"][0]
+    assert kept.count == 1201 - 2 - 1  # and the repeated stamp
 
 
 def test_nan_inf_and_a_repeated_stamp_are_dropped_as_gaps_of_their_signal(junk_csv):
     result = ingest_log(junk_csv, IngestOptions(**FAST))
-    nan = {r["signal"]: r for r in _repairs(result, "NaN or inf")}
+    nan = {r.signal: r for r in _repairs(result, "NaN or inf")}
     assert set(nan) == {"position", "body_rates"}
-    assert nan["position"]["times_s"] == [11.91] and nan["body_rates"]["times_s"] == [11.86]
+    assert nan["position"].times_s == (11.91,) and nan["body_rates"].times_s == (11.86,)
     repeats = _repairs(result, "time repeats")
-    assert {r["signal"] for r in repeats} >= {"position", "attitude", "controls"}
-    assert all(r["times_s"] == [11.8] and r["action"] == "dropped" for r in repeats)
+    assert {r.signal for r in repeats} >= {"position", "attitude", "controls"}
+    assert all(r.times_s == (11.8,) and r.action == "dropped" for r in repeats)
     # One summary line for the CSV's shared time column, naming every signal it hit.
     (line,) = [w for w in result.summary.warnings if "time repeats" in w]
     assert "position, attitude" in line and "11.800 s" in line
@@ -83,8 +83,8 @@ def test_a_defect_outside_the_time_window_is_never_reported(junk_csv):
 def test_a_defect_inside_a_start_end_window_is_reported(junk_csv):
     result = ingest_log(junk_csv, IngestOptions(start_s=10.5, end_s=11.95, keep_ground=True,
                                                 **FAST))  # fmt: skip
-    assert {r["problem"] for r in result.summary.repairs} == {"NaN or inf", "time repeats"}
-    assert all(r["of"] == 146 for r in result.summary.repairs)  # 10.50-11.95 s at 100 Hz
+    assert {r.problem for r in result.summary.repairs} == {"NaN or inf", "time repeats"}
+    assert all(r.of == 146 for r in result.summary.repairs)  # 10.50-11.95 s at 100 Hz
 
 
 def test_a_quaternion_wrong_in_most_samples_is_still_a_mapping_error():

@@ -43,13 +43,13 @@ def test_a_log_starting_in_the_air_keeps_the_flight_in_every_format(
     airborne, tmp_path, fmt, topics
 ):
     result = ingest_log(_write(airborne, tmp_path, fmt, topics), OPTIONS)
-    kept = sum(s["samples"] for s in result.summary.segments)
+    kept = sum(s.samples for s in result.summary.segments)
     assert kept >= 0.9 * airborne.dataset.n_samples
     assert len(result.datasets) == 1
     meta = result.datasets[0].meta
     expected = "estimate" if fmt == "csv" else "landed_state"
     assert meta.airborne["source"] == expected
-    assert [a["source"] for a in result.summary.airborne] == [expected]
+    assert [a.source for a in result.summary.airborne] == [expected]
     assert "no rest phase" in meta.airborne["reason"]
     assert meta.flight_index == 0 and meta.takeoff_index is None and meta.takeoff_s is None
 
@@ -91,12 +91,12 @@ def test_without_the_landed_stream_the_estimate_gives_the_same_segments(
     (tmp_path / "bare").mkdir()
     bare = _write(three_flights, tmp_path / "bare", fmt, topics, landed=False)
     without = ingest_log(bare, OPTIONS)
-    assert [a["source"] for a in with_flag.summary.airborne] == ["landed_state"]
-    assert [a["source"] for a in without.summary.airborne] == ["estimate"]
+    assert [a.source for a in with_flag.summary.airborne] == ["landed_state"]
+    assert [a.source for a in without.summary.airborne] == ["estimate"]
     a, b = with_flag.summary.segments, without.summary.segments
     assert len(a) == len(b) == 3
     for x, y in zip(a, b, strict=True):
-        assert abs(x["start_s"] - y["start_s"]) <= 0.03 and abs(x["end_s"] - y["end_s"]) <= 0.03
+        assert abs(x.start_s - y.start_s) <= 0.03 and abs(x.end_s - y.end_s) <= 0.03
 
 
 def test_a_low_pass_near_the_ground_stays_one_flight(tmp_path):
@@ -112,7 +112,7 @@ def test_a_low_pass_near_the_ground_stays_one_flight(tmp_path):
     assert len(low_s) > 150  # the low passes happen, in the middle of the flight
     segments = ingest_log(_write(result, tmp_path, "csv", "mavros"), OPTIONS).summary.segments
     assert len(segments) == 1
-    assert segments[0]["start_s"] < low_s[0] and segments[0]["end_s"] > low_s[-1]
+    assert segments[0].start_s < low_s[0] and segments[0].end_s > low_s[-1]
 
 
 def test_several_flights_need_take_off_and_landing():

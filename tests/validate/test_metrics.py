@@ -13,6 +13,7 @@ from sysid.sim.truth import greybox_parameters
 from sysid.validate import (
     FORMAT_VERSION,
     Metrics,
+    ScpSummary,
     ValidationError,
     read_metrics,
     validate,
@@ -43,7 +44,9 @@ def metrics(sim, true_model):
         [sim.truth],
         horizon_s=HORIZON_S,
         integrator="rk4",
-        scp=lambda model, datasets: {"windows": len(datasets), "family": model.name},
+        scp=lambda model, datasets: ScpSummary.from_json(
+            {"windows": len(datasets), "family": model.name}
+        ),
     )
 
 
@@ -203,7 +206,9 @@ def test_validate_is_the_json_of_validate_metrics(sim, true_model, metrics):
         [sim.truth],
         horizon_s=HORIZON_S,
         integrator="rk4",
-        scp=lambda model, datasets: {"windows": len(datasets), "family": model.name},
+        scp=lambda model, datasets: ScpSummary.from_json(
+            {"windows": len(datasets), "family": model.name}
+        ),
     )
     assert isinstance(typed, Metrics)
     assert typed.to_json() == metrics

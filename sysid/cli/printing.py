@@ -1,0 +1,204 @@
+"""What the commands print: tables and lines of the typed results, on `out`."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from rich.markup import escape
+from rich.table import Table
+
+from sysid.cli.console import out
+
+if TYPE_CHECKING:
+    from sysid.fit import FitReport
+    from sysid.ingest import ExcitationTable, IngestSummary
+    from sysid.readers.overview import LogOverview
+    from sysid.readers.suggest import Suggestion
+    from sysid.validate.results import Metrics
+
+__all__ = [
+    "print_excitation",
+    "print_fit_report",
+    "print_log_overview",
+    "print_metrics",
+    "print_profile_matches",
+    "print_suggestion",
+    "print_summary",
+]
+
+
+def print_log_overview(log: Path, overview: LogOverview) -> None:
+    """A log's streams (or CSV column groups): type, count, rate and the first fields."""
+    table = Table(title=f"{escape(str(log))} ({overview.format})", title_justify="left")
+    for column in ("stream", "type", "count", "rate (Hz)", "fields"):
+        table.add_column(column, overflow="fold")
+    for info in overview.streams:
+        fields = ", ".join(info.fields[:4]) + (
+            f" (+{len(info.fields) - 4})" if len(info.fields) > 4 else ""
+        )
+        rate = f"{info.rate_hz:.1f}" if info.rate_hz == info.rate_hz else "-"
+        table.add_row(escape(info.name), escape(info.type), str(info.count), rate, escape(fields))
+    out.print(table)
+
+
+def print_profile_matches(matches: list[tuple[str, int | None, list[str]]]) -> bool:
+    """Which built-in profiles apply and what they find; returns whether any applies."""
+    for name, score, kinds in matches:
+        if score is None:
+            out.print(f"profile {escape(name)}: does not apply")
+        else:
+            controls = ", ".join(kinds) if kinds else "no control inputs"
+            out.print(f"profile {escape(name)}: finds {score} signal groups; controls: {controls}")
+    usable = [m for m in matches if m[1] is not None]
+    if usable:
+        name, _, kinds = usable[0]
+        out.print(f"--profile auto would use [bold]{escape(name)}[/bold]")
+        if not kinds:
+            out.print(
+                "this log has no control inputs: it can be ingested, inspected and reported, "
+                "not fitted"
+            )
+    else:
+        out.print(
+            "no built-in profile matches this log: `sysid inspect LOG --suggest-mapping FILE` "
+            "writes a starting mapping to check and pass with --mapping FILE (see the README)"
+        )
+    return bool(usable)
+
+
+def _number(value: float | None) -> str:
+    return "-" if value is None else f"{value:.4f}"
+
+
+def print_excitation(table: ExcitationTable) -> None:
+    """Per flight segment, the excitation per axis (`sysid.ingest.excitation_table`)."""
+    if table.whole_log_because is not None:
+        because = escape(table.whole_log_because)
+        out.print(f"excitation of the whole log (ingest keeps nothing: {because})")
+    for seg in table.segments:
+        exc = seg.excitation
+        if exc is None or not exc.summary:
+            out.print(f"excitation of segment {seg.segment}: no controls, no score")
+            continue
+        rows = Table(
+            title=f"excitation, segment {seg.segment} ({seg.start_s:.1f}-{seg.end_s:.1f} s, "
+            f"{exc.window_s:g} s windows)",
+            title_justify="left",
+        )
+        for column in ("axis", "excited", "median score", "threshold", "best window"):
+            rows.add_column(column, justify="left" if column == "axis" else "right")
+        thresholds = exc.thresholds or {}
+        for axis, row in exc.summary.items():
+            best = row.get("best_start_s")
+            rows.add_row(
+                escape(axis), f"{100 * row['excited_fraction']:.0f} %",
+                _number(row.get("median_score")), _number(thresholds.get(axis)),
+                f"{_number(row.get('best_score'))} at {best:.1f} s" if best is not None else "-",
+            )  # fmt: skip
+        out.print(rows)
+
+
+def print_summary(summary: IngestSummary) -> None:
+    """The ingest summary: streams, segments, controls, findings, what was dropped."""
+    s = summary
+    out.print(
+        f"[bold]{escape(str(s.path))}[/bold]: {s.format}, profile {escape(s.profile)} "
+        f"({escape(s.profile_reason)}), vehicle {escape(s.vehicle)}"
+    )
+    streams = Table(title="streams", title_justify="left")
+    for column in ("signal", "stream", "samples", "rate (Hz)", "time", "gaps"):
+        streams.add_column(column)
+    for st in s.streams:
+        streams.add_row(
+            st.group, escape(st.stream), str(st.count), f"{st.rate_hz:.1f}",
+            st.time_source, str(len(st.gaps_s)),
+        )  # fmt: skip
+    out.print(streams)
+    out.print(
+        f"controls: {s.controls.kind} {escape(' '.join(s.controls.columns))}; grid "
+        f"{s.rate_hz:g} Hz ({s.rate_source}); derivatives: {s.derivative_method}"
+    )
+    for decided in s.airborne:
+        out.print(f"airborne ({escape(decided.source)}): {escape(decided.reason)}")
+    for seg in s.segments:
+        takeoff = seg.takeoff_s
+        flight = (
+            f"flight {seg.flight_index}, "
+            + ("in the air from the start" if takeoff is None else f"lift-off {takeoff:.2f} s")
+            + ", "
+            if seg.flight_index is not None
+            else ""
+        )
+        out.print(
+            f"segment {seg.segment}: {seg.start_s:.2f}-{seg.end_s:.2f} s, {flight}"
+            f"{seg.samples} samples, {seg.saturated_samples} saturated"
+        )
+    for line in s.dropped:
+        out.print(f"dropped: {escape(line)}")
+    for line in s.derived:
+        out.print(f"derived: {escape(line)}")
+    for finding in s.findings:
+        if finding.problem and finding.problem != "weak":
+            out.print(f"[yellow]finding[/yellow]: {escape(finding.message)}")
+    if s.clock_offsets_s:
+        verb = "applied" if s.clock_offsets_applied else "estimated (not applied)"
+        offsets = ", ".join(f"{k} {v * 1e3:+.1f} ms" for k, v in s.clock_offsets_s.items())
+        out.print(f"clock offsets {verb}: {offsets}")
+    for line in s.warnings:
+        out.print(f"[yellow]warning[/yellow]: {escape(line)}")
+
+
+def print_fit_report(report: FitReport) -> None:
+    """One-step RMSE per derivative group, with the aggregates, one row per family."""
+    where = "validation" if report.evaluated_on == "val" else "training (no validation given)"
+    table = Table(title=f"one-step RMSE on the {where} flights", title_justify="left")
+    columns = ["accel", "angular_accel", "d_vx", "d_vy", "d_vz", "d_wx", "d_wy", "d_wz"]
+    table.add_column("model", no_wrap=True)
+    for column in (*columns, "fit (s)"):
+        table.add_column(column, justify="right", no_wrap=True)
+    for name, summary in report.models.items():
+        fit_s = f"{summary.fit_time_s:.1f}" if summary.fit_time_s is not None else "-"
+        table.add_row(escape(name), *(f"{summary.rmse[c]:.4g}" for c in columns), fit_s)
+    out.print(table)
+    for name, summary in report.models.items():
+        for note in summary.notes:
+            out.print(f"{escape(name)}: {escape(note)}")
+    for name, reason in report.skipped.items():
+        out.print(f"skipped {escape(name)}: {escape(reason)}")
+    out.print(
+        f"units: m/s^2 (accelerations), rad/s^2 (angular); models in {escape(str(report.out_dir))}"
+    )
+
+
+def print_metrics(metrics: Metrics) -> None:
+    """One row per model of a `Metrics`: one-step RMSE, rollout errors at 0.1, 0.5, 1 s, SCP."""
+    table = Table(title="validation on the held-out flights", title_justify="left")
+    for column in ("model", "accel", "ang. accel", "pos 0.1 s", "pos 0.5 s", "pos 1 s",
+                   "diverged", "SCP pos", "SCP ctrl", "SCP conv."):  # fmt: skip
+        table.add_column(column, justify="left" if column == "model" else "right")
+
+    def number(value: float | None, digits: int = 3) -> str:
+        return "-" if value is None else f"{value:.{digits}f}"
+
+    for name, entry in metrics.models.items():
+        one, rollout, scp = entry.one_step_rmse or {}, entry.rollout, entry.scp
+        at = [number(rollout.at(h) if rollout else None) for h in (0.1, 0.5, 1.0)]
+        table.add_row(
+            escape(name), number(one.get("accel")), number(one.get("angular_accel")), *at,
+            str(rollout.diverged) if rollout else "-",
+            number(scp.pos_rmse_m if scp else None),
+            number(scp.control_rmse if scp else None),
+            number(scp.converged_frac if scp else None, 2),
+        )  # fmt: skip
+    out.print(table)
+    out.print("units: m/s^2, rad/s^2, m; SCP control error as a fraction of the command range")
+
+
+def print_suggestion(path: Path, suggestion: Suggestion) -> None:
+    """What `sysid inspect --suggest-mapping` wrote: the groups found and the notes."""
+    found = "; ".join(f"{g}: {', '.join(f)}" for g, f in suggestion.groups.items())
+    out.print(f"wrote a suggested mapping to {escape(str(path))} ({escape(found)})")
+    for note in suggestion.notes:
+        out.print(f"[yellow]note[/yellow]: {escape(note)}")
+    out.print("check its comments, then: sysid ingest LOG --mapping FILE -o OUT")

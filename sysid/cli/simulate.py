@@ -1,0 +1,112 @@
+"""``sysid simulate``: a flight of the reference simulator, written as a log plus its truth."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+from rich.markup import escape
+
+from sysid.cli.console import out
+
+
+def simulate(
+    output: Annotated[Path, typer.Option("-o", "--output", help="the log to write")],
+    trajectory: Annotated[
+        str,
+        typer.Option(help="hover, circle, figure8, sine_xy, sine_yz, sine_xz, random_waypoints"),
+    ] = "circle",
+    duration: Annotated[
+        float, typer.Option(help="flight length in s, ground time included")
+    ] = 20.0,
+    wind: Annotated[float, typer.Option(help="mean wind speed in m/s")] = 0.0,
+    wind_profile: Annotated[
+        str,
+        typer.Option(
+            help="steady (gusts of 20% of the speed), sinusoidal (speed + 0.28 speed sin t) "
+            "or dryden (turbulence)"
+        ),
+    ] = "steady",
+    wind_from_deg: Annotated[
+        float, typer.Option(help="where the wind comes from, degrees clockwise from north")
+    ] = 0.0,
+    airspeed_thrust: Annotated[
+        str,
+        typer.Option(
+            help="G_H,G_A: thrust change per m/s of horizontal and axial air speed (body); "
+            "0,0 is off"
+        ),
+    ] = "0,0",
+    fmt: Annotated[
+        str, typer.Option("--format", help="csv, ulog, bag, db3, mcap or dataflash")
+    ] = "csv",
+    topics: Annotated[str, typer.Option(help="bag topics: mavros or px4_ros2")] = "mavros",
+    vehicle: Annotated[str, typer.Option(help="vehicle name or TOML file")] = "generic_x",
+    seed: Annotated[int, typer.Option(help="random seed")] = 0,
+    takeoff_land: Annotated[bool, typer.Option(help="start and end on the ground")] = True,
+    motor_lag: Annotated[bool, typer.Option(help="first-order motor lag")] = True,
+    noise: Annotated[bool, typer.Option(help="sensor noise")] = True,
+    defects: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--defects",
+            help="write real-log junk on purpose (repeatable): junk-tail (non-unit "
+            "quaternions, a NaN, an inf and a repeated stamp at the end), zero-imu-acc",
+        ),
+    ] = None,
+    pwm_range: Annotated[
+        str | None,
+        typer.Option(help="mavros bags: PWM range LO,HI (us) of /mavros/rc/out, e.g. 780,1390"),
+    ] = None,
+    start_airborne: Annotated[
+        bool, typer.Option(help="start hovering at the trajectory's start, never land")
+    ] = False,
+    altitude: Annotated[
+        float | None, typer.Option(help="flight altitude in m (default: the trajectory's)")
+    ] = None,
+    flights: Annotated[
+        int, typer.Option(help="take-offs and landings in the log, each its own flight")
+    ] = 1,
+) -> None:
+    """Simulate a flight with the reference simulator and write it as a log plus its truth."""
+    from sysid.sim.defects import Defects
+    from sysid.sim.export import SimulateRequest, simulate_log
+
+    trajectory_params: dict[str, Any] = {}
+    if altitude is not None:
+        trajectory_params["altitude_m"] = altitude
+    if flights != 1:
+        trajectory_params["flights"] = flights
+
+    path = simulate_log(
+        SimulateRequest(
+            output=output,
+            trajectory=trajectory,
+            duration_s=duration,
+            vehicle=vehicle,
+            wind_m_s=wind,
+            wind_profile=wind_profile,
+            wind_from_deg=wind_from_deg,
+            airspeed_thrust_gain_s_m=_two_floats(airspeed_thrust, "--airspeed-thrust"),
+            fmt=fmt,
+            topics=topics,
+            seed=seed,
+            takeoff_land=takeoff_land and not start_airborne,
+            motor_lag=motor_lag,
+            noise=noise,
+            defects=Defects.parse(defects or [], pwm_range),
+            trajectory_params=trajectory_params,
+        )  # fmt: skip
+    )
+    out.print(f"wrote {escape(str(path))} and its ground truth {escape(str(path))}.sim.json")
+
+
+def _two_floats(text: str, option: str) -> tuple[float, float]:
+    try:
+        first, second = (float(v) for v in text.split(","))
+    except ValueError:
+        raise typer.BadParameter(
+            f"{option} takes two numbers, e.g. 0.02,0.05; got {text!r}"
+        ) from None
+    return first, second

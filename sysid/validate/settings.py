@@ -1,0 +1,8 @@
+"""Defaults of validation that the command line shows in its help, in a module that imports
+nothing: ``sysid --help`` must not load the models to print them."""
+
+from __future__ import annotations
+
+# Windows per flight by default: spread along it, enough for a median and a 95th percentile
+# over a few flights, few enough that `sysid validate` finishes within the flights' duration.
+DEFAULT_MAX_WINDOWS = 2

@@ -186,7 +186,7 @@ def test_a_sensor_that_stops_reporting_splits_the_log_into_segments(tmp_path):
     assert [d.meta.segment for d in result.datasets] == [0, 1]
     assert result.datasets[0].frame["t"].iloc[-1] <= 2.0 + 1e-9
     assert result.datasets[1].frame["t"].iloc[0] >= 3.0 - 1e-9
-    assert any(s["gaps_s"] for s in result.summary.streams)
+    assert any(s.gaps_s for s in result.summary.streams)
 
 
 def test_non_unit_quaternion_in_the_log_is_refused(tmp_path):

@@ -460,7 +460,7 @@ def _summary(
         profile=read.profile.name,
         profile_reason=read.reason,
         vehicle=read.vehicle.name if read.vehicle else "unknown",
-        controls=ControlsMeta.from_dict(read.controls),
+        controls=ControlsMeta.from_json(read.controls),
         rate_hz=alignment.rate_hz,
         rate_source=alignment.rate_source,
         # Through their JSON: the summary shows what the metadata holds (rounded rates, gaps).

@@ -222,18 +222,6 @@ def _repair(record: Mapping[str, Any]) -> Repair:
     )
 
 
-def _controls_json(controls: ControlsMeta) -> dict[str, Any]:
-    return {
-        "kind": controls.kind,
-        "columns": list(controls.columns),
-        "unit": controls.unit,
-        "range": controls.range,
-        "streams": list(controls.streams),
-        "range_in_use": controls.range_in_use,
-        "range_estimated": controls.range_estimated,
-    }
-
-
 @dataclass
 class IngestSummary:
     """What ingest read, kept, dropped and found, for one log.
@@ -301,7 +289,7 @@ class IngestSummary:
             "profile": self.profile,
             "profile_reason": self.profile_reason,
             "vehicle": self.vehicle,
-            "controls": _controls_json(self.controls),
+            "controls": self.controls.to_json(),
             "rate_hz": self.rate_hz,
             "rate_source": self.rate_source,
             "streams": [s.to_dict() for s in self.streams],
@@ -332,7 +320,7 @@ class IngestSummary:
             profile=record["profile"],
             profile_reason=record["profile_reason"],
             vehicle=record["vehicle"],
-            controls=ControlsMeta.from_dict(record.get("controls")),
+            controls=ControlsMeta.from_json(record.get("controls")),
             rate_hz=float(record["rate_hz"]),
             rate_source=record["rate_source"],
             streams=[stream_report(s) for s in record.get("streams", [])],

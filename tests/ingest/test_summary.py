@@ -42,7 +42,7 @@ def test_the_summary_json_round_trips(circle):
     assert again == circle.summary
     assert again.to_json() == record
     # The streams are what the metadata records of them.
-    assert record["streams"] == circle.datasets[0].meta.streams
+    assert tuple(record["streams"]) == circle.datasets[0].meta.streams
 
 
 def test_the_excitation_table_scores_each_kept_segment(circle):

@@ -17,7 +17,7 @@ from sysid.models.base import (
     model_inputs,
     read_model_folder,
 )
-from sysid.models.greybox import GreyBox
+from sysid.models.greybox import GreyBox, GreyBoxParams
 from sysid.models.greybox_wind import GreyBoxWind
 from sysid.models.hybrid import HybridModel
 from sysid.models.linear import Linear
@@ -68,6 +68,7 @@ __all__ = [
     "DeepNN",
     "DynamicsModel",
     "GreyBox",
+    "GreyBoxParams",
     "GreyBoxWind",
     "HybridModel",
     "Linear",

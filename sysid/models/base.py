@@ -580,6 +580,11 @@ class DynamicsModel(ABC):
     def _set_record(self, record: dict[str, Any], weights: dict[str, np.ndarray] | None) -> None:
         """Set the fitted values from a model.json record and its weights."""
 
+    def _set_input_lag(self, lag: np.ndarray | None) -> None:
+        """Set model.json's top-level ``input_lag_s`` on a model being loaded (a family whose
+        parameter record holds the lag reads it in `_set_record` instead)."""
+        self.input_lag_s_ = lag
+
     # -- storage ----------------------------------------------------------------------
     def save(self, path: str | os.PathLike[str]) -> None:
         """Write the model folder `path` (created if needed): model.json and any weights.
@@ -645,7 +650,7 @@ class DynamicsModel(ABC):
         model.input_columns_ = tuple(record["input_columns"])
         model.control_kind_ = record["control_kind"]
         lag = record.get("input_lag_s")
-        model.input_lag_s_ = None if lag is None else np.asarray(lag, dtype=float)
+        model._set_input_lag(None if lag is None else np.asarray(lag, dtype=float))
         model.control_normalisation_ = record.get("control_normalisation")
         if model.control_normalisation_ is None and "control_normalisation" not in record:
             warnings.warn(LEGACY_WARNING.format(path=Path(path) / MODEL_FILE), stacklevel=2)

@@ -479,15 +479,8 @@ class GreyBoxWind(DynamicsModel):
     def _set_record(self, record: dict[str, Any], weights: Any) -> None:
         st = record["state"]
         rec = st["base"]
-        base = GreyBox(**rec["hyperparameters"])
-        base.input_columns_ = tuple(rec["input_columns"])
-        base.control_kind_ = rec["control_kind"]
-        lag = rec.get("input_lag_s")
-        base.input_lag_s_ = None if lag is None else np.asarray(lag, dtype=float)
-        # before `_set_record`, which reads it to choose between normalised and raw commands
-        base.control_normalisation_ = record.get("control_normalisation")
-        base._set_record(rec, None)
-        self._adopt_base(base)
+        # the grey-box shares this model's control space (normalised or, legacy, raw)
+        self._adopt_base(GreyBox.from_record(rec, record.get("control_normalisation")))
         self.shared_ = np.asarray(st["shared"], dtype=float)
         self.shared_stderr_ = np.asarray(st["shared_stderr"], dtype=float)
         self.wind_per_flight_ = np.asarray(st["wind_per_flight"], dtype=float).reshape(-1, 3)

@@ -132,13 +132,7 @@ class HybridModel(NetworkModel):
 
     def _set_record(self, record: dict[str, Any], weights: dict[str, np.ndarray] | None) -> None:
         nested = record["state"]["greybox"]
-        physics = GreyBox(**nested["hyperparameters"])
-        physics.input_columns_ = tuple(nested["input_columns"])
-        physics.control_kind_ = nested["control_kind"]
-        physics.input_lag_s_ = np.asarray(nested["input_lag_s"], dtype=float)
-        physics.control_normalisation_ = record.get("control_normalisation")
-        physics._set_record(nested, None)
-        self._set_physics(physics)
+        self._set_physics(GreyBox.from_record(nested, record.get("control_normalisation")))
         super()._set_record(record, weights)
 
 

@@ -229,8 +229,9 @@ def test_jacobians_with_every_option_match_central_differences(with_options) -> 
     model, flights = with_options
     model = GreyBox(**OPTIONS).fit(flights[:1])
     # a visible tilt and unequal gains, so that their partials are exercised
-    model.thrust_tilt_ = np.array([0.03, -0.02])
-    model.motor_gain_ = np.array([0.9, 1.1, 1.05, 0.95])
+    model.params_ = model.params_.replace(
+        thrust_tilt=np.array([0.03, -0.02]), motor_gain=np.array([0.9, 1.1, 1.05, 0.95])
+    )
     ds = flights[1]
     rows = np.arange(0, ds.n_samples, 397)[:6]
     s, u = ds.states()[rows], model_inputs(model, ds)[rows]
@@ -260,13 +261,15 @@ def test_options_survive_save_and_load(with_options, tmp_path: Path) -> None:
 
 def test_hover_input_with_motor_gains_holds_the_vehicle_still(with_options) -> None:
     model, _ = with_options
-    model.motor_gain_ = np.array([0.9, 1.1, 1.05, 0.95])
-    tilt, model.thrust_tilt_ = model.thrust_tilt_, np.zeros(2)
+    fitted = model.params_
+    model.params_ = fitted.replace(
+        motor_gain=np.array([0.9, 1.1, 1.05, 0.95]), thrust_tilt=np.zeros(2)
+    )
     u = model.hover_input()[None, :]
     np.testing.assert_allclose(
         model.derivative(np.zeros((1, 12)), u)[:, [3, 4, 5, 9, 10, 11]], 0.0, atol=1e-9
     )
-    model.thrust_tilt_ = tilt
+    model.params_ = fitted
 
 
 def test_touchdown_row_is_the_first_return_to_lift_off_height_after_the_top() -> None:
@@ -300,9 +303,11 @@ def test_fitting_skips_rows_after_touch_down() -> None:
 def test_derivative_one_with_every_option_equals_derivative(with_options, vbat_mode) -> None:
     model, flights = with_options
     model = GreyBox(**{**OPTIONS, "vbat_scaling": vbat_mode, "drag": "quadratic"}).fit(flights[:1])
-    model.thrust_tilt_ = np.array([0.03, -0.02])
-    model.motor_gain_ = np.array([0.9, 1.1, 1.05, 0.95])
-    model.drag_quadratic_per_m_ = np.array([0.05, 0.04, 0.1])
+    model.params_ = model.params_.replace(
+        thrust_tilt=np.array([0.03, -0.02]),
+        motor_gain=np.array([0.9, 1.1, 1.05, 0.95]),
+        drag_quadratic_per_m=np.array([0.05, 0.04, 0.1]),
+    )
     ds = flights[1]
     s, u = ds.states()[::211], model_inputs(model, ds)[::211]
     rows = np.array([model.derivative_one(si, ui) for si, ui in zip(s, u, strict=True)])
@@ -332,7 +337,8 @@ def test_derivative_one_of_a_wrench_model_equals_derivative() -> None:
 def test_derivative_one_of_an_impossible_battery_voltage_does_not_raise(vbat_v) -> None:
     flights = [synthetic_flight(n=1500, seed=s, vbat=True, **NOISE)[0] for s in (1, 2)]
     model = GreyBox(vbat_scaling="power").fit(flights)
-    model.vbat_exponent_ = 2.03  # a negative base to a fractional power has no real value
+    # a negative base to a fractional power has no real value
+    model.params_ = model.params_.replace(vbat_exponent=2.03)
     ds = flights[0]
     s, u = ds.states()[0], model_inputs(model, ds)[0].copy()
     u[model.input_columns.index("vbat")] = vbat_v

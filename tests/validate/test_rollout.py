@@ -139,7 +139,7 @@ def test_rollout_uses_the_model_input_lag():
     lagged = GreyBox.from_params(**greybox_parameters(sim.params))
     assert np.any(lagged.input_lag_s_ > 0)
     no_lag = GreyBox.from_params(**greybox_parameters(sim.params))
-    no_lag.input_lag_s_ = np.zeros_like(lagged.input_lag_s_)
+    no_lag.params_ = no_lag.params_.replace(input_lag_s=np.zeros_like(lagged.input_lag_s_))
     with_lag = rollout_errors(lagged, [sim.truth], horizon_s=0.5, integrator="rk4")
     without = rollout_errors(no_lag, [sim.truth], horizon_s=0.5, integrator="rk4")
     assert with_lag.pos_err_m[-1] < without.pos_err_m[-1] / 3

@@ -1,16 +1,16 @@
 """The least-squares problem of one grey-box fit: parameter layout, residuals, errors.
 
-`GreyBox.fit` builds a `_Problem` from the training flights, `solve` runs a linear start then
-`scipy.optimize.least_squares` (dogbox, bounds) on the six dynamic targets scaled by their
-standard deviations, and `assign` writes the coefficients and their standard errors (see
-`STDERR_METHOD`) onto the model. The predicted angular accelerations are compared with the
-targets as each flight's differentiator saw them (`_Problem._match_differentiator`).
+`GreyBox.fit` builds a `_Problem` from the training flights and the fit's settings, `solve`
+runs a linear start then `scipy.optimize.least_squares` (dogbox, bounds) on the six dynamic
+targets scaled by their standard deviations, and `to_params` returns the coefficients and
+their standard errors (see `STDERR_METHOD`) as the model's parameter record
+(`GreyBoxParams`). The predicted angular accelerations are compared with the targets as each
+flight's differentiator saw them (`_Problem._match_differentiator`).
 """
 
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy.optimize import least_squares
@@ -27,18 +27,18 @@ from sysid.models.greybox._geometry import AXES, GeometryCheck, check_geometry, 
 from sysid.models.greybox._params import (
     LAG_BOUNDS_S,
     THRUST_MAPS,
+    FitSettings,
     _Param,
     motor_gains,
     motor_geometry,
 )
+from sysid.models.greybox._state import GreyBoxParams
 from sysid.prep.derivatives import TargetResponse, target_response
 from sysid.rigid_body import rigid_body_derivative, rotation_partials
+from sysid.vehicles import Vehicle
 
 # A moment gain whose standard error exceeds this fraction of its value is not identified.
 GAIN_RSE_MAX = 0.05
-
-if TYPE_CHECKING:
-    from sysid.models.greybox._model import GreyBox
 
 
 class _Problem:
@@ -46,12 +46,19 @@ class _Problem:
 
     stopped_at_budget: str | None = None
 
-    def __init__(self, model: GreyBox, flights: list[FlightArrays]) -> None:
-        self.model = model
+    def __init__(
+        self,
+        settings: FitSettings,
+        flights: list[FlightArrays],
+        vehicle: Vehicle,
+        inertia_kg_m2: np.ndarray,
+    ) -> None:
+        self.settings = settings
         self.flights = flights
-        self.vehicle = model.vehicle_
-        self.motors = model.control_kind_ == "motors"
-        columns = model.input_columns_
+        self.vehicle = vehicle
+        self.inertia_kg_m2 = inertia_kg_m2
+        self.motors = settings.control_kind == "motors"
+        columns = settings.input_columns
         self.n_controls = len(columns) - (1 if "vbat" in columns else 0)
         kept = [f.keep for f in flights]
         self.rows = [np.flatnonzero(k) for k in kept]
@@ -64,7 +71,7 @@ class _Problem:
         # the geometry is read from the dataset's targets: a mixer's signs need their low
         # noise more than the rates' unbiased scale
         self.geometry_angular = self.targets[:, 3:6].copy()
-        if getattr(model, "angular_targets", "dataset") == "rates":
+        if settings.angular_targets == "rates":
             # The central difference of the logged rates: unbiased to O((w dt)^2), where a
             # smoother's targets of noisy rates are attenuated (issue 11, item 2).
             rates = [
@@ -88,14 +95,14 @@ class _Problem:
             self.weight = 1.0 / np.where(scale > 1e-9, scale, 1.0)
         self.row_weight = np.broadcast_to(getattr(self, "weight", np.ones(6)), (self.n_rows, 6))
         self.responses: list[TargetResponse | None] | None = None
-        if self.n_rows and getattr(model, "angular_targets", "dataset") == "dataset":
+        if self.n_rows and settings.angular_targets == "dataset":
             self._match_differentiator()
         self.params = self._layout()
         self.n_params = sum(p.size for p in self.params)
         # The thrust polynomial is fitted about the mean command: over the narrow band a motor
         # works in, 1, c and c^2 are nearly collinear and the fit crawls. `solve` returns the
         # coefficients in c itself. A map without the lower powers cannot be shifted.
-        powers = THRUST_MAPS[model.thrust_map] if self.motors else ()
+        powers = THRUST_MAPS[settings.thrust_map] if self.motors else ()
         self.c_ref = 0.0
         if self.motors and self.n_rows and tuple(powers) == tuple(range(len(powers))):
             # inputs arrive normalised to [0, 1] by each flight's declared range
@@ -109,7 +116,7 @@ class _Problem:
             states,
             np.zeros(len(states)),
             np.zeros((len(states), 3)),
-            inertia_kg_m2=self.model.inertia_kg_m2_,
+            inertia_kg_m2=self.inertia_kg_m2,
         )[:, list(DYNAMIC_INDEX)]
 
     def _match_differentiator(self) -> None:
@@ -127,7 +134,7 @@ class _Problem:
         if all(r is None for r in responses):
             return
         self.responses = responses
-        columns = self.model.input_columns_
+        columns = self.settings.input_columns
         self.vbat_full = [
             f.inputs[:, columns.index("vbat")] if self.vbat is not None else None
             for f in self.flights
@@ -149,7 +156,7 @@ class _Problem:
 
     # -- layout -------------------------------------------------------------------------
     def _layout(self) -> list[_Param]:
-        m, v = self.model, self.vehicle
+        m, v = self.settings, self.vehicle
         out: list[_Param] = []
         if self.motors:
             for j in THRUST_MAPS[m.thrust_map]:
@@ -160,9 +167,9 @@ class _Problem:
                 # N - 1 free deviations from 1; the last one makes their mean 0
                 k = v.n_motors - 1
                 out.append(_Param("motor_gain", k, np.zeros(k), -0.5, 0.5))
-            if m.vbat_mode_ == "power":
+            if m.vbat_mode == "power":
                 out.append(_Param("vbat_exponent", 1, np.array([2.0]), -10.0, 10.0))
-            elif m.vbat_mode_ == "offset":
+            elif m.vbat_mode == "offset":
                 out.append(_Param("vbat_offset", 1, np.zeros(1), -np.inf, np.inf))
             nominal = np.array(
                 [
@@ -204,7 +211,7 @@ class _Problem:
         ang = self.geometry_angular - self.base[:, 3:6]
         b, t = free_mixer(np.asarray(a), ang, self.flight_index)
         check, vehicle = check_geometry(b, t, self.vehicle if vehicle_known else None)
-        self.vehicle = self.model.vehicle_ = vehicle
+        self.vehicle = vehicle
         self.params = self._layout()
         self.n_params = sum(q.size for q in self.params)
         return check
@@ -217,7 +224,7 @@ class _Problem:
         return out
 
     def fixed_lag(self) -> float:
-        if self.model.input_lag == "nominal":
+        if self.settings.input_lag == "nominal":
             return self.vehicle.motor_time_constant_s
         return 0.0
 
@@ -308,7 +315,7 @@ class _Problem:
         observed = -np.einsum("ni,ni->n", self.targets[:, 0:3] - self.base[:, 0:3], z_body)
         if self.motors:
             c = controls - self.c_ref
-            powers = THRUST_MAPS[self.model.thrust_map]
+            powers = THRUST_MAPS[self.settings.thrust_map]
             basis = np.stack([(c**j).sum(axis=1) for j in powers], axis=1)
             if "vbat_offset" in p:
                 basis = np.column_stack([basis, c.shape[1] * (self.vbat - self.vbat_ref)])
@@ -453,41 +460,44 @@ class _Problem:
                 i += p.size
         return out
 
-    def assign(self, theta: np.ndarray, stderr: np.ndarray) -> None:
-        m, p, se = self.model, self.unpack(theta), self.unpack(stderr)
-        n_in = len(m.input_columns_)
-        m.thrust_coef_ = np.zeros(3)
-        m.collective_gain_ = 0.0
-        m.vbat_exponent_ = 0.0
-        m.vbat_ref_v_ = self.vbat_ref
+    def to_params(self, theta: np.ndarray, stderr: np.ndarray) -> GreyBoxParams:
+        """The parameter record of the solution `theta` and its standard errors `stderr`."""
+        p, se = self.unpack(theta), self.unpack(stderr)
+        thrust_coef = np.zeros(3)
         for j in (0, 1, 2):
             if f"thrust_k{j}" in p:
-                m.thrust_coef_[j] = p[f"thrust_k{j}"][0]
-        if "vbat_exponent" in p:
-            m.vbat_exponent_ = float(p["vbat_exponent"][0])
-        m.vbat_offset_ = float(p["vbat_offset"][0]) if "vbat_offset" in p else 0.0
+                thrust_coef[j] = p[f"thrust_k{j}"][0]
         n_mot = self.vehicle.n_motors if self.motors else 0
-        m.motor_gain_ = motor_gains(p["motor_gain"]) if "motor_gain" in p else np.ones(n_mot)
-        m.thrust_tilt_ = p["thrust_tilt"].copy() if "thrust_tilt" in p else np.zeros(2)
-        if "collective_gain" in p:
-            m.collective_gain_ = float(p["collective_gain"][0])
-        m.moment_gain_ = p["moment_gain"].copy()
         tau = float(p["input_lag"][0]) if "input_lag" in p else self.fixed_lag()
-        lag = np.zeros(n_in)
+        lag = np.zeros(len(self.settings.input_columns))
         lag[: self.n_controls] = tau
-        m.input_lag_s_ = lag
-        m.drag_per_s_ = p["drag"].copy() if "drag" in p else np.zeros(3)
-        m.drag_quadratic_per_m_ = (
-            p["drag_quadratic"].copy() if "drag_quadratic" in p else np.zeros(3)
-        )
         ext = p["accel_ext"].reshape(-1, 3) if "accel_ext" in p else np.zeros((1, 3))
-        m.accel_ext_per_flight_ = ext.copy()
-        m.accel_ext_m_s2_ = ext.mean(axis=0)
-        m.stderr_ = {
+        errors = {
             k: (float(v[0]) if len(v) == 1 and k not in ("accel_ext", "motor_gain") else v.copy())
             for k, v in se.items()
         }
-        if "motor_gain" in m.stderr_:
-            m.stderr_["motor_gain"] = np.append(m.stderr_["motor_gain"], self.last_gain_stderr)
-        if "accel_ext" in m.stderr_:
-            m.stderr_["accel_ext"] = m.stderr_["accel_ext"].reshape(-1, 3)
+        if "motor_gain" in errors:
+            errors["motor_gain"] = np.append(errors["motor_gain"], self.last_gain_stderr)
+        if "accel_ext" in errors:
+            errors["accel_ext"] = errors["accel_ext"].reshape(-1, 3)
+        return GreyBoxParams(
+            vehicle=self.vehicle,
+            inertia_kg_m2=self.inertia_kg_m2,
+            input_lag_s=lag,
+            thrust_coef=thrust_coef,
+            collective_gain=float(p["collective_gain"][0]) if "collective_gain" in p else 0.0,
+            moment_gain=p["moment_gain"].copy(),
+            motor_gain=motor_gains(p["motor_gain"]) if "motor_gain" in p else np.ones(n_mot),
+            thrust_tilt=p["thrust_tilt"].copy() if "thrust_tilt" in p else np.zeros(2),
+            vbat_mode=self.settings.vbat_mode,
+            vbat_exponent=float(p["vbat_exponent"][0]) if "vbat_exponent" in p else 0.0,
+            vbat_ref_v=self.vbat_ref,
+            vbat_offset=float(p["vbat_offset"][0]) if "vbat_offset" in p else 0.0,
+            drag_per_s=p["drag"].copy() if "drag" in p else np.zeros(3),
+            drag_quadratic_per_m=(
+                p["drag_quadratic"].copy() if "drag_quadratic" in p else np.zeros(3)
+            ),
+            accel_ext_per_flight=ext.copy(),
+            accel_ext_m_s2=ext.mean(axis=0),
+            stderr=errors,
+        )

@@ -41,33 +41,37 @@ on the six dynamic targets ``d_vx .. d_vz, d_wx .. d_wz``, each scaled by its st
 deviation, after a linear least-squares start. Standard errors are corrected for
 autocorrelated residuals by an effective sample size per residual channel (see
 `STDERR_METHOD`).
+
+The fitted values are one frozen record, `GreyBoxParams` (`sysid.models.greybox._state`), that
+the fits return and the model holds as ``params_``; its other concerns live beside it: which
+vehicle a fit starts from (`_vehicle`), the predictions of a record (`_predict`) and model.json
+(`_record`).
 """
 
 from __future__ import annotations
 
-import math
 import time
 from collections.abc import Mapping, Sequence
 from typing import Any, Self
 
 import numpy as np
 
+import sysid.models.greybox._predict as _predict
 from sysid.dataset import FlightDataset
 from sysid.errors import FitError
-from sysid.frames import GRAVITY_M_S2
 from sysid.models.base import (
     DynamicsModel,
     InputSpec,
     check_sample_count,
-    coefficient,
     dataset_hash,
     flight_arrays,
     resolve_inputs,
 )
 from sysid.models.controlspace import known_record
-from sysid.models.greybox._attitude import ATTITUDE_KIND, AttitudeLoop, fit_loop, loop_lags
+from sysid.models.greybox._attitude import fit_loop
 from sysid.models.greybox._fit import _Problem
 from sysid.models.greybox._geometry import placeholder_vehicle
+from sysid.models.greybox._loop import ATTITUDE_KIND
 from sysid.models.greybox._params import (
     ANGULAR_TARGETS,
     DRAG_MODELS,
@@ -77,16 +81,24 @@ from sysid.models.greybox._params import (
     STDERR_METHOD_LOOP,
     THRUST_MAPS,
     VBAT_MODES,
-    motor_geometry,
+    FitSettings,
     vbat_mode,
 )
-from sysid.rigid_body import (
-    RigidBodyPartials,
-    rigid_body_derivative,
-    rigid_body_partials,
-    rigid_body_row,
-)
-from sysid.vehicles import Vehicle, load_vehicle, vehicle_from_dict
+from sysid.models.greybox._record import params_from_record, record_fields
+from sysid.models.greybox._state import GreyBoxParams
+from sysid.models.greybox._vehicle import as_vehicle, default_columns, resolve_vehicle
+from sysid.vehicles import Vehicle
+
+
+def _fitted(name: str, doc: str) -> property:
+    """A read-only view of the parameter record's field `name` (AttributeError unfitted)."""
+
+    def get(self: GreyBox) -> Any:
+        if self.params_ is None:
+            raise AttributeError(f"an unfitted GreyBox has no {name}_; fit or load it first")
+        return getattr(self.params_, name)
+
+    return property(get, doc=doc)
 
 
 class GreyBox(DynamicsModel):
@@ -95,8 +107,8 @@ class GreyBox(DynamicsModel):
     Parameters
     ----------
     vehicle
-        Vehicle name or TOML path for the geometry; None takes ``meta["vehicle"]`` of the
-        training flights.
+        Vehicle name or TOML path for the geometry; None takes the training flights' own
+        (``meta.vehicle_params``, else the built-in ``meta.vehicle``; `_vehicle`).
     thrust_map
         ``"quadratic"`` (k c^2), ``"affine"`` (k0 + k1 c) or ``"polynomial"`` (both);
         motor controls only.
@@ -158,6 +170,41 @@ class GreyBox(DynamicsModel):
         self.max_nfev = max_nfev
         self.angular_targets = angular_targets
 
+    # The fitted values: one frozen record (`GreyBoxParams`), set by `fit`, `from_params` and
+    # `load`; the attributes below are read-only views of its fields.
+    params_: GreyBoxParams | None = None
+    vehicle_ = _fitted("vehicle", "The geometry the model uses (`GreyBoxParams.vehicle`).")
+    inertia_kg_m2_ = _fitted("inertia_kg_m2", "Diagonal inertia (3,), kg m^2.")
+    thrust_coef_ = _fitted("thrust_coef", "(k0, k1, k2), m/s^2 per motor (or of u1).")
+    collective_gain_ = _fitted("collective_gain", "k_T, m/s^2 per unit of u1 (wrench).")
+    moment_gain_ = _fitted("moment_gain", "G (3,) of the module docstring.")
+    motor_gain_ = _fitted("motor_gain", "Per-motor efficiency (N,), mean 1.")
+    thrust_tilt_ = _fitted("thrust_tilt", "Thrust axis tilt (2,), rad.")
+    vbat_mode_ = _fitted("vbat_mode", "none, power or offset.")
+    vbat_exponent_ = _fitted("vbat_exponent", "p of (vbat / vbat_ref)^p.")
+    vbat_ref_v_ = _fitted("vbat_ref_v", "The reference voltage, V.")
+    vbat_offset_ = _fitted("vbat_offset", "k_v, m/s^2 per V per motor.")
+    drag_per_s_ = _fitted("drag_per_s", "Linear body-frame drag (3,), 1/s.")
+    drag_quadratic_per_m_ = _fitted("drag_quadratic_per_m", "Quadratic drag (3,), 1/m.")
+    accel_ext_per_flight_ = _fitted("accel_ext_per_flight", "Per training flight (k, 3).")
+    accel_ext_m_s2_ = _fitted("accel_ext_m_s2", "The external acceleration used (3,).")
+    stderr_ = _fitted("stderr", "Standard errors by parameter block.")
+    command_offset_ = _fitted("command_offset", "Raw command offset (legacy models).")
+    command_span_ = _fitted("command_span", "Raw command span (legacy models).")
+    loop_ = _fitted("loop", "The attitude loop (attitude_thrust), else None.")
+    # Fit provenance, beside the record: how the errors were computed, what the fit found.
+    stderr_method_: str | None = None
+    identification_: dict[str, Any] | None = None
+
+    @property
+    def input_lag_s_(self) -> np.ndarray | None:  # type: ignore[override]
+        """First-order lag per input column (s); None unfitted (the contract's default)."""
+        return None if self.params_ is None else self.params_.input_lag_s
+
+    def _set_input_lag(self, lag: np.ndarray | None) -> None:
+        # `_set_record` reads the lag into the record from model.json itself
+        pass
+
     # -- construction from known parameters ---------------------------------------------
     @classmethod
     def from_params(
@@ -217,47 +264,51 @@ class GreyBox(DynamicsModel):
             raise FitError(
                 f"GreyBox.from_params: control kind {control_kind!r}; use one of {KINDS}"
             )
-        veh = _as_vehicle(vehicle)
+        veh = as_vehicle(vehicle)
         motors = control_kind == "motors"
         use_vbat = bool(vbat_ref_v) and motors
-        model = cls(vehicle=veh.name, thrust_map="polynomial", drag="quadratic")
-        model.vbat_scaling, model.motor_gains, model.thrust_tilt = False, False, False
-        model.vehicle_ = veh
-        model.control_kind_ = control_kind
-        # the truth's thrust map is in the command normalised to [0, 1] by its range
-        model.command_offset_, model.command_span_ = 0.0, 1.0
-        model.inertia_kg_m2_ = np.asarray(
-            veh.inertia_kg_m2 if inertia_kg_m2 is None else inertia_kg_m2, dtype=float
+        model = cls(
+            vehicle=veh.name,
+            thrust_map="polynomial",
+            vbat_scaling="power" if use_vbat else False,
+            motor_gains=False,
+            thrust_tilt=False,
+            drag="quadratic",
         )
-        model.thrust_coef_ = np.asarray(thrust_coef_m_s2, dtype=float) if motors else np.zeros(3)
-        model.collective_gain_ = 0.0 if motors else float(collective_gain)
-        model.moment_gain_ = np.asarray(moment_gain, dtype=float)
-        model.motor_gain_ = np.ones(veh.n_motors if motors else 0)
-        model.thrust_tilt_ = np.zeros(2)
-        model._set_known_inputs(input_columns, input_lag_s, vbat_ref_v if use_vbat else None)
-        model.vbat_exponent_ = float(vbat_exponent) if use_vbat else 0.0
-        model.drag_per_s_ = np.asarray(drag_per_s, dtype=float)
-        model.drag_quadratic_per_m_ = np.asarray(drag_quadratic_per_m, dtype=float)
-        model.accel_ext_m_s2_ = np.asarray(accel_ext_m_s2, dtype=float)
-        model.accel_ext_per_flight_ = model.accel_ext_m_s2_[None, :]
-        model.stderr_, model.stderr_method_ = {}, None
+        columns = tuple(input_columns or default_columns(veh, control_kind))
+        model.input_columns_ = (*columns, "vbat") if use_vbat else columns
+        model.control_kind_ = control_kind
+        model.control_normalisation_ = known_record(control_kind, columns)
+        accel_ext = np.asarray(accel_ext_m_s2, dtype=float)
+        model.params_ = GreyBoxParams(
+            vehicle=veh,
+            inertia_kg_m2=np.asarray(
+                veh.inertia_kg_m2 if inertia_kg_m2 is None else inertia_kg_m2, dtype=float
+            ),
+            input_lag_s=np.array(
+                [0.0 if c == "vbat" else float(input_lag_s) for c in model.input_columns_]
+            ),
+            thrust_coef=np.asarray(thrust_coef_m_s2, dtype=float) if motors else np.zeros(3),
+            collective_gain=0.0 if motors else float(collective_gain),
+            moment_gain=np.asarray(moment_gain, dtype=float),
+            motor_gain=np.ones(veh.n_motors if motors else 0),
+            thrust_tilt=np.zeros(2),
+            vbat_mode="power" if use_vbat else "none",
+            vbat_exponent=float(vbat_exponent) if use_vbat else 0.0,
+            vbat_ref_v=float(vbat_ref_v) if use_vbat and vbat_ref_v else 1.0,
+            vbat_offset=0.0,
+            drag_per_s=np.asarray(drag_per_s, dtype=float),
+            drag_quadratic_per_m=np.asarray(drag_quadratic_per_m, dtype=float),
+            accel_ext_per_flight=accel_ext[None, :],
+            accel_ext_m_s2=accel_ext,
+            stderr={},
+            # the truth's thrust map is in the command normalised to [0, 1] by its range
+            command_offset=0.0,
+            command_span=1.0,
+        )
+        model.stderr_method_ = None
         model.fit_time_s_, model.training_data_ = None, []
         return model
-
-    def _set_known_inputs(
-        self, columns: Sequence[str] | None, lag_s: float, vbat_ref_v: float | None
-    ) -> None:
-        """`from_params`' input columns, their lags and the battery scaling (None: none)."""
-        self.vbat_mode_ = "none" if vbat_ref_v is None else "power"
-        self.vbat_scaling = False if vbat_ref_v is None else "power"
-        self.vbat_ref_v_ = 1.0 if vbat_ref_v is None else float(vbat_ref_v)
-        self.vbat_offset_ = 0.0
-        columns = tuple(columns or _default_columns(self.vehicle_, self.control_kind_))
-        self.input_columns_ = columns if vbat_ref_v is None else (*columns, "vbat")
-        self.input_lag_s_ = np.array(
-            [0.0 if c == "vbat" else float(lag_s) for c in self.input_columns_]
-        )
-        self.control_normalisation_ = known_record(self.control_kind_, columns)
 
     # -- fitting ------------------------------------------------------------------------
     def _validate_hyperparameters(self) -> None:
@@ -281,22 +332,6 @@ class GreyBox(DynamicsModel):
             raise FitError(
                 f"greybox: input_lag {self.input_lag!r}; use one of {', '.join(INPUT_LAGS)}"
             )
-
-    def _resolve_vehicle(self, train: Sequence[FlightDataset]) -> Vehicle | None:
-        """The vehicle file's vehicle, or None when the flights say ``vehicle unknown``."""
-        if self.vehicle is not None:
-            return load_vehicle(self.vehicle)
-        names = {ds.meta.vehicle for ds in train}
-        if names == {"unknown"}:
-            return None
-        names = {str(ds.meta.get("vehicle")) for ds in train}
-        if len(names) != 1 or "None" in names:
-            raise FitError(
-                f"greybox: training flights name vehicle(s) {sorted(names)} in their metadata; "
-                "give one with GreyBox(vehicle=NAME_OR_TOML)"
-            )
-        vdef = train[0].meta["vehicle"]
-        return vehicle_from_dict(vdef) if isinstance(vdef, dict) else load_vehicle(vdef)
 
     def fit(self, train: Sequence[FlightDataset], *, val: Sequence[FlightDataset] = ()) -> Self:
         """Fit the coefficients on `train` (`val` is not needed by a least-squares fit).
@@ -330,8 +365,7 @@ class GreyBox(DynamicsModel):
             mode = "offset" if usable else "none"
         if mode == "none" and spec.exogenous_columns:
             spec = InputSpec(spec.control_kind, spec.control_columns, (), spec.normalisation)
-        self.vbat_mode_ = mode
-        known = self._resolve_vehicle(train)
+        known = resolve_vehicle(self.vehicle, train)
         vehicle = known or placeholder_vehicle(len(spec.control_columns), spec.control_kind)
         if spec.control_kind == "motors" and len(spec.control_columns) != vehicle.n_motors:
             raise FitError(
@@ -341,19 +375,18 @@ class GreyBox(DynamicsModel):
         flights = flight_arrays(
             train, spec.columns, family=self.name, skip_saturated=self.skip_saturated
         )
-        self.vehicle_ = vehicle
+        settings = self._settings(spec.control_kind, spec.columns, mode)
         self.control_kind_ = spec.control_kind
         self.input_columns_ = spec.columns
         self.control_normalisation_ = spec.normalisation
-        self.command_offset_, self.command_span_ = 0.0, 1.0  # commands arrive in [0, 1]
-        self.inertia_kg_m2_ = np.asarray(vehicle.inertia_kg_m2, dtype=float)
         if spec.control_kind == ATTITUDE_KIND:
-            return self._fit_loop(train, flights, known, started)
-        problem = _Problem(self, flights)
+            return self._fit_loop(train, flights, settings, vehicle, known, started)
+        # commands arrive in [0, 1]: the record's default command offset and span
+        problem = _Problem(settings, flights, vehicle, np.asarray(vehicle.inertia_kg_m2, float))
         check_sample_count(self.name, problem.n_rows, problem.n_params, 6)
         geometry = problem.identify_geometry(known is not None) if problem.motors else None
         theta, stderr = problem.solve(self.max_nfev)
-        problem.assign(theta, stderr)
+        self.params_ = problem.to_params(theta, stderr)
         self.identification_ = {
             "geometry": geometry.to_dict() if geometry else None,
             "vehicle": "unknown" if known is None else known.name,
@@ -372,21 +405,34 @@ class GreyBox(DynamicsModel):
         self.fit_time_s_ = time.perf_counter() - started
         return self
 
+    def _settings(self, control_kind: str, columns: tuple[str, ...], mode: str) -> FitSettings:
+        """The hyperparameters of this fit, resolved against the flights."""
+        return FitSettings(
+            control_kind=control_kind,
+            input_columns=columns,
+            vbat_mode=mode,
+            thrust_map=self.thrust_map,
+            drag=self.drag,
+            input_lag=self.input_lag,
+            motor_gains=self.motor_gains,
+            thrust_tilt=self.thrust_tilt,
+            external_force=self.external_force,
+            angular_targets=self.angular_targets,
+        )
+
     def _fit_loop(
         self,
         train: Sequence[FlightDataset],
         flights: list[Any],
+        settings: FitSettings,
+        vehicle: Vehicle,
         known: Vehicle | None,
         started: float,
     ) -> Self:
         """The attitude-thrust fit (`sysid.models.greybox._attitude`)."""
         n_rows = sum(int(f.keep.sum()) for f in flights)
         check_sample_count(self.name, n_rows, 26, 6)
-        self.inertia_kg_m2_ = np.ones(3)
-        self.thrust_tilt_, self.motor_gain_ = np.zeros(2), np.zeros(0)
-        self.collective_gain_ = self.vbat_exponent_ = self.vbat_offset_ = 0.0
-        self.vbat_ref_v_ = 1.0
-        record = fit_loop(self, flights)
+        self.params_, record = fit_loop(settings, flights, vehicle)
         self.identification_ = {
             "geometry": None,
             "vehicle": "unknown" if known is None else known.name,
@@ -397,76 +443,11 @@ class GreyBox(DynamicsModel):
         self.fit_time_s_ = time.perf_counter() - started
         return self
 
-    # -- evaluation ---------------------------------------------------------------------
-    def _input_map(
-        self, u: np.ndarray, partials: bool
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray | None]:
-        """Specific thrust A (n,), alpha (n, 3) and their partials (n, m), (n, 3, m)."""
-        n, m = u.shape
-        if self.control_kind_ == "motors":
-            vehicle = self.vehicle_
-            n_mot = vehicle.n_motors
-            span = self.command_span_
-            c = (u[:, :n_mot] - self.command_offset_) / span
-            k0, k1, k2 = self.thrust_coef_
-            gain = self.motor_gain_
-            base = gain * (k0 + k1 * c + k2 * c**2)
-            scale = np.ones(n)
-            offset = np.zeros(n)
-            has_vbat = "vbat" in self.input_columns_
-            if has_vbat:
-                vbat = u[:, self.input_columns_.index("vbat")]
-                if self.vbat_mode_ == "power":
-                    scale = (vbat / self.vbat_ref_v_) ** self.vbat_exponent_
-                elif self.vbat_mode_ == "offset":
-                    offset = self.vbat_offset_ * (vbat - self.vbat_ref_v_)
-            a = base * scale[:, None] + offset[:, None]
-            geometry = motor_geometry(vehicle)
-            thrust = a.sum(axis=1)
-            alpha = self.moment_gain_ * (a @ geometry.T)
-            if not partials:
-                return thrust, alpha, None, None
-            da_dc = gain * (k1 + 2.0 * k2 * c) * scale[:, None] / span  # (n, N)
-            d_thrust = np.zeros((n, m))
-            d_thrust[:, :n_mot] = da_dc
-            d_alpha = np.zeros((n, 3, m))
-            d_alpha[:, :, :n_mot] = self.moment_gain_[None, :, None] * (
-                geometry[None, :, :] * da_dc[:, None, :]
-            )
-            if has_vbat:
-                j = self.input_columns_.index("vbat")
-                d_scale = (
-                    self.vbat_exponent_ * scale / vbat
-                    if self.vbat_mode_ == "power"
-                    else np.zeros(n)
-                )
-                da_dv = base * d_scale[:, None]
-                if self.vbat_mode_ == "offset":
-                    da_dv = da_dv + self.vbat_offset_
-                d_thrust[:, j] = da_dv.sum(axis=1)
-                d_alpha[:, :, j] = self.moment_gain_ * (da_dv @ geometry.T)
-            return thrust, alpha, d_thrust, d_alpha
-        thrust = self.collective_gain_ * u[:, 0]
-        alpha = self.moment_gain_ * u[:, 1:4]
-        if not partials:
-            return thrust, alpha, None, None
-        d_thrust = np.zeros((n, m))
-        d_thrust[:, 0] = self.collective_gain_
-        d_alpha = np.zeros((n, 3, m))
-        d_alpha[:, [0, 1, 2], [1, 2, 3]] = self.moment_gain_
-        return thrust, alpha, d_thrust, d_alpha
-
-    def _rigid_body_kwargs(self) -> dict[str, Any]:
-        """The fitted coefficients as keywords of `sysid.rigid_body` (vectorised forms)."""
-        tilted = bool(np.any(self.thrust_tilt_))
-        return {
-            "inertia_kg_m2": self.inertia_kg_m2_,
-            "drag_per_s": self.drag_per_s_,
-            "drag_quadratic_per_m": self.drag_quadratic_per_m_,
-            "accel_ext_m_s2": self.accel_ext_m_s2_,
-            # thrust along -R (t_x, t_y, 1); None keeps the cheaper e3 column
-            "thrust_axis": np.array([*self.thrust_tilt_, 1.0]) if tilted else None,
-        }
+    # -- evaluation (`sysid.models.greybox._predict`) ---------------------------------------
+    def _fitted_params(self) -> GreyBoxParams:
+        self.check_fitted()
+        assert self.params_ is not None  # a fitted grey-box always has its record
+        return self.params_
 
     def derivative(self, s: np.ndarray, u: np.ndarray) -> np.ndarray:
         """State derivative ``(n, 12)`` (SI units) from states ``(n, 12)`` and lagged inputs.
@@ -481,10 +462,9 @@ class GreyBox(DynamicsModel):
             such as ``vbat`` in V), already through the model's input lag (`model_inputs`).
         """
         s, u = self._check_arrays(s, u)
-        if self.control_kind_ == ATTITUDE_KIND:
-            return self.loop_.derivative(s, u)
-        thrust, alpha, _, _ = self._input_map(u, partials=False)
-        return rigid_body_derivative(s, thrust, alpha, **self._rigid_body_kwargs())
+        return _predict.derivative(
+            self._fitted_params(), self.control_kind_, self.input_columns_, s, u
+        )
 
     def derivative_one(self, s: np.ndarray, u: np.ndarray) -> np.ndarray:
         """`derivative` of one state ``(12,)`` and input ``(m,)`` in Python floats.
@@ -496,7 +476,7 @@ class GreyBox(DynamicsModel):
         u
             One lagged input ``(m,)``, as a row of the inputs of `derivative`.
         """
-        self.check_fitted()
+        p = self._fitted_params()
         s_row = np.asarray(s, dtype=float).reshape(-1).tolist()
         u_row = np.asarray(u, dtype=float).reshape(-1).tolist()
         if len(s_row) != 12 or len(u_row) != len(self.input_columns_):
@@ -504,18 +484,7 @@ class GreyBox(DynamicsModel):
         if self.control_kind_ == ATTITUDE_KIND:
             return self.derivative(np.reshape(s, (1, -1)), np.reshape(u, (1, -1)))[0]
         try:
-            thrust, alpha = self._input_map_one(u_row)
-            tx, ty = self.thrust_tilt_.tolist()
-            f = rigid_body_row(
-                s_row,
-                thrust,
-                alpha,
-                inertia_kg_m2=self.inertia_kg_m2_.tolist(),
-                drag_per_s=self.drag_per_s_.tolist(),
-                drag_quadratic_per_m=self.drag_quadratic_per_m_.tolist(),
-                accel_ext_m_s2=self.accel_ext_m_s2_.tolist(),
-                thrust_axis=(tx, ty, 1.0),
-            )
+            f = _predict.derivative_row(p, self.control_kind_, self.input_columns_, s_row, u_row)
         except (ValueError, OverflowError, ZeroDivisionError):
             # Non-finite or out-of-domain values (inf angles, a negative battery voltage
             # under a power law): numpy's inf/nan semantics.
@@ -524,29 +493,9 @@ class GreyBox(DynamicsModel):
         return np.array(f)
 
     def _input_map_one(self, u_row: list[float]) -> tuple[float, list[float]]:
-        """`_input_map` of one input row: specific thrust and alpha ``(3,)``."""
-        moment_gain = self.moment_gain_.tolist()
-        if self.control_kind_ != "motors":
-            thrust = self.collective_gain_ * u_row[0]
-            return thrust, [g * x for g, x in zip(moment_gain, u_row[1:4], strict=True)]
-        vehicle = self.vehicle_
-        span, lo = self.command_span_, self.command_offset_
-        k0, k1, k2 = self.thrust_coef_.tolist()
-        scale, offset = 1.0, 0.0
-        if "vbat" in self.input_columns_:
-            vbat = u_row[self.input_columns_.index("vbat")]
-            if self.vbat_mode_ == "power":
-                scale = math.pow(vbat / self.vbat_ref_v_, self.vbat_exponent_)
-            elif self.vbat_mode_ == "offset":
-                offset = self.vbat_offset_ * (vbat - self.vbat_ref_v_)
-        a = []
-        for gain, command in zip(self.motor_gain_.tolist(), u_row[: vehicle.n_motors], strict=True):
-            c = (command - lo) / span
-            a.append(gain * (k0 + k1 * c + k2 * c * c) * scale + offset)
-        arms = motor_geometry(vehicle).tolist()
-        alpha = [g * sum(r * x for r, x in zip(row, a, strict=True))
-                 for g, row in zip(moment_gain, arms, strict=True)]  # fmt: skip
-        return sum(a), alpha
+        """Specific thrust and alpha ``(3,)`` of one input row (`_predict.input_map_one`)."""
+        p = self._fitted_params()
+        return _predict.input_map_one(p, self.control_kind_, self.input_columns_, u_row)
 
     def jacobians(self, s: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Analytic ``A`` ``(n, 12, 12)`` and ``B`` ``(n, 12, m)``.
@@ -561,15 +510,9 @@ class GreyBox(DynamicsModel):
             such as ``vbat`` in V), already through the model's input lag (`model_inputs`).
         """
         s, u = self._check_arrays(s, u)
-        if self.control_kind_ == ATTITUDE_KIND:
-            return self.loop_.jacobians(s, u)
-        thrust, alpha, d_thrust, d_alpha = self._input_map(u, partials=True)
-        terms: RigidBodyPartials = rigid_body_partials(
-            s, thrust, alpha, **self._rigid_body_kwargs()
+        return _predict.jacobians(
+            self._fitted_params(), self.control_kind_, self.input_columns_, s, u
         )
-        # chain rule through the input map: df/du = df/dA dA/du + df/dalpha dalpha/du
-        b = terms.df_dA[:, :, None] * d_thrust[:, None, :] + terms.df_dalpha @ d_alpha
-        return terms.df_ds, b
 
     def hover_input(self) -> np.ndarray:
         """Lagged input ``(m,)`` that holds the vehicle level and still (zero moments).
@@ -578,181 +521,47 @@ class GreyBox(DynamicsModel):
         each from its motor's efficiency; ``vbat`` at its reference value. A thrust tilt
         (`thrust_tilt`) is ignored: level holding then needs the attitude that cancels it.
         """
-        self.check_fitted()
-        m = len(self.input_columns_)
-        if self.control_kind_ == ATTITUDE_KIND:
-            return self.loop_.hover_input(m)
-        u = np.zeros(m)
-        if self.control_kind_ != "motors":
-            u[0] = (GRAVITY_M_S2 - self.accel_ext_m_s2_[2]) / self.collective_gain_
-            return u
-        if "vbat" in self.input_columns_:
-            u[self.input_columns_.index("vbat")] = self.vbat_ref_v_
-        vehicle = self.vehicle_
-        n_mot = vehicle.n_motors
-        # equal thrusts: zero moments; each motor's command from its own efficiency
-        target = (GRAVITY_M_S2 - self.accel_ext_m_s2_[2]) / n_mot
-        for i, g in enumerate(self.motor_gain_):
-            k0, k1, k2 = g * self.thrust_coef_
-            roots = np.roots([k2, k1, k0 - target]) if k2 else np.array([(target - k0) / k1])
-            real = roots[np.isreal(roots)].real
-            c = real[real >= 0].min() if (real >= 0).any() else real.max()
-            u[i] = self.command_offset_ + c * self.command_span_
-        return u
+        p = self._fitted_params()
+        return _predict.hover_input(p, self.control_kind_, self.input_columns_)
 
-    # -- storage ------------------------------------------------------------------------
+    # -- storage (`sysid.models.greybox._record`) ----------------------------------------
     def _to_record(self) -> tuple[dict[str, Any], None]:
-        if self.control_kind_ == ATTITUDE_KIND:
-            coeffs = self.loop_.coefficients(loop_lags(self))
-        else:
-            coeffs = self._input_map_coefficients()
-            coeffs.update(self._body_coefficients())
-        record = {
-            "coefficients": coeffs,
-            "stderr_method": self.stderr_method_,
-            "identification": getattr(self, "identification_", None),
-        }
-        return {**record, "state": self._state_record()}, None
-
-    def _input_map_coefficients(self) -> dict[str, Any]:
-        """model.json coefficients of the thrust and moment map, with standard errors."""
-        se = self.stderr_
-        coeffs: dict[str, Any] = {}
-        if self.control_kind_ == "motors":
-            for j in range(3):
-                coeffs[f"thrust_k{j}_m_s2"] = coefficient(
-                    self.thrust_coef_[j],
-                    se.get(f"thrust_k{j}"),
-                    f"m/s^2 per motor at command c normalised to [0, 1] (c^{j})",
-                )
-            coeffs["vbat_exponent"] = coefficient(
-                self.vbat_exponent_,
-                se.get("vbat_exponent"),
-                "1 (thrust scales as (vbat / vbat_ref)^p; 0 without vbat_scaling)",
-            )
-            coeffs["vbat_ref_v"] = coefficient(self.vbat_ref_v_, None, "V")
-            coeffs["vbat_offset_m_s2_per_v"] = coefficient(
-                self.vbat_offset_,
-                se.get("vbat_offset"),
-                "m/s^2 per V per motor (vbat_scaling='offset'; 0 otherwise)",
-            )
-            coeffs["motor_gain"] = coefficient(
-                self.motor_gain_, se.get("motor_gain"), "1, per motor, mean 1"
-            )
-            unit = "roll, pitch: m/J (1/m^2); yaw: m k_yaw / J_z (1/m)"
-            if self.vehicle_.source == "data":
-                # no mass or inertia: gains per unit of the data's arm, no k_yaw to derive
-                unit = "rad/s^2 per m/s^2 of one motor's specific thrust, per unit arm"
-            else:
-                kyaw_scale = self.inertia_kg_m2_[2] / self.vehicle_.mass_kg
-                se_yaw = se.get("moment_gain")
-                coeffs["yaw_torque_per_thrust_m"] = coefficient(
-                    self.moment_gain_[2] * kyaw_scale,
-                    None if se_yaw is None else se_yaw[2] * kyaw_scale,
-                    "m (derived from moment_gain[2] with the vehicle file's J_z / mass)",
-                )
-        else:
-            coeffs["collective_gain"] = coefficient(
-                self.collective_gain_, se.get("collective_gain"), "m/s^2 per unit of u1"
-            )
-            unit = "rad/s^2 per unit of u2, u3, u4"
-        coeffs["moment_gain"] = coefficient(self.moment_gain_, se.get("moment_gain"), unit)
-        return coeffs
-
-    def _body_coefficients(self) -> dict[str, Any]:
-        """model.json coefficients of the lag, drag, tilt and external acceleration."""
-        se = self.stderr_
-        coeffs: dict[str, Any] = {}
-        coeffs["input_lag_s"] = coefficient(
-            float(self.input_lag_s_[0]) if len(self.input_lag_s_) else 0.0,
-            se.get("input_lag"),
-            "s (first-order lag of the commands)",
+        fields = record_fields(
+            self._fitted_params(),
+            self.control_kind_,
+            self.input_columns_,
+            self.stderr_method_,
+            self.identification_,
         )
-        coeffs["drag_per_s"] = coefficient(self.drag_per_s_, se.get("drag"), "1/s, body FRD")
-        coeffs["thrust_tilt_rad"] = coefficient(
-            self.thrust_tilt_, se.get("thrust_tilt"), "rad, thrust axis -(t_x, t_y, 1) body FRD"
-        )
-        coeffs["drag_quadratic_per_m"] = coefficient(
-            self.drag_quadratic_per_m_, se.get("drag_quadratic"), "1/m, body FRD"
-        )
-        coeffs["accel_ext_m_s2"] = coefficient(
-            self.accel_ext_per_flight_,
-            se.get("accel_ext"),
-            "m/s^2 NED, per training flight (predictions use their mean)",
-        )
-        return coeffs
-
-    def _state_record(self) -> dict[str, Any]:
-        """Everything `_set_record` needs to rebuild the fitted model."""
-        return {
-            "vehicle": self.vehicle_.to_dict(),
-            "inertia_kg_m2": self.inertia_kg_m2_,
-            "thrust_coef": self.thrust_coef_,
-            "collective_gain": self.collective_gain_,
-            "moment_gain": self.moment_gain_,
-            "vbat_exponent": self.vbat_exponent_,
-            "vbat_ref_v": self.vbat_ref_v_,
-            "vbat_mode": self.vbat_mode_,
-            "vbat_offset": self.vbat_offset_,
-            "motor_gain": self.motor_gain_,
-            "thrust_tilt": self.thrust_tilt_,
-            "drag_per_s": self.drag_per_s_,
-            "drag_quadratic_per_m": self.drag_quadratic_per_m_,
-            "accel_ext_m_s2": self.accel_ext_m_s2_,
-            "accel_ext_per_flight": self.accel_ext_per_flight_,
-            "stderr": self.stderr_,
-            "attitude_loop": self.loop_.to_state() if self.control_kind_ == ATTITUDE_KIND else None,
-        }
+        return fields, None
 
     def _set_record(self, record: dict[str, Any], weights: Any) -> None:
-        st = record["state"]
-        self.vehicle_ = vehicle_from_dict(st["vehicle"])
-        if self.control_normalisation_ is None:
-            # a legacy model: raw commands, normalised inside by the vehicle's range
-            lo, hi = self.vehicle_.command_min, self.vehicle_.command_max
-            self.command_offset_, self.command_span_ = lo, hi - lo
-        else:
-            self.command_offset_, self.command_span_ = 0.0, 1.0
-        for key in (
-            "inertia_kg_m2",
-            "thrust_coef",
-            "moment_gain",
-            "drag_per_s",
-            "drag_quadratic_per_m",
-            "accel_ext_m_s2",
-            "accel_ext_per_flight",
-        ):
-            setattr(self, f"{key}_", np.asarray(st[key], dtype=float))
-        self.collective_gain_ = float(st["collective_gain"])
-        self.vbat_exponent_ = float(st["vbat_exponent"])
-        self.vbat_ref_v_ = float(st["vbat_ref_v"])
-        # model folders written before these coefficients existed lack them
-        legacy = "power" if "vbat" in self.input_columns_ else "none"
-        self.vbat_mode_ = str(st.get("vbat_mode", legacy))
-        self.vbat_offset_ = float(st.get("vbat_offset", 0.0))
-        n_mot = self.vehicle_.n_motors if self.control_kind_ == "motors" else 0
-        self.motor_gain_ = np.asarray(st.get("motor_gain", np.ones(n_mot)), dtype=float)
-        self.thrust_tilt_ = np.asarray(st.get("thrust_tilt", np.zeros(2)), dtype=float)
-        self.stderr_ = {
-            k: (np.asarray(v) if isinstance(v, list) else v) for k, v in st["stderr"].items()
-        }
+        self.params_ = params_from_record(
+            record, self.input_columns_, self.control_kind_, self.control_normalisation_
+        )
         self.stderr_method_ = record.get("stderr_method")
         self.identification_ = record.get("identification")
-        if st.get("attitude_loop") is not None:
-            self.loop_ = AttitudeLoop.from_state(st["attitude_loop"])
 
+    @classmethod
+    def from_record(
+        cls, record: Mapping[str, Any], control_normalisation: Mapping[str, Any] | None
+    ) -> GreyBox:
+        """The fitted grey-box of a record nested in another family's model.json.
 
-def _as_vehicle(vehicle: str | Vehicle | Mapping[str, Any]) -> Vehicle:
-    """A `Vehicle` from a name, a TOML path, a `Vehicle.to_dict` dict or a `Vehicle`."""
-    if isinstance(vehicle, Vehicle):
-        return vehicle
-    if isinstance(vehicle, Mapping):
-        return vehicle_from_dict(vehicle)
-    return load_vehicle(str(vehicle))
-
-
-def _default_columns(vehicle: Vehicle, control_kind: str) -> tuple[str, ...]:
-    """``m1 .. mN`` for motor commands, ``u1 .. u4`` for a wrench."""
-    if control_kind == "motors":
-        return tuple(f"m{i}" for i in range(1, vehicle.n_motors + 1))
-    return ("u1", "u2", "u3", "u4")
+        Parameters
+        ----------
+        record
+            The nested record: ``hyperparameters``, ``input_columns``, ``control_kind``,
+            ``input_lag_s`` and the grey-box's own fields (``state``...).
+        control_normalisation
+            The outer model's control normalisation record (the grey-box shares its control
+            space); None for a legacy model on raw commands.
+        """
+        model = cls(**record["hyperparameters"])
+        model.input_columns_ = tuple(record["input_columns"])
+        model.control_kind_ = record["control_kind"]
+        model.control_normalisation_ = (
+            None if control_normalisation is None else dict(control_normalisation)
+        )
+        model._set_record(dict(record), None)
+        return model

@@ -65,3 +65,31 @@ def motor_gains(deviations: np.ndarray) -> np.ndarray:
     """Per-motor efficiencies ``(N,)`` of mean 1 from ``N - 1`` free deviations."""
     d = np.asarray(deviations, dtype=float)
     return 1.0 + np.append(d, -d.sum())
+
+
+@dataclass(frozen=True)
+class FitSettings:
+    """What one grey-box fit is asked for: its hyperparameters resolved against the flights.
+
+    Attributes
+    ----------
+    control_kind
+        The flights' control kind.
+    input_columns
+        The input columns: controls, then ``vbat`` where it is used.
+    vbat_mode
+        ``none``, ``power`` or ``offset`` (``auto`` resolved).
+    thrust_map, drag, input_lag, motor_gains, thrust_tilt, external_force, angular_targets
+        The `GreyBox` hyperparameters of those names.
+    """
+
+    control_kind: str
+    input_columns: tuple[str, ...]
+    vbat_mode: str
+    thrust_map: str
+    drag: str
+    input_lag: str
+    motor_gains: bool
+    thrust_tilt: bool
+    external_force: bool
+    angular_targets: str

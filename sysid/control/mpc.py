@@ -10,11 +10,13 @@ with the commands applied.
 `adaptive-mpc` is the same MPC with a disturbance estimated in flight, before each solve:
 
 - ``acceleration`` (the default, any family): a Kalman filter on the velocity and an external
-  acceleration added to the model's (a random walk of `MpcSettings.accel_walk_m_s2`): the
-  velocity is predicted over the last control step by the model plus the estimate, and
-  corrected by the measured velocity;
-- ``wind`` (a model with `update_wind`, ``greybox-wind``): the model's own wind filter,
-  corrected by the forward difference of the measured velocity against the model's.
+  acceleration added to the model's (`sysid.control.disturbed`, which forwards the model's
+  capabilities; a random walk of `MpcSettings.accel_walk_m_s2`): the velocity is predicted
+  over the last control step by the model plus the estimate, and corrected by the measured
+  velocity;
+- ``wind`` (an `sysid.models.capabilities.OnlineWind`, ``greybox-wind``): the model's own
+  wind filter, corrected by the forward difference of the measured velocity against the
+  model's.
 
 Each filter's measurement noise is the variance of its innovations over the first
 `NOISE_WINDOW_S` (before it, a default). The reference attitude then points the thrust
@@ -29,6 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from sysid.control.disturbed import disturbed
 from sysid.control.weights import (
     BRYSON_COMMAND_SCALE,
     BRYSON_STATE_SCALE,
@@ -38,6 +41,7 @@ from sysid.control.weights import (
 from sysid.frames import GRAVITY_M_S2
 from sysid.input_lag import lag_discretisation
 from sysid.models.base import DynamicsModel
+from sysid.models.capabilities import OnlineWind
 from sysid.sim.plant import Measurement
 from sysid.trajopt import TrackingProblem, solve_tracking
 
@@ -45,7 +49,6 @@ __all__ = ["MpcController", "MpcSettings"]
 
 NOISE_WINDOW_S = 1.0
 PRIOR_ACCEL_M_S2 = 5.0  # prior standard deviation of the external acceleration
-SCALAR_ROWS = 32  # up to this many rows, the model is evaluated row by row
 MODEL_ACCEL_NOISE_M_S2 = 0.1  # the model's acceleration error beyond the estimate, per step
 MAX_REFERENCE_TILT_RAD = 0.7  # the adaptive reference attitude's limit per axis
 DEFAULT_NOISE_M2_S4 = 1.0
@@ -124,12 +127,12 @@ class MpcController:
         self.name = "adaptive-mpc" if adaptive else "mpc"
         self.model = copy.deepcopy(model)
         self.adaptive = adaptive
-        self.planning = _Disturbed(self.model)
+        self.planning = disturbed(self.model)
         if self.settings.disturbance not in ("wind", "acceleration"):
             raise ControlError(
                 f"adaptive-mpc: disturbance {self.settings.disturbance!r}; use wind or acceleration"
             )
-        self.estimate_wind = adaptive and hasattr(self.model, "update_wind")
+        self.estimate_wind = adaptive and isinstance(self.model, OnlineWind)
         self.estimate_wind &= self.settings.disturbance == "wind"
         self.accel_cov = np.diag([0.1**2] * 3 + [PRIOR_ACCEL_M_S2**2] * 3)  # velocity, accel
         if self.estimate_wind:
@@ -167,7 +170,7 @@ class MpcController:
         step), or the estimated wind itself; None where neither exists."""
         if self.estimate_wind:
             return self.wind_estimate_m_s
-        if not self.adaptive or self.last is None or not hasattr(self.model, "wind_m_s_"):
+        if not self.adaptive or self.last is None or not isinstance(self.model, OnlineWind):
             return None
         s, u = self.last
         base = np.array(self.model.wind_m_s_, dtype=float)
@@ -320,32 +323,3 @@ class MpcController:
             rate_weight=1.0 / BRYSON_COMMAND_SCALE**2,
             lag_state0=self.lag_state if self.lagged.any() else None,
         )
-
-
-class _Disturbed:
-    """The model with an external acceleration added to its own (what `TrackingProblem` and
-    `solve_tracking` ask of a model)."""
-
-    def __init__(self, model: DynamicsModel) -> None:
-        self.model = model
-        self.accel_m_s2 = np.zeros(3)
-        self.input_columns = model.input_columns
-        self.input_lag_s_ = getattr(model, "input_lag_s_", None)
-        self.control_normalisation_ = getattr(model, "control_normalisation_", None)
-
-    def derivative(self, s: np.ndarray, u: np.ndarray) -> np.ndarray:
-        if len(s) <= SCALAR_ROWS:
-            # a horizon's rows: the scalar path costs less than the array code's overhead
-            out = np.array([self.model.derivative_one(a, b) for a, b in zip(s, u, strict=True)])
-        else:
-            out = np.array(self.model.derivative(s, u), dtype=float)
-        out[:, 3:6] += self.accel_m_s2
-        return out
-
-    def derivative_one(self, s: np.ndarray, u: np.ndarray) -> np.ndarray:
-        out = np.array(self.model.derivative_one(s, u), dtype=float)
-        out[3:6] += self.accel_m_s2
-        return out
-
-    def jacobians(self, s: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        return self.model.jacobians(s, u)

@@ -1,7 +1,9 @@
 """Model families and the model contract.
 
 Every family implements `DynamicsModel` and is listed in `ALL_MODELS` (family name -> class),
-so one contract test suite runs over every family. `load_model` reads any saved model folder.
+so one contract test suite runs over every family. What a family offers beyond the contract is
+a type it subclasses (`sysid.models.capabilities`: `SmoothedJacobians`, `OnlineWind`,
+`OnlinePredictor`). `load_model` reads any saved model folder.
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ from sysid.models.base import (
     model_inputs,
     read_model_folder,
 )
+from sysid.models.capabilities import OnlinePredictor, OnlineWind, SmoothedJacobians
 from sysid.models.greybox import GreyBox, GreyBoxParams
 from sysid.models.greybox_wind import GreyBoxWind
 from sysid.models.hybrid import HybridModel
@@ -76,6 +79,9 @@ __all__ = [
     "ModelInputError",
     "NNAdaptive",
     "NotFittedError",
+    "OnlinePredictor",
+    "OnlineWind",
+    "SmoothedJacobians",
     "apply_input_lag",
     "lag_discretisation",
     "load_model",

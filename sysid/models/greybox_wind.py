@@ -51,6 +51,7 @@ from sysid.models.base import (
     flight_arrays,
     model_inputs,
 )
+from sysid.models.capabilities import OnlinePredictor, OnlineWind
 from sysid.models.greybox import KINDS, GreyBox
 from sysid.rigid_body import (
     rigid_body_derivative,
@@ -67,7 +68,7 @@ _N_SHARED = 9  # d (3), g_h, g_a, k_A, c (3)
 _FD_STEP = 1e-6
 
 
-class GreyBoxWind(DynamicsModel):
+class GreyBoxWind(DynamicsModel, OnlineWind, OnlinePredictor):
     """Grey-box with drag and thrust on the air-relative velocity and a per-flight wind.
 
     Parameters

@@ -48,6 +48,7 @@ from sysid.models.base import (
     split_flights,
     stack_rows,
 )
+from sysid.models.capabilities import SmoothedJacobians
 from sysid.models.training import GroupMLP, TrainConfig, train_network
 
 NETWORK_KINDS = ("motors", "wrench_si", "wrench_normalised", "attitude_thrust")
@@ -72,7 +73,7 @@ def assemble(s: torch.Tensor, dynamics: torch.Tensor) -> torch.Tensor:
     return torch.cat([p_dot, dynamics[..., 0:3], euler_dot, dynamics[..., 3:6]], dim=-1)
 
 
-class NetworkModel(DynamicsModel):
+class NetworkModel(DynamicsModel, SmoothedJacobians):
     """Shared machinery of the network families: features, training, autograd, storage.
 
     Subclasses define `features` (torch, differentiable) and `groups` (which features each

@@ -60,6 +60,7 @@ from sysid.models.base import (
     resolve_inputs,
     split_flights,
 )
+from sysid.models.capabilities import OnlinePredictor
 from sysid.models.hybrid import HybridModel
 from sysid.models.nn import smoothed_forward
 from sysid.models.training import (
@@ -73,7 +74,7 @@ from sysid.models.training import (
 _STD_FLOOR = 1e-8
 
 
-class NNAdaptive(HybridModel):
+class NNAdaptive(HybridModel, OnlinePredictor):
     """Grey-box physics plus a shared residual basis ``phi`` with a linear head per condition.
 
     Parameters

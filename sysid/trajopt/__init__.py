@@ -3,11 +3,13 @@
 The package is split after python-control's ``optimal`` Problem/Result/solve shape:
 
 - `sysid.trajopt.problem`: the tracking problem (`TrackingProblem`: window, weights,
-  bounds, the model's rollout and linearisation about a node trajectory, the cost ``J``) and
-  its result (`TrackingResult`);
+  bounds, the model's rollout and linearisation about a node trajectory, the cost ``J``);
+- `sysid.trajopt.result`: what a solve returns, `TrackingResult`, and why it stopped,
+  `TrackingStatus` (beside each other, importing nothing of the package);
 - `sysid.trajopt.solver`: `solve_tracking`, the sequential convex programming iteration
   (condensed multiple shooting, SLSQP subproblems with Cholesky preconditioning, trust
-  region, merit function, ratio and convergence tests; `TrackingStatus`);
+  region, merit function, ratio and convergence tests);
+- `sysid.trajopt.lockstep`: many solves driven in lock step, their model evaluations batched;
 - `sysid.validate.scp`: `scp_across_log`, windows along held-out flights and the
   summary over them.
 
@@ -24,17 +26,16 @@ from sysid.trajopt.problem import (
     YAW_INDEX,
     TrackingError,
     TrackingProblem,
-    TrackingResult,
     command_range,
     command_span,
 )
+from sysid.trajopt.result import TrackingResult, TrackingStatus
 from sysid.trajopt.solver import (
     ACCEPT_RATIO,
     GOOD_RATIO,
     POOR_RATIO,
     RIDGE,
     SHRINK,
-    TrackingStatus,
     solve_tracking,
 )
 

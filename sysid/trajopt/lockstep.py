@@ -25,7 +25,9 @@ from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 
-from sysid.trajopt.problem import N_STATES, TrackingProblem, TrackingResult
+from sysid.models.capabilities import SmoothedJacobians
+from sysid.trajopt.problem import N_STATES, TrackingProblem
+from sysid.trajopt.result import TrackingResult
 
 if TYPE_CHECKING:
     Solve = Generator["Request", Any, Any]
@@ -132,7 +134,7 @@ def model_jacobians(
     model: Any, s: np.ndarray, u: np.ndarray, *, sharpness: float | None = None
 ) -> tuple[np.ndarray, np.ndarray]:
     """``model.jacobians(s, u)``, or with `sharpness` those of the model's smoothed network
-    (``model.smoothed_jacobians``, the network families) where the model has one.
+    (`sysid.models.capabilities.SmoothedJacobians`, the network families) where it has one.
 
     Parameters
     ----------
@@ -143,10 +145,9 @@ def model_jacobians(
     sharpness
         Softplus sharpness of the smoothed linearisation; None for the exact Jacobians.
     """
-    smoothed = getattr(model, "smoothed_jacobians", None)
-    if sharpness is None or smoothed is None:
+    if sharpness is None or not isinstance(model, SmoothedJacobians):
         return model.jacobians(s, u)
-    return smoothed(s, u, sharpness)
+    return model.smoothed_jacobians(s, u, sharpness)
 
 
 def _answer_batched(pending: dict[int, Request]) -> dict[int, Any]:

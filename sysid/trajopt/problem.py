@@ -24,15 +24,14 @@ affine in the controls. ``y(0)`` is the logged command filtered from the start o
 The problem is solved by `sysid.trajopt.solver.solve_tracking` (sequential convex
 programming); this module holds what the solver works on: `TrackingProblem` (the window, its
 bounds and weights, the model's rollout, defects and linearisation about a node trajectory,
-the cost) and what it returns, `TrackingResult`, after python-control's ``optimal``
-Problem/Result split.
+the cost); what it returns, `TrackingResult` with its `TrackingStatus`, is in
+`sysid.trajopt.result`, after python-control's ``optimal`` Problem/Result split.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy.signal import lfilter
@@ -42,9 +41,6 @@ from sysid.errors import SysidError
 from sysid.input_lag import lag_discretisation
 from sysid.models.base import EXOGENOUS_COLUMNS, DynamicsModel, model_inputs
 from sysid.models.controlspace import command_scaling
-
-if TYPE_CHECKING:  # the status enum lives with the solver that sets it
-    from sysid.trajopt.solver import TrackingStatus
 
 N_STATES = len(STATE_COLUMNS)
 YAW_INDEX = STATE_COLUMNS.index("yaw")
@@ -178,7 +174,7 @@ class TrackingProblem:
         bounds
             ``(lower, upper)`` per control in the log's command units; default: the min and
             max of each control over the flight, widened by `widen` times the command range on
-            each side and clipped to the command range of ``meta["controls"]["range"]`` (where
+            each side and clipped to the command range of ``meta.controls.range`` (where
             given).
         widen
             Fraction of the command range added on each side of the logged range.
@@ -443,18 +439,17 @@ def _default_state_scale(states: np.ndarray) -> np.ndarray:
 
 
 def command_range(dataset: FlightDataset, columns: Sequence[str]) -> np.ndarray | None:
-    """``(2, m_c)`` command range of ``meta["controls"]["range"]`` for `columns`, or None.
+    """``(2, m_c)`` command range of ``meta.controls.range`` for `columns`, or None.
 
     Parameters
     ----------
     dataset
-        The flight; its ``meta["controls"]["range"]`` is a ``(2,)``, ``(m_c, 2)`` or
-        ``(2, m_c)`` range of the commands, or absent.
+        The flight; its ``meta.controls.range`` is a ``(2,)``, ``(m_c, 2)`` or
+        ``(2, m_c)`` range of the commands, or None.
     columns
         Control columns, in the order wanted.
     """
-    controls = dataset.meta.get("controls", {})
-    rng = controls.get("range") if isinstance(controls, dict) else None
+    rng = dataset.meta.controls.range
     if rng is None:
         return None
     rng = np.asarray(rng, dtype=float)
@@ -475,8 +470,8 @@ def command_span(
     Parameters
     ----------
     dataset
-        The flight; its ``meta["controls"]["range"]`` is a ``(2,)``, ``(m_c, 2)`` or
-        ``(2, m_c)`` range of the commands, or absent.
+        The flight; its ``meta.controls.range`` is a ``(2,)``, ``(m_c, 2)`` or
+        ``(2, m_c)`` range of the commands, or None.
     columns
         Control columns, in the order wanted.
     raw
@@ -489,73 +484,3 @@ def command_span(
     raw = dataset.columns(columns) if raw is None else raw
     seen = np.ptp(raw, axis=0)
     return np.where(seen > 0, seen, np.maximum(np.abs(raw).max(axis=0), 1.0))
-
-
-# -- the result -------------------------------------------------------------------------------
-
-
-@dataclass
-class TrackingResult:
-    """Outcome of `solve_tracking` (fields as `scipy.optimize.OptimizeResult`, plus history).
-
-    Attributes
-    ----------
-    status
-        Why the solver stopped (`TrackingStatus`).
-    success
-        True for the converged statuses.
-    message
-        What happened and, if not converged, what to try.
-    states
-        Nonlinear rollout ``(N + 1, 12)`` from the optimised controls.
-    controls
-        Optimised commands ``(N, m_c)`` of `control_columns`, within the bounds.
-    control_columns
-        Names of the decision columns.
-    cost
-        ``J`` of `states` (the rollout of `controls`).
-    cost_history
-        The merit function (`sysid.trajopt.solver`): ``J`` of the initial guess, whose
-        rollout has no defects, then after each iteration ``(iterations + 1,)``, each at the
-        penalty weight of its own iteration (so it may rise where the weight grows); an
-        iteration that ends without a step (stationary, or the trust region collapsed)
-        records the merit of the iterate it kept.
-    iterations
-        Linearisations (SCP iterations) used.
-    rejected
-        Steps rejected by the ratio test.
-    subproblem_iterations
-        SLSQP iterations summed over all subproblems (0 for a subproblem whose unconstrained
-        minimiser lies inside its box: that is its solution and SLSQP is not called).
-    wall_time_s
-        Time of the solve (s).
-    trust_radius
-        Final trust-region radius (fraction of the command span).
-    """
-
-    status: TrackingStatus
-    success: bool
-    message: str
-    states: np.ndarray
-    controls: np.ndarray
-    control_columns: tuple[str, ...]
-    cost: float
-    cost_history: np.ndarray
-    iterations: int
-    rejected: int
-    subproblem_iterations: int
-    wall_time_s: float
-    trust_radius: float
-
-    @property
-    def x(self) -> np.ndarray:
-        """The controls, as `scipy.optimize.OptimizeResult.x`."""
-        return self.controls
-
-    @property
-    def fun(self) -> float:
-        return self.cost
-
-    @property
-    def nit(self) -> int:
-        return self.iterations

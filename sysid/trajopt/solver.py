@@ -53,7 +53,8 @@ region collapses because its averaged slopes are too coarse there, the next, sha
 goes on from its iterate; the last stage's test decides convergence (a point where the
 slopes averaged over ``1 / 300`` of a unit's pre-activation predict no further decrease
 that the real rollouts give: stationarity at that scale, the notion of stationarity a
-nonsmooth cost admits). Models without ``smoothed_jacobians`` are solved in one exact stage.
+nonsmooth cost admits). Models that are no `sysid.models.capabilities.SmoothedJacobians` are
+solved in one exact stage.
 
 Stopping criteria (`TrackingStatus`): converged when an accepted step lowers the merit by
 less than ``ftol`` relative (default 1e-5) and the subproblem predicted as little (MINPACK's
@@ -71,7 +72,6 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from enum import IntEnum
 from typing import Any
 
 import numpy as np
@@ -80,8 +80,10 @@ from scipy.optimize import minimize
 
 from sysid.dataset import FlightDataset
 from sysid.models.base import DynamicsModel
+from sysid.models.capabilities import SmoothedJacobians
 from sysid.trajopt.lockstep import Request, Solve, drive
-from sysid.trajopt.problem import N_STATES, TrackingError, TrackingProblem, TrackingResult
+from sysid.trajopt.problem import N_STATES, TrackingError, TrackingProblem
+from sysid.trajopt.result import TrackingResult, TrackingStatus
 
 ACCEPT_RATIO = 0.1  # accept a step when actual / predicted decrease exceeds this
 GOOD_RATIO = 0.75  # and grow the trust region above this ratio (if the step hit its edge)
@@ -99,23 +101,6 @@ DEFAULT_SMOOTHING: tuple[float, ...] = (10.0, 30.0, 100.0, 300.0)
 DEFAULT_MAX_ITER = 60
 STAGE_RADIUS = 0.1
 STAGE_STALL_FACTOR = 1.0
-
-
-class TrackingStatus(IntEnum):
-    """Why `solve_tracking` stopped; the first four and `CONVERGED_STALL` are convergence."""
-
-    CONVERGED_COST = 0  # relative decrease of the merit function below ftol
-    CONVERGED_STEP = 1  # step below xtol
-    STATIONARY = 2  # the subproblem predicts less than ftol relative decrease
-    CONVERGED_ZERO = 3  # J below atol
-    MAX_ITERATIONS = 4
-    TRUST_REGION_COLLAPSED = 5
-    NOT_FINITE = 6
-    CONVERGED_STALL = 7  # the merit stalled: below stall_tol relative decrease, twice running
-
-    @property
-    def converged(self) -> bool:
-        return self <= TrackingStatus.CONVERGED_ZERO or self is TrackingStatus.CONVERGED_STALL
 
 
 # -- the solver -------------------------------------------------------------------------------
@@ -264,7 +249,7 @@ def solve_steps(
         problem, o.ftol, o.xtol, o.atol, o.radius, o.max_radius, o.min_radius, o.stall_tol
     )
     # Only the network families have a smoothed linearisation: the others solve once, exactly.
-    smoothable = hasattr(problem.model, "smoothed_jacobians")
+    smoothable = isinstance(problem.model, SmoothedJacobians)
     solver.stages = _stages(o.smoothing) if smoothable else (None,)
     return solver.run(initial_controls, o.max_iter)
 

@@ -23,6 +23,8 @@ from typing import Any, ClassVar
 import numpy as np
 
 from sysid.dataset import FlightDataset
+from sysid.models.base import DynamicsModel
+from sysid.models.capabilities import OnlinePredictor
 from sysid.validate.rollout import RolloutResult, ValidationError, rollout_errors
 from sysid.validate.scoring import predict_derivatives, rmse_of_errors
 
@@ -122,9 +124,9 @@ def adapted_scores(
             errors.append((model.predict(ds) - ds.derivatives())[rows])
             continue
         m = copy.deepcopy(model)
-        if hasattr(m, "adapt"):
+        if isinstance(m, DynamicsModel):  # the naive predictors do not adapt
             m = m.adapt(ds, until_s=until)
-        if mode == "online" and hasattr(m, "predict_online"):
+        if mode == "online" and isinstance(m, OnlinePredictor):
             pred = m.predict_online(ds, from_s=until).derivatives
         else:
             pred = predict_derivatives(m, ds)

@@ -17,7 +17,8 @@ import numpy as np
 from sysid.dataset import FlightDataset
 from sysid.models.base import DynamicsModel
 from sysid.progress import ProgressCallback, emit
-from sysid.trajopt.problem import TrackingError, TrackingProblem, TrackingResult
+from sysid.trajopt.problem import TrackingError, TrackingProblem
+from sysid.trajopt.result import TrackingResult
 from sysid.trajopt.solver import solve_tracking_many
 
 # Windows per flight by default: spread along it, enough for a median and a 95th percentile

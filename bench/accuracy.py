@@ -253,6 +253,9 @@ def run(
                     run_fold(held_out, train, test, work, seed_params, progress, families)
                 )
             runs.append(fold_results)
+    spreads = seed_spread(runs)
+    for fold, spread in zip(runs[0], spreads, strict=True):
+        fold["seed_spread"] = spread
     return {
         "protocol": {
             "version": PROTOCOL_VERSION,
@@ -267,7 +270,10 @@ def run(
         },
         "run_time_s": round(time.perf_counter() - start, 1),
         "folds": runs[0],
-        "seed_spread": seed_spread(runs),
+        "seed_spread": {
+            name: {key: max(s[name][key] for s in spreads) for key in spreads[0][name]}
+            for name in spreads[0]
+        },
     }
 
 
@@ -282,34 +288,35 @@ def guarded_scores(family: dict[str, Any]) -> dict[str, float | None]:
     return {"accel": family.get("accel"), "pos_m_50": family["horizons"]["50"]["pos_m"]}
 
 
-def seed_spread(runs: Sequence[Sequence[dict[str, Any]]]) -> dict[str, dict[str, float]]:
-    """Per family and guarded score, the largest relative deviation of any seed's value from
-    the first seed's, over every fold (0 for a deterministic family or one seed)."""
-    spread: dict[str, dict[str, float]] = {}
-    for folds in runs[1:]:
-        for base, other in zip(runs[0], folds, strict=True):
-            for name, family in base["families"].items():
-                mine, theirs = guarded_scores(family), guarded_scores(other["families"][name])
+def seed_spread(runs: Sequence[Sequence[dict[str, Any]]]) -> list[dict[str, dict[str, float]]]:
+    """Per fold, family and guarded score: the largest relative deviation of any seed's value
+    from the first seed's (0 for a deterministic family or a single seed)."""
+    spreads: list[dict[str, dict[str, float]]] = []
+    for k, base in enumerate(runs[0]):
+        fold: dict[str, dict[str, float]] = {}
+        for name, family in base["families"].items():
+            mine = guarded_scores(family)
+            entry = fold.setdefault(name, {key: 0.0 for key in mine})
+            for other in runs[1:]:
+                theirs = guarded_scores(other[k]["families"][name])
                 for key, value in mine.items():
                     if value and theirs[key] is not None and math.isfinite(value):
-                        dev = abs(theirs[key] - value) / abs(value)
-                        entry = spread.setdefault(name, {})
-                        entry[key] = max(entry.get(key, 0.0), dev)
-    for name in runs[0][0]["families"] if runs and runs[0] else ():
-        spread.setdefault(name, {"accel": 0.0, "pos_m_50": 0.0})
-    return spread
+                        entry[key] = max(entry[key], abs(theirs[key] - value) / abs(value))
+        spreads.append(fold)
+    return spreads
 
 
 def regressions(new: dict[str, Any], committed: dict[str, Any], floor: float = 0.02) -> list[str]:
-    """Where `new` is worse than `committed` by more than the committed seed spread (at least
-    `floor`), on the folds both have: one line per family and score."""
+    """Where `new` is worse than `committed` by more than the committed seed spread of that
+    fold (else the largest over the folds; at least `floor`), on the folds both have: one line
+    per family and score."""
     old_folds = {f["held_out"]: f for f in committed["folds"]}
-    spread = committed.get("seed_spread", {})
     found = []
     for fold in new["folds"]:
         old = old_folds.get(fold["held_out"])
         if old is None:
             continue
+        spread = old.get("seed_spread") or committed.get("seed_spread", {})
         for name, family in fold["families"].items():
             if name not in old["families"]:
                 continue

@@ -49,11 +49,11 @@ def test_the_guard_passes_the_committed_results_and_flags_a_worse_family(committ
     worse = copy.deepcopy(committed)
     fold = worse["folds"][0]
     fold["families"]["greybox"]["accel"] *= 1.10
-    fold["families"]["hybrid"]["horizons"]["50"]["pos_m"] *= 1.10
+    fold["families"]["linear"]["horizons"]["50"]["pos_m"] *= 1.10
     found = accuracy.regressions(worse, committed)
     assert len(found) == 2
     assert any("greybox/accel" in line for line in found)
-    assert any("hybrid/pos_m_50" in line for line in found)
+    assert any("linear/pos_m_50" in line for line in found)
 
 
 def test_the_guard_allows_the_measured_seed_spread(committed):

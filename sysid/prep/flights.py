@@ -35,11 +35,13 @@ lowest level held still, and a still hover at the log's lowest height cannot be 
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pandas as pd
+
+from sysid.prep import ground
 
 if TYPE_CHECKING:
     from sysid.prep.align import Segment
@@ -61,13 +63,15 @@ class Flight:
     """One flight of a segment: rows ``[start, end)`` kept, in the segment's rows.
 
     ``takeoff`` is the row of lift-off (None: already in the air at the segment's start);
-    ``touchdown`` the row of touch-down (None: still in the air at its end).
+    ``touchdown`` the row of touch-down (None: still in the air at its end);
+    ``rest_level_z_m`` the height (m, NED) of the ground it rested on, None without a rest.
     """
 
     start: int
     end: int
     takeoff: int | None
     touchdown: int | None
+    rest_level_z_m: float | None = None  # NED height of the rest before it (else after it)
 
 
 @dataclass
@@ -78,6 +82,8 @@ class FlightDetection:
     source: str  # "landed_state", "estimate" or "landed_state+estimate"
     reason: str
     thresholds: dict[str, float] = field(default_factory=dict)
+    # Ground contacts that ended or split a flight (`sysid.prep.ground`), with what was done.
+    contacts: list[dict[str, Any]] = field(default_factory=list)
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -294,7 +300,58 @@ def detect_flights(
         reason += "; no rest phase: airborne " + (
             "throughout" if gate.all() else "wherever the motors run"
         )
-    return FlightDetection(flights, source, reason, thresholds)
+    flights, contacts = _without_contacts(frame, controls, flights)
+    return FlightDetection(flights, source, reason, thresholds, contacts)
+
+
+def _without_contacts(
+    frame: Segment | pd.DataFrame, controls: Mapping[str, Any], flights: list[Flight]
+) -> tuple[list[Flight], list[dict[str, Any]]]:
+    """The flights ended or split before their ground contacts (`sysid.prep.ground`)."""
+    checked = [f for f in flights if f.rest_level_z_m is not None]
+    if not checked:
+        return flights, []
+    t, z = _column(frame, "t"), _column(frame, "z")
+    vz = _column(frame, "vz") if _has(frame, "vz") else np.gradient(z, t)
+    accel = ground.vertical_accel(t, vz)
+    collective = collective_command(frame, controls)
+    out, contacts = [], []
+    for flight in flights:
+        if flight.rest_level_z_m is None:
+            out.append(flight)
+            continue
+        rows = slice(flight.start, flight.end)
+        if np.isfinite(collective[rows]).all():
+            residual, spread = ground.thrust_residual(
+                accel[rows], collective[rows], _tilt_cos(frame)[rows]
+            )
+        else:  # no commands: the acceleration's own spread
+            residual = accel[rows] - np.median(accel[rows])
+            spread = ground.robust_std(residual)
+        height = flight.rest_level_z_m - z
+        found = ground.find_contacts(t[rows], height[rows], accel[rows], residual, spread)
+        if not found:
+            out.append(flight)
+            continue
+        found = [replace(c, start=c.start + flight.start, end=c.end + flight.start) for c in found]
+        parts = ground.flight_parts(flight.start, flight.end, found, t, height)
+        action = "split" if len(parts) > 1 else "ended" if parts else "dropped"
+        contacts += [{**c.to_dict(), "action": action} for c in found]
+        for k, (a, b) in enumerate(parts):
+            takeoff = flight.takeoff if k == 0 else None
+            touchdown = found[k].start if k < len(found) else flight.touchdown
+            out.append(Flight(a, b, takeoff, touchdown, flight.rest_level_z_m))
+    return out, contacts
+
+
+def _tilt_cos(frame: Segment | pd.DataFrame) -> np.ndarray:
+    """``cos(roll) cos(pitch)``: how much of the thrust points along the world's z axis."""
+    if _has(frame, "roll") and _has(frame, "pitch"):
+        return np.cos(_column(frame, "roll")) * np.cos(_column(frame, "pitch"))
+    if all(_has(frame, c) for c in ("qx", "qy")):
+        qx, qy = _column(frame, "qx"), _column(frame, "qy")
+        return 1.0 - 2.0 * (qx**2 + qy**2)  # R[2, 2] of a unit quaternion
+    return np.ones(len(_column(frame, "t")))
 
 
 def _flights(
@@ -331,14 +388,15 @@ def _flights(
             takeoff = start
         if start is None:
             continue
+        level = (before or after).level_z_m
         if after is None:
-            flights.append(Flight(start, n, takeoff, None))
+            flights.append(Flight(start, n, takeoff, None, level))
             continue
         touchdown = _touchdown(z, after, start, airborne_rows, running)
         if touchdown is None:
             continue  # only a hop shorter than MIN_AIRBORNE_S
         end = max(start + 1, touchdown - margin_rows)
-        flights.append(Flight(start, end, takeoff, touchdown))
+        flights.append(Flight(start, end, takeoff, touchdown, level))
     return flights
 
 

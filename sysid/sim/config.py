@@ -11,6 +11,8 @@ from sysid.sim.wind import WindConfig
 from sysid.vehicles import Vehicle
 
 IDLE_THRUST_FRACTION = 0.15  # of the hover thrust, per motor, while spun up on the ground
+STRIKE_RESTITUTION = 0.4  # of the vertical speed, kept upwards at a strike (a stiff landing gear)
+STRIKE_MIN_SPEED_M_S = 0.5  # slower touch-downs stop on the ground, as without a strike
 
 
 class SimulationError(SysidError, ValueError):
@@ -167,6 +169,10 @@ class SimConfig:
         a log of integer PWM holds exactly what the motors got. 0 is continuous.
     ground
         A ground at z = 0 (NED); the vehicle rests on it when its thrust cannot lift it.
+    ground_strike
+        End the (last) flight in a strike at flight thrust: a fast descent into the ground,
+        then about a second of bouncing with the motors still flying before they stop
+        (`sysid.sim.trajectories.TakeoffLand`, `STRIKE_RESTITUTION`). Needs ``takeoff_land``.
     seed
         Seeds wind, random trajectories and sensor noise (independent streams).
     flight
@@ -191,11 +197,9 @@ class SimConfig:
     voltage_compensation: bool = True
     command_step: float = 0.0
     ground: bool = True
+    ground_strike: bool = False
     seed: int = 0
     flight: str = ""
-
-
-# -- result --------------------------------------------------------------------------------
 
 
 def steps_per(internal_rate_hz: float, rate_hz: float, name: str) -> int:

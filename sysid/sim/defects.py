@@ -13,6 +13,10 @@ Real logs that nobody here shaped carry a few kinds of junk that ingest must sur
 ``zero-imu-acc``
     The IMU's linear acceleration left at zero in every sample (``acc_x..acc_z = 0``), as
     mavros bags with a ``sensor_msgs/Imu`` whose ``linear_acceleration`` is never filled.
+``ground-strike``
+    Not written into the samples but flown: the flight ends in a dive into the ground at
+    flight thrust and a bounce before the motors stop (`sysid.sim.SimConfig.ground_strike`),
+    as hard landings and crashes at the end of aggressive runs do.
 PWM range (``pwm_range_us``)
     mavros bags only: ``/mavros/rc/out`` holds commands that span exactly this PWM range
     (``(780, 1390)``: the flight's lowest command, motors idle, at 780 and its highest at
@@ -32,7 +36,7 @@ from sysid.errors import SysidError
 
 __all__ = ["DEFECT_NAMES", "Defects", "inject_defects", "parse_pwm_range", "writer_pwm_range"]
 
-DEFECT_NAMES = ("junk-tail", "zero-imu-acc")
+DEFECT_NAMES = ("junk-tail", "zero-imu-acc", "ground-strike")
 TAIL_QUATERNIONS = 2
 TAIL_NAN_SAMPLE = 10  # from the end
 TAIL_INF_SAMPLE = 15
@@ -54,12 +58,15 @@ class Defects:
     pwm_range_us
         ``(lo, hi)`` PWM, us, that a mavros bag's motor commands span; None: the nominal
         mapping of the command range onto 1000-2000.
+    ground_strike
+        The flight ends in a strike and a bounce (flown by the simulator).
     """
 
     junk_tail: bool = False
     tail_norm: float = 0.985
     zero_imu_acc: bool = False
     pwm_range_us: tuple[float, float] | None = None
+    ground_strike: bool = False
 
     @classmethod
     def parse(cls, names: Sequence[str], pwm_range: str | None = None) -> Defects:
@@ -86,12 +93,18 @@ class Defects:
             junk_tail="junk-tail" in names,
             zero_imu_acc="zero-imu-acc" in names,
             pwm_range_us=None if pwm_range is None else parse_pwm_range(pwm_range),
+            ground_strike="ground-strike" in names,
         )
 
     @property
     def any(self) -> bool:
         """Whether any defect is asked for."""
-        return self.junk_tail or self.zero_imu_acc or self.pwm_range_us is not None
+        return (
+            self.junk_tail
+            or self.zero_imu_acc
+            or self.pwm_range_us is not None
+            or self.ground_strike
+        )
 
     def to_dict(self) -> dict[str, object]:
         """The request as JSON, for the sidecar."""

@@ -14,7 +14,12 @@ from sysid.frames import (
     GRAVITY_M_S2,
 )
 from sysid.rigid_body import rigid_body_row
-from sysid.sim.config import BatteryConfig, SimConfig
+from sysid.sim.config import (
+    STRIKE_MIN_SPEED_M_S,
+    STRIKE_RESTITUTION,
+    BatteryConfig,
+    SimConfig,
+)
 from sysid.vehicles import Vehicle
 
 
@@ -36,6 +41,7 @@ class Plant:
     resistance_ohm: float
     capacity_as: float
     hover_power: float  # n T_hover^1.5, momentum-theory power at hover
+    restitution: float = 0.0  # of the vertical speed at a strike; 0: every touch-down stops
 
     @classmethod
     def build(cls, cfg: SimConfig, vehicle: Vehicle, h: float) -> Plant:
@@ -60,6 +66,7 @@ class Plant:
             resistance_ohm=float(battery.internal_resistance_ohm or 0.0),
             capacity_as=3600.0 * float(battery.capacity_ah or 0.0),
             hover_power=vehicle.n_motors * hover_motor_n**1.5,
+            restitution=STRIKE_RESTITUTION if cfg.ground_strike else 0.0,
         )
 
     def derivative(self, s: list[float], u: list[float], w: list[float]) -> list[float]:
@@ -109,7 +116,10 @@ class Plant:
                 a + h / 6 * (b1 + 2 * b2 + 2 * b3 + b4)
                 for a, b1, b2, b3, b4 in zip(s, k1, k2, k3, k4, strict=True)
             ]
-            if self.ground and s[2] > 0:
+            if self.ground and s[2] > 0 and self.restitution and s[5] > STRIKE_MIN_SPEED_M_S:
+                # A strike: the gear throws the vehicle back up and friction slows it.
+                s = [s[0], s[1], 0.0, 0.5 * s[3], 0.5 * s[4], -self.restitution * s[5], *s[6:]]
+            elif self.ground and s[2] > 0:
                 # Touch-down: the ground stops the vehicle and levels it.
                 s = [s[0], s[1], 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, s[8], 0.0, 0.0, 0.0]
                 grounded = True

@@ -193,6 +193,7 @@ def simulate_log(request: SimulateRequest) -> Path:
         trajectory=request.trajectory,
         trajectory_params=dict(request.trajectory_params),
         takeoff_land=request.takeoff_land,
+        ground_strike=request.defects.ground_strike,
         duration_s=request.duration_s,
         rate_hz=rate_hz,
         motor_lag=request.motor_lag,

@@ -16,7 +16,7 @@ from sysid.dataset import (
 from sysid.frames import (
     GRAVITY_M_S2,
 )
-from sysid.sim.config import IDLE_THRUST_FRACTION, BatteryConfig, SimConfig
+from sysid.sim.config import IDLE_THRUST_FRACTION, STRIKE_RESTITUTION, BatteryConfig, SimConfig
 from sysid.sim.controller import ControllerGains
 from sysid.sim.setpoints import setpoint_sidecar
 from sysid.sim.wind import WIND_MODELS
@@ -103,7 +103,11 @@ def sidecar_params(
         "v_air = R^T (v - wind), body FRD",
         "battery": {**asdict(battery), "v_nominal_v": battery.v_nominal_v},
         "noise": asdict(cfg.noise),
-        "ground": {"enabled": cfg.ground, "z_m": 0.0},
+        "ground": {
+            "enabled": cfg.ground,
+            "z_m": 0.0,
+            **({"strike_restitution": STRIKE_RESTITUTION} if cfg.ground_strike else {}),
+        },
         "controller": {
             "rate_hz": cfg.controller_rate_hz,
             "voltage_compensation": cfg.voltage_compensation,

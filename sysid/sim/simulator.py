@@ -134,6 +134,7 @@ def simulate(config: SimConfig | None = None, **overrides: Any) -> SimResult:
         cfg.duration_s,
         seed=traj_seed,
         takeoff_land=cfg.takeoff_land,
+        strike=cfg.ground_strike,
         **cfg.trajectory_params,
     )
     wind = wind_series(cfg.wind, n_steps + 1, h, np.random.default_rng(wind_seq))

@@ -428,6 +428,14 @@ class TakeoffLand:
         Idle on the ground, motors off, after the descent (s).
     sink_m
         Depth below the ground (m, NED z positive down) that the descent aims for.
+    strike
+        End in a ground strike instead: the first `strike_s` of the descent dive to
+        `strike_sink_m` below the ground, then for `bounce_s` the reference holds `bounce_m`
+        above it with the motors flying (the vehicle bounces, as a controller recovering
+        does), and only then is it landing.
+    strike_s, strike_sink_m, bounce_s, bounce_m
+        The dive (s), its depth below the ground (m), the bounce at flight thrust (s) and the
+        height it aims for (m).
     """
 
     flight: PathTrajectory
@@ -437,6 +445,11 @@ class TakeoffLand:
     descent_s: float = 4.0
     after_s: float = 1.5
     sink_m: float = 0.05
+    strike: bool = False
+    strike_s: float = 1.5
+    strike_sink_m: float = 0.3
+    bounce_s: float = 1.0
+    bounce_m: float = 0.12
 
     @property
     def name(self) -> str:
@@ -474,8 +487,18 @@ class TakeoffLand:
         p, v, a = _min_jerk(t[climb] - t_climb, ground_start, start, self.climb_s)
         pos[climb], vel[climb], acc[climb] = p, v, a
         descent = t >= t_descent
-        p, v, a = _min_jerk(t[descent] - t_descent, end, ground_end, self.descent_s)
-        pos[descent], vel[descent], acc[descent] = p, v, a
+        landing = descent
+        if self.strike:
+            dive = descent & (t < t_descent + self.strike_s)
+            below = np.array([end[0], end[1], self.strike_sink_m])
+            p, v, a = _min_jerk(t[dive] - t_descent, end, below, self.strike_s)
+            pos[dive], vel[dive], acc[dive] = p, v, a
+            after = descent & ~dive
+            pos[after], vel[after], acc[after] = [end[0], end[1], -self.bounce_m], 0.0, 0.0
+            landing = t >= t_descent + self.strike_s + self.bounce_s
+        else:
+            p, v, a = _min_jerk(t[descent] - t_descent, end, ground_end, self.descent_s)
+            pos[descent], vel[descent], acc[descent] = p, v, a
         yaw = ref.yaw_rad.copy()
         yaw_rate = np.where(climb | descent, 0.0, ref.yaw_rate_rad_s)
         yaw[climb], yaw[descent] = ends.yaw_rad[0], ends.yaw_rad[1]
@@ -489,7 +512,7 @@ class TakeoffLand:
             yaw_rate_rad_s=yaw_rate,
             spin=spin,
             flying=t >= t_climb,
-            landing=descent,
+            landing=landing,
         )
 
     def describe(self) -> dict[str, Any]:
@@ -504,6 +527,16 @@ class TakeoffLand:
                 "descent_s": self.descent_s,
                 "after_s": self.after_s,
                 "sink_m": self.sink_m,
+                **(
+                    {
+                        "strike_s": self.strike_s,
+                        "strike_sink_m": self.strike_sink_m,
+                        "bounce_s": self.bounce_s,
+                        "bounce_m": self.bounce_m,
+                    }
+                    if self.strike
+                    else {}
+                ),
             },
         }
 
@@ -566,6 +599,7 @@ def make_trajectory(
     seed: int = 0,
     takeoff_land: bool = False,
     flights: int = 1,
+    strike: bool = False,
     **params: Any,
 ) -> PathTrajectory | TakeoffLand | Hops:
     """Build a registered trajectory whose whole log lasts ``duration_s``.
@@ -586,6 +620,9 @@ def make_trajectory(
     flights
         Flights in the log (`Hops`, with ``takeoff_land``): each takes off, flies the
         trajectory for its share of ``duration_s`` and lands with the motors stopping.
+    strike
+        The (last) flight ends in a ground strike (`TakeoffLand.strike`); needs
+        ``takeoff_land``.
     **params
         Keyword parameters of the trajectory's factory; an unknown one is an error.
     """
@@ -607,6 +644,8 @@ def make_trajectory(
             f"flights={flights}: several flights need takeoff_land (each one lands), and at "
             "least 1 flight"
         )
+    if strike and not takeoff_land:
+        raise TrajectoryError("a ground strike needs takeoff_land (the flight must descend)")
     if not takeoff_land:
         return factory(duration_s, seed=seed, **params)
     ground_s = TakeoffLand(factory(1.0, seed=seed, **params)).ground_s
@@ -617,10 +656,14 @@ def make_trajectory(
             f"({ground_s:g} s on the ground, climbing and descending); got {hop_s:g} s"
         )
     if flights == 1:
-        return TakeoffLand(factory(duration_s - ground_s, seed=seed, **params))
+        return TakeoffLand(factory(duration_s - ground_s, seed=seed, **params), strike=strike)
     # Each hop its own seed, so that random trajectories differ from hop to hop.
     return Hops(
         tuple(
-            TakeoffLand(factory(hop_s - ground_s, seed=seed + k, **params)) for k in range(flights)
+            TakeoffLand(
+                factory(hop_s - ground_s, seed=seed + k, **params),
+                strike=strike and k == flights - 1,
+            )
+            for k in range(flights)
         )
     )

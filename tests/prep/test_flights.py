@@ -28,6 +28,15 @@ def _frame(height_m: np.ndarray, command: np.ndarray, seed: int = 0) -> pd.DataF
     )
 
 
+def _smooth(height_m: np.ndarray, window_s: float = 1.5) -> np.ndarray:
+    """The height through a Hann window: accelerations a vehicle can fly (about 2 m/s^2 for
+    the ramps here), where a step of height or speed would be a ground strike."""
+    kernel = np.hanning(int(round(window_s / DT_S)) + 1)
+    half = len(kernel) // 2
+    padded = np.pad(height_m, half, mode="edge")
+    return np.convolve(padded, kernel / kernel.sum(), mode="same")[half:-half]
+
+
 def _hops(n_flights: int) -> tuple[np.ndarray, np.ndarray]:
     """Ground 2 s, then per flight: 1 m up for 6 s, 3 s idle on the ground."""
     height, command = [np.zeros(200)], [np.zeros(200)]
@@ -37,7 +46,9 @@ def _hops(n_flights: int) -> tuple[np.ndarray, np.ndarray]:
         command += [np.full(600, 0.6)]
         height.append(np.zeros(300))
         command.append(np.full(300, 0.1))  # idle spin on the ground
-    return np.concatenate(height), np.concatenate(command)
+    smooth = _smooth(np.concatenate(height))
+    # Flight thrust wherever the vehicle is off the ground: the motion follows the commands.
+    return smooth, np.where(smooth > 0.002, 0.6, np.concatenate(command))
 
 
 def test_each_take_off_becomes_its_own_flight_in_order():
@@ -68,6 +79,7 @@ def test_a_low_pass_near_the_ground_with_the_motors_at_hover_is_not_a_landing():
     # Down to 15 cm for a second in the middle of the flight, still at flight thrust.
     low = slice(200 + 250, 200 + 350)
     height[low] = 0.15
+    height = _smooth(height)
     detection = detect_flights(_frame(height, command), MOTORS)
     assert len(detection.flights) == 1
     assert detection.flights[0].start < low.start and detection.flights[0].end > low.stop
@@ -79,7 +91,7 @@ def test_a_bounce_after_touch_down_is_dropped():
     height[bounce] = 0.2
     command[200 + 600 : 200 + 650] = 0.6
     flight = detect_flights(_frame(height, command), MOTORS).flights[0]
-    assert flight.touchdown <= 200 + 600
+    assert flight.touchdown <= bounce.start
 
 
 def test_the_logged_landed_state_decides_and_unknown_samples_are_estimated():
@@ -97,9 +109,8 @@ def test_the_logged_landed_state_decides_and_unknown_samples_are_estimated():
     estimated = detect_flights(frame, MOTORS)
     assert from_flag.source == "landed_state+estimate"
     assert "unknown in 100 of" in from_flag.reason
-    assert [(f.start, f.end) for f in from_flag.flights] == [
-        (f.start, f.end) for f in estimated.flights
-    ]
+    pairs = zip(from_flag.flights, estimated.flights, strict=True)
+    assert all(abs(a.start - b.start) <= 2 and abs(a.end - b.end) <= 2 for a, b in pairs)
 
 
 def test_motors_idle_throughout_never_fly_even_when_carried():

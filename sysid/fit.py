@@ -12,7 +12,7 @@ A split file assigns flights to training, validation and test::
     val = ["hover-07"]
     test = ["figure8-*"]
 
-Each entry is a glob (`fnmatch`) matched against a dataset's flight name (``meta["flight"]``),
+Each entry is a glob (`fnmatch`) matched against a dataset's flight name (``meta.flight``),
 its name with the segment (``flight#segment``), and its file path, both as given and relative to
 the split file's folder. A flight matched by no group is left out; one matched by two groups is
 an error. `Split.files` expands the path globs, relative to the split file's folder, for a call
@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import fnmatch
 import glob
+import inspect
 import os
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -45,6 +46,24 @@ class SplitError(SysidError, ValueError):
 
 
 # -- fitting --------------------------------------------------------------------------------
+
+
+def thread_params(n_threads: int) -> dict[str, dict[str, Any]]:
+    """``{family: {"n_threads": n_threads}}`` for each family that trains a network.
+
+    Those are the families whose constructor takes ``n_threads`` (torch's thread count while
+    training); ``sysid fit --threads`` sets it for them all.
+
+    Parameters
+    ----------
+    n_threads
+        Torch threads for the networks.
+    """
+    return {
+        name: {"n_threads": n_threads}
+        for name, family in ALL_MODELS.items()
+        if "n_threads" in inspect.signature(family).parameters
+    }
 
 
 def identification_notes(model: Any) -> tuple[str, ...]:
@@ -289,7 +308,7 @@ class Split:
     def _matches(
         self, pattern: str, ds: FlightDataset, path: str | os.PathLike[str] | None
     ) -> bool:
-        names = [str(ds.meta.get("flight", "")), ds.name]
+        names = [ds.meta.flight, ds.name]
         if path is not None:
             p = Path(path)
             names.append(str(path))

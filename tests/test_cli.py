@@ -37,7 +37,12 @@ def test_a_tag_without_a_value_is_bad_usage(tmp_path: Path, capsys):
 def test_the_validate_window_budget_default_is_the_library_default():
     import inspect
 
-    from sysid.cli import validate
+    from sysid.cli.validate import validate
     from sysid.validate.scp import DEFAULT_MAX_WINDOWS
 
     assert inspect.signature(validate).parameters["max_windows"].default == DEFAULT_MAX_WINDOWS
+
+
+def test_the_app_module_stays_small():
+    path = Path(__file__).resolve().parents[1] / "sysid" / "cli" / "__init__.py"
+    assert len(path.read_text().splitlines()) <= 200

@@ -204,7 +204,7 @@ class FlightArrays:
     inputs: np.ndarray  # (n, m), as logged
     targets: np.ndarray  # (n, 12)
     keep: np.ndarray  # (n,) bool
-    # how the targets were made (the dataset's ``meta["derivative"]``), for models that
+    # how the targets were made (the dataset's ``meta.derivative``), for models that
     # replay it on their predictions (`sysid.prep.derivatives.target_response`)
     derivative: Any = None
 
@@ -284,7 +284,7 @@ def flight_arrays(
         contact = touchdown_row(-s[:, 2]) if skip_touchdown else None
         if contact is not None:
             keep[contact:] = False
-        derivative = ds.meta.get("derivative")
+        derivative = ds.meta.derivative or None
         out.append(FlightArrays(ds.name, ds.dt_s, s, u, d, keep, derivative))
     return out
 
@@ -406,8 +406,7 @@ def autocorrelation_factor(r: np.ndarray, flight: np.ndarray) -> float:
 
 def dataset_hash(ds: FlightDataset) -> dict[str, Any]:
     """Identity of a training flight: its source file's SHA-256 where known, else the data's."""
-    source = ds.meta.get("source")
-    sha = source.get("sha256") if isinstance(source, dict) else None
+    sha = ds.meta.source.sha256
     # the vehicle, so that a model knows what it was fitted on (`sysid control`'s default plant)
     vehicle = ds.meta.vehicle
     if sha:
@@ -580,6 +579,11 @@ class DynamicsModel(ABC):
     def _set_record(self, record: dict[str, Any], weights: dict[str, np.ndarray] | None) -> None:
         """Set the fitted values from a model.json record and its weights."""
 
+    def _set_input_lag(self, lag: np.ndarray | None) -> None:
+        """Set model.json's top-level ``input_lag_s`` on a model being loaded (a family whose
+        parameter record holds the lag reads it in `_set_record` instead)."""
+        self.input_lag_s_ = lag
+
     # -- storage ----------------------------------------------------------------------
     def save(self, path: str | os.PathLike[str]) -> None:
         """Write the model folder `path` (created if needed): model.json and any weights.
@@ -645,7 +649,7 @@ class DynamicsModel(ABC):
         model.input_columns_ = tuple(record["input_columns"])
         model.control_kind_ = record["control_kind"]
         lag = record.get("input_lag_s")
-        model.input_lag_s_ = None if lag is None else np.asarray(lag, dtype=float)
+        model._set_input_lag(None if lag is None else np.asarray(lag, dtype=float))
         model.control_normalisation_ = record.get("control_normalisation")
         if model.control_normalisation_ is None and "control_normalisation" not in record:
             warnings.warn(LEGACY_WARNING.format(path=Path(path) / MODEL_FILE), stacklevel=2)

@@ -51,6 +51,7 @@ from sysid.models.base import (
     flight_arrays,
     model_inputs,
 )
+from sysid.models.capabilities import OnlinePredictor, OnlineWind
 from sysid.models.greybox import KINDS, GreyBox
 from sysid.rigid_body import (
     rigid_body_derivative,
@@ -67,7 +68,7 @@ _N_SHARED = 9  # d (3), g_h, g_a, k_A, c (3)
 _FD_STEP = 1e-6
 
 
-class GreyBoxWind(DynamicsModel):
+class GreyBoxWind(DynamicsModel, OnlineWind, OnlinePredictor):
     """Grey-box with drag and thrust on the air-relative velocity and a per-flight wind.
 
     Parameters
@@ -479,15 +480,8 @@ class GreyBoxWind(DynamicsModel):
     def _set_record(self, record: dict[str, Any], weights: Any) -> None:
         st = record["state"]
         rec = st["base"]
-        base = GreyBox(**rec["hyperparameters"])
-        base.input_columns_ = tuple(rec["input_columns"])
-        base.control_kind_ = rec["control_kind"]
-        lag = rec.get("input_lag_s")
-        base.input_lag_s_ = None if lag is None else np.asarray(lag, dtype=float)
-        # before `_set_record`, which reads it to choose between normalised and raw commands
-        base.control_normalisation_ = record.get("control_normalisation")
-        base._set_record(rec, None)
-        self._adopt_base(base)
+        # the grey-box shares this model's control space (normalised or, legacy, raw)
+        self._adopt_base(GreyBox.from_record(rec, record.get("control_normalisation")))
         self.shared_ = np.asarray(st["shared"], dtype=float)
         self.shared_stderr_ = np.asarray(st["shared_stderr"], dtype=float)
         self.wind_per_flight_ = np.asarray(st["wind_per_flight"], dtype=float).reshape(-1, 3)
@@ -557,7 +551,7 @@ def _before(ds: FlightDataset, until_s: float) -> FlightDataset:
     """The rows of `ds` with ``t < until_s``, as a dataset (the metadata kept)."""
     frame = ds.frame
     keep = frame["t"].to_numpy() < until_s
-    return FlightDataset(frame.loc[keep].reset_index(drop=True), dict(ds.meta))
+    return FlightDataset(frame.loc[keep].reset_index(drop=True), ds.meta)
 
 
 __all__ = ["GreyBoxWind"]

@@ -51,10 +51,6 @@ FIXTURES: dict[str, SimulateRequest] = {
 }
 
 
-def fixture_paths(folder: Path = FIXTURES_DIR) -> list[Path]:
-    return [folder / name for name in FIXTURES]
-
-
 def golden_summary(datasets: Sequence[FlightDataset]) -> dict[str, Any]:
     """Channels, lengths, first and last time, rounded statistics of each state."""
     segments = []
@@ -71,7 +67,7 @@ def golden_summary(datasets: Sequence[FlightDataset]) -> dict[str, Any]:
                 "t_first_s": round(float(frame["t"].iloc[0]), 3),
                 "t_last_s": round(float(frame["t"].iloc[-1]), 3),
                 "control_kind": ds.control_kind,
-                "profile": ds.meta["profile"],
+                "profile": ds.meta.profile,
                 "mean_std": stats,
             }
         )

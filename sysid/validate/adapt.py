@@ -23,6 +23,8 @@ from typing import Any, ClassVar
 import numpy as np
 
 from sysid.dataset import FlightDataset
+from sysid.models.base import DynamicsModel
+from sysid.models.capabilities import OnlinePredictor
 from sysid.validate.rollout import RolloutResult, ValidationError, rollout_errors
 from sysid.validate.scoring import predict_derivatives, rmse_of_errors
 
@@ -122,9 +124,9 @@ def adapted_scores(
             errors.append((model.predict(ds) - ds.derivatives())[rows])
             continue
         m = copy.deepcopy(model)
-        if hasattr(m, "adapt"):
+        if isinstance(m, DynamicsModel):  # the naive predictors do not adapt
             m = m.adapt(ds, until_s=until)
-        if mode == "online" and hasattr(m, "predict_online"):
+        if mode == "online" and isinstance(m, OnlinePredictor):
             pred = m.predict_online(ds, from_s=until).derivatives
         else:
             pred = predict_derivatives(m, ds)
@@ -132,7 +134,7 @@ def adapted_scores(
         est = getattr(m, "wind_estimate_", None)
         if est is not None:
             winds.append(_wind_entry(ds, est))
-        part = FlightDataset(ds.frame.loc[rows].reset_index(drop=True), dict(ds.meta))
+        part = FlightDataset(ds.frame.loc[rows].reset_index(drop=True), ds.meta)
         rollouts.append(rollout_errors(m, [part], **(rollout_options or {})))
     return AdaptedScores(
         one_step_rmse=rmse_of_errors(errors),
@@ -166,8 +168,8 @@ def _wind_entry(ds: FlightDataset, est: Any) -> dict[str, Any]:
     """The metrics entry of one flight's wind estimate, with the simulator's truth if found."""
     truth = wind_truth(ds, est.until_s)
     return {
-        "flight": str(ds.meta.get("flight", ds.name)),
-        "segment": int(ds.meta.get("segment", 0)),
+        "flight": str(ds.meta.flight),
+        "segment": int(ds.meta.segment),
         "wind_m_s": [float(v) for v in est.wind_m_s],
         "stderr_m_s": [float(v) for v in est.stderr_m_s],
         "until_s": float(est.until_s),

@@ -124,7 +124,7 @@ def assert_same_flight(result, reference) -> None:
 
 
 def _problems(result) -> list[str]:
-    return [f["message"] for f in result.summary.findings if f["problem"] not in ("", "weak")]
+    return [f.message for f in result.summary.findings if f.problem not in ("", "weak")]
 
 
 @pytest.mark.parametrize("world", ["enu", "zup"])

@@ -29,14 +29,14 @@ def test_sample_ulg_gaps_split_it_into_segments_and_its_dropouts_are_warnings(sh
                         keep_ground=True))  # fmt: skip
     assert len(result.datasets) > 1
     assert any("dropout" in w for w in result.summary.warnings)
-    assert any(s["gaps_s"] for s in result.summary.streams)
+    assert any(s.gaps_s for s in result.summary.streams)
 
 
 def test_px4_sitl_flight_ingests_its_airborne_part_with_motor_commands(shared_data):
     result = ingest_log(shared_data / "px4" / "sample_px4_events.ulg")
     ds = result.datasets[0]
     assert ds.control_kind == "motors"
-    assert ds.meta["controls"]["streams"] == ["actuator_motors"]
+    assert ds.meta.controls.streams == ("actuator_motors",)
     assert np.min(ds.frame["z"]) < -1.5  # climbs to about 2 m
     wrench = ingest_log(shared_data / "px4" / "sample_px4_events.ulg",
                         IngestOptions(controls="wrench_normalised"))  # fmt: skip

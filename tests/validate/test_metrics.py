@@ -13,6 +13,7 @@ from sysid.sim.truth import greybox_parameters
 from sysid.validate import (
     FORMAT_VERSION,
     Metrics,
+    ScpSummary,
     ValidationError,
     read_metrics,
     validate,
@@ -43,7 +44,9 @@ def metrics(sim, true_model):
         [sim.truth],
         horizon_s=HORIZON_S,
         integrator="rk4",
-        scp=lambda model, datasets: {"windows": len(datasets), "family": model.name},
+        scp=lambda model, datasets: ScpSummary.from_json(
+            {"windows": len(datasets), "family": model.name}
+        ),
     )
 
 
@@ -151,8 +154,7 @@ def test_diverging_model_is_reported_with_finite_numbers(sim, tmp_path):
 
 
 def _without_controls(ds: FlightDataset) -> FlightDataset:
-    meta = json.loads(json.dumps(ds.meta))
-    meta["controls"] = {"kind": "none", "columns": []}
+    meta = ds.meta.replace(controls={"kind": "none", "columns": []})
     return FlightDataset(ds.frame.drop(columns=list(ds.control_columns)), meta)
 
 
@@ -203,7 +205,9 @@ def test_validate_is_the_json_of_validate_metrics(sim, true_model, metrics):
         [sim.truth],
         horizon_s=HORIZON_S,
         integrator="rk4",
-        scp=lambda model, datasets: {"windows": len(datasets), "family": model.name},
+        scp=lambda model, datasets: ScpSummary.from_json(
+            {"windows": len(datasets), "family": model.name}
+        ),
     )
     assert isinstance(typed, Metrics)
     assert typed.to_json() == metrics

@@ -34,6 +34,7 @@ from sysid.dataset import FlightDataset
 from sysid.errors import FitError, SysidError
 from sysid.models import ALL_MODELS
 from sysid.models.training import training_progress
+from sysid.prep.ground import leave_out_near_ground, near_ground_fraction
 from sysid.progress import ProgressCallback, emit
 from sysid.tomlfile import read_toml
 from sysid.validate.scoring import one_step_rmse
@@ -125,6 +126,8 @@ class FitReport:
     evaluated_on: str
     train_flights: list[str] = field(default_factory=list)
     val_flights: list[str] = field(default_factory=list)
+    # (left out, of) near-ground training samples with drop_near_ground; None without.
+    near_ground_dropped: tuple[int, int] | None = None
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -134,6 +137,7 @@ class FitReport:
             "evaluated_on": self.evaluated_on,
             "train_flights": self.train_flights,
             "val_flights": self.val_flights,
+            "near_ground_dropped": self.near_ground_dropped,
         }
 
 
@@ -146,6 +150,7 @@ def fit_models(
     params: Mapping[str, Mapping[str, Any]] | None = None,
     progress: Callable[[str], None] | None = None,
     events: ProgressCallback | None = None,
+    drop_near_ground: bool = False,
 ) -> FitReport:
     """Fit model families, save each model folder and score it one step ahead.
 
@@ -167,6 +172,9 @@ def fit_models(
     events
         Called with `sysid.progress.ProgressEvent` s: stage ``fit`` per family, stage
         ``epoch`` per training epoch of the networks (with the validation loss).
+    drop_near_ground
+        Leave the samples near the ground (the datasets' ``near_ground`` column) out of
+        training and validation (`sysid.prep.ground.leave_out_near_ground`).
 
     Raises
     ------
@@ -187,6 +195,10 @@ def fit_models(
             f"{', '.join(ALL_MODELS)} or 'all'"
         )
     params = params or {}
+    dropped = None
+    if drop_near_ground:
+        dropped = near_ground_fraction(train)
+        train, val = leave_out_near_ground(train), leave_out_near_ground(val)
     out = Path(out_dir)
     nested = model == "all" or len(names) > 1
     evaluate = list(val) if val else list(train)
@@ -226,6 +238,7 @@ def fit_models(
         evaluated_on="val" if val else "train",
         train_flights=[ds.name for ds in train],
         val_flights=[ds.name for ds in val],
+        near_ground_dropped=dropped,
     )
 
 

@@ -39,6 +39,9 @@ def fit(
         ),
     ] = None,
     quiet: Quiet = False,
+    drop_near_ground: Annotated[
+        bool, typer.Option("--drop-near-ground", help="leave out samples near the ground")
+    ] = False,
 ) -> None:
     """Fit model families and print their one-step RMSE on the validation flights."""
     from sysid.dataset import dataset_files, read_datasets
@@ -60,6 +63,7 @@ def fit(
         params[family] = {**params.get(family, {}), **values}
     with ProgressView(quiet) as view:
         report = fit_models(
-            train_sets, val_sets, model=model, out_dir=output, params=params, events=view
-        )
+            train_sets, val_sets, model=model, out_dir=output, params=params, events=view,
+            drop_near_ground=drop_near_ground,
+        )  # fmt: skip
     print_fit_report(report)

@@ -47,6 +47,13 @@ def ingest(
     select: Annotated[
         str, typer.Option(help="all, or excited: keep the windows that carry information")
     ] = "all",
+    near_ground_m: Annotated[
+        float | None,
+        typer.Option(
+            "--near-ground-m",
+            help="mark samples below this height above the rest level (m; default 0.15)",
+        ),
+    ] = None,
 ) -> None:
     """Read logs, map them to the canonical dataset and write Parquet."""
     from sysid.dataset import write_datasets
@@ -73,6 +80,7 @@ def ingest(
         msg_dir=msg_dir,
         namespace=namespace,
         select=select,
+        **({} if near_ground_m is None else {"near_ground_m": near_ground_m}),
     )
     results = []
     with ProgressView(quiet) as view:

@@ -130,9 +130,11 @@ def print_summary(summary: IngestSummary) -> None:
             if seg.flight_index is not None
             else ""
         )
+        near = seg.near_ground_fraction
         out.print(
             f"segment {seg.segment}: {seg.start_s:.2f}-{seg.end_s:.2f} s, {flight}"
             f"{seg.samples} samples, {seg.saturated_samples} saturated"
+            + ("" if near is None else f", {100 * near:.0f} % near the ground")
         )
     for line in s.dropped:
         out.print(f"dropped: {escape(line)}")
@@ -166,6 +168,10 @@ def print_fit_report(report: FitReport) -> None:
             out.print(f"{escape(name)}: {escape(note)}")
     for name, reason in report.skipped.items():
         out.print(f"skipped {escape(name)}: {escape(reason)}")
+    if report.near_ground_dropped is not None:
+        left_out, of = report.near_ground_dropped
+        share = f" ({100 * left_out / of:.1f} %)" if of else ""
+        out.print(f"left out {left_out} near-ground training samples of {of}{share}")
     out.print(
         f"units: m/s^2 (accelerations), rad/s^2 (angular); models in {escape(str(report.out_dir))}"
     )
@@ -192,6 +198,12 @@ def print_metrics(metrics: Metrics) -> None:
             number(scp.converged_frac if scp else None, 2),
         )  # fmt: skip
     out.print(table)
+    near = metrics.extra.get("near_ground")
+    if near:
+        out.print(
+            f"scored away from the ground: {near['dropped_samples']} near-ground samples of "
+            f"{near['of']} left out"
+        )
     out.print("units: m/s^2, rad/s^2, m; SCP control error as a fraction of the command range")
 
 

@@ -37,6 +37,9 @@ def validate(
         float | None, typer.Option(help="adapt on each flight's first S s, score the rest")
     ] = None,
     adapt_mode: Annotated[str, typer.Option(help="window or online")] = "window",
+    drop_near_ground: Annotated[
+        bool, typer.Option("--drop-near-ground", help="score only away from the ground")
+    ] = False,
 ) -> None:
     """Validate models on held-out flights: one-step RMSE, rollouts, SCP; write metrics.json."""
     import functools
@@ -59,7 +62,7 @@ def validate(
         metrics = validate_metrics(
             [str(p) for p in model_dirs], [str(p) for p in data], horizon_s=horizon,
             integrator=integrator, scp=scp, workers=workers, progress=view,
-            adapt_s=adapt_s, adapt_mode=adapt_mode,
+            adapt_s=adapt_s, adapt_mode=adapt_mode, drop_near_ground=drop_near_ground,
         )  # fmt: skip
     write_metrics(metrics, output)
     print_metrics(metrics)

@@ -43,6 +43,7 @@ from sysid.prep import consistency, excitation
 from sysid.prep.align import Alignment, Segment, align
 from sysid.prep.derivatives import differentiate
 from sysid.prep.flights import detect_flights, landed_on_grid
+from sysid.prep.ground import near_ground
 from sysid.prep.trim import range_in_use, saturated
 from sysid.readers.dispatch import detect_format, inspect_log, read_log
 from sysid.readers.mapping import MappedLog, map_log
@@ -234,6 +235,8 @@ class _Aligned:
     applied: bool
     flights: list[dict[str, Any]] = field(default_factory=list)  # one per kept segment
     airborne: list[dict[str, Any]] = field(default_factory=list)  # one per aligned segment
+    # Per kept segment: the NED height of the ground it rested on, None without a rest.
+    rest_levels: list[float | None] = field(default_factory=list)
 
 
 def _ingest_log(path: Path, options: IngestOptions) -> IngestResult:
@@ -243,7 +246,8 @@ def _ingest_log(path: Path, options: IngestOptions) -> IngestResult:
         raise IngestError(_nothing_kept_message(path, aligned.alignment, aligned.dropped, options))
     selected = _select(aligned, read, options)
     datasets, seg_reports, deriv_settings = _datasets(path, read, aligned, options, selected)
-    return IngestResult(datasets, _summary(path, read, aligned, seg_reports, deriv_settings))
+    summary = _summary(path, read, aligned, seg_reports, deriv_settings, options)
+    return IngestResult(datasets, summary)
 
 
 def _read_and_map(path: Path, options: IngestOptions) -> _Mapped:
@@ -305,7 +309,7 @@ def _align_and_check(path: Path, read: _Mapped, options: IngestOptions) -> _Alig
     mapped, controls = read.mapped, read.controls
     measured = {s.group for s in mapped.signals}
     alignment = align(mapped, rate_hz=options.rate_hz, start_s=options.start_s, end_s=options.end_s)
-    segments, dropped, flights, airborne = _trim(alignment, controls, options, mapped)
+    segments, dropped, flights, airborne, levels = _trim(alignment, controls, options, mapped)
     source_frames = next(
         (s.source_frames for s in mapped.signals if s.group == "euler_check"), ("ned", "frd")
     )
@@ -320,9 +324,11 @@ def _align_and_check(path: Path, read: _Mapped, options: IngestOptions) -> _Alig
             end_s=options.end_s,
             time_offsets_s=offsets,
         )
-        segments, dropped, flights, airborne = _trim(alignment, controls, options, mapped)
+        segments, dropped, flights, airborne, levels = _trim(alignment, controls, options, mapped)
         applied = True
-    return _Aligned(alignment, segments, dropped, findings, offsets, applied, flights, airborne)
+    return _Aligned(
+        alignment, segments, dropped, findings, offsets, applied, flights, airborne, levels
+    )
 
 
 @dataclass
@@ -392,13 +398,15 @@ def _datasets(
     streams = [s.to_dict() for s in alignment.streams]
     gaps = [g for s in streams for g in s["gaps_s"]]
     problems = [f.to_dict() for f in consistency.problems(aligned.findings)]
-    problems += read.mapped.findings
+    problems += read.mapped.findings + _contact_findings(aligned.airborne)
     repairs = tuple(RepairMeta.from_json(r.to_dict()) for r in read.mapped.repairs)
     truth = read.truth
     datasets, seg_reports, deriv_settings = [], [], {}
     for k, seg in enumerate(selected.segments):
-        columns, deriv_settings = _finish_segment(seg, read.controls, options)
+        level = aligned.rest_levels[k]
+        columns, deriv_settings = _finish_segment(seg, read.controls, options, level)
         t, n_saturated = columns["t"], int(columns["saturated"].sum())
+        near = columns.get("near_ground")
         flight, timeline = aligned.flights[k], selected.excitation[k]
         meta = DatasetMeta(
             source=source,
@@ -414,7 +422,7 @@ def _datasets(
             gaps=gaps,
             clock_offsets_s=aligned.offsets,
             clock_offsets_applied=aligned.applied,
-            findings=problems,
+            findings=problems if near is not None else [*problems, _no_rest_finding(options)],
             derived=alignment.derived,
             derivative=deriv_settings,
             warnings=read.warnings,
@@ -440,6 +448,7 @@ def _datasets(
                 saturated_samples=n_saturated,
                 flight_index=flight["flight_index"],
                 takeoff_s=flight["takeoff_s"],
+                near_ground_fraction=None if near is None else round(float(near.mean()), 4),
             )
         )
     return datasets, seg_reports, deriv_settings
@@ -451,9 +460,13 @@ def _summary(
     aligned: _Aligned,
     seg_reports: list[SegmentReport],
     deriv_settings: dict[str, Any],
+    options: IngestOptions,
 ) -> IngestSummary:
     alignment = aligned.alignment
     findings = [f.to_dict() for f in aligned.findings] + read.mapped.findings
+    findings += _contact_findings(aligned.airborne)
+    if any(seg.near_ground_fraction is None for seg in seg_reports):
+        findings.append(_no_rest_finding(options))
     return IngestSummary(
         path=path,
         format=read.fmt,
@@ -480,20 +493,23 @@ def _summary(
 
 def _trim(
     alignment: Alignment, controls: dict[str, Any], options: IngestOptions, mapped: MappedLog
-) -> tuple[list[Segment], list[str], list[dict[str, Any]], list[dict[str, Any]]]:
+) -> tuple[
+    list[Segment], list[str], list[dict[str, Any]], list[dict[str, Any]], list[float | None]
+]:
     """Each flight of each aligned segment as its own segment (`sysid.prep.flights`).
 
     Returns the kept segments, what was dropped, each kept segment's flight metadata
-    (``flight_index``, ``takeoff_index``, ``takeoff_s``, ``airborne``) and, per aligned
-    segment, which source decided and why.
+    (``flight_index``, ``takeoff_index``, ``takeoff_s``, ``airborne``), per aligned segment
+    which source decided and why, and each kept segment's rest level (NED height, m; None
+    where its flight has none).
     """
     dropped = list(alignment.dropped)
     if options.keep_ground:
         kept = list(alignment.segments)
         keep_all = {"source": "keep_ground", "reason": "--keep-ground: nothing trimmed"}
         meta = [_flight_meta(k, None, alignment.rate_hz, keep_all) for k in range(len(kept))]
-        return kept, dropped, meta, [keep_all] * len(kept)
-    kept, meta, decided = [], [], []
+        return kept, dropped, meta, [keep_all] * len(kept), [None] * len(kept)
+    kept, meta, decided, levels = [], [], [], []
     for seg in alignment.segments:
         t = seg["t"]
         on_ground, stream = None, ""
@@ -520,9 +536,10 @@ def _trim(
             kept.append({name: values[lo:hi] for name, values in seg.items()})
             takeoff_s = float(t[flight.takeoff]) if flight.takeoff is not None else None
             meta.append(_flight_meta(len(meta), takeoff_s, alignment.rate_hz, airborne))
+            levels.append(flight.rest_level_z_m)
         if previous_end < len(t):
             dropped.append(f"{float(t[previous_end - 1]):.2f}-{t1:.2f} s after touch-down")
-    return kept, dropped, meta, decided
+    return kept, dropped, meta, decided, levels
 
 
 def _flight_meta(
@@ -561,10 +578,11 @@ def _nothing_kept_message(
 
 
 def _finish_segment(
-    seg: Segment, controls: dict[str, Any], options: IngestOptions
+    seg: Segment, controls: dict[str, Any], options: IngestOptions, rest_level_z_m: float | None
 ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
-    """The dataset columns of one segment, in canonical order, with saturation flags and
-    derivative targets; and the derivative's settings."""
+    """The dataset columns of one segment, in canonical order, with saturation flags, the
+    near-ground flags (where the flight has a rest level) and derivative targets; and the
+    derivative's settings."""
     t = seg["t"]
     dt = float((t[-1] - t[0]) / (len(t) - 1))
     result = differentiate(
@@ -582,9 +600,55 @@ def _finish_segment(
     acc = [c for c in SPECIFIC_FORCE_COLUMNS if c in seg]
     data = {c: np.asarray(seg[c], dtype=float)[keep] for c in first + exo + acc}
     data["saturated"] = saturated(seg, controls)[keep]
+    if rest_level_z_m is not None:
+        height_m = rest_level_z_m - np.asarray(seg["z"], dtype=float)
+        data["near_ground"] = near_ground(height_m, options.near_ground_m)[keep]
     for i, name in enumerate(DERIVATIVE_COLUMNS):
         data[name] = result.derivative[keep, i]
     return data, dict(result.settings)
+
+
+def _contact_findings(airborne: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
+    """One finding per ground contact that ended or split a flight (`sysid.prep.ground`)."""
+    out = []
+    for decision in airborne:
+        for c in decision.get("contacts", ()):
+            what = {
+                "ended": "the flight ends before it",
+                "split": "the flight is split around it",
+                "dropped": "the flight is left out",
+            }[c["action"]]
+            message = (
+                f"ground contact at {c['t_s']:.2f} s, {c['height_m']:.2f} m above the rest "
+                f"level: vertical acceleration {c['peak_accel_m_s2']:+.1f} m/s^2, "
+                f"{c['residual_m_s2']:+.1f} m/s^2 beyond what the collective explains; {what}"
+            )
+            out.append(_finding("ground_contact", "position", "z", "ground contact", message))
+    return out
+
+
+def _no_rest_finding(options: IngestOptions) -> dict[str, Any]:
+    message = (
+        f"no near_ground column: the flight has no rest level (in the air from the log's start "
+        f"to its end{', or --keep-ground' if options.keep_ground else ''}) to measure "
+        "the height above the ground from"
+    )
+    return _finding("near_ground", "position", "z", "no rest level", message)
+
+
+def _finding(check: str, signal: str, axis: str, problem: str, message: str) -> dict[str, Any]:
+    """A finding in the layout of `sysid.prep.consistency.Finding` (nothing compared)."""
+    return {
+        "check": check,
+        "signal": signal,
+        "axis": axis,
+        "factor": None,
+        "offset_s": None,
+        "correlation": None,
+        "offset_std_s": None,
+        "problem": problem,
+        "message": message,
+    }
 
 
 def profile_matches(

@@ -18,6 +18,7 @@ from typing import Any
 from sysid.dataset import FlightDataset
 from sysid.dataset_meta import ControlsMeta
 from sysid.prep.align import StreamReport
+from sysid.prep.ground import NEAR_GROUND_M
 from sysid.readers.validity import Repair
 
 __all__ = [
@@ -51,6 +52,7 @@ class IngestOptions:
     msg_dir: str | os.PathLike[str] | None = None
     namespace: str | None = None
     select: str = "all"
+    near_ground_m: float = NEAR_GROUND_M  # the `near_ground` column's threshold (m)
 
     def ros_options(self) -> dict[str, Any]:
         """The settings the bag readers take (`sysid.readers.dispatch.read_log`)."""
@@ -77,6 +79,9 @@ class SegmentReport:
         Which flight of the log it belongs to (from 0), None where not known.
     takeoff_s
         Time of its lift-off; None when in the air from the start.
+    near_ground_fraction
+        The share of its samples near the ground (`sysid.prep.ground.near_ground`); None
+        where the flight has no rest level to measure from.
     """
 
     segment: int
@@ -86,6 +91,7 @@ class SegmentReport:
     saturated_samples: int
     flight_index: int | None = None
     takeoff_s: float | None = None
+    near_ground_fraction: float | None = None
 
     def to_json(self) -> dict[str, Any]:
         """The record as JSON (the keys are the attribute names)."""
@@ -161,19 +167,26 @@ class AirborneDecision:
         The rest estimate's thresholds (`sysid.prep.flights`); empty where none applied.
     start_s
         The segment's first grid time (s); None with ``--keep-ground``.
+    contacts
+        Ground contacts that ended or split a flight (`sysid.prep.ground`): ``t_s``,
+        ``height_m``, ``peak_accel_m_s2``, ``residual_m_s2`` and the ``action`` taken.
     """
 
     source: str
     reason: str
     thresholds: dict[str, float] | None = None
     start_s: float | None = None
+    contacts: tuple[dict[str, Any], ...] = ()
 
     def to_json(self) -> dict[str, Any]:
-        """The record as JSON: ``start_s`` first where known, ``thresholds`` where given."""
+        """The record as JSON: ``start_s`` first where known, ``thresholds`` where given,
+        ``contacts`` where there are any."""
         out: dict[str, Any] = {} if self.start_s is None else {"start_s": self.start_s}
         out.update(source=self.source, reason=self.reason)
         if self.thresholds is not None:
             out["thresholds"] = dict(self.thresholds)
+        if self.contacts:
+            out["contacts"] = [dict(c) for c in self.contacts]
         return out
 
     @classmethod
@@ -191,6 +204,7 @@ class AirborneDecision:
             reason=str(record["reason"]),
             thresholds=None if thresholds is None else dict(thresholds),
             start_s=record.get("start_s"),
+            contacts=tuple(dict(c) for c in record.get("contacts", ())),
         )
 
 

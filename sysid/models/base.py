@@ -248,6 +248,7 @@ def flight_arrays(
     skip_touchdown: bool = True,
 ) -> list[FlightArrays]:
     """Arrays of each flight, checked finite; ``keep`` drops ``saturated`` samples if asked,
+    near-ground samples where the flight's selection says so (``fit --drop-near-ground``),
     and rows of ground contact after the touch-down (`touchdown_row`) unless told not to.
     The inputs are in the control space of `sysid.models.controlspace` (each flight's
     commands normalised by its own declared range).
@@ -281,6 +282,9 @@ def flight_arrays(
         keep = np.ones(len(s), dtype=bool)
         if skip_saturated and "saturated" in ds.frame.columns:
             keep &= ~ds.frame["saturated"].to_numpy(dtype=bool)
+        # `fit --drop-near-ground` (sysid.prep.ground.leave_out_near_ground) marks the flight.
+        if ds.meta.selection.get("near_ground") == "dropped" and "near_ground" in ds.frame:
+            keep &= ~ds.frame["near_ground"].to_numpy(dtype=bool)
         contact = touchdown_row(-s[:, 2]) if skip_touchdown else None
         if contact is not None:
             keep[contact:] = False

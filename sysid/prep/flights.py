@@ -86,11 +86,14 @@ class FlightDetection:
     contacts: list[dict[str, Any]] = field(default_factory=list)
 
     def to_dict(self) -> dict[str, Any]:
-        return {
+        out = {
             "source": self.source,
             "reason": self.reason,
             "thresholds": {k: round(float(v), 6) for k, v in self.thresholds.items()},
         }
+        if self.contacts:
+            out["contacts"] = [dict(c) for c in self.contacts]
+        return out
 
 
 def landed_on_grid(landed: LandedState, grid_ns: np.ndarray) -> np.ndarray:

@@ -30,12 +30,14 @@ strong below about one rotor diameter): a column marks them, and fitting may lea
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 from scipy.signal import savgol_filter
 
+from sysid.dataset import FlightDataset
 from sysid.frames import GRAVITY_M_S2
 
 ACCEL_WINDOW_S = 0.11  # the held-out targets' Savitzky-Golay window
@@ -271,3 +273,77 @@ def near_ground(height_m: np.ndarray, near_ground_m: float = NEAR_GROUND_M) -> n
         The threshold (m); ground effect is strong below about one rotor diameter.
     """
     return np.asarray(height_m, dtype=float) < near_ground_m
+
+
+def near_ground_fraction(datasets: Sequence[FlightDataset]) -> tuple[int, int]:
+    """How many samples of `datasets` are near the ground, of how many (those with the
+    column).
+
+    Parameters
+    ----------
+    datasets
+        Flights, with or without a ``near_ground`` column.
+    """
+    flagged = [ds.frame["near_ground"].to_numpy(dtype=bool) for ds in datasets if _has(ds)]
+    return sum(int(f.sum()) for f in flagged), sum(len(f) for f in flagged)
+
+
+def leave_out_near_ground(datasets: Sequence[FlightDataset]) -> list[FlightDataset]:
+    """The flights with their near-ground samples marked for fitting to leave out.
+
+    The rows stay (a smoother's targets and the grey-box's replay of it need the whole
+    flight); ``meta.selection`` records ``near_ground: "dropped"``, which
+    `sysid.models.base.flight_arrays` honours. A flight without the column is unchanged.
+
+    Parameters
+    ----------
+    datasets
+        Flights as ingest wrote them.
+    """
+    out = []
+    for ds in datasets:
+        if not _has(ds):
+            out.append(ds)
+            continue
+        selection = {**ds.meta.selection, "near_ground": "dropped"}
+        out.append(FlightDataset(ds.frame, ds.meta.replace(selection=selection)))
+    return out
+
+
+def without_near_ground(
+    datasets: Sequence[FlightDataset], min_samples: int = 3
+) -> tuple[list[FlightDataset], list[int]]:
+    """Each flight cut into its stretches away from the ground, for scoring.
+
+    One-step errors are per sample and open-loop windows must lie inside one stretch, so the
+    stretches are scored as flights of their own. Stretches shorter than `min_samples` go.
+
+    Parameters
+    ----------
+    datasets
+        Held-out flights; one without a ``near_ground`` column is kept whole.
+    min_samples
+        The shortest stretch kept.
+
+    Returns
+    -------
+    stretches, source
+        The stretches, and for each the index of the flight it came from.
+    """
+    stretches, source = [], []
+    for k, ds in enumerate(datasets):
+        if not _has(ds):
+            stretches.append(ds)
+            source.append(k)
+            continue
+        away = ~ds.frame["near_ground"].to_numpy(dtype=bool)
+        for a, b in _runs(away):
+            if b - a >= min_samples:
+                part = ds.frame.iloc[a:b].reset_index(drop=True)
+                stretches.append(FlightDataset(part, ds.meta))
+                source.append(k)
+    return stretches, source
+
+
+def _has(ds: FlightDataset) -> bool:
+    return "near_ground" in ds.frame.columns

@@ -167,9 +167,17 @@ def _segment_record(ds: FlightDataset, source_path: str) -> dict[str, Any]:
         "control_unit": controls.unit or "",
         "control_range": _range_text(controls.range),
         "saturated": meta.saturated_samples,
+        "near_ground": _near_ground_text(ds),
         "derivative": meta.derivative_method or "none",
         "source": source_path,
     }
+
+
+def _near_ground_text(ds: FlightDataset) -> str:
+    """The share of a flight's samples near the ground, or why it is not known."""
+    if "near_ground" not in ds.frame.columns:
+        return "no rest level"
+    return f"{100 * float(ds.frame['near_ground'].mean()):.1f} %"
 
 
 def _finding_records(ds: FlightDataset) -> list[dict[str, Any]]:

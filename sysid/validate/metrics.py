@@ -66,6 +66,7 @@ from sysid.atomic import atomic_write_text
 from sysid.dataset import FlightDataset, dataset_files
 from sysid.models import load_model
 from sysid.models.base import EXOGENOUS_COLUMNS, MODEL_FILE, dataset_hash
+from sysid.prep.ground import near_ground_fraction, without_near_ground
 from sysid.progress import ProgressCallback
 from sysid.validate.adapt import NaiveCA, adapted_scores, check_adapt, naive_ca
 from sysid.validate.results import Metrics, ModelScores, ScpSummary
@@ -167,6 +168,7 @@ def validate_metrics(
     progress: ProgressCallback | None = None,
     adapt_s: float | None = None,
     adapt_mode: str = "window",
+    drop_near_ground: bool = False,
 ) -> Metrics:
     """Score models on held-out flights: one-step RMSE, rollout curves, optional SCP.
 
@@ -196,6 +198,10 @@ def validate_metrics(
     adapt_s, adapt_mode
         Adapt on the first `adapt_s` seconds of each flight and score the rest, in
         ``"window"`` or ``"online"`` mode (`sysid.validate.adapt`); None: no adaptation.
+    drop_near_ground
+        Score only the stretches away from the ground (the flights' ``near_ground``
+        column), each as a flight of its own (`sysid.prep.ground.without_near_ground`); the
+        metrics record ``near_ground`` (samples left out, of how many).
 
     Returns
     -------
@@ -216,6 +222,12 @@ def validate_metrics(
     check_adapt(adapt_s, adapt_mode)
     flights, paths = _resolve_datasets(datasets)
     _check_datasets(flights)
+    extra = {}
+    if drop_near_ground:
+        left_out, of = near_ground_fraction(flights)
+        extra["near_ground"] = {"dropped_samples": left_out, "of": of}
+        flights, source = without_near_ground(flights)
+        paths = [paths[k] for k in source]
     dt = common_dt(flights)
     models = _resolve_models(model_dirs_or_models)
     if not any(isinstance(m, NaiveCV) for _, m, _ in models):
@@ -249,6 +261,7 @@ def validate_metrics(
         adapt_s=None if adapt_s is None else float(adapt_s),
         adapt_mode=None if adapt_s is None else adapt_mode,
         truth_comparison=truth_comparison([(n, m) for n, m, _ in models], flights),
+        extra=extra,
     )
 
 

@@ -69,3 +69,19 @@ def test_fit_takes_a_familys_hyperparameter_and_names_an_unknown_one(data, tmp_p
     assert "unknown family 'gp'" in capsys.readouterr().err
     assert main([*args, "--param", "greybox.no_such_setting=1"]) == 1
     assert "no_such_setting" in capsys.readouterr().err
+
+
+def test_fit_drop_near_ground_leaves_those_samples_out_and_says_how_many(data, tmp_path, capsys):
+    assert main(["fit", str(data), "--model", "linear", "-o", str(tmp_path / "all")]) == 0
+    capsys.readouterr()
+    code = main(["fit", str(data), "--model", "linear", "--drop-near-ground",
+                 "-o", str(tmp_path / "away")])  # fmt: skip
+    assert code == 0
+    line = next(s for s in capsys.readouterr().out.splitlines() if "near-ground" in s)
+    left_out, of = (int(w) for w in line.split() if w.isdigit())
+    assert 0 < left_out < of
+    coefficients = [
+        json.loads((tmp_path / name / "model.json").read_text())["coefficients"]
+        for name in ("all", "away")
+    ]
+    assert coefficients[0] != coefficients[1]

@@ -157,3 +157,25 @@ def test_validate_and_report_without_json_agree_on_every_number(fitted, tmp_path
         assert cells == expected, name
         row = next(r for r in context["comparison"]["rows"] if r["name"] == name)
         assert [c["text"] for c in row["cells"]] == expected, name
+
+
+def test_validate_drop_near_ground_scores_only_away_from_the_ground(fitted, tmp_path, capsys):
+    out = tmp_path / "away.json"
+    code = main(["validate", str(fitted / "models" / "linear"), "--data", str(fitted / "val"),
+                 "-o", str(out), "--horizon", "0.2", "--scp-steps", "0",
+                 "--drop-near-ground"])  # fmt: skip
+    assert code == 0
+    metrics = json.loads(out.read_text())
+    near = metrics["near_ground"]
+    assert 0 < near["dropped_samples"] < near["of"]
+    assert sum(d["samples"] for d in metrics["data"]) == near["of"] - near["dropped_samples"]
+    assert "near-ground samples" in capsys.readouterr().out
+
+
+def test_the_report_shows_each_flights_share_near_the_ground(fitted, tmp_path):
+    report = tmp_path / "r.html"
+    code = main(["report", str(fitted / "models" / "linear"), "--data", str(fitted / "val"),
+                 "-o", str(report)])  # fmt: skip
+    assert code == 0
+    text = report.read_text()
+    assert "near ground" in text and re.search(r"\d+\.\d %", text)

@@ -113,3 +113,21 @@ def test_near_ground_marks_samples_below_the_threshold():
     height = np.array([0.0, 0.1, 0.149, 0.15, 0.3])
     assert ground.near_ground(height).tolist() == [True, True, True, False, False]
     assert ground.near_ground(height, 0.05).tolist() == [True, False, False, False, False]
+
+
+def test_scoring_away_from_the_ground_cuts_each_flight_into_its_stretches():
+    from conftest import analytic_flight
+
+    from sysid.dataset import FlightDataset
+
+    columns = analytic_flight(np.arange(100) * DT_S)
+    near = np.zeros(100, dtype=bool)
+    near[:10] = near[40:42] = near[98:] = True
+    frame = pd.DataFrame(columns | {"near_ground": near})
+    ds = FlightDataset(frame, {"flight": "f", "controls": MOTORS})
+    stretches, source = ground.without_near_ground([ds, ds])
+    assert [len(s.frame) for s in stretches] == [30, 56, 30, 56] and source == [0, 0, 1, 1]
+    assert not any(s.frame["near_ground"].any() for s in stretches)
+    assert ground.near_ground_fraction([ds]) == (14, 100)
+    (marked,) = ground.leave_out_near_ground([ds])
+    assert marked.meta.selection["near_ground"] == "dropped" and len(marked.frame) == 100

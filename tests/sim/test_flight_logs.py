@@ -121,3 +121,72 @@ def test_several_flights_need_take_off_and_landing():
         make_trajectory("hover", 40.0, flights=2)
     with pytest.raises(TrajectoryError, match="per flight"):
         make_trajectory("hover", 20.0, takeoff_land=True, flights=3)
+
+
+@pytest.fixture(scope="module")
+def strike():
+    # A figure-eight that ends in a dive into the ground at flight thrust and a bounce.
+    return simulate(trajectory="figure8", takeoff_land=True, ground_strike=True, duration_s=30.0,
+                    rate_hz=100.0, seed=3)  # fmt: skip
+
+
+def _strike_time_s(result) -> float:
+    truth = result.truth.frame
+    t, z, vz = (truth[c].to_numpy() for c in ("t", "z", "vz"))
+    # The ground reverses a fast descent within one sample, near z = 0.
+    hit = np.flatnonzero((vz[:-1] > 0.5) & (vz[1:] < 0.0) & (z[1:] > -0.2))
+    return float(t[hit[0] + 1])
+
+
+STRIKE_FORMATS = [("csv", "mavros"), ("ulog", "mavros"), ("dataflash", "mavros"),
+                  ("db3", "px4_ros2")]  # fmt: skip
+
+
+@pytest.mark.parametrize(("fmt", "topics"), STRIKE_FORMATS)
+def test_a_ground_strike_ends_the_flight_before_it_in_every_format(strike, tmp_path, fmt, topics):
+    strike_s = _strike_time_s(strike)
+    path = _write(strike, tmp_path, fmt, topics)
+    result = ingest_log(path, IngestOptions(deriv="savgol", rate_hz=100.0))
+    (ds,) = result.datasets
+    assert np.abs(ds.frame["d_vz"]).max() < 6.0  # the strike's impulse is out
+    assert strike_s - 1.4 < ds.frame["t"].iloc[-1] < strike_s
+    (finding,) = [f for f in result.summary.findings if f.check == "ground_contact"]
+    assert "the flight ends before it" in finding.message
+    (contact,) = [c for a in result.summary.airborne for c in a.contacts]
+    assert abs(contact["t_s"] - strike_s) < 0.3 and contact["height_m"] < 0.1
+    assert contact["peak_accel_m_s2"] < -2 * 9.80665  # upwards, far beyond flight
+    assert any(f["check"] == "ground_contact" for f in ds.meta.findings)
+
+
+def test_without_the_strike_the_same_flight_lands_unannounced(strike, tmp_path):
+    calm = simulate(trajectory="figure8", takeoff_land=True, duration_s=30.0, rate_hz=100.0,
+                    seed=3)  # fmt: skip
+    result = ingest_log(_write(calm, tmp_path, "csv", "mavros"), OPTIONS)
+    assert not [f for f in result.summary.findings if f.check == "ground_contact"]
+    assert all(not a.contacts for a in result.summary.airborne)
+
+
+def test_near_ground_marks_the_samples_below_the_threshold(three_flights, tmp_path):
+    result = ingest_log(_write(three_flights, tmp_path, "csv", "mavros"), OPTIONS)
+    for ds, seg in zip(result.datasets, result.summary.segments, strict=True):
+        frame = ds.frame
+        height = -frame["z"].to_numpy()  # the simulator's ground is at z = 0
+        near = frame["near_ground"].to_numpy(dtype=bool)
+        clear = np.abs(height - 0.15) > 0.02  # away from the threshold, where noise decides
+        assert (near[clear] == (height[clear] < 0.15)).all()
+        assert seg.near_ground_fraction == pytest.approx(near.mean(), abs=1e-4)
+    options = IngestOptions(deriv="central", rate_hz=100.0, near_ground_m=0.5)
+    higher = ingest_log(_write(three_flights, tmp_path, "csv", "mavros"), options)
+    assert [s.near_ground_fraction for s in higher.summary.segments] > [
+        s.near_ground_fraction for s in result.summary.segments
+    ]
+
+
+def test_a_flight_with_no_rest_level_has_no_near_ground_column_and_says_why(airborne, tmp_path):
+    result = ingest_log(_write(airborne, tmp_path, "csv", "mavros"), OPTIONS)
+    (ds,) = result.datasets
+    assert "near_ground" not in ds.frame.columns
+    assert result.summary.segments[0].near_ground_fraction is None
+    (finding,) = [f for f in ds.meta.findings if f["check"] == "near_ground"]
+    assert "no rest level" in finding["message"]
+    assert any(f.check == "near_ground" for f in result.summary.findings)

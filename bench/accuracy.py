@@ -24,8 +24,8 @@ The protocol (fixed; a change to it changes `PROTOCOL_VERSION` and the committed
   largest relative deviation from the first seed's value, is reported per family and score;
   the committed table is the first seed's. The physics families are deterministic.
 
-Run as ``python bench/accuracy.py`` (all six folds, three seeds: about 25 minutes on 2 quiet
-cores) or ``--quick`` (the ``figure8`` fold, first seed only: about 2 minutes), ``--out FILE``
+Run as ``python bench/accuracy.py`` (all six folds, three seeds: 1939 s on 2 cores shared with
+other work) or ``--quick`` (the ``figure8`` fold, first seed only: 121 s there), ``--out FILE``
 to write the results (``bench/results/accuracy.json`` is the committed copy), ``--param
 FAMILY.KEY=VALUE`` to change a family's hyperparameter, ``--family NAME`` to fit only some
 families, ``--quiet`` to print only the table. It compares its numbers with the committed

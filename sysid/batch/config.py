@@ -48,6 +48,14 @@ class PipelineError(SysidError, ValueError):
     """A pipeline file is malformed, names logs that do not exist, or a scheduler is unreachable."""
 
 
+class SchedulerLostError(PipelineError):
+    """The Dask scheduler went away mid-run (the steps finished before it are cached)."""
+
+
+class WorkerVersionError(PipelineError):
+    """The Dask workers run another sysid version than the client that sends them tasks."""
+
+
 @dataclass(frozen=True)
 class LogGroup:
     """One ``[[logs]]`` table: the files its glob matched and how to ingest and tag them.

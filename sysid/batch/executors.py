@@ -4,6 +4,12 @@ Both take a task function and plain-data arguments and return futures of a `Task
 picklable record of plain data): a task's failure becomes a value (`guarded`), so one bad log
 never stops the batch. The workers are the
 parallelism, so each one runs torch and the BLAS libraries on one thread.
+
+On a cluster, a task whose worker dies is run again on another worker by the scheduler (up to
+``distributed.scheduler.allowed-failures`` times, then it is a failed step); the tasks write
+their outputs by rename (`sysid.atomic`), so a lost task leaves no partial output in place. A
+scheduler that goes away is a `SchedulerLostError`, workers of another sysid version a
+`WorkerVersionError` at connect time.
 """
 
 from __future__ import annotations
@@ -17,8 +23,9 @@ from concurrent.futures import as_completed as _futures_as_completed
 from dataclasses import dataclass
 from typing import Any, Protocol
 
-from sysid.batch.config import PipelineError
+from sysid.batch.config import PipelineError, SchedulerLostError, WorkerVersionError
 from sysid.errors import SysidError
+from sysid.progress import ProgressEvent
 
 SCHEDULER_ENV = "DASK_SCHEDULER_ADDRESS"
 CONNECT_TIMEOUT_S = 5.0
@@ -37,6 +44,8 @@ class Executor(Protocol):
     def submit(self, fn: Callable[..., Any], *args: Any) -> Any: ...
 
     def as_completed(self, futures: Sequence[Any]) -> Iterator[Any]: ...
+
+    def describe(self) -> ProgressEvent: ...
 
     def close(self) -> None: ...
 
@@ -180,6 +189,11 @@ class LocalExecutor:
     def as_completed(self, futures: Sequence[Any]) -> Iterator[Any]:
         return _futures_as_completed(futures)
 
+    def describe(self) -> ProgressEvent:
+        """An ``info`` event: how many local processes run the tasks."""
+        n = self.workers
+        return ProgressEvent("workers", "local processes", "info", n, n, {"workers": n})
+
     def close(self) -> None:
         if self._pool is not None:
             self._pool.shutdown(wait=True, cancel_futures=True)
@@ -192,7 +206,12 @@ class LocalExecutor:
 
 
 class DaskExecutor:
-    """Tasks sent to an existing dask.distributed scheduler (connecting within `timeout_s`)."""
+    """Tasks sent to an existing dask.distributed scheduler (connecting within `timeout_s`).
+
+    At connect time every worker's sysid version is compared with this process's: a task
+    pickles by reference to ``sysid.batch.tasks``, so a worker of another version would run
+    other code than the client planned and cached for.
+    """
 
     def __init__(self, address: str, timeout_s: float = CONNECT_TIMEOUT_S) -> None:
         try:
@@ -202,6 +221,7 @@ class DaskExecutor:
                 f'a scheduler ({address}) needs dask.distributed: pip install "dask[distributed]"'
             ) from err
         self._distributed = distributed
+        self.address = address
         try:
             self.client = distributed.Client(address, timeout=timeout_s, set_as_default=False)
         except (OSError, TimeoutError) as err:
@@ -210,15 +230,93 @@ class DaskExecutor:
                 f"start one (`dask scheduler`), check the address, or leave out --scheduler "
                 f"and {SCHEDULER_ENV} to run on local processes"
             ) from err
+        try:
+            self.versions = self._check_versions()
+            self.threads = sum(self.client.nthreads().values())
+        except BaseException:
+            self.client.close()
+            raise
+
+    def _check_versions(self) -> dict[str, str | None]:
+        """Worker address -> its sysid version (None: sysid does not import there)."""
+        import sysid
+
+        mine = sysid.__version__
+        try:
+            versions = self.client.run(_version_probe())
+        except (OSError, TimeoutError) as err:
+            raise self._lost(err) from err
+        other = {addr: v for addr, v in sorted(versions.items()) if v != mine}
+        if other:
+            found = ", ".join(
+                f"{addr}: {'no sysid' if v is None else 'sysid ' + v}" for addr, v in other.items()
+            )
+            raise WorkerVersionError(
+                f"{len(other)} of the {len(versions)} Dask workers at {self.address} run "
+                f"another sysid than this client's {mine} ({found}); install sysid {mine} in "
+                "the workers' environment and restart them (`dask worker ...`), or leave out "
+                "--scheduler to run on local processes"
+            )
+        return versions
+
+    def _lost(self, err: BaseException | None = None) -> SchedulerLostError:
+        cause = f" ({type(err).__name__}: {err})" if err is not None else ""
+        return SchedulerLostError(
+            f"lost the Dask scheduler at {self.address} mid-run{cause}; restart the scheduler "
+            "and its workers and run the same command again: the steps that finished are "
+            "cached and will not run again"
+        )
+
+    def _connected(self) -> bool:
+        return self.client.status == "running"
 
     def submit(self, fn: Callable[..., Any], *args: Any) -> Any:
         return self.client.submit(guarded, fn, *args, pure=False)
 
     def as_completed(self, futures: Sequence[Any]) -> Iterator[Any]:
-        return iter(self._distributed.as_completed(list(futures), loop=self.client.loop))
+        """The futures as they finish; a `SchedulerLostError` once the scheduler is gone.
+
+        A lost scheduler cancels every future (and may break the iteration itself), which
+        would otherwise read as one "task lost" failure per step.
+        """
+        try:
+            for future in self._distributed.as_completed(list(futures), loop=self.client.loop):
+                if future.status == "cancelled" and not self._connected():
+                    raise self._lost()
+                yield future
+        except SchedulerLostError:
+            raise
+        except Exception as err:
+            if not self._connected():
+                raise self._lost(err) from err
+            raise
+
+    def describe(self) -> ProgressEvent:
+        """An ``info`` event: the scheduler's address, its workers and their threads."""
+        n = len(self.versions)
+        return ProgressEvent(
+            "workers", self.address, "info", n, n, {"workers": n, "threads": self.threads}
+        )
 
     def close(self) -> None:
         self.client.close()
+
+
+def _version_probe() -> Callable[[], str | None]:
+    """A function that returns the sysid version where it runs (None: no sysid there).
+
+    Made inside a function so that cloudpickle sends it by value: a worker without sysid can
+    still run it and say so.
+    """
+
+    def probe() -> str | None:
+        try:
+            import sysid
+        except ImportError:
+            return None
+        return sysid.__version__
+
+    return probe
 
 
 def result_of(future: Any) -> TaskOutcome:
@@ -232,7 +330,13 @@ def result_of(future: Any) -> TaskOutcome:
     try:
         return future.result()
     except Exception as err:  # noqa: BLE001 - a worker that died, a lost task
-        return TaskOutcome(ok=False, error=f"task lost: {type(err).__name__}: {err}")
+        hint = ""
+        if type(err).__name__ == "KilledWorker":  # its worker died each time it ran it
+            hint = (
+                "; the task's workers died while running it as many times as the scheduler's "
+                "distributed.scheduler.allowed-failures allows (out of memory?)"
+            )
+        return TaskOutcome(ok=False, error=f"task lost: {type(err).__name__}: {err}{hint}")
 
 
 def default_workers() -> int:

@@ -17,7 +17,13 @@ from typing import Any
 
 from sysid import __version__
 from sysid.batch.cache import CACHE_FILE, Cache, digest, write_json
-from sysid.batch.config import SPLIT_GROUPS, WIND_SPEED_TAG, Pipeline, load_pipeline
+from sysid.batch.config import (
+    SPLIT_GROUPS,
+    WIND_SPEED_TAG,
+    Pipeline,
+    SchedulerLostError,
+    load_pipeline,
+)
 from sysid.batch.executors import (
     Executor,
     TaskOutcome,
@@ -70,9 +76,14 @@ class _Run:
     def run(self) -> PipelineResult:
         start = time.perf_counter()
         self.out.mkdir(parents=True, exist_ok=True)
-        logs = self._ingest()
-        groups = self._fit([log for log in logs if log.info is not None])
-        validated = self._validate(groups)
+        self.progress(self.ex.describe())
+        try:
+            logs = self._ingest()
+            groups = self._fit([log for log in logs if log.info is not None])
+            validated = self._validate(groups)
+        except SchedulerLostError:
+            self.cache.save(self.steps)  # what finished is skipped by the next run
+            raise
         metrics = self._metrics(logs, groups, validated).to_json()
         metrics_path = self.out / "metrics.json"
         write_json(metrics, metrics_path)
@@ -148,6 +159,8 @@ class _Run:
             self.progress(
                 ProgressEvent(stage, job.step.key, self.steps[job.step].status, done, total)
             )
+        if pending:
+            sweep_staging(self.out)  # no task of the stage runs now; a lost one's leftovers go
         return results
 
     def _finished(self, stage: str, job: Job, outcome: TaskOutcome) -> StepResult:
@@ -294,6 +307,36 @@ class _Run:
         self.cache.store(step, hashed, {"path": str(path)})
         self.progress(ProgressEvent("report", step.key, "ran", 1, 1))
         return path
+
+
+def sweep_staging(out: Path) -> list[Path]:
+    """Remove the staging files and folders that lost tasks left under `out`.
+
+    `sysid.atomic` builds an output under a hidden temporary name (``.<name>.<random>.tmp``,
+    and ``.<name>.old`` while a folder is swapped) and renames it into place; a worker killed
+    in between leaves that name behind. Call it only while no task writes under `out`.
+
+    Parameters
+    ----------
+    out
+        The pipeline's output folder.
+
+    Returns
+    -------
+    list of Path
+        What was removed.
+    """
+    found = sorted(p for p in out.rglob(".*") if p.name.endswith((".tmp", ".old")))
+    removed: list[Path] = []
+    for path in found:
+        if any(parent in removed for parent in path.parents):
+            continue  # inside a folder already removed
+        if path.is_dir():
+            shutil.rmtree(path, ignore_errors=True)
+        else:
+            path.unlink(missing_ok=True)
+        removed.append(path)
+    return removed
 
 
 def _prune_data(data_dir: Path, keep: set[str]) -> None:

@@ -3,19 +3,48 @@
 Each task is a module-level function so that spawned processes and Dask workers can import it.
 A result crosses the process boundary and the cache as JSON; `IngestedLog` is the typed view of
 the ingest task's.
+
+Test hook: with the environment variable ``SYSID_TEST_KILL_MARKER`` set to a path (in a
+worker's environment), the first ingest task to have its datasets staged, and not yet in place,
+creates that file and ends its process (`_kill_point`): a worker lost mid-write, at a
+deterministic point. Without the variable the hook does nothing.
 """
 
 from __future__ import annotations
 
+import os
 import shutil
-from collections.abc import Mapping, Sequence
+from collections.abc import Collection, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from sysid.atomic import replace_tree, staging_dir
 from sysid.batch.cache import jsonable
 from sysid.dataset import flight_name, partition_path
 from sysid.ingest import IngestOptions
+
+KILL_MARKER_ENV = "SYSID_TEST_KILL_MARKER"
+KILL_EXIT_CODE = 71  # what a worker killed by the hook exits with
+
+
+def _kill_point(point: str) -> None:
+    """Test hook: end this process at `point` if ``$SYSID_TEST_KILL_MARKER`` names a new file.
+
+    The marker is created with ``O_EXCL``, so across all workers that share its folder only the
+    first task to get here dies; it holds the point and the process id. Inert unless the
+    variable is set.
+    """
+    marker = os.environ.get(KILL_MARKER_ENV)
+    if not marker:
+        return
+    try:
+        fd = os.open(marker, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
+    except FileExistsError:  # another task already died here
+        return
+    with os.fdopen(fd, "w") as handle:
+        handle.write(f"{point} pid={os.getpid()}\n")
+    os._exit(KILL_EXIT_CODE)  # no cleanup, no finally: as a worker killed by the OS
 
 
 @dataclass(frozen=True)
@@ -88,8 +117,19 @@ def ingest_task(log: str, options: dict[str, Any], data_dir: str) -> dict[str, A
     path = Path(log)
     result = ingest_log(path, IngestOptions(**options))
     data = Path(data_dir)
-    clear_flight(data, flight_name(path))
-    files = write_datasets(result.datasets, data)
+    flight = flight_name(path)
+    # Built whole under a temporary name, then one rename per flight folder: a task lost
+    # mid-write leaves only its staging folder (the run sweeps it), never half a flight.
+    with staging_dir(data / f"flight={flight}") as staging:
+        built = write_datasets(result.datasets, staging / "data")
+        _kill_point(f"ingest:{flight}")
+        relative = [f.relative_to(staging / "data") for f in built]
+        folders = sorted({Path(*rel.parts[:2]) for rel in relative})  # vehicle=<v>/flight=<f>
+        clear_flight(data, flight, keep={data / f for f in folders})  # another vehicle's
+        for folder in folders:  # the old folder of this vehicle is swapped out by one rename
+            (data / folder).parent.mkdir(parents=True, exist_ok=True)
+            replace_tree(staging / "data" / folder, data / folder)
+    files = [data / rel for rel in relative]
     s = result.summary
     first = result.datasets[0]
     return {
@@ -105,11 +145,22 @@ def ingest_task(log: str, options: dict[str, Any], data_dir: str) -> dict[str, A
     }
 
 
-def clear_flight(data: Path, flight: str) -> None:
-    """Remove a flight's partitions under every vehicle (its vehicle may have changed)."""
+def clear_flight(data: Path, flight: str, keep: Collection[Path] = ()) -> None:
+    """Remove a flight's partitions under every vehicle (its vehicle may have changed).
+
+    Parameters
+    ----------
+    data
+        The partitioned folder.
+    flight
+        The flight's name.
+    keep
+        Flight folders to leave (``data/vehicle=<v>/flight=<f>``), replaced by the caller.
+    """
     folder = partition_path({"flight": flight}).parent.parent.name
     for old in data.glob(f"vehicle=*/{folder}"):
-        shutil.rmtree(old, ignore_errors=True)
+        if old not in keep:
+            shutil.rmtree(old, ignore_errors=True)
 
 
 def conditions(datasets: Sequence[Any]) -> dict[str, float | None]:

@@ -52,7 +52,8 @@ def test_pipeline_runs_every_stage_and_writes_every_output(small_run):
     circle = table[table.flight == "circle"].iloc[0]
     assert circle["tag_source"] == "csv"
 
-    assert {e.stage for e in events} == {"ingest", "fit", "validate", "report"}
+    assert {e.stage for e in events} == {"workers", "ingest", "fit", "validate", "report"}
+    assert events[0] == ("workers", "local processes", "info", 2, 2, {"workers": 2})
     last = [e for e in events if e.stage == "ingest"][-1]
     assert (last.done, last.total) == (3, 3)
 

@@ -354,6 +354,8 @@ def make_executor(scheduler: str | None, workers: int | None) -> Executor:
     ------
     PipelineError
         `workers` below 1, or a scheduler that cannot be reached.
+    WorkerVersionError
+        A scheduler whose workers run another sysid version than this process.
     """
     address = scheduler or os.environ.get(SCHEDULER_ENV) or None
     if workers is not None and workers < 1:

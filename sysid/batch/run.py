@@ -400,6 +400,10 @@ def run_pipeline(
     PipelineError
         A malformed pipeline file, a glob that matches nothing, or an unreachable scheduler
         (within a few seconds).
+    WorkerVersionError
+        A scheduler whose workers run another sysid version (checked at connect time).
+    SchedulerLostError
+        The scheduler went away mid-run; the finished steps are cached for the next run.
     """
     pipeline = load_pipeline(path)
     if output is not None:

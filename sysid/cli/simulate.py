@@ -57,8 +57,42 @@ def simulate(
     ] = None,
     pwm_range: Annotated[
         str | None,
-        typer.Option(help="mavros bags: PWM range LO,HI (us) of /mavros/rc/out, e.g. 780,1390"),
+        typer.Option(
+            help="mavros bags and CSV: the PWM span LO,HI (us) the flown commands cover, "
+            "e.g. 780,1390 (CSV: the motors are written in PWM)"
+        ),
     ] = None,
+    spin_min: Annotated[
+        float | None,
+        typer.Option(help="ESC: ArduPilot MOT_SPIN_MIN, normalised command where thrust starts"),
+    ] = None,
+    spin_max: Annotated[
+        float | None,
+        typer.Option(help="ESC: MOT_SPIN_MAX, where thrust saturates (default 0.95)"),
+    ] = None,
+    thrust_expo: Annotated[
+        float | None,
+        typer.Option(help="ESC: MOT_THST_EXPO in [-1, 1] (thrust (1-e) t + e t^2; < 0 concave)"),
+    ] = None,
+    rate_hz: Annotated[
+        float | None,
+        typer.Option(help="log rate in Hz (CSV; default 100), a divisor of 1000"),
+    ] = None,
+    csv_frames: Annotated[
+        str, typer.Option(help="CSV frames: ned-frd, or zup-flu (z-up world, FLU body)")
+    ] = "ned-frd",
+    scalar_last: Annotated[
+        bool, typer.Option(help="CSV: quaternion columns qx qy qz qw")
+    ] = False,
+    pwm_ends: Annotated[
+        str | None,
+        typer.Option(help="CSV: PWM LO,HI (us) of the command range's ends, e.g. 300,1900"),
+    ] = None,
+    declared_range: Annotated[
+        str | None,
+        typer.Option(help="CSV: motor command range LO,HI the mapping declares, e.g. 0,2000"),
+    ] = None,
+    vbat: Annotated[bool, typer.Option(help="CSV: write the battery-voltage column")] = True,
     start_airborne: Annotated[
         bool, typer.Option(help="start hovering at the trajectory's start, never land")
     ] = False,
@@ -70,6 +104,7 @@ def simulate(
     ] = 1,
 ) -> None:
     """Simulate a flight with the reference simulator and write it as a log plus its truth."""
+    from sysid.sim.csv_writer import CsvLayout
     from sysid.sim.defects import Defects
     from sysid.sim.export import SimulateRequest, simulate_log
 
@@ -79,6 +114,15 @@ def simulate(
     if flights != 1:
         trajectory_params["flights"] = flights
 
+    layout = CsvLayout(
+        frames=csv_frames,
+        scalar_last=scalar_last,
+        declared_range=None
+        if declared_range is None
+        else _two_floats(declared_range, "--declared-range"),
+        vbat=vbat,
+        pwm_ends_us=None if pwm_ends is None else _two_floats(pwm_ends, "--pwm-ends"),
+    )
     path = simulate_log(
         SimulateRequest(
             output=output,
@@ -97,6 +141,11 @@ def simulate(
             noise=noise,
             defects=Defects.parse(defects or [], pwm_range),
             trajectory_params=trajectory_params,
+            rate_hz=rate_hz,
+            csv_layout=None if layout.canonical else layout,
+            spin_min=spin_min,
+            spin_max=spin_max,
+            thrust_expo=thrust_expo,
         )  # fmt: skip
     )
     out.print(f"wrote {escape(str(path))} and its ground truth {escape(str(path))}.sim.json")

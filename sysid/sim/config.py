@@ -173,6 +173,10 @@ class SimConfig:
         End the (last) flight in a strike at flight thrust: a fast descent into the ground,
         then about a second of bouncing with the motors still flying before they stop
         (`sysid.sim.trajectories.TakeoffLand`, `STRIKE_RESTITUTION`). Needs ``takeoff_land``.
+    esc
+        ``(spin_min, thrust_expo, spin_max)``: the motors follow ArduPilot's thrust curve
+        (`sysid.vehicles.esc.EscCurve`, the vehicle's maximum thrust kept) instead of the
+        vehicle's polynomial; spin_max None for the vehicle's own. None: the vehicle as it is.
     seed
         Seeds wind, random trajectories and sensor noise (independent streams).
     flight
@@ -198,6 +202,7 @@ class SimConfig:
     command_step: float = 0.0
     ground: bool = True
     ground_strike: bool = False
+    esc: tuple[float, float, float | None] | None = None
     seed: int = 0
     flight: str = ""
 

@@ -123,8 +123,9 @@ class ControllerGains:
 class ThrustMap:
     """The vehicle's per-motor thrust map and its inverse over the command range.
 
-    Thrust is ``max(poly(c), 0)`` for a running motor and 0 for a stopped one (command at the
-    bottom of the range), scaled by ``gain`` (battery voltage) where given.
+    Thrust is ``max(poly(c), 0)`` (or the vehicle's ESC curve) for a running motor and 0 for
+    a stopped one (command at the bottom of the range), scaled by ``gain`` (battery voltage)
+    where given.
 
     Parameters
     ----------
@@ -138,6 +139,7 @@ class ThrustMap:
         self.command_min = vehicle.command_min
         self.command_max = vehicle.command_max
         self.coefficients = tuple(vehicle.thrust_coefficients)
+        self._thrust = vehicle.motor_thrust_n  # the ESC's curve where set, else the polynomial
         self._grid_c = np.linspace(self.command_min, self.command_max, n_grid)
         # Monotone envelope so that the inverse is single-valued even for an odd polynomial.
         self._grid_t = np.maximum.accumulate(np.maximum(vehicle.motor_thrust_n(self._grid_c), 0))
@@ -156,7 +158,7 @@ class ThrustMap:
             nominal).
         """
         c = np.asarray(command, dtype=float)
-        t = np.maximum(np.polynomial.polynomial.polyval(c, self.coefficients), 0.0)
+        t = np.maximum(self._thrust(c), 0.0)
         return np.where(c <= self.command_min, 0.0, gain * t)
 
     def command(self, thrust_n: np.ndarray, gain: float = 1.0) -> np.ndarray:

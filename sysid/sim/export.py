@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 import os
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -12,6 +12,7 @@ import numpy as np
 
 from sysid.dataset import FlightDataset
 from sysid.errors import SysidError
+from sysid.sim.csv_writer import CsvLayout, pwm_ends
 from sysid.sim.defects import Defects, inject_defects, writer_pwm_range
 
 LOG_FORMATS = ("csv", "ulog", "bag", "db3", "mcap", "dataflash")
@@ -45,6 +46,7 @@ def write_log(
     params: dict[str, Any] | None = None,
     pwm_range_us: tuple[float, float] | None = None,
     landed: np.ndarray | None = None,
+    csv_layout: CsvLayout | None = None,
 ) -> Path:
     """Write `dataset` as a CSV, ULog or bag at `path`, with the ground truth as a sidecar.
 
@@ -68,6 +70,9 @@ def write_log(
         ``(n,)`` bool ground contact (the simulator's ``~airborne``): the log's landed state in
         every format that has one (ULog, DataFlash, both bag topic sets); a CSV export has none,
         as a motion-capture export has none. None writes none.
+    csv_layout
+        CSV only: frames, quaternion order, PWM and declared range, battery column
+        (`CsvLayout`); None for the canonical CSV.
 
     Returns
     -------
@@ -85,7 +90,7 @@ def write_log(
     if fmt == "csv":
         from sysid.sim.csv_writer import write_csv
 
-        return write_csv(dataset, path, params=params)
+        return write_csv(dataset, path, params=params, layout=csv_layout)
     if fmt == "ulog":
         from sysid.sim.ulog_writer import PX4_DEFAULT_RATES_HZ, write_ulog
 
@@ -155,6 +160,29 @@ class SimulateRequest:
     noise: bool = True
     trajectory_params: dict[str, Any] = field(default_factory=dict)
     defects: Defects = field(default_factory=Defects)  # sysid.sim.defects
+    # The log's rate (CSV: the simulation's output rate; other formats: the fastest stream's
+    # simulation rate); None for 100 Hz (CSV) or 250 Hz.
+    rate_hz: float | None = None
+    # CSV only: frames, quaternion order, PWM span (defects.pwm_range_us for CSV), declared
+    # range and battery column; None for the canonical CSV.
+    csv_layout: CsvLayout | None = None
+    # ArduPilot's MOT_SPIN_MIN, MOT_SPIN_MAX, MOT_THST_EXPO (sysid.vehicles.esc); all None:
+    # the vehicle's own thrust map; one set: ArduPilot's defaults (0.15, 0.65) for the rest.
+    spin_min: float | None = None
+    spin_max: float | None = None
+    thrust_expo: float | None = None
+
+    def esc(self) -> tuple[float, float, float | None] | None:
+        """``(spin_min, thrust_expo, spin_max)`` for `SimConfig.esc`; None for none set."""
+        from sysid.vehicles.esc import EXPO_DEFAULT, SPIN_MIN_DEFAULT
+
+        if self.spin_min is None and self.spin_max is None and self.thrust_expo is None:
+            return None
+        return (
+            SPIN_MIN_DEFAULT if self.spin_min is None else self.spin_min,
+            EXPO_DEFAULT if self.thrust_expo is None else self.thrust_expo,
+            self.spin_max,
+        )
 
 
 def pwm_command_step(request: SimulateRequest) -> float:
@@ -187,7 +215,12 @@ def simulate_log(request: SimulateRequest) -> Path:
     if request.fmt not in LOG_FORMATS:
         raise SysidError(f"unknown log format {request.fmt!r}; use one of {', '.join(LOG_FORMATS)}")
     # Bags and ULogs carry streams at their own rates: simulate fast and let the writer pick.
-    rate_hz = 100.0 if request.fmt == "csv" else 250.0
+    rate_hz = request.rate_hz or (100.0 if request.fmt == "csv" else 250.0)
+    layout = request.csv_layout
+    if request.fmt == "csv" and request.defects.pwm_range_us is not None:
+        layout = replace(layout or CsvLayout(), pwm_span_us=request.defects.pwm_range_us)
+    elif layout is not None and request.fmt != "csv":
+        raise SysidError(f"a CSV layout applies to --format csv only, not {request.fmt}")
     config = SimConfig(
         vehicle=request.vehicle,
         trajectory=request.trajectory,
@@ -207,6 +240,7 @@ def simulate_log(request: SimulateRequest) -> Path:
         airspeed_thrust_gain_s_m=tuple(request.airspeed_thrust_gain_s_m),
         noise=NoiseConfig() if request.noise else NoiseConfig.zero(),
         command_step=pwm_command_step(request),
+        esc=request.esc(),
         seed=request.seed,
         flight=request.output.stem if request.output.suffix else request.output.name,
     )
@@ -214,8 +248,15 @@ def simulate_log(request: SimulateRequest) -> Path:
     defects = request.defects
     dataset, params = result.dataset, result.params
     pwm_range_us = None
-    if defects.pwm_range_us is not None:
+    if defects.pwm_range_us is not None and request.fmt != "csv":
         pwm_range_us = writer_pwm_range(dataset, defects.pwm_range_us)
+    # where the log's commands sit: the PWM of the vehicle's command range's two ends, so
+    # that a comparison with the truth can map a model's commands back
+    ends = pwm_range_us
+    if request.fmt == "csv" and layout is not None:
+        ends = pwm_ends(dataset, layout)
+    if ends is not None:
+        params = {**params, "log_command_range": [float(v) for v in ends]}
     if defects.any:
         dataset = inject_defects(dataset, defects)
         params = {**params, "defects": defects.to_dict()}
@@ -229,4 +270,5 @@ def simulate_log(request: SimulateRequest) -> Path:
         params=params,
         pwm_range_us=pwm_range_us,
         landed=~result.truth.frame["airborne"].to_numpy(dtype=bool),
+        csv_layout=layout,
     )

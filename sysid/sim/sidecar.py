@@ -17,7 +17,7 @@ from sysid.frames import (
     GRAVITY_M_S2,
 )
 from sysid.sim.config import IDLE_THRUST_FRACTION, STRIKE_RESTITUTION, BatteryConfig, SimConfig
-from sysid.sim.controller import ControllerGains
+from sysid.sim.controller import ControllerGains, ThrustMap
 from sysid.sim.setpoints import setpoint_sidecar
 from sysid.sim.wind import WIND_MODELS
 from sysid.vehicles import Vehicle
@@ -69,7 +69,7 @@ def sidecar_params(
 ) -> dict[str, Any]:
     """The ground truth of a run as plain JSON types (the sidecar)."""
     gains = cfg.gains or ControllerGains.for_vehicle(vehicle)
-    params = {
+    params: dict[str, Any] = {
         "simulator": "sysid.sim",
         "sysid_version": sysid.__version__,
         "seed": cfg.seed,
@@ -92,6 +92,7 @@ def sidecar_params(
             "v_nominal_v": battery.v_nominal_v if battery.enabled else None,
         },
         "controls": controls_meta(vehicle),
+        "hover_command": hover_command(vehicle),
         "mixer": vehicle.mixer().tolist(),
         "motor_lag": cfg.motor_lag,
         "motor_time_constant_s": lag_s,
@@ -121,4 +122,23 @@ def sidecar_params(
             "seed": trajectory_seed,
         },
     }
+    if vehicle.esc is not None:
+        params["esc"] = vehicle.esc.to_dict()
+        params["thrust_map"]["form"] = "per-motor thrust N = (V / v_nominal_v)^2 * the ESC curve "
+        params["thrust_map"]["form"] += "(esc.form); 0 at command_min (motor stopped)"
     return json.loads(json.dumps(params))  # tuples to lists, and proof it serialises
+
+
+def hover_command(vehicle: Vehicle) -> float:
+    """The command normalised to [0, 1] by the command range at which the motors, sharing
+    the weight equally, hold it at the nominal battery voltage (through the ESC curve where
+    the vehicle has one).
+
+    Parameters
+    ----------
+    vehicle
+        The simulated vehicle.
+    """
+    weight_n = vehicle.mass_kg * GRAVITY_M_S2 / vehicle.n_motors
+    c = float(ThrustMap(vehicle).command(weight_n))
+    return (c - vehicle.command_min) / (vehicle.command_max - vehicle.command_min)

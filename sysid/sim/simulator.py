@@ -117,6 +117,8 @@ def simulate(config: SimConfig | None = None, **overrides: Any) -> SimResult:
     """
     cfg = replace(config or SimConfig(), **overrides)
     vehicle = cfg.vehicle if isinstance(cfg.vehicle, Vehicle) else load_vehicle(cfg.vehicle)
+    if cfg.esc is not None:
+        vehicle = vehicle.with_esc(*cfg.esc)
     if cfg.duration_s <= 0:
         raise SimulationError(f"duration_s must be positive, got {cfg.duration_s}")
     if cfg.takeoff_land and not cfg.ground:

@@ -29,6 +29,7 @@ from sysid.errors import SysidError
 from sysid.frames import GRAVITY_M_S2, euler_to_matrix, euler_to_quat
 from sysid.rigid_body import rigid_body_derivative, wrench_accelerations
 from sysid.vehicles import Vehicle, load_vehicle
+from sysid.vehicles.esc import EscCurve
 
 GREYBOX_KINDS = ("motors", "wrench_si", "wrench_normalised")
 WIND_COLUMNS = ("wind_x", "wind_y", "wind_z")
@@ -188,6 +189,9 @@ def _motor_map(merged: Mapping[str, Any], mass: float, inertia: np.ndarray) -> d
     thrust = normalised_thrust_polynomial(
         raw, float(merged.get("command_min", 0.0)), float(merged.get("command_max", 1.0))
     )
+    if isinstance(merged.get("esc"), Mapping):
+        # the ESC's curve is a quadratic in the normalised command over the band flown
+        thrust = EscCurve.from_dict(dict(merged["esc"])).polynomial()
     kyaw = float(merged.get("yaw_torque_per_thrust_m", 0.0))
     return {
         "thrust_coef_m_s2": (thrust / mass).tolist(),
@@ -215,7 +219,9 @@ def greybox_parameters(sidecar: Mapping[str, Any]) -> dict[str, Any]:
         ``{"kind": ..., "columns": [...]}``; default ``motors``) and ``vbat_nominal_v``
         (thrust scales as (vbat / vbat_nominal_v)^2; None for no scaling). The simulator's
         ``thrust_map`` table (``coefficients``, ``yaw_torque_per_thrust_m``, ``v_nominal_v``)
-        and ``battery.enabled`` are read as written. A wind (drag on the air velocity) is
+        and ``battery.enabled`` are read as written; an ``esc`` (the vehicle's or the
+        sidecar's, `EscCurve.to_dict`) replaces the polynomial by the ESC's curve, exact over
+        ``[spin_min, spin_max]``. A wind (drag on the air velocity) is
         not representable and is left out.
 
     Returns

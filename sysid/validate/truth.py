@@ -69,6 +69,7 @@ def truth_comparison(
         truth = ds.meta.sim_truth
         if truth:
             key = repr(sorted(truth.get("vehicle", {}).items())) + repr(truth.get("thrust_map"))
+            key += repr(truth.get("esc")) + repr(truth.get("log_command_range"))
             groups.setdefault(key, (truth, []))[1].append(ds)
     rows: list[TruthComparison] = []
     for name, model in models:
@@ -82,6 +83,7 @@ def truth_comparison(
                 truth = greybox_parameters(sidecar)
             except (SidecarError, KeyError, TypeError, ValueError):
                 continue
+            truth["thrust_coef_m_s2"] = _in_declared_range(truth, sidecar, group[0])
             flights_label = ", ".join(ds.name for ds in group)
             n_mot = physics.vehicle_.n_motors
             u = np.concatenate([model_inputs(physics, ds)[:, :n_mot] for ds in group])
@@ -89,6 +91,27 @@ def truth_comparison(
             gains = _gain_rows(name, physics, truth, flights_label)
             rows += gains + _slope_rows(name, physics, u, truth, gains, flights_label)
     return rows
+
+
+def _in_declared_range(
+    truth: dict[str, Any], sidecar: dict[str, Any], ds: FlightDataset
+) -> list[float]:
+    """The truth's thrust polynomial in the command as the model sees it: normalised by the
+    dataset's declared range, where the log wrote the vehicle's range elsewhere (a PWM span,
+    ``log_command_range``)."""
+    coef = list(truth["thrust_coef_m_s2"])
+    ends = sidecar.get("log_command_range")
+    declared = ds.meta.controls.range
+    if not ends or not declared:
+        return coef
+    lo, hi = np.asarray(declared, dtype=float).reshape(-1, 2)[0]
+    a, b = (float(v) for v in ends)
+    # c_vehicle = (lo + c (hi - lo) - a) / (b - a)
+    inner = np.polynomial.Polynomial([(lo - a) / (b - a), (hi - lo) / (b - a)])
+    composed = np.polynomial.Polynomial(coef)(inner).coef
+    out = np.zeros(3)
+    out[: min(3, len(composed))] = composed[:3]
+    return out.tolist()
 
 
 def _slope(coef: Sequence[float], c: float) -> float:

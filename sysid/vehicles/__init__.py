@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -12,6 +12,7 @@ import numpy as np
 
 from sysid.errors import VehicleError
 from sysid.tomlfile import read_toml
+from sysid.vehicles.esc import SPIN_MAX_DEFAULT, EscCurve
 
 VEHICLE_DIR = Path(__file__).parent
 SPIN_SIGN = {"cw": 1.0, "ccw": -1.0}  # about FRD z (down): clockwise seen from above is +
@@ -23,7 +24,8 @@ class Vehicle:
 
     ``motor_positions_m`` is ``(n_motors, 3)`` in FRD; ``spin`` is +1 for a rotor turning
     clockwise seen from above (positive about FRD z), -1 otherwise. Its reaction torque on the
-    body is ``-spin * yaw_torque_per_thrust_m * thrust``.
+    body is ``-spin * yaw_torque_per_thrust_m * thrust``. ``esc``, where set, replaces the
+    thrust polynomial by an ESC's curve of the normalised command (`EscCurve`).
     """
 
     name: str
@@ -40,6 +42,7 @@ class Vehicle:
     description: str = ""
     source: str = ""
     extra: dict[str, Any] = field(default_factory=dict)
+    esc: EscCurve | None = None
 
     @property
     def n_motors(self) -> int:
@@ -55,14 +58,47 @@ class Vehicle:
         return np.vstack([np.ones_like(x), -y, x, -self.spin * self.yaw_torque_per_thrust_m])
 
     def motor_thrust_n(self, command: np.ndarray) -> np.ndarray:
-        """Per-motor thrust (N) from commands through the nominal polynomial map."""
+        """Per-motor thrust (N) from commands through the nominal map (the ESC's curve where
+        the vehicle has one, else its polynomial).
+
+        Parameters
+        ----------
+        command
+            Motor commands, any shape, in the vehicle's command units.
+        """
+        if self.esc is not None:
+            c = np.asarray(command, float)
+            return self.esc.thrust_n((c - self.command_min) / (self.command_max - self.command_min))
         if not self.thrust_coefficients:
             raise VehicleError(f"vehicle {self.name!r} has no [thrust_map] coefficients")
         return np.polynomial.polynomial.polyval(
             np.asarray(command, float), self.thrust_coefficients
         )
 
+    def with_esc(
+        self, spin_min: float, expo: float, spin_max: float | None = None
+    ) -> Vehicle:
+        """This vehicle with an ESC curve that keeps its maximum thrust (at ``command_max``).
+
+        Parameters
+        ----------
+        spin_min, expo
+            ArduPilot's MOT_SPIN_MIN and MOT_THST_EXPO.
+        spin_max
+            MOT_SPIN_MAX; None for the vehicle's own (its file's ``[esc]``, else 0.95).
+        """
+        if spin_max is None:
+            spin_max = self.esc.spin_max if self.esc is not None else SPIN_MAX_DEFAULT
+        thrust_max_n = (
+            self.esc.thrust_max_n
+            if self.esc is not None
+            else float(np.polynomial.polynomial.polyval(self.command_max, self.thrust_coefficients))
+        )
+        return replace(self, esc=EscCurve(spin_min, spin_max, expo, thrust_max_n))
+
     def to_dict(self) -> dict[str, Any]:
+        # an ESC only where set: a vehicle without one writes the dict it always did
+        esc = {"esc": self.esc.to_dict()} if self.esc is not None else {}
         return {
             "name": self.name,
             "mass_kg": self.mass_kg,
@@ -76,6 +112,7 @@ class Vehicle:
             "yaw_torque_per_thrust_m": self.yaw_torque_per_thrust_m,
             "motor_time_constant_s": self.motor_time_constant_s,
             "source": self.source,
+            **esc,
         }
 
 
@@ -119,6 +156,7 @@ def parse_vehicle(raw: dict[str, Any], *, source: str = "") -> Vehicle:
             motor_time_constant_s=float(thrust.get("motor_time_constant_s", 0.0)),
             description=str(raw.get("description", "")),
             source=source,
+            esc=EscCurve.from_dict(raw["esc"]) if "esc" in raw else None,
         )
     except KeyError as err:
         raise VehicleError(
@@ -162,5 +200,6 @@ def vehicle_from_dict(raw: Mapping[str, Any]) -> Vehicle:
             "yaw_torque_per_thrust_m": raw.get("yaw_torque_per_thrust_m", 0.0),
             "motor_time_constant_s": raw.get("motor_time_constant_s", 0.0),
         },
+        **({"esc": raw["esc"]} if raw.get("esc") else {}),
     }
     return parse_vehicle(toml_like, source=str(raw.get("source", "")))

@@ -117,7 +117,7 @@ def _translation(
     for j in THRUST_MAPS[settings.thrust_map]:
         blocks.append((-z_world * (u1**j)[:, None]).ravel())
         names.append(("thrust_coef", j))
-        lower.append(0.0 if j == 2 else -np.inf)
+        lower.append(0.0 if j == 2 and settings.thrust_map != "signed" else -np.inf)
     drags = {"linear": ("drag",), "quadratic": ("drag", "drag_quadratic")}.get(settings.drag, ())
     for name in drags:
         vb = rows.v_body if name == "drag" else np.abs(rows.v_body) * rows.v_body

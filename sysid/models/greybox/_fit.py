@@ -161,7 +161,7 @@ class _Problem:
         if self.motors:
             for j in THRUST_MAPS[m.thrust_map]:
                 out.append(
-                    _Param(f"thrust_k{j}", 1, np.zeros(1), 0.0 if j == 2 else -np.inf, np.inf)
+                    _Param(f"thrust_k{j}", 1, np.zeros(1), self._k_lower(j), np.inf)
                 )
             if m.motor_gains:
                 # N - 1 free deviations from 1; the last one makes their mean 0
@@ -197,6 +197,10 @@ class _Problem:
             k = len(self.flights)
             out.append(_Param("accel_ext", 3 * k, np.zeros(3 * k), -np.inf, np.inf))
         return out
+
+    def _k_lower(self, power: int) -> float:
+        """Lower bound of the thrust coefficient of c^power: k2 >= 0 except for ``signed``."""
+        return 0.0 if power == 2 and self.settings.thrust_map != "signed" else -np.inf
 
     # -- geometry -------------------------------------------------------------------------
     def identify_geometry(self, vehicle_known: bool) -> GeometryCheck:
@@ -321,7 +325,7 @@ class _Problem:
                 basis = np.column_stack([basis, c.shape[1] * (self.vbat - self.vbat_ref)])
             k, *_ = np.linalg.lstsq(basis, observed, rcond=None)
             for j, kj in zip(powers, k[: len(powers)], strict=True):
-                p[f"thrust_k{j}"][0] = max(kj, 0.0) if j == 2 else kj
+                p[f"thrust_k{j}"][0] = max(kj, self._k_lower(j))
             if "vbat_offset" in p:
                 p["vbat_offset"][0] = k[-1]
             a = sum(p[f"thrust_k{j}"][0] * c**j for j in powers)
@@ -371,6 +375,7 @@ class _Problem:
         if not np.all(np.isfinite(result.x)):
             raise FitError("greybox: the fit produced non-finite coefficients; check the data")
         self.at_bound = self._at_bound(result.x, lower, upper)
+        self.residual = np.asarray(result.fun)  # weighted, for the choice of structure
         shift = self.uncentre()
         return shift @ result.x, self.stderr(result.x, result.jac, result.fun, shift)
 

@@ -4,7 +4,8 @@ For ``motors`` controls each motor's thrust over the vehicle mass (its specific 
 a map of its command ``c`` normalised to [0, 1] by the vehicle's command range::
 
     a_i = g_i (k0 + k1 c_i + k2 c_i^2)      (thrust_map: "quadratic" k2 only, "affine" k0 + k1,
-                                              "polynomial" all three)
+                                              "polynomial" all three with k2 >= 0, "signed"
+                                              all three, k2 of either sign; "auto" chooses)
     a_i *= (vbat / vbat_ref)^p              (vbat_scaling="power")
     a_i += k_v (vbat - vbat_ref)            (vbat_scaling="offset", the default with a vbat column)
 
@@ -52,6 +53,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Mapping, Sequence
+from dataclasses import replace
 from typing import Any, Self
 
 import numpy as np
@@ -61,6 +63,7 @@ from sysid.dataset import FlightDataset
 from sysid.errors import FitError
 from sysid.models.base import (
     DynamicsModel,
+    FlightArrays,
     InputSpec,
     check_sample_count,
     dataset_hash,
@@ -70,10 +73,11 @@ from sysid.models.base import (
 from sysid.models.controlspace import known_record
 from sysid.models.greybox._attitude import fit_loop
 from sysid.models.greybox._fit import _Problem
-from sysid.models.greybox._geometry import placeholder_vehicle
+from sysid.models.greybox._geometry import GeometryCheck, placeholder_vehicle
 from sysid.models.greybox._loop import ATTITUDE_KIND
 from sysid.models.greybox._params import (
     ANGULAR_TARGETS,
+    AUTO_THRUST_MAP,
     DRAG_MODELS,
     INPUT_LAGS,
     KINDS,
@@ -85,6 +89,7 @@ from sysid.models.greybox._params import (
     vbat_mode,
 )
 from sysid.models.greybox._record import params_from_record, record_fields
+from sysid.models.greybox._select import CANDIDATES, candidate, choose, drop_resting_rows
 from sysid.models.greybox._state import GreyBoxParams
 from sysid.models.greybox._vehicle import as_vehicle, default_columns, resolve_vehicle
 from sysid.vehicles import Vehicle
@@ -110,8 +115,14 @@ class GreyBox(DynamicsModel):
         Vehicle name or TOML path for the geometry; None takes the training flights' own
         (``meta.vehicle_params``, else the built-in ``meta.vehicle``; `_vehicle`).
     thrust_map
-        ``"quadratic"`` (k c^2), ``"affine"`` (k0 + k1 c) or ``"polynomial"`` (both);
-        motor controls only.
+        ``"quadratic"`` (k c^2), ``"affine"`` (k0 + k1 c), ``"polynomial"`` (both, k2 >= 0:
+        convex), ``"signed"`` (both, k2 of either sign: an ESC's curve, concave for
+        ArduPilot's MOT_THST_EXPO < 0) or ``"auto"`` (the default): quadratic, affine and
+        polynomial fitted, signed too where polynomial's k2 ends on its bound, and the one
+        with the lowest information criterion on the effective sample size kept among those
+        with no thrust coefficient on a bound (`sysid.models.greybox._select`; the choice
+        and the criteria go to ``identification_["thrust_structure"]``). Motor controls
+        only; ``attitude_thrust`` fits resolve ``auto`` to ``polynomial``.
     vbat_scaling
         ``"power"`` (or True): scale each motor's thrust by ``(vbat / vbat_ref)^p`` with a
         fitted exponent ``p`` (2 for a motor whose speed follows the voltage); ``"offset"``:
@@ -139,6 +150,9 @@ class GreyBox(DynamicsModel):
         smoother's targets are attenuated, and unmatched the gains came out 1-16 % low);
         ``"rates"``, the central difference of the logged body rates, unbiased too, with
         standard errors several times too large (ARCHITECTURE.md, "Grey-box").
+    skip_resting
+        Motor controls: leave out the rows where the vehicle rests on the ground, found from
+        the data alone (`sysid.models.greybox._select.resting_rows`; a finding names them).
     """
 
     name = "greybox"
@@ -147,7 +161,7 @@ class GreyBox(DynamicsModel):
     def __init__(
         self,
         vehicle: str | None = None,
-        thrust_map: str = "polynomial",
+        thrust_map: str = AUTO_THRUST_MAP,
         vbat_scaling: bool | str | None = None,
         motor_gains: bool = False,
         thrust_tilt: bool = False,
@@ -157,6 +171,7 @@ class GreyBox(DynamicsModel):
         skip_saturated: bool = True,
         max_nfev: int | None = None,
         angular_targets: str = "dataset",
+        skip_resting: bool = True,
     ) -> None:
         self.vehicle = vehicle
         self.thrust_map = thrust_map
@@ -169,6 +184,7 @@ class GreyBox(DynamicsModel):
         self.skip_saturated = skip_saturated
         self.max_nfev = max_nfev
         self.angular_targets = angular_targets
+        self.skip_resting = skip_resting
 
     # The fitted values: one frozen record (`GreyBoxParams`), set by `fit`, `from_params` and
     # `load`; the attributes below are read-only views of its fields.
@@ -312,9 +328,10 @@ class GreyBox(DynamicsModel):
 
     # -- fitting ------------------------------------------------------------------------
     def _validate_hyperparameters(self) -> None:
-        if self.thrust_map not in THRUST_MAPS:
+        if self.thrust_map not in (*THRUST_MAPS, AUTO_THRUST_MAP):
             raise FitError(
-                f"greybox: thrust_map {self.thrust_map!r}; use one of {', '.join(THRUST_MAPS)}"
+                f"greybox: thrust_map {self.thrust_map!r}; use one of "
+                f"{', '.join(THRUST_MAPS)} or {AUTO_THRUST_MAP}"
             )
         if self.drag not in DRAG_MODELS:
             raise FitError(f"greybox: drag {self.drag!r}; use one of {', '.join(DRAG_MODELS)}")
@@ -381,19 +398,23 @@ class GreyBox(DynamicsModel):
         self.control_normalisation_ = spec.normalisation
         if spec.control_kind == ATTITUDE_KIND:
             return self._fit_loop(train, flights, settings, vehicle, known, started)
-        # commands arrive in [0, 1]: the record's default command offset and span
-        problem = _Problem(settings, flights, vehicle, np.asarray(vehicle.inertia_kg_m2, float))
-        check_sample_count(self.name, problem.n_rows, problem.n_params, 6)
-        geometry = problem.identify_geometry(known is not None) if problem.motors else None
-        theta, stderr = problem.solve(self.max_nfev)
+        rest_findings: list[str] = []
+        if spec.control_kind == "motors" and self.skip_resting:
+            flights, rest_findings = drop_resting_rows(flights, vehicle.n_motors)
+        problem, geometry, theta, stderr, structure = self._fit_structures(
+            settings, flights, vehicle, known is not None
+        )
         self.params_ = problem.to_params(theta, stderr)
         self.identification_ = {
             "geometry": geometry.to_dict() if geometry else None,
             "vehicle": "unknown" if known is None else known.name,
             "at_bound": problem.at_bound,
             "not_identified": problem.not_identified(theta, stderr),
-            "findings": list(geometry.findings) if geometry else [],
+            "findings": [*rest_findings, *(geometry.findings if geometry else [])],
         }
+        if structure is not None:
+            self.identification_["thrust_structure"] = structure
+            self.identification_["findings"].append(structure["why"])
         if problem.stopped_at_budget:
             self.identification_["findings"].append(problem.stopped_at_budget)
         if known is None and not problem.motors:
@@ -405,13 +426,61 @@ class GreyBox(DynamicsModel):
         self.fit_time_s_ = time.perf_counter() - started
         return self
 
+    def _fit_structures(
+        self,
+        settings: FitSettings,
+        flights: list[FlightArrays],
+        vehicle: Vehicle,
+        vehicle_known: bool,
+    ) -> tuple[_Problem, GeometryCheck | None, np.ndarray, np.ndarray, dict[str, Any] | None]:
+        """The least-squares fit, of each candidate thrust structure where ``auto``
+        (`sysid.models.greybox._select`): the winner's problem, geometry, coefficients,
+        errors, and the record of the choice (None for a structure given)."""
+
+        def one(structure: str) -> tuple[_Problem, GeometryCheck | None, np.ndarray, np.ndarray]:
+            s = replace(settings, thrust_map=structure)
+            # commands arrive in [0, 1]: the record's default command offset and span
+            problem = _Problem(s, flights, vehicle, np.asarray(vehicle.inertia_kg_m2, float))
+            check_sample_count(self.name, problem.n_rows, problem.n_params, 6)
+            geometry = problem.identify_geometry(vehicle_known) if problem.motors else None
+            theta, stderr = problem.solve(self.max_nfev)
+            return problem, geometry, theta, stderr
+
+        if settings.thrust_map != AUTO_THRUST_MAP:
+            return (*one(settings.thrust_map), None)
+        fits, scored = {}, []
+        for structure in CANDIDATES:
+            fits[structure] = one(structure)
+            problem = fits[structure][0]
+            scored.append(
+                candidate(structure, problem.residual, problem.flight_index, problem.at_bound)
+            )
+        if scored[-1].thrust_at_bound:  # the convex polynomial wants k2 < 0: an ESC's curve
+            fits["signed"] = one("signed")
+            problem = fits["signed"][0]
+            scored.append(
+                candidate("signed", problem.residual, problem.flight_index, problem.at_bound)
+            )
+        best, why = choose(scored)
+        record = {
+            "chosen": best.structure,
+            "why": why,
+            "criterion": "n_eff ln(RSS / n) + k ln(n_eff), weighted residuals, n_eff per "
+            "channel from the residual autocorrelation within flights",
+            "candidates": [c.to_dict() for c in scored],
+        }
+        return (*fits[best.structure], record)
+
     def _settings(self, control_kind: str, columns: tuple[str, ...], mode: str) -> FitSettings:
         """The hyperparameters of this fit, resolved against the flights."""
         return FitSettings(
             control_kind=control_kind,
             input_columns=columns,
             vbat_mode=mode,
-            thrust_map=self.thrust_map,
+            # auto chooses among motor fits; the attitude loop keeps the convex polynomial
+            thrust_map="polynomial"
+            if self.thrust_map == AUTO_THRUST_MAP and control_kind != "motors"
+            else self.thrust_map,
             drag=self.drag,
             input_lag=self.input_lag,
             motor_gains=self.motor_gains,

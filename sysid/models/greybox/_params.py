@@ -12,7 +12,17 @@ import numpy as np
 
 from sysid.vehicles import Vehicle
 
-THRUST_MAPS = {"quadratic": (2,), "affine": (0, 1), "polynomial": (0, 1, 2)}
+# Per-motor thrust structures (powers of the normalised command). ``polynomial`` keeps
+# k2 >= 0 (convex, as a bare motor); ``signed`` lets k2 take either sign: an ESC's curve
+# over the band above its spin_min (ArduPilot's MOT_THST_EXPO in [-1, 1], concave below 0;
+# PX4's THR_MDL_FAC). ``auto`` (the default) chooses among them (`_select`).
+THRUST_MAPS = {
+    "quadratic": (2,),
+    "affine": (0, 1),
+    "polynomial": (0, 1, 2),
+    "signed": (0, 1, 2),
+}
+AUTO_THRUST_MAP = "auto"
 DRAG_MODELS = ("none", "linear", "quadratic")
 INPUT_LAGS = ("fit", "nominal", "none")
 ANGULAR_TARGETS = ("dataset", "rates")

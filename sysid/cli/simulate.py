@@ -81,9 +81,7 @@ def simulate(
     csv_frames: Annotated[
         str, typer.Option(help="CSV frames: ned-frd, or zup-flu (z-up world, FLU body)")
     ] = "ned-frd",
-    scalar_last: Annotated[
-        bool, typer.Option(help="CSV: quaternion columns qx qy qz qw")
-    ] = False,
+    scalar_last: Annotated[bool, typer.Option(help="CSV: quaternion columns qx qy qz qw")] = False,
     pwm_ends: Annotated[
         str | None,
         typer.Option(help="CSV: PWM LO,HI (us) of the command range's ends, e.g. 300,1900"),

@@ -75,9 +75,7 @@ class Vehicle:
             np.asarray(command, float), self.thrust_coefficients
         )
 
-    def with_esc(
-        self, spin_min: float, expo: float, spin_max: float | None = None
-    ) -> Vehicle:
+    def with_esc(self, spin_min: float, expo: float, spin_max: float | None = None) -> Vehicle:
         """This vehicle with an ESC curve that keeps its maximum thrust (at ``command_max``).
 
         Parameters

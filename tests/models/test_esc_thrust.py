@@ -112,4 +112,14 @@ def test_the_greybox_leaves_out_ground_rows_that_ingest_kept_as_flight(tmp_path)
     fixed = GreyBox(thrust_map="polynomial").fit(train)
     findings = " ".join(fixed.identification_["findings"])
     assert "rests on the ground" in findings
-    assert one_step_rmse(fixed, train)["d_vz"] < one_step_rmse(kept, train)["d_vz"]
+    # scored where the vehicle is in the air (a physics model cannot predict the ground)
+    airborne = [_airborne(ds) for ds in train]
+    assert one_step_rmse(fixed, airborne)["d_vz"] < 0.5 * one_step_rmse(kept, airborne)["d_vz"]
+
+
+def _airborne(ds):
+    from sysid.dataset import FlightDataset
+
+    z = ds.frame["z"].to_numpy()
+    up = np.flatnonzero(z < z.max() - 0.1)
+    return FlightDataset(ds.frame.iloc[up[0] : up[-1] + 1].reset_index(drop=True), ds.meta)

@@ -160,9 +160,7 @@ class _Problem:
         out: list[_Param] = []
         if self.motors:
             for j in THRUST_MAPS[m.thrust_map]:
-                out.append(
-                    _Param(f"thrust_k{j}", 1, np.zeros(1), self._k_lower(j), np.inf)
-                )
+                out.append(_Param(f"thrust_k{j}", 1, np.zeros(1), self._k_lower(j), np.inf))
             if m.motor_gains:
                 # N - 1 free deviations from 1; the last one makes their mean 0
                 k = v.n_motors - 1

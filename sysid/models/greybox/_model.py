@@ -117,11 +117,11 @@ class GreyBox(DynamicsModel):
     thrust_map
         ``"quadratic"`` (k c^2), ``"affine"`` (k0 + k1 c), ``"polynomial"`` (both, k2 >= 0:
         convex), ``"signed"`` (both, k2 of either sign: an ESC's curve, concave for
-        ArduPilot's MOT_THST_EXPO < 0) or ``"auto"`` (the default): quadratic, affine and
-        polynomial fitted, signed too where polynomial's k2 ends on its bound, and the one
-        with the lowest information criterion on the effective sample size kept among those
-        with no thrust coefficient on a bound (`sysid.models.greybox._select`; the choice
-        and the criteria go to ``identification_["thrust_structure"]``). Motor controls
+        ArduPilot's MOT_THST_EXPO < 0) or ``"auto"`` (the default): affine and
+        polynomial fitted (``quadratic`` only on request), signed too where polynomial's k2
+        ends on its bound, and the one with the lowest information criterion on the
+        effective sample size kept among those with no thrust coefficient on a bound
+        (`sysid.models.greybox._select`; the choice and the criteria go to ``identification_["thrust_structure"]``). Motor controls
         only; ``attitude_thrust`` fits resolve ``auto`` to ``polynomial``.
     vbat_scaling
         ``"power"`` (or True): scale each motor's thrust by ``(vbat / vbat_ref)^p`` with a

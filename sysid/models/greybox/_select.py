@@ -29,7 +29,8 @@ REST_HEIGHT_M = 0.05  # within this of the flight's lowest point
 REST_COMMAND_FRACTION = 0.5  # of the way from the lowest collective command up to hover
 HOVER_PERCENTILE = 75.0  # of the collective command: flight dominates it
 # Candidates in the order tried; ``signed`` only where ``polynomial`` ends on its bound.
-CANDIDATES = ("quadratic", "affine", "polynomial")
+# (``quadratic`` is nested in both and, chosen, trades its slope off with the moment gains.)
+CANDIDATES = ("affine", "polynomial")
 
 
 def resting_rows(flight: FlightArrays, n_motors: int) -> np.ndarray:

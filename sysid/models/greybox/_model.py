@@ -121,8 +121,9 @@ class GreyBox(DynamicsModel):
         polynomial fitted (``quadratic`` only on request), signed too where polynomial's k2
         ends on its bound, and the one with the lowest information criterion on the
         effective sample size kept among those with no thrust coefficient on a bound
-        (`sysid.models.greybox._select`; the choice and the criteria go to ``identification_["thrust_structure"]``). Motor controls
-        only; ``attitude_thrust`` fits resolve ``auto`` to ``polynomial``.
+        (`sysid.models.greybox._select`; the choice and the criteria go to
+        ``identification_["thrust_structure"]``). Motor controls only; ``attitude_thrust``
+        fits resolve ``auto`` to ``polynomial``.
     vbat_scaling
         ``"power"`` (or True): scale each motor's thrust by ``(vbat / vbat_ref)^p`` with a
         fitted exponent ``p`` (2 for a motor whose speed follows the voltage); ``"offset"``:

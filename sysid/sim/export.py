@@ -84,7 +84,7 @@ def write_log(
     path = Path(path)
     if pwm_range_us is not None and (fmt not in ("bag", "db3", "mcap") or topics != "mavros"):
         raise SysidError(
-            f"a PWM range (--pwm-range) is written to mavros bags only, not to {fmt} "
+            f"a PWM range (--pwm-range) is written to mavros bags only (and to CSV), not to {fmt} "
             f"({topics}); use --format bag, db3 or mcap with --topics mavros"
         )
     if fmt == "csv":

@@ -51,11 +51,13 @@ def test_defects_parse_names_and_refuse_unknown_ones():
         Defects.parse([], "1390")
 
 
-def test_simulate_cli_writes_defects_and_refuses_a_pwm_range_for_a_csv(tmp_path, capsys):
+def test_simulate_cli_writes_defects_and_refuses_a_pwm_range_for_a_ulog(tmp_path, capsys):
     out = tmp_path / "junk.csv"
     assert main(["simulate", "-o", str(out), "--duration", "12", "--defects", "junk-tail",
                  "--defects", "zero-imu-acc"]) == 0  # fmt: skip
     frame = pd.read_csv(out)
     assert frame["x"].isna().sum() == 1 and (frame["acc_z"] == 0).all()
-    assert main(["simulate", "-o", str(tmp_path / "p.csv"), "--pwm-range", "780,1390"]) == 1
+    # a CSV writes its motors in PWM (issue 22); a ULog has no PWM stream
+    assert main(["simulate", "-o", str(tmp_path / "p.ulg"), "--format", "ulog",
+                 "--pwm-range", "780,1390"]) == 1  # fmt: skip
     assert "mavros bags only" in capsys.readouterr().err

@@ -57,11 +57,11 @@ def test_the_guard_passes_the_committed_results_and_flags_a_worse_family(committ
 
 
 def test_the_guard_allows_the_measured_seed_spread(committed):
-    spread = committed["seed_spread"]
-    name = max(spread, key=lambda n: spread[n]["accel"])
     within = copy.deepcopy(committed)
     for fold in within["folds"]:
-        fold["families"][name]["accel"] *= 1 + max(0.02, spread[name]["accel"]) * 0.9
+        spread = fold.get("seed_spread") or committed["seed_spread"]
+        for name, family in fold["families"].items():
+            family["accel"] *= 1 + 0.9 * max(0.02, spread[name]["accel"])
     assert accuracy.regressions(within, committed) == []
 
 

@@ -33,6 +33,7 @@ A pipeline file (TOML) names the logs and the settings of every stage; `run_pipe
     integrator = "rk4"                     # euler | rk4
     scp_steps = 0                          # trajectory-optimisation window (0: no SCP)
     scp_every = 0                          # one SCP window every this many samples
+    solver = "qp"                          # SCP subproblem solver: qp or slsqp (the reference)
 
     [report]
     title = "NanoBench"

@@ -23,6 +23,7 @@ from sysid.errors import SysidError
 from sysid.ingest import SIDECAR_SUFFIX, IngestOptions
 from sysid.tomlfile import read_toml
 from sysid.validate.adapt import ADAPT_MODES
+from sysid.validate.settings import DEFAULT_SCP_SOLVER, SCP_SOLVERS
 
 SPLIT_GROUPS = ("train", "val", "test")
 INTEGRATORS = ("euler", "rk4")
@@ -34,7 +35,15 @@ _TABLE_KEYS: dict[str, tuple[str, ...]] = {
     "ingest": tuple(f.name for f in dataclasses.fields(IngestOptions)),
     "split": ("train", "val", "test", "by", "file"),
     "models": ("families", "params"),
-    "validate": ("horizon_s", "integrator", "scp_steps", "scp_every", "adapt_s", "adapt_mode"),
+    "validate": (
+        "horizon_s",
+        "integrator",
+        "scp_steps",
+        "scp_every",
+        "adapt_s",
+        "adapt_mode",
+        "solver",
+    ),
     "report": ("title", "path"),
     "conditions": ("tag", "wind_speed_m_s"),
 }
@@ -155,6 +164,9 @@ class ValidateSettings:
         ``sysid validate --adapt-s`` and ``--adapt-mode`` (`sysid.validate.adapt`): adapt on
         the first `adapt_s` seconds of each held-out flight, ``"window"`` or ``"online"``;
         None: no adaptation.
+    solver
+        SCP subproblem solver (``sysid validate --solver``): ``"qp"`` (the default) or
+        ``"slsqp"``.
     """
 
     horizon_s: float = 1.0
@@ -163,6 +175,7 @@ class ValidateSettings:
     scp_every: int = 0
     adapt_s: float | None = None
     adapt_mode: str = "window"
+    solver: str = DEFAULT_SCP_SOLVER
 
 
 @dataclass(frozen=True)
@@ -485,7 +498,12 @@ def _parse_validate(raw: Mapping[str, Any], path: Path) -> ValidateSettings:
         scp_every=value("scp_every", 0, int, "an integer"),
         adapt_s=None if adapt is None else float(adapt),
         adapt_mode=value("adapt_mode", "window", str, "a string"),
+        solver=value("solver", DEFAULT_SCP_SOLVER, str, "a string"),
     )
+    if settings.solver not in SCP_SOLVERS:
+        raise PipelineError(
+            f"{path}: validate.solver {settings.solver!r}; use one of {', '.join(SCP_SOLVERS)}"
+        )
     if settings.adapt_s is not None and settings.adapt_s <= 0:
         raise PipelineError(f"{path}: validate.adapt_s must be a positive number of seconds")
     if settings.adapt_mode not in ADAPT_MODES:

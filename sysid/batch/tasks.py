@@ -178,7 +178,10 @@ def validate_task(
         from sysid.validate.scp import scp_across_log
 
         scp = partial(
-            scp_across_log, steps=settings["scp_steps"], every=settings["scp_every"] or None
+            scp_across_log,
+            steps=settings["scp_steps"],
+            every=settings["scp_every"] or None,
+            solver=settings.get("solver", "qp"),
         )
     # A flight shorter than the horizon (a hop that touches down early) is still scored, on
     # the horizon it has; the metrics say so.

@@ -12,6 +12,7 @@ from rich.table import Table
 from sysid.cli.console import out
 from sysid.cli.options import Quiet
 from sysid.cli.progress_view import ProgressView
+from sysid.validate.settings import DEFAULT_SCP_SOLVER, SCP_SOLVERS
 
 
 def _numbers(text: str, option: str) -> list[float]:
@@ -50,6 +51,9 @@ def control(
     horizon: Annotated[int, typer.Option(help="MPC horizon, steps")] = 15,
     stride: Annotated[int, typer.Option(help="control periods per MPC step")] = 2,
     mpc_iter: Annotated[int, typer.Option(help="SCP iterations per MPC step")] = 1,
+    solver: Annotated[
+        str, typer.Option(help=f"MPC's SCP subproblem solver: {' or '.join(SCP_SOLVERS)}")
+    ] = DEFAULT_SCP_SOLVER,
     quiet: Quiet = False,
 ) -> None:
     """Fly LQR, MPC and adaptive MPC from a fitted model in the simulator; write control.json."""
@@ -59,12 +63,16 @@ def control(
     names = [c.strip() for c in controller.split(",") if c.strip()]
     if horizon < 2 or stride < 1 or mpc_iter < 1:
         raise typer.BadParameter("--horizon must be >= 2, --stride and --mpc-iter >= 1")
+    if solver not in SCP_SOLVERS:
+        raise typer.BadParameter(f"--solver {solver!r}; use {' or '.join(SCP_SOLVERS)}")
     with ProgressView(quiet) as view:
         results = run_control(
             model_dir, output, trajectory=trajectory, winds_m_s=speeds, controllers=names,
             duration_s=duration, vehicle=vehicle, seed=seed, rate_hz=rate_hz,
             wind_profile=wind_profile, progress=view,
-            mpc=MpcSettings(horizon_steps=horizon, stride=stride, max_iter=mpc_iter),
+            mpc=MpcSettings(
+                horizon_steps=horizon, stride=stride, max_iter=mpc_iter, solver=solver
+            ),
         )  # fmt: skip
     table = Table(title=f"closed loop on {results.settings['trajectory']}", title_justify="left")
     for column in ("controller", "wind m/s", "pos RMSE m", "max err m", "crashed",

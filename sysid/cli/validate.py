@@ -12,7 +12,7 @@ from sysid.cli.console import out
 from sysid.cli.options import Quiet
 from sysid.cli.printing import print_metrics
 from sysid.cli.progress_view import ProgressView
-from sysid.validate.settings import DEFAULT_MAX_WINDOWS
+from sysid.validate.settings import DEFAULT_MAX_WINDOWS, DEFAULT_SCP_SOLVER, SCP_SOLVERS
 
 
 def validate(
@@ -37,6 +37,9 @@ def validate(
         float | None, typer.Option(help="adapt on each flight's first S s, score the rest")
     ] = None,
     adapt_mode: Annotated[str, typer.Option(help="window or online")] = "window",
+    solver: Annotated[
+        str, typer.Option(help=f"SCP subproblem solver: {' or '.join(SCP_SOLVERS)}")
+    ] = DEFAULT_SCP_SOLVER,
 ) -> None:
     """Validate models on held-out flights: one-step RMSE, rollouts, SCP; write metrics.json."""
     import functools
@@ -47,14 +50,17 @@ def validate(
 
     if max_windows < 0 or workers < 1:
         raise typer.BadParameter("--max-windows must be >= 0 and --workers >= 1")
+    if solver not in SCP_SOLVERS:
+        raise typer.BadParameter(f"--solver {solver!r}; use {' or '.join(SCP_SOLVERS)}")
     torch.set_num_threads(1)  # small batched nets: threads cost more than they save
     scp = None
     if scp_steps > 0:
         from sysid.validate.scp import scp_across_log
 
         scp = functools.partial(
-            scp_across_log, steps=scp_steps, every=scp_every, max_windows=max_windows or None
-        )
+            scp_across_log, steps=scp_steps, every=scp_every, max_windows=max_windows or None,
+            solver=solver,
+        )  # fmt: skip
     with ProgressView(quiet) as view:
         metrics = validate_metrics(
             [str(p) for p in model_dirs], [str(p) for p in data], horizon_s=horizon,

@@ -44,6 +44,7 @@ from sysid.models.base import DynamicsModel
 from sysid.models.capabilities import OnlineWind
 from sysid.sim.plant import Measurement
 from sysid.trajopt import TrackingProblem, solve_tracking
+from sysid.trajopt.solver import DEFAULT_SOLVER
 
 __all__ = ["MpcController", "MpcSettings"]
 
@@ -78,6 +79,8 @@ class MpcSettings:
         added to the model's, for any family).
     accel_walk_m_s2
         Random-walk intensity (m/s^2 per sqrt(s)) of the external acceleration.
+    solver
+        The SCP subproblem solver (`sysid.trajopt.solver.SOLVERS`): ``qp`` or ``slsqp``.
     """
 
     horizon_steps: int = 15
@@ -87,6 +90,7 @@ class MpcSettings:
     radius: float = 1.0
     disturbance: str = "acceleration"
     accel_walk_m_s2: float = 3.0
+    solver: str = DEFAULT_SOLVER
 
 
 class MpcController:
@@ -270,7 +274,7 @@ class MpcController:
         problem = self.problem(j, measurement)
         result = solve_tracking(
             model, problem, initial_controls=self.plan, max_iter=s.max_iter, stall_tol=None,
-            radius=s.radius,
+            radius=s.radius, solver=s.solver,
         )  # fmt: skip
         plan = result.controls if np.all(np.isfinite(result.controls)) else self.plan
         u = np.clip(plan[0], cmds.lower, cmds.upper)

@@ -172,6 +172,7 @@ def run_control(
                 "horizon_steps": settings.horizon_steps,
                 "dt_s": settings.stride / rate_hz,
                 "max_iter": settings.max_iter,
+                "solver": settings.solver,
                 "stride": settings.stride,
                 "disturbance": settings.disturbance,
                 "accel_walk_m_s2": settings.accel_walk_m_s2,

@@ -1,4 +1,4 @@
-"""Trajectory optimisation over windows of a held-out log (seed paper eq. 11), by SCP with SLSQP.
+"""Trajectory optimisation over windows of a held-out log (seed paper eq. 11), by SCP.
 
 The package is split after python-control's ``optimal`` Problem/Result/solve shape:
 
@@ -7,8 +7,9 @@ The package is split after python-control's ``optimal`` Problem/Result/solve sha
 - `sysid.trajopt.result`: what a solve returns, `TrackingResult`, and why it stopped,
   `TrackingStatus` (beside each other, importing nothing of the package);
 - `sysid.trajopt.solver`: `solve_tracking`, the sequential convex programming iteration
-  (condensed multiple shooting, SLSQP subproblems with Cholesky preconditioning, trust
-  region, merit function, ratio and convergence tests);
+  (condensed multiple shooting, trust region, merit function, ratio and convergence tests;
+  each subproblem solved by projected Newton, ``solver="qp"``, or SLSQP, ``"slsqp"``);
+- `sysid.trajopt.boxqp`: `solve_box_qp`, the subproblem as a box-constrained convex QP;
 - `sysid.trajopt.lockstep`: many solves driven in lock step, their model evaluations batched;
 - `sysid.validate.scp`: `scp_across_log`, windows along held-out flights and the
   summary over them.

@@ -14,11 +14,15 @@ rollout of the initial controls (no defects). Then:
    carried forward, so the subproblem is a quadratic program in the ``N x m`` controls
    alone, with box constraints = trust region (infinity norm, a fraction of each command span)
    intersected with the control bounds. Its solution closes the linearised defects;
-3. solve it with ``scipy.optimize.minimize(method="SLSQP")`` and exact gradients, after the
-   change of variables ``du = L^-T z`` by the Cholesky factor of the subproblem's Hessian
-   ``H = L L^T``: SLSQP starts from an identity Hessian, which is then the true one, so it
-   takes a few iterations instead of hundreds. SLSQP starts from the Newton step clipped to
-   the box; when the Newton step is inside the box it is the solution and SLSQP is skipped;
+3. solve it from the Newton step clipped to the box (when the Newton step is inside the box
+   it is the solution): by default (``solver="qp"``) with projected Newton on the box QP
+   (`sysid.trajopt.boxqp`: the variables at a bound whose gradient points outward are held,
+   the others take the Newton step of their block of ``H``, searched along its projection
+   onto the box; a few Cholesky factors of at most ``N m_c`` rows, exact at the end); or
+   (``solver="slsqp"``, the seed's reference) with ``scipy.optimize.minimize(method="SLSQP")``
+   and exact gradients, after the change of variables ``du = L^-T z`` by the Cholesky factor
+   of ``H = L L^T``: SLSQP starts from an identity Hessian, which is then the true one, so it
+   takes a few iterations instead of hundreds;
 4. move the nodes to the states the linearisation predicts and the controls by the step,
    and accept the step if the ratio of the actual decrease of the merit function
    ``J(nodes) + mu sum |c / state_scale|`` (defects evaluated in one model call) to the
@@ -81,6 +85,7 @@ from scipy.optimize import minimize
 from sysid.dataset import FlightDataset
 from sysid.models.base import DynamicsModel
 from sysid.models.capabilities import SmoothedJacobians
+from sysid.trajopt.boxqp import solve_box_qp
 from sysid.trajopt.lockstep import Request, Solve, drive
 from sysid.trajopt.problem import N_STATES, TrackingError, TrackingProblem
 from sysid.trajopt.result import TrackingResult, TrackingStatus
@@ -99,6 +104,10 @@ DEFAULT_STALL_TOL = 1e-3
 # docstring): each stage starts from where the last converged, the last nearly exact.
 DEFAULT_SMOOTHING: tuple[float, ...] = (10.0, 30.0, 100.0, 300.0)
 DEFAULT_MAX_ITER = 60
+# How the subproblem is solved: "qp", projected Newton on the condensed box QP
+# (`sysid.trajopt.boxqp`), or "slsqp", the seed's reference (module docstring).
+SOLVERS: tuple[str, ...] = ("qp", "slsqp")
+DEFAULT_SOLVER = "qp"
 STAGE_RADIUS = 0.1
 STAGE_STALL_FACTOR = 1.0
 
@@ -120,6 +129,7 @@ def solve_tracking(
     min_radius: float = 1e-8,
     stall_tol: float | None = DEFAULT_STALL_TOL,
     smoothing: float | Sequence[float] | None = DEFAULT_SMOOTHING,
+    solver: str = DEFAULT_SOLVER,
     **problem_options: Any,
 ) -> TrackingResult:
     """Track a logged window with `model` by sequential convex programming (module docstring).
@@ -155,6 +165,10 @@ def solve_tracking(
         Softplus sharpness ``beta`` of the smoothed linearisation of a network model, or an
         increasing sequence of them solved in turn (module docstring); None for the exact
         Jacobians. Ignored for models without ``smoothed_jacobians``.
+    solver
+        How each subproblem is solved: ``"qp"`` (projected Newton on the condensed box QP,
+        `sysid.trajopt.boxqp`) or ``"slsqp"`` (SLSQP in Cholesky-preconditioned variables,
+        the seed's reference).
     **problem_options
         Keywords of `TrackingProblem.from_flight` (``bounds``, ``widen``, ``state_scale``,
         ``rate_weight``) when `window` is a `FlightDataset`.
@@ -170,7 +184,7 @@ def solve_tracking(
     """
     problem = _problem_for(model, window, problem_options)
     options = SolveOptions(
-        max_iter, ftol, xtol, atol, radius, max_radius, min_radius, stall_tol, smoothing
+        max_iter, ftol, xtol, atol, radius, max_radius, min_radius, stall_tol, smoothing, solver
     )
     return drive([solve_steps(problem, options, initial_controls)], batched=False)[0]
 
@@ -225,6 +239,13 @@ class SolveOptions:
     min_radius: float = 1e-8
     stall_tol: float | None = DEFAULT_STALL_TOL
     smoothing: float | Sequence[float] | None = DEFAULT_SMOOTHING
+    solver: str = DEFAULT_SOLVER
+
+    def __post_init__(self) -> None:
+        if self.solver not in SOLVERS:
+            raise TrackingError(
+                f"solve_tracking: solver {self.solver!r} is not one of {list(SOLVERS)}"
+            )
 
 
 def solve_steps(
@@ -248,6 +269,7 @@ def solve_steps(
     solver = _Solver(
         problem, o.ftol, o.xtol, o.atol, o.radius, o.max_radius, o.min_radius, o.stall_tol
     )
+    solver.method = o.solver
     # Only the network families have a smoothed linearisation: the others solve once, exactly.
     smoothable = isinstance(problem.model, SmoothedJacobians)
     solver.stages = _stages(o.smoothing) if smoothable else (None,)
@@ -396,6 +418,7 @@ class _Solver:
         self.span_flat = np.tile(problem.span, n_h)
         self.penalty_weight = 0.0
         self.sub_iterations = 0
+        self.method = DEFAULT_SOLVER
         self.stages: tuple[float | None, ...] = _stages(DEFAULT_SMOOTHING)
 
     # -- pieces ---------------------------------------------------------------------------
@@ -430,12 +453,20 @@ class _Solver:
         return _Subproblem(g, h, transition, model0, grad, hessian, chol, b, newton)
 
     def solve_subproblem(self, sub: _Subproblem, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-        """Minimise ``q`` over ``lo <= d <= hi`` by SLSQP in ``z = L^T d``."""
+        """Minimise ``q`` over ``lo <= d <= hi``: projected Newton on the box QP (``qp``) or
+        SLSQP in ``z = L^T d`` (``slsqp``), both from the Newton step clipped to the box."""
         d0 = np.clip(sub.newton, lo, hi)
         if np.array_equal(d0, sub.newton):
-            # The Newton step is inside the box: it is the subproblem's solution (SLSQP,
-            # started there, would stop at once), so SLSQP is not called.
+            # The Newton step is inside the box: it is the subproblem's solution.
             return d0
+        if self.method == "qp":
+            res = solve_box_qp(sub.hessian, sub.grad, lo, hi, x0=d0)
+            self.sub_iterations += res.iterations
+            return res.x if sub.value(res.x) <= sub.value(d0) else d0
+        return self.slsqp(sub, lo, hi, d0)
+
+    def slsqp(self, sub: _Subproblem, lo: np.ndarray, hi: np.ndarray, d0: np.ndarray) -> np.ndarray:
+        """SLSQP on the subproblem in ``z = L^T d`` from `d0` (the reference solver)."""
         m_inv = sub.inv_t
 
         def objective(z: np.ndarray) -> tuple[float, np.ndarray]:

@@ -51,7 +51,7 @@ def test_tracking_result_fields_and_cost_history(flight, heavy_model):
     assert res.wall_time_s > 0
 
 
-def test_tight_bounds_are_respected_and_the_subproblems_go_through_slsqp(flight, heavy_model):
+def test_tight_bounds_are_respected_and_the_subproblems_go_through_the_qp(flight, heavy_model):
     # The heavy model needs commands near 0.64; an upper bound of 0.6 makes it active.
     lower, upper = np.full(4, 0.5), np.full(4, 0.6)
     problem = TrackingProblem.from_flight(heavy_model, flight[0], 100, STEPS, bounds=(lower, upper))
@@ -132,3 +132,25 @@ def test_a_stopped_solve_returns_a_rollout_no_worse_than_its_start(flight, heavy
     assert res.cost <= res.cost_history[0]
     assert res.cost == pytest.approx(problem.cost(res.controls))
     np.testing.assert_allclose(res.states, problem.rollout(res.controls)[0])
+
+
+@pytest.mark.parametrize("bounds", [None, (np.full(4, 0.5), np.full(4, 0.6))])
+def test_the_structured_qp_and_slsqp_subproblems_reach_the_same_cost(flight, heavy_model, bounds):
+    problem = TrackingProblem.from_flight(heavy_model, flight[0], 100, STEPS, bounds=bounds)
+    qp = solve_tracking(heavy_model, problem, solver="qp")
+    slsqp = solve_tracking(heavy_model, problem, solver="slsqp")
+    assert qp.success and slsqp.success
+    assert qp.cost == pytest.approx(slsqp.cost, rel=1e-3, abs=1e-12)
+
+
+def test_an_unknown_subproblem_solver_is_refused_with_the_choices(flight, heavy_model):
+    problem = TrackingProblem.from_flight(heavy_model, flight[0], 100, 10)
+    with pytest.raises(TrackingError, match="slsqp"):
+        solve_tracking(heavy_model, problem, solver="osqp")
+
+
+def test_the_command_line_lists_the_solvers_that_trajopt_has():
+    from sysid.trajopt.solver import DEFAULT_SOLVER, SOLVERS
+    from sysid.validate.settings import DEFAULT_SCP_SOLVER, SCP_SOLVERS
+
+    assert SCP_SOLVERS == SOLVERS and DEFAULT_SCP_SOLVER == DEFAULT_SOLVER

@@ -1,4 +1,4 @@
-"""The SCP subproblem as a box-constrained convex QP, solved by projected Newton (``qp``).
+"""The SCP subproblem as a box-constrained convex QP (``solver="qp"``).
 
 The subproblem of `sysid.trajopt.solver` is, after the states are eliminated (condensed),
 
@@ -7,24 +7,27 @@ The subproblem of `sysid.trajopt.solver` is, after the states are eliminated (co
 
 over the ``N x m_c`` scaled controls: a positive definite ``H`` (Gauss-Newton plus the rate
 term and a ridge) and only box constraints, the trust region intersected with the control
-bounds. With bounds alone the problem splits at any point into the variables held at a bound
-and the free ones. Each iteration here (after More and Toraldo 1991, "On the solution of large
-quadratic programming problems with bound constraints", with Bertsekas's projected Newton
-step) does two things:
+bounds. `solve_box_qp` solves it in two phases, each on the ``N m_c`` rows of the condensed
+Hessian:
 
-1. gradient projection: steps along ``-grad`` projected onto the box (from the exact
-   minimiser along the free part of the gradient, Armijo backtracking), which can move
-   many variables onto or off their bounds at once, until the set of bounds stops changing
-   (at most `CAUCHY_STEPS`). On the SCP's subproblems, where the trust region holds nearly
-   every control at an edge (a bang-bang step), this finds the bounds of the solution in a
-   few steps where Newton steps alone change a few per iteration;
-2. Newton on the face: the variables off their bounds, and those on one whose gradient points
-   into the box, take the Newton step of their block of ``H`` (one Cholesky factor), searched
-   along its projection onto the box.
+1. a primal-dual interior point (Mehrotra's predictor-corrector): with bounds alone its Newton
+   system is ``H`` plus a diagonal, one Cholesky factor per iteration (about 15, whatever the
+   number of bounds that hold at the solution), to residuals of `IPM_TOL`;
+2. a polish by projected Newton (`projected_newton`, after More and Toraldo 1991 with
+   Bertsekas's projected Newton step) from the interior point snapped onto the bounds it
+   nearly touches: each iteration takes gradient projection steps, which can move many
+   variables onto or off their bounds at once, until the set held at a bound stops changing
+   (at most `CAUCHY_STEPS`), then the Newton step of the variables off their bounds (their
+   block of ``H``), searched along its projection onto the box. With the bounds of the
+   solution found by the interior point, one or two iterations land on it, exact to rounding
+   (the KKT test: projected gradient zero).
 
-Once the bounds of the solution are found the Newton step lands on it, and the KKT test
-(projected gradient zero) ends the solve to rounding. SLSQP instead rebuilds a dense
-least-squares subproblem with all ``2 N m_c`` inequality rows at each of its iterations.
+Projected Newton alone, from the Newton step clipped to the box, is as fast where few bounds
+change, but on the NanoBench networks' subproblems (condition numbers about 1e7, a hundred and
+more bounds changing between the start and the solution: bounded least squares by BVLS takes
+a median of 137 exchanges) it took up to its limit of 100 iterations and ended up to 120 %
+above the minimum; the interior point takes 14. SLSQP instead rebuilds a dense least-squares
+subproblem with all ``2 N m_c`` inequality rows at each of its iterations.
 """
 
 from __future__ import annotations
@@ -35,6 +38,9 @@ import numpy as np
 from scipy.linalg import LinAlgError, cho_factor, cho_solve
 
 ARMIJO = 1e-4  # sufficient decrease along the projection arc
+IPM_TOL = 1e-8  # the interior point's residuals, relative; the polish makes it exact
+SNAP = 1e-6  # a variable this close to a bound (fraction of the box) starts the polish on it
+POLISH_ITER = 5
 CAUCHY_STEPS = 10  # gradient projection steps per iteration, while the bounds held change
 MAX_BACKTRACKS = 30
 DEFAULT_MAX_ITER = 100
@@ -69,7 +75,141 @@ def solve_box_qp(
     max_iter: int = DEFAULT_MAX_ITER,
     tol: float = DEFAULT_TOL,
 ) -> BoxQpResult:
-    """Minimise ``grad.x + x.hessian.x / 2`` over ``lo <= x <= hi`` (module docstring).
+    """Minimise ``grad.x + x.hessian.x / 2`` over ``lo <= x <= hi``: interior point, then
+    projected Newton from its point snapped to the bounds it nearly touches (module docstring).
+
+    Parameters
+    ----------
+    hessian
+        Symmetric positive definite ``(n, n)``.
+    grad
+        Linear term ``(n,)``.
+    lo, hi
+        Bounds ``(n,)``, ``lo <= hi`` (equal bounds fix a variable).
+    x0
+        A guess ``(n,)`` (the Newton step clipped to the box): the interior point's start,
+        pulled into the box's interior.
+    max_iter
+        Limit on the iterations of each method.
+    tol
+        Converged when the projected gradient's infinity norm is below this fraction of the
+        largest of the gradient's at the start and ``|grad|``.
+
+    Returns
+    -------
+    BoxQpResult
+        The better of the two methods' points; ``iterations`` counts both.
+    """
+    inner = _interior_point(hessian, grad, lo, hi, x0, max_iter)
+    if inner is None:  # not positive definite enough for the barrier's system
+        return projected_newton(hessian, grad, lo, hi, x0=x0, max_iter=max_iter, tol=tol)
+    x, taken = inner
+    width = hi - lo
+    snapped = np.where(x - lo <= SNAP * width, lo, np.where(hi - x <= SNAP * width, hi, x))
+    polish = projected_newton(hessian, grad, lo, hi, x0=snapped, max_iter=POLISH_ITER, tol=tol)
+    iterations = taken + polish.iterations
+    if _value(hessian, grad, polish.x) <= _value(hessian, grad, x):
+        return BoxQpResult(polish.x, iterations, polish.converged)
+    return BoxQpResult(x, iterations, True)
+
+
+def _value(hessian: np.ndarray, grad: np.ndarray, x: np.ndarray) -> float:
+    return float(grad @ x + 0.5 * x @ (hessian @ x))
+
+
+def _interior_point(
+    hessian: np.ndarray,
+    grad: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    x0: np.ndarray | None,
+    max_iter: int,
+) -> tuple[np.ndarray, int] | None:
+    """Mehrotra's predictor-corrector primal-dual interior point on the box QP, the fixed
+    variables (``lo == hi``) eliminated; its point (within the bounds) and iterations, or None
+    where a barrier system has no Cholesky factor."""
+    fixed = hi <= lo
+    x = np.where(fixed, lo, 0.0)
+    free = ~fixed
+    if not free.any():
+        return x, 0
+    h = hessian[np.ix_(free, free)]
+    c = grad[free] + hessian[np.ix_(free, fixed)] @ x[fixed]
+    lo_f, hi_f = lo[free], hi[free]
+    width = hi_f - lo_f
+    start = 0.5 * (lo_f + hi_f) if x0 is None else x0[free]
+    xf = np.clip(start, lo_f + 0.1 * width, hi_f - 0.1 * width)
+    scale = max(float(np.max(np.abs(c))), 1e-300)
+    g = h @ xf + c
+    # Multipliers from the gradient at the start, kept off zero by a tenth of its scale.
+    z_lo, z_hi = np.maximum(g, 0.0) + 0.1 * scale, np.maximum(-g, 0.0) + 0.1 * scale
+    s_lo, s_hi = xf - lo_f, hi_f - xf
+    n, taken = len(xf), 0
+    while taken < max_iter:
+        r_dual = h @ xf + c - z_lo + z_hi
+        mu = float(s_lo @ z_lo + s_hi @ z_hi) / (2 * n)
+        if np.max(np.abs(r_dual)) <= IPM_TOL * scale and mu <= IPM_TOL * scale * width.max():
+            break
+        taken += 1
+        try:
+            factor = cho_factor(h + np.diag(z_lo / s_lo + z_hi / s_hi), check_finite=False)
+        except (LinAlgError, ValueError):
+            return None
+        point = (r_dual, s_lo, s_hi, z_lo, z_hi)
+        dx, dz_lo, dz_hi = _direction(factor, point, -s_lo * z_lo, -s_hi * z_hi)
+        alpha = _longest_step((s_lo, dx), (s_hi, -dx), (z_lo, dz_lo), (z_hi, dz_hi))
+        mu_aff = float(
+            (s_lo + alpha * dx) @ (z_lo + alpha * dz_lo)
+            + (s_hi - alpha * dx) @ (z_hi + alpha * dz_hi)
+        ) / (2 * n)
+        target = (mu_aff / mu) ** 3 * mu  # Mehrotra's centring
+        dx, dz_lo, dz_hi = _direction(
+            factor, point, -s_lo * z_lo + target - dx * dz_lo, -s_hi * z_hi + target + dx * dz_hi
+        )
+        steps = ((s_lo, dx), (s_hi, -dx), (z_lo, dz_lo), (z_hi, dz_hi))
+        alpha = min(1.0, 0.995 * _longest_step(*steps))
+        xf, z_lo, z_hi = xf + alpha * dx, z_lo + alpha * dz_lo, z_hi + alpha * dz_hi
+        s_lo, s_hi = np.maximum(xf - lo_f, 1e-300), np.maximum(hi_f - xf, 1e-300)
+    x[free] = np.clip(xf, lo_f, hi_f)
+    return x, taken
+
+
+def _direction(
+    factor: tuple[np.ndarray, bool],
+    point: tuple[np.ndarray, ...],
+    r_lo: np.ndarray,
+    r_hi: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The primal-dual Newton direction for complementarity right-hand sides `r_lo`, `r_hi`:
+    with those rows eliminated, ``(H + Z_lo / S_lo + Z_hi / S_hi) dx = rhs`` (`factor`)."""
+    r_dual, s_lo, s_hi, z_lo, z_hi = point
+    dx = cho_solve(factor, -r_dual + r_lo / s_lo - r_hi / s_hi, check_finite=False)
+    return dx, (r_lo - z_lo * dx) / s_lo, (r_hi + z_hi * dx) / s_hi
+
+
+def _longest_step(*pairs: tuple[np.ndarray, np.ndarray]) -> float:
+    """The largest step in (0, 1] that keeps every ``value + step * change`` nonnegative."""
+    alpha = 1.0
+    for value, change in pairs:
+        falling = change < 0
+        if falling.any():
+            alpha = min(alpha, float(np.min(-value[falling] / change[falling])))
+    return alpha
+
+
+def projected_newton(
+    hessian: np.ndarray,
+    grad: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    *,
+    x0: np.ndarray | None = None,
+    max_iter: int = DEFAULT_MAX_ITER,
+    tol: float = DEFAULT_TOL,
+) -> BoxQpResult:
+    """Minimise ``grad.x + x.hessian.x / 2`` over ``lo <= x <= hi`` by gradient projection
+    and Newton steps on the face (module docstring): exact once the bounds that hold at the
+    solution are found, which it does in a few iterations from near them.
 
     Parameters
     ----------

@@ -103,7 +103,10 @@ DEFAULT_STALL_TOL = 1e-3
 # Softplus sharpnesses of the smoothed linearisation of the networks, stage by stage (module
 # docstring): each stage starts from where the last converged, the last nearly exact.
 DEFAULT_SMOOTHING: tuple[float, ...] = (10.0, 30.0, 100.0, 300.0)
-DEFAULT_MAX_ITER = 60
+# The networks' smoothing stages converge linearly near the end: on the NanoBench held-out
+# windows 60 linearisations left 6 % of nn-bansal's, hybrid's and nn-adaptive's unconverged
+# (still falling 0.2-1 % per step); with 100 all converged, in at most 75.
+DEFAULT_MAX_ITER = 100
 # How the subproblem is solved: "qp", projected Newton on the condensed box QP
 # (`sysid.trajopt.boxqp`), or "slsqp", the seed's reference (module docstring).
 SOLVERS: tuple[str, ...] = ("qp", "slsqp")

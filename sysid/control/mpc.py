@@ -81,6 +81,10 @@ class MpcSettings:
         Random-walk intensity (m/s^2 per sqrt(s)) of the external acceleration.
     solver
         The SCP subproblem solver (`sysid.trajopt.solver.SOLVERS`): ``qp`` or ``slsqp``.
+    max_trials
+        Trial steps per SCP iteration (`solve_tracking`'s ``max_trials``): a step whose
+        trial is rejected this often keeps the best plan seen (the warm start's, or a
+        trial's rollout) instead of shrinking the trust region further within the period.
     """
 
     horizon_steps: int = 15
@@ -91,6 +95,7 @@ class MpcSettings:
     disturbance: str = "acceleration"
     accel_walk_m_s2: float = 3.0
     solver: str = DEFAULT_SOLVER
+    max_trials: int | None = 2
 
 
 class MpcController:
@@ -274,7 +279,7 @@ class MpcController:
         problem = self.problem(j, measurement)
         result = solve_tracking(
             model, problem, initial_controls=self.plan, max_iter=s.max_iter, stall_tol=None,
-            radius=s.radius, solver=s.solver,
+            radius=s.radius, solver=s.solver, max_trials=s.max_trials,
         )  # fmt: skip
         plan = result.controls if np.all(np.isfinite(result.controls)) else self.plan
         u = np.clip(plan[0], cmds.lower, cmds.upper)

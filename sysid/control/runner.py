@@ -173,6 +173,7 @@ def run_control(
                 "dt_s": settings.stride / rate_hz,
                 "max_iter": settings.max_iter,
                 "solver": settings.solver,
+                "max_trials": settings.max_trials,
                 "stride": settings.stride,
                 "disturbance": settings.disturbance,
                 "accel_walk_m_s2": settings.accel_walk_m_s2,

@@ -133,6 +133,7 @@ def solve_tracking(
     stall_tol: float | None = DEFAULT_STALL_TOL,
     smoothing: float | Sequence[float] | None = DEFAULT_SMOOTHING,
     solver: str = DEFAULT_SOLVER,
+    max_trials: int | None = None,
     **problem_options: Any,
 ) -> TrackingResult:
     """Track a logged window with `model` by sequential convex programming (module docstring).
@@ -172,6 +173,10 @@ def solve_tracking(
         How each subproblem is solved: ``"qp"`` (projected Newton on the condensed box QP,
         `sysid.trajopt.boxqp`) or ``"slsqp"`` (SLSQP in Cholesky-preconditioned variables,
         the seed's reference).
+    max_trials
+        Trial steps per linearisation before the solve stops (`TrackingStatus.MAX_ITERATIONS`,
+        the best rollout seen returned); None: until one is accepted or the trust region
+        collapses. A real-time iteration (`sysid.control.mpc`) bounds its time with it.
     **problem_options
         Keywords of `TrackingProblem.from_flight` (``bounds``, ``widen``, ``state_scale``,
         ``rate_weight``) when `window` is a `FlightDataset`.
@@ -187,7 +192,17 @@ def solve_tracking(
     """
     problem = _problem_for(model, window, problem_options)
     options = SolveOptions(
-        max_iter, ftol, xtol, atol, radius, max_radius, min_radius, stall_tol, smoothing, solver
+        max_iter,
+        ftol,
+        xtol,
+        atol,
+        radius,
+        max_radius,
+        min_radius,
+        stall_tol,
+        smoothing,
+        solver,
+        max_trials,
     )
     return drive([solve_steps(problem, options, initial_controls)], batched=False)[0]
 
@@ -243,8 +258,11 @@ class SolveOptions:
     stall_tol: float | None = DEFAULT_STALL_TOL
     smoothing: float | Sequence[float] | None = DEFAULT_SMOOTHING
     solver: str = DEFAULT_SOLVER
+    max_trials: int | None = None
 
     def __post_init__(self) -> None:
+        if self.max_trials is not None and self.max_trials < 1:
+            raise TrackingError(f"solve_tracking: max_trials ({self.max_trials}) must be >= 1")
         if self.solver not in SOLVERS:
             raise TrackingError(
                 f"solve_tracking: solver {self.solver!r} is not one of {list(SOLVERS)}"
@@ -272,7 +290,7 @@ def solve_steps(
     solver = _Solver(
         problem, o.ftol, o.xtol, o.atol, o.radius, o.max_radius, o.min_radius, o.stall_tol
     )
-    solver.method = o.solver
+    solver.method, solver.max_trials = o.solver, o.max_trials
     # Only the network families have a smoothed linearisation: the others solve once, exactly.
     smoothable = isinstance(problem.model, SmoothedJacobians)
     solver.stages = _stages(o.smoothing) if smoothable else (None,)
@@ -422,6 +440,7 @@ class _Solver:
         self.penalty_weight = 0.0
         self.sub_iterations = 0
         self.method = DEFAULT_SOLVER
+        self.max_trials: int | None = None
         self.stages: tuple[float | None, ...] = _stages(DEFAULT_SMOOTHING)
 
     # -- pieces ---------------------------------------------------------------------------
@@ -536,7 +555,8 @@ class _Solver:
                 break
             prog.iterations += 1
             yield from self.iteration(prog, lo_x, hi_x)
-            if prog.status is not None and prog.stage + 1 < len(self.stages):
+            out_of_trials = prog.status is TrackingStatus.MAX_ITERATIONS
+            if prog.status is not None and prog.stage + 1 < len(self.stages) and not out_of_trials:
                 # Converged (or stuck) at this smoothing: go on at the next, sharper one.
                 prog.stage += 1
                 prog.status, prog.stalls = None, 0
@@ -570,7 +590,12 @@ class _Solver:
         sub = yield from self.subproblem(prog.it, self.stages[prog.stage])
         x = (prog.it.controls / self.p.span).ravel()
         box_lo, box_hi = lo_x - x, hi_x - x
+        trials = 0
         while True:
+            if self.max_trials is not None and trials >= self.max_trials:
+                prog.status = TrackingStatus.MAX_ITERATIONS  # out of time: the best so far
+                break
+            trials += 1
             trial = yield from self.trial(prog.it, sub, box_lo, box_hi, prog.radius)
             if self.stationary(trial):
                 prog.status = TrackingStatus.STATIONARY

@@ -12,10 +12,11 @@ falls below the ground (z > 0, NED) or tilts beyond 90 degrees.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import time
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -246,6 +247,46 @@ def fly(
     noise
         Sensor noise; default the simulator's.
     """
+    with _one_thread():
+        return _fly(
+            model, vehicle, controller, trajectory=trajectory, wind=wind,
+            duration_s=duration_s, seed=seed, rate_hz=rate_hz, mpc=mpc, noise=noise,
+            trajectory_params=trajectory_params,
+        )  # fmt: skip
+
+
+@contextlib.contextmanager
+def _one_thread() -> Iterator[None]:
+    """torch and BLAS on one thread while a controller flies: its problems are small (a
+    15-step horizon, a network on 15 rows), and a second thread costs more than it saves (on
+    2 cores, 50 ms of processor time per step of adaptive MPC on hybrid against 10 ms)."""
+    import torch
+    from threadpoolctl import threadpool_limits
+
+    previous = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        with threadpool_limits(limits=1):
+            yield
+    finally:
+        torch.set_num_threads(previous)
+
+
+def _fly(
+    model: DynamicsModel,
+    vehicle: Vehicle,
+    controller: str,
+    *,
+    trajectory: str,
+    wind: WindConfig | None,
+    duration_s: float,
+    seed: int,
+    rate_hz: float,
+    mpc: MpcSettings | None,
+    noise: NoiseConfig | None,
+    trajectory_params: dict[str, Any] | None,
+) -> tuple[ControlRun, pd.DataFrame]:
+    """`fly` (its docstring), on the threads it set."""
     period_s = 1.0 / rate_hz
     n_steps = round(duration_s * rate_hz)
     settings = mpc or MpcSettings()

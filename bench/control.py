@@ -15,8 +15,11 @@ is then solved:
 
 Every cost is re-evaluated by the model's rollout of that method's controls
 (`TrackingProblem.cost`). Targets: (a) within 3x of (b)'s time at a cost within 1 % of (b)'s;
-(c)'s cost gap to (b) is reported. Exits 1 if a target is missed, 2 without do-mpc. Run as
-``python bench/control.py``.
+(c)'s cost gap to (b) is reported. Then adaptive MPC flies each network family
+(`networks_in_flight`: nn-bansal, nn-deep, hybrid, nn-adaptive) with qp and with SLSQP
+subproblems, printing the p95 step processor and wall time against the 20 ms period and the
+tracking error, in calm air and at 12.1 m/s (no target). Exits 1 if a target is missed, 2
+without do-mpc. Run as ``python bench/control.py``.
 """
 
 from __future__ import annotations
@@ -203,7 +206,49 @@ def main() -> int:
     )
     rt_gap = costs["sysid real-time step"] / ref_cost - 1.0
     print(f"real-time step: cost gap {rt_gap:+.4%} to do-mpc's optimum")
+    networks_in_flight()
     return 0 if ok else 1
+
+
+NETWORKS = ("nn-bansal", "nn-deep", "hybrid", "nn-adaptive")
+NETWORK_FLY_S = 10.0
+PERIOD_S = 1.0 / RATE_HZ
+
+
+def networks_in_flight() -> None:
+    """Adaptive MPC on each network family in closed loop, qp against SLSQP subproblems:
+    p95 step processor and wall time against the 20 ms period, and tracking in calm air and
+    at 12.1 m/s with the default gusts. The networks (default sizes, 30 epochs) are fitted on
+    synthetic flights (`sysid.sim.synthetic`, every axis excited), as
+    ``tests/control/test_network_mpc.py`` fits them."""
+    from sysid.control import fly
+    from sysid.models import ALL_MODELS
+    from sysid.sim.synthetic import synthetic_flight
+
+    training = [synthetic_flight(n=4000, seed=s)[0] for s in (1, 2)]
+    vehicle = load_vehicle("generic_x")
+    print(
+        f"adaptive MPC on the networks, figure eight for {NETWORK_FLY_S:g} s at 50 Hz "
+        f"(period {PERIOD_S * 1e3:.0f} ms); p95 step times in ms"
+    )
+    print(
+        f"  {'family':12s} {'wind':>5s} {'solver':>6s} {'cpu p95':>8s} {'wall p95':>9s} "
+        f"{'pos RMSE m':>11s} {'crashed':>8s}"
+    )
+    for family in NETWORKS:
+        model = ALL_MODELS[family](max_epochs=30, n_threads=1).fit(training)
+        for speed in (0.0, 12.1):
+            wind = WindConfig.of_speed(speed) if speed else None
+            for solver in ("qp", "slsqp"):
+                run, _ = fly(
+                    model, vehicle, "adaptive-mpc", duration_s=NETWORK_FLY_S, wind=wind,
+                    mpc=MpcSettings(solver=solver),
+                )  # fmt: skip
+                print(
+                    f"  {family:12s} {speed:5.1f} {solver:>6s} {run.step_cpu_p95_s * 1e3:8.1f} "
+                    f"{run.step_time_p95_s * 1e3:9.1f} {run.pos_rmse_m:11.4f} "
+                    f"{'yes' if run.crashed else 'no':>8s}"
+                )
 
 
 if __name__ == "__main__":

@@ -9,7 +9,9 @@ default of `solve_tracking`, as `scp_across_log` runs it; states: their rollout)
 cost ``J`` (squared weighted tracking error plus the control-rate term, see
 `sysid.trajopt`) is minimised three ways:
 
-(a) `sysid.trajopt.solve_tracking` (median wall time of `REPEATS`);
+(a) `sysid.trajopt.solve_tracking` with its default ``qp`` subproblems (interior point plus
+    projected-Newton polish, `sysid.trajopt.boxqp`), and (a') with SLSQP subproblems, the
+    reference (median wall time of `REPEATS` each);
 (b) SLSQP on the full nonlinear transcription (states and controls as variables, the Euler
     dynamics as equality constraints) with scipy's finite-difference constraint Jacobians and
     the exact gradient of the quadratic objective (once: it takes about a minute);
@@ -19,7 +21,11 @@ cost ``J`` (squared weighted tracking error plus the control-rate term, see
 
 Every final cost is re-evaluated by the nonlinear rollout of that method's controls
 (`TrackingProblem.cost`), so the costs compare directly. Targets: (a) at least 20x faster than
-(b) at an equal or lower cost, and within 3x of (c)'s time at a cost within 1 % of (c)'s. The
+(b) at an equal or lower cost, and at most (c)'s time (issue 25) at a cost within 1 % of (c)'s.
+Then network windows (`network_windows`): nn-bansal, nn-deep and hybrid fitted (40 epochs, as
+``bench/validate.py``) on the training flights of ``pipelines/nanobench-split.toml`` from the
+shared NanoBench flights, 50-step windows every 500 samples of two held-out flights, solved in
+lock step with qp and with SLSQP subproblems: times, convergence, cost gaps (no target). The
 run exits 1 if a target is missed; without casadi it says so, skips (c) and judges (a)
 against (b) only. A second, harder start from hover commands is solved by (a) and (c) and
 printed beside them, without a target.
@@ -39,6 +45,7 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 import statistics  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
+from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 from scipy.optimize import minimize  # noqa: E402
@@ -55,7 +62,7 @@ START = 150
 REPEATS = 5
 SLSQP_MAXITER = 300
 TARGET_VS_SLSQP = 20.0
-TARGET_VS_IPOPT = 3.0
+TARGET_VS_IPOPT = 1.0  # issue 25: the structured solver at most IPOPT's time
 COST_TOLERANCE = 0.01
 
 
@@ -81,16 +88,18 @@ def guesses(model: GreyBox, problem: TrackingProblem) -> dict[str, tuple[np.ndar
 # -- (a) sysid's SCP --------------------------------------------------------------------------
 
 
-def run_scp(model: GreyBox, problem: TrackingProblem, guess: np.ndarray) -> dict:
+def run_scp(
+    model: GreyBox, problem: TrackingProblem, guess: np.ndarray, solver: str = "qp"
+) -> dict:
     times, res = [], None
     for _ in range(REPEATS):
-        res = solve_tracking(model, problem, initial_controls=guess)
+        res = solve_tracking(model, problem, initial_controls=guess, solver=solver)
         times.append(res.wall_time_s)
     return {
         "time_s": statistics.median(times),
         "controls": res.controls,
         "note": f"{res.status.name}, {res.iterations} iterations, {res.rejected} rejected, "
-        f"{res.subproblem_iterations} SLSQP iterations",
+        f"{res.subproblem_iterations} {solver} subproblem iterations",
     }
 
 
@@ -272,6 +281,69 @@ def run_ipopt(
     }
 
 
+# -- network windows on NanoBench ------------------------------------------------------------
+
+NANOBENCH = Path(__file__).resolve().parents[2] / "shared" / "data" / "nanobench"
+NETWORKS = ("nn-bansal", "nn-deep", "hybrid")
+NETWORK_EPOCHS = 40  # as bench/validate.py fits them
+NETWORK_FLIGHTS = 2  # held-out flights of pipelines/nanobench-split.toml, windows every 500
+
+
+def network_windows() -> None:
+    """qp against SLSQP subproblems on network windows of held-out NanoBench flights, the
+    networks fitted on the split's training flights; same windows, same starts."""
+    if not NANOBENCH.is_dir():
+        print(f"network windows: {NANOBENCH} not found, skipped")
+        return
+    import tempfile
+
+    import torch
+
+    from sysid.fit import fit_models, read_split
+    from sysid.ingest import IngestOptions, ingest_log
+    from sysid.models import load_model
+    from sysid.trajopt.solver import solve_tracking_many
+    from sysid.validate.scp import _window_starts
+
+    torch.set_num_threads(1)
+    logs = sorted(NANOBENCH.glob("*.csv"))
+    data = [ds for log in logs for ds in ingest_log(log, IngestOptions(deriv="savgol")).datasets]
+    split = Path(__file__).resolve().parents[1] / "pipelines" / "nanobench-split.toml"
+    chosen = read_split(split).select(data, [str(p) for p in logs])
+    held = chosen.val[:NETWORK_FLIGHTS]
+    epochs = {name: {"max_epochs": NETWORK_EPOCHS} for name in NETWORKS}
+    with tempfile.TemporaryDirectory() as tmp:
+        for name in NETWORKS:
+            fit_models(chosen.train, chosen.val, name, f"{tmp}/{name}", params=epochs)
+        models = {name: load_model(f"{tmp}/{name}") for name in NETWORKS}
+    print(
+        f"network windows: NanoBench, {len(chosen.train)} training flights, 50-step windows "
+        f"every 500 samples of {len(held)} held-out flights; sysid SCP with qp against SLSQP "
+        "subproblems (CasADi + IPOPT is not run on the networks: that needs them written in "
+        "CasADi)"
+    )
+    print(f"  {'family':10s} {'windows':>7s} {'qp s':>8s} {'SLSQP s':>8s} {'ratio':>6s} "
+          f"{'conv qp':>8s} {'conv SLSQP':>10s} {'median cost gap qp/SLSQP-1':>27s}")  # fmt: skip
+    for name, model in models.items():
+        problems = [
+            TrackingProblem.from_flight(model, ds, int(s), STEPS)
+            for ds in held
+            for s in _window_starts(ds.n_samples, STEPS, 500)
+        ]
+        timed = {}
+        for solver in ("qp", "slsqp"):
+            started = time.perf_counter()
+            results = solve_tracking_many(model, problems, solver=solver)
+            timed[solver] = (time.perf_counter() - started, results)
+        (t_qp, qp), (t_sl, sl) = timed["qp"], timed["slsqp"]
+        gap = np.median([a.cost / b.cost - 1.0 for a, b in zip(qp, sl, strict=True)])
+        print(
+            f"  {name:10s} {len(problems):7d} {t_qp:8.2f} {t_sl:8.2f} {t_sl / t_qp:5.2f}x "
+            f"{np.mean([r.success for r in qp]):8.2f} {np.mean([r.success for r in sl]):10.2f} "
+            f"{gap:+27.2e}"
+        )
+
+
 def main() -> int:
     model, problem = make_problem()
     starts = guesses(model, problem)
@@ -287,7 +359,10 @@ def main() -> int:
     except ImportError:
         ca = None
         print("casadi is not installed (pip install casadi): skipping (c) CasADi + IPOPT")
-    results = {"(a) sysid SCP": run_scp(model, problem, guess_u)}
+    results = {
+        "(a) sysid SCP, qp subproblems": run_scp(model, problem, guess_u),
+        "(a') sysid SCP, SLSQP subproblems": run_scp(model, problem, guess_u, "slsqp"),
+    }
     if ca is not None:
         results["(c) CasADi + IPOPT"] = run_ipopt(ca, model, problem, guess_u, guess_s)
     results["(b) SLSQP full transcription, FD Jacobians"] = run_slsqp(problem, guess_u, guess_s)
@@ -296,14 +371,19 @@ def main() -> int:
         print(f"{name:45s} {r['time_s']:9.3f} s   cost {r['cost']:.6g}   {r['note']}")
     hover_u, hover_s = starts["hover"]
     print(f"from hover commands (cost {problem.cost(hover_u):.4g}), no target:")
-    extra = {"(a) sysid SCP": run_scp(model, problem, hover_u)}
+    extra = {"(a) sysid SCP, qp subproblems": run_scp(model, problem, hover_u)}
     if ca is not None:
         extra["(c) CasADi + IPOPT"] = run_ipopt(ca, model, problem, hover_u, hover_s)
     for name, r in extra.items():
         cost = problem.cost(r["controls"])
         print(f"  {name:43s} {r['time_s']:9.3f} s   cost {cost:.6g}   {r['note']}")
 
-    a = results["(a) sysid SCP"]
+    a = results["(a) sysid SCP, qp subproblems"]
+    a_slsqp = results["(a') sysid SCP, SLSQP subproblems"]
+    print(
+        f"(a') / (a) time: {a_slsqp['time_s'] / a['time_s']:.2f}x, cost (a) / (a') - 1: "
+        f"{a['cost'] / a_slsqp['cost'] - 1.0:+.2e}"
+    )
     b = results["(b) SLSQP full transcription, FD Jacobians"]
     ok = True
     speedup = b["time_s"] / a["time_s"]
@@ -322,6 +402,7 @@ def main() -> int:
             f"{rel:+.2%} (target within {COST_TOLERANCE:.0%})"
         )
         ok &= ratio <= TARGET_VS_IPOPT and abs(rel) <= COST_TOLERANCE
+    network_windows()
     print("all targets met" if ok else "TARGET MISSED")
     return 0 if ok else 1
 

@@ -34,7 +34,7 @@ from sysid.models import load_model  # noqa: E402
 from sysid.prep.derivatives import with_derivative_targets  # noqa: E402
 from sysid.sim import simulate  # noqa: E402
 from sysid.trajopt import TrackingProblem  # noqa: E402
-from sysid.trajopt.solver import solve_tracking_many  # noqa: E402
+from sysid.trajopt.solver import _Solver, solve_tracking_many  # noqa: E402
 from sysid.validate.scp import _window_starts  # noqa: E402
 
 STEPS = 50
@@ -52,10 +52,32 @@ def flights() -> tuple[list[FlightDataset], FlightDataset]:
     return train, held
 
 
-def timed(model, problems: list[TrackingProblem], batched: bool) -> tuple[float, list]:
+SUBPROBLEM_S = [0.0]  # time inside the subproblem solves of the current timed call
+
+
+def _timed_subproblem(original):  # noqa: ANN001, ANN202 - a bench's wrapper
+    def wrapper(self, *args, **kwargs):  # noqa: ANN001, ANN002, ANN003, ANN202
+        started = time.perf_counter()
+        try:
+            return original(self, *args, **kwargs)
+        finally:
+            SUBPROBLEM_S[0] += time.perf_counter() - started
+
+    return wrapper
+
+
+_Solver.solve_subproblem = _timed_subproblem(_Solver.solve_subproblem)
+
+
+def timed(
+    model, problems: list[TrackingProblem], batched: bool, solver: str = "qp"
+) -> tuple[float, list, float]:
+    """Wall time, results and the share of the time spent in the subproblem solves."""
+    SUBPROBLEM_S[0] = 0.0
     started = time.perf_counter()
-    results = solve_tracking_many(model, problems, batched=batched)
-    return time.perf_counter() - started, results
+    results = solve_tracking_many(model, problems, batched=batched, solver=solver)
+    elapsed = time.perf_counter() - started
+    return elapsed, results, SUBPROBLEM_S[0] / elapsed
 
 
 def main() -> int:
@@ -79,20 +101,23 @@ def main() -> int:
     )
     print(
         f"{'family':14s} {'batched win/s':>14s} {'unbatched win/s':>16s} {'ratio':>7s} "
-        f"{'converged':>10s} {'same status':>12s} {'max cost diff':>14s}"
+        f"{'converged':>10s} {'same status':>12s} {'max cost diff':>14s} {'in QP':>6s} "
+        f"{'SLSQP win/s':>12s} {'in SLSQP':>9s} {'qp/SLSQP':>9s}"
     )
     starts = _window_starts(held.n_samples, STEPS, STEPS, WINDOWS)
     for name, model in models.items():
         problems = [TrackingProblem.from_flight(model, held, int(s), STEPS) for s in starts]
-        t_on, on = timed(model, problems, True)
-        t_off, off = timed(model, problems, False)
+        t_on, on, share_on = timed(model, problems, True)
+        t_off, off, _ = timed(model, problems, False)
+        t_sl, _, share_sl = timed(model, problems, True, "slsqp")
         n = len(problems)
         same = sum(a.status == b.status for a, b in zip(on, off, strict=True))
         diff = max(abs(a.cost - b.cost) / max(b.cost, 1e-300) for a, b in zip(on, off, strict=True))
         converged = np.mean([r.success for r in on])
         print(
             f"{name:14s} {n / t_on:14.2f} {n / t_off:16.2f} {t_off / t_on:6.2f}x "
-            f"{converged:10.2f} {same:>8d}/{n:<3d} {diff:14.1e}"
+            f"{converged:10.2f} {same:>8d}/{n:<3d} {diff:14.1e} {share_on:6.0%} "
+            f"{n / t_sl:12.2f} {share_sl:9.0%} {t_sl / t_on:8.2f}x"
         )
     print(
         "(a network's solves agree to rounding until a rounding difference takes a ratio "

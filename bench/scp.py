@@ -287,6 +287,9 @@ NANOBENCH = Path(__file__).resolve().parents[2] / "shared" / "data" / "nanobench
 NETWORKS = ("nn-bansal", "nn-deep", "hybrid")
 NETWORK_EPOCHS = 40  # as bench/validate.py fits them
 NETWORK_FLIGHTS = 2  # held-out flights of pipelines/nanobench-split.toml, windows every 500
+# IPOPT through Python callbacks with a limited-memory Hessian takes 2-3 minutes per network
+# window (hundreds of iterations): it is run on the first windows of each family only.
+IPOPT_WINDOWS = 2
 
 
 def network_windows() -> None:
@@ -302,7 +305,6 @@ def network_windows() -> None:
     from sysid.fit import fit_models, read_split
     from sysid.ingest import IngestOptions, ingest_log
     from sysid.models import load_model
-    from sysid.trajopt.solver import solve_tracking_many
     from sysid.validate.scp import _window_starts
 
     torch.set_num_threads(1)
@@ -316,32 +318,165 @@ def network_windows() -> None:
         for name in NETWORKS:
             fit_models(chosen.train, chosen.val, name, f"{tmp}/{name}", params=epochs)
         models = {name: load_model(f"{tmp}/{name}") for name in NETWORKS}
+    try:
+        import casadi as ca
+    except ImportError:
+        ca = None
     print(
         f"network windows: NanoBench, {len(chosen.train)} training flights, 50-step windows "
-        f"every 500 samples of {len(held)} held-out flights; sysid SCP with qp against SLSQP "
-        "subproblems (CasADi + IPOPT is not run on the networks: that needs them written in "
-        "CasADi)"
+        f"every 500 samples of {len(held)} held-out flights, each solved alone from the logged "
+        f"commands: sysid SCP with qp and with SLSQP subproblems, and CasADi + IPOPT on the "
+        "full transcription (the network through a callback with its exact Jacobians, "
+        "limited-memory Hessian, first {IPOPT_WINDOWS} windows); median time per window and "
+        "cost gaps of qp"
     )
-    print(f"  {'family':10s} {'windows':>7s} {'qp s':>8s} {'SLSQP s':>8s} {'ratio':>6s} "
-          f"{'conv qp':>8s} {'conv SLSQP':>10s} {'median cost gap qp/SLSQP-1':>27s}")  # fmt: skip
+    print(f"  {'family':10s} {'windows':>7s} {'qp s':>7s} {'SLSQP s':>8s} {'IPOPT s':>8s} "
+          f"{'conv qp':>8s} {'gap to SLSQP':>13s} {'gap to IPOPT med/max':>21s}")  # fmt: skip
     for name, model in models.items():
         problems = [
             TrackingProblem.from_flight(model, ds, int(s), STEPS)
             for ds in held
             for s in _window_starts(ds.n_samples, STEPS, 500)
         ]
-        timed = {}
-        for solver in ("qp", "slsqp"):
-            started = time.perf_counter()
-            results = solve_tracking_many(model, problems, solver=solver)
-            timed[solver] = (time.perf_counter() - started, results)
-        (t_qp, qp), (t_sl, sl) = timed["qp"], timed["slsqp"]
-        gap = np.median([a.cost / b.cost - 1.0 for a, b in zip(qp, sl, strict=True)])
+        rows = {"qp": [], "slsqp": [], "ipopt": []}
+        for k, problem in enumerate(problems):
+            for solver in ("qp", "slsqp"):
+                res = solve_tracking(model, problem, solver=solver)
+                rows[solver].append((res.wall_time_s, res.cost, res.success))
+            if ca is not None and k < IPOPT_WINDOWS:
+                r = run_ipopt_network(ca, problem)
+                rows["ipopt"].append((r["time_s"], problem.cost(r["controls"]), True))
+        med = {k: statistics.median([t for t, _, _ in v]) if v else float("nan")
+               for k, v in rows.items()}  # fmt: skip
+        qp_costs = np.array([c for _, c, _ in rows["qp"]])
+        gap_sl = np.median(qp_costs / np.array([c for _, c, _ in rows["slsqp"]]) - 1.0)
+        if rows["ipopt"]:
+            gaps = qp_costs[:IPOPT_WINDOWS] / np.array([c for _, c, _ in rows["ipopt"]]) - 1.0
+            ipopt_gap = f"{np.median(gaps):+.2%} / {np.max(gaps):+.2%}"
+        else:
+            ipopt_gap = "casadi missing"
+        conv = np.mean([ok for _, _, ok in rows["qp"]])
         print(
-            f"  {name:10s} {len(problems):7d} {t_qp:8.2f} {t_sl:8.2f} {t_sl / t_qp:5.2f}x "
-            f"{np.mean([r.success for r in qp]):8.2f} {np.mean([r.success for r in sl]):10.2f} "
-            f"{gap:+27.2e}"
+            f"  {name:10s} {len(problems):7d} {med['qp']:7.3f} {med['slsqp']:8.3f} "
+            f"{med['ipopt']:8.3f} {conv:8.2f} {gap_sl:+13.2%} {ipopt_gap:>21s}"
         )
+
+
+def run_ipopt_network(ca, problem: TrackingProblem) -> dict:  # noqa: ANN001 - casadi optional
+    """CasADi + IPOPT on the full transcription of a network window: the dynamics through a
+    `casadi.Callback` of ``model.derivative`` with the exact (piecewise-constant) Jacobians of
+    ``model.jacobians`` as its derivative, and a limited-memory Hessian; the input lag as
+    linear states. Timed without building the NLP."""
+    n_h, m_c = problem.steps, problem.n_controls
+    dynamics = _NetworkDynamics(ca, problem)
+    x = ca.MX.sym("x", 12, n_h)
+    uc = ca.MX.sym("u", m_c, n_h)
+    rows = []
+    lag = ca.DM(problem.lag_state0)
+    poles = ca.DM(problem.poles)
+    for n in range(n_h):
+        seen = ca.vertcat(*[lag[j] if problem.lagged[j] else uc[j, n] for j in range(m_c)])
+        rows.append(seen)
+        lag = poles * lag + (1.0 - poles) * uc[:, n]
+    inputs = ca.MX(ca.DM(problem.inputs.T))
+    full = [inputs[i, :] for i in range(inputs.shape[0])]
+    seen_all = ca.horzcat(*rows)
+    for j, col in enumerate(problem.control_index):
+        full[int(col)] = seen_all[j, :]
+    u_full = ca.vertcat(*full)
+    prev = ca.horzcat(ca.DM(problem.initial_state), x[:, :-1])
+    defects = x - prev - problem.dt_s * dynamics(prev, u_full)
+    w = ca.DM(1.0 / problem.state_scale)
+    e = (x - ca.DM(problem.reference[1:].T)) * ca.repmat(w, 1, n_h)
+    d = (uc[:, 1:] - uc[:, :-1]) / ca.repmat(ca.DM(problem.span), 1, n_h - 1)
+    cost = (ca.sumsqr(e) + problem.rate_weight * ca.sumsqr(d)) / n_h
+    nlp = {"x": ca.vertcat(ca.vec(x), ca.vec(uc)), "f": cost, "g": ca.vec(defects)}
+    options = {"print_time": False, "ipopt": {
+        "print_level": 0, "tol": 1e-8, "hessian_approximation": "limited-memory",
+        "max_iter": 500,
+    }}  # fmt: skip
+    solver = ca.nlpsol("tracking", "ipopt", nlp, options)
+    guess_u = problem.clip(problem.logged_controls)
+    guess_s = problem.rollout(guess_u)[0]
+    n_x = 12 * n_h
+    lbx = np.concatenate([np.full(n_x, -np.inf), np.tile(problem.lower, n_h)])
+    ubx = np.concatenate([np.full(n_x, np.inf), np.tile(problem.upper, n_h)])
+    x0 = np.concatenate([guess_s[1:].ravel(), guess_u.ravel()])
+    started = time.perf_counter()
+    sol = solver(x0=x0, lbx=lbx, ubx=ubx, lbg=0.0, ubg=0.0)
+    elapsed = time.perf_counter() - started
+    controls = np.array(sol["x"][n_x:]).reshape(n_h, m_c)
+    return {"time_s": elapsed, "controls": problem.clip(controls)}
+
+
+def _NetworkDynamics(ca, problem: TrackingProblem):  # noqa: ANN001, ANN202, N802
+    """``F(S, U) = f`` of the model column by column (``12 x N``, ``m x N``) as a CasADi
+    callback, with its Jacobian callback (block diagonal: step n's rows depend on step n)."""
+    model, n_h = problem.model, problem.steps
+    m = len(model.input_columns)
+
+    def block_sparsity(width: int):  # noqa: ANN202
+        rows = [n * 12 + i for n in range(n_h) for j in range(width) for i in range(12)]
+        cols = [n * width + j for n in range(n_h) for j in range(width) for i in range(12)]
+        return ca.Sparsity.triplet(12 * n_h, width * n_h, rows, cols)
+
+    class Jacobian(ca.Callback):
+        def __init__(self, name: str, opts: dict) -> None:
+            ca.Callback.__init__(self)
+            self.construct(name, opts)
+
+        def get_n_in(self) -> int:
+            return 3
+
+        def get_n_out(self) -> int:
+            return 2
+
+        def get_sparsity_in(self, i: int):  # noqa: ANN201
+            return ca.Sparsity.dense(12 if i != 1 else m, n_h)
+
+        def get_sparsity_out(self, i: int):  # noqa: ANN201
+            return block_sparsity(12 if i == 0 else m)
+
+        def eval(self, arg: list) -> list:
+            a, b = model.jacobians(np.array(arg[0]).T, np.array(arg[1]).T)
+            return [
+                ca.DM(block_sparsity(12), a.transpose(0, 2, 1).ravel()),
+                ca.DM(block_sparsity(m), b.transpose(0, 2, 1).ravel()),
+            ]
+
+    class Dynamics(ca.Callback):
+        def __init__(self, name: str, opts: dict) -> None:
+            ca.Callback.__init__(self)
+            self.construct(name, opts)
+
+        def get_n_in(self) -> int:
+            return 2
+
+        def get_n_out(self) -> int:
+            return 1
+
+        def get_sparsity_in(self, i: int):  # noqa: ANN201
+            return ca.Sparsity.dense(12 if i == 0 else m, n_h)
+
+        def get_sparsity_out(self, i: int):  # noqa: ANN201
+            return ca.Sparsity.dense(12, n_h)
+
+        def eval(self, arg: list) -> list:
+            return [ca.DM(model.derivative(np.array(arg[0]).T, np.array(arg[1]).T).T)]
+
+        def has_jacobian(self) -> bool:
+            return True
+
+        def get_jacobian(self, name: str, inames, onames, opts: dict):  # noqa: ANN001, ANN201
+            self.jacobian_callback = Jacobian(name, opts)  # CasADi keeps no reference
+            return self.jacobian_callback
+
+    callback = Dynamics("network", {"enable_fd": False})
+    _KEEP.append(callback)
+    return callback
+
+
+_KEEP: list = []  # the callbacks must outlive the NLPs that call them
 
 
 def main() -> int:

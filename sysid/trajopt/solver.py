@@ -429,12 +429,16 @@ class _Solver:
         self.ftol, self.xtol, self.atol = ftol, xtol, atol
         self.radius, self.max_radius, self.min_radius = radius, max_radius, min_radius
         n_h, m_c = problem.steps, problem.n_controls
-        # Scaled controls x = u / span; the rate regulariser rho/N |D x|^2 as a matrix.
-        diff = np.zeros(((n_h - 1) * m_c, n_h * m_c))
-        idx = np.arange((n_h - 1) * m_c)
-        diff[idx, idx] = -1.0
-        diff[idx, idx + m_c] = 1.0
-        self.rate_hessian = (2.0 * problem.rate_weight / n_h) * (diff.T @ diff)
+        # Scaled controls x = u / span; the rate regulariser rho/N |D x|^2 as a matrix: D^T D
+        # of the first differences is tridiagonal per control (2 inside, 1 at the ends, -1
+        # beside), laid out directly rather than multiplied out.
+        n = n_h * m_c
+        diag = np.full(n, 2.0)
+        diag[:m_c] = diag[n - m_c :] = 1.0 if n_h > 1 else 0.0
+        rate = np.diag(diag)
+        idx = np.arange(n - m_c)
+        rate[idx, idx + m_c] = rate[idx + m_c, idx] = -1.0
+        self.rate_hessian = (2.0 * problem.rate_weight / n_h) * rate
         self.weight = 1.0 / problem.state_scale
         self.span_flat = np.tile(problem.span, n_h)
         self.penalty_weight = 0.0

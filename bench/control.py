@@ -178,6 +178,7 @@ def main() -> int:
         import do_mpc  # noqa: F401
     except ImportError:
         print("do-mpc is not installed (pip install -e '.[bench]'): nothing to compare with")
+        networks_in_flight()
         return 2
     rows = {
         "sysid converged": run_sysid(model, problem, warm, max_iter=50),
@@ -218,14 +219,14 @@ PERIOD_S = 1.0 / RATE_HZ
 def networks_in_flight() -> None:
     """Adaptive MPC on each network family in closed loop, qp against SLSQP subproblems:
     p95 step processor and wall time against the 20 ms period, and tracking in calm air and
-    at 12.1 m/s with the default gusts. The networks (default sizes, 30 epochs) are fitted on
-    synthetic flights (`sysid.sim.synthetic`, every axis excited), as
-    ``tests/control/test_network_mpc.py`` fits them."""
+    at 12.1 m/s with the default gusts. The networks (default sizes, 60 epochs) are fitted on
+    three synthetic flights of 6000 samples (`sysid.sim.synthetic`, every axis excited; the
+    test, ``tests/control/test_network_mpc.py``, fits them on less for a 3 s flight)."""
     from sysid.control import fly
     from sysid.models import ALL_MODELS
     from sysid.sim.synthetic import synthetic_flight
 
-    training = [synthetic_flight(n=4000, seed=s)[0] for s in (1, 2)]
+    training = [synthetic_flight(n=6000, seed=s)[0] for s in (1, 2, 3)]
     vehicle = load_vehicle("generic_x")
     print(
         f"adaptive MPC on the networks, figure eight for {NETWORK_FLY_S:g} s at 50 Hz "
@@ -236,7 +237,7 @@ def networks_in_flight() -> None:
         f"{'pos RMSE m':>11s} {'crashed':>8s}"
     )
     for family in NETWORKS:
-        model = ALL_MODELS[family](max_epochs=30, n_threads=1).fit(training)
+        model = ALL_MODELS[family](max_epochs=60, n_threads=1).fit(training)
         for speed in (0.0, 12.1):
             wind = WindConfig.of_speed(speed) if speed else None
             for solver in ("qp", "slsqp"):

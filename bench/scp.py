@@ -327,7 +327,7 @@ def network_windows() -> None:
         f"every 500 samples of {len(held)} held-out flights, each solved alone from the logged "
         f"commands: sysid SCP with qp and with SLSQP subproblems, and CasADi + IPOPT on the "
         "full transcription (the network through a callback with its exact Jacobians, "
-        "limited-memory Hessian, first {IPOPT_WINDOWS} windows); median time per window and "
+        f"limited-memory Hessian, first {IPOPT_WINDOWS} windows); median time per window and "
         "cost gaps of qp"
     )
     print(f"  {'family':10s} {'windows':>7s} {'qp s':>7s} {'SLSQP s':>8s} {'IPOPT s':>8s} "

@@ -9,7 +9,9 @@ default of `solve_tracking`, as `scp_across_log` runs it; states: their rollout)
 cost ``J`` (squared weighted tracking error plus the control-rate term, see
 `sysid.trajopt`) is minimised three ways:
 
-(a) `sysid.trajopt.solve_tracking` (median wall time of `REPEATS`);
+(a) `sysid.trajopt.solve_tracking` with its default ``qp`` subproblems (interior point plus
+    projected-Newton polish, `sysid.trajopt.boxqp`), and (a') with SLSQP subproblems, the
+    reference (median wall time of `REPEATS` each);
 (b) SLSQP on the full nonlinear transcription (states and controls as variables, the Euler
     dynamics as equality constraints) with scipy's finite-difference constraint Jacobians and
     the exact gradient of the quadratic objective (once: it takes about a minute);
@@ -19,7 +21,11 @@ cost ``J`` (squared weighted tracking error plus the control-rate term, see
 
 Every final cost is re-evaluated by the nonlinear rollout of that method's controls
 (`TrackingProblem.cost`), so the costs compare directly. Targets: (a) at least 20x faster than
-(b) at an equal or lower cost, and within 3x of (c)'s time at a cost within 1 % of (c)'s. The
+(b) at an equal or lower cost, and at most (c)'s time (issue 25) at a cost within 1 % of (c)'s.
+Then network windows (`network_windows`): nn-bansal, nn-deep and hybrid fitted (40 epochs, as
+``bench/validate.py``) on the training flights of ``pipelines/nanobench-split.toml`` from the
+shared NanoBench flights, 50-step windows every 500 samples of two held-out flights, solved in
+lock step with qp and with SLSQP subproblems: times, convergence, cost gaps (no target). The
 run exits 1 if a target is missed; without casadi it says so, skips (c) and judges (a)
 against (b) only. A second, harder start from hover commands is solved by (a) and (c) and
 printed beside them, without a target.
@@ -39,6 +45,7 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 import statistics  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
+from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 from scipy.optimize import minimize  # noqa: E402
@@ -55,7 +62,7 @@ START = 150
 REPEATS = 5
 SLSQP_MAXITER = 300
 TARGET_VS_SLSQP = 20.0
-TARGET_VS_IPOPT = 3.0
+TARGET_VS_IPOPT = 1.0  # issue 25: the structured solver at most IPOPT's time
 COST_TOLERANCE = 0.01
 
 
@@ -81,16 +88,18 @@ def guesses(model: GreyBox, problem: TrackingProblem) -> dict[str, tuple[np.ndar
 # -- (a) sysid's SCP --------------------------------------------------------------------------
 
 
-def run_scp(model: GreyBox, problem: TrackingProblem, guess: np.ndarray) -> dict:
+def run_scp(
+    model: GreyBox, problem: TrackingProblem, guess: np.ndarray, solver: str = "qp"
+) -> dict:
     times, res = [], None
     for _ in range(REPEATS):
-        res = solve_tracking(model, problem, initial_controls=guess)
+        res = solve_tracking(model, problem, initial_controls=guess, solver=solver)
         times.append(res.wall_time_s)
     return {
         "time_s": statistics.median(times),
         "controls": res.controls,
         "note": f"{res.status.name}, {res.iterations} iterations, {res.rejected} rejected, "
-        f"{res.subproblem_iterations} SLSQP iterations",
+        f"{res.subproblem_iterations} {solver} subproblem iterations",
     }
 
 
@@ -272,6 +281,204 @@ def run_ipopt(
     }
 
 
+# -- network windows on NanoBench ------------------------------------------------------------
+
+NANOBENCH = Path(__file__).resolve().parents[2] / "shared" / "data" / "nanobench"
+NETWORKS = ("nn-bansal", "nn-deep", "hybrid")
+NETWORK_EPOCHS = 40  # as bench/validate.py fits them
+NETWORK_FLIGHTS = 2  # held-out flights of pipelines/nanobench-split.toml, windows every 500
+# IPOPT through Python callbacks with a limited-memory Hessian takes 2-3 minutes per network
+# window (hundreds of iterations): it is run on the first windows of each family only.
+IPOPT_WINDOWS = 2
+
+
+def network_windows() -> None:
+    """qp against SLSQP subproblems on network windows of held-out NanoBench flights, the
+    networks fitted on the split's training flights; same windows, same starts."""
+    if not NANOBENCH.is_dir():
+        print(f"network windows: {NANOBENCH} not found, skipped")
+        return
+    import tempfile
+
+    import torch
+
+    from sysid.fit import fit_models, read_split
+    from sysid.ingest import IngestOptions, ingest_log
+    from sysid.models import load_model
+    from sysid.validate.scp import _window_starts
+
+    torch.set_num_threads(1)
+    logs = sorted(NANOBENCH.glob("*.csv"))
+    data = [ds for log in logs for ds in ingest_log(log, IngestOptions(deriv="savgol")).datasets]
+    split = Path(__file__).resolve().parents[1] / "pipelines" / "nanobench-split.toml"
+    chosen = read_split(split).select(data, [str(p) for p in logs])
+    held = chosen.val[:NETWORK_FLIGHTS]
+    epochs = {name: {"max_epochs": NETWORK_EPOCHS} for name in NETWORKS}
+    with tempfile.TemporaryDirectory() as tmp:
+        for name in NETWORKS:
+            fit_models(chosen.train, chosen.val, name, f"{tmp}/{name}", params=epochs)
+        models = {name: load_model(f"{tmp}/{name}") for name in NETWORKS}
+    try:
+        import casadi as ca
+    except ImportError:
+        ca = None
+    print(
+        f"network windows: NanoBench, {len(chosen.train)} training flights, 50-step windows "
+        f"every 500 samples of {len(held)} held-out flights, each solved alone from the logged "
+        f"commands: sysid SCP with qp and with SLSQP subproblems, and CasADi + IPOPT on the "
+        "full transcription (the network through a callback with its exact Jacobians, "
+        f"limited-memory Hessian, first {IPOPT_WINDOWS} windows); median time per window and "
+        "cost gaps of qp"
+    )
+    print(f"  {'family':10s} {'windows':>7s} {'qp s':>7s} {'SLSQP s':>8s} {'IPOPT s':>8s} "
+          f"{'conv qp':>8s} {'gap to SLSQP':>13s} {'gap to IPOPT med/max':>21s}")  # fmt: skip
+    for name, model in models.items():
+        problems = [
+            TrackingProblem.from_flight(model, ds, int(s), STEPS)
+            for ds in held
+            for s in _window_starts(ds.n_samples, STEPS, 500)
+        ]
+        rows = {"qp": [], "slsqp": [], "ipopt": []}
+        for k, problem in enumerate(problems):
+            for solver in ("qp", "slsqp"):
+                res = solve_tracking(model, problem, solver=solver)
+                rows[solver].append((res.wall_time_s, res.cost, res.success))
+            if ca is not None and k < IPOPT_WINDOWS:
+                r = run_ipopt_network(ca, problem)
+                rows["ipopt"].append((r["time_s"], problem.cost(r["controls"]), True))
+        med = {k: statistics.median([t for t, _, _ in v]) if v else float("nan")
+               for k, v in rows.items()}  # fmt: skip
+        qp_costs = np.array([c for _, c, _ in rows["qp"]])
+        gap_sl = np.median(qp_costs / np.array([c for _, c, _ in rows["slsqp"]]) - 1.0)
+        if rows["ipopt"]:
+            gaps = qp_costs[:IPOPT_WINDOWS] / np.array([c for _, c, _ in rows["ipopt"]]) - 1.0
+            ipopt_gap = f"{np.median(gaps):+.2%} / {np.max(gaps):+.2%}"
+        else:
+            ipopt_gap = "casadi missing"
+        conv = np.mean([ok for _, _, ok in rows["qp"]])
+        print(
+            f"  {name:10s} {len(problems):7d} {med['qp']:7.3f} {med['slsqp']:8.3f} "
+            f"{med['ipopt']:8.3f} {conv:8.2f} {gap_sl:+13.2%} {ipopt_gap:>21s}"
+        )
+
+
+def run_ipopt_network(ca, problem: TrackingProblem) -> dict:  # noqa: ANN001 - casadi optional
+    """CasADi + IPOPT on the full transcription of a network window: the dynamics through a
+    `casadi.Callback` of ``model.derivative`` with the exact (piecewise-constant) Jacobians of
+    ``model.jacobians`` as its derivative, and a limited-memory Hessian; the input lag as
+    linear states. Timed without building the NLP."""
+    n_h, m_c = problem.steps, problem.n_controls
+    dynamics = _NetworkDynamics(ca, problem)
+    x = ca.MX.sym("x", 12, n_h)
+    uc = ca.MX.sym("u", m_c, n_h)
+    rows = []
+    lag = ca.DM(problem.lag_state0)
+    poles = ca.DM(problem.poles)
+    for n in range(n_h):
+        seen = ca.vertcat(*[lag[j] if problem.lagged[j] else uc[j, n] for j in range(m_c)])
+        rows.append(seen)
+        lag = poles * lag + (1.0 - poles) * uc[:, n]
+    inputs = ca.MX(ca.DM(problem.inputs.T))
+    full = [inputs[i, :] for i in range(inputs.shape[0])]
+    seen_all = ca.horzcat(*rows)
+    for j, col in enumerate(problem.control_index):
+        full[int(col)] = seen_all[j, :]
+    u_full = ca.vertcat(*full)
+    prev = ca.horzcat(ca.DM(problem.initial_state), x[:, :-1])
+    defects = x - prev - problem.dt_s * dynamics(prev, u_full)
+    w = ca.DM(1.0 / problem.state_scale)
+    e = (x - ca.DM(problem.reference[1:].T)) * ca.repmat(w, 1, n_h)
+    d = (uc[:, 1:] - uc[:, :-1]) / ca.repmat(ca.DM(problem.span), 1, n_h - 1)
+    cost = (ca.sumsqr(e) + problem.rate_weight * ca.sumsqr(d)) / n_h
+    nlp = {"x": ca.vertcat(ca.vec(x), ca.vec(uc)), "f": cost, "g": ca.vec(defects)}
+    options = {"print_time": False, "ipopt": {
+        "print_level": 0, "tol": 1e-8, "hessian_approximation": "limited-memory",
+        "max_iter": 500,
+    }}  # fmt: skip
+    solver = ca.nlpsol("tracking", "ipopt", nlp, options)
+    guess_u = problem.clip(problem.logged_controls)
+    guess_s = problem.rollout(guess_u)[0]
+    n_x = 12 * n_h
+    lbx = np.concatenate([np.full(n_x, -np.inf), np.tile(problem.lower, n_h)])
+    ubx = np.concatenate([np.full(n_x, np.inf), np.tile(problem.upper, n_h)])
+    x0 = np.concatenate([guess_s[1:].ravel(), guess_u.ravel()])
+    started = time.perf_counter()
+    sol = solver(x0=x0, lbx=lbx, ubx=ubx, lbg=0.0, ubg=0.0)
+    elapsed = time.perf_counter() - started
+    controls = np.array(sol["x"][n_x:]).reshape(n_h, m_c)
+    return {"time_s": elapsed, "controls": problem.clip(controls)}
+
+
+def _NetworkDynamics(ca, problem: TrackingProblem):  # noqa: ANN001, ANN202, N802
+    """``F(S, U) = f`` of the model column by column (``12 x N``, ``m x N``) as a CasADi
+    callback, with its Jacobian callback (block diagonal: step n's rows depend on step n)."""
+    model, n_h = problem.model, problem.steps
+    m = len(model.input_columns)
+
+    def block_sparsity(width: int):  # noqa: ANN202
+        rows = [n * 12 + i for n in range(n_h) for j in range(width) for i in range(12)]
+        cols = [n * width + j for n in range(n_h) for j in range(width) for i in range(12)]
+        return ca.Sparsity.triplet(12 * n_h, width * n_h, rows, cols)
+
+    class Jacobian(ca.Callback):
+        def __init__(self, name: str, opts: dict) -> None:
+            ca.Callback.__init__(self)
+            self.construct(name, opts)
+
+        def get_n_in(self) -> int:
+            return 3
+
+        def get_n_out(self) -> int:
+            return 2
+
+        def get_sparsity_in(self, i: int):  # noqa: ANN201
+            return ca.Sparsity.dense(12 if i != 1 else m, n_h)
+
+        def get_sparsity_out(self, i: int):  # noqa: ANN201
+            return block_sparsity(12 if i == 0 else m)
+
+        def eval(self, arg: list) -> list:
+            a, b = model.jacobians(np.array(arg[0]).T, np.array(arg[1]).T)
+            return [
+                ca.DM(block_sparsity(12), a.transpose(0, 2, 1).ravel()),
+                ca.DM(block_sparsity(m), b.transpose(0, 2, 1).ravel()),
+            ]
+
+    class Dynamics(ca.Callback):
+        def __init__(self, name: str, opts: dict) -> None:
+            ca.Callback.__init__(self)
+            self.construct(name, opts)
+
+        def get_n_in(self) -> int:
+            return 2
+
+        def get_n_out(self) -> int:
+            return 1
+
+        def get_sparsity_in(self, i: int):  # noqa: ANN201
+            return ca.Sparsity.dense(12 if i == 0 else m, n_h)
+
+        def get_sparsity_out(self, i: int):  # noqa: ANN201
+            return ca.Sparsity.dense(12, n_h)
+
+        def eval(self, arg: list) -> list:
+            return [ca.DM(model.derivative(np.array(arg[0]).T, np.array(arg[1]).T).T)]
+
+        def has_jacobian(self) -> bool:
+            return True
+
+        def get_jacobian(self, name: str, inames, onames, opts: dict):  # noqa: ANN001, ANN201
+            self.jacobian_callback = Jacobian(name, opts)  # CasADi keeps no reference
+            return self.jacobian_callback
+
+    callback = Dynamics("network", {"enable_fd": False})
+    _KEEP.append(callback)
+    return callback
+
+
+_KEEP: list = []  # the callbacks must outlive the NLPs that call them
+
+
 def main() -> int:
     model, problem = make_problem()
     starts = guesses(model, problem)
@@ -287,7 +494,10 @@ def main() -> int:
     except ImportError:
         ca = None
         print("casadi is not installed (pip install casadi): skipping (c) CasADi + IPOPT")
-    results = {"(a) sysid SCP": run_scp(model, problem, guess_u)}
+    results = {
+        "(a) sysid SCP, qp subproblems": run_scp(model, problem, guess_u),
+        "(a') sysid SCP, SLSQP subproblems": run_scp(model, problem, guess_u, "slsqp"),
+    }
     if ca is not None:
         results["(c) CasADi + IPOPT"] = run_ipopt(ca, model, problem, guess_u, guess_s)
     results["(b) SLSQP full transcription, FD Jacobians"] = run_slsqp(problem, guess_u, guess_s)
@@ -296,14 +506,19 @@ def main() -> int:
         print(f"{name:45s} {r['time_s']:9.3f} s   cost {r['cost']:.6g}   {r['note']}")
     hover_u, hover_s = starts["hover"]
     print(f"from hover commands (cost {problem.cost(hover_u):.4g}), no target:")
-    extra = {"(a) sysid SCP": run_scp(model, problem, hover_u)}
+    extra = {"(a) sysid SCP, qp subproblems": run_scp(model, problem, hover_u)}
     if ca is not None:
         extra["(c) CasADi + IPOPT"] = run_ipopt(ca, model, problem, hover_u, hover_s)
     for name, r in extra.items():
         cost = problem.cost(r["controls"])
         print(f"  {name:43s} {r['time_s']:9.3f} s   cost {cost:.6g}   {r['note']}")
 
-    a = results["(a) sysid SCP"]
+    a = results["(a) sysid SCP, qp subproblems"]
+    a_slsqp = results["(a') sysid SCP, SLSQP subproblems"]
+    print(
+        f"(a') / (a) time: {a_slsqp['time_s'] / a['time_s']:.2f}x, cost (a) / (a') - 1: "
+        f"{a['cost'] / a_slsqp['cost'] - 1.0:+.2e}"
+    )
     b = results["(b) SLSQP full transcription, FD Jacobians"]
     ok = True
     speedup = b["time_s"] / a["time_s"]
@@ -322,6 +537,7 @@ def main() -> int:
             f"{rel:+.2%} (target within {COST_TOLERANCE:.0%})"
         )
         ok &= ratio <= TARGET_VS_IPOPT and abs(rel) <= COST_TOLERANCE
+    network_windows()
     print("all targets met" if ok else "TARGET MISSED")
     return 0 if ok else 1
 

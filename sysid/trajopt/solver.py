@@ -14,11 +14,15 @@ rollout of the initial controls (no defects). Then:
    carried forward, so the subproblem is a quadratic program in the ``N x m`` controls
    alone, with box constraints = trust region (infinity norm, a fraction of each command span)
    intersected with the control bounds. Its solution closes the linearised defects;
-3. solve it with ``scipy.optimize.minimize(method="SLSQP")`` and exact gradients, after the
-   change of variables ``du = L^-T z`` by the Cholesky factor of the subproblem's Hessian
-   ``H = L L^T``: SLSQP starts from an identity Hessian, which is then the true one, so it
-   takes a few iterations instead of hundreds. SLSQP starts from the Newton step clipped to
-   the box; when the Newton step is inside the box it is the solution and SLSQP is skipped;
+3. solve it from the Newton step clipped to the box (when the Newton step is inside the box
+   it is the solution): by default (``solver="qp"``) with projected Newton on the box QP
+   (`sysid.trajopt.boxqp`: the variables at a bound whose gradient points outward are held,
+   the others take the Newton step of their block of ``H``, searched along its projection
+   onto the box; a few Cholesky factors of at most ``N m_c`` rows, exact at the end); or
+   (``solver="slsqp"``, the seed's reference) with ``scipy.optimize.minimize(method="SLSQP")``
+   and exact gradients, after the change of variables ``du = L^-T z`` by the Cholesky factor
+   of ``H = L L^T``: SLSQP starts from an identity Hessian, which is then the true one, so it
+   takes a few iterations instead of hundreds;
 4. move the nodes to the states the linearisation predicts and the controls by the step,
    and accept the step if the ratio of the actual decrease of the merit function
    ``J(nodes) + mu sum |c / state_scale|`` (defects evaluated in one model call) to the
@@ -81,6 +85,7 @@ from scipy.optimize import minimize
 from sysid.dataset import FlightDataset
 from sysid.models.base import DynamicsModel
 from sysid.models.capabilities import SmoothedJacobians
+from sysid.trajopt.boxqp import solve_box_qp
 from sysid.trajopt.lockstep import Request, Solve, drive
 from sysid.trajopt.problem import N_STATES, TrackingError, TrackingProblem
 from sysid.trajopt.result import TrackingResult, TrackingStatus
@@ -98,7 +103,14 @@ DEFAULT_STALL_TOL = 1e-3
 # Softplus sharpnesses of the smoothed linearisation of the networks, stage by stage (module
 # docstring): each stage starts from where the last converged, the last nearly exact.
 DEFAULT_SMOOTHING: tuple[float, ...] = (10.0, 30.0, 100.0, 300.0)
-DEFAULT_MAX_ITER = 60
+# The networks' smoothing stages converge linearly near the end: on the NanoBench held-out
+# windows 60 linearisations left 6 % of nn-bansal's, hybrid's and nn-adaptive's unconverged
+# (still falling 0.2-1 % per step); with 100 all converged, in at most 75.
+DEFAULT_MAX_ITER = 100
+# How the subproblem is solved: "qp", projected Newton on the condensed box QP
+# (`sysid.trajopt.boxqp`), or "slsqp", the seed's reference (module docstring).
+SOLVERS: tuple[str, ...] = ("qp", "slsqp")
+DEFAULT_SOLVER = "qp"
 STAGE_RADIUS = 0.1
 STAGE_STALL_FACTOR = 1.0
 
@@ -120,6 +132,8 @@ def solve_tracking(
     min_radius: float = 1e-8,
     stall_tol: float | None = DEFAULT_STALL_TOL,
     smoothing: float | Sequence[float] | None = DEFAULT_SMOOTHING,
+    solver: str = DEFAULT_SOLVER,
+    max_trials: int | None = None,
     **problem_options: Any,
 ) -> TrackingResult:
     """Track a logged window with `model` by sequential convex programming (module docstring).
@@ -155,6 +169,14 @@ def solve_tracking(
         Softplus sharpness ``beta`` of the smoothed linearisation of a network model, or an
         increasing sequence of them solved in turn (module docstring); None for the exact
         Jacobians. Ignored for models without ``smoothed_jacobians``.
+    solver
+        How each subproblem is solved: ``"qp"`` (projected Newton on the condensed box QP,
+        `sysid.trajopt.boxqp`) or ``"slsqp"`` (SLSQP in Cholesky-preconditioned variables,
+        the seed's reference).
+    max_trials
+        Trial steps per linearisation before the solve stops (`TrackingStatus.MAX_ITERATIONS`,
+        the best rollout seen returned); None: until one is accepted or the trust region
+        collapses. A real-time iteration (`sysid.control.mpc`) bounds its time with it.
     **problem_options
         Keywords of `TrackingProblem.from_flight` (``bounds``, ``widen``, ``state_scale``,
         ``rate_weight``) when `window` is a `FlightDataset`.
@@ -170,7 +192,17 @@ def solve_tracking(
     """
     problem = _problem_for(model, window, problem_options)
     options = SolveOptions(
-        max_iter, ftol, xtol, atol, radius, max_radius, min_radius, stall_tol, smoothing
+        max_iter,
+        ftol,
+        xtol,
+        atol,
+        radius,
+        max_radius,
+        min_radius,
+        stall_tol,
+        smoothing,
+        solver,
+        max_trials,
     )
     return drive([solve_steps(problem, options, initial_controls)], batched=False)[0]
 
@@ -225,6 +257,16 @@ class SolveOptions:
     min_radius: float = 1e-8
     stall_tol: float | None = DEFAULT_STALL_TOL
     smoothing: float | Sequence[float] | None = DEFAULT_SMOOTHING
+    solver: str = DEFAULT_SOLVER
+    max_trials: int | None = None
+
+    def __post_init__(self) -> None:
+        if self.max_trials is not None and self.max_trials < 1:
+            raise TrackingError(f"solve_tracking: max_trials ({self.max_trials}) must be >= 1")
+        if self.solver not in SOLVERS:
+            raise TrackingError(
+                f"solve_tracking: solver {self.solver!r} is not one of {list(SOLVERS)}"
+            )
 
 
 def solve_steps(
@@ -248,6 +290,7 @@ def solve_steps(
     solver = _Solver(
         problem, o.ftol, o.xtol, o.atol, o.radius, o.max_radius, o.min_radius, o.stall_tol
     )
+    solver.method, solver.max_trials = o.solver, o.max_trials
     # Only the network families have a smoothed linearisation: the others solve once, exactly.
     smoothable = isinstance(problem.model, SmoothedJacobians)
     solver.stages = _stages(o.smoothing) if smoothable else (None,)
@@ -386,16 +429,22 @@ class _Solver:
         self.ftol, self.xtol, self.atol = ftol, xtol, atol
         self.radius, self.max_radius, self.min_radius = radius, max_radius, min_radius
         n_h, m_c = problem.steps, problem.n_controls
-        # Scaled controls x = u / span; the rate regulariser rho/N |D x|^2 as a matrix.
-        diff = np.zeros(((n_h - 1) * m_c, n_h * m_c))
-        idx = np.arange((n_h - 1) * m_c)
-        diff[idx, idx] = -1.0
-        diff[idx, idx + m_c] = 1.0
-        self.rate_hessian = (2.0 * problem.rate_weight / n_h) * (diff.T @ diff)
+        # Scaled controls x = u / span; the rate regulariser rho/N |D x|^2 as a matrix: D^T D
+        # of the first differences is tridiagonal per control (2 inside, 1 at the ends, -1
+        # beside), laid out directly rather than multiplied out.
+        n = n_h * m_c
+        diag = np.full(n, 2.0)
+        diag[:m_c] = diag[n - m_c :] = 1.0 if n_h > 1 else 0.0
+        rate = np.diag(diag)
+        idx = np.arange(n - m_c)
+        rate[idx, idx + m_c] = rate[idx + m_c, idx] = -1.0
+        self.rate_hessian = (2.0 * problem.rate_weight / n_h) * rate
         self.weight = 1.0 / problem.state_scale
         self.span_flat = np.tile(problem.span, n_h)
         self.penalty_weight = 0.0
         self.sub_iterations = 0
+        self.method = DEFAULT_SOLVER
+        self.max_trials: int | None = None
         self.stages: tuple[float | None, ...] = _stages(DEFAULT_SMOOTHING)
 
     # -- pieces ---------------------------------------------------------------------------
@@ -430,12 +479,20 @@ class _Solver:
         return _Subproblem(g, h, transition, model0, grad, hessian, chol, b, newton)
 
     def solve_subproblem(self, sub: _Subproblem, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-        """Minimise ``q`` over ``lo <= d <= hi`` by SLSQP in ``z = L^T d``."""
+        """Minimise ``q`` over ``lo <= d <= hi``: projected Newton on the box QP (``qp``) or
+        SLSQP in ``z = L^T d`` (``slsqp``), both from the Newton step clipped to the box."""
         d0 = np.clip(sub.newton, lo, hi)
         if np.array_equal(d0, sub.newton):
-            # The Newton step is inside the box: it is the subproblem's solution (SLSQP,
-            # started there, would stop at once), so SLSQP is not called.
+            # The Newton step is inside the box: it is the subproblem's solution.
             return d0
+        if self.method == "qp":
+            res = solve_box_qp(sub.hessian, sub.grad, lo, hi, x0=d0)
+            self.sub_iterations += res.iterations
+            return res.x if sub.value(res.x) <= sub.value(d0) else d0
+        return self.slsqp(sub, lo, hi, d0)
+
+    def slsqp(self, sub: _Subproblem, lo: np.ndarray, hi: np.ndarray, d0: np.ndarray) -> np.ndarray:
+        """SLSQP on the subproblem in ``z = L^T d`` from `d0` (the reference solver)."""
         m_inv = sub.inv_t
 
         def objective(z: np.ndarray) -> tuple[float, np.ndarray]:
@@ -502,7 +559,8 @@ class _Solver:
                 break
             prog.iterations += 1
             yield from self.iteration(prog, lo_x, hi_x)
-            if prog.status is not None and prog.stage + 1 < len(self.stages):
+            out_of_trials = prog.status is TrackingStatus.MAX_ITERATIONS
+            if prog.status is not None and prog.stage + 1 < len(self.stages) and not out_of_trials:
                 # Converged (or stuck) at this smoothing: go on at the next, sharper one.
                 prog.stage += 1
                 prog.status, prog.stalls = None, 0
@@ -536,7 +594,12 @@ class _Solver:
         sub = yield from self.subproblem(prog.it, self.stages[prog.stage])
         x = (prog.it.controls / self.p.span).ravel()
         box_lo, box_hi = lo_x - x, hi_x - x
+        trials = 0
         while True:
+            if self.max_trials is not None and trials >= self.max_trials:
+                prog.status = TrackingStatus.MAX_ITERATIONS  # out of time: the best so far
+                break
+            trials += 1
             trial = yield from self.trial(prog.it, sub, box_lo, box_hi, prog.radius)
             if self.stationary(trial):
                 prog.status = TrackingStatus.STATIONARY

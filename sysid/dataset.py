@@ -337,9 +337,16 @@ def _partition_value(value: object) -> str:
 
 
 def flight_name(path: str | os.PathLike[str]) -> str:
-    """The flight name a log gets in its datasets' metadata: its file stem, or its folder name."""
+    """The flight name a log gets in its datasets' metadata: its file stem, or its folder name.
+
+    A compressed log's name drops the compression suffix too (``a.csv.gz`` is flight ``a``).
+    """
     path = Path(path)
-    return path.name if path.is_dir() else path.stem
+    if path.is_dir():
+        return path.name
+    if path.suffix.lower() == ".gz":
+        path = path.with_suffix("")
+    return path.stem
 
 
 def partition_path(meta: DatasetMeta | Mapping[str, Any]) -> Path:

@@ -7,13 +7,41 @@ import pytest
 REPO = Path(__file__).resolve().parents[1]
 SHARED_DATA = REPO.parent / "shared" / "data"
 FIXTURES = REPO / "fixtures"
+SHIPPED_DATA = FIXTURES / "real"
+
+
+def real_log(relative: str) -> Path:
+    """A real log by its path under ../shared/data, or its shipped copy under fixtures/real.
+
+    The full set beside the checkout wins; a clone without it uses the subset the project ships
+    (the NanoBench flights there are gzip-compressed and trimmed to their flight, so
+    ``nanobench/X.csv`` is found as ``nanobench/X.csv.gz``). Skips, naming both places, where
+    neither has the log.
+    """
+    shared = SHARED_DATA / relative
+    if shared.exists():
+        return shared
+    for shipped in (SHIPPED_DATA / relative, SHIPPED_DATA / f"{relative}.gz"):
+        if shipped.exists():
+            return shipped
+    pytest.skip(
+        f"{relative} is in neither {SHARED_DATA} nor the shipped subset {SHIPPED_DATA}: "
+        "this test needs the larger real sets in ../shared/data"
+    )
 
 
 @pytest.fixture
 def shared_data() -> Path:
-    """The real logs beside the checkout (../shared/data); skip where they are absent."""
+    """The full real sets beside the checkout (../shared/data); skip where they are absent.
+
+    For tests that need more than the shipped subset (all eighteen NanoBench flights, the
+    accuracy benchmark); a test that one real log is enough for takes `real_log` instead.
+    """
     if not SHARED_DATA.is_dir():
-        pytest.skip(f"real logs not found at {SHARED_DATA}: these tests need ../shared/data")
+        pytest.skip(
+            f"the larger real sets are not at {SHARED_DATA}: this test needs ../shared/data "
+            "(fixtures/real ships only a subset)"
+        )
     return SHARED_DATA
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv as stdlib_csv
+import gzip
 import os
 from collections.abc import Collection
 from pathlib import Path
@@ -18,14 +19,15 @@ STREAM = "csv"
 
 
 def csv_columns(path: str | os.PathLike[str]) -> list[str]:
-    """The header of a CSV file, without reading its body."""
+    """The header of a CSV file (plain, or gzip-compressed as ``.csv.gz``), without its body."""
     path = Path(path)
+    opener = gzip.open if path.suffix.lower() == ".gz" else open
     try:
-        with open(path, newline="", encoding="utf-8") as handle:
+        with opener(path, "rt", newline="", encoding="utf-8") as handle:
             header = next(stdlib_csv.reader(handle), None)
     except FileNotFoundError:
         raise IngestError(f"{path}: no such file") from None
-    except (UnicodeDecodeError, stdlib_csv.Error) as err:
+    except (UnicodeDecodeError, stdlib_csv.Error, OSError, EOFError) as err:
         raise IngestError(f"{path}: not a readable CSV file ({err})") from err
     if not header:
         raise IngestError(f"{path}: empty file; a CSV log needs a header row and samples")

@@ -43,14 +43,16 @@ def detect_format(path: str | os.PathLike[str]) -> str:
         raise IngestError(f"{path}: no such file")
     if path.suffix.lower() in SUFFIX_FORMAT:
         return SUFFIX_FORMAT[path.suffix.lower()]
+    if path.name.lower().endswith(".csv.gz"):
+        return "csv"  # a gzip-compressed CSV (the shipped NanoBench flights, fixtures/real)
     with open(path, "rb") as handle:
         head = handle.read(16)
     for magic, fmt in MAGIC_FORMAT:
         if head.startswith(magic):
             return fmt
     raise IngestError(
-        f"{path}: unknown log format; sysid reads .csv, .ulg, .bag, .db3, .mcap, .bin (ArduPilot "
-        "DataFlash) and ROS2 bag folders"
+        f"{path}: unknown log format; sysid reads .csv (or .csv.gz), .ulg, .bag, .db3, .mcap, "
+        ".bin (ArduPilot DataFlash) and ROS2 bag folders"
     )
 
 

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import real_log
 
 from sysid.ingest import IngestOptions, ingest_log, profile_matches, sidecar_vehicle
 from sysid.sim import NoiseConfig, simulate
@@ -79,8 +80,8 @@ def test_formats_at_their_own_rates_match_the_truth_within_interpolation_error(o
 
 
 @pytest.mark.parametrize(("fmt", "name"), [("bag", "flight.bag"), ("mcap", "flight.mcap")])
-def test_a_real_flight_converted_to_a_bag_ingests_like_its_csv(shared_data, tmp_path, fmt, name):
-    csv = shared_data / "nanobench" / "B3_figure8_fast_rep1.csv"
+def test_a_real_flight_converted_to_a_bag_ingests_like_its_csv(tmp_path, fmt, name):
+    csv = real_log("nanobench/B3_figure8_fast_rep1.csv")
     options = IngestOptions(deriv="central", keep_ground=True)
     from_csv = ingest_log(csv, options).datasets[0]
     bag = write_log(from_csv, tmp_path / name, fmt=fmt, topics="mavros")

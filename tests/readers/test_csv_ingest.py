@@ -104,6 +104,23 @@ def other_lab_csv(path, t):
     return truth
 
 
+def test_a_gzip_compressed_csv_ingests_like_the_plain_file_under_the_same_flight_name(tmp_path):
+    truth = canonical_csv(tmp_path / "flight.csv")
+    truth.to_csv(tmp_path / "packed.csv.gz", index=False)
+    options = IngestOptions(deriv="central", keep_ground=True)
+    plain = ingest_log(tmp_path / "flight.csv", options).datasets[0]
+    packed = ingest_log(tmp_path / "packed.csv.gz", options).datasets[0]
+    assert packed.meta.flight == "packed"  # both suffixes dropped
+    assert packed.meta.format == "csv"
+    np.testing.assert_array_equal(packed.frame.to_numpy(), plain.frame.to_numpy())
+
+
+def test_a_corrupt_gzip_csv_is_a_clear_error(tmp_path):
+    (tmp_path / "bad.csv.gz").write_bytes(b"not gzip at all")
+    with pytest.raises(IngestError, match="bad.csv.gz: not a readable CSV file"):
+        ingest_log(tmp_path / "bad.csv.gz")
+
+
 def test_a_csv_from_another_lab_ingests_with_a_readme_style_mapping(tmp_path):
     t = np.arange(0, 8.0, 0.01)
     truth = other_lab_csv(tmp_path / "lab.csv", t)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from conftest import real_log
 
 from sysid.frames import quat_to_euler
 from sysid.ingest import IngestOptions, ingest_log
@@ -12,12 +13,8 @@ FLIGHT = "nanobench/B2_circle_medium_rep2.csv"
 
 
 @pytest.fixture(scope="module")
-def circle(request):
-    from conftest import SHARED_DATA
-
-    path = SHARED_DATA / FLIGHT
-    if not path.exists():
-        pytest.skip(f"real NanoBench flight not found at {path}: these tests need ../shared/data")
+def circle():
+    path = real_log(FLIGHT)
     rts = ingest_log(path, IngestOptions(deriv="rts"))
     fd = ingest_log(path, IngestOptions(deriv="fd"))
     return path, rts, fd
@@ -37,7 +34,7 @@ def test_nanobench_flight_starts_at_lift_off_and_ends_at_touch_down(circle):
     import pandas as pd
 
     path, rts, _ = circle
-    raw = pd.read_csv(path)
+    raw = pd.read_csv(path)  # the shipped copy is trimmed to the flight and a little ground
     t = raw["t"].to_numpy() - raw["t"].iloc[0]
     height = raw["pz"].to_numpy() - np.median(raw["pz"][t < 0.5])
     running = (raw[[f"motor_motor_m{i}" for i in range(1, 5)]] > 0.05 * 65535).any(axis=1)
@@ -92,8 +89,8 @@ def test_rts_derivative_of_vx_is_five_times_smoother_than_fd(circle):
     ("flight", "low", "high"),
     [("B6_linear_ramp_rep1", 0.9, 1.0), ("B6_linear_ramp_rep2", 0.25, 0.35)],
 )
-def test_nanobench_motor_4_plateau_at_65535_is_flagged_saturated(shared_data, flight, low, high):
-    result = ingest_log(shared_data / "nanobench" / f"{flight}.csv", IngestOptions(deriv="fd"))
+def test_nanobench_motor_4_plateau_at_65535_is_flagged_saturated(flight, low, high):
+    result = ingest_log(real_log(f"nanobench/{flight}.csv"), IngestOptions(deriv="fd"))
     ds = result.datasets[0]
     assert not ds.meta.controls.range_estimated  # inside the declared 0-65535
     assert low <= ds.frame["saturated"].mean() <= high

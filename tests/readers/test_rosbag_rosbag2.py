@@ -6,6 +6,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import real_log
 from rosbag_bags import POSE, POSE_FIELDS
 
 from sysid.errors import IngestError
@@ -16,8 +17,8 @@ from sysid.readers.rosbag import (
 )
 
 
-def test_inspect_bag_lists_the_shared_rosbag2_sample(shared_data: Path) -> None:
-    infos = {i.name: i for i in inspect_bag(shared_data / "ros2" / "rosbag2_test")}
+def test_inspect_bag_lists_the_shared_rosbag2_sample() -> None:
+    infos = {i.name: i for i in inspect_bag(real_log("ros2/rosbag2_test"))}
     assert infos["/pose"].type == "geometry_msgs/msg/PoseStamped"
     assert infos["/imu"].type == "sensor_msgs/msg/Imu"
     assert infos["/battery"].type == "sensor_msgs/msg/BatteryState"
@@ -26,17 +27,16 @@ def test_inspect_bag_lists_the_shared_rosbag2_sample(shared_data: Path) -> None:
         assert infos[name].rate_hz == pytest.approx(25.0, rel=0.01)
 
 
-def test_read_bag_reads_the_shared_sample_with_humble_types_and_its_synthetic_quaternion(
-    shared_data: Path,
-) -> None:
-    log = read_bag(shared_data / "ros2" / "rosbag2_test", {"/pose": POSE_FIELDS})
+def test_read_bag_reads_the_shared_sample_with_humble_types_and_its_synthetic_quaternion() -> None:
+    bag = real_log("ros2/rosbag2_test")
+    log = read_bag(bag, {"/pose": POSE_FIELDS})
     pose = log.stream("/pose")
     assert len(pose) == 1565
     q = np.c_[[pose.fields[f"pose.orientation.{a}"] for a in "xyzw"]].T
     np.testing.assert_array_equal(np.unique(q, axis=0), [[5.0, 6.0, 7.0, 8.0]])
     assert "ros2_humble" in log.info["typestore"]
     assert "default" in log.info["typestore_reason"]
-    info = bag_info(shared_data / "ros2" / "rosbag2_test", ros_distro="jazzy")
+    info = bag_info(bag, ros_distro="jazzy")
     assert info.typestore == "ros2_jazzy"
     assert "--ros-distro jazzy" in info.typestore_reason
 

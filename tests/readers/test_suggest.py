@@ -7,6 +7,7 @@ import re
 import numpy as np
 import pandas as pd
 import pytest
+from conftest import real_log
 from scipy.spatial.transform import Rotation
 
 from sysid.cli import main
@@ -220,10 +221,8 @@ def test_field_groups_find_vectors_quaternions_angles_and_indexed_commands():
     assert found[("esc#", "indexed")].fields == ("esc1", "esc2", "esc3", "esc4")
 
 
-def test_suggestion_for_nanobench_agrees_with_the_builtin_profile(shared_data, tmp_path):
-    log = shared_data / "nanobench" / "B2_circle_medium_rep2.csv"
-    if not log.exists():
-        pytest.skip(f"NanoBench flight not found at {log}")
+def test_suggestion_for_nanobench_agrees_with_the_builtin_profile(tmp_path):
+    log = real_log("nanobench/B2_circle_medium_rep2.csv")
     mapping = tmp_path / "nanobench.toml"
     write_suggested_mapping(log, mapping)
     profile = load_profile(mapping)

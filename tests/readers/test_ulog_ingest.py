@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from conftest import real_log
 
 from sysid.errors import IngestError
 from sysid.ingest import IngestOptions, ingest_log
@@ -12,8 +13,8 @@ GROUND_ONLY = ["sample.ulg", "sample_log_small.ulg", "sample_logging_tagged_and_
 
 
 @pytest.mark.parametrize("name", GROUND_ONLY)
-def test_px4_logs_that_never_fly_say_so_and_ingest_with_keep_ground(shared_data, name):
-    path = shared_data / "px4" / name
+def test_px4_logs_that_never_fly_say_so_and_ingest_with_keep_ground(name):
+    path = real_log(f"px4/{name}")
     with pytest.raises(IngestError, match="never leaves the ground.*--keep-ground"):
         ingest_log(path, IngestOptions(deriv="central"))
     result = ingest_log(path, IngestOptions(deriv="central", keep_ground=True))
@@ -24,27 +25,27 @@ def test_px4_logs_that_never_fly_say_so_and_ingest_with_keep_ground(shared_data,
         assert np.isfinite(ds.states()).all()
 
 
-def test_sample_ulg_gaps_split_it_into_segments_and_its_dropouts_are_warnings(shared_data):
-    result = ingest_log(shared_data / "px4" / "sample.ulg", IngestOptions(deriv="central",
+def test_sample_ulg_gaps_split_it_into_segments_and_its_dropouts_are_warnings():
+    result = ingest_log(real_log("px4/sample.ulg"), IngestOptions(deriv="central",
                         keep_ground=True))  # fmt: skip
     assert len(result.datasets) > 1
     assert any("dropout" in w for w in result.summary.warnings)
     assert any(s.gaps_s for s in result.summary.streams)
 
 
-def test_px4_sitl_flight_ingests_its_airborne_part_with_motor_commands(shared_data):
-    result = ingest_log(shared_data / "px4" / "sample_px4_events.ulg")
+def test_px4_sitl_flight_ingests_its_airborne_part_with_motor_commands():
+    log = real_log("px4/sample_px4_events.ulg")
+    result = ingest_log(log)
     ds = result.datasets[0]
     assert ds.control_kind == "motors"
     assert ds.meta.controls.streams == ("actuator_motors",)
     assert np.min(ds.frame["z"]) < -1.5  # climbs to about 2 m
-    wrench = ingest_log(shared_data / "px4" / "sample_px4_events.ulg",
-                        IngestOptions(controls="wrench_normalised"))  # fmt: skip
+    wrench = ingest_log(log, IngestOptions(controls="wrench_normalised"))  # fmt: skip
     u1 = wrench.datasets[0].frame["u1"]
     assert 0.2 < np.median(u1) < 0.9  # hover thrust, the negated thrust setpoint z
 
 
-def test_asking_for_controls_a_ulog_lacks_lists_what_it_has(shared_data):
+def test_asking_for_controls_a_ulog_lacks_lists_what_it_has():
     with pytest.raises(IngestError, match="no 'attitude_thrust' controls.*motors"):
-        ingest_log(shared_data / "px4" / "sample_px4_events.ulg",
+        ingest_log(real_log("px4/sample_px4_events.ulg"),
                    IngestOptions(controls="attitude_thrust"))  # fmt: skip

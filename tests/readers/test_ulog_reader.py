@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import real_log
 from pyulog.core import ULog
 
 from sysid.errors import IngestError
@@ -23,23 +24,19 @@ SHARED_ULOGS = (
 ATTITUDE = {"vehicle_attitude": ["q[0]", "q[1]", "q[2]", "q[3]"]}
 
 
-def _ulog(shared_data: Path, name: str) -> Path:
-    path = shared_data / "px4" / name
-    if not path.is_file():
-        pytest.skip(f"{path} not found")
-    return path
+def _ulog(name: str) -> Path:
+    # sample_px4_events.ulg ships in fixtures/real; the other three are in ../shared/data only
+    return real_log(f"px4/{name}")
 
 
 @pytest.fixture
-def events_log(shared_data: Path) -> Path:
-    return _ulog(shared_data, "sample_px4_events.ulg")
+def events_log() -> Path:
+    return _ulog("sample_px4_events.ulg")
 
 
 @pytest.mark.parametrize("name", SHARED_ULOGS)
-def test_ulog_reader_reads_wanted_messages_and_only_wanted_fields(
-    shared_data: Path, name: str
-) -> None:
-    path = _ulog(shared_data, name)
+def test_ulog_reader_reads_wanted_messages_and_only_wanted_fields(name: str) -> None:
+    path = _ulog(name)
     wanted = {
         **ATTITUDE,
         "vehicle_local_position": ["x", "y", "z", "vx", "vy", "vz"],
@@ -91,8 +88,8 @@ def test_ulog_reader_takes_every_field_when_none_are_named(events_log: Path) -> 
     assert "timestamp" not in fields
 
 
-def test_ulog_reader_names_later_instances_with_their_multi_id(shared_data: Path) -> None:
-    path = _ulog(shared_data, "sample_log_small.ulg")
+def test_ulog_reader_names_later_instances_with_their_multi_id() -> None:
+    path = _ulog("sample_log_small.ulg")
     raw = read_ulog(path, {"battery_status": ["voltage_v"], "battery_status:1": ["voltage_v"]})
     # Two batteries on this vehicle: a 6S pack (~23 V) and a 12S pack (~49 V).
     assert np.median(raw.streams["battery_status"].fields["voltage_v"]) == pytest.approx(
@@ -103,8 +100,8 @@ def test_ulog_reader_names_later_instances_with_their_multi_id(shared_data: Path
     )
 
 
-def test_ulog_reader_reports_dropouts_as_warnings_naming_the_file(shared_data: Path) -> None:
-    path = _ulog(shared_data, "sample.ulg")
+def test_ulog_reader_reports_dropouts_as_warnings_naming_the_file() -> None:
+    path = _ulog("sample.ulg")
     raw = read_ulog(path, ATTITUDE)
     assert raw.info["dropouts"] and raw.info["dropout_total_ms"] > 0
     assert any("dropout" in w and str(path) in w for w in raw.warnings)
@@ -129,11 +126,9 @@ def test_inspect_ulog_lists_every_message_with_count_rate_and_fields(events_log:
     assert "telemetry_status:3" in infos
 
 
-def test_inspect_ulog_gives_nan_rate_where_the_timestamp_never_changes(
-    shared_data: Path,
-) -> None:
+def test_inspect_ulog_gives_nan_rate_where_the_timestamp_never_changes() -> None:
     # sample.ulg (PX4 2017) logs commander_state 678 times with one frozen timestamp.
-    infos = {info.name: info for info in inspect_ulog(_ulog(shared_data, "sample.ulg"))}
+    infos = {info.name: info for info in inspect_ulog(_ulog("sample.ulg"))}
     assert infos["commander_state"].count == 678
     assert np.isnan(infos["commander_state"].rate_hz)
 
@@ -206,8 +201,8 @@ def test_ulog_reader_names_an_absent_message_and_lists_the_others(events_log: Pa
         read_ulog(events_log, {"actuator_controls_0": ["control[3]"], **ATTITUDE})
 
 
-def test_ulog_reader_names_an_absent_instance(shared_data: Path) -> None:
-    path = _ulog(shared_data, "sample_log_small.ulg")
+def test_ulog_reader_names_an_absent_instance() -> None:
+    path = _ulog("sample_log_small.ulg")
     with pytest.raises(
         IngestError, match=r"no logged message 'battery_status:2'.*battery_status:1"
     ):
@@ -339,10 +334,8 @@ def _first_alternative(alts: list[dict], fields: dict[str, set[str]]) -> str | N
 
 
 @pytest.mark.parametrize("name", SHARED_ULOGS)
-def test_px4_ulog_profile_maps_each_shared_log_or_it_clearly_lacks_the_topic(
-    shared_data: Path, name: str
-) -> None:
-    fields = {info.name: set(info.fields) for info in inspect_ulog(_ulog(shared_data, name))}
+def test_px4_ulog_profile_maps_each_shared_log_or_it_clearly_lacks_the_topic(name: str) -> None:
+    fields = {info.name: set(info.fields) for info in inspect_ulog(_ulog(name))}
     found = {g: _first_alternative(alts, fields) for g, alts in _profile_groups().items()}
     expected = {
         "position": "vehicle_local_position",

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import real_log
 
 from sysid.errors import IngestError
 from sysid.ingest import IngestOptions, ingest_log
@@ -141,11 +142,11 @@ fields = ["pose.orientation.w", "pose.orientation.x", "pose.orientation.y",
 """
 
 
-def test_the_shared_rosbag2_bag_with_norm_13_quaternions_is_still_refused(shared_data, tmp_path):
+def test_the_shared_rosbag2_bag_with_norm_13_quaternions_is_still_refused(tmp_path):
     mapping = tmp_path / "pose.toml"
     mapping.write_text(POSE_MAPPING)
     with pytest.raises(IngestError, match=r"/pose .*quaternion is not unit.*norm 13.19"):
-        ingest_log(shared_data / "ros2" / "rosbag2_test", IngestOptions(mapping=mapping))
+        ingest_log(real_log("ros2/rosbag2_test"), IngestOptions(mapping=mapping))
 
 
 @pytest.fixture(scope="module")

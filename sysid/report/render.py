@@ -46,6 +46,7 @@ from sysid.report.sections import (
     truth_context,
     warnings_context,
 )
+from sysid.report.verdict_section import verdict_context
 from sysid.report.wind import wind_context
 from sysid.validate.results import Metrics
 from sysid.validate.traces import (
@@ -55,6 +56,7 @@ from sysid.validate.traces import (
     OneStepResults,
     one_step_results,
 )
+from sysid.validate.verdict import DEFAULT_HORIZON_S, verdict
 
 TEMPLATES = Path(__file__).parent / "templates"
 MAX_3D_PANELS = 6
@@ -308,9 +310,11 @@ def report_context(
     command: str | Sequence[str] | None = None,
     config: Mapping[str, Any] | str | None = None,
     control: Any = None,
+    horizon_s: float = DEFAULT_HORIZON_S,
 ) -> dict[str, Any]:
     """The template's context, section by section, from results computed by validation
-    (and, given `control`, a control.json of `sysid control` or its `ControlResults`)."""
+    (and, given `control`, a control.json of `sysid control` or its `ControlResults`); the
+    verdict's primary metric is the rollout position error at `horizon_s`."""
     metrics = given if given is not None else results.metrics
     colours = _colours(entries, metrics)
     figs = FigureSet()
@@ -325,14 +329,16 @@ def report_context(
     models = models_context(entries)
     curves = {m["name"]: m["curve"] for m in models if isinstance(m["curve"], Mapping)}
     training = figs.add(figures.training_curves(curves, colours)) if curves else None
-    comparison = comparison_context(metrics)
+    comparison = comparison_context(metrics, horizon_s)
+    chosen = verdict(metrics, horizon_s)
     plots = _predicted_plots(entries, [t for _, t in with_targets], colours, figs)
     plots.update(_metrics_plots(metrics, colours, figs))
     return {
         "title": "sysid report",
         "subtitle": ", ".join(ds.name for ds in datasets[:4])
         + (f" and {len(datasets) - 4} more" if len(datasets) > 4 else ""),
-        "cards": summary_cards(datasets, metrics, comparison),
+        "cards": summary_cards(datasets, metrics, chosen),
+        "verdict": verdict_context(chosen),
         "warnings": warnings_context(entries, datasets, given, results.problems),
         "metrics_given": given is not None,
         "not_computed": NOT_COMPUTED,
@@ -359,6 +365,7 @@ def build_report(
     command: str | Sequence[str] | None = None,
     config: Mapping[str, Any] | str | None = None,
     control: Any = None,
+    horizon_s: float = DEFAULT_HORIZON_S,
 ) -> str:
     """One self-contained HTML report of data, derivatives, models and their comparison.
 
@@ -380,14 +387,18 @@ def build_report(
     control
         A control.json of ``sysid control`` (path) or its `ControlResults`: the closed-loop
         section; None leaves it out.
+    horizon_s
+        Horizon (s) of the primary metric, the rollout position error that picks the model to
+        use (`sysid.validate.verdict`); default 0.5 s.
 
     Returns
     -------
     The HTML document. It opens offline: plotly.js is embedded once, nothing is fetched.
     """
     context = page_context(
-        model_dirs, datasets, metrics=metrics, command=command, config=config, control=control
-    )
+        model_dirs, datasets, metrics=metrics, command=command, config=config, control=control,
+        horizon_s=horizon_s,
+    )  # fmt: skip
     return environment().get_template("report.html.j2").render(**context)
 
 
@@ -399,12 +410,13 @@ def page_context(
     command: str | Sequence[str] | None = None,
     config: Mapping[str, Any] | str | None = None,
     control: Any = None,
+    horizon_s: float = DEFAULT_HORIZON_S,
 ) -> dict[str, Any]:
     """The template context of `build_report`, for pages that extend the report's template.
 
     Parameters
     ----------
-    model_dirs, datasets, metrics, command, config, control
+    model_dirs, datasets, metrics, command, config, control, horizon_s
         As for `build_report`.
     """
     entries = load_entries(model_dirs)
@@ -412,7 +424,7 @@ def page_context(
     results = one_step_results(models_under_test(entries), datasets)
     context = report_context(
         entries, datasets, results, _as_metrics(metrics), command=command, config=config,
-        control=control,
+        control=control, horizon_s=horizon_s,
     )  # fmt: skip
     context["plotly_js"] = _plotly_js()
     return context
@@ -427,6 +439,7 @@ def write_report(
     command: str | Sequence[str] | None = None,
     config: Mapping[str, Any] | str | None = None,
     control: Any = None,
+    horizon_s: float = DEFAULT_HORIZON_S,
 ) -> Path:
     """`build_report` written to `path` atomically (temporary file beside it, then rename).
 
@@ -436,11 +449,12 @@ def write_report(
         As for `build_report`.
     path
         The HTML file to write; replaced if it exists, and left readable by all (mode 0644).
-    metrics, command, config, control
+    metrics, command, config, control, horizon_s
         As for `build_report`.
     """
     text = build_report(
-        model_dirs, datasets, metrics=metrics, command=command, config=config, control=control
-    )
+        model_dirs, datasets, metrics=metrics, command=command, config=config, control=control,
+        horizon_s=horizon_s,
+    )  # fmt: skip
     # A report is meant to be shared, so not the temporary file's private mode.
     return atomic_write_text(path, text, mode=0o644)

@@ -30,9 +30,9 @@ from sysid.models.base import MODEL_FILE
 from sysid.report import figures
 from sysid.validate.results import Metrics, ModelScores
 from sysid.validate.traces import DYNAMIC_TARGETS, FlightTraces
+from sysid.validate.verdict import BASELINES, DEFAULT_HORIZON_S, Verdict
 
-NAIVE = "naive-cv"
-BASELINES = (NAIVE, "naive-ca")  # scored beside the models, fitted on nothing
+NAIVE = "naive-cv"  # BASELINES (sysid.validate.verdict): scored beside the models, never picked
 NOT_COMPUTED = "not computed (pass --json metrics.json from `sysid validate`)"
 ROLLOUT_TARGETS_S = (0.1, 0.5, 1.0)
 TABLE_DIGITS = 3  # significant digits in the comparison table
@@ -437,19 +437,21 @@ class Column:
     markable: bool = True
 
 
-def _comparison_columns(has_rollout: bool, has_scp: bool) -> list[Column]:
+def _horizons(horizon_s: float) -> tuple[float, ...]:
+    """The rollout horizons of the table: 0.1, 0.5, 1 s and the primary metric's."""
+    return tuple(sorted({*ROLLOUT_TARGETS_S, float(horizon_s)}))
+
+
+def _comparison_columns(has_rollout: bool, has_scp: bool, horizon_s: float) -> list[Column]:
     columns = [
         Column("accel", "accel", "One-step RMSE", "m/s²"),
         Column("angular_accel", "ang. accel", "One-step RMSE", "rad/s²"),
         *(Column(t, t, "One-step RMSE", figures.UNITS[t[:3]]) for t in DYNAMIC_TARGETS),
     ]
-    if has_rollout:
-        columns += [
-            Column(f"pos@{h}", f"pos {h:g} s", "Rollout error", "m") for h in ROLLOUT_TARGETS_S
-        ]
-        columns += [
-            Column(f"att@{h}", f"att {h:g} s", "Rollout error", "rad") for h in ROLLOUT_TARGETS_S
-        ]
+    if has_rollout:  # the primary metric's column (the position error at the horizon) is ◆
+        horizons = _horizons(horizon_s)
+        columns += [Column(f"pos@{h}", f"pos {h:g} s", "Rollout error", "m") for h in horizons]
+        columns += [Column(f"att@{h}", f"att {h:g} s", "Rollout error", "rad") for h in horizons]
         columns.append(Column("diverged", "diverged", "Rollout error", "of starts", markable=False))
     if has_scp:
         columns += [
@@ -463,7 +465,7 @@ def _comparison_columns(has_rollout: bool, has_scp: bool) -> list[Column]:
 
 
 def _comparison_row(
-    m: ModelScores,
+    m: ModelScores, horizon_s: float = DEFAULT_HORIZON_S
 ) -> tuple[dict[str, float | None], dict[str, str], dict[str, str]]:
     """Values, cell titles and cell texts of one model's row, by column key."""
     one = m.one_step_rmse or {}
@@ -473,7 +475,7 @@ def _comparison_row(
     text: dict[str, str] = {}
     roll = m.rollout
     if roll is not None:
-        for h in ROLLOUT_TARGETS_S:
+        for h in _horizons(horizon_s):
             for prefix, key in (("pos", "pos_err_m"), ("att", "att_err_rad")):
                 row[f"{prefix}@{h}"] = _float(roll.at(h, key))
             step = roll.step_at(h)
@@ -493,12 +495,21 @@ def _comparison_row(
 
 
 def _best(
-    columns: Sequence[Column], values: Mapping[str, Mapping[str, float | None]]
+    columns: Sequence[Column],
+    values: Mapping[str, Mapping[str, float | None]],
+    baselines: Sequence[str] = BASELINES,
 ) -> dict[str, set[str]]:
-    """Per column the models with the best finite value; none with fewer than two values."""
+    """Per column the fitted models with the best finite value; none with fewer than two.
+
+    The baselines are shown for reference and never marked.
+    """
     best: dict[str, set[str]] = {}
     for col in columns:
-        finite = {n: v[col.key] for n, v in values.items() if v.get(col.key) is not None}
+        finite = {
+            n: v[col.key]
+            for n, v in values.items()
+            if v.get(col.key) is not None and n not in baselines
+        }
         if not col.markable or len(finite) < 2:
             best[col.key] = set()
             continue
@@ -518,20 +529,27 @@ def _column_groups(columns: Sequence[Column]) -> list[dict[str, Any]]:
     return groups
 
 
-def comparison_context(metrics: Metrics) -> dict[str, Any]:
-    """One table: one-step RMSE, rollout error at 0.1/0.5/1 s, SCP errors, fit time.
+def comparison_context(metrics: Metrics, horizon_s: float = DEFAULT_HORIZON_S) -> dict[str, Any]:
+    """One table: rollout error at 0.1/0.5/1 s and `horizon_s`, one-step RMSE, SCP, fit time.
 
-    The best finite value of each column (lowest; highest for the converged fraction) is
-    flagged; a column with fewer than two finite values marks nothing. Rollout errors at a
-    horizon are `RolloutCurve.at`.
+    The best finite value of each column among the fitted models (lowest; highest for the
+    converged fraction) is flagged; baselines never are, and a column with fewer than two
+    finite values marks nothing. Rollout errors at a horizon are `RolloutCurve.at`.
+
+    Parameters
+    ----------
+    metrics
+        Validation results.
+    horizon_s
+        The primary metric's horizon (s): its position column is marked ◆.
     """
     models = metrics.models
     has_rollout = any(m.rollout is not None for m in models.values())
     has_scp = any(m.scp is not None for m in models.values())
-    columns = _comparison_columns(has_rollout, has_scp)
+    columns = _comparison_columns(has_rollout, has_scp, horizon_s)
     values, titles, texts = {}, {}, {}
     for name, m in models.items():
-        values[name], titles[name], texts[name] = _comparison_row(m)
+        values[name], titles[name], texts[name] = _comparison_row(m, horizon_s)
     best = _best(columns, values)
     rows = []
     for name in values:
@@ -555,6 +573,7 @@ def comparison_context(metrics: Metrics) -> dict[str, Any]:
                 "unit": c.unit,
                 "group_start": i == 0 or c.group != columns[i - 1].group,
                 "higher": c.higher_is_better,
+                "primary": c.key == f"pos@{float(horizon_s)}",
             }
             for i, c in enumerate(columns)
         ],
@@ -569,9 +588,13 @@ def comparison_context(metrics: Metrics) -> dict[str, Any]:
 
 
 def summary_cards(
-    datasets: Sequence[FlightDataset], metrics: Metrics, comparison: Mapping[str, Any]
+    datasets: Sequence[FlightDataset], metrics: Metrics, verdict: Verdict
 ) -> list[dict[str, str]]:
-    """Flights, models, and the best one-step accel RMSE and 1 s rollout position error."""
+    """Flights, models, and the family to use for prediction, control and export.
+
+    The "Best for ..." cards are `sysid.validate.verdict.verdict`'s picks (never a baseline),
+    each with the number it won on.
+    """
     models = metrics.models
     fitted = [n for n in models if n not in BASELINES]
     cards = [
@@ -586,21 +609,14 @@ def summary_cards(
             "detail": "plus the baselines " + ", ".join(b for b in BASELINES if b in models),
         },
     ]
-
-    def best_of(key: str, title: str, unit: str) -> dict[str, str]:
-        best = comparison["best"].get(key) or []
-        if not best:
-            return {"label": title, "value": "—", "detail": NOT_COMPUTED if "@" in key else ""}
-        name = best[0]
-        m = models[name]
-        if key == "accel":
-            v = (m.one_step_rmse or {}).get("accel")
-        else:
-            v = m.rollout.at(1.0) if m.rollout is not None else None
-        return {"label": title, "value": name, "detail": f"{fmt(v)} {unit}"}
-
-    cards.append(best_of("accel", "Best one-step accel RMSE", "m/s²"))
-    cards.append(best_of("pos@1.0", "Best 1 s rollout position error", "m"))
+    for pick in verdict.picks:
+        detail = (
+            f"{fmt(pick.value)} {pick.unit}, "
+            + ("SCP tracking" if pick.metric == "scp_pos" else verdict.primary_label)
+            if pick.name is not None
+            else pick.reason
+        )
+        cards.append({"label": f"Best for {pick.use}", "value": pick.name or "—", "detail": detail})
     return cards
 
 

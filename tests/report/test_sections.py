@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from sysid.report.sections import TABLE_DIGITS, comparison_context, fmt, summary_cards
 from sysid.validate.results import Metrics, ModelScores, RolloutCurve
+from sysid.validate.verdict import verdict
 
 
 def _curve(n: int, dt: float, slope: float) -> RolloutCurve:
@@ -40,13 +41,18 @@ def test_rollout_cells_are_the_curve_at_each_horizon_and_blank_past_it():
     assert table["best"]["pos@0.1"] == ["a"] and table["best"]["fit_time_s"] == ["b"]
 
 
-def test_the_best_1_s_card_reads_the_curve_at_1_s():
+def test_the_best_for_prediction_card_reads_the_curve_at_the_horizon_and_skips_baselines():
     metrics = Metrics(
         models={
             "a": ModelScores("linear", rollout=_curve(100, 0.01, 1.0)),
             "b": ModelScores("greybox", rollout=_curve(100, 0.01, 3.0)),
+            "naive-ca": ModelScores("naive-ca", rollout=_curve(100, 0.01, 0.1)),
         }
     )
-    cards = summary_cards([], metrics, comparison_context(metrics))
-    a = metrics.models["a"].rollout
-    assert cards[-1]["value"] == "a" and cards[-1]["detail"] == f"{fmt(a.at(1.0))} m"
+    for horizon_s in (0.5, 1.0):
+        cards = {c["label"]: c for c in summary_cards([], metrics, verdict(metrics, horizon_s))}
+        a = metrics.models["a"].rollout
+        assert cards["Best for prediction"]["value"] == "a"
+        assert cards["Best for prediction"]["detail"].startswith(f"{fmt(a.at(horizon_s))} m")
+        assert cards["Best for export"]["value"] == "b"  # the only grey-box family
+        assert not any(c["value"].startswith("naive") for c in cards.values())

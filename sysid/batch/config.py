@@ -35,7 +35,7 @@ _TABLE_KEYS: dict[str, tuple[str, ...]] = {
     "split": ("train", "val", "test", "by", "file"),
     "models": ("families", "params"),
     "validate": ("horizon_s", "integrator", "scp_steps", "scp_every", "adapt_s", "adapt_mode"),
-    "report": ("title", "path"),
+    "report": ("title", "path", "horizon_s"),
     "conditions": ("tag", "wind_speed_m_s"),
 }
 # The tag a ``[conditions] wind_speed_m_s`` table gives each flight of a listed condition.
@@ -203,6 +203,9 @@ class Pipeline:
         ``[report] title``; default `name`.
     report_path
         The report page (HTML); default ``<output>/report.html``.
+    report_horizon_s
+        ``[report] horizon_s``: the horizon (s) of the report's primary metric, the rollout
+        position error that picks the model to use; default 0.5.
     raw
         The file's TOML as read, for the record.
     conditions
@@ -222,6 +225,7 @@ class Pipeline:
     report_path: Path
     raw: dict[str, Any]
     conditions: ConditionSpec = field(default_factory=ConditionSpec)
+    report_horizon_s: float = 0.5
 
     def log_paths(self) -> list[Path]:
         """Every matched log, in the order of the ``[[logs]]`` tables."""
@@ -569,7 +573,16 @@ def load_pipeline(path: str | os.PathLike[str]) -> Pipeline:
         report_path=report_path,
         raw=raw,
         conditions=_parse_conditions(raw, path),
+        report_horizon_s=_parse_report_horizon(raw, path),
     )
+
+
+def _parse_report_horizon(raw: Mapping[str, Any], path: Path) -> float:
+    """``[report] horizon_s``: the primary metric's horizon (s), positive; default 0.5."""
+    value = _table(raw, "report", path).get("horizon_s", 0.5)
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not value > 0:
+        raise PipelineError(f"{path}: report.horizon_s must be a positive number of seconds")
+    return float(value)
 
 
 def _parse_conditions(raw: Mapping[str, Any], path: Path) -> ConditionSpec:

@@ -9,6 +9,7 @@ batch section's data (plain strings; the template escapes them).
 
 from __future__ import annotations
 
+import json
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -16,8 +17,11 @@ from typing import Any
 from sysid.atomic import atomic_write_text
 from sysid.batch.config import Pipeline
 from sysid.batch.results import ROLLOUT_HORIZONS_S, horizon_label
+from sysid.batch.steps import PipelineResult
 from sysid.report.figures import error_against_wind_speed, figure_json, model_colours
 from sysid.report.render import environment, page_context
+from sysid.validate.results import Metrics
+from sysid.validate.verdict import Verdict, verdict
 
 TEMPLATE = "batch.html.j2"
 VALUE_COLUMNS = (
@@ -185,6 +189,27 @@ def _largest_compared_group(metrics: Mapping[str, Any]) -> str | None:
     return max(compared, key=lambda n: (len(metrics["groups"][n]["comparison_files"]), n))
 
 
+def batch_verdict(result: PipelineResult) -> tuple[str, Verdict] | None:
+    """The report page's verdict for a finished run: its group's name and `Verdict`.
+
+    The group is the one the page shows (the largest compared group), at the pipeline's
+    ``[report] horizon_s``, so the terminal and the page agree; None without a comparison.
+
+    Parameters
+    ----------
+    result
+        What `sysid.batch.run_pipeline` returned.
+    """
+    if not result.metrics_path.is_file():
+        return None
+    metrics = json.loads(result.metrics_path.read_text())
+    name = _largest_compared_group(metrics)
+    if name is None:
+        return None
+    comparison = Metrics.from_json(metrics["groups"][name]["comparison"])
+    return name, verdict(comparison, result.report_horizon_s)
+
+
 def _render(context: Mapping[str, Any]) -> str:
     # The report's own environment (loader, autoescape, strict undefined), so the batch page
     # renders exactly as the report does.
@@ -206,6 +231,7 @@ def render_batch_page(
         metrics=group["comparison"],
         command=f"sysid batch {pipeline.path}",
         config=pipeline.path.read_text(),
+        horizon_s=pipeline.report_horizon_s,
     )
     batch["standalone"] = False
     batch["conditions"] = conditions_context(metrics, context.get("colours"))

@@ -100,6 +100,7 @@ class _Run:
             results_path=results_path,
             warnings=self.warnings,
             seconds=time.perf_counter() - start,
+            report_horizon_s=self.p.report_horizon_s,
         )
 
     # -- stages

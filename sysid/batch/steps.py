@@ -167,6 +167,8 @@ class PipelineResult:
         Warnings of the run (split patterns that match no flight, flights left out).
     seconds
         Wall time of the whole run (s).
+    report_horizon_s
+        The report's primary-metric horizon (``[report] horizon_s``), for `batch_verdict`.
     """
 
     name: str
@@ -177,6 +179,7 @@ class PipelineResult:
     results_path: Path
     warnings: list[str] = field(default_factory=list)
     seconds: float = 0.0
+    report_horizon_s: float = 0.5
 
     @property
     def ok(self) -> bool:

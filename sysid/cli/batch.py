@@ -10,6 +10,7 @@ from rich.markup import escape
 
 from sysid.cli.console import err, out
 from sysid.cli.options import Quiet, Workers
+from sysid.cli.printing import print_batch_verdict
 from sysid.cli.progress_view import ProgressView
 
 if TYPE_CHECKING:
@@ -28,6 +29,7 @@ def print_pipeline_result(result: PipelineResult) -> None:
         err.print(f"[red]failed[/red] {escape(step)}: {escape(str(error))}")
     for warning in result.warnings:
         err.print(f"[yellow]warning[/yellow]: {escape(str(warning))}")
+    print_batch_verdict(result)
     if result.report_path:
         out.print(f"report: {escape(str(result.report_path))}")
     if not result.ok:

@@ -11,13 +11,16 @@ from rich.table import Table
 from sysid.cli.console import out
 
 if TYPE_CHECKING:
+    from sysid.batch import PipelineResult
     from sysid.fit import FitReport
     from sysid.ingest import ExcitationTable, IngestSummary
     from sysid.readers.overview import LogOverview
     from sysid.readers.suggest import Suggestion
     from sysid.validate.results import Metrics
+    from sysid.validate.verdict import Verdict
 
 __all__ = [
+    "print_batch_verdict",
     "print_excitation",
     "print_fit_report",
     "print_log_overview",
@@ -25,6 +28,7 @@ __all__ = [
     "print_profile_matches",
     "print_suggestion",
     "print_summary",
+    "print_verdict",
 ]
 
 
@@ -177,8 +181,67 @@ def print_fit_report(report: FitReport) -> None:
     )
 
 
-def print_metrics(metrics: Metrics) -> None:
-    """One row per model of a `Metrics`: one-step RMSE, rollout errors at 0.1, 0.5, 1 s, SCP."""
+def print_verdict(verdict: Verdict, title: str = "which model to use") -> None:
+    """The family to use for prediction, control and export, and the key table behind it.
+
+    The same `sysid.validate.verdict.Verdict` the report's first screen shows.
+
+    Parameters
+    ----------
+    verdict
+        What `sysid.validate.verdict.verdict` returned.
+    title
+        The table's title.
+    """
+    h = f"{verdict.horizon_s:g}"
+    table = Table(title=f"{title} (primary: {verdict.primary_label})", title_justify="left")
+    for column in ("model", f"pos {h} s", f"att {h} s", "accel 1-step", "ang. 1-step", "for"):
+        table.add_column(column, justify="left" if column in ("model", "for") else "right")
+
+    def number(value: float | None) -> str:
+        return "-" if value is None else f"{value:.3g}"
+
+    for row in verdict.rows:
+        uses = ", ".join(p.use for p in verdict.picks if p.name == row.name)
+        name = f"{row.name} (baseline)" if row.baseline else row.name
+        table.add_row(
+            escape(name), number(row.pos_err_m), number(row.att_err_rad), number(row.accel),
+            number(row.angular_accel), uses,
+        )  # fmt: skip
+    out.print(table)
+    for pick in verdict.picks:
+        if pick.name is None:
+            out.print(f"{pick.use}: none ({escape(pick.reason)})")
+        else:
+            out.print(
+                f"{pick.use}: [bold]{escape(pick.name)}[/bold] "
+                f"({number(pick.value)} {pick.unit}; {escape(pick.reason)})"
+            )
+    out.print("units: m, rad, m/s^2, rad/s^2; baselines for reference, never picked")
+
+
+def print_batch_verdict(result: PipelineResult) -> None:
+    """The verdict of a batch run's report page (`sysid.batch.page.batch_verdict`), if any.
+
+    Parameters
+    ----------
+    result
+        What `sysid.batch.run_pipeline` returned.
+    """
+    from sysid.batch.page import batch_verdict
+
+    found = batch_verdict(result)
+    if found is not None:
+        group, chosen = found
+        print_verdict(chosen, title=f"which model to use, group {group}")
+
+
+def print_metrics(metrics: Metrics, horizon_s: float | None = None) -> None:
+    """One row per model of a `Metrics`: one-step RMSE, rollout errors at 0.1, 0.5, 1 s, SCP;
+    then the verdict (`print_verdict`) at `horizon_s` (default
+    `sysid.validate.verdict.DEFAULT_HORIZON_S`)."""
+    from sysid.validate.verdict import DEFAULT_HORIZON_S, verdict
+
     table = Table(title="validation on the held-out flights", title_justify="left")
     for column in ("model", "accel", "ang. accel", "pos 0.1 s", "pos 0.5 s", "pos 1 s",
                    "diverged", "SCP pos", "SCP ctrl", "SCP conv."):  # fmt: skip
@@ -205,6 +268,7 @@ def print_metrics(metrics: Metrics) -> None:
             f"{near['of']} left out"
         )
     out.print("units: m/s^2, rad/s^2, m; SCP control error as a fraction of the command range")
+    print_verdict(verdict(metrics, DEFAULT_HORIZON_S if horizon_s is None else horizon_s))
 
 
 def print_suggestion(path: Path, suggestion: Suggestion) -> None:

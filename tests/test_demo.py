@@ -137,3 +137,41 @@ def test_demo_report_has_no_network_references(demo_report):
     assert not re.search(r"<script[^>]+src=", html)
     assert not re.search(r"<link[^>]+href=[\"']https?:", html)
     assert html.count("Plotly.newPlot") >= 1
+
+
+def test_demo_report_names_no_baseline_best_and_fits_1400_px_with_control_and_wind(
+    demo_report, tmp_path
+):
+    driver = browser()
+    try:
+        driver.get(demo_report.as_uri())
+        driver.implicitly_wait(2)
+        cards = driver.execute_script(
+            """return [...document.querySelectorAll('.card')].map(c => [
+                c.querySelector('.label').textContent, c.querySelector('.value').textContent]);"""
+        )
+        best = {label: value for label, value in cards if label.startswith("Best")}
+        assert set(best) == {"Best for prediction", "Best for control", "Best for export"}
+        assert not any(value.startswith("naive") for value in best.values()), best
+        links = driver.execute_script(
+            "return [...document.querySelectorAll('nav.toc a')].map(a => a.getAttribute('href'));"
+        )
+        assert {"#control", "#wind", "#verdict"} <= set(links)
+        for width in (1400, 1024):
+            driver.set_window_size(width, 1000)
+            sizes = driver.execute_script(
+                "return [document.documentElement.scrollWidth, window.innerWidth];"
+            )
+            shot = tmp_path / f"demo_{width}.png"
+            driver.save_screenshot(str(shot))
+            print(f"screenshot: {shot} scrollWidth, innerWidth = {sizes}")
+            if width == 1400:
+                assert sizes[0] <= sizes[1], sizes
+            # the comparison table scrolls inside its card, its model column fixed
+            sticky = driver.execute_script(
+                """const th = document.querySelector('table.comparison tbody th');
+                return getComputedStyle(th).position;"""
+            )
+            assert sticky == "sticky"
+    finally:
+        driver.quit()

@@ -189,6 +189,21 @@ def _largest_compared_group(metrics: Mapping[str, Any]) -> str | None:
     return max(compared, key=lambda n: (len(metrics["groups"][n]["comparison_files"]), n))
 
 
+def group_model_dirs(metrics: Mapping[str, Any]) -> dict[str, Path]:
+    """The model folders of the page's group (the largest compared group), by family.
+
+    Parameters
+    ----------
+    metrics
+        A batch's metrics.json, as read.
+    """
+    name = _largest_compared_group(metrics)
+    if name is None:
+        return {}
+    models = _fitted_models(metrics["groups"][name])
+    return {str(m.get("family")): Path(m["path"]) for m in models if m.get("path")}
+
+
 def batch_verdict(result: PipelineResult) -> tuple[str, Verdict] | None:
     """The report page's verdict for a finished run: its group's name and `Verdict`.
 
@@ -217,9 +232,12 @@ def _render(context: Mapping[str, Any]) -> str:
 
 
 def render_batch_page(
-    pipeline: Pipeline, metrics: Mapping[str, Any], rows: Sequence[Mapping[str, Any]]
+    pipeline: Pipeline,
+    metrics: Mapping[str, Any],
+    rows: Sequence[Mapping[str, Any]],
+    control: Any = None,
 ) -> str:
-    """The batch page's HTML (`write_batch_report`)."""
+    """The batch page's HTML (`write_batch_report`); `control` as for `build_report`."""
     batch = batch_context(pipeline, metrics, rows)
     name = _largest_compared_group(metrics)
     if name is None:
@@ -232,6 +250,7 @@ def render_batch_page(
         command=f"sysid batch {pipeline.path}",
         config=pipeline.path.read_text(),
         horizon_s=pipeline.report_horizon_s,
+        control=control,
     )
     batch["standalone"] = False
     batch["conditions"] = conditions_context(metrics, context.get("colours"))
@@ -244,15 +263,20 @@ def render_batch_page(
 
 
 def write_batch_report(
-    pipeline: Pipeline, metrics: Mapping[str, Any], rows: Sequence[Mapping[str, Any]], path: Path
+    pipeline: Pipeline,
+    metrics: Mapping[str, Any],
+    rows: Sequence[Mapping[str, Any]],
+    path: Path,
+    control: Any = None,
 ) -> Path:
     """One comparison report across the logs, conditions and models of a batch.
 
     The page is `sysid.report.build_report` of the largest fit group (its models on its
     held-out flights, ``metrics["groups"][name]["comparison"]``) with a batch section added:
     failures, every (log, model) row of the results table, and the mean errors of each model
-    per value of each tag. Without any compared group it is the batch section alone.
+    per value of each tag. Without any compared group it is the batch section alone. Given
+    `control` (a control.json of ``sysid control``), the report has its closed-loop section.
     """
-    text = render_batch_page(pipeline, metrics, rows)
+    text = render_batch_page(pipeline, metrics, rows, control)
     # A report is meant to be shared, so not the temporary file's private mode.
     return atomic_write_text(path, text, mode=0o644)

@@ -22,6 +22,12 @@ def report(
     control: Annotated[
         Path | None, typer.Option("--control", help="control.json written by `sysid control`")
     ] = None,
+    horizon_s: Annotated[
+        float,
+        typer.Option(
+            "--horizon-s", min=0.01, help="horizon (s) of the primary metric that picks the model"
+        ),
+    ] = 0.5,
 ) -> None:
     """Write one self-contained HTML report: data, derivatives, models, comparison, plots."""
     from sysid.dataset import read_datasets
@@ -33,6 +39,6 @@ def report(
     with err.status("rendering the report"):
         path = write_report(
             [str(p) for p in model_dirs], read_datasets(data), output, metrics=metrics,
-            command=["sysid", *sys.argv[1:]], control=control,
+            command=["sysid", *sys.argv[1:]], control=control, horizon_s=horizon_s,
         )  # fmt: skip
     out.print(f"wrote {escape(str(path))}")

@@ -119,14 +119,37 @@ def _paths_3d(frames: dict[str, pd.DataFrame], colours: dict[str, str]) -> go.Fi
                 line={"color": colours[name], "width": 3},
             )
         )  # fmt: skip
-    _layout(fig, height=460, hovermode="closest")
-    fig.update_layout(
-        scene={
-            "xaxis_title": "north (m)", "yaxis_title": "east (m)", "zaxis_title": "up (m)",
-            "aspectmode": "data",
-        }
-    )  # fmt: skip
+    _layout(fig, height=520, hovermode="closest")
+    fig.update_layout(scene=_framed_scene(frames), margin={"l": 0, "r": 48, "t": 36, "b": 0})
     return fig
+
+
+def _framed_scene(frames: dict[str, pd.DataFrame]) -> dict[str, object]:
+    """Axes framed to every path and the reference (10 % margin), true to scale on the
+    horizontal axes, the vertical one at least a third of the widest so a flat path stays
+    readable, and the camera far enough out that nothing runs off the plot."""
+    import numpy as np
+
+    cols = {"x": ("x", "ref_x"), "y": ("y", "ref_y"), "z": ("z", "ref_z")}
+    lo, hi = {}, {}
+    for axis, names in cols.items():
+        values = np.concatenate([f[n].to_numpy(float) for f in frames.values() for n in names])
+        values = values[np.isfinite(values)]
+        if axis == "z":
+            values = -values  # drawn with up positive
+        lo[axis], hi[axis] = (float(values.min()), float(values.max())) if values.size else (0, 1)
+    span = {a: max(hi[a] - lo[a], 0.2) for a in cols}
+    widest = max(span["x"], span["y"])
+    ranges = {a: [lo[a] - 0.1 * span[a], hi[a] + 0.1 * span[a]] for a in cols}
+    ratio = {"x": span["x"] / widest, "y": span["y"] / widest, "z": max(span["z"] / widest, 1 / 3)}
+    return {
+        "xaxis": {"title": {"text": "north (m)"}, "range": ranges["x"]},
+        "yaxis": {"title": {"text": "east (m)"}, "range": ranges["y"]},
+        "zaxis": {"title": {"text": "up (m)"}, "range": ranges["z"]},
+        "aspectmode": "manual",
+        "aspectratio": ratio,
+        "camera": {"eye": {"x": 1.6, "y": -1.6, "z": 1.0}},
+    }
 
 
 def _error_vs_time(frames: dict[str, pd.DataFrame], colours: dict[str, str]) -> go.Figure:

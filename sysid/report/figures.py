@@ -83,10 +83,12 @@ def _layout(fig: go.Figure, *, height: int, title: str | None = None, **kw: Any)
         "template": "none",
         "height": height,
         "font": {"family": FONT_STACK, "size": 12, "color": "#222"},
-        "margin": {"l": 70, "r": 24, "t": 56 if title else 36, "b": 48},
+        "margin": {"l": 70, "r": 48, "t": 56 if title else 36, "b": 48},
         "paper_bgcolor": "white",
         "plot_bgcolor": "white",
         "legend": {"orientation": "h", "y": 1.0, "x": 0.0, "yanchor": "bottom"},
+        # a vertical toolbar at the right edge, clear of the legend along the top
+        "modebar": {"orientation": "v"},
         "hovermode": "x unified",
     }
     if title:

@@ -12,7 +12,7 @@ from pipeline_helpers import small_run as _small_run
 from sysid.batch import load_pipeline, results_rows
 from sysid.batch.page import render_batch_page
 
-REPORT_SECTIONS = ("data", "derivatives", "models", "comparison", "plots", "provenance")
+REPORT_SECTIONS = ("verdict", "data", "derivatives", "models", "comparison", "plots", "provenance")
 
 
 class _Sections(HTMLParser):

@@ -24,7 +24,7 @@ The protocol (fixed; a change to it changes `PROTOCOL_VERSION` and the committed
   largest relative deviation from the first seed's value, is reported per family and score;
   the committed table is the first seed's. The physics families are deterministic.
 
-Run as ``python bench/accuracy.py`` (all six folds, three seeds: 1939 s on 2 cores shared with
+Run as ``python bench/accuracy.py`` (all six folds, three seeds: 1965 s on 2 cores shared with
 other work) or ``--quick`` (the ``figure8`` fold, first seed only: 121 s there), ``--out FILE``
 to write the results (``bench/results/accuracy.json`` is the committed copy), ``--param
 FAMILY.KEY=VALUE`` to change a family's hyperparameter, ``--family NAME`` to fit only some

@@ -14,6 +14,8 @@ from collections.abc import Iterator
 from pathlib import Path
 
 __all__ = [
+    "DEFAULT_DIR_MODE",
+    "DEFAULT_FILE_MODE",
     "atomic_dir",
     "atomic_path",
     "atomic_write_bytes",
@@ -21,6 +23,19 @@ __all__ = [
     "replace_tree",
     "staging_dir",
 ]
+
+
+def _umask() -> int:
+    # The only way to read the umask is to set it; done once, at import, before any thread.
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+# What open() and mkdir() would give under the user's umask: mkstemp and mkdtemp make their
+# files and folders private (0o600, 0o700), which a renamed output must not keep.
+DEFAULT_FILE_MODE = 0o666 & ~_umask()
+DEFAULT_DIR_MODE = 0o777 & ~_umask()
 
 
 @contextlib.contextmanager
@@ -32,8 +47,8 @@ def atomic_path(path: str | os.PathLike[str], *, mode: int | None = None) -> Ite
     path
         The file to produce. Its folder is created.
     mode
-        Permission bits for the result. ``mkstemp`` makes files private (0o600); give 0o644 for a
-        file meant to be shared.
+        Permission bits for the result; default what the user's umask gives a new file
+        (`DEFAULT_FILE_MODE`, 0o644 under umask 022).
 
     Examples
     --------
@@ -51,8 +66,7 @@ def atomic_path(path: str | os.PathLike[str], *, mode: int | None = None) -> Ite
     tmp = Path(name)
     try:
         yield tmp
-        if mode is not None:
-            os.chmod(tmp, mode)
+        os.chmod(tmp, DEFAULT_FILE_MODE if mode is None else mode)
         os.replace(tmp, path)
     except BaseException:
         tmp.unlink(missing_ok=True)
@@ -107,7 +121,7 @@ def staging_dir(path: str | os.PathLike[str]) -> Iterator[Path]:
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    staging = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent))
+    staging = _made_dir(path)
     try:
         yield staging
     finally:
@@ -128,13 +142,20 @@ def atomic_dir(path: str | os.PathLike[str]) -> Iterator[Path]:
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    staging = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent))
+    staging = _made_dir(path)
     try:
         yield staging
     except BaseException:
         shutil.rmtree(staging, ignore_errors=True)
         raise
     replace_tree(staging, path)
+
+
+def _made_dir(path: Path) -> Path:
+    """A new empty folder beside ``path``, with the permissions the user's umask gives."""
+    staging = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent))
+    os.chmod(staging, DEFAULT_DIR_MODE)
+    return staging
 
 
 def replace_tree(built: Path, path: Path) -> None:

@@ -33,6 +33,33 @@ def test_atomic_write_sets_the_mode_asked_for(tmp_path: Path):
     assert stat.S_IMODE(os.stat(target).st_mode) == 0o644
 
 
+def _umask() -> int:
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+def test_files_and_folders_get_the_permissions_of_the_users_umask(tmp_path: Path):
+    target = atomic_write_text(tmp_path / "metrics.json", "{}")
+    assert stat.S_IMODE(os.stat(target).st_mode) == 0o666 & ~_umask()  # 0o644 under 022
+    with atomic_dir(tmp_path / "data") as staging:
+        (staging / "part-0.parquet").write_text("x")
+    assert stat.S_IMODE(os.stat(tmp_path / "data").st_mode) == 0o777 & ~_umask()
+
+
+def test_simulated_logs_are_readable_by_others_under_umask_022(tmp_path: Path):
+    from sysid.cli import main
+
+    if _umask() != 0o022:
+        pytest.skip("the check is for umask 022")
+    for name, fmt in (("f.csv", "csv"), ("f.ulg", "ulog")):
+        out = str(tmp_path / name)
+        assert main(["simulate", "-o", out, "--format", fmt, "--duration", "12"]) == 0
+        assert stat.S_IMODE(os.stat(tmp_path / name).st_mode) == 0o644
+        sidecar = tmp_path / f"{name}.sim.json"
+        assert stat.S_IMODE(os.stat(sidecar).st_mode) == 0o644
+
+
 def test_atomic_dir_replaces_a_folder_whole(tmp_path: Path):
     out = tmp_path / "bag"
     out.mkdir()

@@ -46,3 +46,11 @@ def test_the_validate_window_budget_default_is_the_library_default():
 def test_the_app_module_stays_small():
     path = Path(__file__).resolve().parents[1] / "sysid" / "cli" / "__init__.py"
     assert len(path.read_text().splitlines()) <= 200
+
+
+def test_ingest_to_a_file_that_is_not_parquet_is_bad_usage_and_writes_nothing(tmp_path, capsys):
+    out = tmp_path / "x.csv"
+    code = main(["ingest", str(FIXTURES / "circle.csv"), "-o", str(out)])
+    assert code == 2
+    assert "x.parquet" in capsys.readouterr().err
+    assert not out.exists()

@@ -13,6 +13,9 @@ from sysid.cli.options import MsgDir, Namespace, Quiet, RosDistro, parse_options
 from sysid.cli.printing import print_summary
 from sysid.cli.progress_view import ProgressView
 
+# Suffixes of files that are not Parquet: `-o x.csv` must not silently make a folder "x.csv".
+_FILE_SUFFIXES = {".csv", ".json", ".ulg", ".bin", ".bag", ".db3", ".mcap", ".txt", ".html"}
+
 
 def ingest(
     logs: Annotated[list[Path], typer.Argument(help="log files or ROS2 bag folders")],
@@ -60,6 +63,12 @@ def ingest(
     from sysid.ingest import IngestOptions, ingest_log
     from sysid.progress import emit
 
+    if output.suffix.lower() in _FILE_SUFFIXES:
+        raise typer.BadParameter(
+            f"{output}: ingest writes Parquet, one OUT.parquet or a folder; "
+            f"use {output.with_suffix('.parquet')} or a folder name without {output.suffix}",
+            param_hint="-o",
+        )
     resolved = {p.resolve() for p in logs}
     if output.resolve() in resolved:
         raise typer.BadParameter("the output would overwrite an input log", param_hint="-o")

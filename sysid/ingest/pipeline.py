@@ -238,6 +238,11 @@ class _Aligned:
     # Per kept segment: the NED height of the ground it rested on, None without a rest.
     rest_levels: list[float | None] = field(default_factory=list)
 
+    @functools.cached_property
+    def contact_findings(self) -> list[dict[str, Any]]:
+        """The ground contacts' findings, for the metadata and the summary alike."""
+        return _contact_findings(self.airborne)
+
 
 def _ingest_log(path: Path, options: IngestOptions) -> IngestResult:
     read = _read_and_map(path, options)
@@ -398,7 +403,7 @@ def _datasets(
     streams = [s.to_dict() for s in alignment.streams]
     gaps = [g for s in streams for g in s["gaps_s"]]
     problems = [f.to_dict() for f in consistency.problems(aligned.findings)]
-    problems += read.mapped.findings + _contact_findings(aligned.airborne)
+    problems += read.mapped.findings + aligned.contact_findings
     repairs = tuple(RepairMeta.from_json(r.to_dict()) for r in read.mapped.repairs)
     truth = read.truth
     datasets, seg_reports, deriv_settings = [], [], {}
@@ -464,7 +469,7 @@ def _summary(
 ) -> IngestSummary:
     alignment = aligned.alignment
     findings = [f.to_dict() for f in aligned.findings] + read.mapped.findings
-    findings += _contact_findings(aligned.airborne)
+    findings += aligned.contact_findings
     if any(seg.near_ground_fraction is None for seg in seg_reports):
         findings.append(_no_rest_finding(options))
     return IngestSummary(
@@ -637,18 +642,9 @@ def _no_rest_finding(options: IngestOptions) -> dict[str, Any]:
 
 
 def _finding(check: str, signal: str, axis: str, problem: str, message: str) -> dict[str, Any]:
-    """A finding in the layout of `sysid.prep.consistency.Finding` (nothing compared)."""
-    return {
-        "check": check,
-        "signal": signal,
-        "axis": axis,
-        "factor": None,
-        "offset_s": None,
-        "correlation": None,
-        "offset_std_s": None,
-        "problem": problem,
-        "message": message,
-    }
+    """A finding in the metadata's layout (`sysid.prep.consistency.Finding`), nothing compared."""
+    nan = float("nan")
+    return consistency.Finding(check, signal, axis, nan, nan, nan, nan, problem, message).to_dict()
 
 
 def profile_matches(

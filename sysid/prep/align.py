@@ -212,7 +212,7 @@ def align(
     # Euler angles are pointwise: one conversion for the grid, not one per segment.
     q_grid = np.column_stack([columns[c] for c in ("qw", "qx", "qy", "qz")])
     euler_grid = quat_to_euler(q_grid)
-    for lo, hi in _runs(valid):
+    for lo, hi in true_runs(valid):
         duration = (hi - lo - 1) / rate_hz
         if duration < min_segment_s:
             if hi - lo > 0:
@@ -244,8 +244,14 @@ def _shifted(signal: Signal, offset_s: float) -> Signal:
     )
 
 
-def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
-    """Half-open index ranges of the runs of True in `mask`."""
+def true_runs(mask: np.ndarray) -> list[tuple[int, int]]:
+    """Half-open index ranges of the runs of True in `mask`.
+
+    Parameters
+    ----------
+    mask
+        ``(n,)`` booleans.
+    """
     padded = np.r_[False, mask, False].astype(np.int8)
     edges = np.flatnonzero(np.diff(padded))
     return list(zip(edges[::2].tolist(), edges[1::2].tolist(), strict=True))

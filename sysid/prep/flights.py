@@ -42,6 +42,7 @@ import numpy as np
 import pandas as pd
 
 from sysid.prep import ground
+from sysid.prep.align import true_runs
 
 if TYPE_CHECKING:
     from sysid.prep.align import Segment
@@ -131,13 +132,6 @@ def _has(frame: Segment | pd.DataFrame, name: str) -> bool:
     return name in frame.columns if isinstance(frame, pd.DataFrame) else name in frame
 
 
-def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
-    """Half-open index ranges of the runs of True in `mask`."""
-    padded = np.r_[False, mask, False].astype(np.int8)
-    edges = np.flatnonzero(np.diff(padded))
-    return list(zip(edges[::2].tolist(), edges[1::2].tolist(), strict=True))
-
-
 def _noise_std(values: np.ndarray) -> float:
     """Robust white-noise standard deviation from sample-to-sample changes (MAD / sqrt 2)."""
     steps = np.diff(values)
@@ -223,7 +217,7 @@ class _Rest:
 
 def _rests(z: np.ndarray, rest: np.ndarray, min_rows: int, *, lowest_only: bool) -> list[_Rest]:
     out = []
-    for a, b in _runs(rest):
+    for a, b in true_runs(rest):
         if b - a < min_rows:
             continue
         level = float(np.median(z[a:b]))
@@ -242,7 +236,7 @@ def _touchdown(
     running, of `min_rows` or more, in ``[lo, rest.end)`` (later, shorter hops are bounces;
     a fall with the motors cut is not flight); None if there is none."""
     up = ((rest.level_z_m - z[lo : rest.end]) > rest.up_m) & running[lo : rest.end]
-    long_runs = [(a, b) for a, b in _runs(up) if b - a >= min_rows]
+    long_runs = [(a, b) for a, b in true_runs(up) if b - a >= min_rows]
     return lo + long_runs[-1][1] if long_runs else None
 
 
@@ -318,6 +312,7 @@ def _without_contacts(
     vz = _column(frame, "vz") if _has(frame, "vz") else np.gradient(z, t)
     accel = ground.vertical_accel(t, vz)
     collective = collective_command(frame, controls)
+    tilt = _tilt_cos(frame)
     out, contacts = [], []
     for flight in flights:
         if flight.rest_level_z_m is None:
@@ -325,9 +320,7 @@ def _without_contacts(
             continue
         rows = slice(flight.start, flight.end)
         if np.isfinite(collective[rows]).all():
-            residual, spread = ground.thrust_residual(
-                accel[rows], collective[rows], _tilt_cos(frame)[rows]
-            )
+            residual, spread = ground.thrust_residual(accel[rows], collective[rows], tilt[rows])
         else:  # no commands: the acceleration's own spread
             residual = accel[rows] - np.median(accel[rows])
             spread = ground.robust_std(residual)

@@ -39,6 +39,7 @@ from scipy.signal import savgol_filter
 
 from sysid.dataset import FlightDataset
 from sysid.frames import GRAVITY_M_S2
+from sysid.prep.align import true_runs
 
 ACCEL_WINDOW_S = 0.11  # the held-out targets' Savitzky-Golay window
 CONTACT_HEIGHT_M = 0.3  # an arm tip of a 0.6 m frame touches down with the centre this high
@@ -155,12 +156,6 @@ def robust_std(values: np.ndarray) -> float:
     return float(1.4826 * np.median(np.abs(values - np.median(values))))
 
 
-def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
-    padded = np.r_[False, mask, False].astype(np.int8)
-    edges = np.flatnonzero(np.diff(padded))
-    return list(zip(edges[::2].tolist(), edges[1::2].tolist(), strict=True))
-
-
 def find_contacts(
     t: np.ndarray,
     height_m: np.ndarray,
@@ -191,7 +186,7 @@ def find_contacts(
         return []
     extent = size > max(EXTENT_SIGMAS * spread, EXTENT_FLOOR_G * GRAVITY_M_S2)
     contacts = []
-    for a, b in _runs(extent | hits):
+    for a, b in true_runs(extent | hits):
         if not hits[a:b].any():
             continue
         peak = a + int(np.argmax(np.where(hits[a:b], size[a:b], -np.inf)))
@@ -337,7 +332,7 @@ def without_near_ground(
             source.append(k)
             continue
         away = ~ds.frame["near_ground"].to_numpy(dtype=bool)
-        for a, b in _runs(away):
+        for a, b in true_runs(away):
             if b - a >= min_samples:
                 part = ds.frame.iloc[a:b].reset_index(drop=True)
                 stretches.append(FlightDataset(part, ds.meta))

@@ -12,7 +12,7 @@ from sysid.sim.fixtures import FIXTURES_DIR
 def data(tmp_path_factory):
     out = tmp_path_factory.mktemp("data") / "data"
     logs = [str(FIXTURES_DIR / n) for n in ("circle.csv", "figure8.ulg", "sine_xy_mavros.bag")]
-    assert main(["ingest", *logs, "--deriv", "savgol", "--rate", "100", "-o", str(out)]) == 0
+    assert main(["ingest", *logs, "--deriv", "savgol", "--rate-hz", "100", "-o", str(out)]) == 0
     return out
 
 
@@ -24,7 +24,7 @@ def test_fit_prints_one_step_rmse_per_group_and_saves_the_model(data, tmp_path, 
     assert code == 0
     output = capsys.readouterr().out
     assert "one-step RMSE on the validation flights" in output
-    for column in ("accel", "angular_accel", "d_vz"):
+    for column in ("accel", "ang. accel", "d_vz"):
         assert column in output
     manifest = json.loads((tmp_path / "gb" / "model.json").read_text())
     assert manifest["family"] == "greybox"
@@ -55,7 +55,7 @@ def test_fitting_a_log_without_controls_is_a_clear_error(tmp_path, capsys):
 
 
 def test_fit_with_an_unknown_family_lists_the_known_ones(data, tmp_path, capsys):
-    assert main(["fit", str(data), "--model", "gp", "-o", str(tmp_path / "x")]) == 1
+    assert main(["fit", str(data), "--model", "gp", "-o", str(tmp_path / "x")]) == 2
     assert "nn-bansal" in capsys.readouterr().err
 
 
@@ -67,7 +67,7 @@ def test_fit_takes_a_familys_hyperparameter_and_names_an_unknown_one(data, tmp_p
     assert manifest["hyperparameters"]["angular_targets"] == "rates"
     assert main([*args, "--param", "gp.depth=3"]) == 2
     assert "unknown family 'gp'" in capsys.readouterr().err
-    assert main([*args, "--param", "greybox.no_such_setting=1"]) == 1
+    assert main([*args, "--param", "greybox.no_such_setting=1"]) == 2
     assert "no_such_setting" in capsys.readouterr().err
 
 

@@ -19,7 +19,8 @@ def fitted(tmp_path_factory):
     root = tmp_path_factory.mktemp("progress")
     train = root / "train"
     log = str(FIXTURES_DIR / "circle.csv")
-    assert main(["ingest", log, "--rate", "100", "--deriv", "savgol", "-o", str(train), "-q"]) == 0
+    args = ["ingest", log, "--rate-hz", "100", "--deriv", "savgol", "-o", str(train), "-q"]
+    assert main(args) == 0
     assert main(["fit", str(train), "--model", "linear", "-o", str(root / "linear"), "-q"]) == 0
     return root
 

@@ -21,9 +21,9 @@ def fitted(tmp_path_factory):
     root = tmp_path_factory.mktemp("cli")
     train, val = root / "train", root / "val"
     logs = [str(FIXTURES_DIR / n) for n in ("circle.csv", "figure8.ulg")]
-    assert main(["ingest", *logs, "--rate", "100", "--deriv", "savgol", "-o", str(train)]) == 0
+    assert main(["ingest", *logs, "--rate-hz", "100", "--deriv", "savgol", "-o", str(train)]) == 0
     held = str(FIXTURES_DIR / "sine_xy_mavros.bag")
-    assert main(["ingest", held, "--rate", "100", "--deriv", "savgol", "-o", str(val)]) == 0
+    assert main(["ingest", held, "--rate-hz", "100", "--deriv", "savgol", "-o", str(val)]) == 0
     for family in ("linear", "greybox"):
         code = main(["fit", str(train), "--val", str(val), "--model", family,
                      "-o", str(root / "models" / family)])  # fmt: skip

@@ -10,6 +10,7 @@ Exit codes: 0 success, 1 a data or user error (a `SysidError`, message on stderr
 
 from __future__ import annotations
 
+import os
 import sys
 
 import typer
@@ -17,6 +18,7 @@ from rich.markup import escape
 
 from sysid.cli import batch, control, demo, fit, ingest, inspect, report, simulate, validate
 from sysid.cli.console import err, out
+from sysid.cli.options import SysidCommand, SysidGroup
 from sysid.cli.printing import print_fit_report, print_metrics, print_summary
 from sysid.cli.progress_view import ProgressView
 from sysid.errors import SysidError
@@ -39,11 +41,15 @@ app = typer.Typer(
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
+    cls=SysidGroup,
 )
 # Each module's function of its own name, in the order `sysid --help` lists them.
 COMMANDS = (inspect, ingest, simulate, batch, demo, fit, validate, report, control)
 for _module in COMMANDS:
-    app.command()(getattr(_module, _module.__name__.rpartition(".")[2]))
+    app.command(cls=SysidCommand)(getattr(_module, _module.__name__.rpartition(".")[2]))
+
+
+_BLAS_THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "BLIS_NUM_THREADS")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -54,12 +60,22 @@ def main(argv: list[str] | None = None) -> int:
     argv
         The arguments after ``sysid``; default the process's own.
     """
-    from threadpoolctl import threadpool_limits
+    import contextlib
 
+    # sysid's linear algebra is on small matrices, where BLAS threads cost far more than they
+    # save (a 200x200 Cholesky: 0.2 ms on one thread, 0.3 s with two on a busy box). The
+    # commands load numpy themselves (`sysid --help` stays fast), so BLAS is limited by the
+    # variables it reads when it loads; where it is loaded already (tests calling `main`), in
+    # place.
+    for name in _BLAS_THREAD_VARIABLES:
+        os.environ.setdefault(name, "1")
+    limit: contextlib.AbstractContextManager[object] = contextlib.nullcontext()
+    if "numpy" in sys.modules:
+        from threadpoolctl import threadpool_limits
+
+        limit = threadpool_limits(limits=1, user_api="blas")
     try:
-        # sysid's linear algebra is on small matrices, where BLAS threads cost far more than
-        # they save (a 200x200 Cholesky: 0.2 ms on one thread, 0.3 s with two on a busy box).
-        with threadpool_limits(limits=1, user_api="blas"):
+        with limit:
             # Outside standalone mode click returns the code of a `typer.Exit` instead.
             code = app(args=argv, standalone_mode=False, prog_name="sysid")
     except SysidError as error:

@@ -9,7 +9,15 @@ import typer
 from rich.markup import escape
 
 from sysid.cli.console import out
-from sysid.cli.options import MsgDir, Namespace, Quiet, RosDistro, parse_options, parse_tags
+from sysid.cli.options import (
+    MsgDir,
+    Namespace,
+    Quiet,
+    RosDistro,
+    deprecated_options,
+    parse_options,
+    parse_tags,
+)
 from sysid.cli.printing import print_summary
 from sysid.cli.progress_view import ProgressView
 
@@ -17,14 +25,15 @@ from sysid.cli.progress_view import ProgressView
 _FILE_SUFFIXES = {".csv", ".json", ".ulg", ".bin", ".bag", ".db3", ".mcap", ".txt", ".html"}
 
 
+@deprecated_options({"--rate": "--rate-hz"})
 def ingest(
     logs: Annotated[list[Path], typer.Argument(help="log files or ROS2 bag folders")],
     output: Annotated[Path, typer.Option("-o", "--output", help="OUT.parquet or a folder")],
     profile: Annotated[str, typer.Option(help="profile name, or auto")] = "auto",
     mapping: Annotated[Path | None, typer.Option(help="your own mapping profile (TOML)")] = None,
     vehicle: Annotated[str | None, typer.Option(help="vehicle name or TOML file")] = None,
-    rate: Annotated[
-        float | None, typer.Option(help="grid rate in Hz (default: from the log)")
+    rate_hz: Annotated[
+        float | None, typer.Option("--rate-hz", help="grid rate in Hz (default: from the log)")
     ] = None,
     deriv: Annotated[str, typer.Option(help="fd, central, savgol or rts")] = "rts",
     deriv_opt: Annotated[
@@ -76,7 +85,7 @@ def ingest(
         profile=profile,
         mapping=mapping,
         vehicle=vehicle,
-        rate_hz=rate,
+        rate_hz=rate_hz,
         deriv=deriv,
         deriv_options=parse_options(deriv_opt or []),
         controls=controls,

@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from rich import box
 from rich.markup import escape
 from rich.table import Table
 
@@ -20,6 +22,7 @@ if TYPE_CHECKING:
     from sysid.validate.verdict import Verdict
 
 __all__ = [
+    "new_table",
     "print_batch_verdict",
     "print_excitation",
     "print_fit_report",
@@ -32,11 +35,39 @@ __all__ = [
 ]
 
 
+def new_table(title: str, columns: Sequence[str], *, left: Sequence[str] = ("model",)) -> Table:
+    """A table that fits an 80-column terminal, or wraps: no outer edge and no vertical rules,
+    one space between columns, and text that wraps (or folds) rather than ends in "…". The
+    first column (a model's or a stream's name) is never wrapped or cut.
+
+    Parameters
+    ----------
+    title
+        The table's title (rich markup).
+    columns
+        The column headers, in order.
+    left
+        The headers of the columns justified left; the others are numbers, justified right.
+    """
+    table = Table(
+        title=title, title_justify="left", box=box.SIMPLE_HEAD, pad_edge=False,
+        collapse_padding=True, show_edge=False,
+    )  # fmt: skip
+    for i, column in enumerate(columns):
+        table.add_column(
+            column, justify="left" if column in left or i == 0 else "right",
+            no_wrap=i == 0, overflow="fold",
+        )  # fmt: skip
+    return table
+
+
 def print_log_overview(log: Path, overview: LogOverview) -> None:
     """A log's streams (or CSV column groups): type, count, rate and the first fields."""
-    table = Table(title=f"{escape(str(log))} ({overview.format})", title_justify="left")
-    for column in ("stream", "type", "count", "rate (Hz)", "fields"):
-        table.add_column(column, overflow="fold")
+    table = new_table(
+        f"{escape(str(log))} ({overview.format})",
+        ("stream", "type", "count", "rate (Hz)", "fields"),
+        left=("type", "fields"),
+    )
     for info in overview.streams:
         fields = ", ".join(info.fields[:4]) + (
             f" (+{len(info.fields) - 4})" if len(info.fields) > 4 else ""
@@ -85,13 +116,11 @@ def print_excitation(table: ExcitationTable) -> None:
         if exc is None or not exc.summary:
             out.print(f"excitation of segment {seg.segment}: no controls, no score")
             continue
-        rows = Table(
-            title=f"excitation, segment {seg.segment} ({seg.start_s:.1f}-{seg.end_s:.1f} s, "
+        rows = new_table(
+            f"excitation, segment {seg.segment} ({seg.start_s:.1f}-{seg.end_s:.1f} s, "
             f"{exc.window_s:g} s windows)",
-            title_justify="left",
+            ("axis", "excited", "median score", "threshold", "best window"),
         )
-        for column in ("axis", "excited", "median score", "threshold", "best window"):
-            rows.add_column(column, justify="left" if column == "axis" else "right")
         thresholds = exc.thresholds or {}
         for axis, row in exc.summary.items():
             best = row.get("best_start_s")
@@ -110,9 +139,10 @@ def print_summary(summary: IngestSummary) -> None:
         f"[bold]{escape(str(s.path))}[/bold]: {s.format}, profile {escape(s.profile)} "
         f"({escape(s.profile_reason)}), vehicle {escape(s.vehicle)}"
     )
-    streams = Table(title="streams", title_justify="left")
-    for column in ("signal", "stream", "samples", "rate (Hz)", "time", "gaps"):
-        streams.add_column(column)
+    streams = new_table(
+        "streams", ("signal", "stream", "samples", "rate (Hz)", "time", "gaps"),
+        left=("stream", "time"),
+    )  # fmt: skip
     for st in s.streams:
         streams.add_row(
             st.group, escape(st.stream), str(st.count), f"{st.rate_hz:.1f}",
@@ -158,14 +188,12 @@ def print_summary(summary: IngestSummary) -> None:
 def print_fit_report(report: FitReport) -> None:
     """One-step RMSE per derivative group, with the aggregates, one row per family."""
     where = "validation" if report.evaluated_on == "val" else "training (no validation given)"
-    table = Table(title=f"one-step RMSE on the {where} flights", title_justify="left")
     columns = ["accel", "angular_accel", "d_vx", "d_vy", "d_vz", "d_wx", "d_wy", "d_wz"]
-    table.add_column("model", no_wrap=True)
-    for column in (*columns, "fit (s)"):
-        table.add_column(column, justify="right", no_wrap=True)
+    headers = ["accel", "ang. accel", *columns[2:], "fit s"]
+    table = new_table(f"one-step RMSE on the {where} flights", ["model", *headers])
     for name, summary in report.models.items():
         fit_s = f"{summary.fit_time_s:.1f}" if summary.fit_time_s is not None else "-"
-        table.add_row(escape(name), *(f"{summary.rmse[c]:.4g}" for c in columns), fit_s)
+        table.add_row(escape(name), *(f"{summary.rmse[c]:.3g}" for c in columns), fit_s)
     out.print(table)
     for name, summary in report.models.items():
         for note in summary.notes:
@@ -194,9 +222,11 @@ def print_verdict(verdict: Verdict, title: str = "which model to use") -> None:
         The table's title.
     """
     h = f"{verdict.horizon_s:g}"
-    table = Table(title=f"{title} (primary: {verdict.primary_label})", title_justify="left")
-    for column in ("model", f"pos {h} s", f"att {h} s", "accel 1-step", "ang. 1-step", "for"):
-        table.add_column(column, justify="left" if column in ("model", "for") else "right")
+    table = new_table(
+        f"{title} (primary: {verdict.primary_label})",
+        ("model", f"pos {h} s", f"att {h} s", "accel 1-step", "ang. 1-step", "for"),
+        left=("for",),
+    )
 
     def number(value: float | None) -> str:
         return "-" if value is None else f"{value:.3g}"
@@ -242,10 +272,11 @@ def print_metrics(metrics: Metrics, horizon_s: float | None = None) -> None:
     `sysid.validate.verdict.DEFAULT_HORIZON_S`)."""
     from sysid.validate.verdict import DEFAULT_HORIZON_S, verdict
 
-    table = Table(title="validation on the held-out flights", title_justify="left")
-    for column in ("model", "accel", "ang. accel", "pos 0.1 s", "pos 0.5 s", "pos 1 s",
-                   "diverged", "SCP pos", "SCP ctrl", "SCP conv."):  # fmt: skip
-        table.add_column(column, justify="left" if column == "model" else "right")
+    table = new_table(
+        "validation on the held-out flights",
+        ("model", "accel", "ang. accel", "pos 0.1 s", "pos 0.5 s", "pos 1 s", "div.",
+         "SCP pos", "SCP ctrl", "SCP conv."),
+    )  # fmt: skip
 
     def number(value: float | None, digits: int = 3) -> str:
         return "-" if value is None else f"{value:.{digits}f}"
@@ -267,7 +298,10 @@ def print_metrics(metrics: Metrics, horizon_s: float | None = None) -> None:
             f"scored away from the ground: {near['dropped_samples']} near-ground samples of "
             f"{near['of']} left out"
         )
-    out.print("units: m/s^2, rad/s^2, m; SCP control error as a fraction of the command range")
+    out.print(
+        "units: m/s^2, rad/s^2, m; div.: rollouts that diverged; SCP control error as a "
+        "fraction of the command range"
+    )
     print_verdict(verdict(metrics, DEFAULT_HORIZON_S if horizon_s is None else horizon_s))
 
 

@@ -10,8 +10,10 @@ import typer
 from rich.markup import escape
 
 from sysid.cli.console import err, out
+from sysid.cli.options import deprecated_options
 
 
+@deprecated_options({"--horizon-s": "--horizon"})
 def report(
     model_dirs: Annotated[list[Path], typer.Argument(help="model folders (or a folder of them)")],
     data: Annotated[list[Path], typer.Option("--data", help="held-out datasets, repeatable")],
@@ -25,7 +27,7 @@ def report(
     horizon_s: Annotated[
         float,
         typer.Option(
-            "--horizon-s", min=0.01, help="horizon (s) of the primary metric that picks the model"
+            "--horizon", min=0.01, help="horizon (s) of the primary metric that picks the model"
         ),
     ] = 0.5,
 ) -> None:

@@ -45,16 +45,16 @@ def validate(
     ] = DEFAULT_SCP_SOLVER,
 ) -> None:
     """Validate models on held-out flights: one-step RMSE, rollouts, SCP; write metrics.json."""
+    if max_windows < 0 or workers < 1:
+        raise typer.BadParameter("--max-windows must be >= 0 and --workers >= 1")
+    if solver not in SCP_SOLVERS:
+        raise typer.BadParameter(f"--solver {solver!r}; use {' or '.join(SCP_SOLVERS)}")
     import functools
 
     import torch
 
     from sysid.validate import validate_metrics, write_metrics
 
-    if max_windows < 0 or workers < 1:
-        raise typer.BadParameter("--max-windows must be >= 0 and --workers >= 1")
-    if solver not in SCP_SOLVERS:
-        raise typer.BadParameter(f"--solver {solver!r}; use {' or '.join(SCP_SOLVERS)}")
     torch.set_num_threads(1)  # small batched nets: threads cost more than they save
     scp = None
     if scp_steps > 0:

@@ -158,7 +158,7 @@ def align(
     if rate_hz is None:
         rate_hz, rate_source = default_rate_hz(mapped), "fastest position/attitude stream"
     if not rate_hz > 0:
-        raise IngestError(f"--rate must be positive, got {rate_hz}")
+        raise IngestError(f"--rate-hz must be positive, got {rate_hz}")
     step_ns = int(round(1e9 / rate_hz))
     origin_ns = int(min(int(s.t_ns[0]) for s in mapped.raw.streams.values() if len(s.t_ns)))
     origin_ns = min(origin_ns, min(int(s.t_ns[0]) for s in signals))

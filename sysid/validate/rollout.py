@@ -228,7 +228,7 @@ def common_dt(datasets: Sequence[FlightDataset]) -> float:
         if abs(dt - ref) > DT_TOLERANCE * ref:
             raise ValidationError(
                 f"flights have different time steps: {datasets[0].name} {ref:.6g} s, "
-                f"{ds.name} {dt:.6g} s; resample them to one rate (sysid ingest --rate HZ)"
+                f"{ds.name} {dt:.6g} s; resample them to one rate (sysid ingest --rate-hz HZ)"
             )
     return float(ref)
 

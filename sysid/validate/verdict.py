@@ -1,7 +1,7 @@
 """Which model to use: one primary metric, one rule, shared by the terminal and the report.
 
 The primary metric is the open-loop rollout's mean position error at a horizon the user sets
-(`DEFAULT_HORIZON_S`, 0.5 s; ``sysid report --horizon-s S``, ``[report] horizon_s``): it is
+(`DEFAULT_HORIZON_S`, 0.5 s; ``sysid report --horizon S``, ``[report] horizon_s``): it is
 what a model is for (predicting where the vehicle goes), and, unlike a one-step error at 100 Hz,
 a baseline that repeats the last sample does not win it for free. One-step RMSEs are secondary
 and shown beside it. Where no rollout was computed, the one-step accel RMSE is the metric, and

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import shutil
 from pathlib import Path
 
@@ -32,29 +33,81 @@ def browser():
     return webdriver.Chrome(options=options, service=service)
 
 
+def checkout_files() -> dict[Path, int]:
+    """The files, with their modification times, of the checkout's folders the demo reads or
+    once wrote to (reports/, pipelines/, fixtures/)."""
+    folders = [REPO / "reports", REPO / "pipelines", REPO / "fixtures"]
+    return {p: p.stat().st_mtime_ns for f in folders for p in f.rglob("*") if p.is_file()}
+
+
 @pytest.fixture(scope="module")
-def demo_report():
+def demo_run(tmp_path_factory):
+    """`sysid demo` run from a folder outside the checkout: (that folder, checkout files before,
+    checkout files after)."""
     from sysid.cli import main
 
-    out = REPO / "reports" / "demo.html"
-    assert main(["demo"]) == 0
+    cwd = tmp_path_factory.mktemp("elsewhere")
+    before = checkout_files()
+    old = os.getcwd()
+    os.chdir(cwd)
+    try:
+        assert main(["demo"]) == 0
+    finally:
+        os.chdir(old)
+    return cwd, before, checkout_files()
+
+
+@pytest.fixture(scope="module")
+def demo_out(demo_run):
+    return demo_run[0] / "reports" / "demo"
+
+
+@pytest.fixture(scope="module")
+def demo_report(demo_out):
+    out = demo_out / "report.html"
     assert out.exists()
     return out
 
 
-def test_demo_runs_every_input_format_and_every_model_family(demo_report):
+def test_demo_writes_under_the_current_directory_and_nothing_into_the_checkout(demo_run):
+    cwd, before, after = demo_run
+    assert (cwd / "reports" / "demo" / "metrics.json").exists()
+    changed = sorted(str(p) for p in set(before) ^ set(after)) + sorted(
+        str(p) for p in set(before) & set(after) if before[p] != after[p]
+    )
+    assert changed == []
+
+
+def test_demo_writes_under_o_dir(tmp_path, monkeypatch):
+    import inspect
+
+    from sysid.batch.demo import DEMO_OUTPUT
+    from sysid.cli.demo import demo
+
+    # the command's default is the library's (the command cannot import it before it runs)
+    assert inspect.signature(demo).parameters["output"].default == DEMO_OUTPUT
+    seen = {}
+    monkeypatch.setattr("sysid.batch.run_demo", lambda **kw: seen.update(kw))
+    monkeypatch.setattr("sysid.cli.demo.print_pipeline_result", lambda result: None)
+    from sysid.cli import main
+
+    assert main(["demo", "-o", str(tmp_path / "mine")]) == 0
+    assert seen["output"] == tmp_path / "mine"
+
+
+def test_demo_runs_every_input_format_and_every_model_family(demo_report, demo_out):
     import json
 
     from sysid.batch import read_results
 
-    batch = json.loads((REPO / "reports" / "demo" / "metrics.json").read_text())
+    batch = json.loads((demo_out / "metrics.json").read_text())
     comparison = batch["groups"]["generic_x"]["comparison"]
     assert set(comparison["models"]) == {
         "linear", "greybox", "nn-bansal", "nn-deep", "hybrid", "greybox-wind", "nn-adaptive",
         "naive-cv", "naive-ca",
     }  # fmt: skip
     assert batch["failures"] == {}
-    results = read_results(REPO / "reports" / "demo" / "results")
+    results = read_results(demo_out / "results")
     assert {"circle", "figure8", "sine_xy_mavros", "sine_yz_px4", "waypoints_mavros"} <= set(
         results["flight"].to_pylist()
     )
@@ -63,10 +116,10 @@ def test_demo_runs_every_input_format_and_every_model_family(demo_report):
         assert flight in html
 
 
-def test_demo_models_beat_naive_cv_clearly_and_are_checked_against_the_truth(demo_report):
+def test_demo_models_beat_naive_cv_clearly_and_are_checked_against_the_truth(demo_report, demo_out):
     import json
 
-    batch = json.loads((REPO / "reports" / "demo" / "metrics.json").read_text())
+    batch = json.loads((demo_out / "metrics.json").read_text())
     comparison = batch["groups"]["generic_x"]["comparison"]
     rmse = {n: m["one_step_rmse"]["angular_accel"] for n, m in comparison["models"].items()}
     naive = rmse.pop("naive-cv")
@@ -83,10 +136,10 @@ def test_demo_models_beat_naive_cv_clearly_and_are_checked_against_the_truth(dem
     assert "against the simulator" in demo_report.read_text()
 
 
-def test_demo_adapts_to_its_held_out_wind_flight_and_beats_naive_cv(demo_report):
+def test_demo_adapts_to_its_held_out_wind_flight_and_beats_naive_cv(demo_report, demo_out):
     import json
 
-    batch = json.loads((REPO / "reports" / "demo" / "metrics.json").read_text())
+    batch = json.loads((demo_out / "metrics.json").read_text())
     comparison = batch["groups"]["generic_x"]["comparison"]
     assert comparison["adapt_s"] == 2.0 and comparison["adapt_mode"] == "online"
     models = comparison["models"]
@@ -123,7 +176,7 @@ def test_demo_report_loads_without_errors_and_every_plot_draws(demo_report):
         assert drawn == total, f"{total - drawn} of {total} plots did not draw"
         errors = [entry for entry in driver.get_log("browser") if entry["level"] == "SEVERE"]
         assert errors == [], errors
-        screenshot = REPO / "reports" / "demo.png"
+        screenshot = demo_report.parent / "demo.png"
         driver.save_screenshot(str(screenshot))
         print(f"screenshot: {screenshot}")
     finally:

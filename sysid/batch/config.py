@@ -240,6 +240,17 @@ class Pipeline:
     conditions: ConditionSpec = field(default_factory=ConditionSpec)
     report_horizon_s: float = 0.5
 
+    def with_output(self, output: str | os.PathLike[str]) -> Pipeline:
+        """This pipeline writing under `output` instead, its report as ``<output>/report.html``.
+
+        Parameters
+        ----------
+        output
+            The output folder.
+        """
+        out = Path(output)
+        return dataclasses.replace(self, output=out, report_path=out / "report.html")
+
     def log_paths(self) -> list[Path]:
         """Every matched log, in the order of the ``[[logs]]`` tables."""
         return [p for group in self.logs for p in group.paths]
@@ -483,8 +494,9 @@ def _parse_models(
     families_raw = models_raw.get("families", "all")
     if families_raw == "all":
         families = tuple(ALL_MODELS)
-    else:
-        families = _strings(families_raw, "models.families", path)
+    else:  # a list, or one string of names separated by commas (as `sysid fit --model`)
+        written = _strings(families_raw, "models.families", path)
+        families = tuple(f.strip() for names in written for f in names.split(","))
     unknown = [f for f in families if f not in ALL_MODELS]
     if unknown or not families:
         raise PipelineError(

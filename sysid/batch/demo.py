@@ -1,9 +1,15 @@
 """``sysid demo``: the bundled demo pipeline (every input format, every model family), then a
-short closed-loop run of the fitted grey-box (``sysid control``), shown in the same report."""
+short closed-loop run of the fitted grey-box (``sysid control``), shown in the same report.
+
+The pipeline and its fixtures are read from the checkout; everything is written under the
+folder the caller names (``sysid demo -o DIR``, default ``reports/demo`` under the current
+directory), never into the checkout from wherever it is run.
+"""
 
 from __future__ import annotations
 
 import json
+import os
 from collections.abc import Callable
 from pathlib import Path
 
@@ -15,11 +21,13 @@ from sysid.batch.steps import PipelineResult
 from sysid.errors import SysidError
 from sysid.progress import ProgressEvent
 
-__all__ = ["DEMO_CONTROL", "DEMO_PIPELINE", "REPO_DIR", "run_demo"]
+__all__ = ["DEMO_CONTROL", "DEMO_OUTPUT", "DEMO_PIPELINE", "REPO_DIR", "run_demo"]
 
-# The checkout the package runs from: the demo reads its fixtures and writes under reports/.
+# The checkout the package runs from: the demo reads its pipeline and fixtures there.
 REPO_DIR = Path(__file__).resolve().parents[2]
 DEMO_PIPELINE = REPO_DIR / "pipelines" / "demo.toml"
+# Where the demo writes by default, relative to the current directory.
+DEMO_OUTPUT = Path("reports") / "demo"
 # The demo's closed-loop run: LQR and MPC from the grey-box on a short figure-eight, calm and
 # in a 2 m/s wind; short, so that the demo stays a few minutes on two cores.
 DEMO_CONTROL = {
@@ -32,6 +40,7 @@ DEMO_CONTROL = {
 
 def run_demo(
     *,
+    output: str | os.PathLike[str] = DEMO_OUTPUT,
     workers: int | None = None,
     progress: Callable[[ProgressEvent], None] | None = None,
 ) -> PipelineResult:
@@ -40,6 +49,9 @@ def run_demo(
 
     Parameters
     ----------
+    output
+        The folder everything is written under (its report is ``<output>/report.html``);
+        relative to the current directory, default `DEMO_OUTPUT`.
     workers
         Local worker processes (default: the cores available).
     progress
@@ -55,13 +67,14 @@ def run_demo(
             f"{DEMO_PIPELINE} not found: `sysid demo` runs from a source checkout "
             "(pip install -e .)"
         )
-    result = run_pipeline(DEMO_PIPELINE, workers=workers, progress=progress)
+    output = Path(output).absolute()
+    result = run_pipeline(DEMO_PIPELINE, workers=workers, progress=progress, output=output)
     if not result.ok or result.report_path is None:
         return result
     control = _demo_control(result, progress)
     if control is None:
         return result
-    pipeline = load_pipeline(DEMO_PIPELINE)
+    pipeline = load_pipeline(DEMO_PIPELINE).with_output(output)
     metrics = json.loads(result.metrics_path.read_text())
     write_batch_report(
         pipeline, metrics, results_rows(metrics), result.report_path, control=control

@@ -408,8 +408,7 @@ def run_pipeline(
     """
     pipeline = load_pipeline(path)
     if output is not None:
-        out = Path(output)
-        pipeline = dataclasses.replace(pipeline, output=out, report_path=out / "report.html")
+        pipeline = pipeline.with_output(output)
     executor = make_executor(scheduler, workers)
     try:
         return _Run(pipeline, executor, progress).run()

@@ -42,6 +42,7 @@ app = typer.Typer(
     add_completion=False,
     pretty_exceptions_enable=False,
     cls=SysidGroup,
+    rich_markup_mode=None,
 )
 # Each module's function of its own name, in the order `sysid --help` lists them.
 COMMANDS = (inspect, ingest, simulate, batch, demo, fit, validate, report, control)

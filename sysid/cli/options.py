@@ -94,10 +94,12 @@ def rename_deprecated(
 
 
 def _flags_without_values(params: list[Any]) -> list[Any]:
-    # typer's rich help shows every option's type, "<bool>" for a flag as if it took a value
     for param in params:
-        if getattr(param, "is_flag", False) and param.metavar is None:
-            param.metavar = ""
+        if getattr(param, "is_flag", False):
+            if param.metavar is None:  # typer's help shows "<bool>", as if a flag took a value
+                param.metavar = ""
+            if param.default is None:  # `--help`: typer coerces None through pydantic, slowly
+                param.default = False
     return params
 
 

@@ -9,6 +9,7 @@ import typer
 from rich.markup import escape
 
 from sysid.cli.console import out
+from sysid.cli.options import names
 
 
 def simulate(
@@ -20,7 +21,9 @@ def simulate(
     duration: Annotated[
         float, typer.Option(help="flight length in s, ground time included")
     ] = 20.0,
-    wind: Annotated[float, typer.Option(help="mean wind speed in m/s")] = 0.0,
+    wind: Annotated[
+        float, typer.Option(help="mean wind speed in m/s (one flight: one speed)")
+    ] = 0.0,
     wind_profile: Annotated[
         str,
         typer.Option(
@@ -51,8 +54,8 @@ def simulate(
         list[str] | None,
         typer.Option(
             "--defects",
-            help="write real-log junk on purpose (repeatable): junk-tail (non-unit "
-            "quaternions, a NaN, an inf and a repeated stamp at the end), zero-imu-acc",
+            help="write real-log junk on purpose (comma-separated or repeated): junk-tail "
+            "(non-unit quaternions, a NaN, an inf and a repeated stamp at the end), zero-imu-acc",
         ),
     ] = None,
     pwm_range: Annotated[
@@ -137,7 +140,7 @@ def simulate(
             takeoff_land=takeoff_land and not start_airborne,
             motor_lag=motor_lag,
             noise=noise,
-            defects=Defects.parse(defects or [], pwm_range),
+            defects=Defects.parse(names(defects, "--defects"), pwm_range),
             trajectory_params=trajectory_params,
             rate_hz=rate_hz,
             csv_layout=None if layout.canonical else layout,

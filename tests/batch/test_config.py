@@ -38,3 +38,12 @@ def test_glob_matching_nothing_is_an_error_naming_it(tmp_path):
     path.write_text(path.read_text().replace("logs/*_mavros.*", "logs/*.ulg"))
     with pytest.raises(PipelineError, match=r"glob 'logs/\*\.ulg' matches no file"):
         run_pipeline(path)
+
+
+def test_families_may_be_one_comma_list_as_on_the_command_line(tmp_path):
+    copy_fixtures(tmp_path / "logs")
+    path = write_pipeline(tmp_path)
+    path.write_text(
+        path.read_text().replace('families = ["linear", "greybox"]', 'families = "linear, greybox"')
+    )
+    assert load_pipeline(path).families == ("linear", "greybox")

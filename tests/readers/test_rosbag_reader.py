@@ -122,8 +122,10 @@ def test_read_bag_refuses_a_truncated_bag(tmp_path: Path, name: str) -> None:
     path = write_bag(_flight(), tmp_path / name, fmt="bag1" if name.endswith("bag") else "mcap")
     data = path.read_bytes()
     path.write_bytes(data[: len(data) // 2])
-    with pytest.raises(IngestError, match=r"truncated or corrupt.*recover"):
+    with pytest.raises(IngestError, match=r"truncated or corrupt.*recover") as raised:
         read_bag(path, {POSE: ["pose.position.x"]})
+    message = str(raised.value)  # said once, not nested in itself
+    assert message.count("truncated or corrupt") == 1 and message.count("may recover") == 1
 
 
 def test_read_bag_names_the_topics_a_bag_has_when_one_is_absent(written) -> None:

@@ -121,6 +121,8 @@ def _u64_at(src: np.ndarray, positions: np.ndarray) -> np.ndarray:
 
 
 def _corrupt(path: Path, what: object, *, fmt: str) -> IngestError:
+    if isinstance(what, IngestError):  # already said (a check inside a wider try): say it once
+        return IngestError(str(what))
     hint = {
         "bag1": "if it was cut short, `rosbag reindex` may recover it",
         "mcap": "if it was cut short, `mcap recover` may recover it",

@@ -60,6 +60,15 @@ def read_csv_log(
         raise IngestError(f"{path}: not a readable CSV file ({err})") from err
     except (ValueError, OverflowError, MemoryError) as err:
         raise IngestError(f"{path}: cannot parse the CSV ({err})") from err
+    warnings = []
+    cut = _cut_last_row(path, len(header))
+    if cut is not None and len(frame) > 1:
+        # A log cut short mid-row (a full disk, a copy stopped): the row is dropped, said so.
+        frame = frame.iloc[:-1]
+        warnings.append(
+            f"{path}: line {cut[0]} has {cut[1]} of the header's {len(header)} fields (the file "
+            "was cut short mid-row); dropped that row"
+        )
     if frame.empty:
         raise IngestError(f"{path}: no samples below the header")
     fields = {}
@@ -86,7 +95,32 @@ def read_csv_log(
     t0 = t[0]
     t_ns = np.round((t - t0) * scale_ns).astype(np.int64)
     info = {"start_time": float(t0), "time_unit": time_unit, "rows": len(t)}
-    return RawLog(path, "csv", {STREAM: Stream(STREAM, t_ns, fields, "column", "csv")}, info)
+    streams = {STREAM: Stream(STREAM, t_ns, fields, "column", "csv")}
+    return RawLog(path, "csv", streams, info, warnings)
+
+
+def _cut_last_row(path: Path, n_fields: int) -> tuple[int, int] | None:
+    """(line number, fields) of the file's last row where it has fewer fields than the header,
+    as when the file was cut short mid-row; None otherwise.
+
+    A last row with every field cannot be told from a whole one (a file may end without a
+    newline), so only a short row counts.
+    """
+    tail, lines = b"", 0
+    opener = gzip.open if path.suffix.lower() == ".gz" else open
+    with opener(path, "rb") as handle:
+        while chunk := handle.read(1 << 20):
+            lines += chunk.count(b"\n")
+            tail = (tail + chunk)[-(1 << 16) :]
+    before, newline, last = tail.rstrip(b"\r\n").rpartition(b"\n")
+    text = last.decode("utf-8", errors="replace")
+    if not text.strip():
+        return None
+    fields = len(next(stdlib_csv.reader([text]), []))
+    if fields >= n_fields:
+        return None
+    # its number: one more than the newlines before it
+    return lines - tail[len(before) + len(newline) :].count(b"\n") + 1, fields
 
 
 def inspect_csv(path: str | os.PathLike[str], *, time_column: str = "t") -> list[StreamInfo]:

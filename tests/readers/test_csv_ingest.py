@@ -269,3 +269,36 @@ def test_mangled_csv_files_raise_only_sysid_errors(tmp_path, data):
         ingest_log(path, IngestOptions(deriv="central", keep_ground=True))
     except SysidError:
         pass
+
+
+@pytest.mark.parametrize("suffix", [".csv", ".csv.gz"])
+def test_a_csv_cut_mid_row_loses_that_row_with_a_warning_naming_the_file_and_line(tmp_path, suffix):
+    import gzip
+
+    whole = tmp_path / "whole.csv"
+    canonical_csv(whole)
+    text = whole.read_text()
+    last = text.rstrip("\n").rpartition("\n")[2]
+    cut = text.rstrip("\n")[: -len(last) // 2]  # the last row up to its 9th field or so
+    path = tmp_path / f"cut{suffix}"
+    if suffix.endswith(".gz"):
+        path.write_bytes(gzip.compress(cut.encode()))
+    else:
+        path.write_text(cut)
+    lines = text.count("\n")  # the cut row is the file's last line
+    raw = read_csv_log(path)
+    assert len(raw.streams["csv"].t_ns) == lines - 2  # header and the cut row left out
+    (warning,) = raw.warnings
+    assert f"{path}: line {lines} has " in warning
+    assert "cut short mid-row); dropped that row" in warning
+    result = ingest_log(path, IngestOptions(deriv="central", keep_ground=True))
+    assert warning in result.datasets[0].meta.warnings
+    assert not any("quaternion" in w for w in result.datasets[0].meta.warnings)
+
+
+def test_a_whole_csv_gets_no_cut_row_warning_even_without_a_final_newline(tmp_path):
+    path = tmp_path / "flight.csv"
+    frame = canonical_csv(path)
+    path.write_text(path.read_text().rstrip("\n"))
+    raw = read_csv_log(path)
+    assert raw.warnings == [] and len(raw.streams["csv"].t_ns) == len(frame)

@@ -50,7 +50,8 @@ for _module in COMMANDS:
     app.command(cls=SysidCommand)(getattr(_module, _module.__name__.rpartition(".")[2]))
 
 
-_BLAS_THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "BLIS_NUM_THREADS")
+# numpy and scipy ship OpenBLAS; threadpoolctl finds no other BLAS here, torch loaded or not
+_BLAS_THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS",)
 
 
 def main(argv: list[str] | None = None) -> int:

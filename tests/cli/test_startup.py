@@ -44,3 +44,15 @@ def test_help_and_bad_usage_run_without_loading_heavy_modules():
                  "--horizon-steps", "1"]):  # fmt: skip
         code = f"import sys\nfrom sysid.cli import main\nsys.argv[1:] = {argv!r}\nmain()"
         assert loaded_after(code) & set(HEAVY) == set(), argv
+
+
+def test_a_command_loads_blas_on_one_thread():
+    code = (
+        "import os, sys\nos.environ.pop('OPENBLAS_NUM_THREADS', None)\n"
+        "import sysid.cli\nfrom sysid.cli import main\nmain(['--help'])\n"
+        "import numpy\nfrom threadpoolctl import threadpool_info\n"
+        "assert {i['num_threads'] for i in threadpool_info() if i['user_api'] == 'blas'} == {1}"
+    )
+    env = {k: v for k, v in os.environ.items() if k != "OPENBLAS_NUM_THREADS"}
+    subprocess.run([sys.executable, "-c", code], env={**env, "PYTHONPATH": str(REPO)},
+                   check=True, capture_output=True)  # fmt: skip

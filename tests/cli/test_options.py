@@ -167,3 +167,11 @@ def test_no_flag_shows_a_value_in_help(capsys):
     main(["fit", "--help"])
     (quiet,) = [line for line in capsys.readouterr().out.splitlines() if "--quiet" in line]
     assert quiet.split("--quiet")[1].split()[:2] == ["no", "progress"]  # no value between
+
+
+def test_simulate_defects_take_comma_lists_and_repeats(monkeypatch, tmp_path):
+    seen = capture(monkeypatch, "sysid.sim.export.simulate_log")
+    args = ["simulate", "-o", str(tmp_path / "f.csv"), "--defects", "junk-tail,zero-imu-acc"]
+    assert main([*args, "--defects", "ground-strike"]) == 1
+    defects = seen["args"][0].defects
+    assert defects.junk_tail and defects.zero_imu_acc and defects.ground_strike

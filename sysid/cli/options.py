@@ -98,8 +98,8 @@ def _flags_without_values(params: list[Any]) -> list[Any]:
         if getattr(param, "is_flag", False):
             if param.metavar is None:  # typer's help shows "<bool>", as if a flag took a value
                 param.metavar = ""
-            if param.default is None:  # `--help`: typer coerces None through pydantic, slowly
-                param.default = False
+            if param.name == "help" and param.default is None:
+                param.default = False  # typer coerces a None through pydantic, slow to import
     return params
 
 

@@ -42,6 +42,13 @@ def simulate(
         str, typer.Option("--format", help="csv, ulog, bag, db3, mcap or dataflash")
     ] = "csv",
     topics: Annotated[str, typer.Option(help="bag topics: mavros or px4_ros2")] = "mavros",
+    dataflash_layout: Annotated[
+        str,
+        typer.Option(
+            help="DataFlash messages: 4.5 (ArduPilot 4.5) or copter-3.2 (ArduCopter 3.2: "
+            "TimeMS, EKF1, RCOU Ch1.., EV without time; motors at 9.5 Hz)"
+        ),
+    ] = "4.5",
     vehicle: Annotated[str, typer.Option(help="vehicle name or TOML file")] = "generic_x",
     seed: Annotated[int, typer.Option(help="random seed")] = 0,
     takeoff_land: Annotated[bool, typer.Option(help="start and end on the ground")] = True,
@@ -133,6 +140,7 @@ def simulate(
             airspeed_thrust_gain_s_m=_two_floats(airspeed_thrust, "--airspeed-thrust"),
             fmt=fmt,
             topics=topics,
+            dataflash_layout=dataflash_layout,
             seed=seed,
             takeoff_land=takeoff_land and not start_airborne,
             motor_lag=motor_lag,

@@ -68,7 +68,8 @@ def available_fields(path: Path, fmt: str, options: IngestOptions) -> dict[str, 
 
 
 def _alternative_found(alt: Any, available: Mapping[str, set[str]], namespace: str | None) -> bool:
-    return all(
+    first = available.get(apply_namespace(alt.parts[0].stream, namespace), set())
+    return set(alt.requires) <= first and all(
         set(part.fields) <= available.get(apply_namespace(part.stream, namespace), set())
         for part in alt.parts
     )

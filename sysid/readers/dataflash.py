@@ -14,7 +14,10 @@ for instance k > 0. Fields keep ArduPilot's column names and the value scaling p
 applies (``c``/``C``/``e``/``E`` centi-units x 0.01, ``L`` latitude/longitude x 1e-7).
 
 Times come from each record's ``TimeUS`` (microseconds since boot; ``TimeMS`` in logs that
-predate it) and are kept as int64 nanoseconds, in logged order.
+predate it, ArduCopter 3.2's among them) and are kept as int64 nanoseconds, in logged order. A
+type without a time field (3.2's ``EV``, only ``Id``) is read when asked for by name: each
+record takes the time of the timed record before it in the file (``time_source``
+``previous``).
 """
 
 from __future__ import annotations
@@ -172,6 +175,7 @@ class _Log:
         )
         overhang = max(ends.values()) - self.size if self.cut_type else 0
         self.skipped_bytes = max(0, self.size - (in_records - overhang))
+        self._time_index: tuple[np.ndarray, np.ndarray] | None = None
 
     def close(self) -> None:
         self.reader.close()
@@ -192,15 +196,45 @@ class _Log:
                 f"{fmt.format!r} packs {dtype.itemsize + HEADER_BYTES} bytes; the log is "
                 "damaged: download it from the autopilot again"
             )
-        offsets = np.asarray(self.reader.offsets[self.types[name]], dtype=np.int64)
-        complete = offsets + fmt.len <= self.size
-        offsets = offsets[complete]  # drops a record cut off by the end of the file
+        offsets = self.offsets(name)  # drops a record cut off by the end of the file
         data = np.frombuffer(self.reader.data_map, dtype=np.uint8)
         try:
             payload = data[offsets[:, None] + np.arange(HEADER_BYTES, fmt.len)]
         finally:
             del data  # release the buffer, or the mmap cannot be closed
         return payload.view(dtype).reshape(-1)
+
+    def offsets(self, name: str) -> np.ndarray:
+        """Byte offsets ``(n,)`` of the complete records of type `name`, in file order."""
+        fmt = self.reader.formats[self.types[name]]
+        offsets = np.asarray(self.reader.offsets[self.types[name]], dtype=np.int64)
+        return offsets[offsets + fmt.len <= self.size]
+
+    def time_index(self) -> tuple[np.ndarray, np.ndarray]:
+        """Offsets and times (int64 ns since boot) of every record that has a time field,
+        in file order; only the time field of each record is decoded."""
+        if self._time_index is None:
+            data = np.frombuffer(self.reader.data_map, dtype=np.uint8)
+            offsets, times = [np.zeros(0, np.int64)], [np.zeros(0, np.int64)]
+            try:
+                for name in self.types:
+                    fmt = self.reader.formats[self.types[name]]
+                    dtype = format_dtype(fmt.format, fmt.columns)
+                    field = _time_field(name, dtype.names or ())
+                    if field is None or not self.count(name):
+                        continue
+                    kind, start = dtype.fields[field][:2]
+                    at = self.offsets(name)
+                    where = at[:, None] + HEADER_BYTES + start + np.arange(kind.itemsize)
+                    stamps = data[where].view(kind).reshape(-1).astype(np.int64)
+                    offsets.append(at)
+                    times.append(stamps * (US_TO_NS if field == "TimeUS" else MS_TO_NS))
+            finally:
+                del data  # release the buffer, or the mmap cannot be closed
+            at, t_ns = np.concatenate(offsets), np.concatenate(times)
+            order = np.argsort(at, kind="stable")
+            self._time_index = (at[order], t_ns[order])
+        return self._time_index
 
     def instances(self, name: str, records: np.ndarray) -> dict[str, np.ndarray]:
         """Stream name -> its records: one stream, or one per value of the instance field."""
@@ -216,9 +250,21 @@ class _Log:
         }
 
 
+def _time_field(name: str, names: Collection[str]) -> str | None:
+    """The field holding a record's time since boot, None for a type without one.
+
+    ArduCopter 3.2's GPS logs the GPS time of week as ``TimeMS`` and the time since boot as
+    ``T`` (``log_GPS.apm_time``, libraries/DataFlash/DataFlash.h of the 3.2 era).
+    """
+    if "TimeUS" in names:
+        return "TimeUS"
+    if name.startswith("GPS") and "TimeMS" in names and "T" in names:
+        return "T"
+    return "TimeMS" if "TimeMS" in names else None
+
+
 def _times_ns(path: Path, name: str, records: np.ndarray) -> np.ndarray | None:
-    names = records.dtype.names or ()
-    field = next((f for f in ("TimeUS", "TimeMS") if f in names), None)
+    field = _time_field(name, records.dtype.names or ())
     if field is None:
         return None
     per_ns = US_TO_NS if field == "TimeUS" else MS_TO_NS
@@ -230,6 +276,17 @@ def _times_ns(path: Path, name: str, records: np.ndarray) -> np.ndarray | None:
         )
     # Below that bound the cast and the product are exact.
     return stamps.astype(np.int64) * per_ns
+
+
+def _previous_times_ns(log: _Log, name: str) -> np.ndarray:
+    """Times of the records of an untimed type (ArduCopter 3.2's ``EV``: ``Id`` only): each
+    takes the time of the timed record before it in the file, the first timed record's for
+    records before any."""
+    at, t_ns = log.time_index()
+    if len(t_ns) == 0:
+        return np.zeros(log.count(name), dtype=np.int64)
+    before = np.searchsorted(at, log.offsets(name)) - 1
+    return t_ns[np.clip(before, 0, len(t_ns) - 1)]
 
 
 def _numeric(records: np.ndarray) -> list[str]:
@@ -324,7 +381,8 @@ def read_dataflash(
         (int64 ns, exactly 1000 x the logged microseconds since boot) and float64 fields
         ``(n,)`` in the units ArduPilot logs them (degrees, deg/s, m, m/s, m/s^2, V, PWM us),
         centi-unit fields already scaled as pymavlink scales them. ``info`` holds
-        ``message_types`` (every type in the log with its record count), ``truncated``,
+        ``message_types`` (every type in the log with its record count), ``contents`` (every
+        type with records -> its FMT columns), ``truncated``,
         ``last_time_ns`` and ``skipped_bytes`` (bytes in no record); ``warnings`` the
         recoverable defects (a record cut off at the end of the file, bytes pymavlink
         skipped), each naming the file.
@@ -354,10 +412,15 @@ def _read(log: _Log, wanted: Mapping[str, Collection[str]] | None, missing: str)
     for name in names:
         if name not in log.types or log.count(name) == 0:
             continue
-        for stream, records in log.instances(name, log.records(name)).items():
-            t_ns = _times_ns(path, name, records)
+        records = log.records(name)
+        if _time_field(name, records.dtype.names or ()) is None:
+            if wanted is not None:  # asked for by name: EV and other untimed records
+                available[name] = (name, _previous_times_ns(log, name), records)
+            continue
+        for stream, part in log.instances(name, records).items():
+            t_ns = _times_ns(path, name, part)
             if t_ns is not None:
-                available[stream] = (name, t_ns, records)
+                available[stream] = (name, t_ns, part)
     if wanted is None:
         wanted = {stream: () for stream in available}
 
@@ -397,12 +460,14 @@ def _read(log: _Log, wanted: Mapping[str, Collection[str]] | None, missing: str)
                 for f in chosen
                 if f not in absent
             },
-            time_source="log",
+            time_source="log" if _time_field(name, records.dtype.names or ()) else "previous",
             type=FORMAT,
         )
     last = [int(t[-1]) for _, t, _ in available.values() if len(t)]
     info: dict[str, Any] = {
         "message_types": {n: log.count(n) for n in log.types if log.count(n)},
+        # What the whole log holds (type -> FMT columns), for errors that list it.
+        "contents": {n: log.columns(n) for n in log.types if log.count(n)},
         "truncated": log.cut_type is not None,
         "last_time_ns": max(last) if last else None,
         "skipped_bytes": log.skipped_bytes,

@@ -108,7 +108,8 @@ def alternative_available(raw: RawLog, alt: Alternative, namespace: str | None =
             values = stream.fields.get(name)
             if values is None or not np.isfinite(values).any():
                 return False
-    return True
+    first = raw.streams[apply_namespace(alt.parts[0].stream, namespace)]
+    return all(name in first.fields for name in alt.requires)
 
 
 def missing_for(raw: RawLog, alt: Alternative, namespace: str | None = None) -> list[str]:
@@ -123,6 +124,9 @@ def missing_for(raw: RawLog, alt: Alternative, namespace: str | None = None) -> 
         for f in part.fields:
             if f not in stream.fields or not np.isfinite(stream.fields[f]).any():
                 missing.append(f if raw.format == "csv" else f"{name}.{f}")
+    first = raw.streams.get(apply_namespace(alt.parts[0].stream, namespace))
+    if first is not None:
+        missing += [f"{first.name}.{f}" for f in alt.requires if f not in first.fields]
     return missing
 
 

@@ -53,8 +53,9 @@ state before it holds, and where no state is known the data decide (`sysid.prep.
 
 Every alternative may also give ``stream`` (topic or ULog message; a CSV has one stream),
 ``scale`` (one factor per field, e.g. -1 to flip a sign), ``world``/``body`` overriding the
-profile's frames, and ``type`` (expected message type). A ``controls`` alternative may take its
-columns from several streams with ``parts = [{stream, fields, scale, convert}, ...]``;
+profile's frames, ``type`` (expected message type) and ``requires`` (fields its stream must
+also hold, to tell two layouts of one message apart: ``requires = ["ThrOut"]``). A
+``controls`` alternative may take its columns from several streams with ``parts = [{stream, fields, scale, convert}, ...]``;
 ``convert`` is ``none`` (default), ``attitude`` (a setpoint quaternion re-expressed in NED/FRD)
 or ``body_vector`` (a body-rate setpoint re-expressed in FRD).
 """
@@ -90,7 +91,7 @@ TOP_LEVEL_KEYS = {
 }  # fmt: skip
 ALTERNATIVE_KEYS = {
     "stream", "fields", "unit", "scale", "world", "body", "type", "frame", "euler", "kind",
-    "range", "parts", "convert", "columns", "ground_values", "air_values",
+    "range", "parts", "convert", "columns", "ground_values", "air_values", "requires",
 }  # fmt: skip
 PART_KEYS = {"stream", "fields", "scale", "convert", "type"}
 FIELD_COUNT = {
@@ -134,6 +135,9 @@ class Alternative:
     range: tuple[tuple[float, float], ...] = ()  # controls only, per column
     ground_values: tuple[float, ...] = ()  # landed only: values meaning on the ground
     air_values: tuple[float, ...] | None = None  # landed only: None = every other value
+    # Fields the first part's stream must also hold for this alternative to apply: they tell
+    # apart two layouts of one message (ArduCopter 3.2's CURR, with ThrOut, from later ones).
+    requires: tuple[str, ...] = ()
 
     @property
     def streams(self) -> tuple[str, ...]:
@@ -174,6 +178,9 @@ class Profile:
                 for part in alt.parts:
                     name = apply_namespace(part.stream, namespace)
                     wanted.setdefault(name, set()).update(part.fields)
+                if alt.requires:
+                    name = apply_namespace(alt.parts[0].stream, namespace)
+                    wanted[name].update(alt.requires)
         return wanted
 
 
@@ -347,7 +354,16 @@ def _alternative(
         range=ranges,
         ground_values=ground_values,
         air_values=air_values,
+        requires=_names(entry.get("requires", ()), "requires", where),
     )
+
+
+def _names(value: object, key: str, where: str) -> tuple[str, ...]:
+    if not isinstance(value, Sequence) or isinstance(value, str):
+        raise ProfileError(f"{where}: `{key}` must be a list of field names")
+    if not all(isinstance(v, str) for v in value):
+        raise ProfileError(f"{where}: `{key}` must be a list of field names")
+    return tuple(value)
 
 
 def _landed_values(

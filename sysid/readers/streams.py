@@ -48,7 +48,8 @@ class Stream:
     """One timestamped stream: int64 nanosecond times and float64 fields of the same length.
 
     ``time_source`` says where the times came from: ``header`` (message header stamps),
-    ``receive`` (bag receive times), ``log`` (the log's own timestamps) or ``column``.
+    ``receive`` (bag receive times), ``log`` (the log's own timestamps), ``column`` or
+    ``previous`` (a record without a time field, stamped with the record before it).
     """
 
     name: str

@@ -16,6 +16,9 @@ from sysid.sim.csv_writer import CsvLayout, pwm_ends
 from sysid.sim.defects import Defects, inject_defects, writer_pwm_range
 
 LOG_FORMATS = ("csv", "ulog", "bag", "db3", "mcap", "dataflash")
+# DataFlash message layouts: ArduPilot 4.5's (`sysid.sim.dataflash_writer`) or ArduCopter
+# 3.2's (`sysid.sim.dataflash_copter32`: TimeMS, EKF1, RCOU Ch1.., EV without time).
+DATAFLASH_LAYOUTS = ("4.5", "copter-3.2")
 # Realistic per-stream rates for logs written from a high-rate simulation (PX4 and mavros
 # defaults); CSV keeps the dataset's own rate, as a motion-capture export would.
 MAVROS_RATES_HZ = {
@@ -47,6 +50,7 @@ def write_log(
     pwm_range_us: tuple[float, float] | None = None,
     landed: np.ndarray | None = None,
     csv_layout: CsvLayout | None = None,
+    dataflash_layout: str = "4.5",
 ) -> Path:
     """Write `dataset` as a CSV, ULog or bag at `path`, with the ground truth as a sidecar.
 
@@ -73,6 +77,9 @@ def write_log(
     csv_layout
         CSV only: frames, quaternion order, PWM and declared range, battery column
         (`CsvLayout`); None for the canonical CSV.
+    dataflash_layout
+        DataFlash only: one of `DATAFLASH_LAYOUTS`, ArduPilot 4.5's messages (default) or
+        ArduCopter 3.2's (realistic rates: motors at 9.5 Hz, attitude at 24 Hz).
 
     Returns
     -------
@@ -107,6 +114,24 @@ def write_log(
             }.get(dataset.control_kind, set())
             rates = {k: v for k, v in PX4_DEFAULT_RATES_HZ.items() if k in written}
         return write_ulog(dataset, path, rates_hz=rates, params=params, landed=landed)
+    if dataflash_layout not in DATAFLASH_LAYOUTS:
+        raise SysidError(
+            f"unknown DataFlash layout {dataflash_layout!r}; use one of "
+            f"{', '.join(DATAFLASH_LAYOUTS)}"
+        )
+    if dataflash_layout != "4.5" and fmt != "dataflash":
+        raise SysidError(f"a DataFlash layout applies to --format dataflash only, not {fmt}")
+    if fmt == "dataflash" and dataflash_layout == "copter-3.2":
+        from sysid.sim.dataflash_copter32 import COPTER_3_2_RATES_HZ, write_dataflash_copter32
+
+        rates = None
+        if realistic_rates:
+            rates = dict(COPTER_3_2_RATES_HZ)
+            if dataset.control_kind != "motors":
+                rates.pop("RCOU")
+            if "vbat" not in dataset.frame.columns:
+                rates.pop("CURR")
+        return write_dataflash_copter32(dataset, path, rates_hz=rates, params=params, landed=landed)
     if fmt == "dataflash":
         from sysid.sim.dataflash_writer import ARDUPILOT_DEFAULT_RATES_HZ, write_dataflash
 
@@ -166,6 +191,8 @@ class SimulateRequest:
     # CSV only: frames, quaternion order, PWM span (defects.pwm_range_us for CSV), declared
     # range and battery column; None for the canonical CSV.
     csv_layout: CsvLayout | None = None
+    # DataFlash only: the message layouts (`DATAFLASH_LAYOUTS`), ArduPilot 4.5's or 3.2's.
+    dataflash_layout: str = "4.5"
     # ArduPilot's MOT_SPIN_MIN, MOT_SPIN_MAX, MOT_THST_EXPO (sysid.vehicles.esc); all None:
     # the vehicle's own thrust map; one set: ArduPilot's defaults (0.15, 0.65) for the rest.
     spin_min: float | None = None
@@ -271,4 +298,5 @@ def simulate_log(request: SimulateRequest) -> Path:
         pwm_range_us=pwm_range_us,
         landed=~result.truth.frame["airborne"].to_numpy(dtype=bool),
         csv_layout=layout,
+        dataflash_layout=request.dataflash_layout,
     )

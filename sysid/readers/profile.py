@@ -55,8 +55,8 @@ Every alternative may also give ``stream`` (topic or ULog message; a CSV has one
 ``scale`` (one factor per field, e.g. -1 to flip a sign), ``world``/``body`` overriding the
 profile's frames, ``type`` (expected message type) and ``requires`` (fields its stream must
 also hold, to tell two layouts of one message apart: ``requires = ["ThrOut"]``). A
-``controls`` alternative may take its columns from several streams with ``parts = [{stream, fields, scale, convert}, ...]``;
-``convert`` is ``none`` (default), ``attitude`` (a setpoint quaternion re-expressed in NED/FRD)
+``controls`` alternative may take its columns from several streams with
+``parts = [{stream, fields, scale, convert}, ...]``; ``convert`` is ``none`` (default), ``attitude`` (a setpoint quaternion re-expressed in NED/FRD)
 or ``body_vector`` (a body-rate setpoint re-expressed in FRD).
 """
 

@@ -56,8 +56,9 @@ Every alternative may also give ``stream`` (topic or ULog message; a CSV has one
 profile's frames, ``type`` (expected message type) and ``requires`` (fields its stream must
 also hold, to tell two layouts of one message apart: ``requires = ["ThrOut"]``). A
 ``controls`` alternative may take its columns from several streams with
-``parts = [{stream, fields, scale, convert}, ...]``; ``convert`` is ``none`` (default), ``attitude`` (a setpoint quaternion re-expressed in NED/FRD)
-or ``body_vector`` (a body-rate setpoint re-expressed in FRD).
+``parts = [{stream, fields, scale, convert}, ...]``; ``convert`` is ``none`` (default),
+``attitude`` (a setpoint quaternion re-expressed in NED/FRD) or ``body_vector`` (a body-rate
+setpoint re-expressed in FRD).
 """
 
 from __future__ import annotations

@@ -467,7 +467,7 @@ def _read(log: _Log, wanted: Mapping[str, Collection[str]] | None, missing: str)
     info: dict[str, Any] = {
         "message_types": {n: log.count(n) for n in log.types if log.count(n)},
         # What the whole log holds (type -> FMT columns), for errors that list it.
-        "contents": {n: log.columns(n) for n in log.types if log.count(n)},
+        "contents": {n: log.columns(n) for n in log.types if log.count(n) and n not in META_TYPES},
         "truncated": log.cut_type is not None,
         "last_time_ns": max(last) if last else None,
         "skipped_bytes": log.skipped_bytes,

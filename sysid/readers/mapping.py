@@ -15,6 +15,7 @@ from sysid.frames import (
     vectors_to_frd,
     vectors_to_ned,
 )
+from sysid.readers.missing import missing_group_message
 from sysid.readers.profile import UNIT_SCALE, Alternative, Part, Profile, apply_namespace
 from sysid.readers.streams import RawLog, Stream
 from sysid.readers.validity import (
@@ -112,24 +113,6 @@ def alternative_available(raw: RawLog, alt: Alternative, namespace: str | None =
     return all(name in first.fields for name in alt.requires)
 
 
-def missing_for(raw: RawLog, alt: Alternative, namespace: str | None = None) -> list[str]:
-    """What an alternative needs that the log lacks, as readable names."""
-    missing = []
-    for part in alt.parts:
-        name = apply_namespace(part.stream, namespace)
-        stream = raw.streams.get(name)
-        if stream is None:
-            missing.append(name if raw.format != "csv" else "/".join(part.fields))
-            continue
-        for f in part.fields:
-            if f not in stream.fields or not np.isfinite(stream.fields[f]).any():
-                missing.append(f if raw.format == "csv" else f"{name}.{f}")
-    first = raw.streams.get(apply_namespace(alt.parts[0].stream, namespace))
-    if first is not None:
-        missing += [f"{first.name}.{f}" for f in alt.requires if f not in first.fields]
-    return missing
-
-
 def map_log(
     raw: RawLog,
     profile: Profile,
@@ -172,7 +155,7 @@ def map_log(
     for group in ("position", "attitude"):
         alt = _first_available(raw, profile, group, namespace)
         if alt is None:
-            raise IngestError(_missing_message(raw, profile, group, namespace))
+            raise IngestError(missing_group_message(raw, profile, group, namespace))
         signals += _signals(raw, alt, namespace, screen)
     for group in ("velocity", "body_rates", "specific_force", "euler_check"):
         signals += _optional_group(raw, profile, group, namespace, screen)
@@ -300,21 +283,6 @@ def _first_available(
 ) -> Alternative | None:
     return next(
         (a for a in profile.alternatives(group) if alternative_available(raw, a, namespace)), None
-    )
-
-
-def _missing_message(raw: RawLog, profile: Profile, group: str, namespace: str | None) -> str:
-    options = [", ".join(missing_for(raw, a, namespace)) for a in profile.alternatives(group)]
-    what = "column(s)" if raw.format == "csv" else "topic(s)/field(s)"
-    if raw.format == "csv":
-        have = sorted(raw.streams["csv"].fields) if "csv" in raw.streams else []
-    else:
-        have = sorted(raw.streams)
-    shown = ", ".join(have[:40]) + (" ..." if len(have) > 40 else "")
-    return (
-        f"{raw.path}: no {group} for profile {profile.name!r}: missing {what} "
-        f"{' or '.join(options)}. The log has: {shown or 'nothing'}. "
-        "Pick another --profile or map the columns in your own --mapping file"
     )
 
 

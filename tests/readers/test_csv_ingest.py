@@ -158,7 +158,7 @@ def test_missing_required_column_names_the_column_and_what_the_log_has(tmp_path)
     canonical_csv(tmp_path / "f.csv", mangle=lambda f: f.drop(columns=["qx"]))
     with pytest.raises(
         IngestError,
-        match=r"no attitude .*missing column\(s\) qx or roll, pitch, yaw\. The log has: m1",
+        match=r"no attitude .*missing column\(s\) qx or roll, pitch, yaw\. The log has: t, x, y",
     ):
         ingest_log(tmp_path / "f.csv", IngestOptions(profile="canonical"))
 

@@ -20,7 +20,15 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any, Self
 
-__all__ = ["ControlsMeta", "DatasetMeta", "ExcitationMeta", "RepairMeta", "SourceMeta"]
+__all__ = [
+    "ControlsMeta",
+    "DatasetMeta",
+    "ExcitationMeta",
+    "GroupQualityMeta",
+    "QualityMeta",
+    "RepairMeta",
+    "SourceMeta",
+]
 
 SCHEMA_VERSION = 1
 
@@ -338,6 +346,73 @@ class ExcitationMeta(_Record):
     summary: dict[str, dict[str, Any]] = _key(factory=dict)
 
 
+@dataclass(frozen=True, kw_only=True)
+class GroupQualityMeta(_Record):
+    """How one signal group's stream was logged (`sysid.prep.quality.GroupQuality`).
+
+    Attributes
+    ----------
+    group, stream
+        The signal group and the log stream that holds it.
+    rate_hz
+        The logged rate (Hz, median interval); None where not measured.
+    dropped_fraction
+        Samples missing (intervals over 1.5 median steps), over those expected.
+    jitter_ms
+        Standard deviation of the intervals that hold no drop (ms).
+    saturated_fraction
+        Controls only: running samples with a command at an edge of its declared range.
+    extra
+        Keys of the stored record that this class does not know.
+    """
+
+    group: str = _key("")
+    stream: str = _key("")
+    rate_hz: float | None = _key()
+    dropped_fraction: float | None = _key()
+    jitter_ms: float | None = _key()
+    saturated_fraction: float | None = _key()
+
+
+def _group_qualities(value: Any) -> tuple[GroupQualityMeta, ...]:
+    return tuple(GroupQualityMeta._load(g) for g in value or ())
+
+
+@dataclass(frozen=True, kw_only=True)
+class QualityMeta(_Record):
+    """The log-quality gate of the dataset's log (`sysid.prep.quality`).
+
+    Attributes
+    ----------
+    rate_factor
+        The rule's factor: a group logged below it times a needed frequency gets a finding.
+    motor_lag_s, motor_lag_source
+        The motor time constant the rule used (s) and whence (``vehicle`` or ``default``).
+    needs_hz
+        Identification (``motor lag``, ``moment dynamics``) -> the frequency it needs (Hz).
+    excitation_stream
+        The stream whose spectrum gave the moment dynamics' frequency.
+    groups
+        Per mapped signal, how it was logged.
+    findings
+        The gate's findings (also in the dataset's ``findings``), in their layout.
+    extra
+        Keys of the stored record that this class does not know.
+    """
+
+    rate_factor: float | None = _key()
+    motor_lag_s: float | None = _key()
+    motor_lag_source: str = _key("")
+    needs_hz: dict[str, float | None] = _key(factory=dict)
+    excitation_stream: str = _key("")
+    groups: tuple[GroupQualityMeta, ...] = _key((), load=_group_qualities)
+    findings: tuple[dict[str, Any], ...] = _key((), load=_tuple)
+
+
+def _quality(value: Any) -> QualityMeta | None:
+    return None if value is None else QualityMeta._load(value)
+
+
 def _repairs(value: Any) -> tuple[RepairMeta, ...]:
     return tuple(RepairMeta._load(r) for r in value or ())
 
@@ -401,6 +476,9 @@ class DatasetMeta(_Record):
         model reads it. None for a log that was not simulated.
     excitation
         The excitation timeline of the segment's flight; None without controls or record.
+    quality
+        The log-quality gate: per signal group its logged rate, dropped samples, jitter and
+        saturation, and what the log cannot identify (`QualityMeta`); None when unrecorded.
     selection
         What ``--select`` kept: ``mode`` (``all`` or ``excited``), ``kept_s`` spans of the
         parent segment ``segment_s``, ``min_segment_s``; ``{"mode": "all"}`` when unrecorded.
@@ -461,6 +539,7 @@ class DatasetMeta(_Record):
     repairs: tuple[RepairMeta, ...] = _key((), load=_repairs)
     sim_truth: dict[str, Any] | None = _key()
     excitation: ExcitationMeta | None = _key(load=_excitation)
+    quality: QualityMeta | None = _key(load=_quality)
     selection: dict[str, Any] = _key(factory=lambda: {"mode": "all"})
     # -- the flight within its log -----------------------------------------------------------
     flight_index: int | None = _key()

@@ -1,4 +1,5 @@
-"""``sysid inspect``: a log's streams and rates, the profiles that match, its excitation."""
+"""``sysid inspect``: a log's streams and rates, the profiles that match, its excitation and
+its quality gate (what the log cannot identify)."""
 
 from __future__ import annotations
 
@@ -14,6 +15,7 @@ from sysid.cli.printing import (
     print_excitation,
     print_log_overview,
     print_profile_matches,
+    print_quality,
     print_suggestion,
 )
 from sysid.errors import SysidError
@@ -52,3 +54,4 @@ def inspect(
             out.print(f"excitation: not available ({escape(str(error))})")
             return
         print_excitation(table)
+        print_quality(table.quality)

@@ -12,6 +12,7 @@ from sysid.cli.console import out
 
 if TYPE_CHECKING:
     from sysid.batch import PipelineResult
+    from sysid.dataset_meta import QualityMeta
     from sysid.fit import FitReport
     from sysid.ingest import ExcitationTable, IngestSummary
     from sysid.readers.overview import LogOverview
@@ -103,6 +104,37 @@ def print_excitation(table: ExcitationTable) -> None:
         out.print(rows)
 
 
+def print_quality(quality: QualityMeta | None) -> None:
+    """The log-quality gate: per signal group its logging, then what it cannot identify.
+
+    Parameters
+    ----------
+    quality
+        The gate's record (the metadata's ``quality``); None prints nothing.
+    """
+    if quality is None:
+        return
+    needs = ", ".join(
+        f"{what} {hz:.1f} Hz" for what, hz in quality.needs_hz.items() if hz is not None
+    )
+    table = Table(
+        title=f"log quality (needed: {needs}; rule: {quality.rate_factor:g} x)",
+        title_justify="left",
+    )
+    for column in ("signal", "stream", "rate (Hz)", "dropped", "jitter (ms)", "saturated"):
+        table.add_column(column)
+    for g in quality.groups:
+        saturated = "-" if g.saturated_fraction is None else f"{100 * g.saturated_fraction:.1f} %"
+        table.add_row(
+            g.group, escape(g.stream), "-" if g.rate_hz is None else f"{g.rate_hz:.1f}",
+            "-" if g.dropped_fraction is None else f"{100 * g.dropped_fraction:.1f} %",
+            "-" if g.jitter_ms is None else f"{g.jitter_ms:.2f}", saturated,
+        )  # fmt: skip
+    out.print(table)
+    for finding in quality.findings:
+        out.print(f"[yellow]quality[/yellow]: {escape(str(finding.get('message', '')))}")
+
+
 def print_summary(summary: IngestSummary) -> None:
     """The ingest summary: streams, segments, controls, findings, what was dropped."""
     s = summary
@@ -144,8 +176,9 @@ def print_summary(summary: IngestSummary) -> None:
         out.print(f"dropped: {escape(line)}")
     for line in s.derived:
         out.print(f"derived: {escape(line)}")
+    print_quality(s.quality)
     for finding in s.findings:
-        if finding.problem and finding.problem != "weak":
+        if finding.problem and finding.problem != "weak" and finding.check != "quality":
             out.print(f"[yellow]finding[/yellow]: {escape(finding.message)}")
     if s.clock_offsets_s:
         verb = "applied" if s.clock_offsets_applied else "estimated (not applied)"

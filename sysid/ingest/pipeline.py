@@ -28,7 +28,14 @@ from sysid.dataset import (
     flight_name,
     sha256_path,
 )
-from sysid.dataset_meta import ControlsMeta, DatasetMeta, ExcitationMeta, RepairMeta, SourceMeta
+from sysid.dataset_meta import (
+    ControlsMeta,
+    DatasetMeta,
+    ExcitationMeta,
+    QualityMeta,
+    RepairMeta,
+    SourceMeta,
+)
 from sysid.errors import IngestError
 from sysid.ingest.summary import (
     AirborneDecision,
@@ -44,6 +51,7 @@ from sysid.prep.align import Alignment, Segment, align
 from sysid.prep.derivatives import differentiate
 from sysid.prep.flights import detect_flights, landed_on_grid
 from sysid.prep.ground import near_ground
+from sysid.prep.quality import QualityReport, assess_quality
 from sysid.prep.trim import range_in_use, saturated
 from sysid.readers.dispatch import detect_format, inspect_log, read_log
 from sysid.readers.mapping import MappedLog, map_log
@@ -222,6 +230,12 @@ class _Mapped:
     controls: dict[str, Any]
     warnings: list[str]
     truth: dict[str, Any] | None  # a simulated log's sidecar (`sidecar_truth`)
+    quality: QualityReport  # the log-quality gate (`sysid.prep.quality`)
+
+    @functools.cached_property
+    def quality_meta(self) -> QualityMeta:
+        """The gate as the metadata and the summary hold it (one record, shared)."""
+        return QualityMeta.from_json(self.quality.to_dict())
 
 
 @dataclass
@@ -287,7 +301,10 @@ def _read_and_map(path: Path, options: IngestOptions) -> _Mapped:
     in_use_message = _range_in_use(mapped, controls)
     if in_use_message:
         warnings.append(in_use_message)
-    return _Mapped(fmt, profile, reason, mapped, vehicle, controls, warnings, truth)
+    # The gate judges the log as logged (before alignment); a log failing it still ingests.
+    lag_s = vehicle.motor_time_constant_s if vehicle is not None else None
+    quality = assess_quality(mapped, controls, lag_s)
+    return _Mapped(fmt, profile, reason, mapped, vehicle, controls, warnings, truth, quality)
 
 
 def _range_in_use(mapped: MappedLog, controls: dict[str, Any]) -> str:
@@ -405,6 +422,7 @@ def _datasets(
     gaps = [g for s in streams for g in s["gaps_s"]]
     problems = [f.to_dict() for f in consistency.problems(aligned.findings)]
     problems += read.mapped.findings + aligned.contact_findings
+    problems += [f.to_dict() for f in read.quality.findings]
     repairs = tuple(RepairMeta.from_json(r.to_dict()) for r in read.mapped.repairs)
     truth = read.truth
     datasets, seg_reports, deriv_settings = [], [], {}
@@ -436,6 +454,7 @@ def _datasets(
             saturated_samples=n_saturated,
             tags=dict(options.tags),
             excitation=None if timeline is None else ExcitationMeta.from_json(timeline),
+            quality=read.quality_meta,
             selection=selected.selection[k],
             flight_index=flight["flight_index"],
             takeoff_index=flight["takeoff_index"],
@@ -470,7 +489,7 @@ def _summary(
 ) -> IngestSummary:
     alignment = aligned.alignment
     findings = [f.to_dict() for f in aligned.findings] + read.mapped.findings
-    findings += aligned.contact_findings
+    findings += aligned.contact_findings + [f.to_dict() for f in read.quality.findings]
     if any(seg.near_ground_fraction is None for seg in seg_reports):
         findings.append(_no_rest_finding(options))
     return IngestSummary(
@@ -494,6 +513,7 @@ def _summary(
         derivative=deriv_settings,
         repairs=list(read.mapped.repairs),
         airborne=[AirborneDecision.from_json(a) for a in aligned.airborne],
+        quality=read.quality_meta,
     )
 
 

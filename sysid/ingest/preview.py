@@ -1,4 +1,5 @@
-"""What `sysid inspect` shows of a log's excitation: an in-memory ingest, nothing written."""
+"""What `sysid inspect` shows of a log's excitation and its quality gate: an in-memory ingest,
+nothing written."""
 
 from __future__ import annotations
 
@@ -11,7 +12,7 @@ from sysid.ingest.pipeline import ingest_log
 from sysid.ingest.summary import IngestOptions
 
 if TYPE_CHECKING:
-    from sysid.dataset_meta import ExcitationMeta
+    from sysid.dataset_meta import ExcitationMeta, QualityMeta
 
 __all__ = ["ExcitationTable", "SegmentExcitation", "excitation_table"]
 
@@ -47,10 +48,13 @@ class ExcitationTable:
     whole_log_because
         None when the flights were scored as ingest trims them; else the error of that ingest,
         and the segments are those of the whole log (``keep_ground``).
+    quality
+        The log-quality gate of the same ingest (`sysid.prep.quality`), or None.
     """
 
     segments: tuple[SegmentExcitation, ...]
     whole_log_because: str | None = None
+    quality: QualityMeta | None = None
 
 
 def excitation_table(
@@ -85,4 +89,4 @@ def excitation_table(
         SegmentExcitation(ds.meta.segment, float(ds.t_s[0]), float(ds.t_s[-1]), ds.meta.excitation)
         for ds in result.datasets
     )
-    return ExcitationTable(segments, because)
+    return ExcitationTable(segments, because, result.summary.quality)

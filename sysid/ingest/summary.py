@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from sysid.dataset import FlightDataset
-from sysid.dataset_meta import ControlsMeta
+from sysid.dataset_meta import ControlsMeta, QualityMeta
 from sysid.prep.align import StreamReport
 from sysid.prep.ground import NEAR_GROUND_M
 from sysid.readers.validity import Repair
@@ -268,6 +268,9 @@ class IngestSummary:
         Invalid samples dropped or normalised.
     airborne
         Per aligned segment, which source decided the flights.
+    quality
+        The log-quality gate (`sysid.prep.quality`), as the metadata's ``quality`` holds it;
+        its findings are also in `findings`. None when not assessed.
     """
 
     path: Path
@@ -289,6 +292,7 @@ class IngestSummary:
     derivative: dict[str, Any]
     repairs: list[Repair] = field(default_factory=list)
     airborne: list[AirborneDecision] = field(default_factory=list)
+    quality: QualityMeta | None = None
 
     @property
     def derivative_method(self) -> str:
@@ -317,6 +321,7 @@ class IngestSummary:
             "derivative": dict(self.derivative),
             "repairs": [r.to_dict() for r in self.repairs],
             "airborne": [a.to_json() for a in self.airborne],
+            "quality": None if self.quality is None else self.quality.to_json(),
         }
 
     @classmethod
@@ -348,6 +353,9 @@ class IngestSummary:
             derivative=dict(record.get("derivative", {})),
             repairs=[_repair(r) for r in record.get("repairs", [])],
             airborne=[AirborneDecision.from_json(a) for a in record.get("airborne", [])],
+            quality=None
+            if record.get("quality") is None
+            else QualityMeta.from_json(record["quality"]),
         )
 
 

@@ -35,6 +35,7 @@ from sysid.errors import FitError, SysidError
 from sysid.models import ALL_MODELS
 from sysid.models.training import training_progress
 from sysid.prep.ground import leave_out_near_ground, near_ground_fraction
+from sysid.prep.quality import affects
 from sysid.progress import ProgressCallback, emit
 from sysid.tomlfile import read_toml
 from sysid.validate.scoring import one_step_rmse
@@ -94,6 +95,8 @@ class ModelSummary:
     rmse: dict[str, float]
     # what the fit could not identify, a wrong geometry, coefficients on a bound (grey-box)
     notes: tuple[str, ...] = ()
+    # the log-quality findings of its flights that concern this family (`quality_notes`)
+    quality: tuple[str, ...] = ()
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -102,7 +105,29 @@ class ModelSummary:
             "fit_time_s": self.fit_time_s,
             "rmse": self.rmse,
             "notes": list(self.notes),
+            "quality": list(self.quality),
         }
+
+
+def quality_notes(family: str, datasets: Sequence[FlightDataset]) -> tuple[str, ...]:
+    """The log-quality findings of `datasets` that concern `family`'s fit, once each.
+
+    Parameters
+    ----------
+    family
+        A model family's name.
+    datasets
+        The flights it is fitted on (`DatasetMeta.quality`, `sysid.prep.quality.affects`).
+    """
+    flights: dict[str, list[str]] = {}
+    for ds in datasets:
+        quality = ds.meta.quality
+        for finding in () if quality is None else quality.findings:
+            if affects(str(finding.get("problem", "")), family):
+                names = flights.setdefault(str(finding.get("message", "")), [])
+                if ds.meta.flight not in names:
+                    names.append(ds.meta.flight)
+    return tuple(f"{', '.join(names)}: {message}" for message, names in flights.items())
 
 
 @dataclass(frozen=True)
@@ -229,6 +254,7 @@ def fit_models(
             getattr(fitted, "fit_time_s_", None),
             one_step_rmse(fitted, evaluate),
             identification_notes(fitted),
+            quality_notes(name, [*train, *val]),
         )
         emit(events, "fit", name, "ran", len(models), len(names) - len(skipped))
     return FitReport(

@@ -203,6 +203,8 @@ def print_fit_report(report: FitReport) -> None:
     for name, summary in report.models.items():
         for note in summary.notes:
             out.print(f"{escape(name)}: {escape(note)}")
+        for note in summary.quality:
+            out.print(f"[yellow]{escape(name)}: log quality[/yellow]: {escape(note)}")
     for name, reason in report.skipped.items():
         out.print(f"skipped {escape(name)}: {escape(reason)}")
     if report.near_ground_dropped is not None:

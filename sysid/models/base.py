@@ -744,5 +744,11 @@ def _jsonable(value: Any) -> Any:
 def coefficient(
     value: float | np.ndarray, stderr: float | np.ndarray | None, unit: str
 ) -> dict[str, Any]:
-    """One model.json coefficient entry."""
-    return {"value": _jsonable(value), "stderr": _jsonable(stderr), "unit": unit}
+    """One model.json coefficient entry; a non-finite standard error (a coefficient the data
+    cannot identify) is stored as null."""
+    se = _jsonable(stderr)
+    if isinstance(se, float) and not np.isfinite(se):
+        se = None
+    elif isinstance(se, list):
+        se = [None if isinstance(v, float) and not np.isfinite(v) else v for v in se]
+    return {"value": _jsonable(value), "stderr": se, "unit": unit}

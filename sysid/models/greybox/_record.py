@@ -170,9 +170,21 @@ def _state(p: GreyBoxParams, control_kind: str) -> dict[str, Any]:
         "drag_quadratic_per_m": p.drag_quadratic_per_m,
         "accel_ext_m_s2": p.accel_ext_m_s2,
         "accel_ext_per_flight": p.accel_ext_per_flight,
-        "stderr": dict(p.stderr),
+        # an unidentifiable coefficient (an infinite standard error, e.g. a motor lag from
+        # motor outputs logged at 10 Hz) is stored as null: model.json holds no inf or nan
+        "stderr": {k: _finite_or_none(v) for k, v in p.stderr.items()},
         "attitude_loop": p.loop.to_state() if control_kind == ATTITUDE_KIND and p.loop else None,
     }
+
+
+def _finite_or_none(value: Any) -> Any:
+    """A standard error as model.json stores it: non-finite values as None."""
+    if value is None:
+        return None
+    values = np.asarray(value, dtype=float)
+    if values.ndim == 0:
+        return float(values) if np.isfinite(values) else None
+    return [float(v) if np.isfinite(v) else None for v in values.ravel()]
 
 
 def params_from_record(
@@ -219,7 +231,10 @@ def params_from_record(
         vbat_exponent=float(st["vbat_exponent"]),
         vbat_ref_v=float(st["vbat_ref_v"]),
         vbat_offset=float(st.get("vbat_offset", 0.0)),
-        stderr={k: (np.asarray(v) if isinstance(v, list) else v) for k, v in st["stderr"].items()},
+        stderr={
+            k: (np.asarray(v, dtype=float) if isinstance(v, list) else v)
+            for k, v in st["stderr"].items()
+        },
         command_offset=offset,
         command_span=span,
         loop=None if loop is None else AttitudeLoop.from_state(loop),

@@ -28,6 +28,7 @@ from sysid.dataset_meta import DatasetMeta
 from sysid.models import ALL_MODELS, DynamicsModel
 from sysid.models.base import MODEL_FILE
 from sysid.report import figures
+from sysid.report.quality_section import quality_rows
 from sysid.validate.results import Metrics, ModelScores
 from sysid.validate.traces import DYNAMIC_TARGETS, FlightTraces
 from sysid.validate.verdict import BASELINES, DEFAULT_HORIZON_S, Verdict
@@ -198,20 +199,29 @@ def _finding_records(ds: FlightDataset) -> list[dict[str, Any]]:
 
 
 def data_context(datasets: Sequence[FlightDataset]) -> dict[str, Any]:
-    """Sources (one per source log), segments and consistency findings of the datasets."""
+    """Sources (one per source log), segments, consistency findings and the log-quality gate
+    (once per source log) of the datasets."""
     sources: dict[str, dict[str, Any]] = {}
-    segments, findings = [], []
+    segments, findings, quality = [], [], []
     for ds in datasets:
         source = source_of(ds)
         key = str(source.get("sha256") or source.get("path") or ds.name)
+        first = key not in sources
         src = sources.setdefault(key, _source_record(ds))
         src["segments"] += 1
         src["duration_s"] += ds.duration_s
         segments.append(_segment_record(ds, src["path"]))
         findings.extend(_finding_records(ds))
+        if first:
+            quality.extend(quality_rows(ds, src["path"]))
     for src in sources.values():
         src["duration_s"] = fmt(src["duration_s"])
-    return {"sources": list(sources.values()), "segments": segments, "findings": findings}
+    return {
+        "sources": list(sources.values()),
+        "segments": segments,
+        "findings": findings,
+        "quality": quality,
+    }
 
 
 # -- derivatives section --------------------------------------------------------------------

@@ -39,6 +39,15 @@ PX4_ROS2_RATES_HZ = {
 }
 
 
+def _check_dataflash_layout(layout: str, fmt: str) -> None:
+    if layout not in DATAFLASH_LAYOUTS:
+        raise SysidError(
+            f"unknown DataFlash layout {layout!r}; use one of {', '.join(DATAFLASH_LAYOUTS)}"
+        )
+    if layout != "4.5" and fmt != "dataflash":
+        raise SysidError(f"a DataFlash layout applies to --format dataflash only, not {fmt}")
+
+
 def write_log(
     dataset: FlightDataset,
     path: str | os.PathLike[str],
@@ -114,13 +123,7 @@ def write_log(
             }.get(dataset.control_kind, set())
             rates = {k: v for k, v in PX4_DEFAULT_RATES_HZ.items() if k in written}
         return write_ulog(dataset, path, rates_hz=rates, params=params, landed=landed)
-    if dataflash_layout not in DATAFLASH_LAYOUTS:
-        raise SysidError(
-            f"unknown DataFlash layout {dataflash_layout!r}; use one of "
-            f"{', '.join(DATAFLASH_LAYOUTS)}"
-        )
-    if dataflash_layout != "4.5" and fmt != "dataflash":
-        raise SysidError(f"a DataFlash layout applies to --format dataflash only, not {fmt}")
+    _check_dataflash_layout(dataflash_layout, fmt)
     if fmt == "dataflash" and dataflash_layout == "copter-3.2":
         from sysid.sim.dataflash_copter32 import COPTER_3_2_RATES_HZ, write_dataflash_copter32
 
@@ -241,6 +244,7 @@ def simulate_log(request: SimulateRequest) -> Path:
 
     if request.fmt not in LOG_FORMATS:
         raise SysidError(f"unknown log format {request.fmt!r}; use one of {', '.join(LOG_FORMATS)}")
+    _check_dataflash_layout(request.dataflash_layout, request.fmt)  # before the flight
     # Bags and ULogs carry streams at their own rates: simulate fast and let the writer pick.
     rate_hz = request.rate_hz or (100.0 if request.fmt == "csv" else 250.0)
     layout = request.csv_layout

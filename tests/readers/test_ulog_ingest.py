@@ -49,3 +49,24 @@ def test_asking_for_controls_a_ulog_lacks_lists_what_it_has():
     with pytest.raises(IngestError, match="no 'attitude_thrust' controls.*motors"):
         ingest_log(real_log("px4/sample_px4_events.ulg"),
                    IngestOptions(controls="attitude_thrust"))  # fmt: skip
+
+
+def test_a_missing_group_lists_the_messages_the_ulog_holds(tmp_path):
+    # A mapping with a misspelt position topic: the error names the log's own messages, with
+    # their fields, and the close ones (fixtures/real ships sample_px4_events.ulg).
+    mapping = tmp_path / "typo.toml"
+    mapping.write_text(
+        'name = "typo"\nformats = ["ulog"]\n'
+        '[[position]]\nstream = "vehicle_local_positon"\nfields = ["x", "y", "z"]\n'
+        '[[attitude]]\nstream = "vehicle_attitude"\nfields = ["q[0]", "q[1]", "q[2]", "q[3]"]\n'
+    )
+    with pytest.raises(IngestError) as err:
+        ingest_log(real_log("px4/sample_px4_events.ulg"), IngestOptions(mapping=mapping))
+    message = str(err.value)
+    assert (
+        "no position for profile 'typo': missing topic(s)/field(s) vehicle_local_positon" in message
+    )
+    assert "vehicle_local_positon -> vehicle_local_position" in message
+    assert "vehicle_local_position has x, y, z (as vehicle_local_positon)" in message
+    assert "actuator_motors (timestamp, timestamp_sample, control[0]" in message
+    assert "vehicle_attitude (timestamp" in message  # every message, not only the profile's

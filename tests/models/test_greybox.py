@@ -352,3 +352,15 @@ def test_derivative_one_rejects_inputs_of_the_wrong_length(with_options) -> None
     s = flights[0].states()[0]
     with pytest.raises(ModelInputError, match="inputs must be"):
         model.derivative_one(s, np.zeros(len(model.input_columns) + 1))
+
+
+def test_a_coefficient_the_data_cannot_identify_is_saved_with_a_null_stderr():
+    # a motor lag from motor outputs logged at 10 Hz has an infinite standard error: model.json
+    # holds no inf (json allow_nan=False), so it is stored as null
+    from sysid.models.base import coefficient
+    from sysid.models.greybox._record import _finite_or_none
+
+    assert coefficient(0.03, float("inf"), "s")["stderr"] is None
+    assert coefficient([1.0, 2.0], [0.1, float("nan")], "1")["stderr"] == [0.1, None]
+    assert _finite_or_none(float("inf")) is None
+    assert _finite_or_none(np.array([0.5, np.inf])) == [0.5, None]

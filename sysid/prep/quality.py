@@ -14,7 +14,8 @@ needs gets a finding that says what it prevents. Two identifications are judged:
 - the moment dynamics, which need the fastest excitation the log shows: the highest frequency
   at which the body rates of the fastest body-rate stream (else the attitude's) stand
   `EXCITATION_ABOVE_FLOOR` above their own noise floor (the median spectral density over the
-  top quarter of the band); judged on the controls, the body rates and the attitude.
+  top quarter of the band), searched up to `MAX_EXCITATION_HZ` (above it: vibration); judged
+  on the controls, the body rates and the attitude.
 
 A log failing the gate still ingests: the findings go to the summary, the metadata (``quality``
 and ``findings``), the report and the fit summary (ARCHITECTURE.md, ingest).
@@ -45,6 +46,10 @@ __all__ = [
 RATE_FACTOR = 2.5  # a group's rate over the highest frequency it must show
 DEFAULT_MOTOR_LAG_S = 0.030  # a small quadrotor's motor time constant, where none is given
 EXCITATION_ABOVE_FLOOR = 10.0  # power ratio (10 dB) over the noise floor that counts as seen
+# The top of the rigid-body band searched for excitation: above it a gyro's spectrum is
+# propeller and frame vibration (real logs show peaks at 50-200 Hz), which no rigid-body
+# model of the moment dynamics fits, not an excitation of them.
+MAX_EXCITATION_HZ = 25.0
 EDGE_FRACTION = 0.005  # of the declared span: a command this close to an edge is saturated
 DROP_FACTOR = 1.5  # an interval longer than this many median steps holds dropped samples
 MOTOR_LAG = "motor lag"
@@ -208,9 +213,9 @@ def excitation_hz(signal: Signal) -> float | None:
     Returns
     -------
     float or None
-        The highest frequency at which any channel's spectral density is
-        `EXCITATION_ABOVE_FLOOR` times the median density over the top quarter of its band;
-        None for fewer than 64 samples.
+        The highest frequency, up to `MAX_EXCITATION_HZ`, at which any channel's spectral
+        density is `EXCITATION_ABOVE_FLOOR` times the median density over the top quarter of
+        its band; 0 where none is; None for fewer than 64 samples.
     """
     rate_hz, _, _ = stream_stats(signal.t_ns)
     if len(signal.t_ns) < 64 or not math.isfinite(rate_hz):
@@ -224,7 +229,8 @@ def excitation_hz(signal: Signal) -> float | None:
         freq, density = welch(values, fs=rate_hz, nperseg=nperseg, detrend="linear")
         top = density[freq >= 0.75 * freq[-1]]
         floor = float(np.median(top)) if len(top) else 0.0
-        above = np.flatnonzero(density[1:] > EXCITATION_ABOVE_FLOOR * floor) + 1
+        seen = (density > EXCITATION_ABOVE_FLOOR * floor) & (freq <= MAX_EXCITATION_HZ)
+        above = np.flatnonzero(seen[1:]) + 1
         if floor > 0 and len(above):
             best = max(best, float(freq[above[-1]]))
     return best

@@ -83,3 +83,47 @@ def test_fit_summary_repeats_the_findings_that_concern_each_family() -> None:
     assert quality_notes("nn-bansal", [ds]) == ()
     assert affects("moment dynamics not identifiable", "nn-bansal")
     assert not affects("motor lag not identifiable", "linear")
+
+
+def test_vibration_above_the_rigid_body_band_is_not_excitation() -> None:
+    rng = np.random.default_rng(2)
+    t_s = np.arange(0.0, 30.0, 1 / 400.0)
+    values = np.sin(2 * np.pi * 2.0 * t_s) + 0.5 * np.sin(2 * np.pi * 120.0 * t_s)  # a prop
+    values = np.column_stack([values + rng.normal(0.0, 0.02, len(t_s))])
+    signal = Signal("body_rates", (t_s * 1e9).astype(np.int64), values, ("wx",), "gyro")
+    assert 1.5 <= excitation_hz(signal) <= 3.0
+
+
+def test_groups_slower_than_the_excitation_get_the_moment_dynamics_finding() -> None:
+    from pathlib import Path
+
+    from sysid.prep.quality import assess_quality
+    from sysid.readers.mapping import MappedLog
+    from sysid.readers.profile import load_profile
+    from sysid.readers.streams import RawLog
+
+    rng = np.random.default_rng(3)
+
+    def signal(group: str, rate_hz: float, stream: str, width: int) -> Signal:
+        t_s = np.arange(0.0, 40.0, 1 / rate_hz)
+        wave = sum(np.sin(2 * np.pi * f * t_s + f) for f in (0.7, 2.0, 4.0, 6.0))
+        values = np.column_stack([wave + rng.normal(0.0, 0.02, len(t_s))] * width)
+        return Signal(group, (t_s * 1e9).astype(np.int64), values, (), stream)
+
+    signals = [
+        signal("body_rates", 200.0, "GYRO", 3),  # sees the excitation up to 6 Hz
+        signal("attitude", 12.0, "ATT", 4),  # below 2.5 x 6 Hz
+        signal("controls", 50.0, "OUT", 4),  # above both needs
+    ]
+    mapped = MappedLog(RawLog(Path("x"), "csv", {}), load_profile("ardupilot"), signals, {})
+    report = assess_quality(mapped, {"kind": "motors"}, motor_lag_s=0.02)
+    assert report.motor_lag_source == "vehicle"
+    assert report.needs_hz["motor lag"] == pytest.approx(1 / (2 * np.pi * 0.02))
+    assert 5.5 <= report.needs_hz["moment dynamics"] <= 7.0
+    assert report.excitation_stream == "GYRO"
+    assert [(f.signal, f.problem) for f in report.findings] == [
+        ("attitude", "moment dynamics not identifiable")
+    ]
+    assert report.findings[0].message.startswith(
+        "moment dynamics not identifiable: attitude at 12.0 Hz (ATT), below 2.5 x"
+    )

@@ -33,6 +33,9 @@ def test_the_summary_holds_typed_records_that_match_the_datasets(circle):
         assert seg.flight_index == ds.meta.flight_index
     assert summary.controls.kind == circle.datasets[0].control_kind
     assert summary.derivative_method == "fd"
+    # the log-quality gate: one record, in the summary and in every dataset's metadata
+    assert summary.quality is not None and summary.quality == circle.datasets[0].meta.quality
+    assert {g.group for g in summary.quality.groups} >= {"position", "attitude", "controls"}
 
 
 def test_the_summary_json_round_trips(circle):
@@ -50,3 +53,4 @@ def test_the_excitation_table_scores_each_kept_segment(circle):
     assert table.whole_log_because is None
     assert [s.segment for s in table.segments] == [s.segment for s in circle.summary.segments]
     assert all(s.excitation is not None for s in table.segments)
+    assert table.quality == circle.summary.quality  # what `sysid inspect` prints

@@ -230,12 +230,6 @@ class _Mapped:
     controls: dict[str, Any]
     warnings: list[str]
     truth: dict[str, Any] | None  # a simulated log's sidecar (`sidecar_truth`)
-    quality: QualityReport  # the log-quality gate (`sysid.prep.quality`)
-
-    @functools.cached_property
-    def quality_meta(self) -> QualityMeta:
-        """The gate as the metadata and the summary hold it (one record, shared)."""
-        return QualityMeta.from_json(self.quality.to_dict())
 
 
 @dataclass
@@ -252,6 +246,17 @@ class _Aligned:
     airborne: list[dict[str, Any]] = field(default_factory=list)  # one per aligned segment
     # Per kept segment: the NED height of the ground it rested on, None without a rest.
     rest_levels: list[float | None] = field(default_factory=list)
+    quality: QualityReport | None = None  # the log-quality gate (`sysid.prep.quality`)
+
+    @functools.cached_property
+    def quality_meta(self) -> QualityMeta | None:
+        """The gate as the metadata and the summary hold it (one record, shared)."""
+        return None if self.quality is None else QualityMeta.from_json(self.quality.to_dict())
+
+    @property
+    def quality_findings(self) -> list[dict[str, Any]]:
+        """The gate's findings in the metadata's layout."""
+        return [] if self.quality is None else [f.to_dict() for f in self.quality.findings]
 
     @functools.cached_property
     def contact_findings(self) -> list[dict[str, Any]]:
@@ -301,10 +306,7 @@ def _read_and_map(path: Path, options: IngestOptions) -> _Mapped:
     in_use_message = _range_in_use(mapped, controls)
     if in_use_message:
         warnings.append(in_use_message)
-    # The gate judges the log as logged (before alignment); a log failing it still ingests.
-    lag_s = vehicle.motor_time_constant_s if vehicle is not None else None
-    quality = assess_quality(mapped, controls, lag_s)
-    return _Mapped(fmt, profile, reason, mapped, vehicle, controls, warnings, truth, quality)
+    return _Mapped(fmt, profile, reason, mapped, vehicle, controls, warnings, truth)
 
 
 def _range_in_use(mapped: MappedLog, controls: dict[str, Any]) -> str:
@@ -350,8 +352,20 @@ def _align_and_check(path: Path, read: _Mapped, options: IngestOptions) -> _Alig
         segments, dropped, flights, airborne, levels = _trim(alignment, controls, options, mapped)
         applied = True
     return _Aligned(
-        alignment, segments, dropped, findings, offsets, applied, flights, airborne, levels
-    )
+        alignment, segments, dropped, findings, offsets, applied, flights, airborne, levels,
+        _quality(read, alignment, segments),
+    )  # fmt: skip
+
+
+def _quality(read: _Mapped, alignment: Alignment, segments: Sequence[Segment]) -> QualityReport:
+    """The log-quality gate: the streams as logged, the excitation during the longest kept
+    flight (time on the ground shows only noise and vibration). A log failing it ingests."""
+    flight_ns = None
+    if segments:
+        t = max(segments, key=lambda seg: len(seg["t"]))["t"]
+        flight_ns = tuple(alignment.origin_ns + int(round(v * 1e9)) for v in (t[0], t[-1]))
+    lag_s = read.vehicle.motor_time_constant_s if read.vehicle is not None else None
+    return assess_quality(read.mapped, read.controls, lag_s, flight_ns=flight_ns)
 
 
 @dataclass
@@ -422,7 +436,7 @@ def _datasets(
     gaps = [g for s in streams for g in s["gaps_s"]]
     problems = [f.to_dict() for f in consistency.problems(aligned.findings)]
     problems += read.mapped.findings + aligned.contact_findings
-    problems += [f.to_dict() for f in read.quality.findings]
+    problems += aligned.quality_findings
     repairs = tuple(RepairMeta.from_json(r.to_dict()) for r in read.mapped.repairs)
     truth = read.truth
     datasets, seg_reports, deriv_settings = [], [], {}
@@ -454,7 +468,7 @@ def _datasets(
             saturated_samples=n_saturated,
             tags=dict(options.tags),
             excitation=None if timeline is None else ExcitationMeta.from_json(timeline),
-            quality=read.quality_meta,
+            quality=aligned.quality_meta,
             selection=selected.selection[k],
             flight_index=flight["flight_index"],
             takeoff_index=flight["takeoff_index"],
@@ -489,7 +503,7 @@ def _summary(
 ) -> IngestSummary:
     alignment = aligned.alignment
     findings = [f.to_dict() for f in aligned.findings] + read.mapped.findings
-    findings += aligned.contact_findings + [f.to_dict() for f in read.quality.findings]
+    findings += aligned.contact_findings + aligned.quality_findings
     if any(seg.near_ground_fraction is None for seg in seg_reports):
         findings.append(_no_rest_finding(options))
     return IngestSummary(
@@ -513,7 +527,7 @@ def _summary(
         derivative=deriv_settings,
         repairs=list(read.mapped.repairs),
         airborne=[AirborneDecision.from_json(a) for a in aligned.airborne],
-        quality=read.quality_meta,
+        quality=aligned.quality_meta,
     )
 
 

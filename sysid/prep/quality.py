@@ -11,8 +11,9 @@ needs gets a finding that says what it prevents. Two identifications are judged:
 - the motor lag, which needs ``1 / (2 pi tau)``, tau the vehicle's motor time constant or
   `DEFAULT_MOTOR_LAG_S`; judged on the controls and the body rates (the lag lies between
   them);
-- the moment dynamics, which need the fastest excitation the log shows: the highest frequency
-  at which the body rates of the fastest body-rate stream (else the attitude's) stand
+- the moment dynamics, which need the fastest excitation the log shows in flight (the longest
+  kept flight, where ingest gives one): the highest frequency at which the body rates of the
+  fastest body-rate stream (else the attitude's) stand
   `EXCITATION_ABOVE_FLOOR` above their own noise floor (the median spectral density over the
   top quarter of the band), searched up to `MAX_EXCITATION_HZ` (above it: vibration); judged
   on the controls, the body rates and the attitude.
@@ -23,6 +24,7 @@ and ``findings``), the report and the fit summary (ARCHITECTURE.md, ingest).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -251,6 +253,8 @@ def assess_quality(
     mapped: MappedLog,
     controls: Mapping[str, Any],
     motor_lag_s: float | None = None,
+    *,
+    flight_ns: tuple[int, int] | None = None,
 ) -> QualityReport:
     """The quality gate of a mapped log (module docstring for the rule).
 
@@ -262,6 +266,10 @@ def assess_quality(
         The controls' record (``kind``, ``range`` per column, ...), as ingest holds it.
     motor_lag_s
         The vehicle's motor time constant (s); None or 0 for `DEFAULT_MOTOR_LAG_S`.
+    flight_ns
+        ``(start, end)`` of a flight on the log's clock (ns): the excitation is measured
+        there only (on the ground a gyro shows noise and vibration); None for the whole log.
+        The rates, drops and jitter are the whole log's.
     """
     tau_s, source = (motor_lag_s, "vehicle") if motor_lag_s else (DEFAULT_MOTOR_LAG_S, "default")
     groups = []
@@ -277,12 +285,20 @@ def assess_quality(
     fastest = _fastest(by_group.get("body_rates") or by_group.get("attitude") or [])
     needs: dict[str, float | None] = {
         MOTOR_LAG: 1.0 / (2.0 * math.pi * tau_s),
-        MOMENT_DYNAMICS: None if fastest is None else excitation_hz(fastest),
+        MOMENT_DYNAMICS: None if fastest is None else excitation_hz(_during(fastest, flight_ns)),
     }
     findings = _findings(groups, needs, tau_s, source, fastest, str(controls.get("kind", "")))
     return QualityReport(
         tuple(groups), tau_s, source, needs, "" if fastest is None else fastest.stream, findings
     )
+
+
+def _during(signal: Signal, span_ns: tuple[int, int] | None) -> Signal:
+    """`signal` cut to ``span_ns`` (a copy), or itself for None."""
+    if span_ns is None:
+        return signal
+    keep = (signal.t_ns >= span_ns[0]) & (signal.t_ns <= span_ns[1])
+    return dataclasses.replace(signal, t_ns=signal.t_ns[keep], values=signal.values[keep])
 
 
 def _fastest(signals: Sequence[Signal]) -> Signal | None:

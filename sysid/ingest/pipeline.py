@@ -28,7 +28,14 @@ from sysid.dataset import (
     flight_name,
     sha256_path,
 )
-from sysid.dataset_meta import ControlsMeta, DatasetMeta, ExcitationMeta, RepairMeta, SourceMeta
+from sysid.dataset_meta import (
+    ControlsMeta,
+    DatasetMeta,
+    ExcitationMeta,
+    QualityMeta,
+    RepairMeta,
+    SourceMeta,
+)
 from sysid.errors import IngestError
 from sysid.ingest.summary import (
     AirborneDecision,
@@ -44,6 +51,7 @@ from sysid.prep.align import Alignment, Segment, align
 from sysid.prep.derivatives import differentiate
 from sysid.prep.flights import detect_flights, landed_on_grid
 from sysid.prep.ground import near_ground
+from sysid.prep.quality import QualityReport, assess_quality
 from sysid.prep.trim import range_in_use, saturated
 from sysid.readers.dispatch import detect_format, inspect_log, read_log
 from sysid.readers.mapping import MappedLog, map_log
@@ -68,7 +76,8 @@ def available_fields(path: Path, fmt: str, options: IngestOptions) -> dict[str, 
 
 
 def _alternative_found(alt: Any, available: Mapping[str, set[str]], namespace: str | None) -> bool:
-    return all(
+    first = available.get(apply_namespace(alt.parts[0].stream, namespace), set())
+    return set(alt.requires) <= first and all(
         set(part.fields) <= available.get(apply_namespace(part.stream, namespace), set())
         for part in alt.parts
     )
@@ -237,6 +246,17 @@ class _Aligned:
     airborne: list[dict[str, Any]] = field(default_factory=list)  # one per aligned segment
     # Per kept segment: the NED height of the ground it rested on, None without a rest.
     rest_levels: list[float | None] = field(default_factory=list)
+    quality: QualityReport | None = None  # the log-quality gate (`sysid.prep.quality`)
+
+    @functools.cached_property
+    def quality_meta(self) -> QualityMeta | None:
+        """The gate as the metadata and the summary hold it (one record, shared)."""
+        return None if self.quality is None else QualityMeta.from_json(self.quality.to_dict())
+
+    @property
+    def quality_findings(self) -> list[dict[str, Any]]:
+        """The gate's findings in the metadata's layout."""
+        return [] if self.quality is None else [f.to_dict() for f in self.quality.findings]
 
     @functools.cached_property
     def contact_findings(self) -> list[dict[str, Any]]:
@@ -332,8 +352,20 @@ def _align_and_check(path: Path, read: _Mapped, options: IngestOptions) -> _Alig
         segments, dropped, flights, airborne, levels = _trim(alignment, controls, options, mapped)
         applied = True
     return _Aligned(
-        alignment, segments, dropped, findings, offsets, applied, flights, airborne, levels
-    )
+        alignment, segments, dropped, findings, offsets, applied, flights, airborne, levels,
+        _quality(read, alignment, segments),
+    )  # fmt: skip
+
+
+def _quality(read: _Mapped, alignment: Alignment, segments: Sequence[Segment]) -> QualityReport:
+    """The log-quality gate: the streams as logged, the excitation during the longest kept
+    flight (time on the ground shows only noise and vibration). A log failing it ingests."""
+    flight_ns = None
+    if segments:
+        t = max(segments, key=lambda seg: len(seg["t"]))["t"]
+        flight_ns = tuple(alignment.origin_ns + int(round(v * 1e9)) for v in (t[0], t[-1]))
+    lag_s = read.vehicle.motor_time_constant_s if read.vehicle is not None else None
+    return assess_quality(read.mapped, read.controls, lag_s, flight_ns=flight_ns)
 
 
 @dataclass
@@ -404,6 +436,7 @@ def _datasets(
     gaps = [g for s in streams for g in s["gaps_s"]]
     problems = [f.to_dict() for f in consistency.problems(aligned.findings)]
     problems += read.mapped.findings + aligned.contact_findings
+    problems += aligned.quality_findings
     repairs = tuple(RepairMeta.from_json(r.to_dict()) for r in read.mapped.repairs)
     truth = read.truth
     datasets, seg_reports, deriv_settings = [], [], {}
@@ -435,6 +468,7 @@ def _datasets(
             saturated_samples=n_saturated,
             tags=dict(options.tags),
             excitation=None if timeline is None else ExcitationMeta.from_json(timeline),
+            quality=aligned.quality_meta,
             selection=selected.selection[k],
             flight_index=flight["flight_index"],
             takeoff_index=flight["takeoff_index"],
@@ -469,7 +503,7 @@ def _summary(
 ) -> IngestSummary:
     alignment = aligned.alignment
     findings = [f.to_dict() for f in aligned.findings] + read.mapped.findings
-    findings += aligned.contact_findings
+    findings += aligned.contact_findings + aligned.quality_findings
     if any(seg.near_ground_fraction is None for seg in seg_reports):
         findings.append(_no_rest_finding(options))
     return IngestSummary(
@@ -493,6 +527,7 @@ def _summary(
         derivative=deriv_settings,
         repairs=list(read.mapped.repairs),
         airborne=[AirborneDecision.from_json(a) for a in aligned.airborne],
+        quality=aligned.quality_meta,
     )
 
 

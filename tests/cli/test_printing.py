@@ -42,7 +42,7 @@ def verdict() -> NS:
 def test_the_fit_table_fits_80_columns_with_every_family_whole(console):
     columns = ["accel", "angular_accel", "d_vx", "d_vy", "d_vz", "d_wx", "d_wy", "d_wz"]
     models = {
-        n: NS(rmse={c: 0.123456 * (i + 1) for c in columns}, fit_time_s=123.4, notes=[])
+        n: NS(rmse={c: 0.123456 * (i + 1) for c in columns}, fit_time_s=123.4, notes=[], quality=[])
         for i, n in enumerate(MODEL_FAMILIES)
     }
     report = NS(evaluated_on="val", models=models, skipped={}, near_ground_dropped=None,

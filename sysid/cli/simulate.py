@@ -42,7 +42,13 @@ def simulate(
         str, typer.Option("--format", help="csv, ulog, bag, db3, mcap or dataflash")
     ] = "csv",
     topics: Annotated[str, typer.Option(help="bag topics: mavros or px4_ros2")] = "mavros",
-    vehicle: Annotated[str, typer.Option(help="vehicle name or TOML file")] = "generic_x",
+    vehicle: Annotated[
+        str,
+        typer.Option(
+            help="vehicle name, TOML file, or a file `sysid export` wrote (.sdf gz-sim, .json "
+            "ArduPilot SITL), read with that format's semantics"
+        ),
+    ] = "generic_x",
     seed: Annotated[int, typer.Option(help="random seed")] = 0,
     takeoff_land: Annotated[bool, typer.Option(help="start and end on the ground")] = True,
     motor_lag: Annotated[bool, typer.Option(help="first-order motor lag")] = True,
@@ -100,6 +106,11 @@ def simulate(
     flights: Annotated[
         int, typer.Option(help="take-offs and landings in the log, each its own flight")
     ] = 1,
+    yaw_amplitude_rad: Annotated[
+        float,
+        typer.Option(help="circle, figure8: a yaw sine of this amplitude in rad (excites yaw)"),
+    ] = 0.0,
+    yaw_period_s: Annotated[float, typer.Option(help="period of the yaw sine in s")] = 4.0,
 ) -> None:
     """Simulate a flight with the reference simulator and write it as a log plus its truth."""
     from sysid.sim.csv_writer import CsvLayout
@@ -111,6 +122,8 @@ def simulate(
         trajectory_params["altitude_m"] = altitude
     if flights != 1:
         trajectory_params["flights"] = flights
+    if yaw_amplitude_rad:
+        trajectory_params.update(yaw_amplitude_rad=yaw_amplitude_rad, yaw_period_s=yaw_period_s)
 
     layout = CsvLayout(
         frames=csv_frames,

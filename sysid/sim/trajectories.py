@@ -132,7 +132,8 @@ def _min_jerk(
 
 @dataclass(frozen=True)
 class PathTrajectory:
-    """A flight along ``path(s)`` through the time warp, with yaw = yaw_rad + yaw_rate * s."""
+    """A flight along ``path(s)`` through the time warp, with yaw = yaw_rad + yaw_rate * s
+    + yaw_amplitude sin(2 pi s / yaw_period) (the sine excites the yaw moments)."""
 
     name: str
     duration_s: float
@@ -141,6 +142,8 @@ class PathTrajectory:
     yaw_rad: float = 0.0
     yaw_rate_rad_s: float = 0.0
     params: dict[str, Any] = field(default_factory=dict)
+    yaw_amplitude_rad: float = 0.0
+    yaw_period_s: float = 4.0
 
     def sample(self, t_s: np.ndarray) -> Reference:
         t = np.asarray(t_s, dtype=float)
@@ -149,13 +152,15 @@ class PathTrajectory:
         p, dp, ddp = self.path(s)
         vel = dp * rate[:, None]
         acc = ddp * (rate**2)[:, None] + dp * accel[:, None]
+        w = 2 * math.pi / self.yaw_period_s
         return Reference(
             t_s=t,
             pos_m=p,
             vel_m_s=vel,
             acc_m_s2=acc,
-            yaw_rad=self.yaw_rad + self.yaw_rate_rad_s * s,
-            yaw_rate_rad_s=self.yaw_rate_rad_s * rate,
+            yaw_rad=self.yaw_rad + self.yaw_rate_rad_s * s + self.yaw_amplitude_rad * np.sin(w * s),
+            yaw_rate_rad_s=(self.yaw_rate_rad_s + self.yaw_amplitude_rad * w * np.cos(w * s))
+            * rate,
             spin=np.ones_like(t),
             flying=np.ones(t.shape, dtype=bool),
             landing=np.zeros(t.shape, dtype=bool),
@@ -168,6 +173,12 @@ class PathTrajectory:
             "ramp_s": self.ramp_s,
             "yaw_rad": self.yaw_rad,
             "yaw_rate_rad_s": self.yaw_rate_rad_s,
+            # only where set: a flight without it describes itself as it always did
+            **(
+                {"yaw_amplitude_rad": self.yaw_amplitude_rad, "yaw_period_s": self.yaw_period_s}
+                if self.yaw_amplitude_rad
+                else {}
+            ),
             **self.params,
         }
 
@@ -211,6 +222,8 @@ def circle(
     yaw_rad: float = 0.0,
     yaw_rate_rad_s: float = 0.0,
     ramp_s: float = 2.0,
+    yaw_amplitude_rad: float = 0.0,
+    yaw_period_s: float = 4.0,
 ) -> PathTrajectory:
     """A horizontal circle, counter-clockwise seen from above (north to west), from (r, 0)."""
     c = _centre(altitude_m, centre_xy_m)
@@ -231,6 +244,8 @@ def circle(
         ramp_s=ramp_s,
         yaw_rad=yaw_rad,
         yaw_rate_rad_s=yaw_rate_rad_s,
+        yaw_amplitude_rad=yaw_amplitude_rad,
+        yaw_period_s=yaw_period_s,
         params={
             "radius_m": radius_m,
             "period_s": period_s,
@@ -251,6 +266,8 @@ def figure8(
     yaw_rad: float = 0.0,
     yaw_rate_rad_s: float = 0.0,
     ramp_s: float = 2.0,
+    yaw_amplitude_rad: float = 0.0,
+    yaw_period_s: float = 4.0,
 ) -> PathTrajectory:
     """A horizontal figure eight: x = a sin(w s), y = b sin(2 w s), through the centre."""
     c = _centre(altitude_m, centre_xy_m)
@@ -271,6 +288,8 @@ def figure8(
         ramp_s=ramp_s,
         yaw_rad=yaw_rad,
         yaw_rate_rad_s=yaw_rate_rad_s,
+        yaw_amplitude_rad=yaw_amplitude_rad,
+        yaw_period_s=yaw_period_s,
         params={
             "size_m": list(size_m),
             "period_s": period_s,

@@ -119,8 +119,21 @@ def builtin_vehicles() -> list[str]:
 
 
 def load_vehicle(name_or_path: str | os.PathLike[str]) -> Vehicle:
-    """Load a vehicle by built-in name (``crazyflie21``) or from a TOML file path."""
+    """Load a vehicle by built-in name (``crazyflie21``) or from a file: a vehicle TOML, or a
+    simulator's vehicle file that `sysid export` writes (``.sdf``: gz-sim, ``.json``:
+    ArduPilot SITL; `sysid.vehicles.formats`), read with that format's semantics.
+
+    Parameters
+    ----------
+    name_or_path
+        A built-in name or a file path.
+    """
     path = Path(name_or_path)
+    if path.suffix in (".sdf", ".json") and path.is_file():
+        from sysid.vehicles.formats import read_ardupilot_json, read_gz_sdf
+
+        reader = read_gz_sdf if path.suffix == ".sdf" else read_ardupilot_json
+        return parse_vehicle(reader(path), source=str(path))
     if not path.suffix and not path.exists():
         path = VEHICLE_DIR / f"{name_or_path}.toml"
         if not path.exists():
@@ -155,6 +168,7 @@ def parse_vehicle(raw: dict[str, Any], *, source: str = "") -> Vehicle:
             description=str(raw.get("description", "")),
             source=source,
             esc=EscCurve.from_dict(raw["esc"]) if "esc" in raw else None,
+            extra=dict(raw.get("extra", {})),
         )
     except KeyError as err:
         raise VehicleError(

@@ -95,6 +95,22 @@ from sysid.models.greybox._vehicle import as_vehicle, default_columns, resolve_v
 from sysid.vehicles import Vehicle
 
 
+def command_band(flights: Sequence[FlightArrays], n_motors: int) -> dict[str, Any]:
+    """The motor commands the fit saw (normalised, rows kept): 5th, 50th and 95th percentile,
+    what an export states its representation error over.
+
+    Parameters
+    ----------
+    flights
+        The fitted flights' arrays (commands normalised to the control space).
+    n_motors
+        Number of motor columns, first among the inputs.
+    """
+    u = np.concatenate([f.inputs[f.keep, :n_motors].ravel() for f in flights])
+    p5, p50, p95 = (float(v) for v in np.percentile(u, [5, 50, 95]))
+    return {"p5": p5, "p50": p50, "p95": p95, "rule": "normalised motor commands, rows fitted"}
+
+
 def _fitted(name: str, doc: str) -> property:
     """A read-only view of the parameter record's field `name` (AttributeError unfitted)."""
 
@@ -413,6 +429,8 @@ class GreyBox(DynamicsModel):
             "not_identified": problem.not_identified(theta, stderr),
             "findings": [*rest_findings, *(geometry.findings if geometry else [])],
         }
+        if problem.motors:
+            self.identification_["command_band"] = command_band(flights, vehicle.n_motors)
         if structure is not None:
             self.identification_["thrust_structure"] = structure
             self.identification_["findings"].append(structure["why"])

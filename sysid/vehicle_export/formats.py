@@ -23,7 +23,12 @@ from scipy.optimize import least_squares
 
 import sysid
 from sysid.frames import GRAVITY_M_S2
-from sysid.vehicle_export.quantities import ExportError, Quantity, VehicleQuantities
+from sysid.vehicle_export.quantities import (
+    ExportError,
+    Quantity,
+    VehicleQuantities,
+    command_at,
+)
 from sysid.vehicles.esc import SPIN_MAX_DEFAULT
 from sysid.vehicles.formats import (
     ARDUPILOT_YAW_SCALE,
@@ -178,7 +183,8 @@ def write_gz_sdf(q: VehicleQuantities, given: Mapping[str, float]) -> Written:
         # gz's rotor drag -|w| lambda v_perp per rotor, at hover, is the body drag m d (x, y)
         d = 0.5 * (drag[0].value + drag[1].value)
         d_se = drag[0].stderr
-        hover_u = float(np.mean(_hover_command(q)))
+        weight_n = q.mass_kg.value * GRAVITY_M_S2 / q.n_motors
+        hover_u = command_at(q.thrust_poly_n, weight_n, near=0.5 * (q.band[0] + q.band[1]))
         w_hover = ec_min + (ec_max - ec_min) * hover_u
         scale = q.mass_kg.value / (n_motors := q.n_motors) / w_hover
         fields["rotorDragCoefficient"] = Quantity(
@@ -287,17 +293,6 @@ def write_gz_sdf(q: VehicleQuantities, given: Mapping[str, float]) -> Written:
         "",
     ]
     return Written("\n".join(out), error, fields, q.notes)
-
-
-def _hover_command(q: VehicleQuantities) -> float:
-    """The normalised command at which the identified curve holds the weight (per motor)."""
-    k0, k1, k2 = q.thrust_poly_n
-    weight = q.mass_kg.value * GRAVITY_M_S2 / q.n_motors
-    if abs(k2) < 1e-12:
-        return (weight - k0) / k1
-    roots = np.roots([k2, k1, k0 - weight])
-    real = [float(r.real) for r in roots if abs(r.imag) < 1e-9 and -0.5 <= r.real <= 1.5]
-    return min(real, key=lambda r: abs(r - 0.5 * (q.band[0] + q.band[1]))) if real else 0.5
 
 
 # -- ArduPilot SITL frame --------------------------------------------------------------------

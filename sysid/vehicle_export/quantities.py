@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from sysid.errors import SysidError
+from sysid.frames import GRAVITY_M_S2
 from sysid.models.greybox import GreyBoxParams
 from sysid.vehicles import Vehicle
 
@@ -265,7 +266,8 @@ def vehicle_quantities(
     if params.vbat_mode == "offset":
         # k_v (V - V_ref) is fitted near hover; a voltage scales a motor's whole curve, so the
         # offset's share of the hover thrust becomes a scale (the same at hover)
-        hover = np.polynomial.polynomial.polyval(_hover(coef, vehicle.n_motors), coef)
+        c_hover = command_at(coef, GRAVITY_M_S2 / vehicle.n_motors)
+        hover = np.polynomial.polynomial.polyval(c_hover, coef)
         coef = coef * (1.0 + params.vbat_offset * (ref_v - params.vbat_ref_v) / hover)
     elif params.vbat_mode == "power" and params.vbat_ref_v > 0:
         coef = coef * (ref_v / params.vbat_ref_v) ** params.vbat_exponent
@@ -299,17 +301,25 @@ def vehicle_quantities(
     )
 
 
-def _hover(coef: np.ndarray, n_motors: int) -> float:
-    """The normalised command at which the specific-thrust curve `coef` holds g (per motor)."""
-    from sysid.frames import GRAVITY_M_S2
+def command_at(coef: np.ndarray, target: float, near: float = 0.5) -> float:
+    """The normalised command where the polynomial `coef` ``(k0, k1, k2)`` equals `target`
+    (the root in [0, 1.5] nearest `near`; `near` where there is none).
 
-    k0, k1, k2 = coef
-    target = GRAVITY_M_S2 / n_motors
+    Parameters
+    ----------
+    coef
+        ``(k0, k1, k2)`` of the command.
+    target
+        The value sought (a motor's share of the weight, in the polynomial's units).
+    near
+        Which root to take where two lie in range, and the answer where none does.
+    """
+    k0, k1, k2 = (float(v) for v in coef)
     if abs(k2) < 1e-12:
-        return float((target - k0) / k1)
+        return (target - k0) / k1 if k1 else near
     roots = np.roots([k2, k1, k0 - target])
     real = [float(r.real) for r in roots if abs(r.imag) < 1e-9 and 0.0 <= r.real <= 1.5]
-    return min(real) if real else 0.5
+    return min(real, key=lambda r: abs(r - near)) if real else near
 
 
 def _drag(params: GreyBoxParams) -> tuple[Quantity, Quantity, Quantity] | None:

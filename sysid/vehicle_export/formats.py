@@ -246,7 +246,7 @@ def write_gz_sdf(q: VehicleQuantities, given: Mapping[str, float]) -> Written:
         "    </link>",
     ]
     for i in range(n):
-        x, y, z = pos_flu[i]
+        x, y, z = pos_flu[i] + 0.0  # + 0.0: no "-0" in the file
         out += [
             f'    <link name="rotor_{i}">',
             f"      <pose>{x:.6g} {y:.6g} {z:.6g} 0 0 0</pose>",

@@ -213,6 +213,10 @@ def vehicle_quantities(
         source_name = f"--vehicle {geometry.name}"
     else:
         source_name = f"vehicle file {vehicle.name}"
+        if geometry is not None:
+            notes.append(
+                f"--vehicle {geometry.name} not used: the fit had a vehicle file ({vehicle.name})"
+            )
     notes: list[str] = []
     if "mass" in given:
         mass = Quantity(given["mass"], None, "kg", "given (--set mass)")

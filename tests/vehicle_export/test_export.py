@@ -98,6 +98,20 @@ def test_the_sdf_thrust_over_the_flown_band_is_within_5_percent_of_the_truth(flo
     assert np.all(thrust > 1.2 * 0.7 * truth)
 
 
+def test_a_greybox_wind_model_exports_its_still_air_thrust(flow) -> None:
+    d = flow["dir"]
+    _run("fit", str(d / "yaw.parquet"), "--model", "greybox-wind", "-q", "-o", str(d / "wind"))
+    v_nominal = str(flow["sidecar"]["battery"]["v_nominal_v"])
+    _run("export", str(d / "wind"), "--format", "gz-sdf", "-o", str(d / "wind.sdf"),
+         "--vbat-v", v_nominal)  # fmt: skip
+    sdf = _sdf(d / "wind.sdf")
+    c = _band(flow["model"])
+    w = sdf["ec_min"] + (sdf["ec_max"] - sdf["ec_min"]) * c
+    thrust = sdf["motorConstant"][0] * w**2
+    truth = np.polynomial.polynomial.polyval(c, flow["sidecar"]["thrust_map"]["coefficients"])
+    assert np.abs(thrust / truth - 1.0).max() <= 0.05
+
+
 def test_the_sdf_motor_lag_and_moment_constant_are_recovered(flow) -> None:
     sdf = _sdf(flow["dir"] / "sdf.sdf")
     lag = np.array(sdf["timeConstantUp"])

@@ -217,7 +217,6 @@ def vehicle_quantities(
             notes.append(
                 f"--vehicle {geometry.name} not used: the fit had a vehicle file ({vehicle.name})"
             )
-    notes: list[str] = []
     if "mass" in given:
         mass = Quantity(given["mass"], None, "kg", "given (--set mass)")
     elif mass_kg is not None:

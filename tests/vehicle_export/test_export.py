@@ -226,6 +226,7 @@ def test_a_model_without_mass_needs_a_vehicle_file(flow, tmp_path, capsys) -> No
     assert main([*args, "--vehicle", "generic_x"]) == 0
     frame = load_vehicle(out)
     assert frame.mass_kg == 1.5 and frame.n_motors == 4
+    assert "geometry, mass and J_z from --vehicle generic_x" in out.read_text()
     # measured 0.0136: without a vehicle file the fit's yaw rests on the data's own geometry
     assert frame.yaw_torque_per_thrust_m == pytest.approx(TRUE_YAW_M, rel=0.2)
 

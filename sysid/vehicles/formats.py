@@ -23,9 +23,11 @@ the battery voltage the thrust holds at (``<sysid:thrust vbat_v=/>``, gz has no 
 ``extra["vbat_v"]``.
 
 **ArduPilot SITL** (``libraries/SITL/SIM_Frame.cpp`` ``Frame::load_frame_params`` and
-``Frame::init``, ``SIM_Motor.cpp`` ``pwm_to_command``, ``calc_thrust`` and ``calculate_forces``,
-``Tools/autotest/models/*.json``; ArduPilot master as of 2025, the frame JSON of ArduPilot 4.1
-and later). The per-motor thrust at the voltage ``maxVoltage`` is ``T_max ((1 - e) t + e t^2)``,
+``Frame::init``, ``SIM_Frame.h`` ``default_model``, ``SIM_Motor.cpp`` ``pwm_to_command``,
+``calc_thrust`` and ``calculate_forces``, as in ArduPilot master's SITL with JSON frames (read
+from copies of those files; the upstream commit read for the frame files' layout is
+``Tools/autotest/models/freestyle.json`` at 0957e06bbcbc). The per-motor thrust at the
+voltage ``maxVoltage`` is ``T_max ((1 - e) t + e t^2)``,
 ``e = propExpo``, ``t = clip((pwm - pwm_lo) / (pwm_hi - pwm_lo), 0, 1)`` with ``pwm_lo,hi =
 pwmMin + spin_min,spin_max (pwmMax - pwmMin)`` and ``T_max = mass g / (num_motors
 hoverThrOut)``: ``hoverThrOut`` is the curve's value at hover (CTUN.ThO, a thrust fraction),

@@ -3,7 +3,7 @@
 The record is stored as JSON in the Parquet key-value metadata (under ``sysid``). In memory it
 is a `DatasetMeta`: a frozen dataclass with one typed field per documented key (ARCHITECTURE.md
 lists them), a typed sub-record where a key holds one (`SourceMeta`, `ControlsMeta`,
-`RepairMeta`, `ExcitationMeta`), and the keys it does not know in ``extra``.
+`RepairMeta`, `ExcitationMeta`, `SystemIdMeta`), and the keys it does not know in ``extra``.
 
 `DatasetMeta.from_json` builds it from the stored dict and `DatasetMeta.to_json` gives that dict
 back. A record remembers which keys it was given, so that a dataset read and written again
@@ -20,7 +20,14 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any, Self
 
-__all__ = ["ControlsMeta", "DatasetMeta", "ExcitationMeta", "RepairMeta", "SourceMeta"]
+__all__ = [
+    "ControlsMeta",
+    "DatasetMeta",
+    "ExcitationMeta",
+    "RepairMeta",
+    "SourceMeta",
+    "SystemIdMeta",
+]
 
 SCHEMA_VERSION = 1
 
@@ -347,6 +354,57 @@ def _excitation(value: Any) -> ExcitationMeta | None:
 
 
 @dataclass(frozen=True, kw_only=True)
+class SystemIdMeta(_Record):
+    """The SystemID chirp a flight carries (ArduPilot's ``SIDS``, or the simulator's).
+
+    Its samples are the dataset's ``sid_input`` column, in `unit`.
+
+    Attributes
+    ----------
+    axis
+        ``roll``, ``pitch``, ``yaw`` or ``thrust``; ``other`` for an axis sysid does not use
+        (ArduPilot's angle and mixer roll/pitch/yaw injections).
+    ardupilot_axis
+        ArduCopter's ``SID_AXIS`` value (7-9 rate roll/pitch/yaw, 13 mixer thrust ...).
+    injection
+        Where it enters the loop: ``rate`` (body-rate setpoint), ``mixer_thrust``, ``angle``,
+        ``mixer`` (ArduPilot's other axes).
+    band_hz
+        ``[start, stop]`` of the sweep (Hz).
+    magnitude, unit
+        The chirp's amplitude and its unit (``deg/s``, ``deg``, ``throttle``, ``mixer``).
+    record_s, fade_in_s, fade_out_s, const_freq_s
+        The waveform's record, fades and dwell at the start frequency (s).
+    delay_s
+        From the mode's start to the waveform's time 0 (s); None where the log does not say.
+    start_s
+        Log time of the mode's start (s since the log's start), as the settings record's.
+    source
+        ``SIDS`` (a DataFlash log) or ``sysid.sim``.
+    extra
+        Keys of the stored record that this class does not know.
+    """
+
+    axis: str = _key("")
+    ardupilot_axis: int | None = _key()
+    injection: str = _key("")
+    band_hz: tuple[float, ...] = _key((), load=_tuple)
+    magnitude: float | None = _key()
+    unit: str = _key("")
+    record_s: float | None = _key()
+    fade_in_s: float | None = _key()
+    fade_out_s: float | None = _key()
+    const_freq_s: float | None = _key()
+    delay_s: float | None = _key()
+    start_s: float | None = _key()
+    source: str = _key("")
+
+
+def _system_id(value: Any) -> SystemIdMeta | None:
+    return None if value is None else SystemIdMeta._load(value)
+
+
+@dataclass(frozen=True, kw_only=True)
 class DatasetMeta(_Record):
     """A dataset's metadata record: one typed field per documented key (ARCHITECTURE.md).
 
@@ -401,6 +459,9 @@ class DatasetMeta(_Record):
         model reads it. None for a log that was not simulated.
     excitation
         The excitation timeline of the segment's flight; None without controls or record.
+    system_id
+        The SystemID chirp the flight carries (`SystemIdMeta`; samples in ``sid_input``), or
+        None.
     selection
         What ``--select`` kept: ``mode`` (``all`` or ``excited``), ``kept_s`` spans of the
         parent segment ``segment_s``, ``min_segment_s``; ``{"mode": "all"}`` when unrecorded.
@@ -461,6 +522,7 @@ class DatasetMeta(_Record):
     repairs: tuple[RepairMeta, ...] = _key((), load=_repairs)
     sim_truth: dict[str, Any] | None = _key()
     excitation: ExcitationMeta | None = _key(load=_excitation)
+    system_id: SystemIdMeta | None = _key(load=_system_id)
     selection: dict[str, Any] = _key(factory=lambda: {"mode": "all"})
     # -- the flight within its log -----------------------------------------------------------
     flight_index: int | None = _key()

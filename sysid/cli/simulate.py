@@ -15,7 +15,9 @@ def simulate(
     output: Annotated[Path, typer.Option("-o", "--output", help="the log to write")],
     trajectory: Annotated[
         str,
-        typer.Option(help="hover, circle, figure8, sine_xy, sine_yz, sine_xz, random_waypoints"),
+        typer.Option(
+            help="hover, circle, figure8, sine_xy, sine_yz, sine_xz, random_waypoints, chirp"
+        ),
     ] = "circle",
     duration: Annotated[
         float, typer.Option(help="flight length in s, ground time included")
@@ -100,6 +102,20 @@ def simulate(
     flights: Annotated[
         int, typer.Option(help="take-offs and landings in the log, each its own flight")
     ] = 1,
+    axis: Annotated[
+        str | None,
+        typer.Option(
+            help="chirp: roll, pitch, yaw (added to the body-rate setpoint) or thrust (to the "
+            "collective), as ArduPilot's SystemID mode"
+        ),
+    ] = None,
+    chirp_band: Annotated[
+        str | None, typer.Option(help="chirp: LO,HI sweep band in Hz (default 0.5,40)")
+    ] = None,
+    chirp_magnitude: Annotated[
+        float | None,
+        typer.Option(help="chirp: SID_MAGNITUDE, deg/s (rate axes) or throttle 0-1 (thrust)"),
+    ] = None,
 ) -> None:
     """Simulate a flight with the reference simulator and write it as a log plus its truth."""
     from sysid.sim.csv_writer import CsvLayout
@@ -111,6 +127,20 @@ def simulate(
         trajectory_params["altitude_m"] = altitude
     if flights != 1:
         trajectory_params["flights"] = flights
+    chirp_options = {
+        "--axis": axis,
+        "--chirp-band": chirp_band,
+        "--chirp-magnitude": chirp_magnitude,
+    }
+    given = [name for name, value in chirp_options.items() if value is not None]
+    if given and trajectory != "chirp":
+        raise typer.BadParameter(f"{', '.join(given)} apply to --trajectory chirp only")
+    if axis is not None:
+        trajectory_params["axis"] = axis
+    if chirp_band is not None:
+        trajectory_params["band_hz"] = _two_floats(chirp_band, "--chirp-band")
+    if chirp_magnitude is not None:
+        trajectory_params["magnitude"] = chirp_magnitude
 
     layout = CsvLayout(
         frames=csv_frames,

@@ -227,6 +227,8 @@ class CascadedController:
         yaw_ref_rad: float,
         yaw_rate_ref_rad_s: float,
         thrust_gain: float = 1.0,
+        rate_offset_rad_s: Vec3 = (0.0, 0.0, 0.0),
+        thrust_offset_n: float = 0.0,
     ) -> tuple[np.ndarray, bool]:
         """One controller step.
 
@@ -240,6 +242,12 @@ class CascadedController:
             Heading reference and its rate.
         thrust_gain
             Thrust per command relative to the nominal map (battery compensation).
+        rate_offset_rad_s
+            Added to the body-rate setpoint after the attitude loop (FRD), as ArduPilot's
+            SystemID mode injects its chirp on the rate axes.
+        thrust_offset_n
+            Added to the collective thrust after the position loop (N), as SystemID's
+            ``Mixer Thrust`` injection.
 
         Returns
         -------
@@ -272,7 +280,7 @@ class CascadedController:
         if horizontal > max_horizontal:
             fx, fy = fx * max_horizontal / horizontal, fy * max_horizontal / horizontal
         bx, by, bz = rotation_columns(state[6], state[7], state[8])
-        thrust_n = self.mass_kg * (fx * bz[0] + fy * bz[1] + fz * bz[2])
+        thrust_n = self.mass_kg * (fx * bz[0] + fy * bz[1] + fz * bz[2]) + thrust_offset_n
 
         # Desired attitude: body z along f, body x as close to the heading as it allows.
         d3 = _unit((fx, fy, fz))
@@ -286,7 +294,13 @@ class CascadedController:
             0.5 * (dots[1][0] - dots[0][1]),
         )
         # Yaw-rate feedforward: the world z rate expressed in body axes, R^T (0, 0, r).
-        ff = (bx[2] * yaw_rate_ref_rad_s, by[2] * yaw_rate_ref_rad_s, bz[2] * yaw_rate_ref_rad_s)
+        # The injected rate joins it: the rate loop's setpoint is the attitude loop's output
+        # plus both.
+        ff = (
+            bx[2] * yaw_rate_ref_rad_s + rate_offset_rad_s[0],
+            by[2] * yaw_rate_ref_rad_s + rate_offset_rad_s[1],
+            bz[2] * yaw_rate_ref_rad_s + rate_offset_rad_s[2],
+        )
         # What an autopilot echoes as its attitude target (sysid.sim.setpoints logs it).
         self.last_setpoint = (thrust_n, d1, d2, d3, ff)
 

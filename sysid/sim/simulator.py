@@ -57,7 +57,7 @@ from sysid.sim.controller import CascadedController, ThrustMap
 from sysid.sim.dynamics import Plant
 from sysid.sim.setpoints import SETPOINT_COLUMNS
 from sysid.sim.sidecar import controls_meta, sidecar_params, write_sidecar
-from sysid.sim.trajectories import Reference, Trajectory, make_trajectory
+from sysid.sim.trajectories import Reference, TakeoffLand, Trajectory, make_trajectory
 from sysid.sim.truth import truth_frame_of_run
 from sysid.sim.wind import airspeed_thrust_factor, wind_series
 from sysid.vehicles import Vehicle, load_vehicle
@@ -145,11 +145,33 @@ def simulate(config: SimConfig | None = None, **overrides: Any) -> SimResult:
     records = _fly(cfg, plant, pilot, trajectory, wind, n_steps, (steps_per_ctrl, steps_per_out))
 
     truth_frame = truth_frame_of_run(vehicle, cfg.drag_per_s, **records.arrays())
+    system_id = system_id_record(trajectory)
+    if system_id is not None:
+        truth_frame["sid_input"] = np.array(records.sid_input)
     measured = _measure(truth_frame, vehicle, cfg.noise, np.random.default_rng(noise_seq))
     params = sidecar_params(
         cfg, vehicle, plant.battery, trajectory.describe(), traj_seed, plant.lag_s
     )
+    if system_id is not None:
+        params["system_id"] = system_id
     return _result(cfg, vehicle, trajectory.name, truth_frame, measured, params)
+
+
+def system_id_record(trajectory: Trajectory) -> dict[str, Any] | None:
+    """The chirp a trajectory flies as the metadata's ``system_id`` (`SystemIdMeta`): its
+    settings and ``start_s``, the log time at which the SystemID mode starts; None for none.
+
+    Parameters
+    ----------
+    trajectory
+        The flown trajectory (a chirp flight, possibly wrapped in a take-off and landing).
+    """
+    flight = trajectory.flight if isinstance(trajectory, TakeoffLand) else trajectory
+    sweep = getattr(flight, "chirp", None)
+    if sweep is None:
+        return None
+    start_s = trajectory.flight_start_s if isinstance(trajectory, TakeoffLand) else 0.0
+    return {**sweep.describe(), "start_s": start_s, "source": "sysid.sim"}
 
 
 def _result(
@@ -173,6 +195,8 @@ def _result(
         rate_hz=cfg.rate_hz,
         sim={"seed": cfg.seed, "trajectory": trajectory_name, "noise": asdict(cfg.noise)},
     )
+    if "system_id" in params:
+        meta = meta.replace(system_id=params["system_id"])
     truth_meta = meta.replace(
         flight=f"{flight}-truth",
         derivative={"method": "truth", "settings": {"source": "sysid.rigid_body"}},
@@ -199,6 +223,9 @@ class _Pilot:
     c_idle: float
     voltage_compensation: bool
     command_step: float
+    # The chirp per controller step: body-rate offsets (rad/s, FRD) and collective offset (N).
+    sid_rate_rad_s: list[tuple[float, float, float]] | None = None
+    sid_thrust_n: list[float] | None = None
 
     @classmethod
     def build(
@@ -214,6 +241,7 @@ class _Pilot:
         ref = trajectory.sample(t_ctrl)
         thrust_map = ThrustMap(vehicle)
         hover_motor_n = vehicle.mass_kg * GRAVITY_M_S2 / vehicle.n_motors
+        sid_rate, sid_thrust = _chirp_offsets(ref, thrust_map.thrust_max_n * vehicle.n_motors)
         return cls(
             controller=CascadedController(vehicle, steps_per_ctrl * h, cfg.gains),
             thrust_map=thrust_map,
@@ -231,7 +259,13 @@ class _Pilot:
             c_idle=float(thrust_map.command(IDLE_THRUST_FRACTION * hover_motor_n)),
             voltage_compensation=cfg.voltage_compensation,
             command_step=cfg.command_step,
+            sid_rate_rad_s=sid_rate,
+            sid_thrust_n=sid_thrust,
         )
+
+    def sid_input(self, j: int) -> float:
+        """The chirp's sample at controller step ``j`` (its own unit), 0 without one."""
+        return 0.0 if self.ref.sid_input is None else float(self.ref.sid_input[j])
 
     def command(
         self, j: int, s: list[float], gain: float, landed: bool
@@ -245,7 +279,15 @@ class _Pilot:
         else:
             pos, vel, acc, yaw, yaw_rate = (rows[j] for rows in self.ref_rows)
             commands, clipped = self.controller.update(
-                s, pos, vel, acc, yaw, yaw_rate, gain if self.voltage_compensation else 1.0
+                s,
+                pos,
+                vel,
+                acc,
+                yaw,
+                yaw_rate,
+                gain if self.voltage_compensation else 1.0,
+                (0.0, 0.0, 0.0) if self.sid_rate_rad_s is None else self.sid_rate_rad_s[j],
+                0.0 if self.sid_thrust_n is None else self.sid_thrust_n[j],
             )
             if self.command_step:
                 steps = np.round((commands - self.c_min) / self.command_step)
@@ -254,6 +296,21 @@ class _Pilot:
             np.any(commands <= self.c_min) or np.any(commands >= self.c_max)
         )
         return commands, saturated, self.thrust_map.thrust_n(commands).tolist()
+
+
+def _chirp_offsets(
+    ref: Reference, full_thrust_n: float
+) -> tuple[list[tuple[float, float, float]] | None, list[float] | None]:
+    """The chirp as the controller adds it: deg/s to rad/s on its rate axis, or throttle
+    (a fraction of the full collective ``full_thrust_n``) to newtons of collective."""
+    if ref.sid_input is None:
+        return None, None
+    sid = np.asarray(ref.sid_input, dtype=float)
+    if ref.sid_axis == "thrust":
+        return None, (sid * full_thrust_n).tolist()
+    rates = np.zeros((len(sid), 3))
+    rates[:, ("roll", "pitch", "yaw").index(ref.sid_axis)] = np.deg2rad(sid)
+    return [tuple(row) for row in rates.tolist()], None
 
 
 @dataclass
@@ -268,11 +325,14 @@ class _Records:
     grounded: list[bool] = field(default_factory=list)
     saturated: list[bool] = field(default_factory=list)
     wind_m_s: list[list[float]] = field(default_factory=list)
+    sid_input: list[float] = field(default_factory=list)  # the chirp's sample in effect
     setpoints: list[Any] = field(default_factory=list)  # controller.last_setpoint
 
     def arrays(self) -> dict[str, Any]:
-        """The records as arrays, keyed as `sysid.sim.truth.truth_frame_of_run` takes them."""
-        out: dict[str, Any] = {f.name: np.array(getattr(self, f.name)) for f in fields(self)[:-1]}
+        """The records as arrays, keyed as `sysid.sim.truth.truth_frame_of_run` takes them
+        (the chirp's samples left out)."""
+        names = [f.name for f in fields(self)[:-1] if f.name != "sid_input"]
+        out: dict[str, Any] = {name: np.array(getattr(self, name)) for name in names}
         out["setpoints"] = list(self.setpoints)
         out["grounded"] = np.array(self.grounded, dtype=bool)
         out["saturated"] = np.array(self.saturated, dtype=bool)
@@ -315,6 +375,7 @@ def _fly(
     else:
         volt = battery.v_nominal_v
     landed = saturated = False
+    sid = 0.0
     commands = np.full(pilot.n_motors, pilot.c_min)
     nominal_thrust: list[float] = [0.0] * pilot.n_motors
     rec = _Records()
@@ -325,6 +386,7 @@ def _fly(
             j = k // steps_per_ctrl
             landed = pilot.ref.flying[j] and (landed or (grounded and pilot.ref.landing[j]))
             commands, saturated, nominal_thrust = pilot.command(j, s, gain, landed)
+            sid = pilot.sid_input(j)
         w = wind[k].tolist()
         if airspeed_gains != (0.0, 0.0):
             gain *= airspeed_thrust_factor(s, w, airspeed_gains)
@@ -341,6 +403,7 @@ def _fly(
             rec.saturated.append(saturated)
             rec.wind_m_s.append(w)
             rec.setpoints.append(pilot.controller.last_setpoint)
+            rec.sid_input.append(sid)
         if k == n_steps:
             break
         s, thrust, grounded = plant.step(s, thrust, target, w, grounded)
@@ -363,6 +426,7 @@ def _measure(
         *SPECIFIC_FORCE_COLUMNS,
         "saturated",
         *SETPOINT_COLUMNS,  # commands: no noise
+        *(["sid_input"] if "sid_input" in truth.columns else []),  # the injected chirp
     ]
     frame = truth.loc[:, columns].copy()
     # One draw per signal in a fixed order, so a zero std leaves the others' noise unchanged.

@@ -22,6 +22,7 @@ import numpy as np
 from scipy.interpolate import CubicSpline
 
 from sysid.errors import SysidError
+from sysid.sim.chirp import DEFAULT_BAND_HZ, Chirp, chirp_for_flight
 
 # Path functions map path time s (n,) to (p, dp/ds, d2p/ds2), each (n, 3), NED.
 PathFunction = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]]
@@ -50,6 +51,12 @@ class Reference:
         ``(n,)`` bool: the controller flies the vehicle (False while off or spinning up).
     landing
         ``(n,)`` bool: the descent to touch-down; the motors stop once the vehicle is down.
+    sid_input
+        ``(n,)`` the SystemID chirp's samples (`sysid.sim.chirp.Chirp`: deg/s added to the
+        body-rate setpoint of axis `sid_axis`, or throttle added to the collective), or None
+        for a flight without one.
+    sid_axis
+        The chirp's axis (``roll``, ``pitch``, ``yaw``, ``thrust``); empty without one.
     """
 
     t_s: np.ndarray
@@ -61,6 +68,8 @@ class Reference:
     spin: np.ndarray
     flying: np.ndarray
     landing: np.ndarray
+    sid_input: np.ndarray | None = None
+    sid_axis: str = ""
 
 
 class Trajectory(Protocol):
@@ -141,6 +150,7 @@ class PathTrajectory:
     yaw_rad: float = 0.0
     yaw_rate_rad_s: float = 0.0
     params: dict[str, Any] = field(default_factory=dict)
+    chirp: Chirp | None = None  # a SystemID chirp from the flight's start (the mode's start)
 
     def sample(self, t_s: np.ndarray) -> Reference:
         t = np.asarray(t_s, dtype=float)
@@ -159,6 +169,8 @@ class PathTrajectory:
             spin=np.ones_like(t),
             flying=np.ones(t.shape, dtype=bool),
             landing=np.zeros(t.shape, dtype=bool),
+            sid_input=None if self.chirp is None else self.chirp.waveform(t)[0],
+            sid_axis="" if self.chirp is None else self.chirp.axis,
         )
 
     def describe(self) -> dict[str, Any]:
@@ -169,6 +181,7 @@ class PathTrajectory:
             "yaw_rad": self.yaw_rad,
             "yaw_rate_rad_s": self.yaw_rate_rad_s,
             **self.params,
+            **({} if self.chirp is None else {"chirp": self.chirp.describe()}),
         }
 
 
@@ -387,6 +400,46 @@ def random_waypoints(
     )
 
 
+def chirp(
+    duration_s: float,
+    *,
+    seed: int = 0,
+    axis: str = "roll",
+    band_hz: tuple[float, float] = DEFAULT_BAND_HZ,
+    magnitude: float | None = None,
+    fade_in_s: float | None = None,
+    fade_out_s: float | None = None,
+    altitude_m: float = 1.0,
+    centre_xy_m: tuple[float, float] = (0.0, 0.0),
+    yaw_rad: float = 0.0,
+) -> PathTrajectory:
+    """Hover with ArduPilot's SystemID chirp on one axis (`sysid.sim.chirp`): added to the
+    body-rate setpoint (roll, pitch, yaw) or the collective (thrust) about hover, from the
+    mode's start at the flight's start, its record filling the flight less 2 s."""
+    c = _centre(altitude_m, centre_xy_m)
+
+    def path(s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        zero = np.zeros((len(s), 3))
+        return c + zero, zero, zero.copy()
+
+    sweep = chirp_for_flight(
+        axis,
+        duration_s,
+        band_hz=(float(band_hz[0]), float(band_hz[1])),
+        magnitude=magnitude,
+        fade_in_s=fade_in_s,
+        fade_out_s=fade_out_s,
+    )
+    return PathTrajectory(
+        "chirp",
+        duration_s,
+        path,
+        yaw_rad=yaw_rad,
+        params={"altitude_m": altitude_m, "centre_xy_m": list(centre_xy_m)},
+        chirp=sweep,
+    )
+
+
 TRAJECTORIES: dict[str, Callable[..., PathTrajectory]] = {
     "hover": hover,
     "circle": circle,
@@ -395,6 +448,7 @@ TRAJECTORIES: dict[str, Callable[..., PathTrajectory]] = {
     "sine_yz": _plane_sine("yz"),
     "sine_xz": _plane_sine("xz"),
     "random_waypoints": random_waypoints,
+    "chirp": chirp,
 }
 
 
@@ -503,6 +557,7 @@ class TakeoffLand:
         yaw_rate = np.where(climb | descent, 0.0, ref.yaw_rate_rad_s)
         yaw[climb], yaw[descent] = ends.yaw_rad[0], ends.yaw_rad[1]
         spin = np.clip((t - self.off_s) / self.spinup_s, 0.0, 1.0)
+        sid = None if ref.sid_input is None else np.where(climb | descent, 0.0, ref.sid_input)
         return Reference(
             t_s=t,
             pos_m=pos,
@@ -513,7 +568,14 @@ class TakeoffLand:
             spin=spin,
             flying=t >= t_climb,
             landing=landing,
+            sid_input=sid,
+            sid_axis=ref.sid_axis,
         )
+
+    @property
+    def flight_start_s(self) -> float:
+        """Time from the log's start to the flight's (the end of the climb), s."""
+        return self.off_s + self.spinup_s + self.climb_s
 
     def describe(self) -> dict[str, Any]:
         return {
@@ -583,8 +645,10 @@ class Hops:
                 [getattr(p, f.name) for p in parts],
             )
             for f in fields(Reference)
-            if f.name != "t_s"
+            if f.name not in ("t_s", "sid_input", "sid_axis")
         }
+        if parts[0].sid_input is not None:
+            raise TrajectoryError("a chirp flies in one flight; use flights=1")
         return Reference(t_s=t, **picked)
 
     def describe(self) -> dict[str, Any]:
@@ -646,9 +710,11 @@ def make_trajectory(
         )
     if strike and not takeoff_land:
         raise TrajectoryError("a ground strike needs takeoff_land (the flight must descend)")
+    if name == "chirp" and flights > 1:
+        raise TrajectoryError("a chirp flies in one flight; use flights=1")
     if not takeoff_land:
         return factory(duration_s, seed=seed, **params)
-    ground_s = TakeoffLand(factory(1.0, seed=seed, **params)).ground_s
+    ground_s = TakeoffLand(hover(1.0)).ground_s  # the default phases, whatever the flight
     hop_s = duration_s / flights
     if hop_s < ground_s + 2.0:
         raise TrajectoryError(

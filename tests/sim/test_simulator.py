@@ -39,7 +39,8 @@ def reference_positions(result):
     return traj.sample(result.truth.t_s).pos_m
 
 
-@pytest.mark.parametrize("trajectory", sorted(TRAJECTORIES))
+# The chirp perturbs its hover on purpose (tests/sim/test_chirp.py bounds how far).
+@pytest.mark.parametrize("trajectory", sorted(set(TRAJECTORIES) - {"chirp"}))
 def test_simulator_without_noise_or_wind_follows_each_trajectory_within_a_few_cm(trajectory):
     result = simulate(SimConfig(trajectory=trajectory, duration_s=10.0, noise=QUIET))
     error_m = np.linalg.norm(result.truth.columns(POSITION) - reference_positions(result), axis=1)

@@ -39,6 +39,7 @@ from sysid.ingest.summary import (
     SegmentReport,
     stream_report,
 )
+from sysid.ingest.system_id import pad_injection, system_id_meta
 from sysid.prep import consistency, excitation
 from sysid.prep.align import Alignment, Segment, align
 from sysid.prep.derivatives import differentiate
@@ -275,6 +276,7 @@ def _read_and_map(path: Path, options: IngestOptions) -> _Mapped:
         start_s=options.start_s,
         end_s=options.end_s,
     )
+    mapped = pad_injection(mapped)
     truth = sidecar_truth(path)
     vehicle = _vehicle(options, profile, truth)
     controls = dict(mapped.controls)
@@ -443,6 +445,13 @@ def _datasets(
         )
         if truth is not None:  # only a simulated log's datasets hold the key
             meta = meta.replace(sim_truth=truth)
+        system_id = system_id_meta(
+            read.mapped.raw.info.get("system_id"),
+            alignment.origin_ns,
+            (float(t[0]), float(t[-1])),
+        )
+        if system_id is not None:  # only a SystemID flight's datasets hold the key
+            meta = meta.replace(system_id=system_id)
         datasets.append(FlightDataset.from_columns(columns, meta))
         seg_reports.append(
             SegmentReport(

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import contextlib
 import io
+import math
 import os
 from collections.abc import Collection, Mapping
 from pathlib import Path
@@ -344,6 +345,19 @@ def read_dataflash(
         log.close()
 
 
+def _system_id_settings(log: _Log) -> list[dict[str, float]]:
+    """ArduCopter's SystemID settings records (SIDS: TimeUS Ax Mag FSt FSp TFin TC TR TFout,
+    one per start of the mode), each field as a float, ``t_ns`` its time."""
+    records = log.records("SIDS")
+    t_ns = _times_ns(log.path, "SIDS", records)
+    fields = [f for f in _numeric(records) if f not in ("TimeUS", "TimeMS")]
+    return [
+        {"t_ns": float(t_ns[k]) if t_ns is not None else math.nan}
+        | {f: float(records[f][k]) for f in fields}
+        for k in range(len(records))
+    ]
+
+
 def _read(log: _Log, wanted: Mapping[str, Collection[str]] | None, missing: str) -> RawLog:
     path = log.path
     if wanted is None:
@@ -410,6 +424,8 @@ def _read(log: _Log, wanted: Mapping[str, Collection[str]] | None, missing: str)
     if missing == "skip":
         info["skipped"] = skipped
         info["skipped_fields"] = skipped_fields
+    if "SIDS" in log.types and log.count("SIDS"):
+        info["system_id"] = _system_id_settings(log)
     return RawLog(
         path=path,
         format=FORMAT,

@@ -39,8 +39,9 @@ DEFAULT_BAND_HZ = (0.5, 40.0)
 DEFAULT_FADE_IN_S = 15.0
 DEFAULT_FADE_OUT_S = 2.0
 # The simulator's default magnitudes: deg/s on the rate axes (ArduPilot's 15 excites the
-# simulator's stiff rate loop too little above a few Hz), throttle fraction on thrust.
-DEFAULT_MAGNITUDE = {"roll": 30.0, "pitch": 30.0, "yaw": 30.0, "thrust": 0.05}
+# simulator's stiff roll and pitch loops too little above a few Hz; on yaw, whose moment
+# per thrust is small, 30 drives motors to a stop), throttle fraction on thrust.
+DEFAULT_MAGNITUDE = {"roll": 30.0, "pitch": 30.0, "yaw": 8.0, "thrust": 0.05}
 
 
 class ChirpError(SysidError, ValueError):

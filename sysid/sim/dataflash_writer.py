@@ -20,7 +20,17 @@ BAT     Volt VoltR (V), Inst = 0                               vbat
 RCOU    C1..C14 (PWM us, 1000 + 1000 c; 0 where unused)        m1 .. mN (normalised c)
 CTUN    ThO ThI (0..1), Alt DAlt BAlt (m up), CRt (cm/s up)     u1 (or NaN), -z, -vz
 STAT    isFlying (0/1), isFlyProb, Armed, Still                ``landed`` argument
+SIDS    Ax Mag FSt FSp TFin TC TR TFout, once at the mode start  ``meta.system_id``
+SIDD    Time Targ F, Gx..Gz (deg/s), Ax..Az (m/s^2)            ``sid_input``, wx.., acc_x..
 ======  =====================================================  ==========================
+
+SIDS and SIDD are ArduCopter's SystemID messages, laid out as ArduCopter/Log.cpp defines them
+(``SIDD`` ``Qfffffffff``, ``SIDS`` ``QBfffffff``; ArduPilot commit
+00f3ec237e2db3f269db47af51b47d85eddb4419's mode_systemid.cpp writes them): written for a
+dataset with a chirp (``sid_input`` and ``meta.system_id``), SIDS once at the mode's start and
+SIDD at every sample while the mode runs (its start to the waveform's end), as the mode logs it
+at its loop rate. ``Time`` is the time since the mode's start, ``F`` the instantaneous
+frequency (Hz).
 
 STAT (ArduPilot's vehicle status, with ``isFlying``) is written where the caller gives the
 ground contact (``landed``, the simulator's truth): at 10 Hz and at every change
@@ -89,6 +99,8 @@ LAYOUTS: dict[str, tuple[int, str, str, str | None]] = {
         None,
     ),
     "STAT": (10, "QBfBBBBBB", "TimeUS,isFlying,isFlyProb,Armed,Safety,Crash,Still,Stage,Hit", None),
+    "SIDD": (11, "Qfffffffff", "TimeUS,Time,Targ,F,Gx,Gy,Gz,Ax,Ay,Az", "ss-zkkkooo"),
+    "SIDS": (12, "QBfffffff", "TimeUS,Ax,Mag,FSt,FSp,TFin,TC,TR,TFout", "s--ssssss"),
 }  # fmt: skip
 FMTU_ID = 9
 # Rates (Hz) of a copter logging for tuning (LOG_BITMASK with fast attitude and IMU); the
@@ -197,7 +209,46 @@ def _messages(ds: FlightDataset) -> list[_Message]:
     ctun |= {"Alt": -f["z"].to_numpy(), "BAlt": -f["z"].to_numpy(), "N": zeros}
     ctun |= {"DCRt": -100.0 * f["vz"].to_numpy(), "CRt": -100.0 * f["vz"].to_numpy()}
     messages.append(_Message("CTUN", rows, ctun))
+    messages += _system_id_messages(ds)
     return messages
+
+
+def _system_id_messages(ds: FlightDataset) -> list[_Message]:
+    """SIDS and SIDD of a chirp flight (module docstring); none without one."""
+    from sysid.sim.chirp import Chirp
+
+    system_id = ds.meta.system_id
+    if system_id is None or "sid_input" not in ds.frame.columns:
+        return []
+    f = ds.frame
+    start_s = float(system_id.start_s or 0.0)
+    sweep = Chirp(
+        axis=system_id.axis,
+        start_hz=system_id.band_hz[0],
+        stop_hz=system_id.band_hz[1],
+        magnitude=float(system_id.magnitude or 0.0),
+        record_s=float(system_id.record_s or 0.0),
+        fade_in_s=float(system_id.fade_in_s or 0.0),
+        fade_out_s=float(system_id.fade_out_s or 0.0),
+        delay_s=float(system_id.delay_s or 0.0),
+    )
+    mode_s = ds.t_s - start_s
+    rows = np.flatnonzero((mode_s >= 0) & (mode_s <= sweep.end_s))
+    n = ds.n_samples
+    nan = np.full(n, np.nan)
+    sidd = {"Time": mode_s, "Targ": f["sid_input"].to_numpy(), "F": sweep.waveform(mode_s)[1]}
+    sidd |= {f"G{a}": _deg(f[f"w{a.lower()}"]) for a in "xyz"}
+    sidd |= {f"A{a}": f[f"acc_{a}"].to_numpy() if f"acc_{a}" in f else nan for a in "xyz"}
+    first = rows[:1]
+    settings = {
+        "Ax": float(system_id.ardupilot_axis or 0), "Mag": sweep.magnitude,
+        "FSt": sweep.start_hz, "FSp": sweep.stop_hz, "TFin": sweep.fade_in_s,
+        "TC": sweep.const_freq_s, "TR": sweep.record_s, "TFout": sweep.fade_out_s,
+    }  # fmt: skip
+    return [
+        _Message("SIDS", first, {k: np.full(n, v) for k, v in settings.items()}),
+        _Message("SIDD", rows, sidd),
+    ]
 
 
 def _status_message(ds: FlightDataset, landed: np.ndarray, realistic: bool) -> _Message:

@@ -116,6 +116,11 @@ def write_log(
             unwritten = {"IMU"} if "acc_x" not in columns else set()
             unwritten |= {"BAT"} if "vbat" not in columns else set()
             unwritten |= {"RCOU"} if dataset.control_kind != "motors" else set()
+            # A SystemID flight: the mode logs attitude and rates at its loop rate
+            # (ArduCopter's mode_systemid.cpp); the motors at that rate too, so that their
+            # moments reach the chirp's band.
+            if dataset.meta.system_id is not None:
+                unwritten |= {"ATT", "RATE", "IMU", "RCOU"}
             rates = {k: v for k, v in rates.items() if k not in unwritten}
         return write_dataflash(dataset, path, rates_hz=rates, params=params, landed=landed)
     if fmt in ("bag", "db3", "mcap"):

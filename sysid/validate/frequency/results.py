@@ -96,17 +96,11 @@ class LowOrderFit:
     cost: float
 
     def to_json(self) -> dict[str, Any]:
-        return {
-            "gain": self.gain,
-            "time_constant_s": self.time_constant_s,
-            "delay_s": self.delay_s,
-            "gain_stderr": self.gain_stderr,
-            "time_constant_stderr_s": self.time_constant_stderr_s,
-            "delay_stderr_s": self.delay_stderr_s,
-            "band_hz": list(self.band_hz),
-            "points": self.points,
-            "cost": self.cost,
-        }
+        numbers = ("gain", "time_constant_s", "delay_s", "gain_stderr")
+        numbers += ("time_constant_stderr_s", "delay_stderr_s", "cost")
+        # an undetermined parameter (singular Jacobian) has no finite standard error: null
+        out: dict[str, Any] = {k: _finite(getattr(self, k)) for k in numbers}
+        return out | {"band_hz": list(self.band_hz), "points": self.points}
 
     @classmethod
     def from_json(cls, record: Mapping[str, Any]) -> LowOrderFit:
@@ -117,8 +111,8 @@ class LowOrderFit:
         record
             What `to_json` wrote.
         """
-        values = dict(record)
-        values["band_hz"] = tuple(values.get("band_hz") or (math.nan, math.nan))
+        values = {k: math.inf if v is None else v for k, v in record.items()}
+        values["band_hz"] = tuple(record.get("band_hz") or (math.nan, math.nan))
         names = cls.__dataclass_fields__
         return cls(**{k: v for k, v in values.items() if k in names})
 
@@ -313,8 +307,12 @@ class FrequencyResult:
         )
 
 
-def _floats(values: np.ndarray) -> list[float | None]:
-    return [float(v) if np.isfinite(v) else None for v in np.asarray(values, float)]
+def _finite(value: float) -> float | None:
+    return float(value) if math.isfinite(value) else None
+
+
+def _floats(values: np.ndarray, digits: int = 6) -> list[float | None]:
+    return [round(float(v), digits) if np.isfinite(v) else None for v in np.asarray(values, float)]
 
 
 def _array(values: Sequence[Any]) -> np.ndarray:

@@ -30,6 +30,7 @@ from sysid.models import DynamicsModel, load_model
 from sysid.models.base import MODEL_FILE, read_model_folder
 from sysid.report import figures
 from sysid.report.control_section import control_context
+from sysid.report.frequency_section import frequency_context
 from sysid.report.sections import (
     NAIVE,
     NOT_COMPUTED,
@@ -310,11 +311,13 @@ def report_context(
     command: str | Sequence[str] | None = None,
     config: Mapping[str, Any] | str | None = None,
     control: Any = None,
+    frequency: Any = None,
     horizon_s: float = DEFAULT_HORIZON_S,
 ) -> dict[str, Any]:
     """The template's context, section by section, from results computed by validation
-    (and, given `control`, a control.json of `sysid control` or its `ControlResults`); the
-    verdict's primary metric is the rollout position error at `horizon_s`."""
+    (and, given `control`, a control.json of `sysid control` or its `ControlResults`; given
+    `frequency`, a frf.json of `sysid frequency` or its `FrequencyResult`); the verdict's
+    primary metric is the rollout position error at `horizon_s`."""
     metrics = given if given is not None else results.metrics
     colours = _colours(entries, metrics)
     figs = FigureSet()
@@ -352,6 +355,7 @@ def report_context(
         "plots": plots,
         "provenance": provenance_context(entries, datasets, given, command, config),
         "control": None if control is None else control_context(control, figs.add),
+        "frequency": None if frequency is None else frequency_context(frequency, figs.add, colours),
         "colours": colours,
         "figures": figs.items,
     }
@@ -365,6 +369,7 @@ def build_report(
     command: str | Sequence[str] | None = None,
     config: Mapping[str, Any] | str | None = None,
     control: Any = None,
+    frequency: Any = None,
     horizon_s: float = DEFAULT_HORIZON_S,
 ) -> str:
     """One self-contained HTML report of data, derivatives, models and their comparison.
@@ -387,6 +392,9 @@ def build_report(
     control
         A control.json of ``sysid control`` (path) or its `ControlResults`: the closed-loop
         section; None leaves it out.
+    frequency
+        A frf.json of ``sysid frequency`` (path) or its `FrequencyResult`: Bode plots with
+        coherence, measured against each model; None leaves them out.
     horizon_s
         Horizon (s) of the primary metric, the rollout position error that picks the model to
         use (`sysid.validate.verdict`); default 0.5 s.
@@ -397,7 +405,7 @@ def build_report(
     """
     context = page_context(
         model_dirs, datasets, metrics=metrics, command=command, config=config, control=control,
-        horizon_s=horizon_s,
+        frequency=frequency, horizon_s=horizon_s,
     )  # fmt: skip
     return environment().get_template("report.html.j2").render(**context)
 
@@ -410,13 +418,14 @@ def page_context(
     command: str | Sequence[str] | None = None,
     config: Mapping[str, Any] | str | None = None,
     control: Any = None,
+    frequency: Any = None,
     horizon_s: float = DEFAULT_HORIZON_S,
 ) -> dict[str, Any]:
     """The template context of `build_report`, for pages that extend the report's template.
 
     Parameters
     ----------
-    model_dirs, datasets, metrics, command, config, control, horizon_s
+    model_dirs, datasets, metrics, command, config, control, frequency, horizon_s
         As for `build_report`.
     """
     entries = load_entries(model_dirs)
@@ -424,7 +433,7 @@ def page_context(
     results = one_step_results(models_under_test(entries), datasets)
     context = report_context(
         entries, datasets, results, _as_metrics(metrics), command=command, config=config,
-        control=control, horizon_s=horizon_s,
+        control=control, frequency=frequency, horizon_s=horizon_s,
     )  # fmt: skip
     context["plotly_js"] = _plotly_js()
     return context
@@ -439,6 +448,7 @@ def write_report(
     command: str | Sequence[str] | None = None,
     config: Mapping[str, Any] | str | None = None,
     control: Any = None,
+    frequency: Any = None,
     horizon_s: float = DEFAULT_HORIZON_S,
 ) -> Path:
     """`build_report` written to `path` atomically (temporary file beside it, then rename).
@@ -449,12 +459,12 @@ def write_report(
         As for `build_report`.
     path
         The HTML file to write; replaced if it exists, and left readable by all (mode 0644).
-    metrics, command, config, control, horizon_s
+    metrics, command, config, control, frequency, horizon_s
         As for `build_report`.
     """
     text = build_report(
         model_dirs, datasets, metrics=metrics, command=command, config=config, control=control,
-        horizon_s=horizon_s,
+        frequency=frequency, horizon_s=horizon_s,
     )  # fmt: skip
     # A report is meant to be shared, so not the temporary file's private mode.
     return atomic_write_text(path, text, mode=0o644)

@@ -86,3 +86,17 @@ def _print(result) -> None:  # noqa: ANN001 - a FrequencyResult, imported lazily
         )
         table.add_row(name, a.estimator, coherence, *row)
     out.print(table)
+    if not result.models:
+        return
+    models = Table(title="models against the measured response (RMS where coherent)")
+    models.add_column("model")
+    for name in result.axes:
+        models.add_column(f"{name} dB / deg")
+    for model, per_axis in result.models.items():
+        cells = []
+        for name in result.axes:
+            r = per_axis.get(name)
+            ok = r is not None and r.mag_error_db is not None
+            cells.append(f"{r.mag_error_db:.1f} / {r.phase_error_deg:.0f}" if ok else "-")
+        models.add_row(model, *cells)
+    out.print(models)

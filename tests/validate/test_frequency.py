@@ -108,6 +108,7 @@ def test_a_model_answers_the_same_input(roll_flight) -> None:
     assert np.max(np.abs(phase[judged & (roll.freq_hz <= 10.0)])) <= 10.0  # measured: 5.1
     assert np.max(np.abs(phase[judged])) <= 20.0
     assert any("one-step" in note for note in result.notes)
+    assert truth.mag_error_db < 1.0 and truth.phase_error_deg < 10.0  # RMS where coherent
 
 
 def test_dataflash_chirp_round_trips_within_float32(roll_flight) -> None:
@@ -122,6 +123,8 @@ def test_dataflash_chirp_round_trips_within_float32(roll_flight) -> None:
     )
     assert meta.band_hz == (0.5, 20.0)
     assert meta.start_s == pytest.approx(logged["start_s"], abs=1e-6)
+    # SIDD covers the mode only; the dataset still spans the flight (the signal 0 outside)
+    assert ds.t_s[0] < meta.start_s - 1.0 and ds.t_s[-1] > meta.start_s + logged["record_s"]
     assert meta.record_s == pytest.approx(logged["record_s"], rel=1e-6)
     sweep = Chirp(axis="roll", start_hz=0.5, stop_hz=20.0, magnitude=logged["magnitude"],
                   record_s=logged["record_s"], fade_in_s=logged["fade_in_s"],

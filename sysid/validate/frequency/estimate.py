@@ -335,8 +335,11 @@ def frequency_responses(
             model_response = _estimate(spectra, reference)[0][band]
             if integrating:
                 model_response = model_response * _integrator(freq_hz, dt_s)
-            result_models[name][axis] = ModelResponse(
-                _mag_db(model_response), _phase_deg(model_response)
+            result_models[name][axis] = ModelResponse.against(
+                _mag_db(model_response),
+                _phase_deg(model_response),
+                result_axes[axis],
+                settings.coherence_min,
             )
     if progress is not None:
         progress(ProgressEvent("frequency", "", "done", len(axes), len(axes)))

@@ -225,13 +225,66 @@ class ModelResponse:
     ----------
     mag_db, phase_deg
         Magnitude (dB) and unwrapped phase (deg) per bin of the axis' ``freq_hz``.
+    mag_error_db, phase_error_deg
+        RMS of the model's magnitude and phase less the measured, over the bins whose
+        coherence reaches the threshold (None where none does).
     """
 
     mag_db: np.ndarray
     phase_deg: np.ndarray
+    mag_error_db: float | None = None
+    phase_error_deg: float | None = None
 
     def to_json(self) -> dict[str, Any]:
-        return {"mag_db": _floats(self.mag_db), "phase_deg": _floats(self.phase_deg)}
+        return {
+            "mag_db": _floats(self.mag_db),
+            "phase_deg": _floats(self.phase_deg),
+            "mag_error_db": self.mag_error_db,
+            "phase_error_deg": self.phase_error_deg,
+        }
+
+    @classmethod
+    def from_json(cls, record: Mapping[str, Any]) -> ModelResponse:
+        """The model's response of a stored record.
+
+        Parameters
+        ----------
+        record
+            What `to_json` wrote.
+        """
+        return cls(
+            _array(record["mag_db"]),
+            _array(record["phase_deg"]),
+            record.get("mag_error_db"),
+            record.get("phase_error_deg"),
+        )
+
+    @classmethod
+    def against(
+        cls, mag_db: np.ndarray, phase_deg: np.ndarray, axis: AxisResponse, coherence_min: float
+    ) -> ModelResponse:
+        """A model's response with its RMS errors against the measured `axis`.
+
+        Parameters
+        ----------
+        mag_db, phase_deg
+            The model's magnitude (dB) and unwrapped phase (deg) at the axis' bins.
+        axis
+            The measured response.
+        coherence_min
+            Only bins at or above this coherence are compared.
+        """
+        judged = (axis.coherence >= coherence_min) & np.isfinite(mag_db) & np.isfinite(phase_deg)
+        if not judged.any():
+            return cls(mag_db, phase_deg)
+        mag = (mag_db - axis.mag_db)[judged]
+        phase = ((phase_deg - axis.phase_deg + 180.0) % 360.0 - 180.0)[judged]
+        return cls(
+            mag_db,
+            phase_deg,
+            round(float(np.sqrt(np.mean(mag**2))), 4),
+            round(float(np.sqrt(np.mean(phase**2))), 4),
+        )
 
 
 @dataclass(frozen=True)
@@ -290,10 +343,7 @@ class FrequencyResult:
         return cls(
             axes={k: AxisResponse.from_json(k, v) for k, v in (record.get("axes") or {}).items()},
             models={
-                name: {
-                    axis: ModelResponse(_array(r["mag_db"]), _array(r["phase_deg"]))
-                    for axis, r in per_axis.items()
-                }
+                name: {axis: ModelResponse.from_json(r) for axis, r in per_axis.items()}
                 for name, per_axis in (record.get("models") or {}).items()
             },
             settings=FrequencySettings(

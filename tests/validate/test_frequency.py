@@ -10,6 +10,7 @@ import pytest
 
 from sysid.cli import main
 from sysid.dataset import read_datasets
+from sysid.errors import SysidError
 from sysid.models import GreyBox
 from sysid.sim import SimConfig, simulate
 from sysid.sim.chirp import Chirp
@@ -194,3 +195,33 @@ def test_bad_input_is_a_clear_error(tmp_path, roll_flight) -> None:
     assert main(["frequency", str(tmp_path / "none.parquet"), "-o", str(tmp_path / "f.json")]) == 1
     assert main(["frequency", str(tmp_path), "-o", str(tmp_path / "f.json"), "--axis", "up"]) == 2
     assert not (tmp_path / "f.json").exists()
+
+
+def test_a_wrench_log_and_a_grey_box_geometry_give_the_same_response(roll_flight) -> None:
+    ds, sidecar, result, _ = roll_flight
+    from sysid.dataset import FlightDataset
+    from sysid.dataset_meta import ControlsMeta
+    from sysid.vehicles import load_vehicle
+
+    # the same flight as a wrench log: u = M c, the mixer's moments of the normalised commands
+    lo, hi = np.asarray(ds.meta.controls.range, float).T
+    commands = (ds.columns(["m1", "m2", "m3", "m4"]) - lo) / (hi - lo)
+    wrench = commands @ load_vehicle("generic_x").mixer().T
+    frame = ds.frame.drop(columns=["m1", "m2", "m3", "m4"]).assign(
+        **{f"u{k + 1}": wrench[:, k] for k in range(4)}
+    )
+    controls = ControlsMeta.from_json(
+        {"kind": "wrench_normalised", "columns": ["u1", "u2", "u3", "u4"]}
+    )
+    as_wrench = FlightDataset(frame, ds.meta.replace(controls=controls))
+    roll = frequency_responses([as_wrench], axes=("roll",))
+    assert roll.command_source == "wrench"
+    np.testing.assert_allclose(roll.axes["roll"].mag_db, result.axes["roll"].mag_db, atol=1e-6)
+    # no vehicle file: the grey-box's geometry makes the moments, and frf.json says so
+    unknown = FlightDataset(ds.frame, ds.meta.replace(vehicle="unknown", vehicle_params=None))
+    with pytest.raises(SysidError, match="no mixer"):
+        frequency_responses([unknown], axes=("roll",))
+    model = GreyBox.from_params(**greybox_parameters(sidecar))
+    by_model = frequency_responses([unknown], {"truth": model}, axes=("roll",))
+    assert by_model.command_source == "grey-box geometry"
+    np.testing.assert_allclose(by_model.axes["roll"].mag_db, result.axes["roll"].mag_db, atol=1e-6)

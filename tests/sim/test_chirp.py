@@ -87,3 +87,26 @@ def test_chirp_flight_injects_the_rate_setpoint(roll_chirp) -> None:
     offset_m = frame.loc[airborne, ["x", "y"]].abs().to_numpy().max()
     assert offset_m < 0.3
     assert not frame.loc[airborne, "saturated"].any()
+
+
+@pytest.mark.parametrize("fmt", ["csv", "ulog", "bag", "mcap", "dataflash"])
+def test_every_format_is_written_with_the_chirp_in_its_sidecar(tmp_path, fmt) -> None:
+    import json
+
+    from sysid.cli import main
+
+    out = tmp_path / f"chirp.{'bin' if fmt == 'dataflash' else fmt}"
+    args = ["simulate", "--trajectory", "chirp", "--axis", "pitch", "--chirp-band", "1,10",
+            "--duration", "8", "--start-airborne", "--format", fmt, "-o", str(out)]  # fmt: skip
+    assert main(args) == 0
+    sidecar = json.loads((tmp_path / f"{out.name}.sim.json").read_text())
+    assert sidecar["system_id"]["axis"] == "pitch" and sidecar["system_id"]["band_hz"] == [1, 10]
+    assert sidecar["trajectory"]["chirp"]["ardupilot_axis"] == 8
+
+
+def test_chirp_options_need_the_chirp_trajectory(tmp_path) -> None:
+    from sysid.cli import main
+
+    args = ["simulate", "--trajectory", "circle", "--axis", "roll", "-o", str(tmp_path / "x.csv")]
+    assert main(args) == 2
+    assert not (tmp_path / "x.csv").exists()

@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 
-from sysid.dataset import FlightDataset
+from sysid.dataset import DERIVATIVE_COLUMNS, FlightDataset
 from sysid.errors import SysidError
 from sysid.frames import GRAVITY_M_S2, quat_to_matrix
 from sysid.progress import ProgressEvent
@@ -37,7 +37,7 @@ class _Flight:
     name: str
     dt_s: float
     commands: np.ndarray
-    responses: dict[str, np.ndarray]
+    responses: dict[str, np.ndarray | None]
     sid: np.ndarray | None
     sid_axis: str
 
@@ -96,7 +96,10 @@ def _flight(ds: FlightDataset, mixer: np.ndarray | None) -> _Flight:
             "frequency response needs motors or a wrench"
         )
     responses = {axis: ds.frame[col].to_numpy(float) for axis, col in RATE_COLUMNS.items()}
-    responses["thrust"] = _vertical_acceleration(ds)[0]
+    try:
+        responses["thrust"] = _vertical_acceleration(ds)[0]
+    except FrequencyError:
+        responses["thrust"] = None  # no thrust axis for this flight
     system_id = ds.meta.system_id
     sid = None
     if system_id is not None and "sid_input" in ds.frame.columns:
@@ -205,6 +208,13 @@ def _band(
     return (freq_hz >= lo) & (freq_hz <= hi)
 
 
+# The one-step prediction's column per axis: angular accelerations, and d_vz (down) for thrust.
+PREDICTED_COLUMN = {
+    axis: DERIVATIVE_COLUMNS.index(name)
+    for axis, name in (("roll", "d_wx"), ("pitch", "d_wy"), ("yaw", "d_wz"), ("thrust", "d_vz"))
+}
+
+
 def _integrator(freq_hz: np.ndarray, dt_s: float) -> np.ndarray:
     z = np.exp(2j * math.pi * freq_hz * dt_s)
     return dt_s * (z + 1.0) / (2.0 * (z - 1.0))
@@ -250,6 +260,11 @@ def frequency_responses(
     if not datasets:
         raise FrequencyError("no datasets given")
     kinds = {ds.control_kind for ds in datasets}
+    if len(kinds) > 1:
+        raise FrequencyError(
+            f"the datasets hold control kinds {', '.join(sorted(kinds))}; estimate one kind "
+            "at a time (their commands differ in meaning)"
+        )
     mixer, source = (None, "wrench")
     if "motors" in kinds:
         mixer, source = _mixer_for(datasets, models)
@@ -272,13 +287,18 @@ def frequency_responses(
             progress(ProgressEvent("frequency", axis, "start", done, len(axes)))
         reference = any(f.sid is not None and f.sid_axis == axis for f in flights)
         measured, per_model = _Spectra(), {name: _Spectra() for name in models}
+        skipped: list[str] = []
         row = WRENCH_ROW[axis]
         for k, fl in enumerate(flights):
             if reference and (fl.sid is None or fl.sid_axis != axis):
                 continue  # flights without the chirp on this axis add noise only
+            response = fl.responses[axis]
+            if response is None:
+                skipped.append(fl.name)
+                continue
             rows = _excited_rows(fl.sid) if reference else slice(None)
             x = fl.sid[rows] if reference and fl.sid is not None else fl.commands[rows, row]
-            ys = {"u": fl.commands[rows, row], "y": fl.responses[axis][rows]}
+            ys = {"u": fl.commands[rows, row], "y": response[rows]}
             welch_out = _welch(x, ys, fl.dt_s, settings)
             if welch_out is None:
                 continue
@@ -288,10 +308,13 @@ def frequency_responses(
                 pred = preds[k]
                 if pred is None:
                     continue
-                y_model = -pred[rows, 5] if axis == "thrust" else pred[rows, 9 + row - 1]
+                column = PREDICTED_COLUMN[axis]
+                y_model = -pred[rows, column] if axis == "thrust" else pred[rows, column]
                 model_out = _welch(x, {"u": ys["u"], "y": y_model}, fl.dt_s, settings)
                 if model_out is not None:
                     per_model[name].add(model_out[0], model_out[1], model_out[2], fl.name)
+        if skipped:
+            model_notes.append(f"{axis}: left out {', '.join(skipped)} (no acc_x..acc_z or d_vz)")
         if measured.freq_hz is None:
             continue
         band = _band(measured.freq_hz, flights[0].dt_s, axis, reference, datasets, settings)

@@ -333,6 +333,15 @@ def frequency_responses(
             )
         if fit is None:
             notes.append(f"fewer than 6 bins with coherence >= {settings.coherence_min}: no fit")
+        else:
+            undetermined = [
+                name
+                for name, err in (("time constant", fit.time_constant_stderr_s),
+                                  ("delay", fit.delay_stderr_s))
+                if not math.isfinite(err)
+            ]  # fmt: skip
+            if undetermined:
+                notes.append(f"{' and '.join(undetermined)} on the bound 0: not determined")
         result_axes[axis] = AxisResponse(
             axis=axis,
             estimator="reference" if reference else "h1",

@@ -67,14 +67,17 @@ def fit_low_order(
         if best is None or sol.cost < best.cost:
             best = sol
     assert best is not None
-    n, p = len(best.fun), 3
+    # A parameter on its bound (no lag, no delay) is not determined: no standard error (inf),
+    # and the others' covariance is taken with it held.
+    free = best.active_mask == 0
     rss = float(best.fun @ best.fun)
-    jac = best.jac
+    jac = best.jac[:, free]
+    err = np.full(3, np.inf)
     try:
-        cov = np.linalg.inv(jac.T @ jac) * rss / max(n - p, 1)
-        err = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+        cov = np.linalg.inv(jac.T @ jac) * rss / max(len(best.fun) - int(free.sum()), 1)
+        err[free] = np.sqrt(np.clip(np.diag(cov), 0.0, None))
     except np.linalg.LinAlgError:
-        err = np.full(3, np.inf)
+        pass
     gain = math.exp(best.x[0])
     return LowOrderFit(
         gain=gain,

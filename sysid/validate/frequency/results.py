@@ -76,7 +76,8 @@ class LowOrderFit:
     time_constant_s, delay_s
         ``tau`` and ``d`` (s).
     gain_stderr, time_constant_stderr_s, delay_stderr_s
-        Their standard errors.
+        Their standard errors; inf (null in frf.json) for a parameter that ended on its bound
+        (a lag or delay of 0), which the data did not determine.
     band_hz
         ``[lo, hi]`` of the bins fitted.
     points

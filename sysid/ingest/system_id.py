@@ -57,7 +57,13 @@ def pad_injection(mapped: MappedLog) -> MappedLog:
             [np.zeros((len(before), width)), sid.values, np.zeros((len(after), width))]
         ),
     )
-    return dataclasses.replace(mapped, signals=signals)
+    origin = min(lo, int(sid.t_ns[0]))
+    note = (
+        f"{sid.stream} (sid_input): the injected signal is logged "
+        f"{(sid.t_ns[0] - origin) * 1e-9:.2f}-{(sid.t_ns[-1] - origin) * 1e-9:.2f} s only "
+        "(while the SystemID mode ran); read as 0 outside"
+    )
+    return dataclasses.replace(mapped, signals=signals, warnings=[*mapped.warnings, note])
 
 
 def system_id_meta(

@@ -126,6 +126,7 @@ def test_dataflash_chirp_round_trips_within_float32(roll_flight) -> None:
     assert meta.start_s == pytest.approx(logged["start_s"], abs=1e-6)
     # SIDD covers the mode only; the dataset still spans the flight (the signal 0 outside)
     assert ds.t_s[0] < meta.start_s - 1.0 and ds.t_s[-1] > meta.start_s + logged["record_s"]
+    assert any("read as 0 outside" in w for w in ds.meta.warnings)
     assert meta.record_s == pytest.approx(logged["record_s"], rel=1e-6)
     sweep = Chirp(axis="roll", start_hz=0.5, stop_hz=20.0, magnitude=logged["magnitude"],
                   record_s=logged["record_s"], fade_in_s=logged["fade_in_s"],

@@ -1,7 +1,7 @@
 """The `sysid` command line: a thin typer layer over the typed functions of each stage.
 
-One module per command (`inspect`, `ingest`, `simulate`, `fit`, `validate`, `control`,
-`report`, `batch`, `demo`, `export`), each a plain function that parses its options and calls
+One module per command (`inspect`, `ingest`, `simulate`, `fit`, `validate`, `frequency`,
+`control`, `report`, `batch`, `demo`, `export`), each a plain function that parses its options and calls
 its stage;
 `printing` and `progress_view` show the results and the progress. This module only assembles
 the app: no command module imports it.
@@ -23,6 +23,7 @@ from sysid.cli import (
     demo,
     export,
     fit,
+    frequency,
     ingest,
     inspect,
     report,
@@ -57,7 +58,19 @@ app = typer.Typer(
     rich_markup_mode=None,
 )
 # Each module's function of its own name, in the order `sysid --help` lists them.
-COMMANDS = (inspect, ingest, simulate, batch, demo, fit, validate, report, control, export)
+COMMANDS = (
+    inspect,
+    ingest,
+    simulate,
+    batch,
+    demo,
+    fit,
+    validate,
+    frequency,
+    report,
+    control,
+    export,
+)
 for _module in COMMANDS:
     app.command(cls=SysidCommand)(getattr(_module, _module.__name__.rpartition(".")[2]))
 

@@ -1,8 +1,8 @@
 """The `sysid` command line: a thin typer layer over the typed functions of each stage.
 
 One module per command (`inspect`, `ingest`, `simulate`, `fit`, `validate`, `frequency`,
-`control`, `report`, `batch`, `demo`, `export`), each a plain function that parses its options and calls
-its stage;
+`control`, `report`, `batch`, `demo`, `export`), each a plain function that parses its
+options and calls its stage;
 `printing` and `progress_view` show the results and the progress. This module only assembles
 the app: no command module imports it.
 

@@ -7,6 +7,7 @@ from typing import Any
 
 from sysid.errors import SysidError
 from sysid.sim.controller import ControllerGains
+from sysid.sim.rate_loop import RateLoopSpec
 from sysid.sim.wind import WindConfig
 from sysid.vehicles import Vehicle
 
@@ -161,6 +162,9 @@ class SimConfig:
         See `WindConfig`, `BatteryConfig`, `NoiseConfig`.
     gains
         Controller gains; default `ControllerGains.for_vehicle`.
+    rate_loop
+        An autopilot's rate loop (`sysid.sim.rate_loop`, ``sysid simulate --gains``) in place
+        of the cascade's rate PI; ``controller_rate_hz`` must then be its loop rate.
     voltage_compensation
         The controller scales its commands by the measured voltage (as PX4 can).
     command_step
@@ -198,6 +202,7 @@ class SimConfig:
     battery: BatteryConfig = field(default_factory=BatteryConfig)
     noise: NoiseConfig = field(default_factory=NoiseConfig)
     gains: ControllerGains | None = None
+    rate_loop: RateLoopSpec | None = None
     voltage_compensation: bool = True
     command_step: float = 0.0
     ground: bool = True

@@ -16,12 +16,15 @@ import math
 import operator
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, replace
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from sysid.frames import GRAVITY_M_S2
 from sysid.vehicles import Vehicle
+
+if TYPE_CHECKING:
+    from sysid.sim.rate_loop import RateLoop
 
 Vec3 = tuple[float, float, float]
 
@@ -186,10 +189,20 @@ class CascadedController:
         Controller period (s); the integrators use it.
     gains
         Loop gains; default `ControllerGains.for_vehicle`.
+    rate_loop
+        An autopilot's rate loop (`sysid.sim.rate_loop.RateLoop`) flying the body rates in
+        place of the rate PI and allocation below; None for those.
     """
 
-    def __init__(self, vehicle: Vehicle, dt_s: float, gains: ControllerGains | None = None):
+    def __init__(
+        self,
+        vehicle: Vehicle,
+        dt_s: float,
+        gains: ControllerGains | None = None,
+        rate_loop: RateLoop | None = None,
+    ):
         self.vehicle = vehicle
+        self.rate_loop = rate_loop
         self.dt_s = dt_s
         self.gains = gains or ControllerGains.for_vehicle(vehicle)
         self.mass_kg = vehicle.mass_kg
@@ -203,6 +216,8 @@ class CascadedController:
         """Clear the integrators (on the ground, before the controller takes over)."""
         self._pos_int = [0.0, 0.0, 0.0]
         self._rate_int = [0.0, 0.0, 0.0]
+        if self.rate_loop is not None:
+            self.rate_loop.reset()
         # (thrust N, desired body axes d1 d2 d3 in NED, body-rate feedforward FRD), or None
         self.last_setpoint: tuple[Any, ...] | None = None
 
@@ -292,6 +307,11 @@ class CascadedController:
 
         # Body-rate PI, scaled by the inertia, plus the gyroscopic term w x J w.
         w = (state[9], state[10], state[11])
+        if self.rate_loop is not None:  # an autopilot's rate law flies the body rates
+            rate_sp = [-g.att_p_per_s[i] * e_r[i] + ff[i] for i in range(3)]
+            per_motor_n = thrust_n / self.vehicle.n_motors
+            command = float(self.thrust_map.command(per_motor_n, thrust_gain))
+            return self.rate_loop.commands(command, rate_sp, w)
         jx, jy, jz = self.inertia_kg_m2
         lim = g.rate_i_limit_rad_s2
         alpha = [0.0, 0.0, 0.0]

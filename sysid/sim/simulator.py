@@ -123,6 +123,11 @@ def simulate(config: SimConfig | None = None, **overrides: Any) -> SimResult:
         raise SimulationError(f"duration_s must be positive, got {cfg.duration_s}")
     if cfg.takeoff_land and not cfg.ground:
         raise SimulationError("takeoff_land needs the ground: set ground=True")
+    if cfg.rate_loop is not None and cfg.controller_rate_hz != cfg.rate_loop.tuned.setup.loop_rate_hz:
+        raise SimulationError(
+            f"the rate loop runs at {cfg.rate_loop.tuned.setup.loop_rate_hz:g} Hz: set "
+            f"controller_rate_hz to it (got {cfg.controller_rate_hz:g})"
+        )
     steps_per_out = steps_per(cfg.internal_rate_hz, cfg.rate_hz, "rate_hz")
     steps_per_ctrl = steps_per(cfg.internal_rate_hz, cfg.controller_rate_hz, "controller_rate_hz")
     h = 1.0 / cfg.internal_rate_hz
@@ -149,6 +154,8 @@ def simulate(config: SimConfig | None = None, **overrides: Any) -> SimResult:
     params = sidecar_params(
         cfg, vehicle, plant.battery, trajectory.describe(), traj_seed, plant.lag_s
     )
+    if cfg.rate_loop is not None:
+        params["rate_loop"] = cfg.rate_loop.to_dict()
     return _result(cfg, vehicle, trajectory.name, truth_frame, measured, params)
 
 
@@ -215,7 +222,12 @@ class _Pilot:
         thrust_map = ThrustMap(vehicle)
         hover_motor_n = vehicle.mass_kg * GRAVITY_M_S2 / vehicle.n_motors
         return cls(
-            controller=CascadedController(vehicle, steps_per_ctrl * h, cfg.gains),
+            controller=CascadedController(
+                vehicle,
+                steps_per_ctrl * h,
+                cfg.gains,
+                None if cfg.rate_loop is None else cfg.rate_loop.build(vehicle),
+            ),
             thrust_map=thrust_map,
             ref=ref,
             ref_rows=(

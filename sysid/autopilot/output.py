@@ -50,9 +50,7 @@ def px4_mix(mixer: np.ndarray) -> np.ndarray:
     eff[5] = -mixer[0]  # thrust along -z body
     mix = np.linalg.pinv(eff)
     scale = np.ones(6)
-    scale[0] = scale[1] = math.sqrt(
-        max(np.sum(mix[:, 0] ** 2), np.sum(mix[:, 1] ** 2)) / (n / 2.0)
-    )
+    scale[0] = scale[1] = math.sqrt(max(np.sum(mix[:, 0] ** 2), np.sum(mix[:, 1] ** 2)) / (n / 2.0))
     scale[2] = float(mix[:, 2].max())
     norms = np.linalg.norm(mix[:, 3:6], axis=1)
     scale[3:6] = norms[norms > np.finfo(np.float32).eps].mean()

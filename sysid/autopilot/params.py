@@ -210,9 +210,7 @@ def read_gains(path: str | os.PathLike[str]) -> TunedGains:
         base = default_setup("ardupilot", v.get("SCHED_LOOP_RATE", 400.0))
 
         def per_axis(suffix: str, defaults: tuple[float, float, float]) -> Any:
-            return tuple(
-                v.get(f"{stems[a]}_{suffix}", defaults[k]) for k, a in enumerate(AXES)
-            )
+            return tuple(v.get(f"{stems[a]}_{suffix}", defaults[k]) for k, a in enumerate(AXES))
 
         setup = LoopSetup(
             "ardupilot",

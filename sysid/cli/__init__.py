@@ -1,7 +1,8 @@
 """The `sysid` command line: a thin typer layer over the typed functions of each stage.
 
 One module per command (`inspect`, `ingest`, `simulate`, `fit`, `validate`, `control`,
-`report`, `batch`, `demo`), each a plain function that parses its options and calls its stage;
+`report`, `batch`, `demo`, `tune`), each a plain function that parses its options and calls
+its stage;
 `printing` and `progress_view` show the results and the progress. This module only assembles
 the app: no command module imports it.
 
@@ -15,7 +16,18 @@ import sys
 import typer
 from rich.markup import escape
 
-from sysid.cli import batch, control, demo, fit, ingest, inspect, report, simulate, validate
+from sysid.cli import (
+    batch,
+    control,
+    demo,
+    fit,
+    ingest,
+    inspect,
+    report,
+    simulate,
+    tune,
+    validate,
+)
 from sysid.cli.console import err, out
 from sysid.cli.printing import print_fit_report, print_metrics, print_summary
 from sysid.cli.progress_view import ProgressView
@@ -41,7 +53,7 @@ app = typer.Typer(
     pretty_exceptions_enable=False,
 )
 # Each module's function of its own name, in the order `sysid --help` lists them.
-COMMANDS = (inspect, ingest, simulate, batch, demo, fit, validate, report, control)
+COMMANDS = (inspect, ingest, simulate, batch, demo, fit, validate, report, control, tune)
 for _module in COMMANDS:
     app.command()(getattr(_module, _module.__name__.rpartition(".")[2]))
 

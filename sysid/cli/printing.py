@@ -16,6 +16,7 @@ if TYPE_CHECKING:
     from sysid.ingest import ExcitationTable, IngestSummary
     from sysid.readers.overview import LogOverview
     from sysid.readers.suggest import Suggestion
+    from sysid.tune import TuneResult
     from sysid.validate.results import Metrics
     from sysid.validate.verdict import Verdict
 
@@ -28,6 +29,7 @@ __all__ = [
     "print_profile_matches",
     "print_suggestion",
     "print_summary",
+    "print_tune",
     "print_verdict",
 ]
 
@@ -278,3 +280,31 @@ def print_suggestion(path: Path, suggestion: Suggestion) -> None:
     for note in suggestion.notes:
         out.print(f"[yellow]note[/yellow]: {escape(note)}")
     out.print("check its comments, then: sysid ingest LOG --mapping FILE -o OUT")
+
+
+def print_tune(result: TuneResult) -> None:
+    """What `sysid tune` designed: gains and the predicted loop per axis, then the notes."""
+    table = Table(
+        title=f"{result.tuned.autopilot} rate loop at {result.tuned.setup.loop_rate_hz:g} Hz "
+        f"(predicted, {result.step_deg_s:g} deg/s step)",
+        title_justify="left",
+    )
+    for column in ("axis", "P", "I", "D", "FF", "crossover Hz", "PM deg", "GM dB", "rise ms",
+                   "overshoot %"):  # fmt: skip
+        table.add_column(column, justify="left" if column == "axis" else "right")
+    for a in result.axes:
+        g = a.gains
+        table.add_row(
+            a.axis, f"{g.p:.4g}", f"{g.i:.4g}", f"{g.d:.4g}", f"{g.ff:.3g}",
+            f"{a.crossover_hz:.2f}", f"{a.phase_margin_deg:.1f}", f"{a.gain_margin_db:.1f}",
+            f"{1e3 * a.rise_time_s:.0f}", f"{a.overshoot_pct:.1f}",
+        )  # fmt: skip
+    out.print(table)
+    for name, entry in result.linearisation.items():
+        if entry["differs"]:
+            out.print(f"[yellow]note[/yellow]: {escape(entry['why'])}")
+        else:
+            out.print(f"{name} = {entry['value']:g} ({escape(entry['why'])})")
+    for a in result.axes:
+        for note in a.notes:
+            out.print(f"[yellow]note[/yellow]: {a.axis}: {escape(note)}")

@@ -22,6 +22,9 @@ def report(
     control: Annotated[
         Path | None, typer.Option("--control", help="control.json written by `sysid control`")
     ] = None,
+    tune: Annotated[
+        Path | None, typer.Option("--tune", help="the JSON of `sysid tune --json`")
+    ] = None,
     horizon_s: Annotated[
         float,
         typer.Option(
@@ -39,6 +42,7 @@ def report(
     with err.status("rendering the report"):
         path = write_report(
             [str(p) for p in model_dirs], read_datasets(data), output, metrics=metrics,
-            command=["sysid", *sys.argv[1:]], control=control, horizon_s=horizon_s,
+            command=["sysid", *sys.argv[1:]], control=control, tune=tune,
+            horizon_s=horizon_s,
         )  # fmt: skip
     out.print(f"wrote {escape(str(path))}")

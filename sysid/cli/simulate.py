@@ -16,7 +16,8 @@ def simulate(
     trajectory: Annotated[
         str,
         typer.Option(
-            help="hover, circle, figure8, sine_xy, sine_yz, sine_xz, random_waypoints, chirp"
+            help="hover, circle, figure8, sine_xy, sine_yz, sine_xz, random_waypoints, chirp, "
+            "rate-steps (with --gains: hover, then a rate doublet on --axis)"
         ),
     ] = "circle",
     duration: Annotated[
@@ -106,8 +107,19 @@ def simulate(
         str | None,
         typer.Option(
             help="chirp: roll, pitch, yaw (added to the body-rate setpoint) or thrust (to the "
-            "collective), as ArduPilot's SystemID mode"
+            "collective), as ArduPilot's SystemID mode; rate-steps: the axis stepped (roll)"
         ),
+    ] = None,
+    gains: Annotated[
+        Path | None,
+        typer.Option(
+            help="fly the body rates with an autopilot's rate loop: a PX4 .params or ArduPilot "
+            ".parm (from `sysid tune`)"
+        ),
+    ] = None,
+    step_deg_s: Annotated[
+        float | None,
+        typer.Option("--step-deg-s", help="rate-steps: the step of the rate setpoint (20 deg/s)"),
     ] = None,
     chirp_band: Annotated[
         str | None, typer.Option(help="chirp: LO,HI sweep band in Hz (default 0.5,40)")
@@ -133,9 +145,21 @@ def simulate(
         "--chirp-magnitude": chirp_magnitude,
     }
     given = [name for name, value in chirp_options.items() if value is not None]
+    if trajectory == "rate-steps":
+        given = [g for g in given if g != "--axis"]
     if given and trajectory != "chirp":
         raise typer.BadParameter(f"{', '.join(given)} apply to --trajectory chirp only")
-    if axis is not None:
+    if step_deg_s is not None and trajectory != "rate-steps":
+        raise typer.BadParameter("--step-deg-s applies to --trajectory rate-steps only")
+    if trajectory == "rate-steps" and gains is None:
+        raise typer.BadParameter(
+            "--trajectory rate-steps flies an autopilot's rate loop: give --gains FILE "
+            "(write one with `sysid tune MODEL_DIR --autopilot px4 -o gains.params`)"
+        )
+    rate_steps = None
+    if trajectory == "rate-steps":
+        rate_steps = (axis or "roll", 20.0 if step_deg_s is None else step_deg_s)
+    elif axis is not None:
         trajectory_params["axis"] = axis
     if chirp_band is not None:
         trajectory_params["band_hz"] = _two_floats(chirp_band, "--chirp-band")
@@ -174,9 +198,19 @@ def simulate(
             spin_min=spin_min,
             spin_max=spin_max,
             thrust_expo=thrust_expo,
+            gains=gains,
+            rate_steps=rate_steps,
         )  # fmt: skip
     )
     out.print(f"wrote {escape(str(path))} and its ground truth {escape(str(path))}.sim.json")
+    if rate_steps is not None:
+        import json
+
+        measured = json.loads(Path(f"{path}.sim.json").read_text())["rate_loop"]["measured"]
+        out.print(
+            f"{rate_steps[0]} step of {rate_steps[1]:g} deg/s: rise time (10-90 %) "
+            f"{1e3 * measured['rise_time_s']:.0f} ms, overshoot {measured['overshoot_pct']:.1f} %"
+        )
 
 
 def _two_floats(text: str, option: str) -> tuple[float, float]:

@@ -46,6 +46,7 @@ from sysid.report.sections import (
     truth_context,
     warnings_context,
 )
+from sysid.report.tune_section import tune_context
 from sysid.report.verdict_section import verdict_context
 from sysid.report.wind import wind_context
 from sysid.validate.results import Metrics
@@ -310,6 +311,7 @@ def report_context(
     command: str | Sequence[str] | None = None,
     config: Mapping[str, Any] | str | None = None,
     control: Any = None,
+    tune: Any = None,
     horizon_s: float = DEFAULT_HORIZON_S,
 ) -> dict[str, Any]:
     """The template's context, section by section, from results computed by validation
@@ -352,6 +354,7 @@ def report_context(
         "plots": plots,
         "provenance": provenance_context(entries, datasets, given, command, config),
         "control": None if control is None else control_context(control, figs.add),
+        "tune": None if tune is None else tune_context(tune, figs.add),
         "colours": colours,
         "figures": figs.items,
     }
@@ -365,6 +368,7 @@ def build_report(
     command: str | Sequence[str] | None = None,
     config: Mapping[str, Any] | str | None = None,
     control: Any = None,
+    tune: Any = None,
     horizon_s: float = DEFAULT_HORIZON_S,
 ) -> str:
     """One self-contained HTML report of data, derivatives, models and their comparison.
@@ -387,6 +391,9 @@ def build_report(
     control
         A control.json of ``sysid control`` (path) or its `ControlResults`: the closed-loop
         section; None leaves it out.
+    tune
+        The JSON of ``sysid tune --json`` (path or dict): the rate-loop section (Bode and step
+        plots); None leaves it out.
     horizon_s
         Horizon (s) of the primary metric, the rollout position error that picks the model to
         use (`sysid.validate.verdict`); default 0.5 s.
@@ -397,7 +404,7 @@ def build_report(
     """
     context = page_context(
         model_dirs, datasets, metrics=metrics, command=command, config=config, control=control,
-        horizon_s=horizon_s,
+        tune=tune, horizon_s=horizon_s,
     )  # fmt: skip
     return environment().get_template("report.html.j2").render(**context)
 
@@ -410,13 +417,14 @@ def page_context(
     command: str | Sequence[str] | None = None,
     config: Mapping[str, Any] | str | None = None,
     control: Any = None,
+    tune: Any = None,
     horizon_s: float = DEFAULT_HORIZON_S,
 ) -> dict[str, Any]:
     """The template context of `build_report`, for pages that extend the report's template.
 
     Parameters
     ----------
-    model_dirs, datasets, metrics, command, config, control, horizon_s
+    model_dirs, datasets, metrics, command, config, control, tune, horizon_s
         As for `build_report`.
     """
     entries = load_entries(model_dirs)
@@ -424,7 +432,7 @@ def page_context(
     results = one_step_results(models_under_test(entries), datasets)
     context = report_context(
         entries, datasets, results, _as_metrics(metrics), command=command, config=config,
-        control=control, horizon_s=horizon_s,
+        control=control, tune=tune, horizon_s=horizon_s,
     )  # fmt: skip
     context["plotly_js"] = _plotly_js()
     return context
@@ -439,6 +447,7 @@ def write_report(
     command: str | Sequence[str] | None = None,
     config: Mapping[str, Any] | str | None = None,
     control: Any = None,
+    tune: Any = None,
     horizon_s: float = DEFAULT_HORIZON_S,
 ) -> Path:
     """`build_report` written to `path` atomically (temporary file beside it, then rename).
@@ -449,12 +458,12 @@ def write_report(
         As for `build_report`.
     path
         The HTML file to write; replaced if it exists, and left readable by all (mode 0644).
-    metrics, command, config, control, horizon_s
+    metrics, command, config, control, tune, horizon_s
         As for `build_report`.
     """
     text = build_report(
         model_dirs, datasets, metrics=metrics, command=command, config=config, control=control,
-        horizon_s=horizon_s,
+        tune=tune, horizon_s=horizon_s,
     )  # fmt: skip
     # A report is meant to be shared, so not the temporary file's private mode.
     return atomic_write_text(path, text, mode=0o644)

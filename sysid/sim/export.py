@@ -171,6 +171,10 @@ class SimulateRequest:
     spin_min: float | None = None
     spin_max: float | None = None
     thrust_expo: float | None = None
+    # An autopilot's gains file flying the body rates (`sysid.sim.rate_loop`), and for the
+    # rate-steps trajectory (hover, then a rate doublet) its axis and step (deg/s).
+    gains: Path | None = None
+    rate_steps: tuple[str, float] | None = None
 
     def esc(self) -> tuple[float, float, float | None] | None:
         """``(spin_min, thrust_expo, spin_max)`` for `SimConfig.esc`; None for none set."""
@@ -207,6 +211,33 @@ def pwm_command_step(request: SimulateRequest) -> float:
     return (vehicle.command_max - vehicle.command_min) / (PWM_MAX_US - PWM_MIN_US)
 
 
+def _rate_loop(request: SimulateRequest) -> tuple[dict[str, Any], Any]:
+    """`SimConfig` fields for a gains file (the loop's rate, an internal rate it divides)
+    and the rate-steps schedule, or nothing."""
+    if request.gains is None:
+        return {}, None
+    from sysid.autopilot import read_gains
+    from sysid.sim.rate_loop import RateLoopSpec, RateSteps
+
+    tuned = read_gains(request.gains)
+    loop_hz = tuned.setup.loop_rate_hz
+    internal_hz = float(math.lcm(1000, round(loop_hz)))
+    if loop_hz != round(loop_hz) or internal_hz > 8000:
+        raise SysidError(
+            f"{request.gains}: the loop rate {loop_hz:g} Hz needs a simulation step finer than "
+            "8 kHz; use a rate that divides 8000 (400 Hz, 500 Hz, 1000 Hz...)"
+        )
+    steps = None
+    if request.rate_steps is not None:
+        axis, step = request.rate_steps
+        steps = RateSteps(axis, step, hold_s=min(1.0, max(request.duration_s - 3.0, 0.2) / 2))
+        if axis not in ("roll", "pitch", "yaw"):
+            raise SysidError(f"rate-steps --axis {axis!r}: use roll, pitch or yaw")
+    config = {"rate_loop": RateLoopSpec(tuned, steps), "controller_rate_hz": loop_hz,
+              "internal_rate_hz": internal_hz}  # fmt: skip
+    return config, steps
+
+
 def simulate_log(request: SimulateRequest) -> Path:
     """Simulate a flight and write it as a log with its ground-truth sidecar."""
     from sysid.sim import NoiseConfig, SimConfig, simulate
@@ -221,11 +252,14 @@ def simulate_log(request: SimulateRequest) -> Path:
         layout = replace(layout or CsvLayout(), pwm_span_us=request.defects.pwm_range_us)
     elif layout is not None and request.fmt != "csv":
         raise SysidError(f"a CSV layout applies to --format csv only, not {request.fmt}")
+    rates, steps = _rate_loop(request)
+    if steps is not None and request.rate_hz is None:
+        rate_hz = 1000.0  # a step's rise time in tens of ms needs fine samples
     config = SimConfig(
         vehicle=request.vehicle,
-        trajectory=request.trajectory,
+        trajectory="hover" if steps is not None else request.trajectory,
         trajectory_params=dict(request.trajectory_params),
-        takeoff_land=request.takeoff_land,
+        takeoff_land=request.takeoff_land and steps is None,
         ground_strike=request.defects.ground_strike,
         duration_s=request.duration_s,
         rate_hz=rate_hz,
@@ -243,10 +277,22 @@ def simulate_log(request: SimulateRequest) -> Path:
         esc=request.esc(),
         seed=request.seed,
         flight=request.output.stem if request.output.suffix else request.output.name,
+        **rates,
     )
     result = simulate(config)
     defects = request.defects
     dataset, params = result.dataset, result.params
+    if steps is not None:
+        from sysid.autopilot import step_metrics
+        from sysid.sim.rate_loop import rate_step_response
+
+        t, y = rate_step_response(result.truth.frame, steps)
+        measured = step_metrics(t, y, steps.step_deg_s)
+        params["rate_loop"]["measured"] = {
+            "rise_time_s": measured.rise_time_s,
+            "overshoot_pct": measured.overshoot_pct,
+            "settling_time_s": measured.settling_time_s,
+        }
     pwm_range_us = None
     if defects.pwm_range_us is not None and request.fmt != "csv":
         pwm_range_us = writer_pwm_range(dataset, defects.pwm_range_us)

@@ -123,10 +123,11 @@ def simulate(config: SimConfig | None = None, **overrides: Any) -> SimResult:
         raise SimulationError(f"duration_s must be positive, got {cfg.duration_s}")
     if cfg.takeoff_land and not cfg.ground:
         raise SimulationError("takeoff_land needs the ground: set ground=True")
-    if cfg.rate_loop is not None and cfg.controller_rate_hz != cfg.rate_loop.tuned.setup.loop_rate_hz:
+    loop_hz = None if cfg.rate_loop is None else cfg.rate_loop.tuned.setup.loop_rate_hz
+    if loop_hz is not None and cfg.controller_rate_hz != loop_hz:
         raise SimulationError(
-            f"the rate loop runs at {cfg.rate_loop.tuned.setup.loop_rate_hz:g} Hz: set "
-            f"controller_rate_hz to it (got {cfg.controller_rate_hz:g})"
+            f"the rate loop runs at {loop_hz:g} Hz: set controller_rate_hz to it (got "
+            f"{cfg.controller_rate_hz:g})"
         )
     steps_per_out = steps_per(cfg.internal_rate_hz, cfg.rate_hz, "rate_hz")
     steps_per_ctrl = steps_per(cfg.internal_rate_hz, cfg.controller_rate_hz, "controller_rate_hz")

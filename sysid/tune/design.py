@@ -19,6 +19,7 @@ until the loop has a 55 degree phase margin and a 6 dB gain margin, and the resu
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
@@ -187,9 +188,10 @@ def _linearisation(model: GreyBox, autopilot: str) -> dict[str, dict[str, Any]]:
         top = _thrust_per_command(model, np.array(AP_SPIN_MAX_DEFAULT))
         y = _thrust_per_command(model, c) / top
         name, default, lo = "MOT_THST_EXPO", AP_EXPO_DEFAULT, -1.0
+        spins = (("MOT_SPIN_MIN", AP_SPIN_MIN_DEFAULT), ("MOT_SPIN_MAX", AP_SPIN_MAX_DEFAULT))
         extra = {
-            p: {"value": v, "default": v, "differs": False, "why": "kept at the default"}
-            for p, v in (("MOT_SPIN_MIN", AP_SPIN_MIN_DEFAULT), ("MOT_SPIN_MAX", AP_SPIN_MAX_DEFAULT))
+            p: {"value": v, "default": v, "differs": False, "why": f"{p} kept at the default"}
+            for p, v in spins
         }
     # least squares of y = (1 - f) x + f x^2 in f
     basis = x * x - x
@@ -200,7 +202,8 @@ def _linearisation(model: GreyBox, autopilot: str) -> dict[str, dict[str, Any]]:
         f"(1 - e) x + e x^2 over the output range); the default {default:g} "
         + ("differs: set it to the value written" if differs else "agrees")
     )
-    return {name: {"value": round(value, 3), "default": default, "differs": differs, "why": why}} | extra
+    entry = {"value": round(value, 3), "default": default, "differs": differs, "why": why}
+    return {name: entry} | extra
 
 
 def _plant_gain(model: GreyBox, tuned: TunedGains, axis: int) -> float:
@@ -271,7 +274,9 @@ def _design_axis(
         gains = _solve(setup, axis, plant, wc)
         if gains is not None:
             open_loop, closed = _loop(setup, axis, gains, plant)
-            gm, pm, _, wgc = control.margin(open_loop)
+            with warnings.catch_warnings():  # python-control falls back to its 'frd' method
+                warnings.simplefilter("ignore", UserWarning)
+                gm, pm, _, wgc = control.margin(open_loop)
             gm_db = math.inf if not np.isfinite(gm) else 20 * math.log10(gm)
             stable = bool(np.all(np.abs(control.poles(closed)) < 1.0))
             if stable and pm >= PHASE_MARGIN_MIN_DEG and gm_db >= GAIN_MARGIN_MIN_DB:

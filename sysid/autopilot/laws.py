@@ -15,8 +15,8 @@ with ``y_f`` the gyro through ``IMU_GYRO_CUTOFF`` and the derivative of the gyro
 ``IMU_DGYRO_CUTOFF`` (PX4's ``LowPassFilter2p``, a second-order Butterworth biquad); the output
 uses the integral before this step's update.
 
-ArduPilot (``libraries/AC_PID/AC_PID.cpp``, ``update_all``; ``AC_AttitudeControl_Multi::
-rate_controller_run`` adds ``get_ff()`` through ``set_roll_ff``)::
+ArduPilot (``libraries/AC_PID/AC_PID.cpp`` at commit 4fa7bb14, ``update_all``;
+``AC_AttitudeControl_Multi::rate_controller_run`` adds ``get_ff()`` through ``set_roll_ff``)::
 
     T += a_T (r - T);  E += a_E ((T - y_f) - E);  D += a_D ((E - E_last)/dt - D)
     I += I_gain E dt;  u = P E + I + D_gain D + FF T

@@ -15,7 +15,8 @@ the thrust columns by the rotors' mean thrust norm; outputs of 0.001 or less of 
 zeroed. ``THR_MDL_FAC`` f then linearises: a motor's relative thrust is modelled as
 ``f x^2 + (1 - f) x`` of its output x, and the output for a thrust t is that curve's inverse.
 
-ArduPilot (``libraries/AP_Motors/AP_MotorsMatrix.cpp``, ``normalise_rpy_factors`` and
+ArduPilot (``libraries/AP_Motors/AP_MotorsMatrix.cpp`` at commit 7c86187b,
+``normalise_rpy_factors`` and
 ``output_armed_stabilizing``; ``AP_Motors_Thrust_Linearization.cpp`` at commit 090d76a4,
 ``thrust_to_actuator``): roll, pitch and yaw factors per motor scaled so the largest is 0.5;
 a motor's thrust is ``throttle + roll f_r + pitch f_p + yaw f_y`` (the compensation gain 1:

@@ -10,10 +10,11 @@ discretised (zero-order hold) at the autopilot's loop rate and closed by the aut
 
 The rule, per axis: the integral's zero at a quarter of the crossover, no feed-forward, and P
 and D solved so that the loop crosses 0 dB at the target crossover with a 60 degree phase
-margin (D = 0 where the margin needs none). The target crossover is ``1 / (2 tau)`` rad/s (tau
-the motor time constant; a first-order lag keeps its phase loss to 27 degrees there), at most
-a twentieth of the loop rate, or the `bandwidth_hz` asked; it is lowered in steps of 15 %
-until the loop has a 55 degree phase margin and a 6 dB gain margin, and the result says so.
+margin (D = 0 where the margin needs none, and on yaw, as both autopilots' defaults). The
+target crossover is ``1 / (2 tau)`` rad/s (tau the motor time constant; a first-order lag
+keeps its phase loss to 27 degrees there), at most a twentieth of the loop rate, or the
+`bandwidth_hz` asked; it is lowered in steps of 15 % until the loop has a 55 degree phase
+margin and a 6 dB gain margin, and the result says so.
 """
 
 from __future__ import annotations
@@ -48,7 +49,8 @@ INTEGRAL_ZERO_FRACTION = 0.25
 BANDWIDTH_RULE = (
     "crossover 1/(2 tau) rad/s (tau the identified motor time constant), at most loop rate/20, "
     "lowered by 15 % steps until phase margin >= 55 deg and gain margin >= 6 dB; P and D put a "
-    "60 deg phase margin at the crossover, the integral zero at crossover/4, no feed-forward"
+    "60 deg phase margin at the crossover (no D on yaw), the integral zero at crossover/4, no "
+    "feed-forward"
 )
 THRUST_CURVE_TOLERANCE = 0.05
 
@@ -183,15 +185,34 @@ def _linearisation(model: GreyBox, autopilot: str) -> dict[str, dict[str, Any]]:
         name, default, lo = "THR_MDL_FAC", 0.0, 0.0
         extra: dict[str, dict[str, Any]] = {}
     else:
+        # MOT_SPIN_MIN is where thrust starts: where the model's map leaves zero (at most
+        # 0.3, ArduPilot's "high"); MOT_SPIN_MAX, where thrust saturates, a polynomial map
+        # cannot tell, so it keeps its default.
+        grid = np.linspace(0.0, 0.3, 301)
+        off = grid[_thrust_per_command(model, grid) <= 0.0]
+        spin_min = float(off.max()) if off.size else 0.0
         x = np.linspace(0.0, 1.0, 101)
-        c = AP_SPIN_MIN_DEFAULT + (AP_SPIN_MAX_DEFAULT - AP_SPIN_MIN_DEFAULT) * x
+        c = spin_min + (AP_SPIN_MAX_DEFAULT - spin_min) * x
         top = _thrust_per_command(model, np.array(AP_SPIN_MAX_DEFAULT))
         y = _thrust_per_command(model, c) / top
         name, default, lo = "MOT_THST_EXPO", AP_EXPO_DEFAULT, -1.0
-        spins = (("MOT_SPIN_MIN", AP_SPIN_MIN_DEFAULT), ("MOT_SPIN_MAX", AP_SPIN_MAX_DEFAULT))
+        spin_differs = abs(spin_min - AP_SPIN_MIN_DEFAULT) > THRUST_CURVE_TOLERANCE
         extra = {
-            p: {"value": v, "default": v, "differs": False, "why": f"{p} kept at the default"}
-            for p, v in spins
+            "MOT_SPIN_MIN": {
+                "value": round(spin_min, 3),
+                "default": AP_SPIN_MIN_DEFAULT,
+                "differs": spin_differs,
+                "why": f"the model's thrust starts at output {spin_min:.2f}; the default "
+                f"MOT_SPIN_MIN {AP_SPIN_MIN_DEFAULT:g} "
+                + ("differs: set it to the value written" if spin_differs else "agrees"),
+            },
+            "MOT_SPIN_MAX": {
+                "value": AP_SPIN_MAX_DEFAULT,
+                "default": AP_SPIN_MAX_DEFAULT,
+                "differs": False,
+                "why": "MOT_SPIN_MAX kept at the default: the model's map does not show where "
+                "the thrust saturates",
+            },
         }
     # least squares of y = (1 - f) x + f x^2 in f
     basis = x * x - x
@@ -239,7 +260,7 @@ def _solve(
     x, y = (fb[0] + ratio * fb[1]) * pz, fb[2] * pz
     w = np.exp(1j * (math.radians(PHASE_MARGIN_TARGET_DEG) - math.pi))
     p, d = np.linalg.solve([[x.real, y.real], [x.imag, y.imag]], [w.real, w.imag])
-    if d < 0:
+    if d < 0 or axis == 2:  # no D on yaw, as both autopilots' defaults
         p, d = 1.0 / abs(x), 0.0
     if p <= 0:
         return None

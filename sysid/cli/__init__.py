@@ -1,7 +1,8 @@
 """The `sysid` command line: a thin typer layer over the typed functions of each stage.
 
-One module per command (`inspect`, `ingest`, `simulate`, `fit`, `validate`, `control`,
-`report`, `batch`, `demo`, `tune`), each a plain function that parses its options and calls
+One module per command (`inspect`, `ingest`, `simulate`, `fit`, `validate`, `frequency`,
+`control`, `report`, `batch`, `demo`, `tune`), each a plain function that parses its options
+and calls
 its stage;
 `printing` and `progress_view` show the results and the progress. This module only assembles
 the app: no command module imports it.
@@ -21,6 +22,7 @@ from sysid.cli import (
     control,
     demo,
     fit,
+    frequency,
     ingest,
     inspect,
     report,
@@ -53,7 +55,9 @@ app = typer.Typer(
     pretty_exceptions_enable=False,
 )
 # Each module's function of its own name, in the order `sysid --help` lists them.
-COMMANDS = (inspect, ingest, simulate, batch, demo, fit, validate, report, control, tune)
+COMMANDS = (
+    inspect, ingest, simulate, batch, demo, fit, validate, frequency, report, control, tune,
+)  # fmt: skip
 for _module in COMMANDS:
     app.command()(getattr(_module, _module.__name__.rpartition(".")[2]))
 

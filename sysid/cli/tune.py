@@ -64,10 +64,11 @@ def tune(
         ),
         *result.notes,
     ]
+    payload = result.to_json() | {"model": str(model_dir), "gains_file": str(output)}
+    json_text = json.dumps(payload, indent=1, allow_nan=False) + "\n"
     atomic_write_text(output, result.tuned.render(comments))
     if json_out is not None:
-        payload = result.to_json() | {"model": str(model_dir), "gains_file": str(output)}
-        atomic_write_text(json_out, json.dumps(payload, indent=1, allow_nan=True) + "\n")
+        atomic_write_text(json_out, json_text)
     print_tune(result)
     written = escape(str(output)) + ("" if json_out is None else f" and {escape(str(json_out))}")
     out.print(f"wrote {written}")

@@ -52,7 +52,7 @@ def tune_context(
             "d": f"{a['gains']['d']:.4g}",
             "crossover": f"{a['crossover_hz']:.2f}",
             "pm": f"{a['phase_margin_deg']:.1f}",
-            "gm": f"{a['gain_margin_db']:.1f}",
+            "gm": "inf" if a["gain_margin_db"] is None else f"{a['gain_margin_db']:.1f}",
             "rise": f"{1e3 * a['rise_time_s']:.0f}",
             "overshoot": f"{a['overshoot_pct']:.1f}",
         }

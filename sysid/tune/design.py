@@ -135,9 +135,21 @@ class TuneResult:
             "step_deg_s": self.step_deg_s,
             "parameters": self.tuned.parameters(),
             "linearisation": self.linearisation,
-            "axes": {a.axis: asdict(a) for a in self.axes},
+            # no phase crossover (an infinite gain margin), a step that never settles: null
+            "axes": {a.axis: _finite_or_none(asdict(a)) for a in self.axes},
             "notes": self.notes,
         }
+
+
+def _finite_or_none(value: Any) -> Any:
+    """`value` with every non-finite float, at any depth, replaced by None (JSON null)."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: _finite_or_none(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_finite_or_none(v) for v in value]
+    return value
 
 
 def _greybox(model: DynamicsModel, source: str) -> GreyBox:

@@ -12,10 +12,11 @@ from sysid.autopilot.laws import (
 )
 from sysid.autopilot.output import ArduPilotOutput, OutputStage, Px4Output, px4_mix
 from sysid.autopilot.params import GainsFileError, TunedGains, read_gains, suffix_for
-from sysid.autopilot.steps import StepMetrics, step_metrics
+from sysid.autopilot.steps import STEP_WINDOW_S, StepMetrics, step_metrics
 
 __all__ = [
     "AUTOPILOTS",
+    "STEP_WINDOW_S",
     "AXES",
     "ArduPilotOutput",
     "AxisGains",

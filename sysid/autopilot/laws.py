@@ -11,9 +11,10 @@ PX4 (``src/lib/rate_control/rate_control.cpp`` at commit 0155b3a8,
 
     torque = K (P e + I_k - D d/dt(y_f')) + FF r,   I_{k+1} = I_k + K I e dt,   e = r - y_f
 
-with ``y_f`` the gyro through ``IMU_GYRO_CUTOFF`` and the derivative of the gyro through
-``IMU_DGYRO_CUTOFF`` (PX4's ``LowPassFilter2p``, a second-order Butterworth biquad); the output
-uses the integral before this step's update.
+with ``y_f`` the gyro through ``IMU_GYRO_CUTOFF`` and the derivative of that filtered gyro
+through ``IMU_DGYRO_CUTOFF`` (``imu_gyro_parameters.c`` at commit 050fa47a: the gyro cutoff
+"applies also to the angular acceleration"; both second-order Butterworth filters); the
+output uses the integral before this step's update.
 
 ArduPilot (``libraries/AC_PID/AC_PID.cpp`` at commit 4fa7bb14, ``update_all``;
 ``AC_AttitudeControl_Multi::rate_controller_run`` adds ``get_ff()`` through ``set_roll_ff``)::
@@ -93,10 +94,11 @@ class LoopSetup:
 def default_setup(autopilot: str, loop_rate_hz: float = 400.0) -> LoopSetup:
     """The autopilot's default filters at `loop_rate_hz`.
 
-    PX4 (``src/modules/sensors/vehicle_angular_velocity/imu_gyro_parameters.c``):
-    ``IMU_GYRO_CUTOFF`` 40 Hz, ``IMU_DGYRO_CUTOFF`` 30 Hz. ArduPilot Copter
-    (``AC_AttitudeControl_Multi.h``, ``AP_InertialSensor``): ``INS_GYRO_FILTER`` 20 Hz; roll and
-    pitch ``FLTT`` 20, ``FLTE`` 0, ``FLTD`` 20 Hz; yaw ``FLTT`` 20, ``FLTE`` 2.5, ``FLTD`` 0 Hz.
+    PX4 (``src/modules/sensors/vehicle_angular_velocity/imu_gyro_parameters.c`` at commit
+    050fa47a): ``IMU_GYRO_CUTOFF`` 30 Hz, ``IMU_DGYRO_CUTOFF`` 30 Hz. ArduPilot Copter
+    (``AC_AttitudeControl_Multi.h`` at commit e6979d68, ``AP_InertialSensor``):
+    ``INS_GYRO_FILTER`` 20 Hz; roll and pitch ``FLTT`` 20, ``FLTE`` 0, ``FLTD`` 20 Hz; yaw
+    ``FLTT`` 20, ``FLTE`` 2.5, ``FLTD`` 20 Hz.
 
     Parameters
     ----------
@@ -106,10 +108,10 @@ def default_setup(autopilot: str, loop_rate_hz: float = 400.0) -> LoopSetup:
         The rate loop's rate (both autopilots default to 400 Hz).
     """
     if autopilot == "px4":
-        return LoopSetup("px4", loop_rate_hz, 40.0, (30.0, 30.0, 30.0))
+        return LoopSetup("px4", loop_rate_hz, 30.0, (30.0, 30.0, 30.0))
     if autopilot == "ardupilot":
         return LoopSetup(
-            "ardupilot", loop_rate_hz, 20.0, (20.0, 20.0, 0.0), (20.0, 20.0, 20.0), (0.0, 0.0, 2.5)
+            "ardupilot", loop_rate_hz, 20.0, (20.0, 20.0, 20.0), (20.0, 20.0, 20.0), (0.0, 0.0, 2.5)
         )
     raise ValueError(f"unknown autopilot {autopilot!r}; use one of {', '.join(AUTOPILOTS)}")
 
@@ -157,7 +159,7 @@ def axis_law(
     if setup.autopilot == "px4":
         pi = gains.p + gains.i * dt / (z - 1)  # the integral enters the output a step late
         c_sp = pi + gains.ff
-        c_fb = pi * gyro + gains.d * _butter2(setup.dterm_cutoff_hz[axis], dt) * diff
+        c_fb = (pi + gains.d * _butter2(setup.dterm_cutoff_hz[axis], dt) * diff) * gyro
         return _clean(c_sp), _clean(c_fb)
     if setup.autopilot == "ardupilot":
         target = _lowpass1(setup.target_cutoff_hz[axis], dt)

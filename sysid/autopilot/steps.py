@@ -7,7 +7,11 @@ from dataclasses import dataclass
 import control
 import numpy as np
 
-__all__ = ["StepMetrics", "step_metrics"]
+__all__ = ["STEP_WINDOW_S", "StepMetrics", "step_metrics"]
+
+# The stretch of a step response both the prediction and the simulated rate-steps measure:
+# the simulator holds each half of its doublet this long, so the two see the same window.
+STEP_WINDOW_S = 1.0
 
 
 @dataclass(frozen=True)

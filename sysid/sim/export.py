@@ -235,9 +235,15 @@ def _rate_loop(request: SimulateRequest) -> tuple[dict[str, Any], Any]:
     steps = None
     if request.rate_steps is not None:
         axis, step = request.rate_steps
-        steps = RateSteps(axis, step, hold_s=min(1.0, max(request.duration_s - 3.0, 0.2) / 2))
+        steps = RateSteps(axis, step)
         if axis not in ("roll", "pitch", "yaw"):
             raise SysidError(f"rate-steps --axis {axis!r}: use roll, pitch or yaw")
+        least_s = steps.start_s + 2 * steps.hold_s + 0.5
+        if request.duration_s < least_s:
+            raise SysidError(
+                f"rate-steps hovers {steps.start_s:g} s, then steps for 2 x {steps.hold_s:g} s: "
+                f"give --duration {least_s:g} or more (got {request.duration_s:g})"
+            )
     config = {"rate_loop": RateLoopSpec(tuned, steps), "controller_rate_hz": loop_hz,
               "internal_rate_hz": internal_hz}  # fmt: skip
     return config, steps

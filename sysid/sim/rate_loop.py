@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from sysid.autopilot import AXES, LawStepper, TunedGains
+from sysid.autopilot import AXES, STEP_WINDOW_S, LawStepper, TunedGains
 from sysid.vehicles import Vehicle
 
 __all__ = ["RateLoop", "RateLoopSpec", "RateSteps", "rate_step_response"]
@@ -44,7 +44,7 @@ class RateSteps:
     axis: str
     step_deg_s: float = 20.0
     start_s: float = 2.0
-    hold_s: float = 1.0
+    hold_s: float = STEP_WINDOW_S
 
     def setpoint(self, t_s: float, rate_sp: list[float]) -> list[float]:
         """The rate setpoint ``(3,)`` at `t_s`, the step's axis overridden inside the doublet.

@@ -29,6 +29,7 @@ import numpy as np
 
 from sysid.autopilot import (
     AXES,
+    STEP_WINDOW_S,
     AxisGains,
     LoopSetup,
     TunedGains,
@@ -325,7 +326,7 @@ def _design_axis(
             f"crossover lowered from {asked / 2 / math.pi:.2f} Hz to {wc / 2 / math.pi:.2f} Hz "
             "for the margins"
         )
-    t = np.arange(0.0, 1.5, setup.dt_s)
+    t = np.arange(0.0, STEP_WINDOW_S, setup.dt_s)  # the window the simulator's step measures
     _, y = control.step_response(closed, T=t)
     y = np.asarray(y).ravel() * step_deg_s
     metrics = step_metrics(t, y, step_deg_s)

@@ -18,11 +18,11 @@ def truth_greybox() -> GreyBox:
 
 def simulated_step(tuned: TunedGains, axis: str, step_deg_s: float) -> StepMetrics:
     """Rise time and overshoot of the simulator's true vehicle flying `tuned` (no noise)."""
-    steps = RateSteps(axis, step_deg_s, start_s=1.0, hold_s=0.8)
+    steps = RateSteps(axis, step_deg_s, start_s=1.0)
     loop_hz = tuned.setup.loop_rate_hz
     result = simulate(
         SimConfig(
-            trajectory="hover", takeoff_land=False, duration_s=3.0, rate_hz=1000.0,
+            trajectory="hover", takeoff_land=False, duration_s=3.5, rate_hz=1000.0,
             internal_rate_hz=2000.0, controller_rate_hz=loop_hz, noise=NoiseConfig.zero(),
             rate_loop=RateLoopSpec(tuned, steps),
         )

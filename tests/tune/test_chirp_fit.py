@@ -45,12 +45,6 @@ def test_chirp_fitted_greybox_is_tuned_with_a_45_degree_margin(chirp_model, auto
         assert axis["phase_margin_deg"] >= 45.0
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="the grey-box fits one motor lag shared by the collective and the moments; on "
-    "these flights it comes out near 0.015 s against the simulator's 0.030 s (the collective "
-    "channel and the battery sag pull it), so the vehicle overshoots the predicted step",
-)
 @pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
 def test_chirp_fitted_prediction_matches_the_simulated_vehicle(chirp_model, autopilot):
     result = tune_model(load_model(chirp_model), autopilot, step_deg_s=STEP_DEG_S)

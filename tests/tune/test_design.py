@@ -60,3 +60,12 @@ def test_ardupilot_thrust_curve_suggestion_follows_the_models_map(truth_model):
     assert lin["MOT_SPIN_MIN"]["value"] == pytest.approx(0.0)
     assert lin["MOT_THST_EXPO"]["value"] == pytest.approx(1.0)
     assert lin["MOT_THST_EXPO"]["differs"] and "0.65" in lin["MOT_THST_EXPO"]["why"]
+
+
+def test_a_greybox_wind_is_tuned_on_the_grey_box_it_holds(truth_model):
+    from sysid.models import GreyBoxWind
+
+    wind = GreyBoxWind()
+    wind.base_ = truth_model  # what fit sets: the still-air grey-box inside
+    same = tune_model(wind, "px4").axes[0].gains
+    assert same == tune_model(truth_model, "px4").axes[0].gains

@@ -204,6 +204,10 @@ class LawStepper:
         self._d = np.array([parts[0].D[0, 0], parts[1].D[0, 0]])
         self._x = np.zeros(sum(n))
 
+    def reset(self) -> None:
+        """Back to rest: every filter and the integral at zero."""
+        self._x = np.zeros_like(self._x)
+
     def step(self, setpoint_rad_s: float, rate_rad_s: float) -> float:
         """One loop step: the normalised torque, then the law's state advanced.
 

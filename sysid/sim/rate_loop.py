@@ -120,12 +120,14 @@ class RateLoop:
         self.dt_s = spec.tuned.setup.dt_s
         self.stage = spec.tuned.output_stage(vehicle.mixer())
         self.c_min, self.c_span = vehicle.command_min, vehicle.command_max - vehicle.command_min
+        tuned = spec.tuned
+        self._laws = [LawStepper(tuned.setup, k, g) for k, g in enumerate(tuned.gains)]
         self.reset()
 
     def reset(self) -> None:
         """Clear the laws' states and the clock (the controller is taking over)."""
-        tuned = self.spec.tuned
-        self._laws = [LawStepper(tuned.setup, k, g) for k, g in enumerate(tuned.gains)]
+        for law in self._laws:
+            law.reset()
         self._k = 0
 
     def commands(

@@ -28,6 +28,9 @@ def report(
         Path | None,
         typer.Option("--frequency", help="frf.json written by `sysid frequency`: Bode plots"),
     ] = None,
+    tune: Annotated[
+        Path | None, typer.Option("--tune", help="the JSON of `sysid tune --json`")
+    ] = None,
     horizon_s: Annotated[
         float,
         typer.Option(
@@ -45,7 +48,7 @@ def report(
     with err.status("rendering the report"):
         path = write_report(
             [str(p) for p in model_dirs], read_datasets(data), output, metrics=metrics,
-            command=["sysid", *sys.argv[1:]], control=control, frequency=frequency,
+            command=["sysid", *sys.argv[1:]], control=control, frequency=frequency, tune=tune,
             horizon_s=horizon_s,
         )  # fmt: skip
     out.print(f"wrote {escape(str(path))}")

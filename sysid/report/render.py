@@ -47,6 +47,7 @@ from sysid.report.sections import (
     truth_context,
     warnings_context,
 )
+from sysid.report.tune_section import tune_context
 from sysid.report.verdict_section import verdict_context
 from sysid.report.wind import wind_context
 from sysid.validate.results import Metrics
@@ -312,6 +313,7 @@ def report_context(
     config: Mapping[str, Any] | str | None = None,
     control: Any = None,
     frequency: Any = None,
+    tune: Any = None,
     horizon_s: float = DEFAULT_HORIZON_S,
 ) -> dict[str, Any]:
     """The template's context, section by section, from results computed by validation
@@ -356,6 +358,7 @@ def report_context(
         "provenance": provenance_context(entries, datasets, given, command, config),
         "control": None if control is None else control_context(control, figs.add),
         "frequency": None if frequency is None else frequency_context(frequency, figs.add, colours),
+        "tune": None if tune is None else tune_context(tune, figs.add),
         "colours": colours,
         "figures": figs.items,
     }
@@ -370,6 +373,7 @@ def build_report(
     config: Mapping[str, Any] | str | None = None,
     control: Any = None,
     frequency: Any = None,
+    tune: Any = None,
     horizon_s: float = DEFAULT_HORIZON_S,
 ) -> str:
     """One self-contained HTML report of data, derivatives, models and their comparison.
@@ -395,6 +399,9 @@ def build_report(
     frequency
         A frf.json of ``sysid frequency`` (path) or its `FrequencyResult`: Bode plots with
         coherence, measured against each model; None leaves them out.
+    tune
+        The JSON of ``sysid tune --json`` (path or dict): the rate-loop section (Bode and step
+        plots); None leaves it out.
     horizon_s
         Horizon (s) of the primary metric, the rollout position error that picks the model to
         use (`sysid.validate.verdict`); default 0.5 s.
@@ -405,7 +412,7 @@ def build_report(
     """
     context = page_context(
         model_dirs, datasets, metrics=metrics, command=command, config=config, control=control,
-        frequency=frequency, horizon_s=horizon_s,
+        frequency=frequency, tune=tune, horizon_s=horizon_s,
     )  # fmt: skip
     return environment().get_template("report.html.j2").render(**context)
 
@@ -419,13 +426,14 @@ def page_context(
     config: Mapping[str, Any] | str | None = None,
     control: Any = None,
     frequency: Any = None,
+    tune: Any = None,
     horizon_s: float = DEFAULT_HORIZON_S,
 ) -> dict[str, Any]:
     """The template context of `build_report`, for pages that extend the report's template.
 
     Parameters
     ----------
-    model_dirs, datasets, metrics, command, config, control, frequency, horizon_s
+    model_dirs, datasets, metrics, command, config, control, frequency, tune, horizon_s
         As for `build_report`.
     """
     entries = load_entries(model_dirs)
@@ -433,7 +441,7 @@ def page_context(
     results = one_step_results(models_under_test(entries), datasets)
     context = report_context(
         entries, datasets, results, _as_metrics(metrics), command=command, config=config,
-        control=control, frequency=frequency, horizon_s=horizon_s,
+        control=control, frequency=frequency, tune=tune, horizon_s=horizon_s,
     )  # fmt: skip
     context["plotly_js"] = _plotly_js()
     return context
@@ -449,6 +457,7 @@ def write_report(
     config: Mapping[str, Any] | str | None = None,
     control: Any = None,
     frequency: Any = None,
+    tune: Any = None,
     horizon_s: float = DEFAULT_HORIZON_S,
 ) -> Path:
     """`build_report` written to `path` atomically (temporary file beside it, then rename).
@@ -459,12 +468,12 @@ def write_report(
         As for `build_report`.
     path
         The HTML file to write; replaced if it exists, and left readable by all (mode 0644).
-    metrics, command, config, control, frequency, horizon_s
+    metrics, command, config, control, frequency, tune, horizon_s
         As for `build_report`.
     """
     text = build_report(
         model_dirs, datasets, metrics=metrics, command=command, config=config, control=control,
-        frequency=frequency, horizon_s=horizon_s,
+        frequency=frequency, tune=tune, horizon_s=horizon_s,
     )  # fmt: skip
     # A report is meant to be shared, so not the temporary file's private mode.
     return atomic_write_text(path, text, mode=0o644)

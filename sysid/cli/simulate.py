@@ -110,6 +110,13 @@ def simulate(
         typer.Option(help="CSV: motor command range LO,HI the mapping declares, e.g. 0,2000"),
     ] = None,
     vbat: Annotated[bool, typer.Option(help="CSV: write the battery-voltage column")] = True,
+    thrust_setpoint: Annotated[
+        str,
+        typer.Option(
+            help="CSV: thrust_sp logs the requested thrust, or the throttle (the motors' mean "
+            "command over the declared range, as a vehicle without thrust linearisation)"
+        ),
+    ] = "thrust",
     start_airborne: Annotated[
         bool, typer.Option(help="start hovering at the trajectory's start, never land")
     ] = False,
@@ -196,6 +203,7 @@ def simulate(
         if declared_range is None
         else _two_floats(declared_range, "--declared-range"),
         vbat=vbat,
+        thrust_setpoint=thrust_setpoint,
         pwm_ends_us=None if pwm_ends is None else _two_floats(pwm_ends, "--pwm-ends"),
     )
     path = simulate_log(

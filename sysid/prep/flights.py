@@ -5,12 +5,20 @@ Two sources say where the vehicle rests:
 
 - the log's own landed state (profile group ``landed``), held from message to message;
 - else an estimate from the data: a sample is *at rest* when its collective command is below
-  `REST_THRUST_FRACTION` of the hover command (estimated from the log) and its speed is below
-  a stillness threshold. Below half the hover command a convex thrust curve through zero
-  gives at most half the hover thrust, so an unsupported vehicle would fall at g/2 or more and
-  gain ~2.5 m/s in `REST_MIN_S`: a stretch that stays still that long at that thrust is held
-  by the ground. Where the landed state is unknown (before its first message, or values that
-  mean nothing), the estimate fills in.
+  `REST_THRUST_FRACTION` of the way from the rest level up to the hover command (both
+  estimated from the log) and its speed is below a stillness threshold. Below half the hover
+  command a convex thrust curve through zero gives at most half the hover thrust, so an
+  unsupported vehicle would fall at g/2 or more and gain ~2.5 m/s in `REST_MIN_S`: a stretch
+  that stays still that long at that thrust is held by the ground. Where the landed state is
+  unknown (before its first message, or values that mean nothing), the estimate fills in.
+
+The rest level is the commands' own, not the bottom of the declared range (a PWM log declared
+[0, 2000] whose motors stop at 670 rests at a third of its range; issue 22): the still stretch
+with the lowest command, where the free-flight thrust line fitted to the samples flown above
+it says the vehicle could not hover (`_rest_floor`). A still hover in the air commands what
+holds it up, so a flight that starts airborne and never lands keeps the range's bottom and all
+its rows. The level found is recorded (``rest_floor_command``, ``rest_floor_raw`` in the
+thresholds, and the reason).
 
 A rest shorter than `REST_MIN_S` is no landing. Each rest of at least that length gives a
 ground level (median height) and a height noise (robust standard deviation of the height's
@@ -41,6 +49,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import pandas as pd
 
+from sysid.frames import GRAVITY_M_S2
 from sysid.prep import ground
 from sysid.prep.align import true_runs
 
@@ -186,25 +195,90 @@ def _estimated_rest(
     t = _column(frame, "t")
     c = collective_command(frame, controls)
     thresholds: dict[str, float] = {}
+    v = _speed(frame, t)
+    speed = np.linalg.norm(v, axis=1)
     if np.isfinite(c).any() and running.any():
-        hover = float(np.percentile(c[running & np.isfinite(c)], HOVER_PERCENTILE))
-        low_thrust = c < REST_THRUST_FRACTION * hover
+        floor = _rest_floor(frame, controls, c, v, running)
+        flying = running & np.isfinite(c)
+        if floor is not None:
+            level, raw = floor
+            thresholds["rest_floor_command"] = level
+            thresholds["rest_floor_raw"] = raw
+            # Hover from the commands above the rest level: not the ground time's.
+            flying &= c > level + RUNNING_FRACTION * (1.0 - level)
+        else:
+            level = 0.0  # the bottom of the command range
+        hover = float(np.percentile(c[flying if flying.any() else running], HOVER_PERCENTILE))
+        rest_command = level + REST_THRUST_FRACTION * (hover - level)
+        low_thrust = c < rest_command
         thresholds["hover_command"] = hover
-        thresholds["rest_command"] = REST_THRUST_FRACTION * hover
-        how = f"collective command below {REST_THRUST_FRACTION:g} x hover ({hover:.3g})"
+        thresholds["rest_command"] = rest_command
+        if floor is not None:
+            how = (
+                f"collective command below {REST_THRUST_FRACTION:g} of the way from the rest "
+                f"level found in the data ({level:.3g}, raw {floor[1]:.4g}) to hover ({hover:.3g})"
+            )
+        else:
+            how = f"collective command below {REST_THRUST_FRACTION:g} x hover ({hover:.3g})"
     elif np.isfinite(c).any():
         low_thrust = np.ones(len(t), dtype=bool)  # the motors never run
         how = "motors never running"
     else:
         low_thrust = np.ones(len(t), dtype=bool)
         how = "no controls: stillness alone"
-    v = _speed(frame, t)
-    speed = np.linalg.norm(v, axis=1)
     quiet = low_thrust if low_thrust.sum() > 2 else np.ones(len(t), dtype=bool)
     noise = max((_noise_std(v[quiet, k]) for k in range(v.shape[1])), default=0.0)
     still_m_s = max(NOISE_FACTOR * noise, STILL_MIN_M_S)
     thresholds["still_m_s"] = still_m_s
     return low_thrust & (speed < still_m_s), thresholds, how
+
+
+def _rest_floor(
+    frame: Segment | pd.DataFrame,
+    controls: Mapping[str, Any],
+    c: np.ndarray,
+    v: np.ndarray,
+    running: np.ndarray,
+) -> tuple[float, float] | None:
+    """The commands' own rest level, whatever the declared range: ``(collective, raw)``.
+
+    The candidate is the still stretch of at least `REST_MIN_S` with the lowest median
+    collective command. It is a rest on the ground only if the vehicle could not hover
+    there: the free-flight thrust line (`sysid.prep.ground.thrust_fit`), fitted to the samples
+    clearly above the stretch's height, predicts at its command a fall that would leave the
+    stillness threshold within `REST_MIN_S` and that stands out of the fit's noise. A still
+    hover in the air (a flight that starts airborne and never lands) commands what holds it
+    up, so it is no rest level. None where no stretch qualifies: the range's bottom is used.
+    """
+    t, z = _column(frame, "t"), _column(frame, "z")
+    n = len(t)
+    dt = float((t[-1] - t[0]) / max(n - 1, 1)) or 1.0
+    min_rows = max(2, int(round(REST_MIN_S / dt)))
+    speed = np.linalg.norm(v, axis=1)
+    # Stillness from the whole segment's noise: the quiet samples are not known yet.
+    noise = max((_noise_std(v[:, k]) for k in range(v.shape[1])), default=0.0)
+    still_m_s = max(NOISE_FACTOR * noise, STILL_MIN_M_S)
+    runs = [(a, b) for a, b in true_runs((speed < still_m_s) & np.isfinite(c)) if b - a >= min_rows]
+    if not runs:
+        return None
+    a, b = min(runs, key=lambda r: float(np.median(c[r[0] : r[1]])))
+    level = float(np.median(c[a:b]))
+    level_z = float(np.median(z[a:b]))
+    up = (level_z - z > max(LIFTOFF_HEIGHT_M, NOISE_FACTOR * _noise_std(z[a:b]))) & running
+    up &= np.isfinite(c)
+    if up.sum() < min_rows:
+        return None  # nothing flown above it to compare with
+    vz = _column(frame, "vz") if _has(frame, "vz") else np.gradient(z, t)
+    accel = ground.vertical_accel(t, vz)
+    coef, _, spread = ground.thrust_fit(accel[up], c[up], _tilt_cos(frame)[up])
+    if coef is None:
+        return None
+    fall_m_s2 = GRAVITY_M_S2 - (coef[0] + coef[1] * level)  # NED: positive is down
+    if fall_m_s2 * REST_MIN_S <= still_m_s or fall_m_s2 <= NOISE_FACTOR * spread:
+        return None
+    columns = list(controls["columns"]) if controls.get("kind") == "motors" else ["u1"]
+    raw = np.mean([_column(frame, col)[a:b] for col in columns], axis=0)
+    return level, float(np.median(raw))
 
 
 @dataclass(frozen=True)

@@ -110,7 +110,7 @@ def thrust_residual(
     """What the collective command does not explain of the vertical acceleration.
 
     Fits ``a_z = g - tilt_cos (k0 + k1 c)`` by least squares, twice leaving out residuals
-    beyond `OUTLIER_SIGMAS` robust standard deviations.
+    beyond `OUTLIER_SIGMAS` robust standard deviations (`thrust_fit`).
 
     Parameters
     ----------
@@ -126,11 +126,38 @@ def thrust_residual(
     residual, spread
         ``(n,)`` residuals (m/s^2) and their robust standard deviation.
     """
+    _, residual, spread = thrust_fit(accel_z, collective, tilt_cos)
+    return residual, spread
+
+
+def thrust_fit(
+    accel_z: np.ndarray, collective: np.ndarray, tilt_cos: np.ndarray
+) -> tuple[np.ndarray | None, np.ndarray, float]:
+    """The free-flight thrust line ``a_z = g - tilt_cos (k0 + k1 c)``, fitted robustly.
+
+    Least squares, twice leaving out residuals beyond `OUTLIER_SIGMAS` robust standard
+    deviations.
+
+    Parameters
+    ----------
+    accel_z
+        ``(n,)`` vertical acceleration (m/s^2, NED).
+    collective
+        ``(n,)`` collective command.
+    tilt_cos
+        ``(n,)`` ``cos(roll) cos(pitch)``.
+
+    Returns
+    -------
+    coef, residual, spread
+        ``[k0, k1]`` (m/s^2; None with fewer than 3 finite rows), the ``(n,)`` residuals
+        (m/s^2) and their robust standard deviation.
+    """
     a = np.column_stack([-tilt_cos, -tilt_cos * collective])
     y = accel_z - GRAVITY_M_S2
     finite = np.isfinite(y) & np.isfinite(a).all(axis=1)
     if finite.sum() < 3:
-        return np.full(len(y), np.nan), float("nan")
+        return None, np.full(len(y), np.nan), float("nan")
     keep = finite
     for _ in range(3):
         coef, *_ = np.linalg.lstsq(a[keep], y[keep], rcond=None)
@@ -140,7 +167,7 @@ def thrust_residual(
         keep = finite & (np.abs(residual) <= OUTLIER_SIGMAS * spread)
         if keep.sum() < finite.sum() // 2:
             break  # outliers cannot be half the flight: keep this fit
-    return residual, max(robust_std(residual[finite]), RESIDUAL_FLOOR_M_S2)
+    return coef, residual, max(robust_std(residual[finite]), RESIDUAL_FLOOR_M_S2)
 
 
 def robust_std(values: np.ndarray) -> float:

@@ -28,7 +28,12 @@ MAPPING_SUFFIX = ".mapping.toml"
 CSV_FRAMES = ("ned-frd", "zup-flu")
 # zup (z up, x kept) and FLU are both 180 degrees about x from NED and FRD (sysid.frames)
 _FLIP = np.array([1.0, -1.0, -1.0])
-_VECTORS = (("x", "y", "z"), ("vx", "vy", "vz"), ("wx", "wy", "wz"), ("acc_x", "acc_y", "acc_z"))
+_VECTORS = (
+    ("x", "y", "z"), ("vx", "vy", "vz"), ("wx", "wy", "wz"), ("acc_x", "acc_y", "acc_z"),
+    ("wsp_x", "wsp_y", "wsp_z"),  # the body-rate setpoint is a body vector too
+)  # fmt: skip
+_SETPOINT_Q = ("qsp_w", "qsp_x", "qsp_y", "qsp_z")
+THRUST_SETPOINTS = ("thrust", "throttle")
 
 
 @dataclass(frozen=True)
@@ -54,6 +59,11 @@ class CsvLayout:
         the command range's ends (or the vehicle's range without PWM).
     vbat
         Write the battery-voltage column.
+    thrust_setpoint
+        What ``thrust_sp`` logs: ``thrust`` (the requested collective thrust over the most
+        the motors give, `sysid.sim.setpoints`) or ``throttle`` (the autopilot's collective
+        output, the motors' mean command as a fraction of the declared range: what a
+        vehicle without thrust linearisation logs; on the ground, the stopped level).
     """
 
     frames: str = "ned-frd"
@@ -62,10 +72,16 @@ class CsvLayout:
     pwm_ends_us: tuple[float, float] | None = None
     declared_range: tuple[float, float] | None = None
     vbat: bool = True
+    thrust_setpoint: str = "thrust"
 
     def __post_init__(self) -> None:
         if self.frames not in CSV_FRAMES:
             raise SysidError(f"unknown CSV frames {self.frames!r}; use {' or '.join(CSV_FRAMES)}")
+        if self.thrust_setpoint not in THRUST_SETPOINTS:
+            raise SysidError(
+                f"unknown thrust setpoint {self.thrust_setpoint!r}; use "
+                + " or ".join(THRUST_SETPOINTS)
+            )
 
     @property
     def canonical(self) -> bool:
@@ -149,8 +165,9 @@ def _laid_out(dataset: FlightDataset, layout: CsvLayout) -> pd.DataFrame:
         for cols in _VECTORS:
             if set(cols) <= set(frame.columns):
                 frame.loc[:, list(cols)] = frame.loc[:, list(cols)].to_numpy() * _FLIP
-        # the same rotation on both sides: q -> (w, x, -y, -z)
-        frame.loc[:, ["qy", "qz"]] = -frame.loc[:, ["qy", "qz"]].to_numpy()
+        # the same rotation on both sides: q -> (w, x, -y, -z), the setpoint's too
+        flipped = ["qy", "qz"] + (["qsp_y", "qsp_z"] if set(_SETPOINT_Q) <= set(frame) else [])
+        frame.loc[:, flipped] = -frame.loc[:, flipped].to_numpy()
     if layout.scalar_last:
         rest = [c for c in frame.columns if c not in ("qw", "qx", "qy", "qz")]
         at = list(frame.columns).index("qw")
@@ -161,9 +178,21 @@ def _laid_out(dataset: FlightDataset, layout: CsvLayout) -> pd.DataFrame:
         cols = list(motor_columns(_n_motors(dataset)))
         u = frame.loc[:, cols].to_numpy()
         frame.loc[:, cols] = np.round(pwm[0] + (u - lo) * (pwm[1] - pwm[0]) / (hi - lo), 3)
+    if layout.thrust_setpoint == "throttle" and "thrust_sp" in frame.columns:
+        lo, hi = _declared(dataset, layout)
+        cols = list(motor_columns(_n_motors(dataset)))
+        frame["thrust_sp"] = (frame.loc[:, cols].to_numpy().mean(axis=1) - lo) / (hi - lo)
     if not layout.vbat and "vbat" in frame.columns:
         frame = frame.drop(columns=["vbat"])
     return frame
+
+
+def _declared(dataset: FlightDataset, layout: CsvLayout) -> tuple[float, float]:
+    """The motor command range the mapping declares (the log's units)."""
+    declared = layout.declared_range or pwm_ends(dataset, layout)
+    if declared is None:
+        declared = np.asarray(dataset.meta.controls.range, dtype=float).reshape(-1, 2)[0]
+    return float(declared[0]), float(declared[1])
 
 
 def _n_motors(dataset: FlightDataset) -> int:
@@ -174,7 +203,7 @@ def _mapping(dataset: FlightDataset, layout: CsvLayout, frame: pd.DataFrame) -> 
     """The mapping profile (TOML) that reads the laid-out CSV back into NED/FRD."""
     world, body = ("zup", "flu") if layout.frames == "zup-flu" else ("ned", "frd")
     pwm = pwm_ends(dataset, layout)
-    declared = layout.declared_range or pwm or tuple(dataset.meta.controls.range[:2])
+    declared = _declared(dataset, layout)
     unit = "pwm" if pwm is not None else dataset.meta.controls.unit or "normalised"
     motors = ", ".join(f'"{c}"' for c in motor_columns(_n_motors(dataset)))
     lines = [
@@ -207,6 +236,29 @@ def _mapping(dataset: FlightDataset, layout: CsvLayout, frame: pd.DataFrame) -> 
         f"range = [{float(declared[0])!r}, {float(declared[1])!r}]",
         f'unit = "{unit}"',
     ]
+    if {"thrust_sp", *_SETPOINT_Q} <= set(frame.columns):
+        lines += _setpoint_controls("wsp_x" in frame.columns)
     if "vbat" in frame.columns:
         lines += ["", "[[extra.vbat]]", 'fields = ["vbat"]', 'unit = "V"']
     return "\n".join(lines) + "\n"
+
+
+def _setpoint_controls(rates: bool) -> list[str]:
+    """The attitude-setpoint controls (``--controls attitude_thrust``) in the file's frames,
+    re-expressed in NED/FRD by the reader (`sysid.readers.profile`: convert)."""
+    ranges = "[0, 1], [-1, 1], [-1, 1], [-1, 1], [-1, 1]" + ", [-35, 35]" * (3 * rates)
+    quat = ", ".join(f'"{c}"' for c in _SETPOINT_Q)
+    lines = [
+        "",
+        "# the attitude setpoints: sysid ingest --controls attitude_thrust",
+        "[[controls]]",
+        'kind = "attitude_thrust"',
+        'unit = "1"',
+        f"range = [{ranges}]",
+        "parts = [",
+        '    { fields = ["thrust_sp"] },',
+        f'    {{ fields = [{quat}], convert = "attitude" }},',
+    ]
+    if rates:
+        lines.append('    { fields = ["wsp_x", "wsp_y", "wsp_z"], convert = "body_vector" },')
+    return [*lines, "]"]

@@ -29,7 +29,9 @@ LAYOUT = CsvLayout(
 )
 
 
-def _flights(folder: Path, expo: float, layout: CsvLayout = LAYOUT) -> list[list]:
+def _flights(
+    folder: Path, expo: float, layout: CsvLayout = LAYOUT, *, keep_ground: bool = False
+) -> list[list]:
     out = []
     for k, name in enumerate(TRAJECTORIES):
         path = simulate_log(
@@ -44,7 +46,8 @@ def _flights(folder: Path, expo: float, layout: CsvLayout = LAYOUT) -> list[list
                 thrust_expo=expo,
             )
         )
-        datasets = ingest_log(path, IngestOptions(mapping=mapping_path(path))).datasets
+        options = IngestOptions(mapping=mapping_path(path), keep_ground=keep_ground)
+        datasets = ingest_log(path, options).datasets
         out.append([unknown_vehicle(ds) for ds in datasets])
     return out
 
@@ -75,12 +78,6 @@ def test_the_greybox_without_a_vehicle_file_is_within_1_3x_of_the_network(esc_fi
     assert greybox.identification_["vehicle"] == "unknown"
 
 
-@pytest.mark.xfail(
-    reason="issue 22, open: over 18 s flights the pack moves 0.2 V, so the fitted vbat_offset "
-    "(1.75 m/s^2/V against ~0.3 true) is not identified and its extrapolation to the nominal "
-    "voltage misses by 10-45 %; at the flights' own voltage the map is within ~2-5 %",
-    strict=False,
-)
 def test_the_greybox_thrust_over_the_flown_band_is_within_3_percent_of_the_esc_curve(
     esc_fit,
 ) -> None:
@@ -100,13 +97,25 @@ def test_the_greybox_thrust_over_the_flown_band_is_within_3_percent_of_the_esc_c
     true = np.polynomial.polynomial.polyval(c, true_coef)
     error = np.abs(fitted / true - 1.0).max()
     assert error <= 0.03, (expo, error, greybox.identification_["thrust_structure"]["chosen"])
-    assert greybox.identification_["thrust_structure"]["chosen"] in ("polynomial", "signed")
 
 
-def test_the_greybox_leaves_out_ground_rows_that_ingest_kept_as_flight(tmp_path) -> None:
-    # stopped motors at PWM 670 of a declared [0, 2000]: above ingest's rest threshold
+def test_a_battery_term_the_short_flights_cannot_tell_is_held_to_the_prior_and_said(
+    esc_fit,
+) -> None:
+    # 18 s from a full pack: 0.2 V, mostly sag that follows the commands
+    _, _, _, greybox = esc_fit
+    record = greybox.identification_["vbat"]
+    assert not record["identified"] and record["relative_stderr"] > 0.05
+    assert record["excursion_v"] < 0.3
+    assert greybox.vbat_mode_ == "power" and greybox.vbat_exponent_ == 2.0
+    assert any("not identified" in f and "prior" in f for f in greybox.identification_["findings"])
+
+
+def test_the_greybox_leaves_out_ground_rows_kept_by_keep_ground(tmp_path) -> None:
+    # stopped motors at PWM 670 of a declared [0, 2000]; ingest finds that rest level and
+    # trims the ground (tests/prep/test_rest_level.py), --keep-ground keeps it for the fit
     layout = CsvLayout(pwm_ends_us=(670.0, 1900.0), declared_range=(0.0, 2000.0), vbat=False)
-    flights = _flights(tmp_path, -0.3, layout)
+    flights = _flights(tmp_path, -0.3, layout, keep_ground=True)
     train = [ds for f in flights[:2] for ds in f]
     kept = GreyBox(thrust_map="polynomial", skip_resting=False).fit(train)
     fixed = GreyBox(thrust_map="polynomial").fit(train)

@@ -165,7 +165,7 @@ class _Problem:
                 # N - 1 free deviations from 1; the last one makes their mean 0
                 k = v.n_motors - 1
                 out.append(_Param("motor_gain", k, np.zeros(k), -0.5, 0.5))
-            if m.vbat_mode == "power":
+            if m.vbat_mode == "power" and m.vbat_exponent_fixed is None:
                 out.append(_Param("vbat_exponent", 1, np.array([2.0]), -10.0, 10.0))
             elif m.vbat_mode == "offset":
                 out.append(_Param("vbat_offset", 1, np.zeros(1), -np.inf, np.inf))
@@ -278,11 +278,20 @@ class _Problem:
                 a = a + p[f"thrust_k{j}"][0] * c**j
         if "motor_gain" in p:
             a = a * motor_gains(p["motor_gain"])
-        if "vbat_exponent" in p:
-            a = a * ((vbat / self.vbat_ref) ** p["vbat_exponent"][0])[:, None]
+        exponent = self.vbat_exponent(p)
+        if exponent is not None:
+            a = a * ((vbat / self.vbat_ref) ** exponent)[:, None]
         if "vbat_offset" in p:
             a = a + (p["vbat_offset"][0] * (vbat - self.vbat_ref))[:, None]
         return a.sum(axis=1), p["moment_gain"] * (a @ motor_geometry(self.vehicle).T)
+
+    def vbat_exponent(self, p: dict[str, np.ndarray]) -> float | None:
+        """The exponent of ``(vbat / vbat_ref)^p``: fitted, the prior held, or None."""
+        if "vbat_exponent" in p:
+            return float(p["vbat_exponent"][0])
+        if self.settings.vbat_mode == "power":
+            return self.settings.vbat_exponent_fixed
+        return None
 
     def residuals(self, theta: np.ndarray) -> np.ndarray:
         p = self.unpack(theta)
@@ -493,7 +502,7 @@ class _Problem:
             motor_gain=motor_gains(p["motor_gain"]) if "motor_gain" in p else np.ones(n_mot),
             thrust_tilt=p["thrust_tilt"].copy() if "thrust_tilt" in p else np.zeros(2),
             vbat_mode=self.settings.vbat_mode,
-            vbat_exponent=float(p["vbat_exponent"][0]) if "vbat_exponent" in p else 0.0,
+            vbat_exponent=self.vbat_exponent(p) or 0.0,
             vbat_ref_v=self.vbat_ref,
             vbat_offset=float(p["vbat_offset"][0]) if "vbat_offset" in p else 0.0,
             drag_per_s=p["drag"].copy() if "drag" in p else np.zeros(3),

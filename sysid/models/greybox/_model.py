@@ -89,7 +89,14 @@ from sysid.models.greybox._params import (
     vbat_mode,
 )
 from sysid.models.greybox._record import params_from_record, record_fields
-from sysid.models.greybox._select import CANDIDATES, candidate, choose, drop_resting_rows
+from sysid.models.greybox._select import (
+    CANDIDATES,
+    VBAT_PRIOR_EXPONENT,
+    candidate,
+    choose,
+    drop_resting_rows,
+    vbat_check,
+)
 from sysid.models.greybox._state import GreyBoxParams
 from sysid.models.greybox._vehicle import as_vehicle, default_columns, resolve_vehicle
 from sysid.vehicles import Vehicle
@@ -168,8 +175,9 @@ class GreyBox(DynamicsModel):
         ``"rates"``, the central difference of the logged body rates, unbiased too, with
         standard errors several times too large (ARCHITECTURE.md, "Grey-box").
     skip_resting
-        Motor controls: leave out the rows where the vehicle rests on the ground, found from
-        the data alone (`sysid.models.greybox._select.resting_rows`; a finding names them).
+        Motor and attitude-setpoint controls: leave out the rows where the vehicle rests on
+        the ground, found from the data alone (`sysid.models.greybox._select.resting_rows`;
+        a finding names them).
     """
 
     name = "greybox"
@@ -394,6 +402,7 @@ class GreyBox(DynamicsModel):
         )
         if mode in ("power", "offset") and spec.control_kind != "motors":
             raise FitError("greybox: vbat_scaling applies to motor commands only")
+        vbat_default = mode == "auto"
         if mode == "auto":
             usable = "vbat" in spec.columns and spec.control_kind == "motors"
             mode = "offset" if usable else "none"
@@ -413,14 +422,18 @@ class GreyBox(DynamicsModel):
         self.control_kind_ = spec.control_kind
         self.input_columns_ = spec.columns
         self.control_normalisation_ = spec.normalisation
-        if spec.control_kind == ATTITUDE_KIND:
-            return self._fit_loop(train, flights, settings, vehicle, known, started)
         rest_findings: list[str] = []
-        if spec.control_kind == "motors" and self.skip_resting:
-            flights, rest_findings = drop_resting_rows(flights, vehicle.n_motors)
-        problem, geometry, theta, stderr, structure = self._fit_structures(
-            settings, flights, vehicle, known is not None
-        )
+        if spec.control_kind in ("motors", ATTITUDE_KIND) and self.skip_resting:
+            # the collective: the motors' mean command, or the setpoint's thrust (u1, first)
+            n_collective = vehicle.n_motors if spec.control_kind == "motors" else 1
+            flights, rest_findings = drop_resting_rows(flights, n_collective)
+        if spec.control_kind == ATTITUDE_KIND:
+            return self._fit_loop(train, flights, settings, vehicle, known, started, rest_findings)
+        fitted = self._fit_structures(settings, flights, vehicle, known is not None)
+        vbat_record = None
+        if vbat_default and settings.vbat_mode == "offset":
+            fitted, vbat_record = self._vbat_or_prior(settings, flights, vehicle, known, fitted)
+        problem, geometry, theta, stderr, structure = fitted
         self.params_ = problem.to_params(theta, stderr)
         self.identification_ = {
             "geometry": geometry.to_dict() if geometry else None,
@@ -431,6 +444,9 @@ class GreyBox(DynamicsModel):
         }
         if problem.motors:
             self.identification_["command_band"] = command_band(flights, vehicle.n_motors)
+        if vbat_record is not None:
+            self.identification_["vbat"] = vbat_record
+            self.identification_["findings"].append(vbat_record["why"])
         if structure is not None:
             self.identification_["thrust_structure"] = structure
             self.identification_["findings"].append(structure["why"])
@@ -444,6 +460,36 @@ class GreyBox(DynamicsModel):
         self.training_data_ = [dataset_hash(ds) for ds in train]
         self.fit_time_s_ = time.perf_counter() - started
         return self
+
+    def _vbat_or_prior(
+        self,
+        settings: FitSettings,
+        flights: list[FlightArrays],
+        vehicle: Vehicle,
+        known: Vehicle | None,
+        fitted: tuple[Any, ...],
+    ) -> tuple[tuple[Any, ...], dict[str, Any]]:
+        """The default fit's battery term: the fitted offset where the flights identify it
+        (`sysid.models.greybox._select.vbat_check`), else refitted with the prior
+        ``(vbat / vbat_ref)^2`` held; the fit to keep and the record of the decision."""
+        problem, stderr = fitted[0], fitted[3]
+        check = vbat_check(problem.unpack(stderr)["vbat_offset"][0], problem.vbat, vehicle.n_motors)
+        numbers = (
+            f"standard error {check['offset_stderr']:.3g} m/s^2/V, "
+            f"{100 * check['relative_stderr']:.0f} % of the prior's slope "
+            f"{check['prior_slope']:.3g}; the pack moved {check['excursion_v']:.3g} V"
+        )
+        if check["identified"]:
+            why = f"battery: thrust per volt fitted ({numbers})"
+            return fitted, {**check, "mode": "offset", "why": why}
+        held = replace(settings, vbat_mode="power", vbat_exponent_fixed=VBAT_PRIOR_EXPONENT)
+        refit = self._fit_structures(held, flights, vehicle, known is not None)
+        why = (
+            f"battery: thrust per volt not identified from these flights ({numbers}); held "
+            f"to the prior thrust ~ (vbat / {check['mean_v']:.4g} V)^{VBAT_PRIOR_EXPONENT:g} "
+            "(an ESC's motor speed follows the voltage, thrust its square), not fitted"
+        )
+        return refit, {**check, "mode": "power (prior)", "why": why}
 
     def _fit_structures(
         self,
@@ -516,8 +562,10 @@ class GreyBox(DynamicsModel):
         vehicle: Vehicle,
         known: Vehicle | None,
         started: float,
+        rest_findings: list[str],
     ) -> Self:
-        """The attitude-thrust fit (`sysid.models.greybox._attitude`)."""
+        """The attitude-thrust fit (`sysid.models.greybox._attitude`); `rest_findings` say
+        which resting rows were left out."""
         n_rows = sum(int(f.keep.sum()) for f in flights)
         check_sample_count(self.name, n_rows, 26, 6)
         self.params_, record = fit_loop(settings, flights, vehicle)
@@ -526,6 +574,7 @@ class GreyBox(DynamicsModel):
             "vehicle": "unknown" if known is None else known.name,
             **record,
         }
+        self.identification_["findings"] = [*rest_findings, *record.get("findings", [])]
         self.stderr_method_ = STDERR_METHOD_LOOP
         self.training_data_ = [dataset_hash(ds) for ds in train]
         self.fit_time_s_ = time.perf_counter() - started

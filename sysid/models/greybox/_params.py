@@ -89,6 +89,8 @@ class FitSettings:
         The input columns: controls, then ``vbat`` where it is used.
     vbat_mode
         ``none``, ``power`` or ``offset`` (``auto`` resolved).
+    vbat_exponent_fixed
+        ``power`` only: the exponent held at this value (a prior, not fitted); None fits it.
     thrust_map, drag, input_lag, motor_gains, thrust_tilt, external_force, angular_targets
         The `GreyBox` hyperparameters of those names.
     """
@@ -103,3 +105,4 @@ class FitSettings:
     thrust_tilt: bool
     external_force: bool
     angular_targets: str
+    vbat_exponent_fixed: float | None = None

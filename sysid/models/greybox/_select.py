@@ -2,10 +2,13 @@
 
 Rows where the vehicle rests on the ground: the ground holds it, so its acceleration says
 nothing about the thrust; kept, they pull the thrust map towards gravity at idle commands and
-flatten it (issue 22). Ingest trims rests it recognises, but it judges "idle" against the
-declared command range, so a log whose declared range is much wider than the band its motors
-fly (PWM declared [0, 2000], stopped at 670) keeps its ground phases as flight. The fit finds
-them from the data alone (`resting_rows`).
+flatten it (issue 22). Ingest trims the rests it recognises (`sysid.prep.flights`, from the
+commands' own rest level); rows it keeps (``--keep-ground``, or a rest it missed) the fit finds
+from the data alone (`resting_rows`), for motor and attitude-setpoint controls.
+
+The battery term (`vbat_check`): the default fit estimates a thrust per volt only where its
+standard error is small against the physical prior's slope; otherwise the prior (thrust ~ V^2)
+is held and the record says so.
 
 The thrust structure is chosen by an information criterion on the weighted residuals with
 the effective sample size (rows are autocorrelated; `autocorrelation_factor` per channel):
@@ -21,9 +24,16 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from sysid.frames import GRAVITY_M_S2
 from sysid.models.base import FlightArrays, autocorrelation_factor
 from sysid.models.greybox._params import THRUST_MAPS
 
+# The battery's effect is estimated only where the flights determine it: the fitted thrust per
+# volt's standard error within this fraction of the physical prior's slope (the moment gains'
+# `GAIN_RSE_MAX` rule). Else the prior: at a fixed command an ESC drives its motor at a speed
+# that follows the pack voltage, and thrust follows the speed squared, so thrust ~ V^2.
+VBAT_RSE_MAX = 0.05
+VBAT_PRIOR_EXPONENT = 2.0
 REST_SPEED_M_S = 0.25  # as ingest's stillness floor (`sysid.prep.flights.STILL_MIN_M_S`)
 REST_HEIGHT_M = 0.05  # within this of the flight's lowest point
 REST_COMMAND_FRACTION = 0.5  # of the way from the lowest collective command up to hover
@@ -86,6 +96,37 @@ def drop_resting_rows(
             f = replace(f, keep=f.keep & ~rest)
         out.append(f)
     return out, findings
+
+
+def vbat_check(offset_stderr: float, vbat: np.ndarray, n_motors: int) -> dict[str, float | bool]:
+    """Whether the fitted thrust per volt is identified, and the numbers that say so.
+
+    The prior's slope per motor at the mean voltage ``V`` is ``2 (g / n) / V`` (hover thrust
+    shared by ``n`` motors, thrust ~ V^2); the fitted offset is identified when its standard
+    error is at most `VBAT_RSE_MAX` of that slope. Over short flights the pack hardly moves
+    and what it moves is mostly sag, which follows the commands: the thrust curve explains
+    the same rows, and the standard error says so.
+
+    Parameters
+    ----------
+    offset_stderr
+        Standard error of the fitted ``vbat_offset`` (m/s^2 per V per motor).
+    vbat
+        The fitted rows' battery voltage (V).
+    n_motors
+        Motors sharing the hover thrust.
+    """
+    v_mean = float(np.mean(vbat))
+    prior_slope = VBAT_PRIOR_EXPONENT * GRAVITY_M_S2 / n_motors / v_mean
+    rse = float(offset_stderr) / prior_slope
+    return {
+        "identified": bool(rse <= VBAT_RSE_MAX),
+        "offset_stderr": float(offset_stderr),
+        "prior_slope": prior_slope,
+        "relative_stderr": rse,
+        "excursion_v": float(np.ptp(vbat)),
+        "mean_v": v_mean,
+    }
 
 
 @dataclass(frozen=True)

@@ -105,7 +105,7 @@ def test_a_battery_term_the_short_flights_cannot_tell_is_held_to_the_prior_and_s
     # 18 s from a full pack: 0.2 V, mostly sag that follows the commands
     _, _, _, greybox = esc_fit
     record = greybox.identification_["vbat"]
-    assert not record["identified"] and record["relative_stderr"] > 0.05
+    assert not record["identified"] and record["relative_stderr"] > 0.5
     assert record["excursion_v"] < 0.3
     assert greybox.vbat_mode_ == "power" and greybox.vbat_exponent_ == 2.0
     assert any("not identified" in f and "prior" in f for f in greybox.identification_["findings"])

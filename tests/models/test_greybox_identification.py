@@ -163,6 +163,15 @@ def test_greybox_recovers_the_simulators_roll_and_pitch_gains_on_every_log_forma
     assert not any("roll" in n or "pitch" in n for n in model.identification_["not_identified"])
 
 
+def test_the_battery_term_is_fitted_where_the_flights_identify_it(fitted_format) -> None:
+    """30 s of a pack draining under load: the thrust per volt is identified (issue 22; the
+    18 s flights of tests/models/test_esc_thrust.py are not, and hold the prior)."""
+    model, _, _ = fitted_format
+    record = model.identification_["vbat"]
+    assert record["identified"] and record["relative_stderr"] <= 0.5, record
+    assert model.vbat_mode_ == "offset"
+
+
 def test_the_rates_targets_recover_the_roll_and_pitch_gains_too(fitted_format) -> None:
     """`angular_targets="rates"`: the central differences of the logged rates, unbiased."""
     _, flights, truth = fitted_format

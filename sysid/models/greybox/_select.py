@@ -28,11 +28,12 @@ from sysid.frames import GRAVITY_M_S2
 from sysid.models.base import FlightArrays, autocorrelation_factor
 from sysid.models.greybox._params import THRUST_MAPS
 
-# The battery's effect is estimated only where the flights determine it: the fitted thrust per
-# volt's standard error within this fraction of the physical prior's slope (the moment gains'
-# `GAIN_RSE_MAX` rule). Else the prior: at a fixed command an ESC drives its motor at a speed
-# that follows the pack voltage, and thrust follows the speed squared, so thrust ~ V^2.
-VBAT_RSE_MAX = 0.05
+# The battery's effect is estimated only where the flights determine it: an effect the size
+# the physics predicts must stand out at two standard errors, so the fitted thrust per volt's
+# standard error is at most half the prior's slope. Else the prior: at a fixed command an ESC
+# drives its motor at a speed that follows the pack voltage, and thrust follows the speed
+# squared, so thrust ~ V^2.
+VBAT_RSE_MAX = 0.5
 VBAT_PRIOR_EXPONENT = 2.0
 REST_SPEED_M_S = 0.25  # as ingest's stillness floor (`sysid.prep.flights.STILL_MIN_M_S`)
 REST_HEIGHT_M = 0.05  # within this of the flight's lowest point

@@ -19,7 +19,7 @@ Every cost is re-evaluated by the model's rollout of that method's controls
 (`networks_in_flight`: nn-bansal, nn-deep, hybrid, nn-adaptive) with qp and with SLSQP
 subproblems, printing the p95 step processor and wall time against the 20 ms period and the
 tracking error, in calm air and at 12.1 m/s (no target). Exits 1 if a target is missed, 2
-without do-mpc. Run as ``python bench/control.py``.
+without do-mpc. Run as ``python bench/mpc_step.py``.
 """
 
 from __future__ import annotations

@@ -95,6 +95,13 @@ class HybridModel(NetworkModel):
         zeros = torch.zeros(dyn.shape[:-1] + (3,), dtype=dyn.dtype)
         return torch.cat([zeros, dyn[..., 0:3], zeros, dyn[..., 3:6]], dim=-1)
 
+    def _assemble_one(self, s: np.ndarray, u: np.ndarray, dynamics: np.ndarray) -> np.ndarray:
+        # the grey-box's derivative plus the residual net's accelerations
+        out = np.array(self.physics_.derivative_one(s, u[self._physics_index]), dtype=float)
+        out[3:6] += dynamics[0:3]
+        out[9:12] += dynamics[3:6]
+        return out
+
     def jacobians(self, s: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Analytic grey-box Jacobians plus the residual net's from autograd.
 

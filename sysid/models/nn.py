@@ -36,6 +36,7 @@ import numpy as np
 import torch
 
 from sysid.dataset import FlightDataset
+from sysid.frames import euler_rate_matrix
 from sysid.models.base import (
     DYNAMIC_INDEX,
     DynamicsModel,
@@ -262,6 +263,7 @@ class NetworkModel(DynamicsModel, SmoothedJacobians):
         self.net_.eval()
         for p in self.net_.parameters():
             p.requires_grad_(False)
+        self._layers_np = None  # `derivative_one`'s copy, built at its first call
         self._stats = {
             k: torch.as_tensor(np.asarray(v, dtype=float)) for k, v in self.normalisation_.items()
         }
@@ -292,6 +294,52 @@ class NetworkModel(DynamicsModel, SmoothedJacobians):
             out = self._torch_derivative(torch.tensor(s), torch.tensor(u)).numpy()
         base = self._base_derivative(s, u)
         return out if base is None else out + base
+
+    def derivative_one(self, s: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """`derivative` of one state ``(12,)`` and input ``(m,)`` (a rollout's step): the nets'
+        layers in numpy on their float64 weights, the same values to rounding. torch's
+        per-call overhead is most of a one-row evaluation (nn-deep: 120 us a row against
+        60), and MPC evaluates a horizon row by row. A family whose net part is not the plain
+        nets (nn-adaptive's head), or a smoothed forward, takes `derivative`.
+
+        Parameters
+        ----------
+        s
+            One state ``(12,)``, as a row of the states of `derivative`.
+        u
+            One lagged input ``(m,)``, as a row of the inputs of `derivative`.
+        """
+        plain = type(self)._net_dynamics is NetworkModel._net_dynamics
+        if not plain or getattr(self, "_sharpness", None) is not None:
+            return super().derivative_one(s, u)
+        if getattr(self, "_layers_np", None) is None:
+            self._layers_np = _numpy_layers(self.net_)
+        # copies: torch refuses to wrap the read-only views datasets hand out
+        s = np.array(s, dtype=float)
+        u = np.array(u, dtype=float)
+        st = self._stats
+        with torch.no_grad():
+            x = self.features(torch.from_numpy(s[None]), torch.from_numpy(u[None])).numpy()[0]
+        x = (x - st["feature_mean"].numpy()) / st["feature_std"].numpy()
+        outs = []
+        for index, layers in self._layers_np:
+            h = x[index]
+            for weight, bias in layers[:-1]:
+                h = np.maximum(weight @ h + bias, 0.0)
+            weight, bias = layers[-1]
+            outs.append(weight @ h + bias)
+        dyn = np.concatenate(outs) * st["target_std"].numpy() + st["target_mean"].numpy()
+        return self._assemble_one(s, u, dyn)
+
+    def _assemble_one(self, s: np.ndarray, u: np.ndarray, dynamics: np.ndarray) -> np.ndarray:
+        """The full derivative ``(12,)`` of one row from the learned dynamics ``(6,)``: the
+        numpy twin of `assemble` (kinematics, `sysid.frames.euler_rate_matrix`)."""
+        out = np.empty(12)
+        out[0:3] = s[3:6]
+        out[3:6] = dynamics[0:3]
+        out[6:9] = euler_rate_matrix(s[6:7], s[7:8])[0] @ s[9:12]
+        out[9:12] = dynamics[3:6]
+        return out
 
     def _net_jacobians(self, s: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The net part's ``A`` ``(n, 12, 12)`` and ``B`` ``(n, 12, m)``: one forward pass over
@@ -475,3 +523,21 @@ class DeepNN(NetworkModel):
     def groups(self, spec: InputSpec) -> list[tuple[list[int], int, list[int]]]:
         every = list(range(12 + len(spec.columns)))
         return [(every, 3, self._hidden()), (every, 3, self._hidden())]
+
+
+def _numpy_layers(
+    net: GroupMLP,
+) -> list[tuple[np.ndarray, list[tuple[np.ndarray, np.ndarray]]]]:
+    """Each net of `net` as its feature indices and its linear layers' ``(weight, bias)``
+    (numpy views of the float64 weights; a ReLU between two layers)."""
+    return [
+        (
+            index.numpy(),
+            [
+                (m.weight.detach().numpy(), m.bias.detach().numpy())
+                for m in seq
+                if isinstance(m, torch.nn.Linear)
+            ],
+        )
+        for seq, index in zip(net.nets, net._index, strict=True)
+    ]

@@ -108,6 +108,25 @@ def test_derivative_one_equals_a_row_of_derivative(
     np.testing.assert_allclose(rows, model.derivative(s, u), rtol=1e-12, atol=1e-12)
 
 
+@pytest.mark.parametrize("name", ["nn-bansal", "nn-deep", "hybrid"])
+def test_a_network_steps_one_row_in_numpy_and_after_loading_too(
+    name: str, fitted: dict[str, DynamicsModel], flights: list[FlightDataset], tmp_path: Path
+) -> None:
+    # the nets' one-row path skips torch's modules (`NetworkModel.derivative_one`): it must
+    # be taken, on a loaded model too, and agree with the array path
+    model, ds = fitted[name], flights[1]
+    s, u = ds.states()[5], model_inputs(model, ds)[5]
+    model.save(tmp_path / name)
+    for m in (model, load_model(tmp_path / name)):
+        m.net_.forward = None  # the torch forward may not run on this path
+        try:
+            one = m.derivative_one(s, u)
+        finally:
+            del m.net_.forward
+        assert m._layers_np is not None
+        np.testing.assert_allclose(one, m.derivative(s[None], u[None])[0], rtol=1e-12, atol=1e-12)
+
+
 @pytest.mark.parametrize("name", FAMILIES)
 def test_jacobians_match_central_differences_of_derivative(
     name: str, fitted: dict[str, DynamicsModel], flights: list[FlightDataset]

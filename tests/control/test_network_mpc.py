@@ -14,9 +14,10 @@ from sysid.vehicles import load_vehicle
 
 PERIOD_S = 0.02  # 50 Hz
 NETWORKS = ("nn-bansal", "nn-deep", "hybrid", "nn-adaptive")
-# nn-deep fitted on these flights tips the vehicle over within a few seconds (its angular
-# accelerations on the simulator's flights are 5x off): the model, not the time budget,
-# which this test checks for it.
+# nn-deep fitted on these flights tips the vehicle over within a few seconds: it overfits them
+# (validation loss 0.58 against 0.23 in training) and learns a rate damping the vehicle lacks
+# (7 rad/s^2 back at 5 rad/s, where the truth has none), so MPC saturates the motors expecting
+# the rotation to stop by itself. The model, not the time budget, which this test checks for it.
 FLIES = ("nn-bansal", "hybrid", "nn-adaptive")
 
 

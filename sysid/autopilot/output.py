@@ -51,7 +51,11 @@ def px4_mix(mixer: np.ndarray) -> np.ndarray:
     eff[5] = -mixer[0]  # thrust along -z body
     mix = np.linalg.pinv(eff)
     scale = np.ones(6)
-    scale[0] = scale[1] = math.sqrt(max(np.sum(mix[:, 0] ** 2), np.sum(mix[:, 1] ** 2)) / (n / 2.0))
+    # each column over the rotors that take part in it (num_non_zero_roll/pitch_torque)
+    in_column = np.maximum((np.abs(mix[:, 0:2]) > 1e-3).sum(axis=0), 1)
+    scale[0] = scale[1] = math.sqrt(
+        max(np.sum(mix[:, k] ** 2) / (in_column[k] / 2.0) for k in (0, 1))
+    )
     scale[2] = float(mix[:, 2].max())
     norms = np.linalg.norm(mix[:, 3:6], axis=1)
     scale[3:6] = norms[norms > np.finfo(np.float32).eps].mean()

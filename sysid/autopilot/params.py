@@ -9,6 +9,7 @@ name value type`` (type 9 a float, 6 an int32, MAVLink's ``MAV_PARAM_TYPE``); Mi
 
 from __future__ import annotations
 
+import math
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -135,7 +136,13 @@ class TunedGains:
 def _parse(path: Path, autopilot: str) -> dict[str, float]:
     """Name -> value of a ``.params`` or ``.parm`` file."""
     values: dict[str, float] = {}
-    for number, raw in enumerate(path.read_text().splitlines(), start=1):
+    try:
+        text_lines = path.read_text(encoding="utf-8").splitlines()
+    except (OSError, UnicodeDecodeError) as err:
+        raise GainsFileError(
+            f"{path}: cannot be read as a text parameter file ({err}); write it with `sysid tune`"
+        ) from err
+    for number, raw in enumerate(text_lines, start=1):
         line = raw.split("#", 1)[0].strip()
         if not line:
             continue
@@ -156,6 +163,8 @@ def _parse(path: Path, autopilot: str) -> dict[str, float]:
             values[name] = float(text)
         except ValueError:
             raise GainsFileError(f"{path}:{number}: {name}'s value {text!r} is no number") from None
+        if not math.isfinite(values[name]):
+            raise GainsFileError(f"{path}:{number}: {name}'s value {text!r} is not finite")
     return values
 
 
@@ -188,6 +197,11 @@ def read_gains(path: str | os.PathLike[str]) -> TunedGains:
             raise GainsFileError(f"{path}: no {name}; every axis needs its P, I and D")
         return v[name]
 
+    rate_name = "IMU_GYRO_RATEMAX" if autopilot == "px4" else "SCHED_LOOP_RATE"
+    if v.get(rate_name, 400.0) <= 0:
+        raise GainsFileError(
+            f"{path}: {rate_name} is {v[rate_name]:g}; the loop rate must be > 0 Hz"
+        )
     gains = []
     for axis in AXES:
         stem = stems[axis]

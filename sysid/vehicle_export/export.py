@@ -110,9 +110,14 @@ def export_model(
     assert isinstance(greybox, GreyBox)
     params = greybox.params_
     if isinstance(model, GreyBoxWind):
-        # still air: the wind model scales the base's thrust by (1 + k_A)
+        # still air: the wind model scales the base's collective force by (1 + k_A) and
+        # leaves its angular accelerations; the moment gains shrink by as much, so that the
+        # exported torque per command over the inertia stays the fitted model's
         k_a = float(model.shared_[5])
-        params = params.replace(thrust_coef=params.thrust_coef * (1.0 + k_a))
+        params = params.replace(
+            thrust_coef=params.thrust_coef * (1.0 + k_a),
+            moment_gain=params.moment_gain / (1.0 + k_a),
+        )
     flights = tuple(str(d.get("name", "")) for d in getattr(model, "training_data_", []))
     quantities = vehicle_quantities(
         params,

@@ -56,3 +56,17 @@ def test_ardupilot_quad_x_factors_are_half_as_normalise_rpy_factors_scales_them(
     np.testing.assert_allclose(np.abs(stage.factors), 0.5, rtol=1e-12)
     out = stage.commands(0.5, (0.1, 0.0, 0.0))
     np.testing.assert_allclose(np.sort(out), [0.45, 0.45, 0.55, 0.55], rtol=1e-12)
+
+
+def test_px4_plus_quad_allocation_counts_the_rotors_each_torque_uses():
+    # A "+" quad: roll uses only the two side rotors and pitch the front and back ones, so
+    # updateControlAllocationMatrixScale divides each column over its 2 rotors, not all 4:
+    # the pseudo-inverse's +-1/(2 a) becomes +-1/sqrt(2) (a = the arm), as for a quad X.
+    arm = 0.2
+    xy = np.array([[arm, 0.0], [-arm, 0.0], [0.0, arm], [0.0, -arm]])  # front, back, right, left
+    spin = np.array([1.0, 1.0, -1.0, -1.0])
+    mixer = np.vstack([np.ones(4), -xy[:, 1], xy[:, 0], 0.016 * spin])
+    mix = px4_mix(mixer)
+    assert np.abs(mix[[2, 3], 0]) == pytest.approx([1 / math.sqrt(2)] * 2, rel=1e-12)
+    assert np.abs(mix[[0, 1], 1]) == pytest.approx([1 / math.sqrt(2)] * 2, rel=1e-12)
+    assert np.all(mix[[0, 1], 0] == 0.0) and np.all(mix[[2, 3], 1] == 0.0)

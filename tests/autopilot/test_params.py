@@ -43,3 +43,19 @@ def test_a_gains_file_without_a_gain_names_it(tmp_path):
         read_gains(path)
     with pytest.raises(GainsFileError, match=r"\.params or an ArduPilot \.parm"):
         read_gains(tmp_path / "gains.txt")
+
+
+@pytest.mark.parametrize(
+    ("suffix", "body", "message"),
+    [
+        (".parm", b"ATC_RAT_RLL_P,\xff\xfe\n", "cannot be read as a text parameter file"),
+        (".parm", b"SCHED_LOOP_RATE,0\n", "SCHED_LOOP_RATE is 0; the loop rate must be > 0"),
+        (".parm", b"ATC_RAT_RLL_P,nan\n", "ATC_RAT_RLL_P's value 'nan' is not finite"),
+        (".params", b"1\t1\tIMU_GYRO_RATEMAX\t-400\t6\n", "IMU_GYRO_RATEMAX is -400"),
+    ],
+)
+def test_a_gains_file_that_cannot_be_flown_is_a_gains_file_error(tmp_path, suffix, body, message):
+    path = tmp_path / f"bad{suffix}"
+    path.write_bytes(body)
+    with pytest.raises(GainsFileError, match=message):
+        read_gains(path)

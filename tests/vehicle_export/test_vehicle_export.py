@@ -76,6 +76,8 @@ def _sdf(path: Path) -> dict:
               ("motorConstant", "momentConstant", "timeConstantUp", "maxRotVelocity")}  # fmt: skip
     values["ec_min"], values["ec_max"] = float(esc.get("ec_min")), float(esc.get("ec_max"))
     values["turning"] = [p.findtext("turningDirection") for p in plugins]
+    base = model.find("link")  # the body, first: its inertia is the vehicle's
+    values |= {k: float(base.find("inertial/inertia").findtext(k)) for k in ("ixx", "iyy", "izz")}
     return values
 
 
@@ -110,6 +112,31 @@ def test_a_greybox_wind_model_exports_its_still_air_thrust(flow) -> None:
     thrust = sdf["motorConstant"][0] * w**2
     truth = np.polynomial.polynomial.polyval(c, flow["sidecar"]["thrust_map"]["coefficients"])
     assert np.abs(thrust / truth - 1.0).max() <= 0.05
+
+
+def test_a_greybox_wind_thrust_correction_keeps_the_angular_acceleration_per_command(
+    flow,
+) -> None:
+    # The wind model scales the collective force by (1 + k_A) and not the angular
+    # accelerations: an export with k_A = 0.2 has 1.2x the rotor thrust and 1.2x the roll and
+    # pitch inertia, so that torque per command over inertia stays the fitted model's.
+    d = flow["dir"]
+    if not (d / "wind").exists():
+        _run("fit", str(d / "yaw.parquet"), "--model", "greybox-wind", "-q", "-o", str(d / "wind"))
+    model = load_model(d / "wind")
+    files = {}
+    for k_a in (0.0, 0.2):
+        model.shared_ = np.array(model.shared_, dtype=float)
+        model.shared_[5] = k_a
+        model.save(d / f"wind_ka{k_a}")
+        files[k_a] = d / f"wind_ka{k_a}.sdf"
+        _run("export", str(d / f"wind_ka{k_a}"), "--format", "gz-sdf", "-o", str(files[k_a]))
+    plain, scaled = _sdf(files[0.0]), _sdf(files[0.2])
+    ratio = np.array(scaled["motorConstant"]) / np.array(plain["motorConstant"])
+    np.testing.assert_allclose(ratio, 1.2, rtol=1e-6)
+    for axis in ("ixx", "iyy"):
+        # the body link's inertia (the rotor links carry a small share): 1.2 within 0.5 %
+        assert scaled[axis] / plain[axis] == pytest.approx(1.2, rel=5e-3), axis
 
 
 def test_the_sdf_motor_lag_and_moment_constant_are_recovered(flow) -> None:

@@ -88,5 +88,5 @@ def fit_low_order(
         delay_stderr_s=float(err[2]),
         band_hz=(float(f[0]), float(f[-1])),
         points=int(keep.sum()),
-        cost=20.0 / len(f) * rss / 2.0,
+        cost=20.0 / len(f) * rss,  # rss already sums W_gamma (dB^2 + 0.01745 deg^2)
     )

@@ -35,20 +35,18 @@ from typing import Any
 
 import numpy as np
 
-from sysid.atomic import atomic_path
 from sysid.dataset import FlightDataset
 from sysid.errors import SchemaError
 from sysid.sim.dataflash_writer import (
-    EARTH_RADIUS_M,
     GPS_ORIGIN_ALT_M,
-    GPS_ORIGIN_DEG,
     GPS_WEEK,
     PWM_MIN_US,
     PWM_SPAN_US,
-    encode_dataflash,
+    flat_earth_lat_lng_deg,
+    require_unsigned_time,
+    write_messages,
 )
 from sysid.sim.rates import apply_rates
-from sysid.sim.sidecar import write_sidecar
 
 LAYOUT_NAME = "copter-3.2"
 # name -> (message id, FMT format, FMT columns, FMTU unit ids): 3.2 had no FMTU records.
@@ -157,9 +155,7 @@ def _messages(ds: FlightDataset) -> list[_Message]:
 def _gps(ds: FlightDataset) -> dict[str, np.ndarray]:
     """GPS about the writer's fixed origin (flat earth); ``T`` is the time since boot, ms."""
     f, n = ds.frame, ds.n_samples
-    lat0, lng0 = GPS_ORIGIN_DEG
-    lat = lat0 + np.rad2deg(f["x"].to_numpy() / EARTH_RADIUS_M)
-    lng = lng0 + np.rad2deg(f["y"].to_numpy() / (EARTH_RADIUS_M * np.cos(np.deg2rad(lat0))))
+    lat, lng = flat_earth_lat_lng_deg(ds)
     return {
         "Status": np.full(n, 3.0),
         "TimeMS": np.round(ds.t_s * 1e3) + 3.6e8,  # GPS time of week, not boot time
@@ -224,32 +220,11 @@ def write_dataflash_copter32(
         The control kind has no 3.2 message, the motor range is unusable, ``t`` is negative,
         or `rates_hz` names a message not written.
     """
-    path = Path(path)
-    t_s = dataset.t_s
-    if t_s[0] < 0:
-        raise SchemaError(
-            f"{dataset.name}: t starts at {t_s[0]:.6g} s; DataFlash TimeMS is unsigned: shift "
-            "t to start at or after 0"
-        )
+    require_unsigned_time(dataset, "TimeMS")
     messages = _messages(dataset)
-    apply_rates(messages, rates_hz, t_s)
+    apply_rates(messages, rates_hz, dataset.t_s)
     if landed is not None:
         messages.append(_events(dataset, landed))
-    time_us = np.round(t_s * 1e6).astype(np.uint64)
-    time_ms = np.round(t_s * 1e3)
-    encoded = encode_dataflash(
-        {m.name: LAYOUTS_COPTER_3_2[m.name] for m in messages},
-        {
-            m.name: (
-                time_us[m.index],
-                {"TimeMS": time_ms[m.index]}
-                | {k: np.asarray(v)[m.index] for k, v in m.values.items()},
-            )
-            for m in messages
-        },
+    return write_messages(
+        path, messages, LAYOUTS_COPTER_3_2, dataset.t_s, params=params, time_ms_field="TimeMS"
     )
-    with atomic_path(path) as tmp:
-        Path(tmp).write_bytes(encoded)
-    if params is not None:
-        write_sidecar(dict(params), path)
-    return path

@@ -52,7 +52,7 @@ the log shaped like a real one, in which pymavlink finds its GPS time base quick
 from __future__ import annotations
 
 import os
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -267,12 +267,25 @@ def _status_message(ds: FlightDataset, landed: np.ndarray, realistic: bool) -> _
     return _Message("STAT", rows, values)
 
 
+def flat_earth_lat_lng_deg(ds: FlightDataset) -> tuple[np.ndarray, np.ndarray]:
+    """Latitude and longitude (deg) of `ds`'s NED position about `GPS_ORIGIN_DEG`; a flat
+    earth is exact enough over a flight.
+
+    Parameters
+    ----------
+    ds
+        The flight (columns ``x``, ``y`` in m, NED).
+    """
+    lat0, lng0 = GPS_ORIGIN_DEG
+    lat = lat0 + np.rad2deg(ds.frame["x"].to_numpy() / EARTH_RADIUS_M)
+    lng = lng0 + np.rad2deg(ds.frame["y"].to_numpy() / (EARTH_RADIUS_M * np.cos(np.deg2rad(lat0))))
+    return lat, lng
+
+
 def _gps(ds: FlightDataset) -> dict[str, np.ndarray]:
     """GPS fields about `GPS_ORIGIN_DEG` (a flat earth is exact enough over a flight)."""
     f = ds.frame
-    lat0, lng0 = GPS_ORIGIN_DEG
-    lat = lat0 + np.rad2deg(f["x"].to_numpy() / EARTH_RADIUS_M)
-    lng = lng0 + np.rad2deg(f["y"].to_numpy() / (EARTH_RADIUS_M * np.cos(np.deg2rad(lat0))))
+    lat, lng = flat_earth_lat_lng_deg(ds)
     speed = np.hypot(f["vx"].to_numpy(), f["vy"].to_numpy())
     n = ds.n_samples
     return {
@@ -428,22 +441,71 @@ def write_dataflash(
         The control kind has no ArduPilot message, the motor range is unusable, ``t`` is
         negative, or `rates_hz` names a message not written or a rate that is not positive.
     """
-    path = Path(path)
-    t_s = dataset.t_s
-    if t_s[0] < 0:
-        raise SchemaError(
-            f"{dataset.name}: t starts at {t_s[0]:.6g} s; DataFlash TimeUS is unsigned: shift "
-            "t to start at or after 0"
-        )
+    require_unsigned_time(dataset, "TimeUS")
     messages = _messages(dataset)
-    apply_rates(messages, rates_hz, t_s)
+    apply_rates(messages, rates_hz, dataset.t_s)
     if landed is not None:
         messages.append(_status_message(dataset, landed, realistic=bool(rates_hz)))
+    return write_messages(path, messages, LAYOUTS, dataset.t_s, params=params)
+
+
+def require_unsigned_time(dataset: FlightDataset, field: str) -> None:
+    """Refuse a `dataset` whose ``t`` starts below 0: DataFlash's time `field` is unsigned.
+
+    Parameters
+    ----------
+    dataset
+        The flight to write.
+    field
+        The log's time field (``TimeUS``, or 3.2's ``TimeMS``), named in the error.
+    """
+    t0 = dataset.t_s[0]
+    if t0 < 0:
+        raise SchemaError(
+            f"{dataset.name}: t starts at {t0:.6g} s; DataFlash {field} is unsigned: shift "
+            "t to start at or after 0"
+        )
+
+
+def write_messages(
+    path: str | os.PathLike[str],
+    messages: Sequence[_Message],
+    layouts: Mapping[str, Any],
+    t_s: np.ndarray,
+    *,
+    params: Mapping[str, Any] | None = None,
+    time_ms_field: str | None = None,
+) -> Path:
+    """Encode `messages` (each at its rows of `t_s`) in `layouts`, write them atomically to
+    `path`, and the sidecar truth beside it.
+
+    Parameters
+    ----------
+    path
+        The ``.bin`` file, replaced atomically.
+    messages
+        The messages, their rows already decimated to their rates.
+    layouts
+        Message name -> its layout (`LAYOUTS`, or the ArduCopter 3.2 ones).
+    t_s
+        The dataset's time (s) the messages' rows index.
+    params
+        Ground truth written as JSON to ``<path>.sim.json``; None writes none.
+    time_ms_field
+        A time field in ms that every message carries besides the encoder's (3.2's
+        ``TimeMS``); None for none.
+    """
+    path = Path(path)
     time_us = np.round(t_s * 1e6).astype(np.uint64)
+    time_ms = np.round(t_s * 1e3)
     encoded = encode_dataflash(
-        {m.name: LAYOUTS[m.name] for m in messages},
+        {m.name: layouts[m.name] for m in messages},
         {
-            m.name: (time_us[m.index], {k: np.asarray(v)[m.index] for k, v in m.values.items()})
+            m.name: (
+                time_us[m.index],
+                ({time_ms_field: time_ms[m.index]} if time_ms_field else {})
+                | {k: np.asarray(v)[m.index] for k, v in m.values.items()},
+            )
             for m in messages
         },
     )

@@ -11,6 +11,7 @@ from pathlib import Path
 
 from sysid.dataset import FlightDataset
 from sysid.ingest import IngestOptions, ingest_log
+from sysid.sim.csv_writer import CsvLayout, mapping_path
 from sysid.sim.export import SimulateRequest, simulate_log
 
 # format -> (suffix, bag topics): the four of issue 11's check first
@@ -55,6 +56,40 @@ def simulated_flights(
         )
         options = IngestOptions(rate_hz=rate_hz, vehicle=vehicle_file, deriv=deriv)
         out[fmt] = ingest_log(path, options).datasets
+    return out
+
+
+def esc_csv_flights(
+    folder: Path,
+    layout: CsvLayout,
+    trajectories: tuple[str, ...],
+    *,
+    expo: float,
+    controls: str | None = None,
+    keep_ground: bool = False,
+) -> list[list[FlightDataset]]:
+    """18 s, 50 Hz CSV flights of an ESC with ``spin_min`` 0.15 and `expo`, written in
+    `layout`, read back through the mapping beside each and marked ``vehicle unknown``: one
+    list of datasets (segments) per trajectory, seeds 20, 21, ...
+    """
+    out = []
+    for k, name in enumerate(trajectories):
+        path = simulate_log(
+            SimulateRequest(
+                output=folder / f"{name}.csv",
+                trajectory=name,
+                duration_s=18.0,
+                seed=20 + k,
+                rate_hz=50.0,
+                csv_layout=layout,
+                spin_min=0.15,
+                thrust_expo=expo,
+            )
+        )
+        options = IngestOptions(
+            mapping=mapping_path(path), controls=controls, keep_ground=keep_ground
+        )
+        out.append([unknown_vehicle(ds) for ds in ingest_log(path, options).datasets])
     return out
 
 

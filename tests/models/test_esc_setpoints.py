@@ -13,12 +13,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from sim_flights import unknown_vehicle
+from sim_flights import esc_csv_flights
 
 from sysid.dataset import FlightDataset
 from sysid.ingest import IngestOptions, ingest_log
 from sysid.models import BansalNN, GreyBox
-from sysid.sim.csv_writer import CsvLayout, mapping_path
+from sysid.sim.csv_writer import CsvLayout
 from sysid.sim.export import SimulateRequest, simulate_log
 from sysid.validate.scoring import one_step_rmse
 
@@ -33,25 +33,10 @@ SETPOINT = ["u1", "qsp_w", "qsp_x", "qsp_y", "qsp_z", "wsp_x", "wsp_y", "wsp_z"]
 def _setpoint_flights(
     folder: Path, *, keep_ground: bool = False, trajectories: tuple[str, ...] = TRAJECTORIES
 ) -> list[list[FlightDataset]]:
-    out = []
-    for k, name in enumerate(trajectories):
-        path = simulate_log(
-            SimulateRequest(
-                output=folder / f"{name}.csv",
-                trajectory=name,
-                duration_s=18.0,
-                seed=20 + k,
-                rate_hz=50.0,
-                csv_layout=LAYOUT,
-                spin_min=0.15,
-                thrust_expo=-0.3,
-            )  # fmt: skip
-        )
-        options = IngestOptions(
-            mapping=mapping_path(path), controls="attitude_thrust", keep_ground=keep_ground
-        )
-        out.append([unknown_vehicle(ds) for ds in ingest_log(path, options).datasets])
-    return out
+    return esc_csv_flights(
+        folder, LAYOUT, trajectories, expo=-0.3, controls="attitude_thrust",
+        keep_ground=keep_ground,
+    )  # fmt: skip
 
 
 @pytest.fixture(scope="module")

@@ -12,13 +12,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from sim_flights import unknown_vehicle
+from sim_flights import esc_csv_flights
 
-from sysid.ingest import IngestOptions, ingest_log
 from sysid.models import BansalNN, GreyBox
 from sysid.models.base import model_inputs
-from sysid.sim.csv_writer import CsvLayout, mapping_path
-from sysid.sim.export import SimulateRequest, simulate_log
+from sysid.sim.csv_writer import CsvLayout
 from sysid.sim.truth import greybox_parameters
 from sysid.validate.scoring import one_step_rmse
 from sysid.validate.truth import _in_declared_range
@@ -32,24 +30,7 @@ LAYOUT = CsvLayout(
 def _flights(
     folder: Path, expo: float, layout: CsvLayout = LAYOUT, *, keep_ground: bool = False
 ) -> list[list]:
-    out = []
-    for k, name in enumerate(TRAJECTORIES):
-        path = simulate_log(
-            SimulateRequest(
-                output=folder / f"{name}.csv",
-                trajectory=name,
-                duration_s=18.0,
-                seed=20 + k,
-                rate_hz=50.0,
-                csv_layout=layout,
-                spin_min=0.15,
-                thrust_expo=expo,
-            )
-        )
-        options = IngestOptions(mapping=mapping_path(path), keep_ground=keep_ground)
-        datasets = ingest_log(path, options).datasets
-        out.append([unknown_vehicle(ds) for ds in datasets])
-    return out
+    return esc_csv_flights(folder, layout, TRAJECTORIES, expo=expo, keep_ground=keep_ground)
 
 
 @pytest.fixture(scope="module", params=[0.65, -0.3], ids=["expo0.65", "expo-0.3"])

@@ -15,7 +15,7 @@ from __future__ import annotations
 import inspect
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
 from typing import Any, Protocol
 
 import numpy as np
@@ -435,12 +435,6 @@ def chirp(
     """Hover with ArduPilot's SystemID chirp on one axis (`sysid.sim.chirp`): added to the
     body-rate setpoint (roll, pitch, yaw) or the collective (thrust) about hover, from the
     mode's start at the flight's start, its record filling the flight less 2 s."""
-    c = _centre(altitude_m, centre_xy_m)
-
-    def path(s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        zero = np.zeros((len(s), 3))
-        return c + zero, zero, zero.copy()
-
     sweep = chirp_for_flight(
         axis,
         duration_s,
@@ -449,14 +443,8 @@ def chirp(
         fade_in_s=fade_in_s,
         fade_out_s=fade_out_s,
     )
-    return PathTrajectory(
-        "chirp",
-        duration_s,
-        path,
-        yaw_rad=yaw_rad,
-        params={"altitude_m": altitude_m, "centre_xy_m": list(centre_xy_m)},
-        chirp=sweep,
-    )
+    still = hover(duration_s, altitude_m=altitude_m, centre_xy_m=centre_xy_m, yaw_rad=yaw_rad)
+    return replace(still, name="chirp", chirp=sweep)
 
 
 TRAJECTORIES: dict[str, Callable[..., PathTrajectory]] = {

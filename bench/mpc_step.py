@@ -17,9 +17,10 @@ Every cost is re-evaluated by the model's rollout of that method's controls
 (`TrackingProblem.cost`). Targets: (a) within 3x of (b)'s time at a cost within 1 % of (b)'s;
 (c)'s cost gap to (b) is reported. Then adaptive MPC flies each network family
 (`networks_in_flight`: nn-bansal, nn-deep, hybrid, nn-adaptive) with qp and with SLSQP
-subproblems, printing the p95 step processor and wall time against the 20 ms period and the
-tracking error, in calm air and at 12.1 m/s (no target). Exits 1 if a target is missed, 2
-without do-mpc. Run as ``python bench/mpc_step.py``.
+subproblems, fitted on the README's calm simulated flights, over `sysid control`'s default
+20 s: the p95 step processor and wall time against the 20 ms period and the tracking error in
+calm air and at 12.1 m/s, and whether issue 25's rule holds (printed, not in the exit code).
+Exits 1 if a target is missed, 2 without do-mpc. Run as ``python bench/mpc_step.py``.
 """
 
 from __future__ import annotations
@@ -212,21 +213,59 @@ def main() -> int:
 
 
 NETWORKS = ("nn-bansal", "nn-deep", "hybrid", "nn-adaptive")
-NETWORK_FLY_S = 10.0
+NETWORK_FLY_S = 20.0  # sysid control's default duration
 PERIOD_S = 1.0 / RATE_HZ
+GUSTY_M_S = 12.1
+# The README's calm training flights ("Flying the networks" under `sysid control`): chirps
+# (axis -> magnitude, deg/s or throttle) over 0.2-5 Hz and a figure eight with a yaw sine.
+CHIRPS = {"roll": 120.0, "pitch": 120.0, "yaw": 20.0, "thrust": 0.05}
+TRAIN_S = 40.0
+MOTOR_LAG_S = 0.03  # generic_x's motor time constant, for the networks without physics
+
+
+def calm_flights(folder: Path) -> list:
+    """The README's calm training flights, simulated as CSV logs and ingested (as `sysid
+    simulate` and `sysid ingest` do)."""
+    from sysid.ingest import IngestOptions, ingest_log
+    from sysid.sim.export import SimulateRequest, simulate_log
+
+    requests = [
+        SimulateRequest(
+            output=folder / f"chirp_{axis}.csv",
+            trajectory="chirp",
+            duration_s=TRAIN_S,
+            seed=1,
+            trajectory_params={"axis": axis, "band_hz": (0.2, 5.0), "magnitude": magnitude},
+        )  # fmt: skip
+        for axis, magnitude in CHIRPS.items()
+    ]
+    requests.append(
+        SimulateRequest(
+            output=folder / "figure8.csv",
+            trajectory="figure8",
+            duration_s=TRAIN_S,
+            seed=1,
+            trajectory_params={"yaw_amplitude_rad": 1.0, "yaw_period_s": 4.0},
+        )  # fmt: skip
+    )
+    return [ds for r in requests for ds in ingest_log(simulate_log(r), IngestOptions()).datasets]
 
 
 def networks_in_flight() -> None:
     """Adaptive MPC on each network family in closed loop, qp against SLSQP subproblems:
     p95 step processor and wall time against the 20 ms period, and tracking in calm air and
-    at 12.1 m/s with the default gusts. The networks (default sizes, 60 epochs) are fitted on
-    three synthetic flights of 6000 samples (`sysid.sim.synthetic`, every axis excited; the
-    test, ``tests/control/test_network_mpc.py``, fits them on less for a 3 s flight)."""
+    at 12.1 m/s with the default gusts, over `sysid control`'s default 20 s, with issue 25's
+    rule (no crash, p95 processor time <= 20 ms, RMSE at 12.1 m/s <= max(2x calm, 10 cm)). The
+    networks (default sizes, 60 epochs; nn-bansal and nn-deep with the motors' lag) are
+    fitted on the README's calm flights (`calm_flights`; the test,
+    ``tests/control/test_network_mpc.py``, flies the same for less time)."""
+    import tempfile
+
     from sysid.control import fly
     from sysid.models import ALL_MODELS
-    from sysid.sim.synthetic import synthetic_flight
 
-    training = [synthetic_flight(n=6000, seed=s)[0] for s in (1, 2, 3)]
+    with tempfile.TemporaryDirectory() as folder:
+        training = calm_flights(Path(folder))
     vehicle = load_vehicle("generic_x")
     print(
         f"adaptive MPC on the networks, figure eight for {NETWORK_FLY_S:g} s at 50 Hz "
@@ -237,19 +276,32 @@ def networks_in_flight() -> None:
         f"{'pos RMSE m':>11s} {'crashed':>8s}"
     )
     for family in NETWORKS:
-        model = ALL_MODELS[family](max_epochs=60, n_threads=1).fit(training)
-        for speed in (0.0, 12.1):
-            wind = WindConfig.of_speed(speed) if speed else None
-            for solver in ("qp", "slsqp"):
+        params = {"max_epochs": 60, "n_threads": 1}
+        if family in ("nn-bansal", "nn-deep"):
+            params["input_lag_s"] = MOTOR_LAG_S
+        model = ALL_MODELS[family](**params).fit(training)
+        for solver in ("qp", "slsqp"):
+            runs = {}
+            for speed in (0.0, GUSTY_M_S):
+                wind = WindConfig.of_speed(speed) if speed else None
                 run, _ = fly(
                     model, vehicle, "adaptive-mpc", duration_s=NETWORK_FLY_S, wind=wind,
                     mpc=MpcSettings(solver=solver),
                 )  # fmt: skip
+                runs[speed] = run
                 print(
                     f"  {family:12s} {speed:5.1f} {solver:>6s} {run.step_cpu_p95_s * 1e3:8.1f} "
                     f"{run.step_time_p95_s * 1e3:9.1f} {run.pos_rmse_m:11.4f} "
                     f"{'yes' if run.crashed else 'no':>8s}"
                 )
+            calm, gusty = runs[0.0], runs[GUSTY_M_S]
+            ok = (
+                not calm.crashed
+                and not gusty.crashed
+                and max(calm.step_cpu_p95_s, gusty.step_cpu_p95_s) <= PERIOD_S
+                and gusty.pos_rmse_m <= max(2.0 * calm.pos_rmse_m, 0.10)
+            )
+            print(f"  {family:12s} {solver:>12s} issue 25's rule: {'met' if ok else 'MISSED'}")
 
 
 if __name__ == "__main__":

@@ -1,38 +1,83 @@
-"""Adaptive MPC on the network families in real time: the real-time iteration on nn-bansal,
-nn-deep, hybrid and nn-adaptive (their default sizes) flies the figure eight within the 20 ms
-period of 50 Hz, in processor time (`step_cpu_p95_s`, what a step costs whatever else the
-machine runs; issue 25's check)."""
+"""Adaptive MPC on the network families (issue 25's check): the real-time iteration on
+nn-bansal, nn-deep, hybrid and nn-adaptive (their default sizes), fitted on simulated calm
+flights, flies the figure eight in calm air and at 12.1 m/s with the default gusts without
+crashing, within the 20 ms period of 50 Hz in processor time (`step_cpu_p95_s`, what a step
+costs whatever else the machine runs), and tracks at 12.1 m/s to max(2x its calm error, 10 cm).
+
+The training flights are the README's (`sysid control`, "Flying the networks"): calm chirps on
+roll, pitch, yaw and thrust and a figure eight with a yaw sine, written by the simulator as CSV
+logs and ingested, as `sysid simulate` and `sysid ingest` do. The networks without a physics
+part (nn-bansal, nn-deep) are given the motors' lag (`input_lag_s`), as the grey-box inside
+hybrid and nn-adaptive fits it: without it they learn the lagged moments as rate and attitude
+terms the vehicle does not have, and MPC on them tips over.
+"""
 
 from __future__ import annotations
 
 import pytest
 
 from sysid.control import fly
+from sysid.ingest import IngestOptions, ingest_log
 from sysid.models import ALL_MODELS
-from sysid.sim.synthetic import synthetic_flight
+from sysid.sim.export import SimulateRequest, simulate_log
+from sysid.sim.wind import WindConfig
 from sysid.vehicles import load_vehicle
 
 PERIOD_S = 0.02  # 50 Hz
 NETWORKS = ("nn-bansal", "nn-deep", "hybrid", "nn-adaptive")
-# nn-deep fitted on these flights tips the vehicle over within a few seconds: it overfits them
-# (validation loss 0.58 against 0.23 in training) and learns a rate damping the vehicle lacks
-# (7 rad/s^2 back at 5 rad/s, where the truth has none), so MPC saturates the motors expecting
-# the rotation to stop by itself. The model, not the time budget, which this test checks for it.
-FLIES = ("nn-bansal", "hybrid", "nn-adaptive")
+FLY_S = 10.0
+GUSTY_M_S = 12.1
+# chirp axis -> magnitude (deg/s on the rate axes, throttle on thrust): 120 deg/s tilts the
+# vehicle by up to 0.47 rad, past the 0.34 rad it holds against 12.1 m/s of wind.
+CHIRPS = {"roll": 120.0, "pitch": 120.0, "yaw": 20.0, "thrust": 0.05}
+MOTOR_LAG_S = 0.03  # generic_x's motor time constant
+
+
+def calm_flights(folder, duration_s: float = 30.0) -> list:
+    """The README's calm training flights, simulated as CSV logs and ingested."""
+    requests = [
+        SimulateRequest(
+            output=folder / f"chirp_{axis}.csv",
+            trajectory="chirp",
+            duration_s=duration_s,
+            seed=1,
+            trajectory_params={"axis": axis, "band_hz": (0.2, 5.0), "magnitude": magnitude},
+        )  # fmt: skip
+        for axis, magnitude in CHIRPS.items()
+    ]
+    requests.append(
+        SimulateRequest(
+            output=folder / "figure8.csv",
+            trajectory="figure8",
+            duration_s=duration_s,
+            seed=1,
+            trajectory_params={"yaw_amplitude_rad": 1.0, "yaw_period_s": 4.0},
+        )  # fmt: skip
+    )
+    return [ds for r in requests for ds in ingest_log(simulate_log(r), IngestOptions()).datasets]
 
 
 @pytest.fixture(scope="module")
-def training():
-    # Synthetic flights excite every axis (independent random states and commands): on the
-    # simulator's calm figure eights the angular accelerations vary too little (0.2 rad/s^2)
-    # for a network to learn the moments, and MPC on such a net tips over.
-    return [synthetic_flight(n=4000, seed=s)[0] for s in (1, 2)]
+def training(tmp_path_factory):
+    return calm_flights(tmp_path_factory.mktemp("calm"))
+
+
+def fit(family: str, training):
+    params = {"max_epochs": 60, "n_threads": 1}
+    if family in ("nn-bansal", "nn-deep"):
+        params["input_lag_s"] = MOTOR_LAG_S
+    return ALL_MODELS[family](**params).fit(training)
 
 
 @pytest.mark.parametrize("family", NETWORKS)
-def test_adaptive_mpc_on_a_network_flies_within_the_control_period(training, family):
-    model = ALL_MODELS[family](max_epochs=30, n_threads=1).fit(training)
-    run, _ = fly(model, load_vehicle("generic_x"), "adaptive-mpc", duration_s=3.0)
-    assert run.step_cpu_p95_s <= PERIOD_S, run
-    if family in FLIES:
+def test_adaptive_mpc_on_a_network_flies_calm_and_gusty_air_within_the_period(training, family):
+    model = fit(family, training)
+    vehicle = load_vehicle("generic_x")
+    calm, _ = fly(model, vehicle, "adaptive-mpc", duration_s=FLY_S)
+    gusty, _ = fly(
+        model, vehicle, "adaptive-mpc", duration_s=FLY_S, wind=WindConfig.of_speed(GUSTY_M_S)
+    )
+    for run in (calm, gusty):
         assert not run.crashed, run.crash_reason
+        assert run.step_cpu_p95_s <= PERIOD_S, run
+    assert gusty.pos_rmse_m <= max(2.0 * calm.pos_rmse_m, 0.10), (calm, gusty)

@@ -79,14 +79,15 @@ def control(
     table = new_table(
         f"closed loop on {escape(str(results.settings['trajectory']))}",
         ("controller", "wind m/s", "pos RMSE m", "max err m", "crashed", "step p95 ms",
-         "period ms", "wind est. RMSE m/s"),
+         "cpu p95 ms", "period ms", "wind est. RMSE m/s"),
     )  # fmt: skip
     for run in results.runs:
         west = "-" if run.wind_est_rmse_m_s is None else f"{run.wind_est_rmse_m_s:.2f}"
         table.add_row(
             escape(run.controller), f"{run.wind_m_s:g}", f"{run.pos_rmse_m:.4f}",
             f"{run.max_err_m:.4f}", "yes" if run.crashed else "no",
-            f"{run.step_time_p95_s * 1e3:.1f}", f"{run.control_period_s * 1e3:.0f}", west,
+            f"{run.step_time_p95_s * 1e3:.1f}", f"{run.step_cpu_p95_s * 1e3:.1f}",
+            f"{run.control_period_s * 1e3:.0f}", west,
         )  # fmt: skip
     out.print(table)
     out.print(f"wrote {escape(str(output))} in {results.wall_time_s:.1f} s")

@@ -4,12 +4,14 @@ flights, flies the figure eight in calm air and at 12.1 m/s with the default gus
 crashing, within the 20 ms period of 50 Hz in processor time (`step_cpu_p95_s`, what a step
 costs whatever else the machine runs), and tracks at 12.1 m/s to max(2x its calm error, 10 cm).
 
-The training flights are the README's (`sysid control`, "Flying the networks"): calm chirps on
-roll, pitch, yaw and thrust and a figure eight with a yaw sine, written by the simulator as CSV
-logs and ingested, as `sysid simulate` and `sysid ingest` do. The networks without a physics
-part (nn-bansal, nn-deep) are given the motors' lag (`input_lag_s`), as the grey-box inside
-hybrid and nn-adaptive fits it: without it they learn the lagged moments as rate and attitude
-terms the vehicle does not have, and MPC on them tips over.
+The training flights are the README's (`sysid control`, "Flying the networks"), 30 s instead
+of 40: calm chirps on roll, pitch, yaw and thrust and a figure eight with a yaw sine, written by
+the simulator as CSV logs and ingested, as `sysid simulate` and `sysid ingest` do; the flights
+here are 10 s of figure eight, `bench/mpc_step.py` flies sysid control's default 20 s. The
+networks without a physics part (nn-bansal, nn-deep) are given the motors' lag
+(`input_lag_s`), as the grey-box inside hybrid and nn-adaptive fits it: without it nn-deep
+learns the lagged moments as rate and attitude terms the vehicle does not have, and MPC on it
+tips over.
 """
 
 from __future__ import annotations

@@ -36,6 +36,7 @@ from typing import NamedTuple
 
 import numpy as np
 from scipy.linalg import LinAlgError, cho_factor, cho_solve
+from scipy.linalg.lapack import dpotrf, dpotrs
 
 ARMIJO = 1e-4  # sufficient decrease along the projection arc
 IPM_TOL = 1e-8  # the interior point's residuals, relative; the polish makes it exact
@@ -145,15 +146,19 @@ def _interior_point(
     z_lo, z_hi = np.maximum(g, 0.0) + 0.1 * scale, np.maximum(-g, 0.0) + 0.1 * scale
     s_lo, s_hi = xf - lo_f, hi_f - xf
     n, taken = len(xf), 0
+    diagonal = np.diag_indices(n)
     while taken < max_iter:
         r_dual = h @ xf + c - z_lo + z_hi
         mu = float(s_lo @ z_lo + s_hi @ z_hi) / (2 * n)
         if np.max(np.abs(r_dual)) <= IPM_TOL * scale and mu <= IPM_TOL * scale * width.max():
             break
         taken += 1
-        try:
-            factor = cho_factor(h + np.diag(z_lo / s_lo + z_hi / s_hi), check_finite=False)
-        except (LinAlgError, ValueError):
+        system = h.copy()
+        system[diagonal] += z_lo / s_lo + z_hi / s_hi
+        # LAPACK's potrf directly, as cho_factor calls it, without its per-call checks (a
+        # subproblem takes about 15 such factors of a few hundred rows, thousands per window set).
+        factor, info = dpotrf(system, lower=False, overwrite_a=True, clean=False)
+        if info != 0:
             return None
         point = (r_dual, s_lo, s_hi, z_lo, z_hi)
         dx, dz_lo, dz_hi = _direction(factor, point, -s_lo * z_lo, -s_hi * z_hi)
@@ -175,26 +180,27 @@ def _interior_point(
 
 
 def _direction(
-    factor: tuple[np.ndarray, bool],
+    factor: np.ndarray,
     point: tuple[np.ndarray, ...],
     r_lo: np.ndarray,
     r_hi: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The primal-dual Newton direction for complementarity right-hand sides `r_lo`, `r_hi`:
-    with those rows eliminated, ``(H + Z_lo / S_lo + Z_hi / S_hi) dx = rhs`` (`factor`)."""
+    with those rows eliminated, ``(H + Z_lo / S_lo + Z_hi / S_hi) dx = rhs`` (`factor`, the
+    upper Cholesky factor from ``potrf``)."""
     r_dual, s_lo, s_hi, z_lo, z_hi = point
-    dx = cho_solve(factor, -r_dual + r_lo / s_lo - r_hi / s_hi, check_finite=False)
+    dx, _ = dpotrs(factor, -r_dual + r_lo / s_lo - r_hi / s_hi, lower=False)
     return dx, (r_lo - z_lo * dx) / s_lo, (r_hi + z_hi * dx) / s_hi
 
 
 def _longest_step(*pairs: tuple[np.ndarray, np.ndarray]) -> float:
     """The largest step in (0, 1] that keeps every ``value + step * change`` nonnegative."""
-    alpha = 1.0
-    for value, change in pairs:
-        falling = change < 0
-        if falling.any():
-            alpha = min(alpha, float(np.min(-value[falling] / change[falling])))
-    return alpha
+    value = np.concatenate([v for v, _ in pairs])
+    change = np.concatenate([c for _, c in pairs])
+    falling = change < 0
+    if not falling.any():
+        return 1.0
+    return min(1.0, float(np.min(-value[falling] / change[falling])))
 
 
 def projected_newton(

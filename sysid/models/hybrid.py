@@ -95,6 +95,10 @@ class HybridModel(NetworkModel):
         zeros = torch.zeros(dyn.shape[:-1] + (3,), dtype=dyn.dtype)
         return torch.cat([zeros, dyn[..., 0:3], zeros, dyn[..., 3:6]], dim=-1)
 
+    def _kinematics_jacobian(self, s: np.ndarray) -> np.ndarray:
+        # the physics' Jacobians (`jacobians`) carry the kinematics; the net adds none
+        return np.zeros((len(s), 12, 12))
+
     def _assemble_one(self, s: np.ndarray, u: np.ndarray, dynamics: np.ndarray) -> np.ndarray:
         # the grey-box's derivative plus the residual net's accelerations
         out = np.array(self.physics_.derivative_one(s, u[self._physics_index]), dtype=float)

@@ -50,6 +50,7 @@ from sysid.models.base import (
     stack_rows,
 )
 from sysid.models.capabilities import SmoothedJacobians
+from sysid.models.nn_jacobians import kinematics_jacobian, mlp_input_jacobian
 from sysid.models.training import GroupMLP, TrainConfig, train_network
 
 NETWORK_KINDS = ("motors", "wrench_si", "wrench_normalised", "attitude_thrust")
@@ -342,9 +343,40 @@ class NetworkModel(DynamicsModel, SmoothedJacobians):
         return out
 
     def _net_jacobians(self, s: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The net part's ``A`` ``(n, 12, 12)`` and ``B`` ``(n, 12, m)``: one forward pass over
-        all rows and one batched backward pass per output (``is_grads_batched``), two to four
-        times faster than `torch.func.vmap` of `torch.func.jacrev` on these small nets."""
+        """The net part's ``A`` ``(n, 12, 12)`` and ``B`` ``(n, 12, m)``: the features'
+        Jacobian (autograd, a small graph) times the nets' own, analytic in numpy
+        (`sysid.models.nn_jacobians`), plus the kinematics'. A family whose net part is not
+        the plain nets (nn-adaptive's head) takes `_autograd_jacobians`."""
+        if type(self)._net_dynamics is not NetworkModel._net_dynamics:
+            return self._autograd_jacobians(s, u)
+        if getattr(self, "_layers_np", None) is None:
+            self._layers_np = _numpy_layers(self.net_)
+        n, n_s = s.shape
+        st = self.normalisation_
+        z = torch.cat([torch.as_tensor(s), torch.as_tensor(u)], dim=1).requires_grad_(True)
+        with torch.enable_grad():
+            feats = self.features(z[:, :n_s], z[:, n_s:])
+            k = feats.shape[1]
+            seeds = torch.eye(k, dtype=z.dtype)[:, None, :].expand(k, n, k)
+            (grads,) = torch.autograd.grad(feats, z, seeds, is_grads_batched=True)
+        d_feats = grads.permute(1, 0, 2).numpy() / st["feature_std"][None, :, None]
+        x = (feats.detach().numpy() - st["feature_mean"]) / st["feature_std"]
+        d_net = mlp_input_jacobian(self._layers_np, x, getattr(self, "_sharpness", None))
+        jac = np.zeros((n, 12, z.shape[1]))
+        jac[:, list(DYNAMIC_INDEX)] = (d_net * st["target_std"][None, :, None]) @ d_feats
+        jac[:, :, :n_s] += self._kinematics_jacobian(s)
+        return jac[:, :, :n_s], np.ascontiguousarray(jac[:, :, n_s:])
+
+    def _kinematics_jacobian(self, s: np.ndarray) -> np.ndarray:
+        """d/ds ``(n, 12, 12)`` of the part of `_torch_derivative` that is not the nets: the
+        kinematics of `assemble` (`HybridModel`: none, its physics has them)."""
+        return kinematics_jacobian(s)
+
+    def _autograd_jacobians(self, s: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """`_net_jacobians` by torch autograd through the whole derivative: one forward pass
+        over all rows and one batched backward pass per output (``is_grads_batched``), two to
+        four times faster than `torch.func.vmap` of `torch.func.jacrev` on these small nets;
+        the reference the analytic Jacobians are tested against."""
         n_s = s.shape[1]
         z = torch.cat([torch.as_tensor(s), torch.as_tensor(u)], dim=1).requires_grad_(True)
         with torch.enable_grad():

@@ -39,6 +39,7 @@ class HybridModel(NetworkModel):
     name = "hybrid"
     hidden_default = (32, 32)
     kinds = GreyBox.kinds  # the grey-box part decides (attitude setpoints included)
+    net_kinematics = False  # the grey-box's derivative and Jacobians carry the kinematics
 
     def __init__(
         self,
@@ -94,10 +95,6 @@ class HybridModel(NetworkModel):
         dyn = self._net_dynamics(s, u)
         zeros = torch.zeros(dyn.shape[:-1] + (3,), dtype=dyn.dtype)
         return torch.cat([zeros, dyn[..., 0:3], zeros, dyn[..., 3:6]], dim=-1)
-
-    def _kinematics_jacobian(self, s: np.ndarray) -> np.ndarray:
-        # the physics' Jacobians (`jacobians`) carry the kinematics; the net adds none
-        return np.zeros((len(s), 12, 12))
 
     def _assemble_one(self, s: np.ndarray, u: np.ndarray, dynamics: np.ndarray) -> np.ndarray:
         # the grey-box's derivative plus the residual net's accelerations

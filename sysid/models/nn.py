@@ -84,6 +84,9 @@ class NetworkModel(DynamicsModel, SmoothedJacobians):
 
     hidden_default: ClassVar[tuple[int, ...]] = (100,)
     kinds: ClassVar[tuple[str, ...]] = NETWORK_KINDS
+    # `_torch_derivative` holds the kinematics of `assemble` beside the nets (`HybridModel`:
+    # no, its physics has them)
+    net_kinematics: ClassVar[bool] = True
 
     def __init__(
         self,
@@ -290,11 +293,47 @@ class NetworkModel(DynamicsModel, SmoothedJacobians):
             such as ``vbat`` in V), already through the model's input lag (`model_inputs`).
         """
         s, u = self._check_arrays(s, u)
-        with torch.no_grad():
-            # Copies: datasets hand out read-only views, which torch refuses to wrap.
-            out = self._torch_derivative(torch.tensor(s), torch.tensor(u)).numpy()
+        if self._plain_nets():
+            # The nets in numpy (`_numpy_dynamics`): a rollout step of a few dozen windows pays
+            # torch's per-layer overhead more than the products themselves.
+            out = np.zeros((len(s), 12))
+            out[:, list(DYNAMIC_INDEX)] = self._numpy_dynamics(s, u)
+            if self.net_kinematics:
+                out[:, 0:3] = s[:, 3:6]
+                out[:, 6:9] = np.einsum(
+                    "nij,nj->ni", euler_rate_matrix(s[:, 6], s[:, 7]), s[:, 9:12]
+                )
+        else:
+            with torch.no_grad():
+                # Copies: datasets hand out read-only views, which torch refuses to wrap.
+                out = self._torch_derivative(torch.tensor(s), torch.tensor(u)).numpy()
         base = self._base_derivative(s, u)
         return out if base is None else out + base
+
+    def _plain_nets(self) -> bool:
+        """The net part is the plain nets, unsmoothed (not nn-adaptive's head): what the numpy
+        evaluation (`_numpy_dynamics`) and Jacobians (`_net_jacobians`) compute."""
+        plain = type(self)._net_dynamics is NetworkModel._net_dynamics
+        return plain and getattr(self, "_sharpness", None) is None
+
+    def _numpy_dynamics(self, s: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """`_net_dynamics` of rows ``(n, 12)``, ``(n, m)`` (or one row) with the nets' layers in
+        numpy on their float64 weights: the same values to rounding."""
+        if getattr(self, "_layers_np", None) is None:
+            self._layers_np = _numpy_layers(self.net_)
+        st = self.normalisation_
+        with torch.no_grad():
+            # copies: torch refuses to wrap the read-only views datasets hand out
+            x = self.features(torch.tensor(s), torch.tensor(u)).numpy()
+        x = (x - st["feature_mean"]) / st["feature_std"]
+        outs = []
+        for index, layers in self._layers_np:
+            h = x[..., index]
+            for weight, bias in layers[:-1]:
+                h = np.maximum(h @ weight.T + bias, 0.0)
+            weight, bias = layers[-1]
+            outs.append(h @ weight.T + bias)
+        return np.concatenate(outs, axis=-1) * st["target_std"] + st["target_mean"]
 
     def derivative_one(self, s: np.ndarray, u: np.ndarray) -> np.ndarray:
         """`derivative` of one state ``(12,)`` and input ``(m,)`` (a rollout's step): the nets'
@@ -310,26 +349,11 @@ class NetworkModel(DynamicsModel, SmoothedJacobians):
         u
             One lagged input ``(m,)``, as a row of the inputs of `derivative`.
         """
-        plain = type(self)._net_dynamics is NetworkModel._net_dynamics
-        if not plain or getattr(self, "_sharpness", None) is not None:
+        if not self._plain_nets():
             return super().derivative_one(s, u)
-        if getattr(self, "_layers_np", None) is None:
-            self._layers_np = _numpy_layers(self.net_)
-        # copies: torch refuses to wrap the read-only views datasets hand out
-        s = np.array(s, dtype=float)
-        u = np.array(u, dtype=float)
-        st = self._stats
-        with torch.no_grad():
-            x = self.features(torch.from_numpy(s[None]), torch.from_numpy(u[None])).numpy()[0]
-        x = (x - st["feature_mean"].numpy()) / st["feature_std"].numpy()
-        outs = []
-        for index, layers in self._layers_np:
-            h = x[index]
-            for weight, bias in layers[:-1]:
-                h = np.maximum(weight @ h + bias, 0.0)
-            weight, bias = layers[-1]
-            outs.append(weight @ h + bias)
-        dyn = np.concatenate(outs) * st["target_std"].numpy() + st["target_mean"].numpy()
+        s = np.asarray(s, dtype=float)
+        u = np.asarray(u, dtype=float)
+        dyn = self._numpy_dynamics(s[None], u[None])[0]
         return self._assemble_one(s, u, dyn)
 
     def _assemble_one(self, s: np.ndarray, u: np.ndarray, dynamics: np.ndarray) -> np.ndarray:
@@ -353,24 +377,22 @@ class NetworkModel(DynamicsModel, SmoothedJacobians):
             self._layers_np = _numpy_layers(self.net_)
         n, n_s = s.shape
         st = self.normalisation_
-        z = torch.cat([torch.as_tensor(s), torch.as_tensor(u)], dim=1).requires_grad_(True)
-        with torch.enable_grad():
-            feats = self.features(z[:, :n_s], z[:, n_s:])
-            k = feats.shape[1]
-            seeds = torch.eye(k, dtype=z.dtype)[:, None, :].expand(k, n, k)
-            (grads,) = torch.autograd.grad(feats, z, seeds, is_grads_batched=True)
-        d_feats = grads.permute(1, 0, 2).numpy() / st["feature_std"][None, :, None]
-        x = (feats.detach().numpy() - st["feature_mean"]) / st["feature_std"]
+
+        def features(row: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+            out = self.features(row[:n_s], row[n_s:])
+            return out, out
+
+        z = torch.cat([torch.as_tensor(s), torch.as_tensor(u)], dim=1)
+        # forward mode over the few inputs of a row, vectorised over the rows
+        d_feats, feats = torch.func.vmap(torch.func.jacfwd(features, has_aux=True))(z)
+        d_feats = d_feats.numpy() / st["feature_std"][None, :, None]
+        x = (feats.numpy() - st["feature_mean"]) / st["feature_std"]
         d_net = mlp_input_jacobian(self._layers_np, x, getattr(self, "_sharpness", None))
         jac = np.zeros((n, 12, z.shape[1]))
         jac[:, list(DYNAMIC_INDEX)] = (d_net * st["target_std"][None, :, None]) @ d_feats
-        jac[:, :, :n_s] += self._kinematics_jacobian(s)
+        if self.net_kinematics:
+            jac[:, :, :n_s] += kinematics_jacobian(s)
         return jac[:, :, :n_s], np.ascontiguousarray(jac[:, :, n_s:])
-
-    def _kinematics_jacobian(self, s: np.ndarray) -> np.ndarray:
-        """d/ds ``(n, 12, 12)`` of the part of `_torch_derivative` that is not the nets: the
-        kinematics of `assemble` (`HybridModel`: none, its physics has them)."""
-        return kinematics_jacobian(s)
 
     def _autograd_jacobians(self, s: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """`_net_jacobians` by torch autograd through the whole derivative: one forward pass

@@ -14,7 +14,6 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
-from scipy.special import expit
 
 from sysid.rigid_body import euler_rate_partials
 
@@ -52,10 +51,15 @@ def mlp_input_jacobian(
                 slope = (z > 0.0).astype(float)
                 h = z * slope
             else:
+                # softplus(t) / beta = (max(t, 0) + log1p(e)) / beta and its slope sigmoid(t),
+                # from one e = exp(-|t|); linear above torch's threshold
                 t = sharpness * z
+                e = np.exp(-np.abs(t))
+                slope = np.where(t >= 0.0, 1.0, e) / (1.0 + e)
+                h = (np.maximum(t, 0.0) + np.log1p(e)) / sharpness
                 linear = t > SOFTPLUS_THRESHOLD
-                slope = np.where(linear, 1.0, expit(t))
-                h = np.where(linear, z, np.logaddexp(0.0, t) / sharpness)
+                slope[linear] = 1.0
+                h[linear] = z[linear]
             slopes.append(slope)
         out = layers[-1][0]  # (outputs, width)
         n_out = len(out)

@@ -24,8 +24,10 @@ Every final cost is re-evaluated by the nonlinear rollout of that method's contr
 (b) at an equal or lower cost, and at most (c)'s time (issue 25) at a cost within 1 % of (c)'s.
 Then network windows (`network_windows`): nn-bansal, nn-deep and hybrid fitted (40 epochs, as
 ``bench/validate.py``) on the training flights of ``pipelines/nanobench-split.toml`` from the
-shared NanoBench flights, 50-step windows every 500 samples of two held-out flights, solved in
-lock step with qp and with SLSQP subproblems: times, convergence, cost gaps (no target). The
+shared NanoBench flights, 50-step windows every 500 samples of two held-out flights, solved
+each alone with qp and with SLSQP subproblems and by CasADi + IPOPT (first `IPOPT_WINDOWS`
+windows): times, qp's time over IPOPT's on the same windows (target at most 1x, qp's cost at
+most 1 % above IPOPT's: a network's cost has many local minima), convergence, cost gaps. The
 run exits 1 if a target is missed; without casadi it says so, skips (c) and judges (a)
 against (b) only. A second, harder start from hover commands is solved by (a) and (c) and
 printed beside them, without a target.
@@ -292,12 +294,13 @@ NETWORK_FLIGHTS = 2  # held-out flights of pipelines/nanobench-split.toml, windo
 IPOPT_WINDOWS = 2
 
 
-def network_windows() -> None:
-    """qp against SLSQP subproblems on network windows of held-out NanoBench flights, the
-    networks fitted on the split's training flights; same windows, same starts."""
+def network_windows() -> bool:
+    """qp against SLSQP subproblems and CasADi + IPOPT on network windows of held-out NanoBench
+    flights, the networks fitted on the split's training flights; same windows, same starts.
+    True where qp meets its target against IPOPT on every network (or IPOPT is missing)."""
     if not NANOBENCH.is_dir():
         print(f"network windows: {NANOBENCH} not found, skipped")
-        return
+        return True
     import tempfile
 
     import torch
@@ -331,7 +334,9 @@ def network_windows() -> None:
         "cost gaps of qp"
     )
     print(f"  {'family':10s} {'windows':>7s} {'qp s':>7s} {'SLSQP s':>8s} {'IPOPT s':>8s} "
-          f"{'conv qp':>8s} {'gap to SLSQP':>13s} {'gap to IPOPT med/max':>21s}")  # fmt: skip
+          f"{'qp/IPOPT':>9s} {'conv qp':>8s} {'gap to SLSQP':>13s} "
+          f"{'gap to IPOPT med/max':>21s}")  # fmt: skip
+    ok = True
     for name, model in models.items():
         problems = [
             TrackingProblem.from_flight(model, ds, int(s), STEPS)
@@ -350,16 +355,26 @@ def network_windows() -> None:
                for k, v in rows.items()}  # fmt: skip
         qp_costs = np.array([c for _, c, _ in rows["qp"]])
         gap_sl = np.median(qp_costs / np.array([c for _, c, _ in rows["slsqp"]]) - 1.0)
+        ratio = float("nan")
         if rows["ipopt"]:
             gaps = qp_costs[:IPOPT_WINDOWS] / np.array([c for _, c, _ in rows["ipopt"]]) - 1.0
             ipopt_gap = f"{np.median(gaps):+.2%} / {np.max(gaps):+.2%}"
+            # the same windows on both sides: qp's median over those IPOPT solved
+            ratio = statistics.median([t for t, _, _ in rows["qp"][:IPOPT_WINDOWS]]) / med["ipopt"]
+            # a network's cost has many local minima: qp may end lower, not more than 1 % higher
+            ok &= ratio <= TARGET_VS_IPOPT and np.max(gaps) <= COST_TOLERANCE
         else:
             ipopt_gap = "casadi missing"
-        conv = np.mean([ok for _, _, ok in rows["qp"]])
+        conv = np.mean([success for _, _, success in rows["qp"]])
         print(
             f"  {name:10s} {len(problems):7d} {med['qp']:7.3f} {med['slsqp']:8.3f} "
-            f"{med['ipopt']:8.3f} {conv:8.2f} {gap_sl:+13.2%} {ipopt_gap:>21s}"
+            f"{med['ipopt']:8.3f} {ratio:8.2f}x {conv:8.2f} {gap_sl:+13.2%} {ipopt_gap:>21s}"
         )
+    print(
+        f"  qp/IPOPT: qp's median time over IPOPT's on the same windows (target <= "
+        f"{TARGET_VS_IPOPT:g}x, qp's cost at most {COST_TOLERANCE:.0%} above IPOPT's)"
+    )
+    return ok
 
 
 def run_ipopt_network(ca, problem: TrackingProblem) -> dict:  # noqa: ANN001 - casadi optional
@@ -537,7 +552,7 @@ def main() -> int:
             f"{rel:+.2%} (target within {COST_TOLERANCE:.0%})"
         )
         ok &= ratio <= TARGET_VS_IPOPT and abs(rel) <= COST_TOLERANCE
-    network_windows()
+    ok &= network_windows()
     print("all targets met" if ok else "TARGET MISSED")
     return 0 if ok else 1
 

@@ -18,12 +18,15 @@ Exogenous inputs (``vbat``) go to both nets.
 net can only approximate.
 
 Inputs and targets are standardised with the training statistics (kept in model.json); the
-weights are float32 in ``weights.safetensors`` and evaluated in float64. Jacobians come from
-torch autograd through the whole derivative, for all rows at once (one forward pass, one
-batched backward pass per output); `network_jacobians_per_row` is the row-by-row reference.
-`NetworkModel.smoothed_jacobians` are those of the same weights with each ReLU a softplus of
-a given sharpness (`smoothed_forward`): the linearisation the SCP of a piecewise-linear
-network uses (`sysid.trajopt.solver`).
+weights are float32 in ``weights.safetensors`` and evaluated in float64, the plain nets in
+numpy (`NetworkModel._numpy_dynamics`: torch's per-layer overhead is most of a rollout step's
+cost). Jacobians are analytic, for all rows at once (`sysid.models.nn_jacobians`: the nets'
+weight products backwards from their outputs, the features' Jacobian by forward mode, the
+kinematics written out); `NetworkModel._autograd_jacobians` (torch autograd through the whole
+derivative) is the reference and nn-adaptive's path, `network_jacobians_per_row` the
+row-by-row one. `NetworkModel.smoothed_jacobians` are those of the same weights with each
+ReLU a softplus of a given sharpness (`smoothed_forward`): the linearisation the SCP of a
+piecewise-linear network uses (`sysid.trajopt.solver`).
 """
 
 from __future__ import annotations
@@ -410,7 +413,7 @@ class NetworkModel(DynamicsModel, SmoothedJacobians):
         return np.ascontiguousarray(jac[:, :, :n_s]), np.ascontiguousarray(jac[:, :, n_s:])
 
     def jacobians(self, s: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``A`` ``(n, 12, 12)`` and ``B`` ``(n, 12, m)`` by torch autograd.
+        """``A`` ``(n, 12, 12)`` and ``B`` ``(n, 12, m)``, analytic (`_net_jacobians`).
 
         Parameters
         ----------

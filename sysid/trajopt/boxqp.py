@@ -155,8 +155,8 @@ def _interior_point(
         taken += 1
         system = h.copy()
         system[diagonal] += z_lo / s_lo + z_hi / s_hi
-        # LAPACK's potrf directly, as cho_factor calls it, without its per-call checks (a
-        # subproblem takes about 15 such factors of a few hundred rows, thousands per window set).
+        # LAPACK's potrf directly, as cho_factor calls it, without its per-call wrapping (a
+        # subproblem takes about 11 such factors of a few hundred rows, thousands per window set).
         factor, info = dpotrf(system, lower=False, overwrite_a=True, clean=False)
         if info != 0:
             return None

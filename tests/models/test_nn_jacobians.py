@@ -1,4 +1,5 @@
-"""The networks' analytic Jacobians (`sysid.models.nn_jacobians`) equal torch autograd's."""
+"""The networks' numpy evaluation and analytic Jacobians (`sysid.models.nn_jacobians`) equal
+torch's."""
 
 from __future__ import annotations
 
@@ -49,6 +50,23 @@ def test_analytic_jacobians_equal_autograd(fitted, family, sharpness):
     np.testing.assert_allclose(a, a_ref, rtol=0, atol=1e-10 * scale)
     np.testing.assert_allclose(b, b_ref, rtol=0, atol=1e-10 * scale)
     assert np.abs(b).max() > 0  # the nets' part is there
+
+
+@pytest.mark.parametrize("family", sorted(FAMILIES))
+def test_numpy_derivative_equals_the_torch_one(fitted, family):
+    import torch
+
+    models, held = fitted
+    model = models[family]
+    s, u = held.states()[::3].copy(), model_inputs(model, held)[::3].copy()
+    with torch.no_grad():
+        reference = model._torch_derivative(torch.tensor(s), torch.tensor(u)).numpy()
+    base = model._base_derivative(s, u)
+    reference = reference if base is None else reference + base
+    np.testing.assert_allclose(model.derivative(s, u), reference, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(
+        model.derivative_one(s[5], u[5]), reference[5], rtol=1e-12, atol=1e-12
+    )
 
 
 def test_mlp_jacobian_is_the_finite_difference_of_the_softplus_net():

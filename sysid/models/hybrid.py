@@ -39,6 +39,7 @@ class HybridModel(NetworkModel):
     name = "hybrid"
     hidden_default = (32, 32)
     kinds = GreyBox.kinds  # the grey-box part decides (attitude setpoints included)
+    net_kinematics = False  # the grey-box's derivative and Jacobians carry the kinematics
 
     def __init__(
         self,

@@ -32,8 +32,9 @@ class HybridModel(NetworkModel):
     hidden
         Hidden layer sizes of the residual net (default ``(32, 32)``).
     max_epochs, batch_size, learning_rate, weight_decay, patience, val_fraction, seed,
-    skip_saturated, use_vbat, n_threads
-        As for `sysid.models.nn.BansalNN`.
+    skip_saturated, use_vbat, n_threads, rollout_steps, rollout_epochs
+        As for `sysid.models.nn.BansalNN`; the multi-step loss rolls out the whole hybrid,
+        the grey-box's derivative with its analytic Jacobians as its gradient (`_Physics`).
     """
 
     name = "hybrid"
@@ -54,6 +55,8 @@ class HybridModel(NetworkModel):
         skip_saturated: bool = True,
         use_vbat: bool | None = None,
         n_threads: int | None = None,
+        rollout_steps: int = 0,
+        rollout_epochs: int = 20,
     ) -> None:
         super().__init__(
             hidden=hidden,
@@ -67,6 +70,8 @@ class HybridModel(NetworkModel):
             skip_saturated=skip_saturated,
             use_vbat=use_vbat,
             n_threads=n_threads,
+            rollout_steps=rollout_steps,
+            rollout_epochs=rollout_epochs,
         )
         self.greybox = greybox
 
@@ -90,8 +95,13 @@ class HybridModel(NetworkModel):
     def _base_derivative(self, s: np.ndarray, u: np.ndarray) -> np.ndarray:
         return self.physics_.derivative(s, u[:, self._physics_index])
 
-    def _torch_derivative(self, s: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
-        dyn = self._net_dynamics(s, u)
+    def _base_derivative_torch(self, s: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
+        return _Physics.apply(s, u, self)
+
+    def _torch_derivative(
+        self, s: torch.Tensor, u: torch.Tensor, net: torch.nn.Module | None = None
+    ) -> torch.Tensor:
+        dyn = self._net_dynamics(s, u, net)
         zeros = torch.zeros(dyn.shape[:-1] + (3,), dtype=dyn.dtype)
         return torch.cat([zeros, dyn[..., 0:3], zeros, dyn[..., 3:6]], dim=-1)
 
@@ -141,6 +151,25 @@ class HybridModel(NetworkModel):
         nested = record["state"]["greybox"]
         self._set_physics(GreyBox.from_record(nested, record.get("control_normalisation")))
         super()._set_record(record, weights)
+
+
+class _Physics(torch.autograd.Function):
+    """The hybrid's grey-box derivative of states ``(b, 12)`` as a torch function: the value
+    from `GreyBox.derivative`, the gradient in the states from its analytic Jacobians ``A``
+    (none in the inputs, which are logged, not trained)."""
+
+    @staticmethod
+    def forward(ctx: Any, s: torch.Tensor, u: torch.Tensor, model: HybridModel) -> torch.Tensor:
+        s_np = s.detach().numpy()
+        u_np = u.detach().numpy()[:, model._physics_index]
+        a, _ = model.physics_.jacobians(s_np, u_np)
+        ctx.save_for_backward(torch.as_tensor(a, dtype=s.dtype))
+        return torch.as_tensor(model.physics_.derivative(s_np, u_np), dtype=s.dtype)
+
+    @staticmethod
+    def backward(ctx: Any, grad: torch.Tensor) -> tuple[torch.Tensor, None, None]:
+        (a,) = ctx.saved_tensors
+        return torch.einsum("bi,bij->bj", grad, a), None, None
 
 
 __all__ = ["HybridModel"]

@@ -37,6 +37,7 @@ import torch
 
 from sysid.dataset import FlightDataset
 from sysid.frames import euler_rate_matrix
+from sysid.input_lag import apply_input_lag
 from sysid.models.base import (
     DYNAMIC_INDEX,
     DynamicsModel,
@@ -50,7 +51,14 @@ from sysid.models.base import (
     stack_rows,
 )
 from sysid.models.capabilities import SmoothedJacobians
-from sysid.models.training import GroupMLP, TrainConfig, train_network
+from sysid.models.training import (
+    GroupMLP,
+    RolloutConfig,
+    RolloutData,
+    TrainConfig,
+    train_network,
+    train_rollout,
+)
 
 NETWORK_KINDS = ("motors", "wrench_si", "wrench_normalised", "attitude_thrust")
 _STD_FLOOR = 1e-8
@@ -98,6 +106,8 @@ class NetworkModel(DynamicsModel, SmoothedJacobians):
         use_vbat: bool | None = None,
         n_threads: int | None = None,
         input_lag_s: float = 0.0,
+        rollout_steps: int = 0,
+        rollout_epochs: int = 20,
     ) -> None:
         self.hidden = hidden
         self.max_epochs = max_epochs
@@ -111,6 +121,8 @@ class NetworkModel(DynamicsModel, SmoothedJacobians):
         self.use_vbat = use_vbat
         self.n_threads = n_threads
         self.input_lag_s = input_lag_s
+        self.rollout_steps = rollout_steps
+        self.rollout_epochs = rollout_epochs
 
     # -- family hooks -------------------------------------------------------------------
     def features(self, s: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
@@ -156,9 +168,17 @@ class NetworkModel(DynamicsModel, SmoothedJacobians):
         """The part of the derivative ``(n, 12)`` not from the net (None: kinematics only)."""
         return None
 
-    def _torch_derivative(self, s: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
-        """The net's part of the derivative ``(..., 12)``: kinematics plus learned dynamics."""
-        return assemble(s, self._net_dynamics(s, u))
+    def _torch_derivative(
+        self, s: torch.Tensor, u: torch.Tensor, net: torch.nn.Module | None = None
+    ) -> torch.Tensor:
+        """The net's part of the derivative ``(..., 12)``: kinematics plus learned dynamics
+        (through `net`, the fitted ``net_`` when None)."""
+        return assemble(s, self._net_dynamics(s, u, net))
+
+    def _base_derivative_torch(self, s: torch.Tensor, u: torch.Tensor) -> torch.Tensor | None:
+        """`_base_derivative` as a differentiable torch function of the states (None: none),
+        for the multi-step loss."""
+        return None
 
     # -- fitting ------------------------------------------------------------------------
     def _config(self) -> TrainConfig:
@@ -252,9 +272,50 @@ class NetworkModel(DynamicsModel, SmoothedJacobians):
         )
         self._set_net(net)
         self.training_curve_ = curve.to_dict()
+        if self.rollout_steps > 0:
+            net, rollout_curve = self._train_rollout(net, flights, val_flights)
+            self._set_net(net)
+            self.training_curve_["rollout"] = rollout_curve.to_dict() | {
+                "loss": f"mean squared scaled state error of {self.rollout_steps}-step Euler "
+                "rollouts (sysid.models.training.rollout_loss)"
+            }
         self.training_data_ = [dataset_hash(ds) for ds in train]
         self.fit_time_s_ = time.perf_counter() - started
         return self
+
+    def _train_rollout(
+        self, net: GroupMLP, flights: list[FlightArrays], val_flights: list[FlightArrays]
+    ) -> tuple[GroupMLP, Any]:
+        """Train the one-step-trained `net` further on `rollout_steps`-step rollouts of the
+        whole derivative (`sysid.models.training.train_rollout`), in float64; the float32
+        net of the kept weights and the curve."""
+
+        def data(fl: list[FlightArrays]) -> RolloutData:
+            lag = self.input_lag_s_
+            rows = [(f.states, apply_input_lag(f.inputs, f.dt_s, lag), f.keep) for f in fl]
+            return RolloutData.from_flights(rows, self.rollout_steps)
+
+        net64 = GroupMLP.from_architecture(net.architecture()).double()
+        net64.load_state_dict({k: v.double() for k, v in net.state_dict().items()})
+
+        def derivative(s: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
+            out = self._torch_derivative(s, u, net64)
+            base = self._base_derivative_torch(s, u)
+            return out if base is None else out + base
+
+        config = RolloutConfig(
+            steps=self.rollout_steps,
+            max_epochs=self.rollout_epochs,
+            seed=self.seed,
+            n_threads=self.n_threads,
+        )
+        net64, curve = train_rollout(
+            net64, derivative, data(flights), data(val_flights), flights[0].dt_s, config
+        )
+        net32 = GroupMLP.from_architecture(net.architecture()).float()
+        net32.load_state_dict({k: v.float() for k, v in net64.state_dict().items()})
+        net32.eval()
+        return net32, curve
 
     def _set_net(self, net: GroupMLP) -> None:
         self.net32_ = net
@@ -269,11 +330,14 @@ class NetworkModel(DynamicsModel, SmoothedJacobians):
         }
 
     # -- evaluation ---------------------------------------------------------------------
-    def _net_dynamics(self, s: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
+    def _net_dynamics(
+        self, s: torch.Tensor, u: torch.Tensor, net: torch.nn.Module | None = None
+    ) -> torch.Tensor:
         st = self._stats
         x = (self.features(s, u) - st["feature_mean"]) / st["feature_std"]
+        net = self.net_ if net is None else net
         sharpness = getattr(self, "_sharpness", None)
-        y = self.net_(x) if sharpness is None else smoothed_forward(self.net_, x, sharpness)
+        y = net(x) if sharpness is None else smoothed_forward(net, x, sharpness)
         return y * st["target_std"] + st["target_mean"]
 
     def derivative(self, s: np.ndarray, u: np.ndarray) -> np.ndarray:
@@ -493,6 +557,14 @@ class BansalNN(NetworkModel):
     input_lag_s
         Known first-order lag (s) of the control inputs, applied before the nets (a net has no
         memory, so it cannot learn a motor lag); 0, the paper's choice, for none.
+    rollout_steps
+        After the one-step training, train on open-loop rollouts of this many steps (0, the
+        paper's choice: one-step targets only): from start points along the training
+        flights, explicit Euler at the data's step with the logged inputs, the loss the
+        mean squared state error scaled per state (`sysid.models.training.train_rollout`),
+        horizon 1, 2, 4, ... up to this, early stopping on the validation flights' rollouts.
+    rollout_epochs
+        Epoch limit of that stage (each 2048 windows).
     """
 
     name = "nn-bansal"

@@ -303,12 +303,15 @@ class NNAdaptive(HybridModel, OnlinePredictor):
         self._head = np.asarray(value, dtype=float)
         self._head_t = torch.as_tensor(self._head, dtype=torch.float64)
 
-    def _net_dynamics(self, s: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
+    def _net_dynamics(
+        self, s: torch.Tensor, u: torch.Tensor, net: torch.nn.Module | None = None
+    ) -> torch.Tensor:
         st = self._stats
         x = (self.features(s, u) - st["feature_mean"]) / st["feature_std"]
+        net = self.net_ if net is None else net
         # SCP's staged linearisation sets a sharpness (`NetworkModel.smoothed_jacobians`).
         sharpness = getattr(self, "_sharpness", None)
-        phi = self.net_(x) if sharpness is None else smoothed_forward(self.net_, x, sharpness)
+        phi = net(x) if sharpness is None else smoothed_forward(net, x, sharpness)
         return (_with_one(phi) @ self._head_t) * st["target_std"] + st["target_mean"]
 
     def _standard_rows(

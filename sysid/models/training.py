@@ -299,3 +299,205 @@ class EarlyStopping:
         """Load the best weights into the network and put it in evaluation mode."""
         self.net.load_state_dict(self.best_state)
         self.net.eval()
+
+
+# -- multi-step (rollout) training -----------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class RolloutConfig:
+    """Multi-step training after the one-step stage (`train_rollout`): the horizon in steps,
+    the epochs (each `windows_per_epoch` windows drawn afresh, in minibatches), the Adam step,
+    early stopping on the validation windows at the full horizon."""
+
+    steps: int
+    max_epochs: int = 20
+    windows_per_epoch: int = 2048
+    batch_size: int = 128
+    learning_rate: float = 3e-4
+    patience: int = 6
+    min_improvement: float = 1e-3
+    max_val_windows: int = 1024
+    seed: int = 0
+    n_threads: int | None = None
+
+
+@dataclass(frozen=True)
+class RolloutData:
+    """Windows of one set of flights: the states ``(N, 12)`` and lagged inputs ``(N, m)`` of
+    every flight end to end, and the rows where a window of `steps` steps may start (every
+    row of the window inside one flight and kept)."""
+
+    states: torch.Tensor
+    inputs: torch.Tensor
+    starts: torch.Tensor
+    steps: int
+
+    @classmethod
+    def from_flights(
+        cls,
+        flights: Sequence[tuple[np.ndarray, np.ndarray, np.ndarray]],
+        steps: int,
+    ) -> RolloutData:
+        """Windows of `steps` steps from ``(states, lagged inputs, keep)`` per flight.
+
+        Parameters
+        ----------
+        flights
+            Per flight its states ``(n, 12)``, its inputs through the model's lag ``(n, m)``
+            and which rows may be used ``(n,)`` (bool).
+        steps
+            The horizon ``H``: a window holds rows ``k .. k + H``.
+        """
+        states, inputs, starts, offset = [], [], [], 0
+        for s, u, keep in flights:
+            n = len(s)
+            if n > steps:
+                # a start is valid when its H + 1 rows are all kept
+                run = np.convolve(keep.astype(int), np.ones(steps + 1, int), mode="valid")
+                starts.append(offset + np.flatnonzero(run == steps + 1))
+            states.append(s)
+            inputs.append(u)
+            offset += n
+        width = inputs[0].shape[1] if inputs else 0
+        return cls(
+            torch.as_tensor(np.concatenate(states) if states else np.zeros((0, 12))),
+            torch.as_tensor(np.concatenate(inputs) if inputs else np.zeros((0, width))),
+            torch.as_tensor(np.concatenate(starts) if starts else np.zeros(0, int)),
+            steps,
+        )
+
+    def error_scale(self, dt_s: float) -> torch.Tensor:
+        """Per state, the RMS of naive-cv's error after the full horizon over these windows
+        (position on the start velocity, every other state held): how much each state moves
+        beyond what is already known at the start, so every state weighs alike in the loss."""
+        k = self.starts
+        s0, s1 = self.states[k], self.states[k + self.steps]
+        err = s1 - s0
+        err[:, 0:3] -= s0[:, 3:6] * self.steps * dt_s
+        err[:, 6:9] = _wrap(err[:, 6:9])
+        rms = torch.sqrt(torch.mean(err**2, dim=0))
+        return torch.where(rms > 1e-6, rms, torch.ones_like(rms))
+
+
+def _wrap(angle: torch.Tensor) -> torch.Tensor:
+    return torch.remainder(angle + math.pi, 2 * math.pi) - math.pi
+
+
+Derivative = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]
+
+
+def rollout_loss(
+    derivative: Derivative,
+    data: RolloutData,
+    starts: torch.Tensor,
+    steps: int,
+    dt_s: float,
+    scale: torch.Tensor,
+) -> torch.Tensor:
+    """Mean over windows and steps ``1 .. steps`` of the squared scaled state error of an
+    explicit Euler rollout ``s[n+1] = s[n] + f(s[n], u[n]) dt`` from the logged state at each
+    start, with the logged (lagged) inputs; Euler angles compared modulo 2 pi.
+
+    Parameters
+    ----------
+    derivative
+        ``f(s, u)``: state derivative ``(b, 12)`` of states ``(b, 12)`` and inputs ``(b, m)``,
+        differentiable in the weights being trained.
+    data
+        The flights' rows.
+    starts
+        Rows of ``data`` where the windows start ``(b,)``.
+    steps
+        Horizon of the rollout (at most ``data.steps``).
+    dt_s
+        Step of the data and of the integration (s).
+    scale
+        Per state error scale ``(12,)`` (`RolloutData.error_scale`).
+    """
+    rows = starts[:, None] + torch.arange(steps + 1)
+    truth, u = data.states[rows], data.inputs[rows]
+    s = truth[:, 0]
+    total = torch.zeros((), dtype=s.dtype)
+    for h in range(steps):
+        s = s + dt_s * derivative(s, u[:, h])
+        err = s - truth[:, h + 1]
+        err = torch.cat([err[:, 0:6], _wrap(err[:, 6:9]), err[:, 9:12]], dim=1)
+        total = total + torch.mean((err / scale) ** 2)
+    return total / steps
+
+
+def train_rollout(
+    net: nn.Module,
+    derivative: Derivative,
+    train: RolloutData,
+    val: RolloutData,
+    dt_s: float,
+    config: RolloutConfig,
+) -> tuple[nn.Module, TrainingCurve]:
+    """Train `net` (in place, float64) on the multi-step loss `rollout_loss`.
+
+    The horizon grows 1, 2, 4, ... up to ``config.steps`` over the first epochs (a
+    curriculum: a long rollout of a net trained one step ahead can drift far, and its
+    gradient with it); each epoch draws ``windows_per_epoch`` training windows with a seeded
+    generator. Early stopping (`EarlyStopping`) watches the loss at the full horizon on up to
+    ``max_val_windows`` validation windows (the training windows when there are none),
+    evenly spaced, and the best weights are kept; the epoch before any step counts as epoch 0.
+
+    Parameters
+    ----------
+    net
+        The network, trained one step ahead; `derivative` must read its weights.
+    derivative
+        The model's state derivative through `net` (`rollout_loss`).
+    train, val
+        Training and validation windows (`RolloutData.from_flights`).
+    dt_s
+        Step of the data (s).
+    config
+        Horizon, epochs and optimiser settings.
+    """
+    curve = TrainingCurve()
+    if len(train.starts) == 0:
+        curve.stopped = "no window of the rollout horizon in the training flights"
+        return net, curve
+    check = val if len(val.starts) else train
+    pick = np.linspace(0, len(check.starts) - 1, min(config.max_val_windows, len(check.starts)))
+    val_starts = check.starts[np.unique(pick.round().astype(int))]
+    scale = train.error_scale(dt_s)
+
+    def val_loss() -> float:
+        net.eval()
+        with torch.no_grad():
+            return float(rollout_loss(derivative, check, val_starts, config.steps, dt_s, scale))
+
+    with seeded(config.seed, config.n_threads):
+        optimiser = torch.optim.Adam(net.parameters(), lr=config.learning_rate)
+        generator = torch.Generator().manual_seed(config.seed)
+        stopping = EarlyStopping(
+            net,
+            curve,
+            max_epochs=config.max_epochs,
+            patience=config.patience,
+            min_improvement=config.min_improvement,
+        )
+        first = val_loss()
+        stopping.should_stop(0, first, first)
+        for epoch in range(1, config.max_epochs + 1):
+            horizon = min(config.steps, 2 ** (epoch - 1))
+            net.train()
+            pick = torch.randint(
+                len(train.starts), (config.windows_per_epoch,), generator=generator
+            )
+            total = 0.0
+            for b in range(0, len(pick), config.batch_size):
+                starts = train.starts[pick[b : b + config.batch_size]]
+                optimiser.zero_grad(set_to_none=True)
+                loss = rollout_loss(derivative, train, starts, horizon, dt_s, scale)
+                loss.backward()
+                optimiser.step()
+                total += float(loss.detach()) * len(starts)
+            if stopping.should_stop(epoch, total / len(pick), val_loss()):
+                break
+        stopping.restore()
+    return net, curve

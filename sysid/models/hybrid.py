@@ -32,7 +32,8 @@ class HybridModel(NetworkModel):
     hidden
         Hidden layer sizes of the residual net (default ``(32, 32)``).
     max_epochs, batch_size, learning_rate, weight_decay, patience, val_fraction, seed,
-    skip_saturated, use_vbat, n_threads, rollout_steps, rollout_epochs
+    skip_saturated, use_vbat, n_threads, rollout_steps, rollout_epochs,
+    rollout_one_step_weight
         As for `sysid.models.nn.BansalNN`; the multi-step loss rolls out the whole hybrid,
         the grey-box's derivative with its analytic Jacobians as its gradient (`_Physics`).
     """
@@ -55,8 +56,9 @@ class HybridModel(NetworkModel):
         skip_saturated: bool = True,
         use_vbat: bool | None = None,
         n_threads: int | None = None,
-        rollout_steps: int = 0,
+        rollout_steps: int = 25,
         rollout_epochs: int = 20,
+        rollout_one_step_weight: float = 0.0,
     ) -> None:
         super().__init__(
             hidden=hidden,
@@ -72,6 +74,7 @@ class HybridModel(NetworkModel):
             n_threads=n_threads,
             rollout_steps=rollout_steps,
             rollout_epochs=rollout_epochs,
+            rollout_one_step_weight=rollout_one_step_weight,
         )
         self.greybox = greybox
 

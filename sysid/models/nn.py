@@ -106,8 +106,9 @@ class NetworkModel(DynamicsModel, SmoothedJacobians):
         use_vbat: bool | None = None,
         n_threads: int | None = None,
         input_lag_s: float = 0.0,
-        rollout_steps: int = 0,
+        rollout_steps: int = 25,
         rollout_epochs: int = 20,
+        rollout_one_step_weight: float = 0.0,
     ) -> None:
         self.hidden = hidden
         self.max_epochs = max_epochs
@@ -123,6 +124,7 @@ class NetworkModel(DynamicsModel, SmoothedJacobians):
         self.input_lag_s = input_lag_s
         self.rollout_steps = rollout_steps
         self.rollout_epochs = rollout_epochs
+        self.rollout_one_step_weight = rollout_one_step_weight
 
     # -- family hooks -------------------------------------------------------------------
     def features(self, s: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
@@ -292,7 +294,9 @@ class NetworkModel(DynamicsModel, SmoothedJacobians):
 
         def data(fl: list[FlightArrays]) -> RolloutData:
             lag = self.input_lag_s_
-            rows = [(f.states, apply_input_lag(f.inputs, f.dt_s, lag), f.keep) for f in fl]
+            rows = [
+                (f.states, apply_input_lag(f.inputs, f.dt_s, lag), f.targets, f.keep) for f in fl
+            ]
             return RolloutData.from_flights(rows, self.rollout_steps)
 
         net64 = GroupMLP.from_architecture(net.architecture()).double()
@@ -306,11 +310,13 @@ class NetworkModel(DynamicsModel, SmoothedJacobians):
         config = RolloutConfig(
             steps=self.rollout_steps,
             max_epochs=self.rollout_epochs,
+            one_step_weight=self.rollout_one_step_weight,
             seed=self.seed,
             n_threads=self.n_threads,
         )
+        target_std = torch.as_tensor(self.normalisation_["target_std"], dtype=torch.float64)
         net64, curve = train_rollout(
-            net64, derivative, data(flights), data(val_flights), flights[0].dt_s, config
+            net64, derivative, data(flights), data(val_flights), flights[0].dt_s, config, target_std
         )
         net32 = GroupMLP.from_architecture(net.architecture()).float()
         net32.load_state_dict({k: v.float() for k, v in net64.state_dict().items()})
@@ -558,13 +564,17 @@ class BansalNN(NetworkModel):
         Known first-order lag (s) of the control inputs, applied before the nets (a net has no
         memory, so it cannot learn a motor lag); 0, the paper's choice, for none.
     rollout_steps
-        After the one-step training, train on open-loop rollouts of this many steps (0, the
-        paper's choice: one-step targets only): from start points along the training
+        After the one-step training, train on open-loop rollouts of this many steps (default
+        25, 0.25 s at 100 Hz; 0, the paper's choice, for one-step targets only): from start
+        points along the training
         flights, explicit Euler at the data's step with the logged inputs, the loss the
         mean squared state error scaled per state (`sysid.models.training.train_rollout`),
         horizon 1, 2, 4, ... up to this, early stopping on the validation flights' rollouts.
     rollout_epochs
         Epoch limit of that stage (each 2048 windows).
+    rollout_one_step_weight
+        Weight of the one-step loss (of the standardised accelerations at the windows'
+        start rows) added to that stage's loss; 0 for the rollout loss alone.
     """
 
     name = "nn-bansal"

@@ -23,6 +23,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from sysid.models.base import DYNAMIC_INDEX
 from sysid.progress import ProgressCallback, emit
 
 # Where `train_network` reports each epoch (stage ``epoch``, with the validation loss): set by
@@ -308,7 +309,8 @@ class EarlyStopping:
 class RolloutConfig:
     """Multi-step training after the one-step stage (`train_rollout`): the horizon in steps,
     the epochs (each `windows_per_epoch` windows drawn afresh, in minibatches), the Adam step,
-    early stopping on the validation windows at the full horizon."""
+    early stopping on the validation windows at the full horizon; `one_step_weight` adds the
+    one-step loss of the start rows (`rollout_loss`)."""
 
     steps: int
     max_epochs: int = 20
@@ -318,39 +320,41 @@ class RolloutConfig:
     patience: int = 6
     min_improvement: float = 1e-3
     max_val_windows: int = 1024
+    one_step_weight: float = 0.0
     seed: int = 0
     n_threads: int | None = None
 
 
 @dataclass(frozen=True)
 class RolloutData:
-    """Windows of one set of flights: the states ``(N, 12)`` and lagged inputs ``(N, m)`` of
-    every flight end to end, and the rows where a window of `steps` steps may start (every
-    row of the window inside one flight and kept)."""
+    """Windows of one set of flights: the states ``(N, 12)``, lagged inputs ``(N, m)`` and
+    derivative targets ``(N, 12)`` of every flight end to end, and the rows where a window of
+    `steps` steps may start (every row of the window inside one flight and kept)."""
 
     states: torch.Tensor
     inputs: torch.Tensor
+    targets: torch.Tensor
     starts: torch.Tensor
     steps: int
 
     @classmethod
     def from_flights(
         cls,
-        flights: Sequence[tuple[np.ndarray, np.ndarray, np.ndarray]],
+        flights: Sequence[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]],
         steps: int,
     ) -> RolloutData:
-        """Windows of `steps` steps from ``(states, lagged inputs, keep)`` per flight.
+        """Windows of `steps` steps from ``(states, lagged inputs, targets, keep)`` per flight.
 
         Parameters
         ----------
         flights
-            Per flight its states ``(n, 12)``, its inputs through the model's lag ``(n, m)``
-            and which rows may be used ``(n,)`` (bool).
+            Per flight its states ``(n, 12)``, its inputs through the model's lag ``(n, m)``,
+            its derivative targets ``(n, 12)`` and which rows may be used ``(n,)`` (bool).
         steps
             The horizon ``H``: a window holds rows ``k .. k + H``.
         """
-        states, inputs, starts, offset = [], [], [], 0
-        for s, u, keep in flights:
+        states, inputs, targets, starts, offset = [], [], [], [], 0
+        for s, u, d, keep in flights:
             n = len(s)
             if n > steps:
                 # a start is valid when its H + 1 rows are all kept
@@ -358,11 +362,13 @@ class RolloutData:
                 starts.append(offset + np.flatnonzero(run == steps + 1))
             states.append(s)
             inputs.append(u)
+            targets.append(d)
             offset += n
         width = inputs[0].shape[1] if inputs else 0
         return cls(
             torch.as_tensor(np.concatenate(states) if states else np.zeros((0, 12))),
             torch.as_tensor(np.concatenate(inputs) if inputs else np.zeros((0, width))),
+            torch.as_tensor(np.concatenate(targets) if targets else np.zeros((0, 12))),
             torch.as_tensor(np.concatenate(starts) if starts else np.zeros(0, int)),
             steps,
         )
@@ -394,10 +400,13 @@ def rollout_loss(
     steps: int,
     dt_s: float,
     scale: torch.Tensor,
+    one_step: tuple[float, torch.Tensor] | None = None,
 ) -> torch.Tensor:
     """Mean over windows and steps ``1 .. steps`` of the squared scaled state error of an
     explicit Euler rollout ``s[n+1] = s[n] + f(s[n], u[n]) dt`` from the logged state at each
-    start, with the logged (lagged) inputs; Euler angles compared modulo 2 pi.
+    start, with the logged (lagged) inputs; Euler angles compared modulo 2 pi. With
+    `one_step`, plus its weight times the one-step loss at the start rows: the mean squared
+    error of the six accelerations against the targets, each divided by its scale.
 
     Parameters
     ----------
@@ -414,17 +423,25 @@ def rollout_loss(
         Step of the data and of the integration (s).
     scale
         Per state error scale ``(12,)`` (`RolloutData.error_scale`).
+    one_step
+        ``(weight, scale)``: the one-step term's weight and the accelerations' scale ``(6,)``
+        (the training targets' standard deviations); None for no one-step term.
     """
     rows = starts[:, None] + torch.arange(steps + 1)
     truth, u = data.states[rows], data.inputs[rows]
     s = truth[:, 0]
+    extra = torch.zeros((), dtype=s.dtype)
+    if one_step is not None and one_step[0] > 0:
+        weight, target_scale = one_step
+        d_err = (derivative(s, u[:, 0]) - data.targets[starts])[:, list(DYNAMIC_INDEX)]
+        extra = weight * torch.mean((d_err / target_scale) ** 2)
     total = torch.zeros((), dtype=s.dtype)
     for h in range(steps):
         s = s + dt_s * derivative(s, u[:, h])
         err = s - truth[:, h + 1]
         err = torch.cat([err[:, 0:6], _wrap(err[:, 6:9]), err[:, 9:12]], dim=1)
         total = total + torch.mean((err / scale) ** 2)
-    return total / steps
+    return total / steps + extra
 
 
 def train_rollout(
@@ -434,6 +451,7 @@ def train_rollout(
     val: RolloutData,
     dt_s: float,
     config: RolloutConfig,
+    target_scale: torch.Tensor | None = None,
 ) -> tuple[nn.Module, TrainingCurve]:
     """Train `net` (in place, float64) on the multi-step loss `rollout_loss`.
 
@@ -456,6 +474,8 @@ def train_rollout(
         Step of the data (s).
     config
         Horizon, epochs and optimiser settings.
+    target_scale
+        The accelerations' scale ``(6,)`` of the one-step term (``config.one_step_weight``).
     """
     curve = TrainingCurve()
     if len(train.starts) == 0:
@@ -465,11 +485,13 @@ def train_rollout(
     pick = np.linspace(0, len(check.starts) - 1, min(config.max_val_windows, len(check.starts)))
     val_starts = check.starts[np.unique(pick.round().astype(int))]
     scale = train.error_scale(dt_s)
+    one_step = None if target_scale is None else (config.one_step_weight, target_scale)
 
     def val_loss() -> float:
         net.eval()
         with torch.no_grad():
-            return float(rollout_loss(derivative, check, val_starts, config.steps, dt_s, scale))
+            loss = rollout_loss(derivative, check, val_starts, config.steps, dt_s, scale, one_step)
+            return float(loss)
 
     with seeded(config.seed, config.n_threads):
         optimiser = torch.optim.Adam(net.parameters(), lr=config.learning_rate)
@@ -493,7 +515,7 @@ def train_rollout(
             for b in range(0, len(pick), config.batch_size):
                 starts = train.starts[pick[b : b + config.batch_size]]
                 optimiser.zero_grad(set_to_none=True)
-                loss = rollout_loss(derivative, train, starts, horizon, dt_s, scale)
+                loss = rollout_loss(derivative, train, starts, horizon, dt_s, scale, one_step)
                 loss.backward()
                 optimiser.step()
                 total += float(loss.detach()) * len(starts)

@@ -24,12 +24,14 @@ from sysid.models import (
 from sysid.sim.synthetic import synthetic_flight
 
 # Small nets and few epochs: the contract is about shapes, storage and errors, not accuracy.
+# The networks keep a short multi-step stage (their default has one) so it is covered too.
+ROLLOUT = {"rollout_steps": 4, "rollout_epochs": 2}
 FAST = {
     "linear": {},
     "greybox": {},
-    "nn-bansal": {"hidden": [16], "max_epochs": 5, "n_threads": 1},
-    "nn-deep": {"hidden": [16, 16], "max_epochs": 5, "n_threads": 1},
-    "hybrid": {"hidden": [8], "max_epochs": 5, "n_threads": 1},
+    "nn-bansal": {"hidden": [16], "max_epochs": 5, "n_threads": 1, **ROLLOUT},
+    "nn-deep": {"hidden": [16, 16], "max_epochs": 5, "n_threads": 1, **ROLLOUT},
+    "hybrid": {"hidden": [8], "max_epochs": 5, "n_threads": 1, **ROLLOUT},
     "greybox-wind": {},
     "nn-adaptive": {"hidden": [8], "n_basis": 4, "max_epochs": 5, "n_threads": 1},
 }

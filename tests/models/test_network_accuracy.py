@@ -21,7 +21,9 @@ DATA = {
     "yaw_span_rad": 0.3,
     "lag_s": 0.0,
 }
-TRAINING = {"n_threads": 1, "max_epochs": 150}
+# One-step training only: these states are drawn independently of the dynamics (not a
+# trajectory), so there is nothing for the multi-step stage to follow.
+TRAINING = {"n_threads": 1, "max_epochs": 150, "rollout_steps": 0}
 SETTINGS = {
     "nn-bansal": {"batch_size": 512, "learning_rate": 3e-3, "patience": 20},
     "nn-deep": {"batch_size": 1024, "learning_rate": 2e-3, "patience": 15, "weight_decay": 1e-3},

@@ -44,8 +44,8 @@ def test_windows_stay_inside_one_flight_and_its_kept_rows() -> None:
     keep = np.ones(30, dtype=bool)
     keep[12] = False
     flights = [
-        (np.zeros((30, 12)), np.zeros((30, 3)), keep),
-        (np.zeros((8, 12)), np.zeros((8, 3)), np.ones(8, bool)),
+        (np.zeros((30, 12)), np.zeros((30, 3)), np.zeros((30, 12)), keep),
+        (np.zeros((8, 12)), np.zeros((8, 3)), np.zeros((8, 12)), np.ones(8, bool)),
     ]
     data = RolloutData.from_flights(flights, steps=5)
     starts = data.starts.numpy()
@@ -56,7 +56,7 @@ def test_windows_stay_inside_one_flight_and_its_kept_rows() -> None:
 def test_the_loss_is_zero_for_the_derivative_that_made_the_data_and_grows_with_its_error() -> None:
     rng = np.random.default_rng(0)
     s, u = _euler_flight(200, rng.normal(0.0, 2.0, (200, 3)))
-    data = RolloutData.from_flights([(s, u, np.ones(200, bool))], steps=20)
+    data = RolloutData.from_flights([(s, u, np.zeros((200, 12)), np.ones(200, bool))], steps=20)
     scale = data.error_scale(DT_S)
     args = (data, data.starts, 20, DT_S, scale)
     exact = float(rollout_loss(_derivative(1.0), *args))

@@ -78,7 +78,7 @@ def test_rollout_training_lowers_the_half_second_error_on_an_unseen_flight(
     flights: dict, tmp_path: Path
 ) -> None:
     settings = {"hidden": [32], "max_epochs": 25, "n_threads": 1, "seed": 0}
-    one_step = ALL_MODELS["nn-bansal"](**settings).fit(flights["train"])
+    one_step = ALL_MODELS["nn-bansal"](**settings, rollout_steps=0).fit(flights["train"])
     multi = ALL_MODELS["nn-bansal"](**settings, rollout_steps=25, rollout_epochs=12)
     multi.fit(flights["train"])
     before = rollout_errors(one_step, flights["test"], horizon_s=0.5, integrator="rk4")

@@ -75,6 +75,7 @@ from sysid.models.greybox._attitude import fit_loop
 from sysid.models.greybox._fit import _Problem
 from sysid.models.greybox._geometry import GeometryCheck, placeholder_vehicle
 from sysid.models.greybox._loop import ATTITUDE_KIND
+from sysid.models.greybox._output_error import OBJECTIVES, OUTPUT_WINDOW_S, refine_output_error
 from sysid.models.greybox._params import (
     ANGULAR_TARGETS,
     AUTO_THRUST_MAP,
@@ -178,6 +179,14 @@ class GreyBox(DynamicsModel):
         Motor and attitude-setpoint controls: leave out the rows where the vehicle rests on
         the ground, found from the data alone (`sysid.models.greybox._select.resting_rows`;
         a finding names them).
+    objective
+        Motor and wrench controls: ``"output"`` (the default) refines the equation-error fit
+        by the error of simulated windows of ``output_window_s`` on the training flights,
+        adding a moment offset and a rate damping per axis
+        (`sysid.models.greybox._output_error`; ``identification_["objective"]`` records it);
+        ``"equation"`` keeps the equation-error fit alone.
+    output_window_s
+        Length of the simulated windows of the output-error fit (s).
     """
 
     name = "greybox"
@@ -197,6 +206,8 @@ class GreyBox(DynamicsModel):
         max_nfev: int | None = None,
         angular_targets: str = "dataset",
         skip_resting: bool = True,
+        objective: str = "output",
+        output_window_s: float = OUTPUT_WINDOW_S,
     ) -> None:
         self.vehicle = vehicle
         self.thrust_map = thrust_map
@@ -210,6 +221,8 @@ class GreyBox(DynamicsModel):
         self.max_nfev = max_nfev
         self.angular_targets = angular_targets
         self.skip_resting = skip_resting
+        self.objective = objective
+        self.output_window_s = output_window_s
 
     # The fitted values: one frozen record (`GreyBoxParams`), set by `fit`, `from_params` and
     # `load`; the attributes below are read-only views of its fields.
@@ -370,6 +383,10 @@ class GreyBox(DynamicsModel):
                 f"greybox: angular_targets {self.angular_targets!r}; use one of "
                 f"{', '.join(ANGULAR_TARGETS)}"
             )
+        if self.objective not in OBJECTIVES:
+            raise FitError(
+                f"greybox: objective {self.objective!r}; use one of {', '.join(OBJECTIVES)}"
+            )
         if self.input_lag not in INPUT_LAGS:
             raise FitError(
                 f"greybox: input_lag {self.input_lag!r}; use one of {', '.join(INPUT_LAGS)}"
@@ -457,6 +474,16 @@ class GreyBox(DynamicsModel):
                 "vehicle unknown: the inertia is unknown, so the gyroscopic term is left out"
             )
         self.stderr_method_ = STDERR_METHOD
+        if self.objective == "output":
+            self.params_, record = refine_output_error(
+                self.params_, spec.control_kind, spec.columns, flights,
+                self.output_window_s, self.max_nfev,
+            )  # fmt: skip
+            self.identification_["objective"] = record
+            if "stderr_method" in record:
+                self.stderr_method_ = f"{STDERR_METHOD}; {record['stderr_method']}"
+        else:
+            self.identification_["objective"] = {"objective": "equation error"}
         self.training_data_ = [dataset_hash(ds) for ds in train]
         self.fit_time_s_ = time.perf_counter() - started
         return self

@@ -134,6 +134,7 @@ def derivative(
     if p.loop is not None:
         return p.loop.derivative(s, u)
     thrust, alpha, _, _ = input_map(p, control_kind, columns, u, partials=False)
+    alpha = alpha + p.moment_offset - p.rate_damping_per_s * s[:, 9:12]
     return rigid_body_derivative(s, thrust, alpha, **rigid_body_kwargs(p))
 
 
@@ -160,6 +161,16 @@ def derivative_row(
         One lagged input (m floats).
     """
     thrust, alpha = input_map_one(p, control_kind, columns, u_row)
+    alpha = [
+        a + b - d * w
+        for a, b, d, w in zip(
+            alpha,
+            p.moment_offset.tolist(),
+            p.rate_damping_per_s.tolist(),
+            s_row[9:12],
+            strict=True,
+        )
+    ]
     tx, ty = p.thrust_tilt.tolist()
     return rigid_body_row(
         s_row,
@@ -235,10 +246,14 @@ def jacobians(
         return p.loop.jacobians(s, u)
     thrust, alpha, d_thrust, d_alpha = input_map(p, control_kind, columns, u, partials=True)
     assert d_thrust is not None and d_alpha is not None  # asked for with partials=True
+    alpha = alpha + p.moment_offset - p.rate_damping_per_s * s[:, 9:12]
     terms: RigidBodyPartials = rigid_body_partials(s, thrust, alpha, **rigid_body_kwargs(p))
     # chain rule through the input map: df/du = df/dA dA/du + df/dalpha dalpha/du
     b = terms.df_dA[:, :, None] * d_thrust[:, None, :] + terms.df_dalpha @ d_alpha
-    return terms.df_ds, b
+    # and through the rate damping: dalpha/dw = -diag(D)
+    a = terms.df_ds.copy()
+    a[:, :, 9:12] -= terms.df_dalpha * p.rate_damping_per_s
+    return a, b
 
 
 def hover_input(p: GreyBoxParams, control_kind: str, columns: Sequence[str]) -> np.ndarray:
@@ -263,9 +278,14 @@ def hover_input(p: GreyBoxParams, control_kind: str, columns: Sequence[str]) -> 
     if "vbat" in columns:
         u[columns.index("vbat")] = p.vbat_ref_v
     n_mot = p.vehicle.n_motors
-    # equal thrusts: zero moments; each motor's command from its own efficiency
-    target = (GRAVITY_M_S2 - p.accel_ext_m_s2[2]) / n_mot
-    for i, g in enumerate(p.motor_gain):
+    # equal thrusts give zero moments; with a moment offset, the thrusts of the least-norm
+    # difference that cancels it (the same collective); each command from its own efficiency
+    targets = np.full(n_mot, (GRAVITY_M_S2 - p.accel_ext_m_s2[2]) / n_mot)
+    if np.any(p.moment_offset):
+        rows = np.vstack([p.moment_gain[:, None] * motor_geometry(p.vehicle), np.ones(n_mot)])
+        wanted = np.append(-p.moment_offset, 0.0)
+        targets = targets + np.linalg.lstsq(rows, wanted, rcond=None)[0]
+    for i, (g, target) in enumerate(zip(p.motor_gain, targets, strict=True)):
         k0, k1, k2 = g * p.thrust_coef
         roots = np.roots([k2, k1, k0 - target]) if k2 else np.array([(target - k0) / k1])
         real = roots[np.isreal(roots)].real

@@ -28,6 +28,8 @@ _ARRAYS = (
     "accel_ext_m_s2",
     "accel_ext_per_flight",
 )
+# `state` entries that folders written before them lack (read as zeros)
+_ARRAYS_SINCE = ("moment_offset", "rate_damping_per_s")
 
 
 def record_fields(
@@ -144,6 +146,12 @@ def _body_coefficients(p: GreyBoxParams) -> dict[str, Any]:
     coeffs["drag_quadratic_per_m"] = coefficient(
         p.drag_quadratic_per_m, se.get("drag_quadratic"), "1/m, body FRD"
     )
+    coeffs["moment_offset_rad_s2"] = coefficient(
+        p.moment_offset, se.get("moment_offset"), "rad/s^2, body FRD (output-error fit)"
+    )
+    coeffs["rate_damping_per_s"] = coefficient(
+        p.rate_damping_per_s, se.get("rate_damping"), "1/s, body FRD (output-error fit)"
+    )
     coeffs["accel_ext_m_s2"] = coefficient(
         p.accel_ext_per_flight,
         se.get("accel_ext"),
@@ -170,6 +178,8 @@ def _state(p: GreyBoxParams, control_kind: str) -> dict[str, Any]:
         "drag_quadratic_per_m": p.drag_quadratic_per_m,
         "accel_ext_m_s2": p.accel_ext_m_s2,
         "accel_ext_per_flight": p.accel_ext_per_flight,
+        "moment_offset": p.moment_offset,
+        "rate_damping_per_s": p.rate_damping_per_s,
         # an unidentifiable coefficient (an infinite standard error, e.g. a motor lag from
         # motor outputs logged at 10 Hz) is stored as null: model.json holds no inf or nan
         "stderr": {k: _finite_or_none(v) for k, v in p.stderr.items()},
@@ -216,6 +226,7 @@ def params_from_record(
     else:
         offset, span = 0.0, 1.0
     arrays = {key: np.asarray(st[key], dtype=float) for key in _ARRAYS}
+    arrays.update({key: np.asarray(st.get(key, np.zeros(3)), dtype=float) for key in _ARRAYS_SINCE})
     # model folders written before these coefficients existed lack them
     legacy_mode = "power" if "vbat" in input_columns else "none"
     n_mot = vehicle.n_motors if control_kind == "motors" else 0

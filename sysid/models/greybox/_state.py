@@ -67,6 +67,13 @@ class GreyBoxParams:
         control space, the vehicle file's range for a legacy model on raw commands.
     loop
         The fitted attitude loop (``attitude_thrust`` controls), else None.
+    moment_offset
+        A constant angular acceleration ``(3,)`` (rad/s^2, body FRD) added to the moments'
+        (a centre of mass off the geometry's, motors that differ); zeros unless the
+        output-error fit (`sysid.models.greybox._output_error`) set it.
+    rate_damping_per_s
+        Rate damping ``(3,)`` (1/s): ``-D w`` added to the angular acceleration (the
+        rotors' drag against the body's rotation); zeros unless the output-error fit set it.
     """
 
     vehicle: Vehicle
@@ -89,6 +96,8 @@ class GreyBoxParams:
     command_offset: float = 0.0
     command_span: float = 1.0
     loop: AttitudeLoop | None = None
+    moment_offset: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    rate_damping_per_s: np.ndarray = field(default_factory=lambda: np.zeros(3))
 
     def __post_init__(self) -> None:
         # the record is frozen: its arrays too, so that no caller edits a fitted model in place

@@ -1,0 +1,259 @@
+"""Output-error refinement of a grey-box fit: the rotation over the next half second.
+
+The equation-error fit (`sysid.models.greybox._fit`) matches each sample's accelerations; an
+open-loop rollout integrates their errors twice, and on real flights the rotational states
+drift from the logged motor commands within a fraction of a second (ARCHITECTURE.md,
+"Grey-box: output error"). `refine_output_error` starts from the equation-error record and
+fits, by `scipy.optimize.least_squares` (trf, bounds), the error of simulated windows of
+``window_s`` on the training flights: disjoint windows, each from the logged state at its
+first row, the logged commands through the model's lag, RK4 as `sysid.validate.rollout`
+integrates, with the model's own `sysid.models.greybox._predict.derivative`, and the
+translational states following the log. Fitted: a constant angular acceleration per axis
+(``moment_offset``, rad/s^2) and a rate damping per axis (``rate_damping_per_s``, >= 0); the
+moment gains and the motor lag are held (`_rotation_blocks` says why). Residuals: the Euler
+angles (yaw wrapped) and the body rates at every step, each channel scaled by its root mean
+square at the start so that every channel weighs alike there. Standard errors of the two
+come from the output-error Jacobian with the residuals clustered by window
+(`OUTPUT_ERROR_STDERR`); the other coefficients keep the equation-error ones.
+
+A translational stage (thrust scale and offset, drag, tilt by the position and velocity
+error, the rotation following the log) was tried: on NanoBench it moved no coefficient by
+more than 1 % and cost a third of the fit's time, so it is not part of the fit.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from sysid.models.base import FlightArrays, apply_input_lag
+from sysid.models.greybox import _predict
+from sysid.models.greybox._state import GreyBoxParams
+
+OBJECTIVES = ("equation", "output")
+OUTPUT_WINDOW_S = 0.5  # NanoBench's longest horizon (50 steps at 100 Hz)
+OUTPUT_ERROR_STDERR = (
+    "output error (moment_offset, rate_damping): sandwich covariance "
+    "(J'J)^-1 (sum_w J_w' r_w r_w' J_w) (J'J)^-1 of the simulated windows' scaled residuals, "
+    "clustered by window (disjoint windows); the other coefficients keep their "
+    "equation-error standard errors"
+)
+MAX_NFEV_PER_STAGE = 40
+_TRANSLATION, _ROTATION = slice(0, 6), slice(6, 12)
+
+
+@dataclass(frozen=True)
+class _Block:
+    """One block of a stage's parameter vector: name, start, bounds and how it sets the
+    record (``apply(params, values) -> params``)."""
+
+    name: str
+    init: np.ndarray
+    lower: float
+    upper: float
+    apply: Callable[[GreyBoxParams, np.ndarray], GreyBoxParams]
+
+
+@dataclass(frozen=True)
+class _Flight:
+    states: np.ndarray  # (n, 12)
+    inputs: np.ndarray  # (n, m), normalised, before the lag
+    starts: np.ndarray  # window starts
+    dt_s: float
+
+
+def window_starts(keep: np.ndarray, n_steps: int) -> np.ndarray:
+    """Starts of disjoint windows of `n_steps` steps whose rows (start to end) are all kept.
+
+    Parameters
+    ----------
+    keep
+        Rows kept for fitting ``(n,)``.
+    n_steps
+        Steps per window; a window spans ``n_steps + 1`` rows.
+    """
+    starts, k, n = [], 0, len(keep)
+    while k + n_steps < n:
+        if keep[k : k + n_steps + 1].all():
+            starts.append(k)
+            k += n_steps
+        else:
+            k += 1
+    return np.asarray(starts, dtype=int)
+
+
+def simulate(
+    params: GreyBoxParams,
+    control_kind: str,
+    columns: Sequence[str],
+    flights: Sequence[_Flight],
+    n_steps: int,
+    follow: slice | None,
+) -> list[np.ndarray]:
+    """Per flight, the predicted states ``(n_steps, n_windows, 12)`` and the logged ones
+    beside them (``(2, n_steps, n_windows, 12)`` stacked); states in `follow` are reset to the
+    log after every step.
+    """
+    out = []
+    for f in flights:
+        u = apply_input_lag(f.inputs, f.dt_s, params.input_lag_s)
+        s = f.states[f.starts].copy()
+        pred = np.empty((n_steps, len(f.starts), 12))
+        dt = f.dt_s
+        with np.errstate(all="ignore"):
+            for h in range(n_steps):
+                i = f.starts + h
+                u0, u1 = u[i], u[i + 1]
+                um = 0.5 * (u0 + u1)
+
+                def d(x: np.ndarray, v: np.ndarray) -> np.ndarray:
+                    return _predict.derivative(params, control_kind, columns, x, v)
+
+                k1 = d(s, u0)
+                k2 = d(s + 0.5 * dt * k1, um)
+                k3 = d(s + 0.5 * dt * k2, um)
+                k4 = d(s + dt * k3, u1)
+                s = s + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+                if follow is not None:
+                    s[:, follow] = f.states[i + 1, follow]
+                pred[h] = s
+        logged = np.stack([f.states[f.starts + h + 1] for h in range(n_steps)])
+        out.append(np.stack([pred, logged]))
+    return out
+
+
+def _errors(runs: list[np.ndarray], block: slice) -> np.ndarray:
+    """Prediction minus log ``(n_windows, n_steps, 6)`` of the state `block` (yaw wrapped)."""
+    parts = []
+    for run in runs:
+        e = run[0][:, :, block] - run[1][:, :, block]
+        if block == _ROTATION:
+            e[:, :, 2] = (e[:, :, 2] + np.pi) % (2.0 * np.pi) - np.pi
+        parts.append(np.transpose(e, (1, 0, 2)))
+    e = np.concatenate(parts)
+    return np.where(np.isfinite(e), e, 1e3)  # a diverged window: large, finite
+
+
+def _rotation_blocks() -> list[_Block]:
+    # The moment gains and the motor lag stay the equation-error fit's (unbiased there: the
+    # differentiator is matched). Fitted by output error on NanoBench, the gains shrank to
+    # zero (or the lag grew to its 0.5 s bound) and the damping to 12-17/s: a rollout's best
+    # guess where the commands' moments are poorly known, not the vehicle's inertia or its
+    # motors, which `sysid tune`, `sysid export` and the translation read from them.
+    inf = np.inf
+    blocks = [
+        _Block("moment_offset", np.zeros(3), -inf, inf, lambda q, x: q.replace(moment_offset=x)),
+        # started off its bound: a solver started on a bound may not leave it
+        _Block(
+            "rate_damping", np.full(3, 0.1), 0.0, inf,
+            lambda q, x: q.replace(rate_damping_per_s=x),
+        ),
+    ]  # fmt: skip
+    return blocks
+
+
+def _stage(
+    p: GreyBoxParams,
+    blocks: list[_Block],
+    run: Callable[[GreyBoxParams], np.ndarray],
+    max_nfev: int,
+) -> tuple[GreyBoxParams, dict[str, Any], dict[str, Any]]:
+    """Fit `blocks` on the residuals of `run` (errors ``(n_windows, n_steps, 6)``): the new
+    record, the standard errors by block (in the block's own terms) and the stage's record."""
+    sizes = [len(b.init) for b in blocks]
+    cuts = np.cumsum(sizes)[:-1]
+
+    def with_x(x: np.ndarray) -> GreyBoxParams:
+        q = p
+        for b, part in zip(blocks, np.split(x, cuts), strict=True):
+            q = b.apply(q, part)
+        return q
+
+    x0 = np.concatenate([b.init for b in blocks])
+    start = run(with_x(x0))
+    scale = np.sqrt(np.mean(start**2, axis=(0, 1)))
+    scale = np.where(scale > 1e-12, scale, 1.0)
+    n_win = start.shape[0]
+
+    def residuals(x: np.ndarray) -> np.ndarray:
+        return (run(with_x(x)) / scale).ravel()
+
+    lower = np.concatenate([np.full(n, b.lower) for b, n in zip(blocks, sizes, strict=True)])
+    upper = np.concatenate([np.full(n, b.upper) for b, n in zip(blocks, sizes, strict=True)])
+    sol = least_squares(residuals, x0, bounds=(lower, upper), x_scale="jac", max_nfev=max_nfev)
+    # standard errors: the sandwich over windows (each window's residuals one cluster)
+    jac = np.asarray(sol.jac).reshape(n_win, -1, len(x0))
+    r = np.asarray(sol.fun).reshape(n_win, -1)
+    h_inv = np.linalg.pinv(np.einsum("wki,wkj->ij", jac, jac))
+    g = np.einsum("wki,wk->wi", jac, r)
+    cov = h_inv @ (g.T @ g) @ h_inv
+    se = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+    final = run(with_x(sol.x))
+    record = {
+        "parameters": [b.name for b in blocks],
+        "windows": int(n_win),
+        "evaluations": int(sol.nfev),
+        "converged": bool(sol.status > 0),
+        "rms_start": [float(v) for v in np.sqrt(np.mean(start**2, axis=(0, 1)))],
+        "rms_end": [float(v) for v in np.sqrt(np.mean(final**2, axis=(0, 1)))],
+    }
+    errors = dict(zip([b.name for b in blocks], np.split(se, cuts), strict=True))
+    return with_x(sol.x), {"errors": errors}, record
+
+
+def refine_output_error(
+    params: GreyBoxParams,
+    control_kind: str,
+    columns: Sequence[str],
+    flights: Sequence[FlightArrays],
+    window_s: float = OUTPUT_WINDOW_S,
+    max_nfev: int | None = None,
+) -> tuple[GreyBoxParams, dict[str, Any]]:
+    """The record refined by output error (module docstring), and what the refinement did.
+
+    Parameters
+    ----------
+    params
+        The equation-error fit's record (motor or wrench controls).
+    control_kind
+        ``motors``, ``wrench_si`` or ``wrench_normalised``.
+    columns
+        The model's input columns, in order.
+    flights
+        The training flights' arrays (inputs normalised, before the lag; rows to keep).
+    window_s
+        Length of each simulated window (s).
+    max_nfev
+        Residual evaluations per stage (None: `MAX_NFEV_PER_STAGE`).
+    """
+    dt_s = flights[0].dt_s
+    n_steps = max(1, round(window_s / dt_s))
+    sims = [_Flight(f.states, f.inputs, window_starts(f.keep, n_steps), f.dt_s) for f in flights]
+    sims = [f for f in sims if len(f.starts)]
+    if not sims:
+        return params, {
+            "objective": "equation error",
+            "why": f"no training stretch of {window_s:g} s without a left-out row: output-error "
+            "refinement skipped",
+        }
+    budget = max_nfev or MAX_NFEV_PER_STAGE
+
+    def run_rotation(q: GreyBoxParams) -> np.ndarray:
+        return _errors(simulate(q, control_kind, columns, sims, n_steps, _TRANSLATION), _ROTATION)
+
+    refined, fit, record = _stage(params, _rotation_blocks(), run_rotation, budget)
+    stderr = dict(params.stderr)
+    stderr.update({name: fit["errors"][name].copy() for name in ("moment_offset", "rate_damping")})
+    refined = refined.replace(stderr=stderr)
+    return refined, {
+        "objective": "output error",
+        "window_s": n_steps * dt_s,
+        "fitted": record,
+        "residuals": "roll, pitch, yaw (rad), wx, wy, wz (rad/s): root mean square over every "
+        "step of every window, the translational states following the log",
+        "stderr_method": OUTPUT_ERROR_STDERR,
+    }

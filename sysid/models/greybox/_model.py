@@ -232,6 +232,8 @@ class GreyBox(DynamicsModel):
     thrust_coef_ = _fitted("thrust_coef", "(k0, k1, k2), m/s^2 per motor (or of u1).")
     collective_gain_ = _fitted("collective_gain", "k_T, m/s^2 per unit of u1 (wrench).")
     moment_gain_ = _fitted("moment_gain", "G (3,) of the module docstring.")
+    moment_offset_ = _fitted("moment_offset", "Constant angular acceleration (3,), rad/s^2.")
+    rate_damping_per_s_ = _fitted("rate_damping_per_s", "Rate damping D (3,), 1/s.")
     motor_gain_ = _fitted("motor_gain", "Per-motor efficiency (N,), mean 1.")
     thrust_tilt_ = _fitted("thrust_tilt", "Thrust axis tilt (2,), rad.")
     vbat_mode_ = _fitted("vbat_mode", "none, power or offset.")

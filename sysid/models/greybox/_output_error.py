@@ -86,6 +86,34 @@ def window_starts(keep: np.ndarray, n_steps: int) -> np.ndarray:
     return np.asarray(starts, dtype=int)
 
 
+def rates_explain_attitude(flights: Sequence[FlightArrays]) -> float:
+    """How much of the Euler angles' change the body rates explain: ``1 - |dE/dt - E(e) w|^2 /
+    |dE/dt|^2`` over the kept rows (yaw wrapped). Above 0 on flown trajectories; below 0 where
+    attitude and rates are independent signals (`sysid.sim.synthetic`), whose windows no
+    integration of the rates can follow, so an output-error fit of them means nothing.
+
+    Parameters
+    ----------
+    flights
+        The training flights' arrays.
+    """
+    from sysid.frames import euler_rate_matrix
+
+    num = den = 0.0
+    for f in flights:
+        e, w = f.states[:, 6:9], f.states[:, 9:12]
+        de = np.diff(e, axis=0)
+        de[:, 2] = (de[:, 2] + np.pi) % (2.0 * np.pi) - np.pi
+        de /= f.dt_s
+        mid = 0.5 * (e[1:] + e[:-1])
+        wm = 0.5 * (w[1:] + w[:-1])
+        kin = np.einsum("nij,nj->ni", euler_rate_matrix(mid[:, 0], mid[:, 1]), wm)
+        rows = f.keep[1:] & f.keep[:-1]
+        num += float(np.sum((de - kin)[rows] ** 2))
+        den += float(np.sum(de[rows] ** 2))
+    return 1.0 - num / den if den > 0 else -np.inf
+
+
 def simulate(
     params: GreyBoxParams,
     control_kind: str,
@@ -234,6 +262,13 @@ def refine_output_error(
     n_steps = max(1, round(window_s / dt_s))
     sims = [_Flight(f.states, f.inputs, window_starts(f.keep, n_steps), f.dt_s) for f in flights]
     sims = [f for f in sims if len(f.starts)]
+    explained = rates_explain_attitude(flights)
+    if explained <= 0.0:
+        return params, {
+            "objective": "equation error",
+            "why": f"the body rates explain none of the attitude's change (R^2 {explained:.2f}):"
+            " the flights are no trajectories to simulate; output-error refinement skipped",
+        }
     if not sims:
         return params, {
             "objective": "equation error",
@@ -252,6 +287,7 @@ def refine_output_error(
     return refined, {
         "objective": "output error",
         "window_s": n_steps * dt_s,
+        "rates_explain_attitude": explained,
         "fitted": record,
         "residuals": "roll, pitch, yaw (rad), wx, wy, wz (rad/s): root mean square over every "
         "step of every window, the translational states following the log",

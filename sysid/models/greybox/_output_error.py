@@ -14,7 +14,9 @@ moment gains and the motor lag are held (`_rotation_blocks` says why). Residuals
 angles (yaw wrapped) and the body rates at every step, each channel scaled by its root mean
 square at the start so that every channel weighs alike there. Standard errors of the two
 come from the output-error Jacobian with the residuals clustered by window
-(`OUTPUT_ERROR_STDERR`); the other coefficients keep the equation-error ones.
+(`OUTPUT_ERROR_STDERR`); the other coefficients keep the equation-error ones. A term within
+`SIGNIFICANCE` standard errors of zero is held at zero and the rest refitted (the record's
+``held_at_zero`` names them).
 
 A translational stage (thrust scale and offset, drag, tilt by the position and velocity
 error, the rotation following the log) was tried: on NanoBench it moved no coefficient by
@@ -43,6 +45,7 @@ OUTPUT_ERROR_STDERR = (
     "equation-error standard errors"
 )
 MAX_NFEV_PER_STAGE = 40
+SIGNIFICANCE = 2.0  # standard errors a refined term must exceed to be kept
 _TRANSLATION, _ROTATION = slice(0, 6), slice(6, 12)
 
 
@@ -189,19 +192,26 @@ def _stage(
     blocks: list[_Block],
     run: Callable[[GreyBoxParams], np.ndarray],
     max_nfev: int,
+    free: np.ndarray | None = None,
 ) -> tuple[GreyBoxParams, dict[str, Any], dict[str, Any]]:
     """Fit `blocks` on the residuals of `run` (errors ``(n_windows, n_steps, 6)``): the new
-    record, the standard errors by block (in the block's own terms) and the stage's record."""
+    record, the standard errors by block (in the block's own terms; 0 where held) and the
+    stage's record. `free` marks the entries fitted; the others are held at 0 (the value
+    that leaves a term out)."""
     sizes = [len(b.init) for b in blocks]
     cuts = np.cumsum(sizes)[:-1]
+    full0 = np.concatenate([b.init for b in blocks])
+    free = np.ones(len(full0), dtype=bool) if free is None else np.asarray(free, dtype=bool)
 
-    def with_x(x: np.ndarray) -> GreyBoxParams:
+    def with_x(x_free: np.ndarray) -> GreyBoxParams:
+        x = np.zeros(len(full0))
+        x[free] = x_free
         q = p
         for b, part in zip(blocks, np.split(x, cuts), strict=True):
             q = b.apply(q, part)
         return q
 
-    x0 = np.concatenate([b.init for b in blocks])
+    x0 = full0[free]
     start = run(with_x(x0))
     scale = np.sqrt(np.mean(start**2, axis=(0, 1)))
     scale = np.where(scale > 1e-12, scale, 1.0)
@@ -210,8 +220,8 @@ def _stage(
     def residuals(x: np.ndarray) -> np.ndarray:
         return (run(with_x(x)) / scale).ravel()
 
-    lower = np.concatenate([np.full(n, b.lower) for b, n in zip(blocks, sizes, strict=True)])
-    upper = np.concatenate([np.full(n, b.upper) for b, n in zip(blocks, sizes, strict=True)])
+    lower = np.concatenate([np.full(n, b.lower) for b, n in zip(blocks, sizes, strict=True)])[free]
+    upper = np.concatenate([np.full(n, b.upper) for b, n in zip(blocks, sizes, strict=True)])[free]
     sol = least_squares(residuals, x0, bounds=(lower, upper), x_scale="jac", max_nfev=max_nfev)
     # standard errors: the sandwich over windows (each window's residuals one cluster)
     jac = np.asarray(sol.jac).reshape(n_win, -1, len(x0))
@@ -219,7 +229,10 @@ def _stage(
     h_inv = np.linalg.pinv(np.einsum("wki,wkj->ij", jac, jac))
     g = np.einsum("wki,wk->wi", jac, r)
     cov = h_inv @ (g.T @ g) @ h_inv
-    se = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+    se = np.zeros(len(full0))
+    se[free] = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+    x_full = np.zeros(len(full0))
+    x_full[free] = sol.x
     final = run(with_x(sol.x))
     record = {
         "parameters": [b.name for b in blocks],
@@ -230,7 +243,7 @@ def _stage(
         "rms_end": [float(v) for v in np.sqrt(np.mean(final**2, axis=(0, 1)))],
     }
     errors = dict(zip([b.name for b in blocks], np.split(se, cuts), strict=True))
-    return with_x(sol.x), {"errors": errors}, record
+    return with_x(sol.x), {"errors": errors, "x": x_full, "se": se}, record
 
 
 def refine_output_error(
@@ -280,7 +293,21 @@ def refine_output_error(
     def run_rotation(q: GreyBoxParams) -> np.ndarray:
         return _errors(simulate(q, control_kind, columns, sims, n_steps, _TRANSLATION), _ROTATION)
 
-    refined, fit, record = _stage(params, _rotation_blocks(), run_rotation, budget)
+    blocks = _rotation_blocks()
+    refined, fit, record = _stage(params, blocks, run_rotation, budget)
+    # A term the windows do not determine (|value| < 2 standard errors: on a barely excited
+    # axis the damping runs away, 70-120/s on the simulator's yaw with errors as large) is
+    # held at zero, and the others refitted without it.
+    labels = [f"{b.name}[{k}]" for b in blocks for k in range(len(b.init))]
+    first_x, first_se = fit["x"], fit["se"]
+    held = np.abs(first_x) < SIGNIFICANCE * first_se
+    if held.any():
+        refined, fit, record = _stage(params, blocks, run_rotation, budget, free=~held)
+    record["held_at_zero"] = [
+        f"{label} (fitted {x:.3g} +- {e:.3g}: under {SIGNIFICANCE:g} standard errors)"
+        for label, x, e, h in zip(labels, first_x, first_se, held, strict=True)
+        if h
+    ]
     stderr = dict(params.stderr)
     stderr.update({name: fit["errors"][name].copy() for name in ("moment_offset", "rate_damping")})
     refined = refined.replace(stderr=stderr)

@@ -76,7 +76,7 @@ def test_output_error_learns_the_moment_the_commands_miss(fits) -> None:
     assert np.abs(hidden[:2]).max() > 0.3  # rad/s^2: the bias matters
     err = np.abs(output.moment_offset_ - hidden)
     assert np.all(err[:2] < 0.25 * np.abs(hidden[:2]).max()), (output.moment_offset_, hidden)
-    assert np.all(output.rate_damping_per_s_ >= 0.0)
+    assert np.all(output.rate_damping_per_s_ >= 0.0) and output.rate_damping_per_s_[2] == 0.0
     record = output.identification_["objective"]
     assert record["objective"] == "output error" and record["fitted"]["windows"] > 10
     assert equation.identification_["objective"]["objective"] == "equation error"

@@ -43,6 +43,11 @@ deviation, after a linear least-squares start. Standard errors are corrected for
 autocorrelated residuals by an effective sample size per residual channel (see
 `STDERR_METHOD`).
 
+With ``objective="output"`` (the default) the fit then adds ``alpha += b - D w``: a constant
+angular acceleration ``b`` and a rate damping ``D >= 0`` per axis, fitted on the error of
+simulated windows of the training flights (`sysid.models.greybox._output_error`), the
+equation-error coefficients held.
+
 The fitted values are one frozen record, `GreyBoxParams` (`sysid.models.greybox._state`), that
 the fits return and the model holds as ``params_``; its other concerns live beside it: which
 vehicle a fit starts from (`_vehicle`), the predictions of a record (`_predict`) and model.json

@@ -9,7 +9,8 @@ fits, by `scipy.optimize.least_squares` (trf, bounds), the error of simulated wi
 first row, the logged commands through the model's lag, RK4 as `sysid.validate.rollout`
 integrates, with the model's own `sysid.models.greybox._predict.derivative`, and the
 translational states following the log. Fitted: a constant angular acceleration per axis
-(``moment_offset``, rad/s^2) and a rate damping per axis (``rate_damping_per_s``, >= 0); the
+(``moment_offset``, rad/s^2) and a rate damping on roll and pitch (``rate_damping_per_s``,
+>= 0; yaw's held at 0, `_rotation_blocks` says why); the
 moment gains and the motor lag are held (`_rotation_blocks` says why). Residuals: the Euler
 angles (yaw wrapped) and the body rates at every step, each channel scaled by its root mean
 square at the start so that every channel weighs alike there. Standard errors of the two
@@ -178,10 +179,13 @@ def _rotation_blocks() -> list[_Block]:
     inf = np.inf
     blocks = [
         _Block("moment_offset", np.zeros(3), -inf, inf, lambda q, x: q.replace(moment_offset=x)),
-        # started off its bound: a solver started on a bound may not leave it
+        # Roll and pitch only, which tilt the thrust: started off its bound (a solver started
+        # on a bound may not leave it). On the simulator's barely excited yaw, whose drive is
+        # the rotors' drag torque, the damping ran to 70-200/s (significant on one format's
+        # flight) and the one-step yaw accelerations with it; yaw moves no position.
         _Block(
-            "rate_damping", np.full(3, 0.1), 0.0, inf,
-            lambda q, x: q.replace(rate_damping_per_s=x),
+            "rate_damping", np.full(2, 0.1), 0.0, inf,
+            lambda q, x: q.replace(rate_damping_per_s=np.append(x, 0.0)),
         ),
     ]  # fmt: skip
     return blocks
@@ -309,7 +313,8 @@ def refine_output_error(
         if h
     ]
     stderr = dict(params.stderr)
-    stderr.update({name: fit["errors"][name].copy() for name in ("moment_offset", "rate_damping")})
+    stderr["moment_offset"] = fit["errors"]["moment_offset"].copy()
+    stderr["rate_damping"] = np.append(fit["errors"]["rate_damping"], 0.0)
     refined = refined.replace(stderr=stderr)
     return refined, {
         "objective": "output error",

@@ -44,7 +44,7 @@ autocorrelated residuals by an effective sample size per residual channel (see
 `STDERR_METHOD`).
 
 With ``objective="output"`` (the default) the fit then adds ``alpha += b - D w``: a constant
-angular acceleration ``b`` and a rate damping ``D >= 0`` per axis, fitted on the error of
+angular acceleration ``b`` per axis and a rate damping ``D >= 0`` on roll and pitch, fitted on the error of
 simulated windows of the training flights (`sysid.models.greybox._output_error`), the
 equation-error coefficients held.
 
@@ -187,7 +187,7 @@ class GreyBox(DynamicsModel):
     objective
         Motor and wrench controls: ``"output"`` (the default) refines the equation-error fit
         by the error of simulated windows of ``output_window_s`` on the training flights,
-        adding a moment offset and a rate damping per axis
+        adding a moment offset per axis and a rate damping on roll and pitch
         (`sysid.models.greybox._output_error`; ``identification_["objective"]`` records it);
         ``"equation"`` keeps the equation-error fit alone.
     output_window_s

@@ -72,8 +72,9 @@ class GreyBoxParams:
         (a centre of mass off the geometry's, motors that differ); zeros unless the
         output-error fit (`sysid.models.greybox._output_error`) set it.
     rate_damping_per_s
-        Rate damping ``(3,)`` (1/s): ``-D w`` added to the angular acceleration (the
-        rotors' drag against the body's rotation); zeros unless the output-error fit set it.
+        Rate damping ``(3,)`` (1/s): ``-D w`` added to the angular acceleration (an effective
+        one, what a half-second prediction needs); zeros unless the output-error fit set it
+        (roll and pitch only).
     """
 
     vehicle: Vehicle

@@ -44,9 +44,9 @@ autocorrelated residuals by an effective sample size per residual channel (see
 `STDERR_METHOD`).
 
 With ``objective="output"`` (the default) the fit then adds ``alpha += b - D w``: a constant
-angular acceleration ``b`` per axis and a rate damping ``D >= 0`` on roll and pitch, fitted on the error of
-simulated windows of the training flights (`sysid.models.greybox._output_error`), the
-equation-error coefficients held.
+angular acceleration ``b`` per axis and a rate damping ``D >= 0`` on roll and pitch, fitted
+on the error of simulated windows of the training flights
+(`sysid.models.greybox._output_error`), the equation-error coefficients held.
 
 The fitted values are one frozen record, `GreyBoxParams` (`sysid.models.greybox._state`), that
 the fits return and the model holds as ``params_``; its other concerns live beside it: which

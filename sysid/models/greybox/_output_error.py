@@ -305,7 +305,11 @@ def refine_output_error(
     labels = [f"{b.name}[{k}]" for b in blocks for k in range(len(b.init))]
     first_x, first_se = fit["x"], fit["se"]
     held = np.abs(first_x) < SIGNIFICANCE * first_se
-    if held.any():
+    if held.all():  # nothing the windows determine: the equation-error fit as it was
+        record = {**record, "parameters": [], "rms_end": record["rms_start"]}
+        refined = params
+        fit = {"errors": {b.name: np.zeros(len(b.init)) for b in blocks}}
+    elif held.any():
         refined, fit, record = _stage(params, blocks, run_rotation, budget, free=~held)
     record["held_at_zero"] = [
         f"{label} (fitted {x:.3g} +- {e:.3g}: under {SIGNIFICANCE:g} standard errors)"

@@ -1,0 +1,331 @@
+"""Output-error refinement of a grey-box fit: the rotation over the next half second.
+
+The equation-error fit (`sysid.models.greybox._fit`) matches each sample's accelerations; an
+open-loop rollout integrates their errors twice, and on real flights the rotational states
+drift from the logged motor commands within a fraction of a second (ARCHITECTURE.md,
+"Grey-box: output error"). `refine_output_error` starts from the equation-error record and
+fits, by `scipy.optimize.least_squares` (trf, bounds), the error of simulated windows of
+``window_s`` on the training flights: disjoint windows, each from the logged state at its
+first row, the logged commands through the model's lag, RK4 as `sysid.validate.rollout`
+integrates, with the model's own `sysid.models.greybox._predict.derivative`, and the
+translational states following the log. Fitted: a constant angular acceleration per axis
+(``moment_offset``, rad/s^2) and a rate damping on roll and pitch (``rate_damping_per_s``,
+>= 0; yaw's held at 0, `_rotation_blocks` says why); the
+moment gains and the motor lag are held (`_rotation_blocks` says why). Residuals: the Euler
+angles (yaw wrapped) and the body rates at every step, each channel scaled by its root mean
+square at the start so that every channel weighs alike there. Standard errors of the two
+come from the output-error Jacobian with the residuals clustered by window
+(`OUTPUT_ERROR_STDERR`); the other coefficients keep the equation-error ones. A term within
+`SIGNIFICANCE` standard errors of zero is held at zero and the rest refitted (the record's
+``held_at_zero`` names them).
+
+A translational stage (thrust scale and offset, drag, tilt by the position and velocity
+error, the rotation following the log) was tried: on NanoBench it moved no coefficient by
+more than 1 % and cost a third of the fit's time, so it is not part of the fit.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from sysid.models.base import FlightArrays, apply_input_lag
+from sysid.models.greybox import _predict
+from sysid.models.greybox._state import GreyBoxParams
+
+OBJECTIVES = ("equation", "output")
+OUTPUT_WINDOW_S = 0.5  # NanoBench's longest horizon (50 steps at 100 Hz)
+OUTPUT_ERROR_STDERR = (
+    "output error (moment_offset, rate_damping): sandwich covariance "
+    "(J'J)^-1 (sum_w J_w' r_w r_w' J_w) (J'J)^-1 of the simulated windows' scaled residuals, "
+    "clustered by window (disjoint windows); the other coefficients keep their "
+    "equation-error standard errors"
+)
+MAX_NFEV_PER_STAGE = 40
+SIGNIFICANCE = 2.0  # standard errors a refined term must exceed to be kept
+_TRANSLATION, _ROTATION = slice(0, 6), slice(6, 12)
+
+
+@dataclass(frozen=True)
+class _Block:
+    """One block of a stage's parameter vector: name, start, bounds and how it sets the
+    record (``apply(params, values) -> params``)."""
+
+    name: str
+    init: np.ndarray
+    lower: float
+    upper: float
+    apply: Callable[[GreyBoxParams, np.ndarray], GreyBoxParams]
+
+
+@dataclass(frozen=True)
+class _Flight:
+    states: np.ndarray  # (n, 12)
+    inputs: np.ndarray  # (n, m), normalised, before the lag
+    starts: np.ndarray  # window starts
+    dt_s: float
+
+
+def window_starts(keep: np.ndarray, n_steps: int) -> np.ndarray:
+    """Starts of disjoint windows of `n_steps` steps whose rows (start to end) are all kept.
+
+    Parameters
+    ----------
+    keep
+        Rows kept for fitting ``(n,)``.
+    n_steps
+        Steps per window; a window spans ``n_steps + 1`` rows.
+    """
+    starts, k, n = [], 0, len(keep)
+    while k + n_steps < n:
+        if keep[k : k + n_steps + 1].all():
+            starts.append(k)
+            k += n_steps
+        else:
+            k += 1
+    return np.asarray(starts, dtype=int)
+
+
+def rates_explain_attitude(flights: Sequence[FlightArrays]) -> float:
+    """How much of the Euler angles' change the body rates explain: ``1 - |dE/dt - E(e) w|^2 /
+    |dE/dt|^2`` over the kept rows (yaw wrapped). Above 0 on flown trajectories; below 0 where
+    attitude and rates are independent signals (`sysid.sim.synthetic`), whose windows no
+    integration of the rates can follow, so an output-error fit of them means nothing.
+
+    Parameters
+    ----------
+    flights
+        The training flights' arrays.
+    """
+    from sysid.frames import euler_rate_matrix
+
+    num = den = 0.0
+    for f in flights:
+        e, w = f.states[:, 6:9], f.states[:, 9:12]
+        de = np.diff(e, axis=0)
+        de[:, 2] = (de[:, 2] + np.pi) % (2.0 * np.pi) - np.pi
+        de /= f.dt_s
+        mid = 0.5 * (e[1:] + e[:-1])
+        wm = 0.5 * (w[1:] + w[:-1])
+        kin = np.einsum("nij,nj->ni", euler_rate_matrix(mid[:, 0], mid[:, 1]), wm)
+        rows = f.keep[1:] & f.keep[:-1]
+        num += float(np.sum((de - kin)[rows] ** 2))
+        den += float(np.sum(de[rows] ** 2))
+    return 1.0 - num / den if den > 0 else -np.inf
+
+
+def simulate(
+    params: GreyBoxParams,
+    control_kind: str,
+    columns: Sequence[str],
+    flights: Sequence[_Flight],
+    n_steps: int,
+    follow: slice | None,
+) -> list[np.ndarray]:
+    """Per flight, the predicted states ``(n_steps, n_windows, 12)`` and the logged ones
+    beside them (``(2, n_steps, n_windows, 12)`` stacked); states in `follow` are reset to the
+    log after every step.
+    """
+    out = []
+    for f in flights:
+        u = apply_input_lag(f.inputs, f.dt_s, params.input_lag_s)
+        s = f.states[f.starts].copy()
+        pred = np.empty((n_steps, len(f.starts), 12))
+        dt = f.dt_s
+        with np.errstate(all="ignore"):
+            for h in range(n_steps):
+                i = f.starts + h
+                u0, u1 = u[i], u[i + 1]
+                um = 0.5 * (u0 + u1)
+
+                def d(x: np.ndarray, v: np.ndarray) -> np.ndarray:
+                    return _predict.derivative(params, control_kind, columns, x, v)
+
+                k1 = d(s, u0)
+                k2 = d(s + 0.5 * dt * k1, um)
+                k3 = d(s + 0.5 * dt * k2, um)
+                k4 = d(s + dt * k3, u1)
+                s = s + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+                if follow is not None:
+                    s[:, follow] = f.states[i + 1, follow]
+                pred[h] = s
+        logged = np.stack([f.states[f.starts + h + 1] for h in range(n_steps)])
+        out.append(np.stack([pred, logged]))
+    return out
+
+
+def _errors(runs: list[np.ndarray], block: slice) -> np.ndarray:
+    """Prediction minus log ``(n_windows, n_steps, 6)`` of the state `block` (yaw wrapped)."""
+    parts = []
+    for run in runs:
+        e = run[0][:, :, block] - run[1][:, :, block]
+        if block == _ROTATION:
+            e[:, :, 2] = (e[:, :, 2] + np.pi) % (2.0 * np.pi) - np.pi
+        parts.append(np.transpose(e, (1, 0, 2)))
+    e = np.concatenate(parts)
+    return np.where(np.isfinite(e), e, 1e3)  # a diverged window: large, finite
+
+
+def _rotation_blocks() -> list[_Block]:
+    # The moment gains and the motor lag stay the equation-error fit's (unbiased there: the
+    # differentiator is matched). Fitted by output error on NanoBench, the gains shrank to
+    # zero (or the lag grew to its 0.5 s bound) and the damping to 12-17/s: a rollout's best
+    # guess where the commands' moments are poorly known, not the vehicle's inertia or its
+    # motors, which `sysid tune`, `sysid export` and the translation read from them.
+    inf = np.inf
+    blocks = [
+        _Block("moment_offset", np.zeros(3), -inf, inf, lambda q, x: q.replace(moment_offset=x)),
+        # Roll and pitch only, which tilt the thrust: started off its bound (a solver started
+        # on a bound may not leave it). On the simulator's barely excited yaw, whose drive is
+        # the rotors' drag torque, the damping ran to 70-200/s (significant on one format's
+        # flight) and the one-step yaw accelerations with it; yaw moves no position.
+        _Block(
+            "rate_damping", np.full(2, 0.1), 0.0, inf,
+            lambda q, x: q.replace(rate_damping_per_s=np.append(x, 0.0)),
+        ),
+    ]  # fmt: skip
+    return blocks
+
+
+def _stage(
+    p: GreyBoxParams,
+    blocks: list[_Block],
+    run: Callable[[GreyBoxParams], np.ndarray],
+    max_nfev: int,
+    free: np.ndarray | None = None,
+) -> tuple[GreyBoxParams, dict[str, Any], dict[str, Any]]:
+    """Fit `blocks` on the residuals of `run` (errors ``(n_windows, n_steps, 6)``): the new
+    record, the standard errors by block (in the block's own terms; 0 where held) and the
+    stage's record. `free` marks the entries fitted; the others are held at 0 (the value
+    that leaves a term out)."""
+    sizes = [len(b.init) for b in blocks]
+    cuts = np.cumsum(sizes)[:-1]
+    full0 = np.concatenate([b.init for b in blocks])
+    free = np.ones(len(full0), dtype=bool) if free is None else np.asarray(free, dtype=bool)
+
+    def with_x(x_free: np.ndarray) -> GreyBoxParams:
+        x = np.zeros(len(full0))
+        x[free] = x_free
+        q = p
+        for b, part in zip(blocks, np.split(x, cuts), strict=True):
+            q = b.apply(q, part)
+        return q
+
+    x0 = full0[free]
+    start = run(with_x(x0))
+    scale = np.sqrt(np.mean(start**2, axis=(0, 1)))
+    scale = np.where(scale > 1e-12, scale, 1.0)
+    n_win = start.shape[0]
+
+    def residuals(x: np.ndarray) -> np.ndarray:
+        return (run(with_x(x)) / scale).ravel()
+
+    lower = np.concatenate([np.full(n, b.lower) for b, n in zip(blocks, sizes, strict=True)])[free]
+    upper = np.concatenate([np.full(n, b.upper) for b, n in zip(blocks, sizes, strict=True)])[free]
+    sol = least_squares(residuals, x0, bounds=(lower, upper), x_scale="jac", max_nfev=max_nfev)
+    # standard errors: the sandwich over windows (each window's residuals one cluster)
+    jac = np.asarray(sol.jac).reshape(n_win, -1, len(x0))
+    r = np.asarray(sol.fun).reshape(n_win, -1)
+    h_inv = np.linalg.pinv(np.einsum("wki,wkj->ij", jac, jac))
+    g = np.einsum("wki,wk->wi", jac, r)
+    cov = h_inv @ (g.T @ g) @ h_inv
+    se = np.zeros(len(full0))
+    se[free] = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+    x_full = np.zeros(len(full0))
+    x_full[free] = sol.x
+    final = run(with_x(sol.x))
+    record = {
+        "parameters": [b.name for b in blocks],
+        "windows": int(n_win),
+        "evaluations": int(sol.nfev),
+        "converged": bool(sol.status > 0),
+        "rms_start": [float(v) for v in np.sqrt(np.mean(start**2, axis=(0, 1)))],
+        "rms_end": [float(v) for v in np.sqrt(np.mean(final**2, axis=(0, 1)))],
+    }
+    errors = dict(zip([b.name for b in blocks], np.split(se, cuts), strict=True))
+    return with_x(sol.x), {"errors": errors, "x": x_full, "se": se}, record
+
+
+def refine_output_error(
+    params: GreyBoxParams,
+    control_kind: str,
+    columns: Sequence[str],
+    flights: Sequence[FlightArrays],
+    window_s: float = OUTPUT_WINDOW_S,
+    max_nfev: int | None = None,
+) -> tuple[GreyBoxParams, dict[str, Any]]:
+    """The record refined by output error (module docstring), and what the refinement did.
+
+    Parameters
+    ----------
+    params
+        The equation-error fit's record (motor or wrench controls).
+    control_kind
+        ``motors``, ``wrench_si`` or ``wrench_normalised``.
+    columns
+        The model's input columns, in order.
+    flights
+        The training flights' arrays (inputs normalised, before the lag; rows to keep).
+    window_s
+        Length of each simulated window (s).
+    max_nfev
+        Residual evaluations per stage (None: `MAX_NFEV_PER_STAGE`).
+    """
+    dt_s = flights[0].dt_s
+    n_steps = max(1, round(window_s / dt_s))
+    sims = [_Flight(f.states, f.inputs, window_starts(f.keep, n_steps), f.dt_s) for f in flights]
+    sims = [f for f in sims if len(f.starts)]
+    explained = rates_explain_attitude(flights)
+    if explained <= 0.0:
+        return params, {
+            "objective": "equation error",
+            "why": f"the body rates explain none of the attitude's change (R^2 {explained:.2f}):"
+            " the flights are no trajectories to simulate; output-error refinement skipped",
+        }
+    if not sims:
+        return params, {
+            "objective": "equation error",
+            "why": f"no training stretch of {window_s:g} s without a left-out row: output-error "
+            "refinement skipped",
+        }
+    budget = max_nfev or MAX_NFEV_PER_STAGE
+
+    def run_rotation(q: GreyBoxParams) -> np.ndarray:
+        return _errors(simulate(q, control_kind, columns, sims, n_steps, _TRANSLATION), _ROTATION)
+
+    blocks = _rotation_blocks()
+    refined, fit, record = _stage(params, blocks, run_rotation, budget)
+    # A term the windows do not determine (|value| < 2 standard errors: on a barely excited
+    # axis the damping runs away, 70-120/s on the simulator's yaw with errors as large) is
+    # held at zero, and the others refitted without it.
+    labels = [f"{b.name}[{k}]" for b in blocks for k in range(len(b.init))]
+    first_x, first_se = fit["x"], fit["se"]
+    held = np.abs(first_x) < SIGNIFICANCE * first_se
+    if held.all():  # nothing the windows determine: the equation-error fit as it was
+        record = {**record, "parameters": [], "rms_end": record["rms_start"]}
+        refined = params
+        fit = {"errors": {b.name: np.zeros(len(b.init)) for b in blocks}}
+    elif held.any():
+        refined, fit, record = _stage(params, blocks, run_rotation, budget, free=~held)
+    record["held_at_zero"] = [
+        f"{label} (fitted {x:.3g} +- {e:.3g}: under {SIGNIFICANCE:g} standard errors)"
+        for label, x, e, h in zip(labels, first_x, first_se, held, strict=True)
+        if h
+    ]
+    stderr = dict(params.stderr)
+    stderr["moment_offset"] = fit["errors"]["moment_offset"].copy()
+    stderr["rate_damping"] = np.append(fit["errors"]["rate_damping"], 0.0)
+    refined = refined.replace(stderr=stderr)
+    return refined, {
+        "objective": "output error",
+        "window_s": n_steps * dt_s,
+        "rates_explain_attitude": explained,
+        "fitted": record,
+        "residuals": "roll, pitch, yaw (rad), wx, wy, wz (rad/s): root mean square over every "
+        "step of every window, the translational states following the log",
+        "stderr_method": OUTPUT_ERROR_STDERR,
+    }

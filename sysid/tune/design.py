@@ -393,6 +393,14 @@ def tune_model(
         "the autopilot's outputs are taken to span the vehicle's command range",
         *(v["why"] for v in lin.values() if v["differs"]),
     ]
+    damping = np.asarray(grey.params_.rate_damping_per_s, dtype=float)
+    if np.any(damping) or np.any(grey.params_.moment_offset):
+        # effective terms of the grey-box's half-second prediction (ARCHITECTURE.md, "Grey-box:
+        # output error"), not rotor physics: a rate loop's integrator takes the offset
+        notes.append(
+            "left out of the plant: the output-error fit's rate damping "
+            f"({', '.join(f'{d:.3g}' for d in damping)} /s) and moment offset"
+        )
     if autopilot == "px4":
         notes.append("MC_*RATE_K = 1: P, I and D are the parallel gains")
     return TuneResult(tuned, axes, step_deg_s, lin, notes)

@@ -283,6 +283,15 @@ def vehicle_quantities(
     else:
         band_t = (0.2, 0.9, False)
         notes.append("the model records no flown band (fitted before sysid kept it): 0.2-0.9")
+    damping = np.asarray(params.rate_damping_per_s, dtype=float)
+    if np.any(damping) or np.any(params.moment_offset):
+        # effective terms of the half-second prediction (ARCHITECTURE.md, "Grey-box: output
+        # error"); no format here has a rate damping or a constant moment
+        notes.append(
+            "not written: the output-error fit's rate damping "
+            f"({', '.join(f'{d:.3g}' for d in damping)} /s) and moment offset "
+            f"({', '.join(f'{o:.3g}' for o in params.moment_offset)} rad/s^2)"
+        )
     for item in ident.get("not_identified", []) or []:
         notes.append(f"not identified: {item}")
     return VehicleQuantities(

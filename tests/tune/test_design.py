@@ -69,3 +69,22 @@ def test_a_greybox_wind_is_tuned_on_the_grey_box_it_holds(truth_model):
     wind.base_ = truth_model  # what fit sets: the still-air grey-box inside
     same = tune_model(wind, "px4").axes[0].gains
     assert same == tune_model(truth_model, "px4").axes[0].gains
+
+
+def test_the_output_error_terms_are_left_out_of_the_plant_and_said(truth_model):
+    # the rate damping and moment offset are effective terms of a half-second prediction
+    # (ARCHITECTURE.md, "Grey-box: output error"), not the rotor physics a rate loop acts on
+    from dataclasses import replace
+
+    model = truth_greybox()
+    model.params_ = replace(
+        model.params_,
+        rate_damping_per_s=np.array([17.0, 18.0, 0.0]),
+        moment_offset=np.array([0.5, -0.4, 0.0]),
+    )
+    result = tune_model(model, "px4")
+    # the same plant, up to the hover the offset moves (its torque cancelled by the motors)
+    same = tune_model(truth_model, "px4").axes[0].gains
+    assert result.axes[0].gains.p == pytest.approx(same.p, rel=0.01)
+    assert any("left out of the plant" in n and "17, 18, 0 /s" in n for n in result.notes)
+    assert not any("left out" in n for n in tune_model(truth_model, "px4").notes)

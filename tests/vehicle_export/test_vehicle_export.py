@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 
 from sysid.cli import main
 from sysid.dataset import read_datasets
@@ -276,3 +277,19 @@ def test_export_help_lists_the_set_keys_of_each_format() -> None:
     for fmt, keys in SET_KEYS.items():
         part = re.search(rf"{fmt}: ([^;]*)", SET_HELP).group(1)
         assert [k.strip() for k in part.split(",")] == list(keys), fmt
+
+
+def test_the_output_error_terms_are_not_written_and_the_export_says_so(flow) -> None:
+    from dataclasses import replace
+
+    d = flow["dir"]
+    model = load_model(d / "model")
+    model.params_ = replace(
+        model.params_,
+        rate_damping_per_s=np.array([17.0, 18.0, 0.0]),
+        moment_offset=np.array([0.5, -0.4, 0.0]),
+    )
+    model.save(d / "damped")
+    _run("export", str(d / "damped"), "--format", "yaml", "-o", str(d / "damped.yaml"))
+    notes = yaml.safe_load((d / "damped.yaml").read_text())["notes"]
+    assert any("not written" in n and "17, 18, 0 /s" in n for n in notes), notes

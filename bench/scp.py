@@ -196,8 +196,13 @@ def casadi_dynamics(ca, model: GreyBox):  # noqa: ANN001, ANN201 - casadi is opt
             a = a + model.vbat_offset_ * (vbat - model.vbat_ref_v_)
     geometry = ca.DM(_geometry(vehicle))
     thrust = ca.sum1(a)
-    alpha = ca.DM(model.moment_gain_) * (geometry @ a)
     v, w = s[3:6], s[9:12]
+    # the output-error fit's terms, as sysid.models.greybox._predict.derivative adds them
+    alpha = (
+        ca.DM(model.moment_gain_) * (geometry @ a)
+        + ca.DM(model.moment_offset_)
+        - ca.DM(model.rate_damping_per_s_) * w
+    )
     roll, pitch, yaw = s[6], s[7], s[8]
     cr, sr, cp, sp, cy, sy = (
         ca.cos(roll),

@@ -451,6 +451,9 @@ class DynamicsModel(ABC):
     input_lag_s_: np.ndarray | None = None
     # `sysid.models.controlspace.normalisation_record`; None: a legacy model on raw commands
     control_normalisation_: dict[str, Any] | None = None
+    # hyperparameters added since folders were first written, with the value that reproduces
+    # how a folder written without them was fitted (its record does not name them)
+    legacy_hyperparameters: ClassVar[dict[str, Any]] = {}
 
     # -- hyperparameters --------------------------------------------------------------
     def get_params(self) -> dict[str, Any]:
@@ -649,7 +652,10 @@ class DynamicsModel(ABC):
                 f"{Path(path) / MODEL_FILE}: family is {record['family']!r}, not {cls.name!r}; "
                 "load it with sysid.models.load_model(path)"
             )
-        model = cls(**record.get("hyperparameters", {}))
+        given = record.get("hyperparameters", {})
+        accepted = inspect.signature(cls.__init__).parameters
+        legacy = {k: v for k, v in cls.legacy_hyperparameters.items() if k in accepted}
+        model = cls(**{**legacy, **given})
         model.input_columns_ = tuple(record["input_columns"])
         model.control_kind_ = record["control_kind"]
         lag = record.get("input_lag_s")

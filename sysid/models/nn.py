@@ -93,6 +93,8 @@ class NetworkModel(DynamicsModel, SmoothedJacobians):
     net reads); `HybridModel` adds a physics part through `_base_derivative`.
     """
 
+    legacy_hyperparameters: ClassVar[dict[str, Any]] = {"rollout_steps": 0}  # before issue 21
+
     hidden_default: ClassVar[tuple[int, ...]] = (100,)
     kinds: ClassVar[tuple[str, ...]] = NETWORK_KINDS
     # `_torch_derivative` holds the kinematics of `assemble` beside the nets (`HybridModel`:

@@ -59,7 +59,7 @@ from __future__ import annotations
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import replace
-from typing import Any, Self
+from typing import Any, ClassVar, Self
 
 import numpy as np
 
@@ -172,7 +172,8 @@ class GreyBox(DynamicsModel):
     skip_saturated
         Leave out samples flagged ``saturated`` from the fit.
     max_nfev
-        Limit on residual evaluations of the nonlinear fit (None: scipy's default).
+        Limit on residual evaluations of the nonlinear fit and of each output-error stage
+        (None: scipy's default for the first, 40 for the second).
     angular_targets
         What the angular accelerations are fitted to (motor and wrench controls):
         ``"dataset"``, the dataset's ``d_wx .. d_wz``, against the predictions passed through
@@ -193,6 +194,8 @@ class GreyBox(DynamicsModel):
     output_window_s
         Length of the simulated windows of the output-error fit (s).
     """
+
+    legacy_hyperparameters: ClassVar[dict[str, Any]] = {"objective": "equation"}  # before issue 21
 
     name = "greybox"
     kinds = (*KINDS, ATTITUDE_KIND)  # attitude setpoints: `sysid.models.greybox._attitude`
@@ -688,8 +691,10 @@ class GreyBox(DynamicsModel):
     def hover_input(self) -> np.ndarray:
         """Lagged input ``(m,)`` that holds the vehicle level and still (zero moments).
 
-        For motors: the commands of equal thrusts (zero moments) whose sum balances gravity,
-        each from its motor's efficiency; ``vbat`` at its reference value. A thrust tilt
+        For motors: the commands whose thrusts balance gravity and whose moments cancel the
+        output-error fit's moment offset (equal thrusts without one), each from its motor's
+        efficiency; ``vbat`` at its reference value. For wrenches: the collective that
+        balances gravity and the moment commands that cancel the offset. A thrust tilt
         (`thrust_tilt`) is ignored: level holding then needs the attitude that cancels it.
         """
         p = self._fitted_params()

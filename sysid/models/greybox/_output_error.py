@@ -6,8 +6,9 @@ drift from the logged motor commands within a fraction of a second (ARCHITECTURE
 "Grey-box: output error"). `refine_output_error` starts from the equation-error record and
 fits, by `scipy.optimize.least_squares` (trf, bounds), the error of simulated windows of
 ``window_s`` on the training flights: disjoint windows, each from the logged state at its
-first row, the logged commands through the model's lag, RK4 as `sysid.validate.rollout`
-integrates, with the model's own `sysid.models.greybox._predict.derivative`, and the
+first row, the logged commands through the model's lag, RK4 (`sysid validate --integrator
+rk4`, as `bench/accuracy.py` scores; validate's default is Euler), with the model's own
+`sysid.models.greybox._predict.derivative`, and the
 translational states following the log. Fitted: a constant angular acceleration per axis
 (``moment_offset``, rad/s^2) and a rate damping on roll and pitch (``rate_damping_per_s``,
 >= 0; yaw's held at 0, `_rotation_blocks` says why); the
@@ -316,9 +317,13 @@ def refine_output_error(
         for label, x, e, h in zip(labels, first_x, first_se, held, strict=True)
         if h
     ]
+    # a term held at zero keeps the standard error it was found within, not a perfect 0 +- 0
+    cuts = np.cumsum([len(b.init) for b in blocks])[:-1]
+    held_parts = np.split(np.where(held, first_se, 0.0), cuts)
+    held_se = dict(zip([b.name for b in blocks], held_parts, strict=True))
     stderr = dict(params.stderr)
-    stderr["moment_offset"] = fit["errors"]["moment_offset"].copy()
-    stderr["rate_damping"] = np.append(fit["errors"]["rate_damping"], 0.0)
+    stderr["moment_offset"] = fit["errors"]["moment_offset"] + held_se["moment_offset"]
+    stderr["rate_damping"] = np.append(fit["errors"]["rate_damping"] + held_se["rate_damping"], 0.0)
     refined = refined.replace(stderr=stderr)
     return refined, {
         "objective": "output error",
@@ -327,5 +332,6 @@ def refine_output_error(
         "fitted": record,
         "residuals": "roll, pitch, yaw (rad), wx, wy, wz (rad/s): root mean square over every "
         "step of every window, the translational states following the log",
-        "stderr_method": OUTPUT_ERROR_STDERR,
+        "stderr_method": OUTPUT_ERROR_STDERR
+        + ("; terms held at zero keep the first stage's" if held.any() else ""),
     }

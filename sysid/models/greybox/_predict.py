@@ -274,6 +274,10 @@ def hover_input(p: GreyBoxParams, control_kind: str, columns: Sequence[str]) -> 
     u = np.zeros(m)
     if control_kind != "motors":
         u[0] = (GRAVITY_M_S2 - p.accel_ext_m_s2[2]) / p.collective_gain
+        # alpha = G u[1:4] + offset: the moment commands that cancel the offset
+        gain = np.asarray(p.moment_gain, dtype=float)
+        offset = np.asarray(p.moment_offset, dtype=float)
+        u[1:4] = np.divide(-offset, gain, out=np.zeros(3), where=gain != 0)
         return u
     if "vbat" in columns:
         u[columns.index("vbat")] = p.vbat_ref_v

@@ -86,4 +86,5 @@ def test_fit_reports_epochs_with_the_validation_loss(fitted, monkeypatch):
         fit_models(train, model="nn-bansal", out_dir=fitted / "nn", params=params, events=view)
     text = buffer.getvalue()
     assert "epoch nn-bansal" in text and "3/3" in text and "val_loss" in text
+    assert "rollout nn-bansal" in text  # the multi-step stage counts its own epochs
     assert "fit nn-bansal" in text

@@ -244,6 +244,9 @@ class EarlyStopping:
         Epochs without a relative improvement of `min_improvement` before stopping.
     min_improvement
         Relative decrease of the validation loss that counts as an improvement.
+    stage
+        The progress events' stage: ``epoch`` for one-step training, ``rollout`` for the
+        multi-step stage, so that each has its own count.
     """
 
     def __init__(
@@ -254,8 +257,9 @@ class EarlyStopping:
         max_epochs: int,
         patience: int,
         min_improvement: float,
+        stage: str = "epoch",
     ) -> None:
-        self.net, self.curve = net, curve
+        self.net, self.curve, self.stage = net, curve, stage
         self.max_epochs, self.patience, self.min_improvement = max_epochs, patience, min_improvement
         self.best, self.since_best = math.inf, 0
         self.best_state = self._state()
@@ -282,7 +286,7 @@ class EarlyStopping:
         reporter = _EPOCH_PROGRESS.get()
         if reporter is not None:
             losses = {"train_loss": train_loss, "val_loss": val_loss}
-            emit(reporter[0], "epoch", reporter[1], "ran", epoch, self.max_epochs, losses)
+            emit(reporter[0], self.stage, reporter[1], "ran", epoch, self.max_epochs, losses)
         if not math.isfinite(train_loss):
             curve.stopped = f"non-finite loss at epoch {epoch}"
             return True
@@ -502,6 +506,7 @@ def train_rollout(
             max_epochs=config.max_epochs,
             patience=config.patience,
             min_improvement=config.min_improvement,
+            stage="rollout",
         )
         first = val_loss()
         stopping.should_stop(0, first, first)

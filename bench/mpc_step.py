@@ -216,9 +216,7 @@ NETWORKS = ("nn-bansal", "nn-deep", "hybrid", "nn-adaptive")
 NETWORK_FLY_S = 20.0  # sysid control's default duration
 PERIOD_S = 1.0 / RATE_HZ
 GUSTY_M_S = 12.1
-# The README's calm training flights ("Flying the networks" under `sysid control`): chirps
-# (axis -> magnitude, deg/s or throttle) over 0.2-5 Hz and a figure eight with a yaw sine.
-CHIRPS = {"roll": 120.0, "pitch": 120.0, "yaw": 20.0, "thrust": 0.05}
+# the README's calm training flights (`sysid.sim.export.calm_training_requests`)
 TRAIN_S = 40.0
 MOTOR_LAG_S = 0.03  # generic_x's motor time constant, for the networks without physics
 
@@ -227,27 +225,9 @@ def calm_flights(folder: Path) -> list:
     """The README's calm training flights, simulated as CSV logs and ingested (as `sysid
     simulate` and `sysid ingest` do)."""
     from sysid.ingest import IngestOptions, ingest_log
-    from sysid.sim.export import SimulateRequest, simulate_log
+    from sysid.sim.export import calm_training_requests, simulate_log
 
-    requests = [
-        SimulateRequest(
-            output=folder / f"chirp_{axis}.csv",
-            trajectory="chirp",
-            duration_s=TRAIN_S,
-            seed=1,
-            trajectory_params={"axis": axis, "band_hz": (0.2, 5.0), "magnitude": magnitude},
-        )  # fmt: skip
-        for axis, magnitude in CHIRPS.items()
-    ]
-    requests.append(
-        SimulateRequest(
-            output=folder / "figure8.csv",
-            trajectory="figure8",
-            duration_s=TRAIN_S,
-            seed=1,
-            trajectory_params={"yaw_amplitude_rad": 1.0, "yaw_period_s": 4.0},
-        )  # fmt: skip
-    )
+    requests = calm_training_requests(folder, TRAIN_S)
     return [ds for r in requests for ds in ingest_log(simulate_log(r), IngestOptions()).datasets]
 
 

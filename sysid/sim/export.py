@@ -361,3 +361,42 @@ def simulate_log(request: SimulateRequest) -> Path:
         csv_layout=layout,
         dataflash_layout=request.dataflash_layout,
     )
+
+
+# The calm training flights under which MPC flies every network family in wind (README,
+# "Flying the networks"): chirps (axis -> magnitude, deg/s on the rate axes, throttle on
+# thrust) over 0.2-5 Hz, whose 120 deg/s tilt the vehicle past the 0.34 rad a 12.1 m/s wind
+# holds, and a figure eight with a yaw sine.
+CALM_CHIRPS = {"roll": 120.0, "pitch": 120.0, "yaw": 20.0, "thrust": 0.05}
+
+
+def calm_training_requests(folder: Path, duration_s: float) -> list[SimulateRequest]:
+    """The CSV logs of the calm training flights (`CALM_CHIRPS` and a yawing figure eight).
+
+    Parameters
+    ----------
+    folder
+        Where the logs are written.
+    duration_s
+        Length of each flight (s).
+    """
+    requests = [
+        SimulateRequest(
+            output=Path(folder) / f"chirp_{axis}.csv",
+            trajectory="chirp",
+            duration_s=duration_s,
+            seed=1,
+            trajectory_params={"axis": axis, "band_hz": (0.2, 5.0), "magnitude": magnitude},
+        )  # fmt: skip
+        for axis, magnitude in CALM_CHIRPS.items()
+    ]
+    requests.append(
+        SimulateRequest(
+            output=Path(folder) / "figure8.csv",
+            trajectory="figure8",
+            duration_s=duration_s,
+            seed=1,
+            trajectory_params={"yaw_amplitude_rad": 1.0, "yaw_period_s": 4.0},
+        )  # fmt: skip
+    )
+    return requests

@@ -21,7 +21,7 @@ import pytest
 from sysid.control import fly
 from sysid.ingest import IngestOptions, ingest_log
 from sysid.models import ALL_MODELS
-from sysid.sim.export import SimulateRequest, simulate_log
+from sysid.sim.export import calm_training_requests, simulate_log
 from sysid.sim.wind import WindConfig
 from sysid.vehicles import load_vehicle
 
@@ -29,33 +29,12 @@ PERIOD_S = 0.02  # 50 Hz
 NETWORKS = ("nn-bansal", "nn-deep", "hybrid", "nn-adaptive")
 FLY_S = 10.0
 GUSTY_M_S = 12.1
-# chirp axis -> magnitude (deg/s on the rate axes, throttle on thrust): 120 deg/s tilts the
-# vehicle by up to 0.47 rad, past the 0.34 rad it holds against 12.1 m/s of wind.
-CHIRPS = {"roll": 120.0, "pitch": 120.0, "yaw": 20.0, "thrust": 0.05}
 MOTOR_LAG_S = 0.03  # generic_x's motor time constant
 
 
 def calm_flights(folder, duration_s: float = 30.0) -> list:
     """The README's calm training flights, simulated as CSV logs and ingested."""
-    requests = [
-        SimulateRequest(
-            output=folder / f"chirp_{axis}.csv",
-            trajectory="chirp",
-            duration_s=duration_s,
-            seed=1,
-            trajectory_params={"axis": axis, "band_hz": (0.2, 5.0), "magnitude": magnitude},
-        )  # fmt: skip
-        for axis, magnitude in CHIRPS.items()
-    ]
-    requests.append(
-        SimulateRequest(
-            output=folder / "figure8.csv",
-            trajectory="figure8",
-            duration_s=duration_s,
-            seed=1,
-            trajectory_params={"yaw_amplitude_rad": 1.0, "yaw_period_s": 4.0},
-        )  # fmt: skip
-    )
+    requests = calm_training_requests(folder, duration_s)
     return [ds for r in requests for ds in ingest_log(simulate_log(r), IngestOptions()).datasets]
 
 

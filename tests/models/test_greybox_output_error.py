@@ -8,8 +8,9 @@ import pytest
 
 from sysid.dataset import DERIVATIVE_COLUMNS, FlightDataset
 from sysid.models import GreyBox, load_model, model_inputs
+from sysid.models.base import FlightArrays
 from sysid.models.greybox import motor_geometry
-from sysid.models.greybox._output_error import window_starts
+from sysid.models.greybox._output_error import _Windows, window_starts
 from sysid.sim import BatteryConfig, SimConfig, simulate
 from sysid.validate.rollout import rollout_errors
 from sysid.vehicles import load_vehicle
@@ -62,6 +63,26 @@ def test_window_starts_are_disjoint_and_skip_left_out_rows() -> None:
     assert window_starts(keep, 5).tolist() == [0, 5, 13, 18, 23]
 
 
+def test_the_window_budget_spreads_over_every_flight() -> None:
+    def flight(n: int, offset: float) -> FlightArrays:
+        states = offset + np.arange(n, dtype=float)[:, None] * np.ones((1, 12))
+        keep = np.ones(n, dtype=bool)
+        return FlightArrays("f", 0.01, states, np.zeros((n, 4)), states, keep)
+
+    flights = [flight(101, 0.0), flight(51, 1000.0), flight(201, 2000.0)]  # 20, 10, 40 windows
+    every = _Windows.of(flights, 5, max_windows=1000)
+    assert every.n_windows == every.n_available == 70
+    some = _Windows.of(flights, 5, max_windows=7)
+    assert some.n_windows == 7 and some.n_available == 70
+    firsts = some.logged[0, :, 0]
+    assert [int(np.sum((firsts >= a) & (firsts < a + 1000))) for a in (0, 1000, 2000)] == [2, 1, 4]
+    # each kept window is the logged rows from its start, as without the budget
+    np.testing.assert_array_equal(
+        some.logged[:, :, 0] - firsts, np.arange(6.0)[:, None] + 0 * firsts
+    )
+    assert _Windows.of([flight(4, 0.0)], 5, max_windows=7) is None
+
+
 def test_output_error_learns_the_moment_the_commands_miss(fits) -> None:
     equation, output, held_out = fits
     # the constant moment the bias hides: what the equation-error model predicts from the
@@ -79,6 +100,7 @@ def test_output_error_learns_the_moment_the_commands_miss(fits) -> None:
     assert np.all(output.rate_damping_per_s_ >= 0.0) and output.rate_damping_per_s_[2] == 0.0
     record = output.identification_["objective"]
     assert record["objective"] == "output error" and record["fitted"]["windows"] > 10
+    assert record["fitted"]["windows_available"] == record["fitted"]["windows"]
     assert equation.identification_["objective"]["objective"] == "equation error"
     assert np.all(np.isfinite(output.stderr_["moment_offset"]))
     # and it predicts the held-out flight's rotation better half a second ahead

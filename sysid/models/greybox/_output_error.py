@@ -5,7 +5,8 @@ open-loop rollout integrates their errors twice, and on real flights the rotatio
 drift from the logged motor commands within a fraction of a second (ARCHITECTURE.md,
 "Grey-box: output error"). `refine_output_error` starts from the equation-error record and
 fits, by `scipy.optimize.least_squares` (trf, bounds), the error of simulated windows of
-``window_s`` on the training flights: disjoint windows, each from the logged state at its
+``window_s`` on the training flights: disjoint windows (at most `MAX_WINDOWS`, spread
+evenly over the flights, all simulated in one batch), each from the logged state at its
 first row, the logged commands through the model's lag, RK4 (`sysid validate --integrator
 rk4`, as `bench/accuracy.py` scores; validate's default is Euler), with the model's own
 `sysid.models.greybox._predict.derivative`, and the
@@ -47,6 +48,10 @@ OUTPUT_ERROR_STDERR = (
     "equation-error standard errors"
 )
 MAX_NFEV_PER_STAGE = 40
+# A compute budget, as the networks' rollout stage has: five terms from 1024 windows of 50
+# steps are 300 000 residuals, and the fit's time stays flat in the data. The NanoBench
+# training sets of `bench/accuracy.py` have 850 windows, all of them used.
+MAX_WINDOWS = 1024
 SIGNIFICANCE = 2.0  # standard errors a refined term must exceed to be kept
 _TRANSLATION, _ROTATION = slice(0, 6), slice(6, 12)
 
@@ -64,11 +69,41 @@ class _Block:
 
 
 @dataclass(frozen=True)
-class _Flight:
-    states: np.ndarray  # (n, 12)
-    inputs: np.ndarray  # (n, m), normalised, before the lag
-    starts: np.ndarray  # window starts
+class _Windows:
+    """Every window of every training flight, stacked so that one integration runs them all
+    (a call per flight left the derivative's per-call overhead to dominate)."""
+
+    logged: np.ndarray  # (n_steps + 1, n_windows, 12): the logged states along each window
+    inputs: list[np.ndarray]  # per flight (n, m), normalised, before the lag
+    rows: list[np.ndarray]  # per flight (n_steps + 1, its windows): the rows of its windows
     dt_s: float
+    n_available: int  # windows the flights hold, before the budget
+
+    @classmethod
+    def of(cls, flights: Sequence[FlightArrays], n_steps: int, max_windows: int) -> _Windows | None:
+        per_flight = [window_starts(f.keep, n_steps) for f in flights]
+        n_total = sum(len(starts) for starts in per_flight)
+        if n_total > max_windows:  # spread over every flight, in flight order
+            chosen = np.unique(np.linspace(0, n_total - 1, max_windows).round().astype(int))
+            first = np.cumsum([0, *(len(starts) for starts in per_flight)])
+            per_flight = [
+                starts[chosen[(chosen >= a) & (chosen < b)] - a]
+                for starts, a, b in zip(per_flight, first[:-1], first[1:], strict=True)
+            ]
+        inputs, rows, logged = [], [], []
+        for f, starts in zip(flights, per_flight, strict=True):
+            if len(starts):
+                r = starts[None, :] + np.arange(n_steps + 1)[:, None]
+                inputs.append(f.inputs)
+                rows.append(r)
+                logged.append(f.states[r])
+        if not rows:
+            return None
+        return cls(np.concatenate(logged, axis=1), inputs, rows, flights[0].dt_s, n_total)
+
+    @property
+    def n_windows(self) -> int:
+        return self.logged.shape[1]
 
 
 def window_starts(keep: np.ndarray, n_steps: int) -> np.ndarray:
@@ -123,51 +158,46 @@ def simulate(
     params: GreyBoxParams,
     control_kind: str,
     columns: Sequence[str],
-    flights: Sequence[_Flight],
-    n_steps: int,
+    windows: _Windows,
     follow: slice | None,
-) -> list[np.ndarray]:
-    """Per flight, the predicted states ``(n_steps, n_windows, 12)`` and the logged ones
-    beside them (``(2, n_steps, n_windows, 12)`` stacked); states in `follow` are reset to the
-    log after every step.
-    """
-    out = []
-    for f in flights:
-        u = apply_input_lag(f.inputs, f.dt_s, params.input_lag_s)
-        s = f.states[f.starts].copy()
-        pred = np.empty((n_steps, len(f.starts), 12))
-        dt = f.dt_s
-        with np.errstate(all="ignore"):
-            for h in range(n_steps):
-                i = f.starts + h
-                u0, u1 = u[i], u[i + 1]
-                um = 0.5 * (u0 + u1)
+) -> np.ndarray:
+    """The predicted states ``(n_steps, n_windows, 12)`` of every window, by RK4 from its
+    logged first row; states in `follow` are reset to the log after every step."""
+    u = np.concatenate(
+        [
+            apply_input_lag(inputs, windows.dt_s, params.input_lag_s)[rows]
+            for inputs, rows in zip(windows.inputs, windows.rows, strict=True)
+        ],
+        axis=1,
+    )  # (n_steps + 1, n_windows, m)
+    n_steps, dt = len(u) - 1, windows.dt_s
+    s = windows.logged[0].copy()
+    pred = np.empty((n_steps, windows.n_windows, 12))
 
-                def d(x: np.ndarray, v: np.ndarray) -> np.ndarray:
-                    return _predict.derivative(params, control_kind, columns, x, v)
+    def d(x: np.ndarray, v: np.ndarray) -> np.ndarray:
+        return _predict.derivative(params, control_kind, columns, x, v)
 
-                k1 = d(s, u0)
-                k2 = d(s + 0.5 * dt * k1, um)
-                k3 = d(s + 0.5 * dt * k2, um)
-                k4 = d(s + dt * k3, u1)
-                s = s + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-                if follow is not None:
-                    s[:, follow] = f.states[i + 1, follow]
-                pred[h] = s
-        logged = np.stack([f.states[f.starts + h + 1] for h in range(n_steps)])
-        out.append(np.stack([pred, logged]))
-    return out
+    with np.errstate(all="ignore"):
+        for h in range(n_steps):
+            u0, u1 = u[h], u[h + 1]
+            um = 0.5 * (u0 + u1)
+            k1 = d(s, u0)
+            k2 = d(s + 0.5 * dt * k1, um)
+            k3 = d(s + 0.5 * dt * k2, um)
+            k4 = d(s + dt * k3, u1)
+            s = s + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+            if follow is not None:
+                s[:, follow] = windows.logged[h + 1][:, follow]
+            pred[h] = s
+    return pred
 
 
-def _errors(runs: list[np.ndarray], block: slice) -> np.ndarray:
+def _errors(pred: np.ndarray, windows: _Windows, block: slice) -> np.ndarray:
     """Prediction minus log ``(n_windows, n_steps, 6)`` of the state `block` (yaw wrapped)."""
-    parts = []
-    for run in runs:
-        e = run[0][:, :, block] - run[1][:, :, block]
-        if block == _ROTATION:
-            e[:, :, 2] = (e[:, :, 2] + np.pi) % (2.0 * np.pi) - np.pi
-        parts.append(np.transpose(e, (1, 0, 2)))
-    e = np.concatenate(parts)
+    e = pred[:, :, block] - windows.logged[1:, :, block]
+    if block == _ROTATION:
+        e[:, :, 2] = (e[:, :, 2] + np.pi) % (2.0 * np.pi) - np.pi
+    e = np.transpose(e, (1, 0, 2))
     return np.where(np.isfinite(e), e, 1e3)  # a diverged window: large, finite
 
 
@@ -278,8 +308,7 @@ def refine_output_error(
     """
     dt_s = flights[0].dt_s
     n_steps = max(1, round(window_s / dt_s))
-    sims = [_Flight(f.states, f.inputs, window_starts(f.keep, n_steps), f.dt_s) for f in flights]
-    sims = [f for f in sims if len(f.starts)]
+    windows = _Windows.of(flights, n_steps, MAX_WINDOWS)
     explained = rates_explain_attitude(flights)
     if explained <= 0.0:
         return params, {
@@ -287,7 +316,7 @@ def refine_output_error(
             "why": f"the body rates explain none of the attitude's change (R^2 {explained:.2f}):"
             " the flights are no trajectories to simulate; output-error refinement skipped",
         }
-    if not sims:
+    if windows is None:
         return params, {
             "objective": "equation error",
             "why": f"no training stretch of {window_s:g} s without a left-out row: output-error "
@@ -296,7 +325,8 @@ def refine_output_error(
     budget = max_nfev or MAX_NFEV_PER_STAGE
 
     def run_rotation(q: GreyBoxParams) -> np.ndarray:
-        return _errors(simulate(q, control_kind, columns, sims, n_steps, _TRANSLATION), _ROTATION)
+        pred = simulate(q, control_kind, columns, windows, _TRANSLATION)
+        return _errors(pred, windows, _ROTATION)
 
     blocks = _rotation_blocks()
     refined, fit, record = _stage(params, blocks, run_rotation, budget)
@@ -312,6 +342,7 @@ def refine_output_error(
         fit = {"errors": {b.name: np.zeros(len(b.init)) for b in blocks}}
     elif held.any():
         refined, fit, record = _stage(params, blocks, run_rotation, budget, free=~held)
+    record["windows_available"] = windows.n_available
     record["held_at_zero"] = [
         f"{label} (fitted {x:.3g} +- {e:.3g}: under {SIGNIFICANCE:g} standard errors)"
         for label, x, e, h in zip(labels, first_x, first_se, held, strict=True)

@@ -16,6 +16,15 @@ The protocol (fixed; a change to it changes `PROTOCOL_VERSION` and the committed
   ``naive-cv`` (constant velocity, attitude held) and ``naive-ca`` (the previous sample's
   linear and angular acceleration held: one step ahead it is the previous sample's
   acceleration).
+- Each fitted family is scored a second time as ``FAMILY+force``: the same model with an
+  online force estimate (`sysid.validate.rollout`, "Online force"), the linear acceleration
+  the model missed over a short stretch before each start point, from the logged velocity
+  before it only, held through the window; as a disturbance observer, or a wind-aware
+  model's wind, adds it in flight. Its length is chosen per fold on the *training* flights
+  (`choose_online_force_s`, the candidates `ONLINE_FORCE_CANDIDATES_S`, 0 among them) and
+  recorded as ``online_force_s``. One step ahead it adds the estimate from the samples
+  before each row to the model's linear acceleration; the angular acceleration is the
+  model's own.
 - Scores per fold and family: one-step ``accel`` and ``angular_accel`` RMSE (the vector
   aggregates of `sysid validate`), and open-loop errors at 1, 10, 25 and 50 steps (10 ms to
   0.5 s) for position (m), velocity (m/s), attitude (rad) and body rates (rad/s), RK4, from
@@ -52,13 +61,14 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 DATA_DIR = REPO.parent / "shared" / "data" / "nanobench"
 RESULTS = REPO / "bench" / "results" / "accuracy.json"
-PROTOCOL_VERSION = 1
+PROTOCOL_VERSION = 2  # 2: the FAMILY+force rows
 TRAIN_DERIV = "rts"
 HELD_OUT_DERIV = "savgol"
 HORIZON_STEPS = (1, 10, 25, 50)
 SEEDS = (0, 1, 2)
 QUICK_FOLDS = ("figure8",)
 NETWORK_SEED_KEY = "seed"
+ONLINE = "+force"  # suffix of a family scored with its online force estimate
 GROUPS = {
     "pos_m": "pos_err_m",
     "vel_m_s": "vel_err_m_s",
@@ -175,6 +185,50 @@ def model_scores(scores: Any) -> dict[str, Any]:
     }
 
 
+def online_scores(
+    model_path: Path, train_sets: Sequence[Any], test_sets: Sequence[Any]
+) -> dict[str, Any]:
+    """``FAMILY+force``: the fitted model with an online force estimate
+    (`sysid.validate.rollout`, "Online force"), its length chosen on the training flights.
+
+    One step ahead: the model's linear acceleration plus the estimate from the samples before
+    (the angular acceleration is the model's own); open loop: `rollout_errors` with the same
+    start points as the model alone.
+    """
+    from sysid.models import load_model
+    from sysid.validate.rollout import choose_online_force_s, online_force_at, rollout_errors
+    from sysid.validate.scoring import predict_derivatives, rmse_of_errors
+
+    model = load_model(model_path)
+    n_h = max(HORIZON_STEPS)
+    horizon_s = n_h * test_sets[0].dt_s
+    chosen_s, on_train = choose_online_force_s(
+        model, train_sets, horizon_s=horizon_s, integrator="rk4"
+    )
+    errors = []
+    for ds in test_sets:
+        e = predict_derivatives(model, ds) - ds.derivatives()
+        e[:, 3:6] += online_force_at(model, ds, np.arange(ds.n_samples), chosen_s)
+        errors.append(e)
+    one_step = rmse_of_errors(errors)
+    curve = rollout_errors(
+        model, test_sets, horizon_s=horizon_s, integrator="rk4", online_force_s=chosen_s
+    )
+    return {
+        "accel": one_step["accel"],
+        "angular_accel": one_step["angular_accel"],
+        "horizons": {
+            str(h): {key: float(getattr(curve, group)[h - 1]) for key, group in GROUPS.items()}
+            for h in HORIZON_STEPS
+        },
+        "online_force_s": chosen_s,
+        "online_force_chosen_on": {
+            "flights": "training",
+            "pos_m_at_horizon": {f"{c:g}": e for c, e in on_train.items()},
+        },
+    }
+
+
 def run_fold(
     held_out: str,
     train: dict[str, list[Any]],
@@ -201,6 +255,8 @@ def run_fold(
         integrator="rk4",
     )
     families = {name: model_scores(scores) for name, scores in metrics.models.items()}
+    for name in report.models:
+        families[f"{name}{ONLINE}"] = online_scores(report.models[name].path, train_sets, test_sets)
     families["naive-ca"] = naive_ca_scores(test_sets, test_sets[0].dt_s)
     progress.step(f"fold {held_out}: scored on {', '.join(test)}")
     return {
@@ -336,13 +392,13 @@ def regressions(new: dict[str, Any], committed: dict[str, Any], floor: float = 0
 
 def table(results: dict[str, Any]) -> str:
     """The field's table: per fold and family, one-step errors and errors at each horizon."""
-    head = f"{'fold':<12} {'family':<12} {'accel':>7} {'ang_acc':>8}"
+    head = f"{'fold':<12} {'family':<20} {'accel':>7} {'ang_acc':>8}"
     for h in HORIZON_STEPS:
         head += f" {'pos@' + str(h):>8} {'att@' + str(h):>8}"
     lines = [head, "-" * len(head)]
     for fold in results["folds"]:
         for name, fam in fold["families"].items():
-            row = f"{fold['held_out']:<12} {name:<12} {_fmt(fam['accel']):>7} "
+            row = f"{fold['held_out']:<12} {name:<20} {_fmt(fam['accel']):>7} "
             row += f"{_fmt(fam['angular_accel']):>8}"
             for h in HORIZON_STEPS:
                 cell = fam["horizons"][str(h)]

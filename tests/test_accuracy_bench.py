@@ -37,6 +37,15 @@ def test_the_committed_results_hold_every_fold_family_and_horizon(committed):
     ]
     for fold in folds:
         assert {"naive-cv", "naive-ca", "greybox", "nn-bansal"} <= set(fold["families"])
+        fitted = set(fold["families"]) - {"naive-cv", "naive-ca"}
+        plain = {name for name in fitted if not name.endswith(accuracy.ONLINE)}
+        assert {name + accuracy.ONLINE for name in plain} <= fitted
+        for name in plain:
+            force = fold["families"][name + accuracy.ONLINE]
+            chosen = f"{force['online_force_s']:g}"
+            assert chosen in force["online_force_chosen_on"]["pos_m_at_horizon"]
+            # the estimate changes the linear acceleration only
+            assert force["angular_accel"] == fold["families"][name]["angular_accel"]
         for family in fold["families"].values():
             assert family["accel"] > 0 and family["angular_accel"] > 0
             assert set(family["horizons"]) == {"1", "10", "25", "50"}

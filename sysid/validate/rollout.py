@@ -35,6 +35,15 @@ Integrators
     ``u[n+1]`` (``u[n]`` at the first stage, the mean at the two middle stages, ``u[n+1]`` at
     the last); its error is dominated by how far that interpolation is from the real input.
 
+Online force
+    With ``online_force_s > 0`` each window's rollout adds to the model's linear acceleration
+    the mean of what the model missed over that long before the window's start, held through
+    the window (`missed_acceleration`: the logged velocity's forward differences less the
+    model's own acceleration, on samples before the start only, never after). It is the
+    disturbance state of offset-free MPC, or the wind of a wind-aware model, for any model: a
+    thrust map a little off, a battery sagging, a wind. `choose_online_force_s` picks its
+    length on the training flights, among `ONLINE_FORCE_CANDIDATES_S`.
+
 Divergence
     At each step a window is diverged when its predicted state is not finite, or its position
     error exceeds `DIVERGENCE_POS_M` (100 m), its velocity error `DIVERGENCE_VEL_M_S`
@@ -271,6 +280,7 @@ def rollout_errors(
     stride: int | None = None,
     max_starts: int | None = None,
     divergence: dict[str, float] | None = None,
+    online_force_s: float = 0.0,
 ) -> RolloutResult:
     """Roll `model` out from logged states of `datasets` and measure the error at each step.
 
@@ -291,6 +301,9 @@ def rollout_errors(
         At most this many windows per flight, spread evenly; default no cap.
     divergence
         Overrides of the bounds, keys ``pos_m``, ``vel_m_s``, ``rate_rad_s``, ``angle_rad``.
+    online_force_s
+        Length (s) of the online force estimate added to each window (module notes); 0 for
+        the model alone.
 
     Returns
     -------
@@ -324,7 +337,7 @@ def rollout_errors(
 
     # All flights stacked end to end; windows are global start indices into the stack and
     # never cross a flight boundary since each ends at least H samples before its flight.
-    states, inputs, starts = [], [], []
+    states, inputs, starts, firsts = [], [], [], []
     offset = 0
     for ds in datasets:
         states.append(ds.states())
@@ -332,6 +345,7 @@ def rollout_errors(
         starts.append(
             offset + window_starts(ds.n_samples, n_h, stride=stride, max_starts=max_starts)
         )
+        firsts.append(np.full(len(starts[-1]), offset))
         offset += ds.n_samples
     starts_all = np.concatenate(starts)
     if len(starts_all) == 0:
@@ -343,6 +357,18 @@ def rollout_errors(
     log_s = np.concatenate(states)
     log_u = np.concatenate(inputs)
 
+    force = np.zeros((len(starts_all), 12))
+    if online_force_s > 0:
+        force[:, _VEL] = _mean_before(
+            missed_acceleration(model, log_s, log_u, dt),
+            starts_all,
+            np.concatenate(firsts),
+            max(1, round(online_force_s / dt)),
+        )
+
+    def derivative(x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        return _derivative(model, x, u) + force
+
     n_w = len(starts_all)
     sums = np.zeros((n_h, 4))
     alive_count = np.zeros(n_h, dtype=int)
@@ -353,14 +379,14 @@ def rollout_errors(
             idx = starts_all + h - 1
             u0 = log_u[idx]
             if integrator == "euler":
-                s = s + dt * _derivative(model, s, u0)
+                s = s + dt * derivative(s, u0)
             else:
                 u1 = log_u[idx + 1]
                 um = 0.5 * (u0 + u1)
-                k1 = _derivative(model, s, u0)
-                k2 = _derivative(model, s + 0.5 * dt * k1, um)
-                k3 = _derivative(model, s + 0.5 * dt * k2, um)
-                k4 = _derivative(model, s + dt * k3, u1)
+                k1 = derivative(s, u0)
+                k2 = derivative(s + 0.5 * dt * k1, um)
+                k3 = derivative(s + 0.5 * dt * k2, um)
+                k4 = derivative(s + dt * k3, u1)
                 s = s + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
             ref = log_s[idx + 1]
             errors = np.stack(
@@ -407,3 +433,109 @@ def rollout_errors(
 
 def _derivative(model: Any, s: np.ndarray, u: np.ndarray) -> np.ndarray:
     return np.asarray(model.derivative(s, u), dtype=float)
+
+
+# Lengths of the online force estimate tried on the training flights (s): from a few samples
+# to a second, about a factor of two apart; 0 is the model alone.
+ONLINE_FORCE_CANDIDATES_S = (0.0, 0.03, 0.05, 0.1, 0.2, 0.5, 1.0)
+
+
+def missed_acceleration(
+    model: Any, states: np.ndarray, inputs: np.ndarray, dt_s: float
+) -> np.ndarray:
+    """Per row ``n`` of a log, the linear acceleration the model missed there: the logged
+    velocity's forward difference ``(v[n+1] - v[n]) / dt`` less the model's ``f(s[n], u[n])``
+    (m/s^2, world NED, ``(n, 3)``; the last row NaN). Row ``n`` reads samples ``n`` and
+    ``n + 1`` only, so an estimate for a start ``k`` from rows ``< k`` uses no sample after
+    ``k``.
+
+    Parameters
+    ----------
+    model
+        Anything with ``derivative(s, u)``.
+    states, inputs
+        The logged states ``(n, 12)`` and the model's (lagged) inputs ``(n, m)``.
+    dt_s
+        Step of the log (s).
+    """
+    missed = np.full((len(states), 3), np.nan)
+    with np.errstate(all="ignore"):
+        predicted = _derivative(model, states[:-1], inputs[:-1])[:, _VEL]
+    missed[:-1] = np.diff(states[:, _VEL], axis=0) / dt_s - predicted
+    return missed
+
+
+def online_force_at(
+    model: Any, dataset: FlightDataset, rows: np.ndarray, online_force_s: float
+) -> np.ndarray:
+    """The online force estimate ``(len(rows), 3)`` (m/s^2, world NED) at `rows` of one flight:
+    the mean of `missed_acceleration` over the ``online_force_s`` before each row (module
+    notes; 0 at the first row).
+
+    Parameters
+    ----------
+    model
+        Anything with ``derivative(s, u)`` and the input columns `model_inputs` reads.
+    dataset
+        The flight.
+    rows
+        Rows of the flight.
+    online_force_s
+        Length of the estimate (s).
+    """
+    rows = np.asarray(rows, dtype=int)
+    missed = missed_acceleration(
+        model, dataset.states(), np.asarray(model_inputs(model, dataset), dtype=float),
+        dataset.dt_s,
+    )  # fmt: skip
+    n_rows = max(1, round(online_force_s / dataset.dt_s))
+    return _mean_before(missed, rows, np.zeros(len(rows), dtype=int), n_rows)
+
+
+def _mean_before(
+    values: np.ndarray, starts: np.ndarray, firsts: np.ndarray, n_rows: int
+) -> np.ndarray:
+    """Per start, the mean of `values` over the `n_rows` rows before it (fewer after its
+    flight's first row `firsts`; 0 where there is none)."""
+    finite = np.where(np.isfinite(values), values, 0.0)
+    total = np.vstack([np.zeros((1, values.shape[1])), np.cumsum(finite, axis=0)])
+    lo = np.maximum(starts - n_rows, firsts)
+    count = (starts - lo)[:, None]
+    return np.where(count > 0, (total[starts] - total[lo]) / np.maximum(count, 1), 0.0)
+
+
+def choose_online_force_s(
+    model: Any,
+    datasets: Sequence[FlightDataset],
+    *,
+    horizon_s: float,
+    integrator: str = "euler",
+    max_starts: int | None = 50,
+    candidates: Sequence[float] = ONLINE_FORCE_CANDIDATES_S,
+) -> tuple[float, dict[float, float]]:
+    """The length of the online force estimate whose rollouts on `datasets` (the training
+    flights: the choice is made on data the model was fitted on, never on the flights it is
+    scored on) have the lowest mean position error at the horizon; and that error for each
+    candidate.
+
+    Parameters
+    ----------
+    model
+        As for `rollout_errors`.
+    datasets
+        The flights to choose on.
+    horizon_s, integrator, max_starts
+        Rollout settings, as for `rollout_errors`.
+    candidates
+        Lengths to try (s); 0 is the model alone.
+    """
+    errors = {
+        float(c): float(
+            rollout_errors(
+                model, datasets, horizon_s=horizon_s, integrator=integrator,
+                max_starts=max_starts, online_force_s=float(c),
+            ).pos_err_m[-1]
+        )
+        for c in candidates
+    }  # fmt: skip
+    return min(errors, key=errors.__getitem__), errors

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from sysid.models import GreyBox
+from sysid.models import GreyBox, model_inputs
 from sysid.sim import NoiseConfig, simulate
 from sysid.sim.truth import greybox_parameters
 from sysid.validate import (
@@ -16,7 +16,13 @@ from sysid.validate import (
     naive_cv,
     rollout_errors,
 )
-from sysid.validate.rollout import STARTS_PER_FLIGHT, window_starts
+from sysid.validate.rollout import (
+    STARTS_PER_FLIGHT,
+    _mean_before,
+    choose_online_force_s,
+    missed_acceleration,
+    window_starts,
+)
 
 
 def _flight(trajectory: str = "figure8", **overrides):
@@ -231,3 +237,48 @@ def test_rollout_result_gives_the_typed_curve(figure8, true_rollouts):
     curve = result.curve()
     assert curve.to_json() == result.to_dict()
     assert curve.at(0.5) == pytest.approx(float(result.pos_err_m[_at(result, 0.5)]))
+
+
+class Biased:
+    """A model whose linear acceleration is off by a constant (a thrust map a little off)."""
+
+    def __init__(self, model, bias_m_s2):
+        self.model, self.bias = model, np.asarray(bias_m_s2, dtype=float)
+        self.name, self.input_columns = "biased", model.input_columns
+
+    def derivative(self, s, u):
+        d = np.array(self.model.derivative(s, u), dtype=float)
+        d[:, 3:6] += self.bias
+        return d
+
+
+def test_the_online_force_takes_up_what_the_model_misses(figure8, true_rollouts):
+    sim, model = figure8
+    biased = Biased(model, [0.5, -0.3, 0.2])
+    plain = rollout_errors(biased, [sim.truth], horizon_s=1.0, integrator="rk4")
+    online = rollout_errors(
+        biased, [sim.truth], horizon_s=1.0, integrator="rk4", online_force_s=0.1
+    )
+    assert plain.pos_err_m[-1] > 0.2  # 0.5 |bias| t^2 is 0.31 m; windows at t = 0 see nothing
+    assert online.pos_err_m[-1] < 0.05 * plain.pos_err_m[-1]
+    assert online.starts == plain.starts
+    # 0 is the model alone, exactly
+    same = rollout_errors(model, [sim.truth], horizon_s=1.0, integrator="rk4", online_force_s=0)
+    np.testing.assert_array_equal(same.pos_err_m, true_rollouts["rk4"].pos_err_m)
+    # chosen on the flights given: some length for the biased model, the errors beside it
+    best_s, errors = choose_online_force_s(biased, [sim.truth], horizon_s=1.0, integrator="rk4")
+    assert best_s > 0 and errors[best_s] < 0.1 * errors[0.0]
+
+
+def test_the_online_force_reads_no_sample_after_the_window_start(figure8):
+    sim, model = figure8
+    s, u = sim.truth.states(), np.asarray(model_inputs(model, sim.truth), dtype=float)
+    start = np.array([300])
+    before = _mean_before(missed_acceleration(model, s, u, 0.01), start, np.array([0]), 10)
+    later = s.copy()
+    later[301:, 3:6] += 5.0  # everything after the start changed
+    after = _mean_before(missed_acceleration(model, later, u, 0.01), start, np.array([0]), 10)
+    np.testing.assert_array_equal(before, after)
+    # a start at its flight's first row has nothing before it: no force
+    first = _mean_before(missed_acceleration(model, s, u, 0.01), start, start, 10)
+    np.testing.assert_array_equal(first, np.zeros((1, 3)))

@@ -31,7 +31,8 @@ The protocol (fixed; a change to it changes `PROTOCOL_VERSION` and the committed
   `sysid.validate.validate_metrics`'s start points.
 - Noise: the networks are trained with `SEEDS` (three seeds) and the spread over them, the
   largest relative deviation from the first seed's value, is reported per family and score;
-  the committed table is the first seed's. The physics families are deterministic.
+  the committed table is the first seed's. The physics families are deterministic, so they
+  are fitted on the first seed only (their spread is 0).
 
 Run as ``python bench/accuracy.py`` (all six folds, three seeds: 1965 s on 2 cores shared with
 other work) or ``--quick`` (the ``figure8`` fold, first seed only: 121 s there), ``--out FILE``
@@ -288,25 +289,30 @@ def run(
     if unknown:
         raise SystemExit(f"unknown trajectory type(s) {unknown}; the flights have {types}")
     start = time.perf_counter()
-    progress = Progress(2 + 2 * len(chosen) * len(seeds), quiet)
+    seeded = [n for n, cls in ALL_MODELS.items() if NETWORK_SEED_KEY in _init_args(cls)]
+    n_runs = 1 + sum(bool(_seeded_only(families, seeded)) for _ in seeds[1:])
+    progress = Progress(2 + 2 * len(chosen) * n_runs, quiet)
     train_all = ingest_all(paths, TRAIN_DERIV)
     progress.step(f"ingested {len(paths)} flights ({TRAIN_DERIV})")
     test_all = ingest_all(paths, HELD_OUT_DERIV)
     progress.step(f"ingested {len(paths)} flights ({HELD_OUT_DERIV})")
-    seeded = [n for n, cls in ALL_MODELS.items() if NETWORK_SEED_KEY in _init_args(cls)]
     runs: list[list[dict[str, Any]]] = []
     with tempfile.TemporaryDirectory(prefix="sysid-accuracy-") as tmp:
         for seed in seeds:
             seed_params = {n: dict(params.get(n, {})) for n in ALL_MODELS}
             for name in seeded:
                 seed_params[name].setdefault(NETWORK_SEED_KEY, seed)
+            # the physics families are deterministic: fitted on the first seed only
+            fit = families if seed == seeds[0] else _seeded_only(families, seeded)
+            if not fit:
+                continue
             fold_results = []
             for held_out in chosen:
                 train = {n: d for n, d in train_all.items() if trajectory_type(n) != held_out}
                 test = {n: d for n, d in test_all.items() if trajectory_type(n) == held_out}
                 work = Path(tmp) / f"seed{seed}"
                 fold_results.append(
-                    run_fold(held_out, train, test, work, seed_params, progress, families)
+                    run_fold(held_out, train, test, work, seed_params, progress, fit)
                 )
             runs.append(fold_results)
     spreads = seed_spread(runs)
@@ -333,6 +339,11 @@ def run(
     }
 
 
+def _seeded_only(families: Sequence[str] | None, seeded: Sequence[str]) -> list[str]:
+    """The families of `families` (None: all) whose fit depends on the seed."""
+    return [name for name in seeded if families is None or name in families]
+
+
 def _init_args(cls: type) -> set[str]:
     import inspect
 
@@ -354,6 +365,8 @@ def seed_spread(runs: Sequence[Sequence[dict[str, Any]]]) -> list[dict[str, dict
             mine = guarded_scores(family)
             entry = fold.setdefault(name, {key: 0.0 for key in mine})
             for other in runs[1:]:
+                if name not in other[k]["families"]:  # deterministic: fitted on one seed
+                    continue
                 theirs = guarded_scores(other[k]["families"][name])
                 for key, value in mine.items():
                     if value and theirs[key] is not None and math.isfinite(value):

@@ -107,3 +107,20 @@ def test_the_guard_fails_on_a_grey_box_without_drag(shared_data, tmp_path, capsy
     argv = ["--quick", "--quiet", "--family", "greybox", "--param", "greybox.drag=none"]
     assert accuracy.main(argv) == 1
     assert "greybox/" in capsys.readouterr().out
+
+
+def test_the_spread_skips_a_family_fitted_on_the_first_seed_only():
+    def fold(**families):
+        cells = {"50": {"pos_m": 1.0}}
+        return {
+            "families": {
+                n: {"accel": a, "horizons": {"50": {**cells["50"]}}} for n, a in families.items()
+            }
+        }
+
+    runs = [[fold(greybox=1.0, hybrid=1.0)], [fold(hybrid=1.1)]]
+    spread = accuracy.seed_spread(runs)[0]
+    assert spread["greybox"]["accel"] == 0.0
+    assert spread["hybrid"]["accel"] == pytest.approx(0.1)
+    assert accuracy._seeded_only(["greybox", "hybrid"], ["hybrid", "nn-deep"]) == ["hybrid"]
+    assert accuracy._seeded_only(None, ["hybrid", "nn-deep"]) == ["hybrid", "nn-deep"]

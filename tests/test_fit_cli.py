@@ -32,7 +32,12 @@ def test_fit_prints_one_step_rmse_per_group_and_saves_the_model(data, tmp_path, 
 
 
 def test_fit_all_writes_one_folder_per_family(data, tmp_path):
-    code = main(["fit", str(data), "--model", "all", "-o", str(tmp_path / "m")])
+    # one folder per family is the point; the multi-step stages are tested in tests/models
+    quick = ["greybox.objective=equation"]
+    quick += [f"{net}.rollout_steps=0" for net in ("nn-bansal", "nn-deep", "hybrid")]
+    quick += [f"{net}.max_epochs=5" for net in ("nn-bansal", "nn-deep", "hybrid", "nn-adaptive")]
+    params = [arg for q in quick for arg in ("--param", q)]
+    code = main(["fit", str(data), "--model", "all", "-o", str(tmp_path / "m"), *params])
     assert code == 0
     assert {p.name for p in (tmp_path / "m").iterdir()} == {
         "linear", "greybox", "nn-bansal", "nn-deep", "hybrid", "greybox-wind", "nn-adaptive"

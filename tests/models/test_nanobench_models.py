@@ -8,7 +8,10 @@ ground contact, no flight model predicts them, and they carry 70-85 % of the squ
 error of the physics models on the flights that have them. The goals on `accel` are asserted on
 the cut flights; on the flights as ingested the families keep their order.
 
-Networks stop early on held-out training flights, never on the validation flights.
+Networks stop early on held-out training flights, never on the validation flights. The goals
+here are one step ahead, so every family is fitted one step ahead (`ONE_STEP`: the grey-box by
+equation error, the networks without their multi-step stage); the defaults, with those stages,
+are held on these flights by `bench/accuracy.py`'s guard (tests/test_accuracy_bench.py).
 """
 
 from __future__ import annotations
@@ -26,7 +29,12 @@ from sysid.validate.scoring import one_step_rmse
 
 REPO = Path(__file__).resolve().parents[2]
 SPLIT = REPO / "pipelines" / "nanobench-split.toml"
-NETS = {"n_threads": 1}
+NETS = {"n_threads": 1, "rollout_steps": 0}
+ONE_STEP = {
+    "linear": {},
+    "greybox": {"objective": "equation"},
+    "hybrid": {**NETS, "greybox": {"objective": "equation"}},
+}
 FAST = ("linear", "greybox", "nn-bansal", "hybrid")
 
 
@@ -59,7 +67,7 @@ def fit_and_score(
     cut = [until_touchdown(ds) for ds in val]
     out = {}
     for name in names:
-        kwargs = {} if name in ("linear", "greybox") else NETS
+        kwargs = ONE_STEP.get(name, NETS)
         model = ALL_MODELS[name](**kwargs).fit(train)
         out[name] = {"raw": one_step_rmse(model, val), "cut": one_step_rmse(model, cut)}
     return out

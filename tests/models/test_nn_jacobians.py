@@ -10,11 +10,12 @@ from sysid.models import BansalNN, DeepNN, HybridModel, model_inputs
 from sysid.models.nn_jacobians import kinematics_jacobian, mlp_input_jacobian
 from sysid.sim.synthetic import synthetic_flight
 
-FAST = {"max_epochs": 3, "n_threads": 1}
+# the Jacobians of any weights will do: a few one-step epochs, the grey-box by equation error
+FAST = {"max_epochs": 3, "n_threads": 1, "rollout_steps": 0}
 FAMILIES = {
     "nn-bansal": lambda: BansalNN(hidden=(12,), **FAST),
     "nn-deep": lambda: DeepNN(hidden=(10, 9, 8), **FAST),
-    "hybrid": lambda: HybridModel(hidden=(12,), **FAST),
+    "hybrid": lambda: HybridModel(hidden=(12,), greybox={"objective": "equation"}, **FAST),
 }
 
 

@@ -55,6 +55,7 @@ from sysid.models.base import (
 )
 from sysid.models.capabilities import SmoothedJacobians
 from sysid.models.nn_jacobians import kinematics_jacobian, mlp_input_jacobian
+from sysid.models.nn_lag import AUTO, LagChoice, choose_input_lag
 from sysid.models.training import (
     GroupMLP,
     RolloutConfig,
@@ -93,13 +94,17 @@ class NetworkModel(DynamicsModel, SmoothedJacobians):
     net reads); `HybridModel` adds a physics part through `_base_derivative`.
     """
 
-    legacy_hyperparameters: ClassVar[dict[str, Any]] = {"rollout_steps": 0}  # before issue 21
+    # before issue 21: no rollout stage, and the lag the user gave (none by default)
+    legacy_hyperparameters: ClassVar[dict[str, Any]] = {"rollout_steps": 0, "input_lag_s": 0.0}
 
     hidden_default: ClassVar[tuple[int, ...]] = (100,)
     kinds: ClassVar[tuple[str, ...]] = NETWORK_KINDS
     # `_torch_derivative` holds the kinematics of `assemble` beside the nets (`HybridModel`:
     # no, its physics has them)
     net_kinematics: ClassVar[bool] = True
+    # how the input lag was found (`_prepare`); None: a folder written before it was recorded
+    lag_choice_: LagChoice | None = None
+    identification_: dict[str, Any] | None = None
 
     def __init__(
         self,
@@ -114,7 +119,7 @@ class NetworkModel(DynamicsModel, SmoothedJacobians):
         skip_saturated: bool = True,
         use_vbat: bool | None = None,
         n_threads: int | None = None,
-        input_lag_s: float = 0.0,
+        input_lag_s: float | str = AUTO,
         rollout_steps: int = 25,
         rollout_epochs: int = 20,
         rollout_one_step_weight: float = 0.0,
@@ -167,13 +172,24 @@ class NetworkModel(DynamicsModel, SmoothedJacobians):
     def _prepare(
         self, train: Sequence[FlightDataset], val: Sequence[FlightDataset], spec: InputSpec
     ) -> None:
-        """Set what the dynamics need before the net is trained (the hybrid's physics)."""
-        if self.input_lag_s > 0:
+        """Set what the dynamics need before the net is trained: the input lag, given or
+        estimated (`sysid.models.nn_lag`; the hybrid: its physics)."""
+        choice = choose_input_lag(
+            self.name, self.input_lag_s, spec.control_kind, train, val, self.skip_saturated
+        )
+        self._set_lag_choice(choice)
+        if choice.lag_s > 0:
             lag = np.zeros(len(spec.columns))
-            lag[: len(spec.control_columns)] = self.input_lag_s
+            lag[: len(spec.control_columns)] = choice.lag_s
             self.input_lag_s_ = lag
         else:
             self.input_lag_s_ = None
+
+    def _set_lag_choice(self, choice: LagChoice | None) -> None:
+        """Keep how the input lag was found (`lag_choice_`) and say it in ``identification_``,
+        which the fit summary prints (`sysid.fit.identification_notes`)."""
+        self.lag_choice_ = choice
+        self.identification_ = None if choice is None else {"findings": [choice.why]}
 
     def _base_derivative(self, s: np.ndarray, u: np.ndarray) -> np.ndarray | None:
         """The part of the derivative ``(n, 12)`` not from the net (None: kinematics only)."""
@@ -533,6 +549,10 @@ class NetworkModel(DynamicsModel, SmoothedJacobians):
             "coefficients": {},
             "state": {"architecture": self.net32_.architecture(), "n_features": self.n_features_},
         }
+        choice = getattr(self, "lag_choice_", None)
+        if choice is not None:
+            fields["state"]["input_lag"] = choice.to_dict()
+            fields["identification"] = self.identification_  # the report's notes
         return fields, weights
 
     def _set_record(self, record: dict[str, Any], weights: dict[str, np.ndarray] | None) -> None:
@@ -541,6 +561,8 @@ class NetworkModel(DynamicsModel, SmoothedJacobians):
 
             raise ModelFileError(f"{self.name}: model.json names no weights file")
         st = record["state"]
+        if "input_lag" in st:
+            self._set_lag_choice(LagChoice.from_dict(st["input_lag"]))
         self.n_features_ = int(st["n_features"])
         self.normalisation_ = {
             k: np.asarray(v, dtype=float) for k, v in record["normalisation"].items()
@@ -620,8 +642,11 @@ class BansalNN(NetworkModel):
     n_threads
         torch threads while training (None: leave `torch.get_num_threads` as set).
     input_lag_s
-        Known first-order lag (s) of the control inputs, applied before the nets (a net has no
-        memory, so it cannot learn a motor lag); 0, the paper's choice, for none.
+        First-order lag (s) of the control inputs, applied before the nets (a net has no
+        memory, so it cannot learn a motor lag): ``"auto"`` (the default) estimates it from
+        the training flights, the motor lag of an equation-error grey-box fit, or none where
+        the data do not identify it (`sysid.models.nn_lag`; model.json's ``state.input_lag``
+        says which); a number is taken as given; 0, the paper's choice, for none.
     rollout_steps
         After the one-step training, train on open-loop rollouts of this many steps (default
         25, 0.25 s at 100 Hz; 0, the paper's choice, for one-step targets only): from start

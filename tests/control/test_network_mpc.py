@@ -8,10 +8,10 @@ The training flights are the README's (`sysid control`, "Flying the networks"), 
 of 40: calm chirps on roll, pitch, yaw and thrust and a figure eight with a yaw sine, written by
 the simulator as CSV logs and ingested, as `sysid simulate` and `sysid ingest` do; the flights
 here are 10 s of figure eight, `bench/mpc_step.py` flies sysid control's default 20 s. The
-networks without a physics part (nn-bansal, nn-deep) are given the motors' lag
-(`input_lag_s`), as the grey-box inside hybrid and nn-adaptive fits it: without it nn-deep
-learns the lagged moments as rate and attitude terms the vehicle does not have, and MPC on it
-tips over.
+networks without a physics part (nn-bansal, nn-deep) estimate the motors' lag from the flights
+(`input_lag_s="auto"`, the default), as the grey-box inside hybrid and nn-adaptive fits it:
+without a lag nn-deep learns the lagged moments as rate and attitude terms the vehicle does
+not have, and MPC on it tips over.
 """
 
 from __future__ import annotations
@@ -44,10 +44,14 @@ def training(tmp_path_factory):
 
 
 def fit(family: str, training):
-    params = {"max_epochs": 60, "n_threads": 1}
+    model = ALL_MODELS[family](max_epochs=60, n_threads=1).fit(training)
     if family in ("nn-bansal", "nn-deep"):
-        params["input_lag_s"] = MOTOR_LAG_S
-    return ALL_MODELS[family](**params).fit(training)
+        # The lag seen from the 100 Hz logged commands of the simulator's faster controller
+        # comes out short of the motor's 30 ms (24 ms on these flights; test_greybox runs the
+        # controller at the log rate to recover it within 3 %): well away from none.
+        assert model.lag_choice_.source == "estimated"
+        assert 0.6 * MOTOR_LAG_S < model.input_lag_s_[0] < 1.1 * MOTOR_LAG_S
+    return model
 
 
 @pytest.mark.parametrize("family", NETWORKS)

@@ -34,8 +34,15 @@ def auto_model(lagged) -> BansalNN:
     return BansalNN(**SMALL).fit(lagged)
 
 
-def test_auto_estimates_a_known_motor_lag(lagged) -> None:
-    choice = choose_input_lag("nn-bansal", "auto", "motors", lagged)
+@pytest.mark.parametrize("kind", ["motors", "wrench_si"])
+def test_auto_estimates_a_known_motor_lag(lagged, kind) -> None:
+    flights = lagged
+    if kind != "motors":  # the same lag on a logged thrust and moments
+        flights = [
+            synthetic_flight(n=3000, seed=s, lag_s=TRUE_LAG_S, kind=kind, **NOISE)[0]
+            for s in (31, 32)
+        ]
+    choice = choose_input_lag("nn-bansal", "auto", kind, flights)
     assert choice.source == "estimated"
     # 60 s of motor commands excited to 8 Hz: the grey-box's lag has a standard error near
     # 1 % of it (test_greybox's 3 % on 200 s is the same fit); 5 % leaves room for the shorter

@@ -55,7 +55,7 @@ from sysid.models.base import (
 )
 from sysid.models.capabilities import SmoothedJacobians
 from sysid.models.nn_jacobians import kinematics_jacobian, mlp_input_jacobian
-from sysid.models.nn_lag import AUTO, LagChoice, choose_input_lag
+from sysid.models.nn_lag import LagChoice, choose_input_lag
 from sysid.models.training import (
     GroupMLP,
     RolloutConfig,
@@ -94,7 +94,7 @@ class NetworkModel(DynamicsModel, SmoothedJacobians):
     net reads); `HybridModel` adds a physics part through `_base_derivative`.
     """
 
-    # before issue 21: no rollout stage, and the lag the user gave (none by default)
+    # before issue 21: no rollout stage; the lag as given (none by default)
     legacy_hyperparameters: ClassVar[dict[str, Any]] = {"rollout_steps": 0, "input_lag_s": 0.0}
 
     hidden_default: ClassVar[tuple[int, ...]] = (100,)
@@ -119,7 +119,7 @@ class NetworkModel(DynamicsModel, SmoothedJacobians):
         skip_saturated: bool = True,
         use_vbat: bool | None = None,
         n_threads: int | None = None,
-        input_lag_s: float | str = AUTO,
+        input_lag_s: float | str = 0.0,
         rollout_steps: int = 25,
         rollout_epochs: int = 20,
         rollout_one_step_weight: float = 0.0,
@@ -643,10 +643,12 @@ class BansalNN(NetworkModel):
         torch threads while training (None: leave `torch.get_num_threads` as set).
     input_lag_s
         First-order lag (s) of the control inputs, applied before the nets (a net has no
-        memory, so it cannot learn a motor lag): ``"auto"`` (the default) estimates it from
-        the training flights, the motor lag of an equation-error grey-box fit, or none where
-        the data do not identify it (`sysid.models.nn_lag`; model.json's ``state.input_lag``
-        says which); a number is taken as given; 0, the paper's choice, for none.
+        memory, so it cannot learn a motor lag); 0, the paper's choice and the default, for
+        none. ``"auto"`` estimates it from the training flights, the motor lag of an
+        equation-error grey-box fit, or none where the data do not identify it
+        (`sysid.models.nn_lag`; model.json's ``state.input_lag`` says which). Not the default:
+        on unseen NanoBench trajectories it made the 0.5 s attitude error worse (README,
+        "The networks' input lag").
     rollout_steps
         After the one-step training, train on open-loop rollouts of this many steps (default
         25, 0.25 s at 100 Hz; 0, the paper's choice, for one-step targets only): from start

@@ -2,15 +2,16 @@
 
 A net has no memory, so it cannot learn a motor's first-order lag: without it, the lagged
 moments are learnt as attitude and rate terms the vehicle does not have (ARCHITECTURE.md,
-"How the networks train"). The lag is applied to the control columns before the nets.
+"The networks' input lag"). The lag is applied to the control columns before the nets.
 
-``input_lag_s="auto"`` (the default) takes it from the training flights: the motor lag of an
-equation-error grey-box fitted on them (`sysid.models.greybox.GreyBox`, ``objective=
-"equation"``; the output-error grey-box keeps that same lag, so this is the lag the grey-box
-and the hybrid use). It is kept where the data identify it: motor or wrench controls, a fit
-that succeeds, the lag off its bounds and at least `LAG_T_MIN` standard errors from zero.
-Otherwise the nets take no lag, and `LagChoice.why` says why (model.json's
-``state.input_lag``, the fit summary's notes). A number is taken as given; 0 is none.
+``input_lag_s="auto"`` takes it from the training flights: the motor lag of an equation-error
+grey-box fitted on them (`sysid.models.greybox.GreyBox`, ``objective="equation"``; the
+output-error grey-box keeps that same lag, so this is the lag the grey-box and the hybrid use).
+It is kept where the data identify it: motor or wrench controls, a fit that succeeds, the lag
+off its bounds and at least `LAG_T_MIN` standard errors from zero. Otherwise the nets take no
+lag, and `LagChoice.why` says why (model.json's ``state.input_lag``, the fit summary's notes).
+A number is taken as given; 0, the default, is none ("auto" made the networks' 0.5 s attitude
+worse on unseen NanoBench trajectories: ARCHITECTURE.md, "The networks' input lag").
 """
 
 from __future__ import annotations

@@ -9,9 +9,9 @@ of 40: calm chirps on roll, pitch, yaw and thrust and a figure eight with a yaw 
 the simulator as CSV logs and ingested, as `sysid simulate` and `sysid ingest` do; the flights
 here are 10 s of figure eight, `bench/mpc_step.py` flies sysid control's default 20 s. The
 networks without a physics part (nn-bansal, nn-deep) estimate the motors' lag from the flights
-(`input_lag_s="auto"`, the default), as the grey-box inside hybrid and nn-adaptive fits it:
-without a lag nn-deep learns the lagged moments as rate and attitude terms the vehicle does
-not have, and MPC on it tips over.
+(`input_lag_s="auto"`; their default is none), as the grey-box inside hybrid and nn-adaptive
+fits it: without a lag nn-deep learns the lagged moments as rate and attitude terms the
+vehicle does not have, and MPC on it tips over.
 """
 
 from __future__ import annotations
@@ -44,7 +44,10 @@ def training(tmp_path_factory):
 
 
 def fit(family: str, training):
-    model = ALL_MODELS[family](max_epochs=60, n_threads=1).fit(training)
+    params = {"max_epochs": 60, "n_threads": 1}
+    if family in ("nn-bansal", "nn-deep"):
+        params["input_lag_s"] = "auto"
+    model = ALL_MODELS[family](**params).fit(training)
     if family in ("nn-bansal", "nn-deep"):
         # The lag seen from the 100 Hz logged commands of the simulator's faster controller
         # comes out short of the motor's 30 ms (24 ms on these flights; test_greybox runs the

@@ -1,6 +1,6 @@
-"""The networks' input lag (`sysid.models.nn_lag`): estimated from the flights by default,
-kept when given, none (and said so) where the data cannot tell it, and old folders loading with
-the lag they were fitted with."""
+"""The networks' input lag (`sysid.models.nn_lag`): none by default, estimated from the flights
+with ``"auto"``, kept when given, none (and said so) where the data cannot tell it, and old
+folders loading with the lag they were fitted with."""
 
 from __future__ import annotations
 
@@ -22,6 +22,7 @@ from sysid.sim.synthetic import synthetic_flight
 TRUE_LAG_S = 0.06
 NOISE = {"noise_accel_m_s2": 0.3, "noise_angular_rad_s2": 1.0}
 SMALL = {"hidden": [16], "max_epochs": 3, "n_threads": 1, "rollout_steps": 0}
+AUTO = {**SMALL, "input_lag_s": "auto"}
 
 
 @pytest.fixture(scope="module")
@@ -31,7 +32,7 @@ def lagged() -> list:
 
 @pytest.fixture(scope="module")
 def auto_model(lagged) -> BansalNN:
-    return BansalNN(**SMALL).fit(lagged)
+    return BansalNN(**AUTO).fit(lagged)
 
 
 @pytest.mark.parametrize("kind", ["motors", "wrench_si"])
@@ -75,6 +76,13 @@ def test_a_fitted_net_takes_the_estimate_and_records_how_it_was_found(
     )
 
 
+def test_the_default_is_no_lag_as_given(lagged) -> None:
+    model = BansalNN(**SMALL).fit(lagged[:1])
+    assert model.input_lag_s == 0.0 and model.input_lag_s_ is None
+    assert model.lag_choice_.source == "given"
+    assert identification_notes(model) == ("nn-bansal: no input lag (given)",)
+
+
 def test_a_given_lag_is_kept_and_zero_is_none(lagged) -> None:
     given = DeepNN(**{**SMALL, "hidden": [8, 8]}, input_lag_s=0.02).fit(lagged[:1])
     np.testing.assert_array_equal(given.input_lag_s_, np.full(4, 0.02))
@@ -87,7 +95,7 @@ def test_a_given_lag_is_kept_and_zero_is_none(lagged) -> None:
 def test_auto_takes_none_and_says_so_where_the_data_show_no_lag() -> None:
     # motors without a lag: the grey-box's lag runs to its lower bound
     flights = [synthetic_flight(n=2000, seed=s, lag_s=0.0, **NOISE)[0] for s in (41, 42)]
-    model = BansalNN(**SMALL).fit(flights)
+    model = BansalNN(**AUTO).fit(flights)
     assert model.input_lag_s_ is None
     assert model.lag_choice_.source == "none"
     note = " ".join(identification_notes(model))
@@ -111,13 +119,13 @@ def test_auto_takes_none_when_the_estimating_fit_fails(lagged) -> None:
 @pytest.mark.parametrize("bad", ["fit", -0.01, float("nan"), True])
 def test_a_lag_that_is_neither_auto_nor_seconds_is_refused(bad, lagged) -> None:
     with pytest.raises(FitError, match="input_lag_s"):
-        BansalNN(**SMALL, input_lag_s=bad).fit(lagged[:1])
+        BansalNN(**{**SMALL, "input_lag_s": bad}).fit(lagged[:1])
 
 
 def test_a_folder_written_before_auto_loads_with_the_lag_it_was_fitted_with(
     lagged, tmp_path: Path
 ) -> None:
-    old = BansalNN(**SMALL, input_lag_s=0.0).fit(lagged[:1])
+    old = BansalNN(**SMALL).fit(lagged[:1])
     old.save(tmp_path)
     path = tmp_path / "model.json"
     record = json.loads(path.read_text())
@@ -126,7 +134,7 @@ def test_a_folder_written_before_auto_loads_with_the_lag_it_was_fitted_with(
     del record["state"]["input_lag"], record["identification"]
     path.write_text(json.dumps(record))
     loaded = load_model(tmp_path)
-    assert loaded.input_lag_s == 0.0  # not the new default "auto"
+    assert loaded.input_lag_s == 0.0
     assert loaded.input_lag_s_ is None and loaded.lag_choice_ is None
     u = model_inputs(loaded, lagged[0])[:5]
     np.testing.assert_array_equal(u, lagged[0].frame[list(old.input_columns)].to_numpy()[:5])

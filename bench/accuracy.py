@@ -197,8 +197,8 @@ def online_scores(
     start points as the model alone.
     """
     from sysid.models import load_model
-    from sysid.validate.rollout import choose_online_force_s, online_force_at, rollout_errors
-    from sysid.validate.scoring import predict_derivatives, rmse_of_errors
+    from sysid.validate.rollout import choose_online_force_s, rollout_errors
+    from sysid.validate.scoring import one_step_rmse
 
     model = load_model(model_path)
     n_h = max(HORIZON_STEPS)
@@ -206,12 +206,7 @@ def online_scores(
     chosen_s, on_train = choose_online_force_s(
         model, train_sets, horizon_s=horizon_s, integrator="rk4"
     )
-    errors = []
-    for ds in test_sets:
-        e = predict_derivatives(model, ds) - ds.derivatives()
-        e[:, 3:6] += online_force_at(model, ds, np.arange(ds.n_samples), chosen_s)
-        errors.append(e)
-    one_step = rmse_of_errors(errors)
+    one_step = one_step_rmse(model, test_sets, online_force_s=chosen_s)
     curve = rollout_errors(
         model, test_sets, horizon_s=horizon_s, integrator="rk4", online_force_s=chosen_s
     )

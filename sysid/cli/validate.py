@@ -43,6 +43,13 @@ def validate(
     solver: Annotated[
         str, typer.Option(help=f"SCP subproblem solver: {' or '.join(SCP_SOLVERS)}")
     ] = DEFAULT_SCP_SOLVER,
+    online_force_s: Annotated[
+        float,
+        typer.Option(
+            help="add to each model the acceleration it missed over the S s before each row "
+            "and window (an online force estimate); 0: the models alone"
+        ),
+    ] = 0.0,
 ) -> None:
     """Validate models on held-out flights: one-step RMSE, rollouts, SCP; write metrics.json."""
     if max_windows < 0 or workers < 1:
@@ -69,6 +76,7 @@ def validate(
             [str(p) for p in model_dirs], [str(p) for p in data], horizon_s=horizon,
             integrator=integrator, scp=scp, workers=workers, progress=view,
             adapt_s=adapt_s, adapt_mode=adapt_mode, drop_near_ground=drop_near_ground,
+            online_force_s=online_force_s,
         )  # fmt: skip
     write_metrics(metrics, output)
     print_metrics(metrics)

@@ -426,6 +426,9 @@ class Metrics(Mapping[str, Any]):
         Layout version of the file, `FORMAT_VERSION` when written.
     adapt_s, adapt_mode
         ``--adapt-s`` and ``--adapt-mode`` of the run; None without adaptation.
+    online_force_s
+        ``--online-force-s`` of the run (`sysid.validate.rollout`, "Online force"); None
+        without.
     extra
         Top-level keys not documented here (e.g. ``horizon_shortened_from_s`` from the batch
         pipeline, ``computed_by`` from the report), kept for the round trip.
@@ -444,6 +447,8 @@ class Metrics(Mapping[str, Any]):
     # --adapt-s and --adapt-mode (sysid.validate.adapt); written only when adapt_s is set.
     adapt_s: float | None = None
     adapt_mode: str | None = None
+    # --online-force-s (sysid.validate.rollout); written only when set.
+    online_force_s: float | None = None
 
     _KEYS = (
         "format_version",
@@ -470,6 +475,8 @@ class Metrics(Mapping[str, Any]):
         }
         if self.adapt_s is not None:
             out.update(adapt_s=self.adapt_s, adapt_mode=self.adapt_mode)
+        if self.online_force_s is not None:
+            out["online_force_s"] = self.online_force_s
         if self.truth_comparison is not None:
             out["truth_comparison"] = [row.to_json() for row in self.truth_comparison]
         out.update(self.extra)
@@ -497,9 +504,10 @@ class Metrics(Mapping[str, Any]):
             if record.get("truth_comparison") is None
             else [TruthComparison.from_json(r) for r in record["truth_comparison"]],
             format_version=int(record.get("format_version", 1)),
-            extra=_extra(record, (*cls._KEYS, "adapt_s", "adapt_mode")),
+            extra=_extra(record, (*cls._KEYS, "adapt_s", "adapt_mode", "online_force_s")),
             adapt_s=record.get("adapt_s"),
             adapt_mode=record.get("adapt_mode"),
+            online_force_s=record.get("online_force_s"),
         )
 
     @classmethod

@@ -14,7 +14,7 @@ import numpy as np
 from sysid.dataset import DERIVATIVE_COLUMNS, FlightDataset
 from sysid.models import model_inputs
 from sysid.models.base import ACCEL_INDEX, ANGULAR_ACCEL_INDEX
-from sysid.validate.rollout import ValidationError
+from sysid.validate.rollout import ValidationError, online_force_at
 
 
 def predict_derivatives(model: Any, ds: FlightDataset) -> np.ndarray:
@@ -30,7 +30,9 @@ def predict_derivatives(model: Any, ds: FlightDataset) -> np.ndarray:
     return np.asarray(model.derivative(ds.states(), model_inputs(model, ds)), dtype=float)
 
 
-def one_step_rmse(model: Any, datasets: Sequence[FlightDataset]) -> dict[str, float]:
+def one_step_rmse(
+    model: Any, datasets: Sequence[FlightDataset], *, online_force_s: float = 0.0
+) -> dict[str, float]:
     """One-step RMSE of every ``d_*`` target over all samples of `datasets` (seed eq. 7).
 
     Inputs pass through the model's input lag flight by flight. Besides one entry per target
@@ -43,6 +45,9 @@ def one_step_rmse(model: Any, datasets: Sequence[FlightDataset]) -> dict[str, fl
         A fitted model (the `DynamicsModel` interface).
     datasets
         Flights with derivative targets and the model's input columns; at least one.
+    online_force_s
+        Add to the linear accelerations the online force estimate of this length from the
+        samples before each row (`sysid.validate.rollout.online_force_at`); 0: the model alone.
 
     Raises
     ------
@@ -57,7 +62,10 @@ def one_step_rmse(model: Any, datasets: Sequence[FlightDataset]) -> dict[str, fl
             raise ValidationError(
                 f"{ds.name} has no derivative targets; ingest it with --deriv METHOD"
             )
-        errors.append(predict_derivatives(model, ds) - ds.derivatives())
+        e = predict_derivatives(model, ds) - ds.derivatives()
+        if online_force_s > 0:
+            e[:, 3:6] += online_force_at(model, ds, np.arange(ds.n_samples), online_force_s)
+        errors.append(e)
     return rmse_of_errors(errors)
 
 

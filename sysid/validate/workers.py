@@ -36,6 +36,7 @@ class Settings:
     scp: ScpFunction | None
     stride: int | None
     max_starts: int | None
+    online_force_s: float = 0.0  # fitted models only; the baselines stay as defined
 
 
 def score_model(
@@ -59,6 +60,8 @@ def score_model(
         Passed to the SCP function.
     """
     s = settings
+    is_naive = isinstance(model, NaiveCV)
+    force_s = 0.0 if is_naive else s.online_force_s
     rollout = rollout_errors(
         model,
         flights,
@@ -66,8 +69,8 @@ def score_model(
         integrator=s.integrator,
         stride=s.stride,
         max_starts=s.max_starts,
+        online_force_s=force_s,
     )
-    is_naive = isinstance(model, NaiveCV)
     fit_time = None if is_naive else getattr(model, "fit_time_s_", None)
     scp_result = None
     if s.scp is not None and not is_naive:
@@ -79,7 +82,7 @@ def score_model(
         family=str(getattr(model, "name", type(model).__name__)),
         path=None if path is None else str(path),
         fit_time_s=None if fit_time is None else float(fit_time),
-        one_step_rmse=one_step_rmse(model, flights),
+        one_step_rmse=one_step_rmse(model, flights, online_force_s=force_s),
         rollout=rollout.curve(),
         scp=scp_result,
     )

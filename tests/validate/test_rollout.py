@@ -282,3 +282,27 @@ def test_the_online_force_reads_no_sample_after_the_window_start(figure8):
     # a start at its flight's first row has nothing before it: no force
     first = _mean_before(missed_acceleration(model, s, u, 0.01), start, start, 10)
     np.testing.assert_array_equal(first, np.zeros((1, 3)))
+
+
+def test_validate_scores_the_fitted_models_with_the_online_force(figure8):
+    from sysid.validate import validate_metrics
+
+    sim, model = figure8
+    biased = Biased(model, [0.5, -0.3, 0.2])
+    plain = validate_metrics([biased], [sim.truth], horizon_s=0.5, integrator="rk4")
+    online = validate_metrics(
+        [biased], [sim.truth], horizon_s=0.5, integrator="rk4", online_force_s=0.1
+    )
+    for key in ("accel", "pos_m"):
+        get = (
+            (lambda m: m.models["biased"].one_step_rmse["accel"])
+            if key == "accel"
+            else (lambda m: m.models["biased"].rollout.at(0.5, "pos_err_m"))
+        )
+        assert get(online) < 0.2 * get(plain), key
+    # the baselines stay as defined, and the file says what was done
+    assert online.models["naive-cv"].to_json() == plain.models["naive-cv"].to_json()
+    assert online.to_json()["online_force_s"] == 0.1 and "online_force_s" not in plain.to_json()
+    assert type(online).from_json(online.to_json()).online_force_s == 0.1
+    with pytest.raises(ValidationError, match="adapt-s"):
+        validate_metrics([biased], [sim.truth], adapt_s=2.0, online_force_s=0.1)

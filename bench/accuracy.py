@@ -57,7 +57,13 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-import numpy as np
+# One BLAS thread, set before numpy loads it (OpenBLAS reads it once): the models' batched
+# evaluations are small, and two threads per process on a shared machine spin against each
+# other (a network's 0.5 s rollouts ran 12x slower beside other work).
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 DATA_DIR = REPO.parent / "shared" / "data" / "nanobench"
@@ -445,7 +451,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--compare", type=Path, default=RESULTS, help="committed results")
     parser.add_argument("--quiet", action="store_true")
     args = parser.parse_args(argv)
-    os.environ.setdefault("OMP_NUM_THREADS", "1")
     folds = args.fold or (list(QUICK_FOLDS) if args.quick else None)
     seeds = SEEDS[: args.seeds or (1 if args.quick else len(SEEDS))]
     results = run(folds, seeds, _parse_params(args.param), args.quiet, args.family)

@@ -53,7 +53,7 @@ import json
 import os
 import warnings
 from abc import ABC, abstractmethod
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, ClassVar, Self
@@ -81,6 +81,34 @@ EXOGENOUS_COLUMNS = ("vbat",)
 
 
 # -- inputs and lags ----------------------------------------------------------------------
+
+
+def rk4_step(
+    derivative: Callable[[np.ndarray, np.ndarray], np.ndarray],
+    s: np.ndarray,
+    u0: np.ndarray,
+    u1: np.ndarray,
+    dt_s: float,
+) -> np.ndarray:
+    """One classical Runge-Kutta step of ``s' = derivative(s, u)``, the input linear over the
+    step (`u0` at its start, the mean in the middle, `u1` at its end), as `sysid validate
+    --integrator rk4` integrates.
+
+    Parameters
+    ----------
+    derivative
+        ``(s, u) -> s'`` for rows of states and inputs.
+    s, u0, u1
+        States at the step's start, inputs at its start and end.
+    dt_s
+        Step (s).
+    """
+    um = 0.5 * (u0 + u1)
+    k1 = derivative(s, u0)
+    k2 = derivative(s + 0.5 * dt_s * k1, um)
+    k3 = derivative(s + 0.5 * dt_s * k2, um)
+    k4 = derivative(s + dt_s * k3, u1)
+    return s + (dt_s / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
 
 
 def model_inputs(model: DynamicsModel, dataset: FlightDataset) -> np.ndarray:

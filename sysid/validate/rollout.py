@@ -68,7 +68,7 @@ import numpy as np
 from sysid.dataset import FlightDataset
 from sysid.errors import SysidError
 from sysid.frames import euler_to_quat
-from sysid.models.base import model_inputs
+from sysid.models.base import model_inputs, rk4_step
 from sysid.validate.results import RolloutCurve
 
 INTEGRATORS = ("euler", "rk4")
@@ -381,13 +381,7 @@ def rollout_errors(
             if integrator == "euler":
                 s = s + dt * derivative(s, u0)
             else:
-                u1 = log_u[idx + 1]
-                um = 0.5 * (u0 + u1)
-                k1 = derivative(s, u0)
-                k2 = derivative(s + 0.5 * dt * k1, um)
-                k3 = derivative(s + 0.5 * dt * k2, um)
-                k4 = derivative(s + dt * k3, u1)
-                s = s + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+                s = rk4_step(derivative, s, u0, log_u[idx + 1], dt)
             ref = log_s[idx + 1]
             errors = np.stack(
                 [

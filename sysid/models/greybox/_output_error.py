@@ -35,7 +35,7 @@ from typing import Any
 import numpy as np
 from scipy.optimize import least_squares
 
-from sysid.models.base import FlightArrays, apply_input_lag
+from sysid.models.base import FlightArrays, apply_input_lag, rk4_step
 from sysid.models.greybox import _predict
 from sysid.models.greybox._state import GreyBoxParams
 
@@ -179,13 +179,7 @@ def simulate(
 
     with np.errstate(all="ignore"):
         for h in range(n_steps):
-            u0, u1 = u[h], u[h + 1]
-            um = 0.5 * (u0 + u1)
-            k1 = d(s, u0)
-            k2 = d(s + 0.5 * dt * k1, um)
-            k3 = d(s + 0.5 * dt * k2, um)
-            k4 = d(s + dt * k3, u1)
-            s = s + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+            s = rk4_step(d, s, u[h], u[h + 1], dt)
             if follow is not None:
                 s[:, follow] = windows.logged[h + 1][:, follow]
             pred[h] = s

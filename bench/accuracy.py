@@ -18,8 +18,9 @@ The protocol (fixed; a change to it changes `PROTOCOL_VERSION` and the committed
   acceleration).
 - Each fitted family is scored a second time as ``FAMILY+force``: the same model with an
   online force estimate (`sysid.validate.rollout`, "Online force"), the linear acceleration
-  the model missed over a short stretch before each start point, from the logged velocity
-  before it only, held through the window; as a disturbance observer, or a wind-aware
+  the model missed over a short stretch before each start point, from the logged positions up
+  to it only (a log's velocity may be a centred derivative of later positions), held through
+  the window; as a disturbance observer, or a wind-aware
   model's wind, adds it in flight. Its length is chosen per fold on the *training* flights
   (`choose_online_force_s`, the candidates `ONLINE_FORCE_CANDIDATES_S`, 0 among them) and
   recorded as ``online_force_s``. One step ahead it adds the estimate from the samples
@@ -57,11 +58,13 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-# One BLAS thread, set before numpy loads it (OpenBLAS reads it once): the models' batched
-# evaluations are small, and two threads per process on a shared machine spin against each
-# other (a network's 0.5 s rollouts ran 12x slower beside other work).
-os.environ.setdefault("OMP_NUM_THREADS", "1")
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+# Run as a script: one BLAS thread, set before numpy loads it (OpenBLAS reads it once): the
+# models' batched evaluations are small, and two threads per process on a shared machine spin
+# against each other (a network's 0.5 s rollouts ran 12x slower beside other work). Imported
+# (the guard test), the importer's settings stand.
+if __name__ == "__main__":
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 

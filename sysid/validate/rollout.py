@@ -38,8 +38,8 @@ Integrators
 Online force
     With ``online_force_s > 0`` each window's rollout adds to the model's linear acceleration
     the mean of what the model missed over that long before the window's start, held through
-    the window (`missed_acceleration`: the logged velocity's forward differences less the
-    model's own acceleration, on samples before the start only, never after). It is the
+    the window (`missed_acceleration`: the logged position's second differences less the
+    model's own acceleration, reading no position after the start). It is the
     disturbance state of offset-free MPC, or the wind of a wind-aware model, for any model: a
     thrust map a little off, a battery sagging, a wind. `choose_online_force_s` picks its
     length on the training flights, among `ONLINE_FORCE_CANDIDATES_S`.
@@ -438,10 +438,15 @@ def missed_acceleration(
     model: Any, states: np.ndarray, inputs: np.ndarray, dt_s: float
 ) -> np.ndarray:
     """Per row ``n`` of a log, the linear acceleration the model missed there: the logged
-    velocity's forward difference ``(v[n+1] - v[n]) / dt`` less the model's ``f(s[n], u[n])``
-    (m/s^2, world NED, ``(n, 3)``; the last row NaN). Row ``n`` reads samples ``n`` and
-    ``n + 1`` only, so an estimate for a start ``k`` from rows ``< k`` uses no sample after
-    ``k``.
+    position's second difference ``(p[n+1] - 2 p[n] + p[n-1]) / dt^2`` less the model's
+    ``f(s[n], u[n])`` (m/s^2, world NED, ``(n, 3)``; NaN at the first and last rows).
+
+    Positions, not velocities: a log's velocity may be a centred derivative of its positions
+    (NanoBench's is, over +-4 samples), and its differences would carry positions after the
+    row. Row ``n`` reads positions ``n - 1 .. n + 1`` only, so an estimate for a start ``k``
+    from rows ``< k`` reads no position after ``k``. Summed over a stretch the second
+    differences telescope to a difference of two velocities by position differences, so the
+    noise of a mean over ``N`` rows falls as ``1 / N``.
 
     Parameters
     ----------
@@ -453,9 +458,12 @@ def missed_acceleration(
         Step of the log (s).
     """
     missed = np.full((len(states), 3), np.nan)
+    if len(states) < 3:
+        return missed
+    p = states[:, _POS]
     with np.errstate(all="ignore"):
-        predicted = _derivative(model, states[:-1], inputs[:-1])[:, _VEL]
-    missed[:-1] = np.diff(states[:, _VEL], axis=0) / dt_s - predicted
+        predicted = _derivative(model, states[1:-1], inputs[1:-1])[:, _VEL]
+    missed[1:-1] = (p[2:] - 2.0 * p[1:-1] + p[:-2]) / dt_s**2 - predicted
     return missed
 
 
@@ -491,10 +499,12 @@ def _mean_before(
 ) -> np.ndarray:
     """Per start, the mean of `values` over the `n_rows` rows before it (fewer after its
     flight's first row `firsts`; 0 where there is none)."""
-    finite = np.where(np.isfinite(values), values, 0.0)
-    total = np.vstack([np.zeros((1, values.shape[1])), np.cumsum(finite, axis=0)])
+    ok = np.isfinite(values).all(axis=1)  # a row the model gives no finite value counts not
+    zero = np.zeros((1, values.shape[1]))
+    total = np.vstack([zero, np.cumsum(np.where(ok[:, None], values, 0.0), axis=0)])
+    rows = np.concatenate([[0], np.cumsum(ok)])
     lo = np.maximum(starts - n_rows, firsts)
-    count = (starts - lo)[:, None]
+    count = (rows[starts] - rows[lo])[:, None]
     return np.where(count > 0, (total[starts] - total[lo]) / np.maximum(count, 1), 0.0)
 
 
@@ -523,13 +533,13 @@ def choose_online_force_s(
     candidates
         Lengths to try (s); 0 is the model alone.
     """
-    errors = {
-        float(c): float(
-            rollout_errors(
-                model, datasets, horizon_s=horizon_s, integrator=integrator,
-                max_starts=max_starts, online_force_s=float(c),
-            ).pos_err_m[-1]
-        )
-        for c in candidates
-    }  # fmt: skip
-    return min(errors, key=errors.__getitem__), errors
+    errors, diverged = {}, {}
+    for c in candidates:
+        result = rollout_errors(
+            model, datasets, horizon_s=horizon_s, integrator=integrator,
+            max_starts=max_starts, online_force_s=float(c),
+        )  # fmt: skip
+        errors[float(c)], diverged[float(c)] = float(result.pos_err_m[-1]), result.diverged
+    # fewest diverged windows first: a mean over the windows left would favour losing some
+    best = min(errors, key=lambda c: (diverged[c], errors[c]))
+    return best, errors

@@ -359,8 +359,12 @@ def rollout_errors(
 
     force = np.zeros((len(starts_all), 12))
     if online_force_s > 0:
+        # flight by flight: a second difference across two flights' rows means nothing
+        missed = np.concatenate(
+            [missed_acceleration(model, st, u, dt) for st, u in zip(states, inputs, strict=True)]
+        )
         force[:, _VEL] = _mean_before(
-            missed_acceleration(model, log_s, log_u, dt),
+            missed,
             starts_all,
             np.concatenate(firsts),
             max(1, round(online_force_s / dt)),

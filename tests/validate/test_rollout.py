@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from sysid.models import GreyBox, model_inputs
+from sysid.models import GreyBox
 from sysid.sim import NoiseConfig, simulate
 from sysid.sim.truth import greybox_parameters
 from sysid.validate import (
@@ -18,9 +18,8 @@ from sysid.validate import (
 )
 from sysid.validate.rollout import (
     STARTS_PER_FLIGHT,
-    _mean_before,
     choose_online_force_s,
-    missed_acceleration,
+    online_force_at,
     window_starts,
 )
 
@@ -270,18 +269,43 @@ def test_the_online_force_takes_up_what_the_model_misses(figure8, true_rollouts)
     assert best_s > 0 and errors[best_s] < 0.1 * errors[0.0]
 
 
+def _changed_after(ds, row: int):
+    """`ds` with every state and input column changed after `row`."""
+    from sysid.dataset import STATE_COLUMNS, FlightDataset
+
+    frame = ds.frame.copy()
+    columns = [*STATE_COLUMNS, *ds.meta.controls.columns]
+    frame.loc[row + 1 :, columns] = frame.loc[row + 1 :, columns].to_numpy() * 1.5 + 0.3
+    return FlightDataset(frame, ds.meta)
+
+
 def test_the_online_force_reads_no_sample_after_the_window_start(figure8):
     sim, model = figure8
-    s, u = sim.truth.states(), np.asarray(model_inputs(model, sim.truth), dtype=float)
-    start = np.array([300])
-    before = _mean_before(missed_acceleration(model, s, u, 0.01), start, np.array([0]), 10)
-    later = s.copy()
-    later[301:, 3:6] += 5.0  # everything after the start changed
-    after = _mean_before(missed_acceleration(model, later, u, 0.01), start, np.array([0]), 10)
-    np.testing.assert_array_equal(before, after)
-    # a start at its flight's first row has nothing before it: no force
-    first = _mean_before(missed_acceleration(model, s, u, 0.01), start, start, 10)
-    np.testing.assert_array_equal(first, np.zeros((1, 3)))
+    rows = np.array([50, 300, 700])
+    for row in rows:
+        later = _changed_after(sim.truth, int(row))
+        before = online_force_at(model, sim.truth, [row], 0.1)
+        np.testing.assert_array_equal(before, online_force_at(model, later, [row], 0.1))
+        # and the row after it sees the change: the test would catch a shifted stretch
+        shifted = online_force_at(model, later, [row + 2], 0.1)
+        assert not np.allclose(shifted, online_force_at(model, sim.truth, [row + 2], 0.1))
+    # the first row has nothing before it: no force
+    np.testing.assert_array_equal(online_force_at(model, sim.truth, [0], 0.1), np.zeros((1, 3)))
+
+
+def test_the_online_force_never_reads_the_flight_before(figure8):
+    from sysid.dataset import FlightDataset
+
+    sim, model = figure8
+    biased = Biased(model, [0.5, -0.3, 0.2])
+    # a flight too short for a window, stacked before: every window is the second flight's,
+    # and its first windows must not average the first flight's last rows
+    short = FlightDataset(_changed_after(sim.truth, -1).frame.iloc[:40].copy(), sim.truth.meta)
+    settings = {"horizon_s": 0.5, "integrator": "rk4", "online_force_s": 0.2}
+    alone = rollout_errors(biased, [sim.truth], **settings)
+    stacked = rollout_errors(biased, [short, sim.truth], **settings)
+    assert stacked.starts == alone.starts
+    np.testing.assert_allclose(stacked.pos_err_m, alone.pos_err_m, rtol=1e-9)
 
 
 def test_validate_scores_the_fitted_models_with_the_online_force(figure8):

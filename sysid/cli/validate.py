@@ -46,8 +46,8 @@ def validate(
     online_force_s: Annotated[
         float,
         typer.Option(
-            help="add to each model the acceleration it missed over the S s before each row "
-            "and window (an online force estimate); 0: the models alone"
+            help="add to each fitted model the acceleration it missed over the S s before each "
+            "row and rollout window (an online force estimate; not in SCP); 0: the models alone"
         ),
     ] = 0.0,
 ) -> None:

@@ -6,11 +6,11 @@ drift from the logged motor commands within a fraction of a second (ARCHITECTURE
 "Grey-box: output error"). `refine_output_error` starts from the equation-error record and
 fits, by `scipy.optimize.least_squares` (trf, bounds), the error of simulated windows of
 ``window_s`` on the training flights: disjoint windows (at most `MAX_WINDOWS`, spread
-evenly over the flights, all simulated in one batch), each from the logged state at its
-first row, the logged commands through the model's lag, RK4 (`sysid validate --integrator
-rk4`, as `bench/accuracy.py` scores; validate's default is Euler), with the model's own
-`sysid.models.greybox._predict.derivative`, and the
-translational states following the log. Fitted: a constant angular acceleration per axis
+evenly over all windows in flight order, all simulated in one batch), each from the logged
+state at its first row, the logged commands through the model's lag, RK4 (`sysid validate
+--integrator rk4`, as `bench/accuracy.py` scores; validate's default is Euler), with the
+model's own `sysid.models.greybox._predict.derivative`, and the translational states
+following the log. Fitted: a constant angular acceleration per axis
 (``moment_offset``, rad/s^2) and a rate damping on roll and pitch (``rate_damping_per_s``,
 >= 0; yaw's held at 0, `_rotation_blocks` says why); the
 moment gains and the motor lag are held (`_rotation_blocks` says why). Residuals: the Euler
@@ -50,7 +50,7 @@ OUTPUT_ERROR_STDERR = (
 MAX_NFEV_PER_STAGE = 40
 # A compute budget, as the networks' rollout stage has: five terms from 1024 windows of 50
 # steps are 300 000 residuals, and the fit's time stays flat in the data. The NanoBench
-# training sets of `bench/accuracy.py` have 850 windows, all of them used.
+# training sets of `bench/accuracy.py` have 713-952 windows, all of them used.
 MAX_WINDOWS = 1024
 SIGNIFICANCE = 2.0  # standard errors a refined term must exceed to be kept
 _TRANSLATION, _ROTATION = slice(0, 6), slice(6, 12)
@@ -83,7 +83,7 @@ class _Windows:
     def of(cls, flights: Sequence[FlightArrays], n_steps: int, max_windows: int) -> _Windows | None:
         per_flight = [window_starts(f.keep, n_steps) for f in flights]
         n_total = sum(len(starts) for starts in per_flight)
-        if n_total > max_windows:  # spread over every flight, in flight order
+        if n_total > max_windows:  # spread evenly over all windows, in flight order
             chosen = np.unique(np.linspace(0, n_total - 1, max_windows).round().astype(int))
             first = np.cumsum([0, *(len(starts) for starts in per_flight)])
             per_flight = [

@@ -72,6 +72,14 @@ def test_the_window_budget_spreads_over_every_flight() -> None:
     flights = [flight(101, 0.0), flight(51, 1000.0), flight(201, 2000.0)]  # 20, 10, 40 windows
     every = _Windows.of(flights, 5, max_windows=1000)
     assert every.n_windows == every.n_available == 70
+    # under the budget: every flight's windows as window_starts finds them, rows and log alike
+    for f, rows in zip(flights, every.rows, strict=True):
+        np.testing.assert_array_equal(rows[0], window_starts(f.keep, 5))
+        np.testing.assert_array_equal(rows, rows[0] + np.arange(6)[:, None])
+    np.testing.assert_array_equal(
+        every.logged,
+        np.concatenate([f.states[r] for f, r in zip(flights, every.rows, strict=True)], axis=1),
+    )
     some = _Windows.of(flights, 5, max_windows=7)
     assert some.n_windows == 7 and some.n_available == 70
     firsts = some.logged[0, :, 0]

@@ -27,7 +27,8 @@ rollout of the initial controls (no defects). Then:
    and accept the step if the ratio of the actual decrease of the merit function
    ``J(nodes) + mu sum |c / state_scale|`` (defects evaluated in one model call) to the
    decrease the subproblem predicted is above `ACCEPT_RATIO`; grow the trust region after a
-   good step that reached its edge, shrink it after a poor or rejected one. For each trial
+   good step that reached its edge, shrink it after a rejected one (an accepted step keeps
+   it, `POOR_RATIO`: on a ReLU network a step's ratio stays low at every scale). For each trial
    step the penalty weight ``mu`` is twice the largest multiplier of the linearised dynamics
    at that step (one backward pass), which makes the merit function exact there. Where the
    step is not well predicted (ratio below `GOOD_RATIO`), the rollout of the new controls,
@@ -60,16 +61,26 @@ that the real rollouts give: stationarity at that scale, the notion of stationar
 nonsmooth cost admits). Models that are no `sysid.models.capabilities.SmoothedJacobians` are
 solved in one exact stage.
 
+Converged means within 1 % of a tight reference solve (the same SCP from the same start, two
+sharper stages, tolerances 1e4-1e6 times tighter; ARCHITECTURE.md, "SCP convergence"). On the
+networks the merit often falls steadily by 0.05-0.1 % a step for a hundred steps before it
+levels out, so the stall test (below) is at 1e-4 and a solve may take 300 linearisations; with
+a stall test at 1e-3 and a radius halved after each poor accepted step, 21-32 % of the
+NanoBench held-out network windows stopped 1-49 % above the reference while "converged"
+(tests/trajopt/test_real_convergence.py holds it on real windows).
+
 Stopping criteria (`TrackingStatus`): converged when an accepted step lowers the merit by
 less than ``ftol`` relative (default 1e-5) and the subproblem predicted as little (MINPACK's
 test; where the trust region stays small, as at the kinks of a ReLU network's dynamics, this
 ends the solve), with the defect penalty below ``ftol`` of the merit; when such a step, the
 trust region not limiting it, is below ``xtol`` (fraction of the command span); when the
 subproblem, its trust region inactive, predicts less than ``ftol`` relative decrease (a
-stationary point within the bounds; checked before any rollout); or when the merit is below
-``atol``. Not converged when ``max_iter`` linearisations are used up, when the trust region
-shrinks below ``min_radius`` (the model and its linearisation disagree), or when the rollout
-from the initial guess is not finite.
+stationary point within the bounds; checked before any rollout); when two accepted steps
+running each lower it by less than ``stall_tol`` relative, the defects closed (the slow linear
+convergence of piecewise-linear dynamics); or when the merit is below ``atol``. Not
+converged when ``max_iter`` linearisations are used up, when the trust region shrinks below
+``min_radius`` (the model and its linearisation disagree), or when the rollout from the
+initial guess is not finite.
 """
 
 from __future__ import annotations
@@ -92,21 +103,29 @@ from sysid.trajopt.result import TrackingResult, TrackingStatus
 
 ACCEPT_RATIO = 0.1  # accept a step when actual / predicted decrease exceeds this
 GOOD_RATIO = 0.75  # and grow the trust region above this ratio (if the step hit its edge)
-POOR_RATIO = 0.25  # shrink it below this ratio
+# Shrink it below this ratio. On a ReLU network the ratio of a step at the trust region's edge
+# stays at 0.2-0.6 from a tenth to a thousandth of the command span (the kinks are dense at
+# every scale), so shrinking on an accepted step only slowed the descent: on the NanoBench
+# held-out windows a radius halved at ratios 0.1-0.25 left solves creeping at 1e-3 of the span
+# for a hundred steps. An accepted step now keeps the radius; a rejected one shrinks it.
+POOR_RATIO = ACCEPT_RATIO
 SHRINK = 0.5  # a rejected step shrinks the trust region to this fraction of its length
 RIDGE = 1e-10  # relative ridge on the subproblem Hessian, for a safe Cholesky factor
 # ReLU networks make the tracking cost piecewise quadratic and the Gauss-Newton model poor at
-# the trust region's scale: the merit then falls linearly (about a third of the excess per
-# step on NanoBench) and never meets MINPACK's test. Two steps running below 1e-3 leave it
-# within a few 0.1 % of where a longer solve ends (tests/validate/scp: reference solves).
-DEFAULT_STALL_TOL = 1e-3
+# the trust region's scale: the merit then falls linearly and rarely meets MINPACK's test. On
+# the NanoBench held-out windows it often falls steadily by 0.05-0.1 % a step for a hundred
+# steps before it levels out: a stall test at 1e-3 stopped 21-32 % of the network windows 1-49 %
+# above a tight reference solve; at 1e-4, 0-3 of 34 per family (ARCHITECTURE.md, "SCP
+# convergence"; tests/trajopt/test_real_convergence.py holds it on real windows).
+DEFAULT_STALL_TOL = 1e-4
 # Softplus sharpnesses of the smoothed linearisation of the networks, stage by stage (module
 # docstring): each stage starts from where the last converged, the last nearly exact.
 DEFAULT_SMOOTHING: tuple[float, ...] = (10.0, 30.0, 100.0, 300.0)
 # The networks' smoothing stages converge linearly near the end: on the NanoBench held-out
-# windows 60 linearisations left 6 % of nn-bansal's, hybrid's and nn-adaptive's unconverged
-# (still falling 0.2-1 % per step); with 100 all converged, in at most 75.
-DEFAULT_MAX_ITER = 100
+# windows the median solve takes 40-60 linearisations, but a few windows of nn-adaptive keep
+# falling for 200-300 (a slow descent along the creases of the cost). The cap lets them go on:
+# it moves the median solve time little, and a solve it stops says it is unconverged.
+DEFAULT_MAX_ITER = 300
 # How the subproblem is solved: "qp", projected Newton on the condensed box QP
 # (`sysid.trajopt.boxqp`), or "slsqp", the seed's reference (module docstring).
 SOLVERS: tuple[str, ...] = ("qp", "slsqp")

@@ -58,14 +58,15 @@ def test_a_converged_network_window_is_within_one_percent_of_a_reference_solve(n
     problems = [TrackingProblem.from_flight(model, held, s, 50) for s in NETWORK_WINDOWS]
     results = solve_tracking_many(model, problems)
     assert all(r.success for r in results)
-    # The same SCP from the same starts, one sharper stage and a hundred times tighter.
+    # The same SCP from the same starts, two sharper stages, tolerances 1e4-1e6 times tighter
+    # and more linearisations (as tests/trajopt/test_real_convergence.py on real windows).
     references = solve_tracking_many(
         model,
         problems,
-        smoothing=(*DEFAULT_SMOOTHING, 1000.0),
-        max_iter=150,
-        ftol=1e-9,
-        stall_tol=1e-5,
+        smoothing=(*DEFAULT_SMOOTHING, 1000.0, 3000.0),
+        max_iter=400,
+        ftol=1e-10,
+        stall_tol=1e-6,
     )
     for result, reference in zip(results, references, strict=True):
         assert result.cost <= 1.01 * reference.cost + 1e-12

@@ -13,7 +13,8 @@ import numpy as np
 
 
 class TrackingStatus(IntEnum):
-    """Why `solve_tracking` stopped; the first four and `CONVERGED_STALL` are convergence."""
+    """Why `solve_tracking` stopped; the first four, `CONVERGED_STALL` and `CONVERGED_CREASE`
+    are convergence."""
 
     CONVERGED_COST = 0  # relative decrease of the merit function below ftol
     CONVERGED_STEP = 1  # step below xtol
@@ -23,10 +24,15 @@ class TrackingStatus(IntEnum):
     TRUST_REGION_COLLAPSED = 5
     NOT_FINITE = 6
     CONVERGED_STALL = 7  # the merit stalled: below stall_tol relative decrease, twice running
+    # a network's last smoothing stage took steps, then its trust region collapsed at a crease
+    CONVERGED_CREASE = 8
 
     @property
     def converged(self) -> bool:
-        return self <= TrackingStatus.CONVERGED_ZERO or self is TrackingStatus.CONVERGED_STALL
+        return self <= TrackingStatus.CONVERGED_ZERO or self in (
+            TrackingStatus.CONVERGED_STALL,
+            TrackingStatus.CONVERGED_CREASE,
+        )
 
 
 @dataclass

@@ -8,7 +8,7 @@ import pytest
 from sysid.models import BansalNN
 from sysid.models.nn import network_jacobians_per_row
 from sysid.sim.synthetic import synthetic_flight
-from sysid.trajopt import TrackingProblem
+from sysid.trajopt import TrackingProblem, TrackingStatus
 from sysid.trajopt.solver import DEFAULT_SMOOTHING, solve_tracking_many
 from tests.trajopt.scp_fixtures import simulated_flight, true_model_of
 
@@ -89,3 +89,16 @@ def test_smoothed_network_jacobians_tend_to_the_exact_ones_and_leave_the_model_a
     np.testing.assert_array_equal(a_again, a)
     with pytest.raises(ValueError, match="sharpness"):
         model.smoothed_jacobians(s, u, 0.0)
+
+
+def test_a_collapse_in_the_last_smoothing_stage_after_steps_is_a_crease_not_a_failure(network):
+    model, held = network
+    problem = TrackingProblem.from_flight(model, held, 150, 50)
+    # A large smallest radius and no stall test: the trust region "collapses" after some steps.
+    options = {"min_radius": 1e-2, "stall_tol": None}
+    smoothed = solve_tracking_many(model, [problem], smoothing=(10.0, 30.0), **options)[0]
+    assert smoothed.status is TrackingStatus.CONVERGED_CREASE and smoothed.success
+    assert "crease" in smoothed.message
+    # One exact stage: a collapse is a linearisation at odds with the model, as before.
+    exact = solve_tracking_many(model, [problem], smoothing=None, **options)[0]
+    assert exact.status is TrackingStatus.TRUST_REGION_COLLAPSED and not exact.success

@@ -7,7 +7,11 @@ import (``from conftest import ...``).
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from typing import Any
+
+import pytest
+from threadpoolctl import threadpool_limits
 
 from sysid.dataset import FlightDataset
 from sysid.models import GreyBox
@@ -39,3 +43,11 @@ def heavy_model_of(flight: Flight) -> GreyBox:
     params = dict(flight[1])
     params["mass_kg"] = 1.2 * params["mass_kg"]
     return GreyBox.from_params(**greybox_parameters(params))
+
+
+@pytest.fixture(scope="module", autouse=True)
+def one_blas_thread() -> Iterator[None]:
+    """BLAS on one thread, as the command line runs SCP (sysid/cli/__init__.py): on its small
+    matrices two threads on a busy machine made a reference solve 30 times slower."""
+    with threadpool_limits(limits=1, user_api="blas"):
+        yield

@@ -10,7 +10,11 @@ from sysid.models.nn import network_jacobians_per_row
 from sysid.sim.synthetic import synthetic_flight
 from sysid.trajopt import TrackingProblem, TrackingStatus
 from sysid.trajopt.solver import DEFAULT_SMOOTHING, solve_tracking_many
-from tests.trajopt.scp_fixtures import simulated_flight, true_model_of
+from tests.trajopt.scp_fixtures import (  # one_blas_thread: autouse, module-wide
+    one_blas_thread,  # noqa: F401
+    simulated_flight,
+    true_model_of,
+)
 
 
 @pytest.fixture(scope="module")

@@ -10,12 +10,12 @@ from __future__ import annotations
 
 import pytest
 from conftest import SHIPPED_DATA
-from threadpoolctl import threadpool_limits
 
 from sysid.ingest import IngestOptions, ingest_log
 from sysid.models import BansalNN
 from sysid.trajopt import TrackingProblem
 from sysid.trajopt.solver import DEFAULT_SMOOTHING, solve_tracking_many
+from tests.trajopt.scp_fixtures import one_blas_thread  # noqa: F401 - autouse, module-wide
 
 STEPS = 50
 # Windows of the held-out fast figure-eight where the former stall test stopped short.
@@ -36,16 +36,8 @@ def shipped_flight(name: str):
     return ingest_log(path, IngestOptions(deriv="savgol")).datasets
 
 
-@pytest.fixture(scope="module", autouse=True)
-def one_blas_thread():
-    # As the command line runs SCP: BLAS threads on its small matrices cost far more than they
-    # save on a busy machine (sysid/cli/__init__.py).
-    with threadpool_limits(limits=1, user_api="blas"):
-        yield
-
-
 @pytest.fixture(scope="module")
-def windows(one_blas_thread) -> list[TrackingProblem]:
+def windows() -> list[TrackingProblem]:
     train = shipped_flight("B2_circle_medium_rep2") + shipped_flight("B6_linear_ramp_rep2")
     held = shipped_flight("B3_figure8_fast_rep1")[0]
     # One-step training only (rollout_steps=0): the convergence does not depend on it.

@@ -8,9 +8,13 @@ import pytest
 from sysid.models import BansalNN
 from sysid.models.nn import network_jacobians_per_row
 from sysid.sim.synthetic import synthetic_flight
-from sysid.trajopt import TrackingProblem
+from sysid.trajopt import TrackingProblem, TrackingStatus
 from sysid.trajopt.solver import DEFAULT_SMOOTHING, solve_tracking_many
-from tests.trajopt.scp_fixtures import simulated_flight, true_model_of
+from tests.trajopt.scp_fixtures import (  # one_blas_thread: autouse, module-wide
+    one_blas_thread,  # noqa: F401
+    simulated_flight,
+    true_model_of,
+)
 
 
 @pytest.fixture(scope="module")
@@ -58,14 +62,15 @@ def test_a_converged_network_window_is_within_one_percent_of_a_reference_solve(n
     problems = [TrackingProblem.from_flight(model, held, s, 50) for s in NETWORK_WINDOWS]
     results = solve_tracking_many(model, problems)
     assert all(r.success for r in results)
-    # The same SCP from the same starts, one sharper stage and a hundred times tighter.
+    # The same SCP from the same starts, two sharper stages, tolerances 1e4-1e6 times tighter
+    # and more linearisations (as tests/trajopt/test_real_convergence.py on real windows).
     references = solve_tracking_many(
         model,
         problems,
-        smoothing=(*DEFAULT_SMOOTHING, 1000.0),
-        max_iter=150,
-        ftol=1e-9,
-        stall_tol=1e-5,
+        smoothing=(*DEFAULT_SMOOTHING, 1000.0, 3000.0),
+        max_iter=400,
+        ftol=1e-10,
+        stall_tol=1e-6,
     )
     for result, reference in zip(results, references, strict=True):
         assert result.cost <= 1.01 * reference.cost + 1e-12
@@ -88,3 +93,16 @@ def test_smoothed_network_jacobians_tend_to_the_exact_ones_and_leave_the_model_a
     np.testing.assert_array_equal(a_again, a)
     with pytest.raises(ValueError, match="sharpness"):
         model.smoothed_jacobians(s, u, 0.0)
+
+
+def test_a_collapse_in_the_last_smoothing_stage_after_steps_is_a_crease_not_a_failure(network):
+    model, held = network
+    problem = TrackingProblem.from_flight(model, held, 150, 50)
+    # A large smallest radius and no stall test: the trust region "collapses" after some steps.
+    options = {"min_radius": 1e-2, "stall_tol": None}
+    smoothed = solve_tracking_many(model, [problem], smoothing=(10.0, 30.0), **options)[0]
+    assert smoothed.status is TrackingStatus.CONVERGED_CREASE and smoothed.success
+    assert "crease" in smoothed.message
+    # One exact stage: a collapse is a linearisation at odds with the model, as before.
+    exact = solve_tracking_many(model, [problem], smoothing=None, **options)[0]
+    assert exact.status is TrackingStatus.TRUST_REGION_COLLAPSED and not exact.success

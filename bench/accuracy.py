@@ -35,8 +35,9 @@ The protocol (fixed; a change to it changes `PROTOCOL_VERSION` and the committed
   the committed table is the first seed's. The physics families are deterministic, so they
   are fitted on the first seed only (their spread is 0).
 
-Run as ``python bench/accuracy.py`` (all six folds, three seeds: 1965 s on 2 cores shared with
-other work) or ``--quick`` (the ``figure8`` fold, first seed only: 121 s there), ``--out FILE``
+Run as ``python bench/accuracy.py`` (all six folds, three seeds: the networks and the other
+families run side by side as two ``--family`` runs on 2 cores took 1274 s and 1550 s) or
+``--quick`` (the ``figure8`` fold, first seed only), ``--out FILE``
 to write the results (``bench/results/accuracy.json`` is the committed copy), ``--param
 FAMILY.KEY=VALUE`` to change a family's hyperparameter, ``--family NAME`` to fit only some
 families, ``--quiet`` to print only the table. It compares its numbers with the committed

@@ -309,7 +309,7 @@ def run(
                 seed_params[name].setdefault(NETWORK_SEED_KEY, seed)
             # the physics families are deterministic: fitted on the first seed only
             fit = families if seed == seeds[0] else _seeded_only(families, seeded)
-            if not fit:
+            if fit is not None and not fit:  # None is every family
                 continue
             fold_results = []
             for held_out in chosen:

@@ -34,7 +34,8 @@ printed beside them, without a target.
 
 BLAS is limited to one thread (``OPENBLAS_NUM_THREADS=1`` unless set): these are small dense
 problems, and on a loaded machine multi-threaded OpenBLAS makes a 200 x 200 Cholesky factor
-take 0.3 s instead of 0.2 ms. Run as ``python bench/scp.py``.
+take 0.3 s instead of 0.2 ms. Run as ``python bench/scp.py`` (``--greybox-only``: the grey-box
+window alone, without the network windows).
 """
 
 from __future__ import annotations
@@ -44,6 +45,7 @@ import os
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
+import argparse  # noqa: E402
 import statistics  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
@@ -499,7 +501,16 @@ def _NetworkDynamics(ca, problem: TrackingProblem):  # noqa: ANN001, ANN202, N80
 _KEEP: list = []  # the callbacks must outlive the NLPs that call them
 
 
-def main() -> int:
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        description="eq. 11 tracking: sysid's SCP against full transcriptions (module docstring)"
+    )
+    parser.add_argument(
+        "--greybox-only",
+        action="store_true",
+        help="only the grey-box window (skip the network windows)",
+    )
+    args = parser.parse_args(argv)
     model, problem = make_problem()
     starts = guesses(model, problem)
     guess_u, guess_s = starts["logged"]
@@ -557,7 +568,8 @@ def main() -> int:
             f"{rel:+.2%} (target within {COST_TOLERANCE:.0%})"
         )
         ok &= ratio <= TARGET_VS_IPOPT and abs(rel) <= COST_TOLERANCE
-    ok &= network_windows()
+    if not args.greybox_only:
+        ok &= network_windows()
     print("all targets met" if ok else "TARGET MISSED")
     return 0 if ok else 1
 

@@ -395,15 +395,21 @@ class TrackingProblem:
             jacobians = self.model.jacobians(nodes[:-1], model_u)
         a_c, b_c = jacobians
         b_c = b_c[:, :, self.control_index]
-        nz = N_STATES + m_c
-        lagged = self.lagged.astype(float)
-        phi = np.zeros((n_h, nz, nz))
-        phi[:, :N_STATES, :N_STATES] = np.eye(N_STATES) + dt * a_c
-        phi[:, :N_STATES, N_STATES:] = dt * b_c * lagged
-        phi[:, N_STATES:, N_STATES:] = np.diag(self.poles)
-        gamma = np.zeros((n_h, nz, m_c))
-        gamma[:, :N_STATES, :] = dt * b_c * (1.0 - lagged)
-        gamma[:, N_STATES:, :] = np.diag(1.0 - self.poles)
+        if self.lagged.any():
+            nz = N_STATES + m_c
+            lagged = self.lagged.astype(float)
+            phi = np.zeros((n_h, nz, nz))
+            phi[:, :N_STATES, :N_STATES] = np.eye(N_STATES) + dt * a_c
+            phi[:, :N_STATES, N_STATES:] = dt * b_c * lagged
+            phi[:, N_STATES:, N_STATES:] = np.diag(self.poles)
+            gamma = np.zeros((n_h, nz, m_c))
+            gamma[:, :N_STATES, :] = dt * b_c * (1.0 - lagged)
+            gamma[:, N_STATES:, :] = np.diag(1.0 - self.poles)
+        else:
+            # No lag: the filter states would not reach the states, so they are left out.
+            nz = N_STATES
+            phi = np.eye(N_STATES) + dt * a_c
+            gamma = dt * b_c
         g = np.zeros((n_h + 1, nz, n_h * m_c))
         h = np.zeros((n_h + 1, N_STATES))
         for n in range(n_h):
@@ -412,6 +418,34 @@ class TrackingProblem:
             g[n + 1, :, n * m_c : cols] += gamma[n]
             h[n + 1] = phi[n, :N_STATES, :N_STATES] @ h[n] + defects[n]
         return g[1:, :N_STATES, :], h[1:], phi[:, :N_STATES, :N_STATES]
+
+
+def sensitivity_gram(gs: np.ndarray, steps: int, slabs: int = 4) -> np.ndarray:
+    """``gs^T gs`` of sensitivities laid out as `TrackingProblem.linearisation` gives them.
+
+    The rows of step ``n`` are zero after the controls of step ``n`` (later controls do not act
+    yet), so the product is summed over slabs of steps, each over the columns it reaches: half
+    the multiplications of the dense product, the same result to rounding.
+
+    Parameters
+    ----------
+    gs
+        Sensitivities ``(steps * k, steps * m_c)``: ``k`` rows per step, ``m_c`` columns per
+        step's controls, scaled as the caller likes.
+    steps
+        The number of steps ``N``.
+    slabs
+        How many slabs of steps to sum over.
+    """
+    n = gs.shape[1]
+    m_c, rows = n // steps, len(gs) // steps
+    gram = np.zeros((n, n))
+    edges = np.linspace(0, steps, min(slabs, steps) + 1).round().astype(int)
+    for start, stop in zip(edges[:-1], edges[1:], strict=True):
+        cols = stop * m_c
+        block = gs[start * rows : stop * rows, :cols]
+        gram[:cols, :cols] += block.T @ block
+    return gram
 
 
 def _default_bounds(

@@ -101,7 +101,7 @@ from sysid.models.base import DynamicsModel
 from sysid.models.capabilities import SmoothedJacobians
 from sysid.trajopt.boxqp import solve_box_qp
 from sysid.trajopt.lockstep import Request, Solve, drive
-from sysid.trajopt.problem import N_STATES, TrackingError, TrackingProblem
+from sysid.trajopt.problem import N_STATES, TrackingError, TrackingProblem, sensitivity_gram
 from sysid.trajopt.result import TrackingResult, TrackingStatus
 
 ACCEPT_RATIO = 0.1  # accept a step when actual / predicted decrease exceeds this
@@ -362,7 +362,7 @@ class _Subproblem:
     model0: float  # J of nodes + h, the model at d = 0
     grad: np.ndarray  # g (n,)
     hessian: np.ndarray  # H (n, n)
-    chol: np.ndarray  # L, lower, H = L L^T
+    chol: np.ndarray  # L in its lower triangle (the upper one unset), H = L L^T
     b: np.ndarray  # L^-1 g
     newton: np.ndarray  # unconstrained minimiser -H^-1 g
     _inv_t: np.ndarray | None = None
@@ -490,12 +490,15 @@ class _Solver:
         )
         r0 = ((it.nodes[1:] + h - p.reference[1:]) * self.weight).ravel()
         x = (it.controls / p.span).ravel()
-        hessian = (2.0 / n_h) * (gs.T @ gs) + self.rate_hessian
+        hessian = sensitivity_gram(gs, n_h)
+        hessian *= 2.0 / n_h
+        hessian += self.rate_hessian
         grad = (2.0 / n_h) * (gs.T @ r0) + self.rate_hessian @ x
         ridge = RIDGE * max(float(np.trace(hessian)) / len(hessian), 1e-300)
         hessian[np.diag_indices_from(hessian)] += ridge
+        # The upper triangle of `chol` keeps H's entries: the triangular solves read the lower
+        # one only, and SLSQP's start `z = L^T d` clears it.
         chol, _ = cho_factor(hessian, lower=True, check_finite=False)
-        chol = np.tril(chol)
         b = solve_triangular(chol, grad, lower=True, check_finite=False)
         newton = -solve_triangular(chol, b, lower=True, trans="T", check_finite=False)
         model0 = float(r0 @ r0) / n_h + p.regulariser(it.controls)
@@ -529,7 +532,7 @@ class _Solver:
         scale = max(float(sub.b @ sub.b), 1e-300)
         res = minimize(
             objective,
-            sub.chol.T @ d0,
+            np.tril(sub.chol).T @ d0,
             jac=True,
             method="SLSQP",
             constraints=[constraints],

@@ -8,6 +8,7 @@ import pytest
 from sysid.models import GreyBox
 from sysid.sim.truth import greybox_parameters
 from sysid.trajopt import TrackingError, TrackingProblem, solve_tracking
+from sysid.trajopt.problem import sensitivity_gram
 from tests.trajopt.scp_fixtures import simulated_flight, true_model_of
 
 STEPS = 50
@@ -53,3 +54,16 @@ def test_input_lag_states_make_the_lagged_model_track_exactly_its_own_rollout(fl
     # The last command only reaches the lag state at the end of the window, not a tracked
     # state, so it keeps its initial guess.
     assert np.sqrt(np.mean((res.controls[:-1] - wanted[:-1]) ** 2)) < 0.1 * 0.005
+
+
+def test_the_sensitivity_gram_is_the_dense_product_and_uses_the_zero_blocks(flight, true_model):
+    problem = TrackingProblem.from_flight(true_model, flight[0], 0, STEPS)
+    states, model_u = problem.rollout(problem.logged_controls)
+    g, _, _ = problem.linearisation(states, model_u, np.zeros_like(states[1:]))
+    gs = g.reshape(STEPS * 12, -1)
+    dense = gs.T @ gs
+    for slabs in (1, 3, 4, STEPS + 5):
+        np.testing.assert_allclose(sensitivity_gram(gs, STEPS, slabs), dense, rtol=1e-12, atol=0)
+    # What the slabs leave out is zero: later controls do not act on earlier states.
+    cols = 4 * np.arange(1, STEPS + 1)
+    assert all(not gs[12 * n : 12 * (n + 1), cols[n] :].any() for n in range(STEPS))

@@ -8,7 +8,9 @@ equations: `sysid.models.greybox._model`). `GreyBox` checks its arrays and calls
 from __future__ import annotations
 
 import math
+import weakref
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -160,28 +162,67 @@ def derivative_row(
     u_row
         One lagged input (m floats).
     """
+    c = _row_constants(p)
     thrust, alpha = input_map_one(p, control_kind, columns, u_row)
     alpha = [
         a + b - d * w
-        for a, b, d, w in zip(
-            alpha,
-            p.moment_offset.tolist(),
-            p.rate_damping_per_s.tolist(),
-            s_row[9:12],
-            strict=True,
-        )
+        for a, b, d, w in zip(alpha, c.moment_offset, c.rate_damping, s_row[9:12], strict=True)
     ]
-    tx, ty = p.thrust_tilt.tolist()
     return rigid_body_row(
         s_row,
         thrust,
         alpha,
-        inertia_kg_m2=p.inertia_kg_m2.tolist(),
-        drag_per_s=p.drag_per_s.tolist(),
-        drag_quadratic_per_m=p.drag_quadratic_per_m.tolist(),
-        accel_ext_m_s2=p.accel_ext_m_s2.tolist(),
-        thrust_axis=(tx, ty, 1.0),
+        inertia_kg_m2=c.inertia,
+        drag_per_s=c.drag,
+        drag_quadratic_per_m=c.drag_quadratic,
+        accel_ext_m_s2=c.accel_ext,
+        thrust_axis=c.thrust_axis,
     )
+
+
+@dataclass(frozen=True)
+class _RowConstants:
+    """A record's coefficients as Python floats, for the row form (a rollout calls it once a
+    step: converting them each time was a third of its cost)."""
+
+    moment_offset: list[float]
+    rate_damping: list[float]
+    inertia: list[float]
+    drag: list[float]
+    drag_quadratic: list[float]
+    accel_ext: list[float]
+    thrust_axis: tuple[float, float, float]
+    moment_gain: list[float]
+    thrust_coef: list[float]
+    motor_gain: list[float]
+    arms: list[list[float]]
+
+
+_ROW_CONSTANTS: weakref.WeakKeyDictionary[GreyBoxParams, _RowConstants] = (
+    weakref.WeakKeyDictionary()
+)
+
+
+def _row_constants(p: GreyBoxParams) -> _RowConstants:
+    """The Python floats of `p` (its arrays are read-only, so they are converted once)."""
+    c = _ROW_CONSTANTS.get(p)
+    if c is None:
+        tx, ty = p.thrust_tilt.tolist()
+        c = _RowConstants(
+            p.moment_offset.tolist(),
+            p.rate_damping_per_s.tolist(),
+            p.inertia_kg_m2.tolist(),
+            p.drag_per_s.tolist(),
+            p.drag_quadratic_per_m.tolist(),
+            p.accel_ext_m_s2.tolist(),
+            (tx, ty, 1.0),
+            p.moment_gain.tolist(),
+            p.thrust_coef.tolist(),
+            p.motor_gain.tolist(),
+            motor_geometry(p.vehicle).tolist(),
+        )
+        _ROW_CONSTANTS[p] = c
+    return c
 
 
 def input_map_one(
@@ -200,13 +241,14 @@ def input_map_one(
     u_row
         One lagged input (m floats).
     """
-    moment_gain = p.moment_gain.tolist()
+    rc = _row_constants(p)
+    moment_gain = rc.moment_gain
     if control_kind != "motors":
         thrust = p.collective_gain * u_row[0]
         return thrust, [g * x for g, x in zip(moment_gain, u_row[1:4], strict=True)]
     vehicle = p.vehicle
     span, lo = p.command_span, p.command_offset
-    k0, k1, k2 = p.thrust_coef.tolist()
+    k0, k1, k2 = rc.thrust_coef
     scale, offset = 1.0, 0.0
     if "vbat" in columns:
         vbat = u_row[columns.index("vbat")]
@@ -215,12 +257,11 @@ def input_map_one(
         elif p.vbat_mode == "offset":
             offset = p.vbat_offset * (vbat - p.vbat_ref_v)
     a = []
-    for gain, command in zip(p.motor_gain.tolist(), u_row[: vehicle.n_motors], strict=True):
+    for gain, command in zip(rc.motor_gain, u_row[: vehicle.n_motors], strict=True):
         c = (command - lo) / span
         a.append(gain * (k0 + k1 * c + k2 * c * c) * scale + offset)
-    arms = motor_geometry(vehicle).tolist()
     alpha = [g * sum(r * x for r, x in zip(row, a, strict=True))
-             for g, row in zip(moment_gain, arms, strict=True)]  # fmt: skip
+             for g, row in zip(moment_gain, rc.arms, strict=True)]  # fmt: skip
     return sum(a), alpha
 
 

@@ -64,7 +64,7 @@ solved in one exact stage.
 Converged means within 1 % of a tight reference solve (the same SCP from the same start, two
 sharper stages, tolerances 1e4-1e6 times tighter; ARCHITECTURE.md, "SCP convergence"). On the
 networks the merit often falls steadily by 0.05-0.1 % a step for a hundred steps before it
-levels out, so the stall test (below) is at 1e-4 and a solve may take 300 linearisations; with
+levels out, so the stall test (below) is at 1e-4 and a solve may take 400 linearisations; with
 a stall test at 1e-3 and a radius halved after each poor accepted step, 21-32 % of the
 NanoBench held-out network windows stopped 1-49 % above the reference while "converged"
 (tests/trajopt/test_real_convergence.py holds it on real windows).
@@ -125,10 +125,13 @@ DEFAULT_STALL_TOL = 1e-4
 # docstring): each stage starts from where the last converged, the last nearly exact.
 DEFAULT_SMOOTHING: tuple[float, ...] = (10.0, 30.0, 100.0, 300.0)
 # The networks' smoothing stages converge linearly near the end: on the NanoBench held-out
-# windows the median solve takes 40-60 linearisations, but a few windows of nn-adaptive keep
-# falling for 200-300 (a slow descent along the creases of the cost). The cap lets them go on:
-# it moves the median solve time little, and a solve it stops says it is unconverged.
-DEFAULT_MAX_ITER = 300
+# windows the median solve takes 50-60 linearisations, but in two windows of nn-adaptive the
+# first stage creeps for about 300 (its trust region held at 2e-5 to 4e-4 of the span) before
+# it collapses and the sharper stages go on; at a cap of 300 they stopped 2.5 % and 34 % above
+# the reference, at 400 (the reference's own cap) within 1 % (ARCHITECTURE.md, "SCP
+# convergence"). The cap moves the median solve time little, and a solve it stops says it is
+# unconverged.
+DEFAULT_MAX_ITER = 400
 # How the subproblem is solved: "qp", projected Newton on the condensed box QP
 # (`sysid.trajopt.boxqp`), or "slsqp", the seed's reference (module docstring).
 SOLVERS: tuple[str, ...] = ("qp", "slsqp")

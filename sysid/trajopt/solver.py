@@ -64,7 +64,7 @@ solved in one exact stage.
 Converged means within 1 % of a tight reference solve (the same SCP from the same start, two
 sharper stages, tolerances 1e4-1e6 times tighter; ARCHITECTURE.md, "SCP convergence"). On the
 networks the merit often falls steadily by 0.05-0.1 % a step for a hundred steps before it
-levels out, so the stall test (below) is at 1e-4 and a solve may take 300 linearisations; with
+levels out, so the stall test (below) is at 1e-4 and a solve may take 400 linearisations; with
 a stall test at 1e-3 and a radius halved after each poor accepted step, 21-32 % of the
 NanoBench held-out network windows stopped 1-49 % above the reference while "converged"
 (tests/trajopt/test_real_convergence.py holds it on real windows).
@@ -101,7 +101,7 @@ from sysid.models.base import DynamicsModel
 from sysid.models.capabilities import SmoothedJacobians
 from sysid.trajopt.boxqp import solve_box_qp
 from sysid.trajopt.lockstep import Request, Solve, drive
-from sysid.trajopt.problem import N_STATES, TrackingError, TrackingProblem
+from sysid.trajopt.problem import N_STATES, TrackingError, TrackingProblem, sensitivity_gram
 from sysid.trajopt.result import TrackingResult, TrackingStatus
 
 ACCEPT_RATIO = 0.1  # accept a step when actual / predicted decrease exceeds this
@@ -125,10 +125,13 @@ DEFAULT_STALL_TOL = 1e-4
 # docstring): each stage starts from where the last converged, the last nearly exact.
 DEFAULT_SMOOTHING: tuple[float, ...] = (10.0, 30.0, 100.0, 300.0)
 # The networks' smoothing stages converge linearly near the end: on the NanoBench held-out
-# windows the median solve takes 40-60 linearisations, but a few windows of nn-adaptive keep
-# falling for 200-300 (a slow descent along the creases of the cost). The cap lets them go on:
-# it moves the median solve time little, and a solve it stops says it is unconverged.
-DEFAULT_MAX_ITER = 300
+# windows the median solve takes 50-60 linearisations, but in two windows of nn-adaptive the
+# first stage creeps for about 300 (its trust region held at 2e-5 to 4e-4 of the span) before
+# it collapses and the sharper stages go on; at a cap of 300 they stopped 2.5 % and 34 % above
+# the reference, at 400 (the reference's own cap) within 1 % (ARCHITECTURE.md, "SCP
+# convergence"). The cap moves the median solve time little, and a solve it stops says it is
+# unconverged.
+DEFAULT_MAX_ITER = 400
 # How the subproblem is solved: "qp", projected Newton on the condensed box QP
 # (`sysid.trajopt.boxqp`), or "slsqp", the seed's reference (module docstring).
 SOLVERS: tuple[str, ...] = ("qp", "slsqp")
@@ -362,7 +365,7 @@ class _Subproblem:
     model0: float  # J of nodes + h, the model at d = 0
     grad: np.ndarray  # g (n,)
     hessian: np.ndarray  # H (n, n)
-    chol: np.ndarray  # L, lower, H = L L^T
+    chol: np.ndarray  # L in its lower triangle (the upper one unset), H = L L^T
     b: np.ndarray  # L^-1 g
     newton: np.ndarray  # unconstrained minimiser -H^-1 g
     _inv_t: np.ndarray | None = None
@@ -490,12 +493,15 @@ class _Solver:
         )
         r0 = ((it.nodes[1:] + h - p.reference[1:]) * self.weight).ravel()
         x = (it.controls / p.span).ravel()
-        hessian = (2.0 / n_h) * (gs.T @ gs) + self.rate_hessian
+        hessian = sensitivity_gram(gs, n_h)
+        hessian *= 2.0 / n_h
+        hessian += self.rate_hessian
         grad = (2.0 / n_h) * (gs.T @ r0) + self.rate_hessian @ x
         ridge = RIDGE * max(float(np.trace(hessian)) / len(hessian), 1e-300)
         hessian[np.diag_indices_from(hessian)] += ridge
+        # The upper triangle of `chol` keeps H's entries: the triangular solves read the lower
+        # one only, and SLSQP's start `z = L^T d` clears it.
         chol, _ = cho_factor(hessian, lower=True, check_finite=False)
-        chol = np.tril(chol)
         b = solve_triangular(chol, grad, lower=True, check_finite=False)
         newton = -solve_triangular(chol, b, lower=True, trans="T", check_finite=False)
         model0 = float(r0 @ r0) / n_h + p.regulariser(it.controls)
@@ -529,7 +535,7 @@ class _Solver:
         scale = max(float(sub.b @ sub.b), 1e-300)
         res = minimize(
             objective,
-            sub.chol.T @ d0,
+            np.tril(sub.chol).T @ d0,
             jac=True,
             method="SLSQP",
             constraints=[constraints],

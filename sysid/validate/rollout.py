@@ -361,7 +361,10 @@ def rollout_errors(
     if online_force_s > 0:
         # flight by flight: a second difference across two flights' rows means nothing
         missed = np.concatenate(
-            [missed_acceleration(model, st, u, dt) for st, u in zip(states, inputs, strict=True)]
+            [
+                missed_acceleration(st, _linear_accel(model, st, u), dt)
+                for st, u in zip(states, inputs, strict=True)
+            ]
         )
         force[:, _VEL] = _mean_before(
             missed,
@@ -438,9 +441,7 @@ def _derivative(model: Any, s: np.ndarray, u: np.ndarray) -> np.ndarray:
 ONLINE_FORCE_CANDIDATES_S = (0.0, 0.03, 0.05, 0.1, 0.2, 0.5, 1.0)
 
 
-def missed_acceleration(
-    model: Any, states: np.ndarray, inputs: np.ndarray, dt_s: float
-) -> np.ndarray:
+def missed_acceleration(states: np.ndarray, predicted_m_s2: np.ndarray, dt_s: float) -> np.ndarray:
     """Per row ``n`` of a log, the linear acceleration the model missed there: the logged
     position's second difference ``(p[n+1] - 2 p[n] + p[n-1]) / dt^2`` less the model's
     ``f(s[n], u[n])`` (m/s^2, world NED, ``(n, 3)``; NaN at the first and last rows).
@@ -454,10 +455,10 @@ def missed_acceleration(
 
     Parameters
     ----------
-    model
-        Anything with ``derivative(s, u)``.
-    states, inputs
-        The logged states ``(n, 12)`` and the model's (lagged) inputs ``(n, m)``.
+    states
+        The logged states ``(n, 12)``.
+    predicted_m_s2
+        The model's linear accelerations at every row ``(n, 3)``.
     dt_s
         Step of the log (s).
     """
@@ -465,14 +466,16 @@ def missed_acceleration(
     if len(states) < 3:
         return missed
     p = states[:, _POS]
-    with np.errstate(all="ignore"):
-        predicted = _derivative(model, states[1:-1], inputs[1:-1])[:, _VEL]
-    missed[1:-1] = (p[2:] - 2.0 * p[1:-1] + p[:-2]) / dt_s**2 - predicted
+    missed[1:-1] = (p[2:] - 2.0 * p[1:-1] + p[:-2]) / dt_s**2 - predicted_m_s2[1:-1]
     return missed
 
 
 def online_force_at(
-    model: Any, dataset: FlightDataset, rows: np.ndarray, online_force_s: float
+    model: Any,
+    dataset: FlightDataset,
+    rows: np.ndarray,
+    online_force_s: float,
+    predicted_m_s2: np.ndarray | None = None,
 ) -> np.ndarray:
     """The online force estimate ``(len(rows), 3)`` (m/s^2, world NED) at `rows` of one flight:
     the mean of `missed_acceleration` over the ``online_force_s`` before each row (module
@@ -488,14 +491,23 @@ def online_force_at(
         Rows of the flight.
     online_force_s
         Length of the estimate (s).
+    predicted_m_s2
+        The model's linear accelerations at every row ``(n, 3)`` where the caller has them
+        (one-step scoring); None computes them.
     """
     rows = np.asarray(rows, dtype=int)
-    missed = missed_acceleration(
-        model, dataset.states(), np.asarray(model_inputs(model, dataset), dtype=float),
-        dataset.dt_s,
-    )  # fmt: skip
+    states = dataset.states()
+    if predicted_m_s2 is None:
+        inputs = np.asarray(model_inputs(model, dataset), dtype=float)
+        predicted_m_s2 = _linear_accel(model, states, inputs)
+    missed = missed_acceleration(states, predicted_m_s2, dataset.dt_s)
     n_rows = max(1, round(online_force_s / dataset.dt_s))
     return _mean_before(missed, rows, np.zeros(len(rows), dtype=int), n_rows)
+
+
+def _linear_accel(model: Any, states: np.ndarray, inputs: np.ndarray) -> np.ndarray:
+    with np.errstate(all="ignore"):
+        return _derivative(model, states, inputs)[:, _VEL]
 
 
 def _mean_before(

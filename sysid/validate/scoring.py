@@ -62,9 +62,11 @@ def one_step_rmse(
             raise ValidationError(
                 f"{ds.name} has no derivative targets; ingest it with --deriv METHOD"
             )
-        e = predict_derivatives(model, ds) - ds.derivatives()
+        predicted = predict_derivatives(model, ds)
+        e = predicted - ds.derivatives()
         if online_force_s > 0:
-            e[:, 3:6] += online_force_at(model, ds, np.arange(ds.n_samples), online_force_s)
+            rows = np.arange(ds.n_samples)
+            e[:, 3:6] += online_force_at(model, ds, rows, online_force_s, predicted[:, 3:6])
         errors.append(e)
     return rmse_of_errors(errors)
 

@@ -22,8 +22,9 @@ The protocol (fixed; a change to it changes `PROTOCOL_VERSION` and the committed
   to it only (a log's velocity may be a centred derivative of later positions), held through
   the window; as a disturbance observer, or a wind-aware
   model's wind, adds it in flight. Its length is chosen per fold on the *training* flights
-  (`choose_online_force_s`, the candidates `ONLINE_FORCE_CANDIDATES_S`, 0 among them) and
-  recorded as ``online_force_s``. One step ahead it adds the estimate from the samples
+  (`choose_online_force_s`, the candidates `ONLINE_FORCE_CANDIDATES_S`, 0 among them) by
+  ``sysid fit`` itself (model.json's ``online_force``, what ``sysid validate`` applies by
+  default) and recorded as ``online_force_s``. One step ahead it adds the estimate from the samples
   before each row to the model's linear acceleration; the angular acceleration is the
   model's own.
 - Scores per fold and family: one-step ``accel`` and ``angular_accel`` RMSE (the vector
@@ -196,9 +197,7 @@ def model_scores(scores: Any) -> dict[str, Any]:
     }
 
 
-def online_scores(
-    model_path: Path, train_sets: Sequence[Any], test_sets: Sequence[Any]
-) -> dict[str, Any]:
+def online_scores(model_path: Path, test_sets: Sequence[Any]) -> dict[str, Any]:
     """``FAMILY+force``: the fitted model with an online force estimate
     (`sysid.validate.rollout`, "Online force"), its length chosen on the training flights.
 
@@ -207,15 +206,16 @@ def online_scores(
     start points as the model alone.
     """
     from sysid.models import load_model
-    from sysid.validate.rollout import choose_online_force_s, rollout_errors
+    from sysid.validate.rollout import rollout_errors
     from sysid.validate.scoring import one_step_rmse
 
     model = load_model(model_path)
     n_h = max(HORIZON_STEPS)
     horizon_s = n_h * test_sets[0].dt_s
-    chosen_s, on_train = choose_online_force_s(
-        model, train_sets, horizon_s=horizon_s, integrator="rk4"
-    )
+    chosen = model.online_force_  # chosen by fit_models on the fold's training flights
+    if abs(chosen["horizon_s"] - horizon_s) > 1e-9 or "not_chosen" in chosen:
+        raise SystemExit(f"{model_path}: online force not chosen at {horizon_s} s: {chosen}")
+    chosen_s = chosen["length_s"]
     one_step = one_step_rmse(model, test_sets, online_force_s=chosen_s)
     curve = rollout_errors(
         model, test_sets, horizon_s=horizon_s, integrator="rk4", online_force_s=chosen_s
@@ -230,7 +230,7 @@ def online_scores(
         "online_force_s": chosen_s,
         "online_force_chosen_on": {
             "flights": "training",
-            "pos_m_at_horizon": {f"{c:g}": e for c, e in on_train.items()},
+            "pos_m_at_horizon": dict(chosen["pos_err_m"]),
         },
     }
 
@@ -259,10 +259,11 @@ def run_fold(
         test_sets,
         horizon_s=max(HORIZON_STEPS) * test_sets[0].dt_s,
         integrator="rk4",
+        online_force_s=0.0,  # the models alone; FAMILY+force below
     )
     families = {name: model_scores(scores) for name, scores in metrics.models.items()}
     for name in report.models:
-        families[f"{name}{ONLINE}"] = online_scores(report.models[name].path, train_sets, test_sets)
+        families[f"{name}{ONLINE}"] = online_scores(report.models[name].path, test_sets)
     families["naive-ca"] = naive_ca_scores(test_sets, test_sets[0].dt_s)
     progress.step(f"fold {held_out}: scored on {', '.join(test)}")
     return {

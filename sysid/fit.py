@@ -38,6 +38,7 @@ from sysid.prep.ground import leave_out_near_ground, near_ground_fraction
 from sysid.prep.quality import affects
 from sysid.progress import ProgressCallback, emit
 from sysid.tomlfile import read_toml
+from sysid.validate.rollout import online_force_record
 from sysid.validate.scoring import one_step_rmse
 
 SPLIT_GROUPS = ("train", "val", "test")
@@ -83,6 +84,27 @@ def identification_notes(model: Any) -> tuple[str, ...]:
     notes = [*record.get("findings", []), *record.get("not_identified", [])]
     notes += [f"on a bound: {b}" for b in record.get("at_bound", [])]
     return tuple(str(n) for n in notes)
+
+
+def online_force_note(record: Mapping[str, Any]) -> str:
+    """The fit summary's sentence on the online force length chosen for a model.
+
+    Parameters
+    ----------
+    record
+        model.json's ``online_force`` (`sysid.validate.rollout.online_force_record`).
+    """
+    if "not_chosen" in record:
+        return f"no online force: {record['not_chosen']}"
+    errors = record["pos_err_m"]
+    alone_mm, chosen_mm = 1e3 * errors["0"], 1e3 * errors[f"{record['length_s']:g}"]
+    horizon = f"{record['horizon_s']:g} s position error on the training flights"
+    if record["length_s"] == 0:
+        return f"online force: none helps ({horizon} {alone_mm:.0f} mm alone)"
+    return (
+        f"online force: {record['length_s']:g} s ({horizon} {chosen_mm:.0f} mm, "
+        f"{alone_mm:.0f} mm alone); sysid validate applies it unless --online-force-s 0"
+    )
 
 
 @dataclass(frozen=True)
@@ -246,6 +268,7 @@ def fit_models(
             raise FitError(f"fit: {name}: {err}; see the family's docstring") from err
         with training_progress(events, name):
             fitted = estimator.fit(train, val=val)
+        fitted.online_force_ = online_force_record(fitted, train)
         path = out / name if nested else out
         fitted.save(path)
         models[name] = ModelSummary(
@@ -253,7 +276,7 @@ def fit_models(
             path,
             getattr(fitted, "fit_time_s_", None),
             one_step_rmse(fitted, evaluate),
-            identification_notes(fitted),
+            (*identification_notes(fitted), online_force_note(fitted.online_force_)),
             quality_notes(name, [*train, *val]),
         )
         emit(events, "fit", name, "ran", len(models), len(names) - len(skipped))

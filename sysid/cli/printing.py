@@ -329,6 +329,13 @@ def print_metrics(metrics: Metrics, horizon_s: float | None = None) -> None:
             number(scp.converged_frac if scp else None, 2),
         )  # fmt: skip
     out.print(table)
+    forces = {n: e.online_force_s for n, e in metrics.models.items() if e.online_force_s}
+    if forces:
+        lengths = ", ".join(f"{escape(n)} {s:g} s" for n, s in forces.items())
+        out.print(
+            f"with an online force estimate (the acceleration missed before each row and "
+            f"window): {lengths}; --online-force-s 0 scores the models alone"
+        )
     near = metrics.extra.get("near_ground")
     if near:
         out.print(

@@ -44,12 +44,13 @@ def validate(
         str, typer.Option(help=f"SCP subproblem solver: {' or '.join(SCP_SOLVERS)}")
     ] = DEFAULT_SCP_SOLVER,
     online_force_s: Annotated[
-        float,
+        float | None,
         typer.Option(
             help="add to each fitted model the acceleration it missed over the S s before each "
-            "row and rollout window (an online force estimate; not in SCP); 0: the models alone"
+            "row and rollout window (an online force estimate; not in SCP); 0: the models "
+            "alone; default: the length each model's fit chose"
         ),
-    ] = 0.0,
+    ] = None,
 ) -> None:
     """Validate models on held-out flights: one-step RMSE, rollouts, SCP; write metrics.json."""
     if max_windows < 0 or workers < 1:

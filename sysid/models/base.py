@@ -32,6 +32,8 @@ A saved model is a folder holding ``model.json`` and, for networks, ``weights.sa
       "fit_time_s": float | null,
       "training_data": [{"name": str, "sha256": str, "hash_of": "source" | "data",
                          "n_rows": int, "vehicle": str}, ...],
+      "online_force": {"length_s": float, "chosen_on": str, "horizon_s": float,
+                       "integrator": str, "pos_err_m": {str: float}} | null,
       "weights": {"file": "weights.safetensors", "sha256": str} | null,
       "state": {...}                          # family-specific values needed to rebuild it
     }
@@ -650,6 +652,8 @@ class DynamicsModel(ABC):
             "training_curve": None,
             "fit_time_s": getattr(self, "fit_time_s_", None),
             "training_data": getattr(self, "training_data_", []),
+            # set by `sysid.fit.fit_models` (`sysid.validate.rollout.online_force_record`)
+            "online_force": getattr(self, "online_force_", None),
             "weights": None,
             "state": {},
         }
@@ -693,6 +697,7 @@ class DynamicsModel(ABC):
             warnings.warn(LEGACY_WARNING.format(path=Path(path) / MODEL_FILE), stacklevel=2)
         model.fit_time_s_ = record.get("fit_time_s")
         model.training_data_ = record.get("training_data", [])
+        model.online_force_ = record.get("online_force")
         model._set_record(record, weights)
         return model
 

@@ -574,7 +574,10 @@ def comparison_context(metrics: Metrics, horizon_s: float = DEFAULT_HORIZON_S) -
                     "group_start": i == 0 or col.group != columns[i - 1].group,
                 }
             )
-        rows.append({"name": name, "baseline": name in BASELINES, "cells": cells})
+        force_s = models[name].online_force_s or None  # 0: the model alone
+        rows.append(
+            {"name": name, "baseline": name in BASELINES, "cells": cells, "force_s": force_s}
+        )
     return {
         "groups": _column_groups(columns),
         "columns": [
@@ -590,6 +593,7 @@ def comparison_context(metrics: Metrics, horizon_s: float = DEFAULT_HORIZON_S) -
         "rows": rows,
         "has_rollout": has_rollout,
         "has_scp": has_scp,
+        "has_force": any(r["force_s"] for r in rows),
         "best": {k: sorted(v) for k, v in best.items()},
     }
 

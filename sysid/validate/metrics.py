@@ -170,7 +170,7 @@ def validate_metrics(
     adapt_s: float | None = None,
     adapt_mode: str = "window",
     drop_near_ground: bool = False,
-    online_force_s: float = 0.0,
+    online_force_s: float | None = None,
 ) -> Metrics:
     """Score models on held-out flights: one-step RMSE, rollout curves, optional SCP.
 
@@ -203,7 +203,10 @@ def validate_metrics(
     online_force_s
         Score every fitted model with the online force estimate of this length (s), one step
         ahead and in its rollouts (`sysid.validate.rollout`, "Online force"); 0: the models
-        alone. The baselines stay as defined. Not with `adapt_s`.
+        alone; None: each model with the length its fit chose (model.json's
+        ``online_force``, `sysid.validate.rollout.model_online_force_s`; 0 without one).
+        The baselines stay as defined. A length other than 0 is not taken with `adapt_s`, and
+        adapted models are scored without it.
     drop_near_ground
         Score only the stretches away from the ground (the flights' ``near_ground``
         column), each as a flight of its own (`sysid.prep.ground.without_near_ground`); the
@@ -226,11 +229,11 @@ def validate_metrics(
             f"unknown integrator {integrator!r}; use one of {', '.join(INTEGRATORS)}"
         )
     check_adapt(adapt_s, adapt_mode)
-    if not (online_force_s >= 0 and math.isfinite(online_force_s)):
+    if online_force_s is not None and not (online_force_s >= 0 and math.isfinite(online_force_s)):
         raise ValidationError(
             f"online force length must be 0 or a positive number of seconds, got {online_force_s}"
         )
-    if online_force_s > 0 and adapt_s is not None:
+    if online_force_s and adapt_s is not None:
         raise ValidationError(
             "--online-force-s and --adapt-s are two ways to adapt a model; give one of them"
         )
@@ -250,7 +253,8 @@ def validate_metrics(
     for name, model, _ in models:
         _check_model_data(name, model, flights)
 
-    settings = Settings(horizon_s, integrator, scp, stride, max_starts, float(online_force_s))
+    force_s = None if online_force_s is None else float(online_force_s)
+    settings = Settings(horizon_s, integrator, scp, stride, max_starts, force_s)
     # Adapted models and naive-ca are scored on each flight's rest (sysid.validate.adapt); the
     # others by the workers, as without adaptation.
     adapted = {n for n, m, _ in models if adapt_s is not None or isinstance(m, NaiveCA)}
@@ -274,7 +278,7 @@ def validate_metrics(
         dt_s=dt,
         adapt_s=None if adapt_s is None else float(adapt_s),
         adapt_mode=None if adapt_s is None else adapt_mode,
-        online_force_s=float(online_force_s) if online_force_s > 0 else None,
+        online_force_s=force_s,
         truth_comparison=truth_comparison([(n, m) for n, m, _ in models], flights),
         extra=extra,
     )

@@ -285,6 +285,10 @@ class ModelScores:
         None where not computed (``scp`` is always None for ``naive-cv``).
     wind_estimate
         Per held-out flight, the wind a model estimated (`sysid.validate.adapt`); None if none.
+    online_force_s
+        Length (s) of the online force estimate the model was scored with, one step ahead and
+        in its rollouts (`sysid.validate.rollout`, "Online force"; 0: the model alone); None
+        for the baselines, adapted models and files written before the key.
     extra, present
         As in `RolloutCurve`.
     """
@@ -300,6 +304,7 @@ class ModelScores:
     # Per held-out flight: wind_m_s, stderr_m_s, until_s, n_samples, method, truth_m_s,
     # error_m_s (sysid.validate.adapt); None for models that estimate no wind.
     wind_estimate: list[dict[str, Any]] | None = None
+    online_force_s: float | None = None
 
     _KEYS = ("family", "path", "fit_time_s", "one_step_rmse", "rollout", "scp")
 
@@ -316,6 +321,8 @@ class ModelScores:
         out = _only(out, self.present, self._KEYS)
         if self.wind_estimate is not None:
             out["wind_estimate"] = [dict(w) for w in self.wind_estimate]
+        if self.online_force_s is not None:
+            out["online_force_s"] = self.online_force_s
         return out
 
     @classmethod
@@ -335,8 +342,9 @@ class ModelScores:
             one_step_rmse=dict(one) if isinstance(one, Mapping) else None,
             rollout=RolloutCurve.from_json(roll) if isinstance(roll, Mapping) else None,
             scp=ScpSummary.from_json(scp) if isinstance(scp, Mapping) else None,
-            extra=_extra(record, (*cls._KEYS, "wind_estimate")),
+            extra=_extra(record, (*cls._KEYS, "wind_estimate", "online_force_s")),
             present=_present(record, cls._KEYS),
+            online_force_s=record.get("online_force_s"),
             wind_estimate=[dict(w) for w in record["wind_estimate"]]
             if isinstance(record.get("wind_estimate"), list)
             else None,
@@ -427,8 +435,9 @@ class Metrics(Mapping[str, Any]):
     adapt_s, adapt_mode
         ``--adapt-s`` and ``--adapt-mode`` of the run; None without adaptation.
     online_force_s
-        ``--online-force-s`` of the run (`sysid.validate.rollout`, "Online force"); None
-        without.
+        ``--online-force-s`` of the run (`sysid.validate.rollout`, "Online force"), one
+        length for every fitted model; None when each model had its own (each model's
+        ``online_force_s`` says which).
     extra
         Top-level keys not documented here (e.g. ``horizon_shortened_from_s`` from the batch
         pipeline, ``computed_by`` from the report), kept for the round trip.
@@ -447,7 +456,7 @@ class Metrics(Mapping[str, Any]):
     # --adapt-s and --adapt-mode (sysid.validate.adapt); written only when adapt_s is set.
     adapt_s: float | None = None
     adapt_mode: str | None = None
-    # --online-force-s (sysid.validate.rollout); written only when set.
+    # --online-force-s (sysid.validate.rollout); written only when given.
     online_force_s: float | None = None
 
     _KEYS = (

@@ -42,7 +42,9 @@ Online force
     model's own acceleration, reading no position after the start). It is the
     disturbance state of offset-free MPC, or the wind of a wind-aware model, for any model: a
     thrust map a little off, a battery sagging, a wind. `choose_online_force_s` picks its
-    length on the training flights, among `ONLINE_FORCE_CANDIDATES_S`.
+    length on the training flights, among `ONLINE_FORCE_CANDIDATES_S`; ``sysid fit`` records
+    that choice in model.json (`online_force_record`), and ``sysid validate`` scores each
+    model with its own length unless told otherwise (`model_online_force_s`).
 
 Divergence
     At each step a window is diverged when its predicted state is not finite, or its position
@@ -559,3 +561,48 @@ def choose_online_force_s(
     # fewest diverged windows first: a mean over the windows left would favour losing some
     best = min(errors, key=lambda c: (diverged[c], errors[c]))
     return best, errors
+
+
+# The horizon the length is chosen at: NanoBench's longest (50 steps at 100 Hz), the one
+# `bench/accuracy.py` scores.
+ONLINE_FORCE_HORIZON_S = 0.5
+
+
+def online_force_record(
+    model: Any, datasets: Sequence[FlightDataset], *, horizon_s: float = ONLINE_FORCE_HORIZON_S
+) -> dict[str, Any]:
+    """model.json's ``online_force``: the length `choose_online_force_s` picks on `datasets`
+    (the training flights) with RK4 rollouts, and the position error at the horizon of each
+    candidate; a length of 0 with the reason where the flights hold no window that long.
+
+    Parameters
+    ----------
+    model
+        A fitted model.
+    datasets
+        The flights it was fitted on.
+    horizon_s
+        Horizon of the rollouts that choose (s).
+    """
+    record: dict[str, Any] = {"chosen_on": "training flights", "horizon_s": float(horizon_s)}
+    record["integrator"] = "rk4"
+    try:
+        length_s, errors = choose_online_force_s(
+            model, datasets, horizon_s=horizon_s, integrator="rk4"
+        )
+    except ValidationError as err:  # flights shorter than the horizon: the model alone
+        return {**record, "length_s": 0.0, "pos_err_m": {}, "not_chosen": str(err)}
+    return {**record, "length_s": length_s, "pos_err_m": {f"{c:g}": e for c, e in errors.items()}}
+
+
+def model_online_force_s(model: Any) -> float:
+    """The online force length (s) a model's fit chose (`online_force_record`), 0 for a model
+    without one (an object built from parameters, a folder written before the record).
+
+    Parameters
+    ----------
+    model
+        A model, fitted or built.
+    """
+    record = getattr(model, "online_force_", None)
+    return float(record["length_s"]) if isinstance(record, dict) else 0.0

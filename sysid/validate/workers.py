@@ -20,7 +20,7 @@ from typing import Any
 from sysid.dataset import FlightDataset
 from sysid.progress import ProgressCallback, ProgressEvent, emit
 from sysid.validate.results import ModelScores, ScpSummary
-from sysid.validate.rollout import NaiveCV, rollout_errors
+from sysid.validate.rollout import NaiveCV, model_online_force_s, rollout_errors
 from sysid.validate.scoring import one_step_rmse
 
 ScpFunction = Callable[..., ScpSummary]
@@ -36,7 +36,8 @@ class Settings:
     scp: ScpFunction | None
     stride: int | None
     max_starts: int | None
-    online_force_s: float = 0.0  # fitted models only; the baselines stay as defined
+    # fitted models only, the baselines stay as defined; None: each model's own length
+    online_force_s: float | None = None
 
 
 def score_model(
@@ -61,7 +62,8 @@ def score_model(
     """
     s = settings
     is_naive = isinstance(model, NaiveCV)
-    force_s = 0.0 if is_naive else s.online_force_s
+    own_s = model_online_force_s(model) if s.online_force_s is None else s.online_force_s
+    force_s = 0.0 if is_naive else own_s
     rollout = rollout_errors(
         model,
         flights,
@@ -85,6 +87,7 @@ def score_model(
         one_step_rmse=one_step_rmse(model, flights, online_force_s=force_s),
         rollout=rollout.curve(),
         scp=scp_result,
+        online_force_s=None if is_naive else force_s,
     )
 
 

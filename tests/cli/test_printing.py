@@ -62,10 +62,12 @@ def test_the_metrics_and_verdict_tables_fit_80_columns_with_every_name_whole(con
 
     scp = NS(pos_rmse_m=0.05, control_rmse=0.01, converged_frac=1.0)
     models = {n: NS(one_step_rmse={"accel": 0.417, "angular_accel": 12.3}, rollout=Rollout(),
-                    scp=scp) for n in NAMES}  # fmt: skip
+                    scp=scp, online_force_s=None) for n in NAMES}  # fmt: skip
+    models["greybox"].online_force_s = 0.2
     monkeypatch.setattr("sysid.validate.verdict.verdict", lambda metrics, horizon_s: verdict())
     printing.print_metrics(NS(models=models, extra={}))
     found = lines(console)
+    assert "online force estimate" in " ".join(found) and "greybox 0.2 s" in " ".join(found)
     for name in NAMES:
         assert any(line.startswith(f"{name} ") for line in found), name
         assert any(line.startswith(f"{name} (baseline)") for line in found) == name.startswith(

@@ -59,6 +59,30 @@ def test_fit_one_family_saves_into_the_output_folder_itself(flights: dict, tmp_p
     assert load_model(tmp_path).name == "greybox"
 
 
+def test_fit_chooses_the_online_force_length_on_the_training_flights(
+    flights: dict, tmp_path: Path
+) -> None:
+    from sysid.validate.rollout import (
+        ONLINE_FORCE_CANDIDATES_S,
+        choose_online_force_s,
+        model_online_force_s,
+    )
+
+    report = fit_models(flights["train"], flights["val"], "greybox", tmp_path)
+    record = json.loads((tmp_path / "model.json").read_text())["online_force"]
+    assert record["chosen_on"] == "training flights" and record["horizon_s"] == 0.5
+    assert set(record["pos_err_m"]) == {f"{c:g}" for c in ONLINE_FORCE_CANDIDATES_S}
+    # the choice is choose_online_force_s's on the training flights, not on validation
+    model = load_model(tmp_path)
+    chosen, errors = choose_online_force_s(model, flights["train"], horizon_s=0.5, integrator="rk4")
+    assert record["length_s"] == chosen == model_online_force_s(model)
+    assert record["pos_err_m"][f"{chosen:g}"] == pytest.approx(errors[chosen])
+    assert any("online force" in note for note in report.models["greybox"].notes)
+    # a model built from parameters has none
+    truth = GreyBox.from_params(**greybox_parameters(synthetic_flight(n=10)[1]))
+    assert model_online_force_s(truth) == 0.0
+
+
 def test_fit_all_skips_families_that_cannot_take_the_control_kind(
     flights: dict, tmp_path: Path
 ) -> None:

@@ -56,3 +56,22 @@ def test_the_best_for_prediction_card_reads_the_curve_at_the_horizon_and_skips_b
         assert cards["Best for prediction"]["detail"].startswith(f"{fmt(a.at(horizon_s))} m")
         assert cards["Best for export"]["value"] == "b"  # the only grey-box family
         assert not any(c["value"].startswith("naive") for c in cards.values())
+
+
+def test_a_model_scored_with_its_online_force_says_so_in_the_table():
+    metrics = Metrics(
+        models={
+            "a": ModelScores("greybox", rollout=_curve(50, 0.01, 1.0), online_force_s=0.2),
+            "b": ModelScores("linear", rollout=_curve(50, 0.01, 2.0), online_force_s=0.0),
+            "naive-cv": ModelScores("naive-cv", rollout=_curve(50, 0.01, 3.0)),
+        }
+    )
+    table = comparison_context(metrics)
+    assert {r["name"]: r["force_s"] for r in table["rows"]} == {
+        "a": 0.2,
+        "b": None,
+        "naive-cv": None,
+    }
+    assert table["has_force"]
+    alone = Metrics(models={"b": metrics.models["b"], "naive-cv": metrics.models["naive-cv"]})
+    assert not comparison_context(alone)["has_force"]

@@ -63,7 +63,10 @@ def test_metrics_have_every_documented_key(metrics, sim):
     assert len(entry["sha256"]) == 64
     assert set(metrics["models"]) == {"greybox", "naive-cv", "naive-ca"}
     for name, model in metrics["models"].items():
-        assert set(model) == set(MODEL_KEYS), name
+        # a fitted model's entry says what online force it was scored with (none here)
+        optional = {"online_force_s"} if name == "greybox" else set()
+        assert set(model) == set(MODEL_KEYS) | optional, name
+        assert model.get("online_force_s", 0.0) == 0.0
         assert set(model["one_step_rmse"]) == {*DERIVATIVE_COLUMNS, "accel", "angular_accel"}
         if name == "naive-ca":  # one-step only: it needs the targets' history
             assert model["rollout"] is None

@@ -327,6 +327,30 @@ def test_validate_scores_the_fitted_models_with_the_online_force(figure8):
     # the baselines stay as defined, and the file says what was done
     assert online.models["naive-cv"].to_json() == plain.models["naive-cv"].to_json()
     assert online.to_json()["online_force_s"] == 0.1 and "online_force_s" not in plain.to_json()
+    assert online.models["biased"].online_force_s == 0.1
     assert type(online).from_json(online.to_json()).online_force_s == 0.1
     with pytest.raises(ValidationError, match="adapt-s"):
         validate_metrics([biased], [sim.truth], adapt_s=2.0, online_force_s=0.1)
+
+
+def test_validate_scores_each_model_with_the_length_its_fit_chose(figure8):
+    from sysid.validate import validate_metrics
+
+    sim, model = figure8
+    biased = Biased(model, [0.5, -0.3, 0.2])
+    settings = {"horizon_s": 0.5, "integrator": "rk4"}
+    given = validate_metrics([biased], [sim.truth], online_force_s=0.1, **settings)
+    biased.online_force_ = {"length_s": 0.1, "chosen_on": "training flights"}
+    own = validate_metrics([biased], [sim.truth], **settings)
+    alone = validate_metrics([biased], [sim.truth], online_force_s=0, **settings)
+    assert own.models["biased"].to_json() == given.models["biased"].to_json()
+    assert own.models["biased"].online_force_s == 0.1 and "online_force_s" not in own.to_json()
+    assert alone.models["biased"].online_force_s == 0 and alone.to_json()["online_force_s"] == 0
+    at = lambda m: m.models["biased"].rollout.at(0.5, "pos_err_m")  # noqa: E731
+    assert at(own) < 0.2 * at(alone)
+    # the baselines are scored as defined whatever the models carry
+    assert own.models["naive-cv"].online_force_s is None
+    assert own.models["naive-cv"].to_json() == alone.models["naive-cv"].to_json()
+    # adapting replaces the model's own force; a given length beside it is refused
+    adapted = validate_metrics([biased], [sim.truth], adapt_s=2.0, **settings)
+    assert adapted.models["biased"].online_force_s is None

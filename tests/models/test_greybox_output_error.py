@@ -1,5 +1,6 @@
 """`sysid.models.greybox._output_error`: the output-error refinement of the rotation (moment
-offset, rate damping) on simulator flights whose logged motor commands carry a known bias."""
+offset, rate damping) on simulator flights whose logged motor commands carry a known bias,
+and its standard errors on window scores correlated within a flight."""
 
 from __future__ import annotations
 
@@ -10,7 +11,13 @@ from sysid.dataset import DERIVATIVE_COLUMNS, FlightDataset
 from sysid.models import GreyBox, load_model, model_inputs
 from sysid.models.base import FlightArrays
 from sysid.models.greybox import motor_geometry
-from sysid.models.greybox._output_error import _Windows, window_starts
+from sysid.models.greybox._output_error import (
+    _rotation_blocks,
+    _stage,
+    _Windows,
+    window_score_covariance,
+    window_starts,
+)
 from sysid.sim import BatteryConfig, SimConfig, simulate
 from sysid.validate.rollout import rollout_errors
 from sysid.vehicles import load_vehicle
@@ -80,8 +87,10 @@ def test_the_window_budget_spreads_over_every_flight() -> None:
         every.logged,
         np.concatenate([f.states[r] for f, r in zip(flights, every.rows, strict=True)], axis=1),
     )
+    np.testing.assert_array_equal(every.flight, np.repeat([0, 1, 2], [20, 10, 40]))
     some = _Windows.of(flights, 5, max_windows=7)
     assert some.n_windows == 7 and some.n_available == 70
+    assert some.flight.tolist() == [0, 0, 1, 2, 2, 2, 2]
     firsts = some.logged[0, :, 0]
     assert [int(np.sum((firsts >= a) & (firsts < a + 1000))) for a in (0, 1000, 2000)] == [2, 1, 4]
     # each kept window is the logged rows from its start, as without the budget
@@ -140,3 +149,88 @@ def test_moment_offset_and_damping_survive_save_and_load(fits, tmp_path) -> None
     # hover holds still: the moment offset cancelled by the commands
     hover = output.hover_input()
     assert np.abs(output.derivative(np.zeros((1, 12)), hover[None, :])[0, 9:12]).max() < 1e-6
+
+
+def ar1(rng: np.random.Generator, n: int, rho: float, width: int = 1) -> np.ndarray:
+    """A stationary AR(1) series ``(n, width)`` with unit innovations."""
+    x = np.empty((n, width))
+    x[0] = rng.standard_normal(width) / np.sqrt(1.0 - rho**2)
+    for t in range(1, n):
+        x[t] = rho * x[t - 1] + rng.standard_normal(width)
+    return x
+
+
+def ar1_sum_variance(n: int, rho: float) -> float:
+    """Variance of the sum of `n` consecutive values of `ar1`."""
+    k = np.arange(1, n)
+    return (n + 2.0 * np.sum((n - k) * rho**k)) / (1.0 - rho**2)
+
+
+N_FLIGHTS, N_WINDOWS, RHO = 18, 50, 0.7  # NanoBench's training sets: 15-18 flights, 713-952 windows
+
+
+def test_window_scores_correlated_in_time_get_their_long_run_variance() -> None:
+    rng = np.random.default_rng(3)
+    flight = np.repeat(np.arange(N_FLIGHTS), N_WINDOWS)
+    truth = N_FLIGHTS * ar1_sum_variance(N_WINDOWS, RHO)  # flights are independent
+    hac, per_window, bandwidths = [], [], []
+    for _ in range(20):
+        g = np.concatenate([ar1(rng, N_WINDOWS, RHO, 2) for _ in range(N_FLIGHTS)])
+        g = g - g.mean(axis=0)  # at the optimum the scores sum to zero
+        meat, b = window_score_covariance(g, flight)
+        hac.append(np.diag(meat))
+        per_window.append(np.diag(g.T @ g))  # each window one cluster
+        bandwidths.append(b)
+    ratio = np.sqrt(np.mean(hac, axis=0) / truth)  # standard errors, estimated over true
+    assert np.all((ratio > 0.85) & (ratio < 1.05)), ratio  # Bartlett's bias is a few % low
+    assert np.all(np.sqrt(np.mean(per_window, axis=0) / truth) < 0.5)
+    assert 10.0 < np.mean(bandwidths) < N_WINDOWS  # windows: follows the correlation
+    # the estimate is a covariance: symmetric, positive semi-definite (Bartlett's weights)
+    np.testing.assert_allclose(meat, meat.T)
+    assert np.linalg.eigvalsh(meat).min() >= 0.0
+
+
+def test_white_window_scores_give_each_window_as_one_cluster() -> None:
+    rng = np.random.default_rng(4)
+    g = rng.standard_normal((900, 3))
+    flight = np.repeat(np.arange(18), 50)
+    meat, b = window_score_covariance(g, flight)
+    assert b < 3.0
+    np.testing.assert_allclose(np.diag(meat), np.diag(g.T @ g), rtol=0.1)
+    np.testing.assert_allclose(window_score_covariance(g, flight, bandwidth=1.0)[0], g.T @ g)
+
+
+def test_windows_of_different_flights_are_never_crossed() -> None:
+    rng = np.random.default_rng(5)
+    a, b = ar1(rng, 40, 0.8, 2), ar1(rng, 30, 0.8, 2)
+    b[0] = a[-1]  # the flights meet on equal scores: a cross-product would show
+    both, _ = window_score_covariance(np.vstack([a, b]), np.repeat(["a", "b"], [40, 30]), 8.0)
+    alone = sum(window_score_covariance(x, np.zeros(len(x)), 8.0)[0] for x in (a, b))
+    np.testing.assert_allclose(both, alone)
+    # flights of one window each: no window has a neighbour, whatever the bandwidth
+    g = np.vstack([a, b])
+    np.testing.assert_allclose(window_score_covariance(g, np.arange(len(g)))[0], g.T @ g)
+
+
+def test_the_fit_standard_error_counts_a_slow_disturbance(fits) -> None:
+    # A moment offset fitted on windows whose error is a slow AR(1) disturbance across the
+    # windows of each flight: the standard error of the offset is that of the disturbance's
+    # mean, which each window as one cluster puts at about half its size.
+    _, output, _ = fits
+    rng = np.random.default_rng(6)
+    n_steps, flight = 10, np.repeat(np.arange(N_FLIGHTS), N_WINDOWS)
+    slow = np.concatenate([ar1(rng, N_WINDOWS, RHO, 3) for _ in range(N_FLIGHTS)])
+    errors = np.zeros((len(flight), n_steps, 6))
+    errors[:, :, :3] = slow[:, None, :] + 0.1 * rng.standard_normal((len(flight), n_steps, 3))
+
+    def run(q):
+        e = errors.copy()
+        e[:, :, :3] -= q.moment_offset
+        return e
+
+    _, fit, record = _stage(output.params_, _rotation_blocks()[:1], run, flight, 20)
+    np.testing.assert_allclose(fit["x"], errors[:, :, :3].mean(axis=(0, 1)), atol=1e-6)
+    truth = np.sqrt(N_FLIGHTS * ar1_sum_variance(N_WINDOWS, RHO)) / len(flight)
+    ratio = fit["errors"]["moment_offset"] / truth
+    assert np.all((ratio > 0.7) & (ratio < 1.3)), ratio
+    assert record["stderr_bandwidth_windows"] > 10.0

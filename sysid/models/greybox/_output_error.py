@@ -16,8 +16,11 @@ following the log. Fitted: a constant angular acceleration per axis
 moment gains and the motor lag are held (`_rotation_blocks` says why). Residuals: the Euler
 angles (yaw wrapped) and the body rates at every step, each channel scaled by its root mean
 square at the start so that every channel weighs alike there. Standard errors of the two
-come from the output-error Jacobian with the residuals clustered by window
-(`OUTPUT_ERROR_STDERR`); the other coefficients keep the equation-error ones. A term within
+come from the output-error Jacobian's sandwich over the windows' scores, with the scores'
+correlation from window to window within a flight (a slow disturbance, a sagging battery)
+taken by a Bartlett (Newey-West) weighting and never crossing flights
+(`window_score_covariance`, `OUTPUT_ERROR_STDERR`); the other coefficients keep the
+equation-error ones. A term within
 `SIGNIFICANCE` standard errors of zero is held at zero and the rest refitted (the record's
 ``held_at_zero`` names them).
 
@@ -43,9 +46,12 @@ OBJECTIVES = ("equation", "output")
 OUTPUT_WINDOW_S = 0.5  # NanoBench's longest horizon (50 steps at 100 Hz)
 OUTPUT_ERROR_STDERR = (
     "output error (moment_offset, rate_damping): sandwich covariance "
-    "(J'J)^-1 (sum_w J_w' r_w r_w' J_w) (J'J)^-1 of the simulated windows' scaled residuals, "
-    "clustered by window (disjoint windows); the other coefficients keep their "
-    "equation-error standard errors"
+    "n/(n-p) (J'J)^-1 S (J'J)^-1 of the simulated windows' scaled residuals, S the long-run "
+    "covariance of the window scores g_w = J_w' r_w: sum over flights of "
+    "sum_{s,t} (1 - |s-t|/B) g_s g_t' over windows s, t of the same flight in time order "
+    "(Bartlett/Newey-West, lags counted in windows, never across flights), the bandwidth B "
+    "by Andrews' (1991) AR(1) rule from the scores' autocorrelation within flights; the "
+    "other coefficients keep their equation-error standard errors"
 )
 MAX_NFEV_PER_STAGE = 40
 # A compute budget, as the networks' rollout stage has: five terms from 1024 windows of 50
@@ -78,6 +84,11 @@ class _Windows:
     rows: list[np.ndarray]  # per flight (n_steps + 1, its windows): the rows of its windows
     dt_s: float
     n_available: int  # windows the flights hold, before the budget
+
+    @property
+    def flight(self) -> np.ndarray:
+        """Each window's flight ``(n_windows,)`` (an index), windows in time order within it."""
+        return np.repeat(np.arange(len(self.rows)), [r.shape[1] for r in self.rows])
 
     @classmethod
     def of(cls, flights: Sequence[FlightArrays], n_steps: int, max_windows: int) -> _Windows | None:
@@ -124,6 +135,73 @@ def window_starts(keep: np.ndarray, n_steps: int) -> np.ndarray:
         else:
             k += 1
     return np.asarray(starts, dtype=int)
+
+
+def window_score_covariance(
+    scores: np.ndarray, flight: np.ndarray, bandwidth: float | None = None
+) -> tuple[np.ndarray, float]:
+    """The long-run covariance of the window scores, and the bandwidth it used (windows).
+
+    ``S = sum_f sum_{s,t in f} k(|s - t| / B) g_s g_t'`` with the Bartlett kernel
+    ``k(x) = max(0, 1 - x)``: the Newey-West estimator run within each flight, so that
+    windows of one flight whose residuals share a slow disturbance count together and two
+    flights are never crossed. With ``B <= 1`` it is the sum over windows, each window one
+    cluster. Clustering by flight instead would leave no degrees of freedom on one or two
+    training flights (the scores of all windows sum to about zero at the optimum).
+
+    Parameters
+    ----------
+    scores
+        Window scores ``(n_windows, p)``, ``g_w = J_w' r_w``.
+    flight
+        Each window's flight ``(n_windows,)`` (any labels); within a flight, the windows in
+        time order.
+    bandwidth
+        Bartlett bandwidth ``B`` in windows; None: `andrews_bandwidth` of the scores. At most
+        the longest flight's window count (no lag beyond it exists).
+    """
+    g = np.asarray(scores, dtype=float)
+    g = g[:, None] if g.ndim == 1 else g
+    labels = np.asarray(flight)
+    groups = [g[labels == f] for f in np.unique(labels)]
+    b = andrews_bandwidth(groups) if bandwidth is None else float(bandwidth)
+    b = min(b, float(max(len(x) for x in groups)))
+    meat = sum(x.T @ x for x in groups)
+    for lag in range(1, int(np.ceil(b))):
+        cross = sum(x[lag:].T @ x[:-lag] for x in groups if len(x) > lag)
+        meat = meat + (1.0 - lag / b) * (cross + cross.T)
+    return np.asarray(meat), b
+
+
+def andrews_bandwidth(groups: Sequence[np.ndarray]) -> float:
+    """Andrews' (1991, Econometrica 59(3), eq. 6.4) AR(1) plug-in bandwidth for the Bartlett
+    kernel, ``1.1447 (alpha n)^(1/3)`` (as R's ``sandwich::bwAndrews``), from an AR(1) fit of
+    each score component over consecutive windows of the same flight.
+
+    The bandwidth follows the scores' own autocorrelation (a fixed rule of ``n`` alone, as
+    ``4 (n/100)^(2/9)``, keeps 3-6 lags whatever the correlation, and under-covers a slow
+    disturbance). ``n`` is all windows: each flight gives its own estimate of the same lags,
+    so the estimator's variance falls with the windows of all flights. The components weigh
+    alike whatever their units (Andrews' weights ``w_a = ((1 - rho_a) / sigma_a)^4``):
+    ``alpha = mean_a 4 rho_a^2 / ((1 - rho_a)^2 (1 + rho_a)^2)``.
+
+    Parameters
+    ----------
+    groups
+        Each flight's scores ``(its windows, p)`` in time order.
+    """
+    now = np.concatenate([x[1:] for x in groups])
+    before = np.concatenate([x[:-1] for x in groups])
+    n = sum(len(x) for x in groups)
+    if len(now) < 2:
+        return 1.0
+    den = np.sum(before**2, axis=0)
+    live = den > 0
+    if not live.any():
+        return 1.0
+    rho = np.clip(np.sum(now * before, axis=0)[live] / den[live], -0.99, 0.99)
+    alpha = float(np.mean(4.0 * rho**2 / ((1.0 - rho) ** 2 * (1.0 + rho) ** 2)))
+    return max(1.0, 1.1447 * (alpha * n) ** (1.0 / 3.0))
 
 
 def rates_explain_attitude(flights: Sequence[FlightArrays]) -> float:
@@ -220,13 +298,14 @@ def _stage(
     p: GreyBoxParams,
     blocks: list[_Block],
     run: Callable[[GreyBoxParams], np.ndarray],
+    flight: np.ndarray,
     max_nfev: int,
     free: np.ndarray | None = None,
 ) -> tuple[GreyBoxParams, dict[str, Any], dict[str, Any]]:
-    """Fit `blocks` on the residuals of `run` (errors ``(n_windows, n_steps, 6)``): the new
-    record, the standard errors by block (in the block's own terms; 0 where held) and the
-    stage's record. `free` marks the entries fitted; the others are held at 0 (the value
-    that leaves a term out)."""
+    """Fit `blocks` on the residuals of `run` (errors ``(n_windows, n_steps, 6)``, each
+    window's flight in `flight`): the new record, the standard errors by block (in the
+    block's own terms; 0 where held) and the stage's record. `free` marks the entries
+    fitted; the others are held at 0 (the value that leaves a term out)."""
     sizes = [len(b.init) for b in blocks]
     cuts = np.cumsum(sizes)[:-1]
     full0 = np.concatenate([b.init for b in blocks])
@@ -252,12 +331,14 @@ def _stage(
     lower = np.concatenate([np.full(n, b.lower) for b, n in zip(blocks, sizes, strict=True)])[free]
     upper = np.concatenate([np.full(n, b.upper) for b, n in zip(blocks, sizes, strict=True)])[free]
     sol = least_squares(residuals, x0, bounds=(lower, upper), x_scale="jac", max_nfev=max_nfev)
-    # standard errors: the sandwich over windows (each window's residuals one cluster)
+    # standard errors: the sandwich over the window scores, correlated within each flight
     jac = np.asarray(sol.jac).reshape(n_win, -1, len(x0))
     r = np.asarray(sol.fun).reshape(n_win, -1)
     h_inv = np.linalg.pinv(np.einsum("wki,wkj->ij", jac, jac))
     g = np.einsum("wki,wk->wi", jac, r)
-    cov = h_inv @ (g.T @ g) @ h_inv
+    meat, bandwidth = window_score_covariance(g, flight)
+    small_sample = n_win / max(n_win - len(x0), 1)  # as an HC1 / Stata's newey
+    cov = small_sample * h_inv @ meat @ h_inv
     se = np.zeros(len(full0))
     se[free] = np.sqrt(np.clip(np.diag(cov), 0.0, None))
     x_full = np.zeros(len(full0))
@@ -268,6 +349,7 @@ def _stage(
         "windows": int(n_win),
         "evaluations": int(sol.nfev),
         "converged": bool(sol.status > 0),
+        "stderr_bandwidth_windows": float(bandwidth),
         "rms_start": [float(v) for v in np.sqrt(np.mean(start**2, axis=(0, 1)))],
         "rms_end": [float(v) for v in np.sqrt(np.mean(final**2, axis=(0, 1)))],
     }
@@ -323,7 +405,7 @@ def refine_output_error(
         return _errors(pred, windows, _ROTATION)
 
     blocks = _rotation_blocks()
-    refined, fit, record = _stage(params, blocks, run_rotation, budget)
+    refined, fit, record = _stage(params, blocks, run_rotation, windows.flight, budget)
     # A term the windows do not determine (|value| < 2 standard errors: on a barely excited
     # axis the damping runs away, 70-120/s on the simulator's yaw with errors as large) is
     # held at zero, and the others refitted without it.
@@ -335,7 +417,9 @@ def refine_output_error(
         refined = params
         fit = {"errors": {b.name: np.zeros(len(b.init)) for b in blocks}}
     elif held.any():
-        refined, fit, record = _stage(params, blocks, run_rotation, budget, free=~held)
+        refined, fit, record = _stage(
+            params, blocks, run_rotation, windows.flight, budget, free=~held
+        )
     record["windows_available"] = windows.n_available
     record["held_at_zero"] = [
         f"{label} (fitted {x:.3g} +- {e:.3g}: under {SIGNIFICANCE:g} standard errors)"

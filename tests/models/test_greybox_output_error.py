@@ -17,6 +17,7 @@ from sysid.models.greybox._output_error import (
     _Windows,
     window_score_covariance,
     window_starts,
+    within_flight_hac,
 )
 from sysid.sim import BatteryConfig, SimConfig, simulate
 from sysid.validate.rollout import rollout_errors
@@ -173,43 +174,85 @@ def test_window_scores_correlated_in_time_get_their_long_run_variance() -> None:
     rng = np.random.default_rng(3)
     flight = np.repeat(np.arange(N_FLIGHTS), N_WINDOWS)
     truth = N_FLIGHTS * ar1_sum_variance(N_WINDOWS, RHO)  # flights are independent
-    hac, per_window, bandwidths = [], [], []
+    hac, full, per_window, bandwidths = [], [], [], []
     for _ in range(20):
         g = np.concatenate([ar1(rng, N_WINDOWS, RHO, 2) for _ in range(N_FLIGHTS)])
         g = g - g.mean(axis=0)  # at the optimum the scores sum to zero
-        meat, b = window_score_covariance(g, flight)
-        hac.append(np.diag(meat))
+        within, b = within_flight_hac(g, flight)
+        meat, how = window_score_covariance(g, flight)
+        assert how["bandwidth_windows"] == b and how["flights"] == N_FLIGHTS
+        hac.append(np.diag(within))
+        full.append(np.diag(meat))
         per_window.append(np.diag(g.T @ g))  # each window one cluster
         bandwidths.append(b)
+        # both are covariances: symmetric, positive semi-definite, and S is never below H
+        np.testing.assert_allclose(meat, meat.T)
+        assert np.linalg.eigvalsh(within).min() >= 0.0
+        assert np.linalg.eigvalsh(meat - within).min() >= -1e-9 * np.trace(within)
     ratio = np.sqrt(np.mean(hac, axis=0) / truth)  # standard errors, estimated over true
     assert np.all((ratio > 0.85) & (ratio < 1.05)), ratio  # Bartlett's bias is a few % low
+    ratio = np.sqrt(np.mean(full, axis=0) / truth)  # the flights' scatter adds its noise
+    assert np.all((ratio > 0.9) & (ratio < 1.2)), ratio
     assert np.all(np.sqrt(np.mean(per_window, axis=0) / truth) < 0.5)
     assert 10.0 < np.mean(bandwidths) < N_WINDOWS  # windows: follows the correlation
-    # the estimate is a covariance: symmetric, positive semi-definite (Bartlett's weights)
-    np.testing.assert_allclose(meat, meat.T)
-    assert np.linalg.eigvalsh(meat).min() >= 0.0
+
+
+def test_a_trim_that_differs_from_flight_to_flight_counts_whole_flights() -> None:
+    # scores = a constant per flight + white noise: every window of a flight correlated,
+    # which a bandwidth of a few windows does not see, and the flights' scatter does
+    rng = np.random.default_rng(7)
+    flight = np.repeat(np.arange(N_FLIGHTS), N_WINDOWS)
+    trim = 0.3  # the per-flight constant's spread, the windows' noise 1
+    truth = N_FLIGHTS * (N_WINDOWS**2 * trim**2 + N_WINDOWS)
+    hac, full = [], []
+    for _ in range(20):
+        g = trim * rng.standard_normal((N_FLIGHTS, 1, 2)) + rng.standard_normal(
+            (N_FLIGHTS, N_WINDOWS, 2)
+        )
+        g = g.reshape(-1, 2)
+        g = g - g.mean(axis=0)
+        meat, how = window_score_covariance(g, flight)
+        assert how["between"]
+        hac.append(np.diag(within_flight_hac(g, flight)[0]))
+        full.append(np.diag(meat))
+    assert np.all(np.sqrt(np.mean(hac, axis=0) / truth) < 0.6)
+    ratio = np.sqrt(np.mean(full, axis=0) / truth)
+    assert np.all((ratio > 0.85) & (ratio < 1.15)), ratio
 
 
 def test_white_window_scores_give_each_window_as_one_cluster() -> None:
     rng = np.random.default_rng(4)
     g = rng.standard_normal((900, 3))
     flight = np.repeat(np.arange(18), 50)
-    meat, b = window_score_covariance(g, flight)
+    within, b = within_flight_hac(g, flight)
     assert b < 3.0
-    np.testing.assert_allclose(np.diag(meat), np.diag(g.T @ g), rtol=0.1)
-    np.testing.assert_allclose(window_score_covariance(g, flight, bandwidth=1.0)[0], g.T @ g)
+    np.testing.assert_allclose(np.diag(within), np.diag(g.T @ g), rtol=0.1)
+    np.testing.assert_allclose(within_flight_hac(g, flight, bandwidth=1.0)[0], g.T @ g)
+    # one flight: nothing but H (a score sum over one flight is zero at the optimum)
+    one = g - g.mean(axis=0)
+    meat, how = window_score_covariance(one, np.zeros(900))
+    np.testing.assert_array_equal(meat, within_flight_hac(one, np.zeros(900))[0])
+    assert how["flights"] == 1 and not how["between"]
 
 
 def test_windows_of_different_flights_are_never_crossed() -> None:
     rng = np.random.default_rng(5)
     a, b = ar1(rng, 40, 0.8, 2), ar1(rng, 30, 0.8, 2)
     b[0] = a[-1]  # the flights meet on equal scores: a cross-product would show
-    both, _ = window_score_covariance(np.vstack([a, b]), np.repeat(["a", "b"], [40, 30]), 8.0)
-    alone = sum(window_score_covariance(x, np.zeros(len(x)), 8.0)[0] for x in (a, b))
+    labels = np.repeat(["a", "b"], [40, 30])
+    both, _ = within_flight_hac(np.vstack([a, b]), labels, 8.0)
+    alone = sum(within_flight_hac(x, np.zeros(len(x)), 8.0)[0] for x in (a, b))
     np.testing.assert_allclose(both, alone)
+    # a flight's scores negated: every product within a flight is as it was
+    c = ar1(rng, 50, 0.8, 2)
+    g = np.vstack([a, b, c])
+    labels = np.repeat([0, 1, 2], [40, 30, 50])
+    flipped = np.where((labels == 1)[:, None], -g, g)
+    np.testing.assert_allclose(
+        window_score_covariance(flipped, labels, 8.0)[0], window_score_covariance(g, labels, 8.0)[0]
+    )
     # flights of one window each: no window has a neighbour, whatever the bandwidth
-    g = np.vstack([a, b])
-    np.testing.assert_allclose(window_score_covariance(g, np.arange(len(g)))[0], g.T @ g)
+    np.testing.assert_allclose(within_flight_hac(g, np.arange(len(g)))[0], g.T @ g)
 
 
 def test_the_fit_standard_error_counts_a_slow_disturbance(fits) -> None:

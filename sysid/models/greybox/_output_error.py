@@ -16,11 +16,12 @@ following the log. Fitted: a constant angular acceleration per axis
 moment gains and the motor lag are held (`_rotation_blocks` says why). Residuals: the Euler
 angles (yaw wrapped) and the body rates at every step, each channel scaled by its root mean
 square at the start so that every channel weighs alike there. Standard errors of the two
-come from the output-error Jacobian's sandwich over the windows' scores, with the scores'
-correlation from window to window within a flight (a slow disturbance, a sagging battery)
-taken by a Bartlett (Newey-West) weighting and never crossing flights
-(`window_score_covariance`, `OUTPUT_ERROR_STDERR`); the other coefficients keep the
-equation-error ones. A term within
+come from the output-error Jacobian's sandwich over the windows' scores, correlated within a
+flight and never across flights (`window_score_covariance`, `OUTPUT_ERROR_STDERR`): nearby
+windows by a Bartlett (Newey-West) weighting whose bandwidth follows the scores'
+autocorrelation (a slow disturbance, a sagging battery), whole flights where their score
+sums scatter more than their windows say (a trim that differs from flight to flight); the
+other coefficients keep the equation-error ones. A term within
 `SIGNIFICANCE` standard errors of zero is held at zero and the rest refitted (the record's
 ``held_at_zero`` names them).
 
@@ -46,12 +47,12 @@ OBJECTIVES = ("equation", "output")
 OUTPUT_WINDOW_S = 0.5  # NanoBench's longest horizon (50 steps at 100 Hz)
 OUTPUT_ERROR_STDERR = (
     "output error (moment_offset, rate_damping): sandwich covariance "
-    "n/(n-p) (J'J)^-1 S (J'J)^-1 of the simulated windows' scaled residuals, S the long-run "
-    "covariance of the window scores g_w = J_w' r_w: sum over flights of "
-    "sum_{s,t} (1 - |s-t|/B) g_s g_t' over windows s, t of the same flight in time order "
-    "(Bartlett/Newey-West, lags counted in windows, never across flights), the bandwidth B "
-    "by Andrews' (1991) AR(1) rule from the scores' autocorrelation within flights; the "
-    "other coefficients keep their equation-error standard errors"
+    "n/(n-p) (J'J)^-1 S (J'J)^-1 of the simulated windows' scaled residuals, S the covariance "
+    "of the window scores' sum (g_w = J_w' r_w), correlated within a flight and never "
+    "across flights: the Bartlett (Newey-West) sum over windows of the same flight in time "
+    "order, its bandwidth by Andrews' (1991) AR(1) rule, raised where the flights' score sums "
+    "scatter more than that (a trim that differs from flight to flight); the other "
+    "coefficients keep their equation-error standard errors"
 )
 MAX_NFEV_PER_STAGE = 40
 # A compute budget, as the networks' rollout stage has: five terms from 1024 windows of 50
@@ -139,20 +140,62 @@ def window_starts(keep: np.ndarray, n_steps: int) -> np.ndarray:
 
 def window_score_covariance(
     scores: np.ndarray, flight: np.ndarray, bandwidth: float | None = None
-) -> tuple[np.ndarray, float]:
-    """The long-run covariance of the window scores, and the bandwidth it used (windows).
+) -> tuple[np.ndarray, dict[str, Any]]:
+    """The covariance of the window scores' sum, and how it was made.
 
-    ``S = sum_f sum_{s,t in f} k(|s - t| / B) g_s g_t'`` with the Bartlett kernel
-    ``k(x) = max(0, 1 - x)``: the Newey-West estimator run within each flight, so that
-    windows of one flight whose residuals share a slow disturbance count together and two
-    flights are never crossed. With ``B <= 1`` it is the sum over windows, each window one
-    cluster. Clustering by flight instead would leave no degrees of freedom on one or two
-    training flights (the scores of all windows sum to about zero at the optimum).
+    ``S = H + (C - H)_+``: `within_flight_hac` ``H`` (the correlation of nearby windows of
+    a flight, a short-lived disturbance or the negative correlation of neighbours that share
+    a boundary), raised to the flights' scatter ``C = K/(K-1) sum_f G_f G_f'`` (``G_f`` a
+    flight's score sum, ``K`` flights) in the directions where ``C`` is the larger, the
+    positive part taken over the eigenvalues of ``C - H``. ``C`` sees a correlation that
+    spans the whole flight (a trim that differs from flight to flight: a battery placed
+    otherwise, a payload), which no bandwidth of a few windows takes; alone it would be
+    poor: with one flight it is 0 (the scores sum to about zero at the optimum), with two it
+    has one direction, and a score of few flights is noisy. So ``S`` is at least either in
+    every direction: ``H`` where the flights agree as their windows say, never below it.
+    Every product is of two windows of the same flight.
 
     Parameters
     ----------
     scores
         Window scores ``(n_windows, p)``, ``g_w = J_w' r_w``.
+    flight
+        Each window's flight ``(n_windows,)`` (any labels); within a flight, the windows in
+        time order.
+    bandwidth
+        The Bartlett bandwidth of ``H`` in windows; None: `andrews_bandwidth`.
+    """
+    g = np.asarray(scores, dtype=float)
+    g = g[:, None] if g.ndim == 1 else g
+    labels = np.asarray(flight)
+    within, b = within_flight_hac(g, labels, bandwidth)
+    names = np.unique(labels)
+    info: dict[str, Any] = {"bandwidth_windows": b, "flights": len(names), "between": False}
+    if len(names) < 2:
+        return within, info
+    sums = np.array([g[labels == f].sum(axis=0) for f in names])
+    scatter = len(names) / (len(names) - 1) * sums.T @ sums
+    values, vectors = np.linalg.eigh(scatter - within)
+    raise_by = (vectors * np.clip(values, 0.0, None)) @ vectors.T
+    info["between"] = bool(np.trace(raise_by) > 1e-9 * np.trace(within))
+    return within + raise_by, info
+
+
+def within_flight_hac(
+    scores: np.ndarray, flight: np.ndarray, bandwidth: float | None = None
+) -> tuple[np.ndarray, float]:
+    """The Newey-West long-run covariance of the window scores within each flight, and its
+    bandwidth (windows).
+
+    ``H = sum_f sum_{s,t in f} k(|s - t| / B) g_s g_t'`` with the Bartlett kernel
+    ``k(x) = max(0, 1 - x)``, lags counted in windows: windows of one flight that share a
+    slowly varying disturbance count together, and two flights are never crossed. With
+    ``B <= 1`` it is the sum over windows, each window one cluster.
+
+    Parameters
+    ----------
+    scores
+        Window scores ``(n_windows, p)``.
     flight
         Each window's flight ``(n_windows,)`` (any labels); within a flight, the windows in
         time order.
@@ -179,9 +222,9 @@ def andrews_bandwidth(groups: Sequence[np.ndarray]) -> float:
     each score component over consecutive windows of the same flight.
 
     The bandwidth follows the scores' own autocorrelation (a fixed rule of ``n`` alone, as
-    ``4 (n/100)^(2/9)``, keeps 3-6 lags whatever the correlation, and under-covers a slow
-    disturbance). ``n`` is all windows: each flight gives its own estimate of the same lags,
-    so the estimator's variance falls with the windows of all flights. The components weigh
+    Newey-West's ``4 (n/100)^(2/9)``, keeps 3-6 lags whatever the correlation, too few for a
+    slow disturbance). ``n`` is all windows: each flight gives its own estimate of the same
+    lags, so the estimator's variance falls with the windows of all flights. The components weigh
     alike whatever their units (Andrews' weights ``w_a = ((1 - rho_a) / sigma_a)^4``):
     ``alpha = mean_a 4 rho_a^2 / ((1 - rho_a)^2 (1 + rho_a)^2)``.
 
@@ -336,8 +379,8 @@ def _stage(
     r = np.asarray(sol.fun).reshape(n_win, -1)
     h_inv = np.linalg.pinv(np.einsum("wki,wkj->ij", jac, jac))
     g = np.einsum("wki,wk->wi", jac, r)
-    meat, bandwidth = window_score_covariance(g, flight)
-    small_sample = n_win / max(n_win - len(x0), 1)  # as an HC1 / Stata's newey
+    meat, how = window_score_covariance(g, flight)
+    small_sample = n_win / max(n_win - len(x0), 1)  # as HC1, or Stata's newey
     cov = small_sample * h_inv @ meat @ h_inv
     se = np.zeros(len(full0))
     se[free] = np.sqrt(np.clip(np.diag(cov), 0.0, None))
@@ -349,7 +392,9 @@ def _stage(
         "windows": int(n_win),
         "evaluations": int(sol.nfev),
         "converged": bool(sol.status > 0),
-        "stderr_bandwidth_windows": float(bandwidth),
+        "stderr_bandwidth_windows": float(how["bandwidth_windows"]),
+        "stderr_flights": int(how["flights"]),
+        "stderr_between_flights": how["between"],
         "rms_start": [float(v) for v in np.sqrt(np.mean(start**2, axis=(0, 1)))],
         "rms_end": [float(v) for v in np.sqrt(np.mean(final**2, axis=(0, 1)))],
     }

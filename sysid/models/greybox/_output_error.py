@@ -88,7 +88,8 @@ class _Windows:
 
     @property
     def flight(self) -> np.ndarray:
-        """Each window's flight ``(n_windows,)`` (an index), windows in time order within it."""
+        """Each window's flight ``(n_windows,)``: the index of its training stretch (a flight
+        or a segment of one), windows in time order within it."""
         return np.repeat(np.arange(len(self.rows)), [r.shape[1] for r in self.rows])
 
     @classmethod
@@ -151,7 +152,7 @@ def window_score_covariance(
     spans the whole flight (a trim that differs from flight to flight: a battery placed
     otherwise, a payload), which no bandwidth of a few windows takes; alone it would be
     poor: with one flight it is 0 (the scores sum to about zero at the optimum), with two it
-    has one direction, and a score of few flights is noisy. So ``S`` is at least either in
+    has one direction, and a sum over few flights is noisy. So ``S`` is at least either in
     every direction: ``H`` where the flights agree as their windows say, never below it.
     Every product is of two windows of the same flight.
 

@@ -97,13 +97,17 @@ def online_force_note(record: Mapping[str, Any]) -> str:
     if "not_chosen" in record:
         return f"no online force: {record['not_chosen']}"
     errors = record["pos_err_m"]
-    alone_mm, chosen_mm = 1e3 * errors["0"], 1e3 * errors[f"{record['length_s']:g}"]
+
+    def mm(key: str) -> str:
+        return "all diverged" if errors.get(key) is None else f"{1e3 * errors[key]:.0f} mm"
+
+    alone, chosen = mm("0"), mm(f"{record['length_s']:g}")
     horizon = f"{record['horizon_s']:g} s position error on the training flights"
     if record["length_s"] == 0:
-        return f"online force: none helps ({horizon} {alone_mm:.0f} mm alone)"
+        return f"online force: none helps ({horizon} {alone} alone)"
     return (
-        f"online force: {record['length_s']:g} s ({horizon} {chosen_mm:.0f} mm, "
-        f"{alone_mm:.0f} mm alone); sysid validate applies it unless --online-force-s 0"
+        f"online force: {record['length_s']:g} s ({horizon} {chosen}, {alone} alone); "
+        "sysid validate applies it unless --online-force-s 0"
     )
 
 

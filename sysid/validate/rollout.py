@@ -538,7 +538,8 @@ def choose_online_force_s(
     """The length of the online force estimate whose rollouts on `datasets` (the training
     flights: the choice is made on data the model was fitted on, never on the flights it is
     scored on) have the lowest mean position error at the horizon; and that error for each
-    candidate.
+    candidate. Flights of different time steps are rolled out a step at a time and their
+    windows pooled.
 
     Parameters
     ----------
@@ -551,13 +552,32 @@ def choose_online_force_s(
     candidates
         Lengths to try (s); 0 is the model alone.
     """
+    by_step: dict[float, list[FlightDataset]] = {}  # flights of one step, as common_dt judges
+    for ds in datasets:
+        step = next((s for s in by_step if abs(ds.dt_s - s) <= DT_TOLERANCE * s), ds.dt_s)
+        by_step.setdefault(step, []).append(ds)
     errors, diverged = {}, {}
     for c in candidates:
-        result = rollout_errors(
-            model, datasets, horizon_s=horizon_s, integrator=integrator,
-            max_starts=max_starts, online_force_s=float(c),
-        )  # fmt: skip
-        errors[float(c)], diverged[float(c)] = float(result.pos_err_m[-1]), result.diverged
+        total_m = alive = lost = 0
+        for flights in by_step.values():
+            try:
+                result = rollout_errors(
+                    model, flights, horizon_s=horizon_s, integrator=integrator,
+                    max_starts=max_starts, online_force_s=float(c),
+                )  # fmt: skip
+            except ValidationError:
+                if len(by_step) == 1:
+                    raise
+                continue  # flights at this step too short for the horizon; others have some
+            total_m += float(result.pos_err_m[-1]) * int(result.alive[-1])
+            alive, lost = alive + int(result.alive[-1]), lost + result.diverged
+        if alive == 0 and lost == 0:
+            raise ValidationError(
+                f"no training flight is as long as the {horizon_s:g} s horizon; the online "
+                "force length cannot be chosen"
+            )
+        errors[float(c)] = total_m / alive if alive else math.inf
+        diverged[float(c)] = lost
     # fewest diverged windows first: a mean over the windows left would favour losing some
     best = min(errors, key=lambda c: (diverged[c], errors[c]))
     return best, errors
@@ -573,7 +593,8 @@ def online_force_record(
 ) -> dict[str, Any]:
     """model.json's ``online_force``: the length `choose_online_force_s` picks on `datasets`
     (the training flights) with RK4 rollouts, and the position error at the horizon of each
-    candidate; a length of 0 with the reason where the flights hold no window that long.
+    candidate (m; None where every window diverged); a length of 0 with the reason where the
+    flights hold no window that long.
 
     Parameters
     ----------
@@ -592,7 +613,9 @@ def online_force_record(
         )
     except ValidationError as err:  # flights shorter than the horizon: the model alone
         return {**record, "length_s": 0.0, "pos_err_m": {}, "not_chosen": str(err)}
-    return {**record, "length_s": length_s, "pos_err_m": {f"{c:g}": e for c, e in errors.items()}}
+    # None where every window diverged (model.json holds no infinity)
+    finite = {f"{c:g}": (e if math.isfinite(e) else None) for c, e in errors.items()}
+    return {**record, "length_s": length_s, "pos_err_m": finite}
 
 
 def model_online_force_s(model: Any) -> float:

@@ -354,3 +354,34 @@ def test_validate_scores_each_model_with_the_length_its_fit_chose(figure8):
     # adapting replaces the model's own force; a given length beside it is refused
     adapted = validate_metrics([biased], [sim.truth], adapt_s=2.0, **settings)
     assert adapted.models["biased"].online_force_s is None
+
+
+def test_the_online_force_is_chosen_over_flights_of_different_rates(figure8):
+    from sysid.validate.rollout import online_force_record
+
+    sim, model = figure8
+    biased = Biased(model, [0.5, -0.3, 0.2])
+    slow = _flight(rate_hz=50, seed=2).truth
+    settings = {"horizon_s": 0.5, "integrator": "rk4"}
+    pooled, errors = choose_online_force_s(biased, [sim.truth, slow], **settings)
+    # each rate's windows count: the pooled error lies between the two rates' own
+    for c in (0.0, pooled):
+        own = [choose_online_force_s(biased, [f], **settings)[1][c] for f in (sim.truth, slow)]
+        assert min(own) <= errors[c] <= max(own)
+    assert pooled > 0 and errors[pooled] < 0.2 * errors[0.0]
+    record = online_force_record(biased, [sim.truth, slow])
+    assert record["length_s"] == pooled and "not_chosen" not in record
+    # flights all shorter than the horizon: no choice, said so, the model alone
+    short = online_force_record(biased, [_flight(duration_s=0.3).truth])
+    assert short["length_s"] == 0.0 and "horizon" in short["not_chosen"]
+
+
+def test_an_online_force_record_of_a_model_that_always_diverges_is_valid_json(figure8):
+    import json
+
+    from sysid.validate.rollout import online_force_record
+
+    sim, _ = figure8
+    record = online_force_record(Unstable(), [sim.truth])
+    assert set(record["pos_err_m"].values()) == {None}  # every window diverged: no infinity
+    json.dumps(record, allow_nan=False)  # as model.json is written

@@ -102,12 +102,13 @@ def online_force_note(record: Mapping[str, Any]) -> str:
         return "all diverged" if errors.get(key) is None else f"{1e3 * errors[key]:.0f} mm"
 
     alone, chosen = mm("0"), mm(f"{record['length_s']:g}")
-    horizon = f"{record['horizon_s']:g} s position error on the training flights"
+    horizon = f"{record['horizon_s']:g} s position error on the {record['chosen_on']}, RK4"
     if record["length_s"] == 0:
-        return f"online force: none helps ({horizon} {alone} alone)"
+        return f"online force: none helps ({horizon}: {alone} alone)"
     return (
-        f"online force: {record['length_s']:g} s ({horizon} {chosen}, {alone} alone); "
-        "sysid validate applies it unless --online-force-s 0"
+        f"online force: {record['length_s']:g} s ({horizon}: {chosen}, {alone} alone); "
+        "sysid validate applies it unless --online-force-s 0 (the table above is the model "
+        "alone)"
     )
 
 
@@ -272,7 +273,11 @@ def fit_models(
             raise FitError(f"fit: {name}: {err}; see the family's docstring") from err
         with training_progress(events, name):
             fitted = estimator.fit(train, val=val)
-        fitted.online_force_ = online_force_record(fitted, train)
+        fitted.online_force_ = (  # never on the flights it will be scored on
+            online_force_record(fitted, val, chosen_on="validation flights")
+            if val
+            else online_force_record(fitted, train)
+        )
         path = out / name if nested else out
         fitted.save(path)
         models[name] = ModelSummary(

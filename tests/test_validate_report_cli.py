@@ -127,8 +127,9 @@ ONE_STEP_COLUMNS = ("accel", "angular_accel", "d_vx", "d_vy", "d_vz", "d_wx", "d
 
 def test_validate_and_report_without_json_agree_on_every_number(fitted, tmp_path):
     metrics_path = tmp_path / "metrics.json"
+    # the report's one-step errors are the models alone
     assert main(["validate", str(fitted / "models"), "--data", str(fitted / "val"), "-o",
-                 str(metrics_path), "--scp-steps", "0"]) == 0  # fmt: skip
+                 str(metrics_path), "--scp-steps", "0", "--online-force-s", "0"]) == 0  # fmt: skip
     validated = read_metrics(metrics_path)
     page = tmp_path / "report.html"
     assert main(["report", str(fitted / "models"), "--data", str(fitted / "val"),
@@ -157,6 +158,36 @@ def test_validate_and_report_without_json_agree_on_every_number(fitted, tmp_path
         assert cells == expected, name
         row = next(r for r in context["comparison"]["rows"] if r["name"] == name)
         assert [c["text"] for c in row["cells"]] == expected, name
+
+
+def test_validate_scores_each_model_with_the_online_force_its_fit_chose(fitted, tmp_path, capsys):
+    import shutil
+
+    models = tmp_path / "models"
+    shutil.copytree(fitted / "models", models)
+    manifest = models / "greybox" / "model.json"
+    record = json.loads(manifest.read_text())
+    assert record["online_force"]["chosen_on"] == "validation flights"  # fit was given --val
+    record["online_force"]["length_s"] = 0.1  # as if the fit had chosen 0.1 s
+    manifest.write_text(json.dumps(record))
+    runs = {}
+    for extra in ([], ["--online-force-s", "0"]):
+        out = tmp_path / f"m{len(runs)}.json"
+        argv = ["validate", str(models), "--data", str(fitted / "val"), "-o", str(out)]
+        assert main([*argv, "--horizon", "0.3", "--scp-steps", "0", *extra]) == 0
+        runs[bool(extra)] = (json.loads(out.read_text()), capsys.readouterr().out)
+    (own, printed), (alone, _) = runs[False], runs[True]
+    assert own["models"]["greybox"]["online_force_s"] == 0.1 and "online_force_s" not in own
+    assert own["models"]["linear"]["online_force_s"] == record_length(models / "linear")
+    assert "greybox 0.1 s" in " ".join(printed.split())
+    assert alone["online_force_s"] == 0 and alone["models"]["greybox"]["online_force_s"] == 0
+    assert "online_force_s" not in own["models"]["naive-cv"]
+    assert own["models"]["naive-cv"] == alone["models"]["naive-cv"]
+    assert own["models"]["greybox"]["rollout"] != alone["models"]["greybox"]["rollout"]
+
+
+def record_length(folder):
+    return json.loads((folder / "model.json").read_text())["online_force"]["length_s"]
 
 
 def test_validate_drop_near_ground_scores_only_away_from_the_ground(fitted, tmp_path, capsys):

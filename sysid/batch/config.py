@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import glob
 import inspect
+import math
 import os
 import re
 from collections.abc import Mapping, Sequence
@@ -43,6 +44,7 @@ _TABLE_KEYS: dict[str, tuple[str, ...]] = {
         "adapt_s",
         "adapt_mode",
         "solver",
+        "online_force_s",
     ),
     "report": ("title", "path", "horizon_s"),
     "conditions": ("tag", "wind_speed_m_s"),
@@ -175,6 +177,9 @@ class ValidateSettings:
     solver
         SCP subproblem solver (``sysid validate --solver``): ``"qp"`` (the default) or
         ``"slsqp"``.
+    online_force_s
+        ``sysid validate --online-force-s``: one online force length (s) for every fitted
+        model, 0 the models alone; None (the default): each model's own, chosen by its fit.
     """
 
     horizon_s: float = 1.0
@@ -184,6 +189,7 @@ class ValidateSettings:
     adapt_s: float | None = None
     adapt_mode: str = "window"
     solver: str = DEFAULT_SCP_SOLVER
+    online_force_s: float | None = None
 
 
 @dataclass(frozen=True)
@@ -515,6 +521,7 @@ def _parse_validate(raw: Mapping[str, Any], path: Path) -> ValidateSettings:
         return _expect(val_raw.get(key, default), types, f"validate.{key}", what, path)
 
     adapt = value("adapt_s", None, (int, float, type(None)), "a number of seconds")
+    force = value("online_force_s", None, (int, float, type(None)), "a number of seconds")
     settings = ValidateSettings(
         horizon_s=float(value("horizon_s", 1.0, (int, float), "a number")),
         integrator=value("integrator", "rk4", str, "a string"),
@@ -523,7 +530,19 @@ def _parse_validate(raw: Mapping[str, Any], path: Path) -> ValidateSettings:
         adapt_s=None if adapt is None else float(adapt),
         adapt_mode=value("adapt_mode", "window", str, "a string"),
         solver=value("solver", DEFAULT_SCP_SOLVER, str, "a string"),
+        online_force_s=None if force is None else float(force),
     )
+    if settings.online_force_s is not None and not (
+        math.isfinite(settings.online_force_s) and settings.online_force_s >= 0
+    ):
+        raise PipelineError(
+            f"{path}: validate.online_force_s must be 0 or a positive number of seconds"
+        )
+    if settings.online_force_s and settings.adapt_s is not None:
+        raise PipelineError(
+            f"{path}: validate.online_force_s and validate.adapt_s are two ways to adapt a "
+            "model; give one of them"
+        )
     if settings.solver not in SCP_SOLVERS:
         raise PipelineError(
             f"{path}: validate.solver {settings.solver!r}; use one of {', '.join(SCP_SOLVERS)}"

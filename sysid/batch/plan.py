@@ -330,6 +330,7 @@ def _fit_job(pipeline: Pipeline, group: FitGroup, family: str) -> Job:
             "train": sorted(log.hash for log in train),
             "val": sorted(log.hash for log in val),
             "version": __version__,
+            "record": 2,  # 2: model.json holds the online force length (fit_models)
         }
     )
     folder = group.families[family] = group.base / family

@@ -249,6 +249,7 @@ def validate_task(
         scp=scp,
         adapt_s=settings.get("adapt_s"),
         adapt_mode=settings.get("adapt_mode", "window"),
+        online_force_s=settings.get("online_force_s"),
     )
     if shortened:
         metrics.extra["horizon_shortened_from_s"] = settings["horizon_s"]

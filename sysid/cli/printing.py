@@ -334,7 +334,7 @@ def print_metrics(metrics: Metrics, horizon_s: float | None = None) -> None:
         lengths = ", ".join(f"{escape(n)} {s:g} s" for n, s in forces.items())
         out.print(
             f"with an online force estimate (the acceleration missed before each row and "
-            f"window): {lengths}; --online-force-s 0 scores the models alone"
+            f"window; not in SCP): {lengths}; --online-force-s 0 scores the models alone"
         )
     near = metrics.extra.get("near_ground")
     if near:

@@ -33,7 +33,9 @@ A saved model is a folder holding ``model.json`` and, for networks, ``weights.sa
       "training_data": [{"name": str, "sha256": str, "hash_of": "source" | "data",
                          "n_rows": int, "vehicle": str}, ...],
       "online_force": {"length_s": float, "chosen_on": str, "horizon_s": float,
-                       "integrator": str, "pos_err_m": {str: float}} | null,
+                       "integrator": str, "pos_err_m": {str: float | null},
+                       "not_chosen": str (only when no window was long enough;
+                                          pos_err_m is then {})} | null,
       "weights": {"file": "weights.safetensors", "sha256": str} | null,
       "state": {...}                          # family-specific values needed to rebuild it
     }

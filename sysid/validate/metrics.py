@@ -37,9 +37,16 @@ these keys (stable; a reader may rely on each of them)::
             "diverged": int,                      # windows that diverged within the horizon
             "starts": int                         # windows (start points), all flights
           },
-          "scp": dict | null                      # from the scp callable; null for naive-cv
+          "scp": dict | null,                     # from the scp callable; null for naive-cv
+          "online_force_s": float                 # fitted models only: the online force
+                                                  # length (s) one_step_rmse and rollout were
+                                                  # scored with, 0 the model alone; absent
+                                                  # for baselines and adapted models
         }, ...
       },
+      "online_force_s": float,                    # only when given (--online-force-s): one
+                                                  # length for every fitted model; absent:
+                                                  # each model its own, chosen by its fit
       "truth_comparison": [                       # simulated held-out flights only, else []
         {"model": str, "flights": str, "quantity": str, "unit": str, "fitted": float,
          "truth": float, "rel_err": float | null, "identified": bool}, ...
@@ -127,6 +134,7 @@ def validate(
     progress: ProgressCallback | None = None,
     adapt_s: float | None = None,
     adapt_mode: str = "window",
+    online_force_s: float | None = None,
 ) -> dict[str, Any]:
     """`validate_metrics` as its JSON dict (the metrics file's content).
 
@@ -138,7 +146,7 @@ def validate(
     model_dirs_or_models, datasets, horizon_s, integrator, scp, stride, max_starts, workers
     progress
         As for `validate_metrics`.
-    adapt_s, adapt_mode
+    adapt_s, adapt_mode, online_force_s
         As for `validate_metrics`.
     """
     return validate_metrics(
@@ -153,6 +161,7 @@ def validate(
         progress=progress,
         adapt_s=adapt_s,
         adapt_mode=adapt_mode,
+        online_force_s=online_force_s,
     ).to_json()
 
 

@@ -17,6 +17,7 @@ layout before the key was added, which is the same layout.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
@@ -500,9 +501,19 @@ class Metrics(Mapping[str, Any]):
         record
             The metrics dict; unknown keys are kept in ``extra``.
         ``groups.<vehicle>.comparison`` / ``logs.<flight>.metrics`` of a batch metrics file."""
-        models = record.get("models") or {}
+        models = {
+            str(n): ModelScores.from_json(m or {}) for n, m in (record.get("models") or {}).items()
+        }
+        given = record.get("online_force_s")
+        if given is not None:  # a file written before each model recorded its own
+            models = {
+                n: m
+                if m.online_force_s is not None or m.family in ("naive-cv", "naive-ca")
+                else dataclasses.replace(m, online_force_s=given)
+                for n, m in models.items()
+            }
         return cls(
-            models={str(n): ModelScores.from_json(m or {}) for n, m in models.items()},
+            models=models,
             data=[dict(d) for d in record.get("data") or []],
             sysid_version=record.get("sysid_version"),
             derivative_method=record.get("derivative_method"),

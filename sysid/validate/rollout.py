@@ -589,30 +589,38 @@ ONLINE_FORCE_HORIZON_S = 0.5
 
 
 def online_force_record(
-    model: Any, datasets: Sequence[FlightDataset], *, horizon_s: float = ONLINE_FORCE_HORIZON_S
+    model: Any,
+    datasets: Sequence[FlightDataset],
+    *,
+    chosen_on: str = "training flights",
+    horizon_s: float = ONLINE_FORCE_HORIZON_S,
 ) -> dict[str, Any]:
     """model.json's ``online_force``: the length `choose_online_force_s` picks on `datasets`
-    (the training flights) with RK4 rollouts, and the position error at the horizon of each
-    candidate (m; None where every window diverged); a length of 0 with the reason where the
-    flights hold no window that long.
+    with RK4 rollouts, and the position error at the horizon of each candidate (m; None where
+    every window diverged); a length of 0 with the reason where the flights hold no window
+    that long.
 
     Parameters
     ----------
     model
         A fitted model.
     datasets
-        The flights it was fitted on.
+        Flights it may be chosen on, never those it is scored on: its validation flights, or
+        the ones it was fitted on.
+    chosen_on
+        Which those are, for the record (``"validation flights"``, ``"training flights"``).
     horizon_s
         Horizon of the rollouts that choose (s).
     """
-    record: dict[str, Any] = {"chosen_on": "training flights", "horizon_s": float(horizon_s)}
+    record: dict[str, Any] = {"chosen_on": chosen_on, "horizon_s": float(horizon_s)}
     record["integrator"] = "rk4"
     try:
         length_s, errors = choose_online_force_s(
             model, datasets, horizon_s=horizon_s, integrator="rk4"
         )
-    except ValidationError as err:  # flights shorter than the horizon: the model alone
-        return {**record, "length_s": 0.0, "pos_err_m": {}, "not_chosen": str(err)}
+    except ValidationError:  # no window that long: the model alone, and the record says why
+        reason = f"no {chosen_on[:-1]} holds a {horizon_s:g} s window"
+        return {**record, "length_s": 0.0, "pos_err_m": {}, "not_chosen": reason}
     # None where every window diverged (model.json holds no infinity)
     finite = {f"{c:g}": (e if math.isfinite(e) else None) for c, e in errors.items()}
     return {**record, "length_s": length_s, "pos_err_m": finite}
@@ -628,4 +636,12 @@ def model_online_force_s(model: Any) -> float:
         A model, fitted or built.
     """
     record = getattr(model, "online_force_", None)
-    return float(record["length_s"]) if isinstance(record, dict) else 0.0
+    if not isinstance(record, dict):
+        return 0.0
+    length_s = record.get("length_s")
+    if not (isinstance(length_s, int | float) and math.isfinite(length_s) and length_s >= 0):
+        raise ValidationError(
+            f"{getattr(model, 'name', 'model')}: model.json's online_force.length_s is "
+            f"{length_s!r}, not 0 or a positive number of seconds; fit the model again"
+        )
+    return float(length_s)

@@ -179,6 +179,8 @@ def verdict(metrics: Metrics, horizon_s: float = DEFAULT_HORIZON_S) -> Verdict:
         if by_rollout
         else "one-step accel RMSE (no rollout reaches the horizon)"
     )
+    if any(metrics.models[r.name].online_force_s for r in fitted):
+        label += " (with each model's online force)"
 
     def pick(use: str, pool: list[VerdictRow], why: str, none: str) -> Pick:
         best = _lowest(pool, attr)

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from sysid.dataset import DERIVATIVE_COLUMNS, FlightDataset
-from sysid.errors import FitError
+from sysid.errors import FitError, SysidError
 from sysid.fit import SplitError, fit_models, read_split
 from sysid.models import ALL_MODELS, GreyBox, load_model
 from sysid.sim.synthetic import synthetic_flight
@@ -59,7 +59,7 @@ def test_fit_one_family_saves_into_the_output_folder_itself(flights: dict, tmp_p
     assert load_model(tmp_path).name == "greybox"
 
 
-def test_fit_chooses_the_online_force_length_on_the_training_flights(
+def test_fit_chooses_the_online_force_length_on_flights_it_is_not_scored_on(
     flights: dict, tmp_path: Path
 ) -> None:
     from sysid.validate.rollout import (
@@ -68,16 +68,22 @@ def test_fit_chooses_the_online_force_length_on_the_training_flights(
         model_online_force_s,
     )
 
-    report = fit_models(flights["train"], flights["val"], "greybox", tmp_path)
-    record = json.loads((tmp_path / "model.json").read_text())["online_force"]
-    assert record["chosen_on"] == "training flights" and record["horizon_s"] == 0.5
-    assert set(record["pos_err_m"]) == {f"{c:g}" for c in ONLINE_FORCE_CANDIDATES_S}
-    # the choice is choose_online_force_s's on the training flights, not on validation
-    model = load_model(tmp_path)
-    chosen, errors = choose_online_force_s(model, flights["train"], horizon_s=0.5, integrator="rk4")
-    assert record["length_s"] == chosen == model_online_force_s(model)
-    assert record["pos_err_m"][f"{chosen:g}"] == pytest.approx(errors[chosen])
-    assert any("online force" in note for note in report.models["greybox"].notes)
+    for val, chosen_on in (([], "training"), (flights["val"], "validation")):
+        report = fit_models(flights["train"], val, "greybox", tmp_path)
+        record = json.loads((tmp_path / "model.json").read_text())["online_force"]
+        assert record["chosen_on"] == f"{chosen_on} flights" and record["horizon_s"] == 0.5
+        assert set(record["pos_err_m"]) == {f"{c:g}" for c in ONLINE_FORCE_CANDIDATES_S}
+        # choose_online_force_s's choice on the validation flights, else the training ones
+        model = load_model(tmp_path)
+        on = val or flights["train"]
+        chosen, errors = choose_online_force_s(model, on, horizon_s=0.5, integrator="rk4")
+        assert record["length_s"] == chosen == model_online_force_s(model)
+        assert record["pos_err_m"][f"{chosen:g}"] == pytest.approx(errors[chosen])
+        assert any(f"on the {chosen_on} flights" in n for n in report.models["greybox"].notes)
+    # a record that is not a length is refused, naming it
+    model.online_force_ = {"length_s": float("nan")}
+    with pytest.raises(SysidError, match="online_force.length_s"):
+        model_online_force_s(model)
     # a model built from parameters has none
     truth = GreyBox.from_params(**greybox_parameters(synthetic_flight(n=10)[1]))
     assert model_online_force_s(truth) == 0.0

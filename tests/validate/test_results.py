@@ -203,3 +203,16 @@ def test_at_on_a_coarse_curve_and_an_unknown_group():
     assert curve.at(0.6) == pytest.approx(0.05)  # round(2.4) = 2
     with pytest.raises(KeyError, match="unknown rollout group"):
         curve.at(0.5, "pos")
+
+
+def test_a_file_with_one_online_force_length_gives_it_to_each_fitted_model():
+    from sysid.validate.results import Metrics
+
+    record = {
+        "models": {"greybox": {"family": "greybox"}, "naive-cv": {"family": "naive-cv"}},
+        "online_force_s": 0.1,  # as validate --online-force-s wrote it before the per-model key
+    }
+    metrics = Metrics.from_json(record)
+    assert metrics.models["greybox"].online_force_s == 0.1
+    assert metrics.models["naive-cv"].online_force_s is None
+    assert metrics.online_force_s == 0.1

@@ -373,7 +373,7 @@ def test_the_online_force_is_chosen_over_flights_of_different_rates(figure8):
     assert record["length_s"] == pooled and "not_chosen" not in record
     # flights all shorter than the horizon: no choice, said so, the model alone
     short = online_force_record(biased, [_flight(duration_s=0.3).truth])
-    assert short["length_s"] == 0.0 and "horizon" in short["not_chosen"]
+    assert short["length_s"] == 0.0 and "0.5 s window" in short["not_chosen"]
 
 
 def test_an_online_force_record_of_a_model_that_always_diverges_is_valid_json(figure8):

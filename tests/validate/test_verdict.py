@@ -66,3 +66,12 @@ def test_without_a_grey_box_export_names_none_and_says_what_to_fit():
 def test_a_horizon_that_is_not_positive_is_refused():
     with pytest.raises(ValueError, match="positive"):
         verdict(_metrics(), 0.0)
+
+
+def test_a_verdict_on_models_scored_with_their_online_force_says_so():
+    import dataclasses
+
+    assert "online force" not in verdict(_metrics()).primary_label
+    models = dict(_metrics().models)
+    models["greybox"] = dataclasses.replace(models["greybox"], online_force_s=0.2)
+    assert "online force" in verdict(Metrics(models=models)).primary_label

@@ -34,7 +34,7 @@ from sysid.dataset import FlightDataset
 from sysid.errors import FitError, SysidError
 from sysid.models import ALL_MODELS
 from sysid.models.training import training_progress
-from sysid.prep.ground import leave_out_near_ground, near_ground_fraction
+from sysid.prep.ground import leave_out_near_ground, near_ground_fraction, without_near_ground
 from sysid.prep.quality import affects
 from sysid.progress import ProgressCallback, emit
 from sysid.tomlfile import read_toml
@@ -248,9 +248,11 @@ def fit_models(
         )
     params = params or {}
     dropped = None
+    choose_on = list(val) or list(train)  # the online force's choice: never the scored flights
     if drop_near_ground:
         dropped = near_ground_fraction(train)
         train, val = leave_out_near_ground(train), leave_out_near_ground(val)
+        choose_on = without_near_ground(choose_on)[0]  # rollouts read no near-ground mark
     out = Path(out_dir)
     nested = model == "all" or len(names) > 1
     evaluate = list(val) if val else list(train)
@@ -273,10 +275,8 @@ def fit_models(
             raise FitError(f"fit: {name}: {err}; see the family's docstring") from err
         with training_progress(events, name):
             fitted = estimator.fit(train, val=val)
-        fitted.online_force_ = (  # never on the flights it will be scored on
-            online_force_record(fitted, val, chosen_on="validation flights")
-            if val
-            else online_force_record(fitted, train)
+        fitted.online_force_ = online_force_record(
+            fitted, choose_on, chosen_on="validation flights" if val else "training flights"
         )
         path = out / name if nested else out
         fitted.save(path)

@@ -90,3 +90,13 @@ def test_fit_drop_near_ground_leaves_those_samples_out_and_says_how_many(data, t
         for name in ("all", "away")
     ]
     assert coefficients[0] != coefficients[1]
+    # the online force is chosen on the stretches away from the ground too
+    from sysid.dataset import read_datasets
+    from sysid.models import load_model
+    from sysid.prep.ground import without_near_ground
+    from sysid.validate.rollout import online_force_record
+
+    away = load_model(tmp_path / "away")
+    stretches = without_near_ground(read_datasets(data))[0]
+    assert away.online_force_ == online_force_record(away, stretches)
+    assert away.online_force_ != online_force_record(away, read_datasets(data))

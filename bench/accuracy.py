@@ -197,37 +197,21 @@ def model_scores(scores: Any) -> dict[str, Any]:
     }
 
 
-def online_scores(model_path: Path, test_sets: Sequence[Any]) -> dict[str, Any]:
-    """``FAMILY+force``: the fitted model with an online force estimate
-    (`sysid.validate.rollout`, "Online force"), its length chosen on the training flights.
+def online_scores(scores: Any, model_path: Path, horizon_s: float) -> dict[str, Any]:
+    """``FAMILY+force``: the table entry of a model scored by `validate_metrics` with the
+    online force length its fit chose on the training flights (`sysid.validate.rollout`,
+    "Online force"), and that choice.
 
     One step ahead: the model's linear acceleration plus the estimate from the samples before
-    (the angular acceleration is the model's own); open loop: `rollout_errors` with the same
-    start points as the model alone.
+    (the angular acceleration is the model's own); open loop: the same start points as the
+    model alone.
     """
-    from sysid.models import load_model
-    from sysid.validate.rollout import rollout_errors
-    from sysid.validate.scoring import one_step_rmse
-
-    model = load_model(model_path)
-    n_h = max(HORIZON_STEPS)
-    horizon_s = n_h * test_sets[0].dt_s
-    chosen = model.online_force_  # chosen by fit_models on the fold's training flights
+    chosen = json.loads((model_path / "model.json").read_text())["online_force"]
     if abs(chosen["horizon_s"] - horizon_s) > 1e-9 or "not_chosen" in chosen:
         raise SystemExit(f"{model_path}: online force not chosen at {horizon_s} s: {chosen}")
-    chosen_s = chosen["length_s"]
-    one_step = one_step_rmse(model, test_sets, online_force_s=chosen_s)
-    curve = rollout_errors(
-        model, test_sets, horizon_s=horizon_s, integrator="rk4", online_force_s=chosen_s
-    )
     return {
-        "accel": one_step["accel"],
-        "angular_accel": one_step["angular_accel"],
-        "horizons": {
-            str(h): {key: float(getattr(curve, group)[h - 1]) for key, group in GROUPS.items()}
-            for h in HORIZON_STEPS
-        },
-        "online_force_s": chosen_s,
+        **model_scores(scores),
+        "online_force_s": scores.online_force_s,
         "online_force_chosen_on": {
             "flights": "training",
             "pos_m_at_horizon": dict(chosen["pos_err_m"]),
@@ -254,16 +238,16 @@ def run_fold(
     out = work / held_out
     report = fit_models(train_sets, (), list(families) if families else "all", out, params=params)
     progress.step(f"fold {held_out}: fitted {', '.join(report.models)}")
-    metrics = validate_metrics(
-        [report.models[name].path for name in report.models],
-        test_sets,
-        horizon_s=max(HORIZON_STEPS) * test_sets[0].dt_s,
-        integrator="rk4",
-        online_force_s=0.0,  # the models alone; FAMILY+force below
-    )
-    families = {name: model_scores(scores) for name, scores in metrics.models.items()}
+    paths = [report.models[name].path for name in report.models]
+    horizon_s = max(HORIZON_STEPS) * test_sets[0].dt_s
+    settings = {"horizon_s": horizon_s, "integrator": "rk4"}
+    alone = validate_metrics(paths, test_sets, online_force_s=0.0, **settings)
+    forced = validate_metrics(paths, test_sets, **settings)  # each model's own length
+    families = {name: model_scores(scores) for name, scores in alone.models.items()}
     for name in report.models:
-        families[f"{name}{ONLINE}"] = online_scores(report.models[name].path, test_sets)
+        families[f"{name}{ONLINE}"] = online_scores(
+            forced.models[name], report.models[name].path, horizon_s
+        )
     families["naive-ca"] = naive_ca_scores(test_sets, test_sets[0].dt_s)
     progress.step(f"fold {held_out}: scored on {', '.join(test)}")
     return {

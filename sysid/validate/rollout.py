@@ -554,28 +554,25 @@ def choose_online_force_s(
     """
     by_step: dict[float, list[FlightDataset]] = {}  # flights of one step, as common_dt judges
     for ds in datasets:
+        if ds.n_samples <= horizon_steps(horizon_s, ds.dt_s):
+            continue  # no window in it (`window_starts`)
         step = next((s for s in by_step if abs(ds.dt_s - s) <= DT_TOLERANCE * s), ds.dt_s)
         by_step.setdefault(step, []).append(ds)
+    if not by_step:
+        raise ValidationError(
+            f"no flight is as long as the {horizon_s:g} s horizon; the online force length "
+            "cannot be chosen"
+        )
     errors, diverged = {}, {}
     for c in candidates:
         total_m = alive = lost = 0
         for flights in by_step.values():
-            try:
-                result = rollout_errors(
-                    model, flights, horizon_s=horizon_s, integrator=integrator,
-                    max_starts=max_starts, online_force_s=float(c),
-                )  # fmt: skip
-            except ValidationError:
-                if len(by_step) == 1:
-                    raise
-                continue  # flights at this step too short for the horizon; others have some
+            result = rollout_errors(
+                model, flights, horizon_s=horizon_s, integrator=integrator,
+                max_starts=max_starts, online_force_s=float(c),
+            )  # fmt: skip
             total_m += float(result.pos_err_m[-1]) * int(result.alive[-1])
             alive, lost = alive + int(result.alive[-1]), lost + result.diverged
-        if alive == 0 and lost == 0:
-            raise ValidationError(
-                f"no training flight is as long as the {horizon_s:g} s horizon; the online "
-                "force length cannot be chosen"
-            )
         errors[float(c)] = total_m / alive if alive else math.inf
         diverged[float(c)] = lost
     # fewest diverged windows first: a mean over the windows left would favour losing some

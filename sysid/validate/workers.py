@@ -62,8 +62,10 @@ def score_model(
     """
     s = settings
     is_naive = isinstance(model, NaiveCV)
-    own_s = model_online_force_s(model) if s.online_force_s is None else s.online_force_s
-    force_s = 0.0 if is_naive else own_s
+    if is_naive:
+        force_s = 0.0
+    else:
+        force_s = model_online_force_s(model) if s.online_force_s is None else s.online_force_s
     rollout = rollout_errors(
         model,
         flights,
